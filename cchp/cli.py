@@ -1,0 +1,138 @@
+"""The `cchp` console script: one sub-command group per stage.
+
+Each stage keeps its commands in its own ``<stage>/cli.py`` with a
+``register(tree: CommandTree)`` function, listed explicitly in
+:data:`_STAGE_MODULES` (no registration by import side effects). A stage's
+CLI module imports its heavy dependencies inside the command functions so
+that ``cchp --help`` stays fast.
+
+Conventions shared by every command (see :meth:`CommandTree.command`):
+``--help`` with an example, ``--json`` for machine-readable results,
+``--debug`` for a traceback, exit 2 on usage errors and 1 on bad data, one
+line on stderr for any error.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import logging
+import sys
+from collections.abc import Callable, Sequence
+
+from cchp.errors import CchpError
+
+#: Stage CLI modules, in the order their groups appear in ``cchp --help``.
+_STAGE_MODULES: tuple[str, ...] = (
+)
+
+_GROUP_HELP = {
+    "collect": "capture: calibration, recording, recording files (MCAP)",
+    "annotate": "recordings -> labelled clips, review app, rerun export",
+    "quality": "consistency vetting of users and clips (DTW + t-test)",
+    "datasets": "synthetic users, per-user splits",
+    "context": "the five-minute new-user context",
+}
+
+Handler = Callable[[argparse.Namespace], int | None]
+
+
+class _Formatter(argparse.RawDescriptionHelpFormatter):
+    pass
+
+
+class CommandTree:
+    """Builds the argparse tree; stages add their commands through it."""
+
+    def __init__(self, parser: argparse.ArgumentParser) -> None:
+        self._top = parser.add_subparsers(title="commands", metavar="COMMAND")
+        self._groups: dict[str, argparse._SubParsersAction] = {}
+
+    def group(self, name: str) -> argparse._SubParsersAction:
+        """The sub-command action of group ``name`` (``cchp NAME ...``)."""
+        if name not in self._groups:
+            gp = self._top.add_parser(name, help=_GROUP_HELP.get(name, name),
+                                      formatter_class=_Formatter)
+            gp.set_defaults(_group_parser=gp)
+            self._groups[name] = gp.add_subparsers(title="commands", metavar="COMMAND")
+        return self._groups[name]
+
+    def command(self, name: str, handler: Handler, *, help: str, example: str,
+                group: str | None = None, json_output: bool = True,
+                description: str | None = None) -> argparse.ArgumentParser:
+        """Add a leaf command; returns its parser for the command's own arguments.
+
+        ``example`` is one or more command lines shown under ``--help``.
+        ``handler(args)`` returns an exit code (None means 0).
+        """
+        action = self.group(group) if group else self._top
+        epilog = "example:\n" + "\n".join("  " + line for line in example.strip().splitlines())
+        p = action.add_parser(name, help=help, description=description or help,
+                              epilog=epilog, formatter_class=_Formatter)
+        p.add_argument("--debug", action="store_true", default=argparse.SUPPRESS,
+                       help="show a traceback on errors")
+        if json_output:
+            p.add_argument("--json", action="store_true", help="print results as JSON on stdout")
+        p.set_defaults(_handler=handler)
+        return p
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The full `cchp` argument parser with every stage's commands."""
+    parser = argparse.ArgumentParser(
+        prog="cchp", formatter_class=_Formatter,
+        description="Cobot handling toolkit: record, vet, train and check gesture-commanded "
+                    "robot handling policies (CCHP).",
+        epilog="example:\n  cchp demo --quick --out demo-out\n  cchp collect info rec.mcap --json")
+    parser.add_argument("--debug", action="store_true", help="show a traceback on errors")
+    parser.add_argument("--version", action="version", version=f"%(prog)s {_version()}")
+    tree = CommandTree(parser)
+    for module in _STAGE_MODULES:
+        importlib.import_module(module).register(tree)
+    return parser
+
+
+def _version() -> str:
+    from importlib.metadata import PackageNotFoundError, version
+
+    try:
+        return version("cobot-handling")
+    except PackageNotFoundError:
+        return "0+unknown"
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point; returns the process exit code."""
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    handler = getattr(args, "_handler", None)
+    if handler is None:
+        (getattr(args, "_group_parser", None) or parser).print_help(sys.stderr)
+        return 2
+    logging.basicConfig(stream=sys.stderr, level=logging.INFO, format="%(message)s")
+    try:
+        code = handler(args)
+    except CchpError as e:
+        if args.debug:
+            raise
+        print(f"cchp: error: {e}", file=sys.stderr)
+        return e.exit_code
+    except KeyboardInterrupt:
+        print("cchp: interrupted", file=sys.stderr)
+        return 130
+    except (OSError, ValueError) as e:
+        if args.debug:
+            raise
+        print(f"cchp: error: {e}", file=sys.stderr)
+        return 1
+    except Exception as e:  # a bug: still one line, the traceback behind --debug
+        if args.debug:
+            raise
+        print(f"cchp: internal error: {type(e).__name__}: {e} (run again with --debug for the traceback)",
+              file=sys.stderr)
+        return 1
+    return int(code or 0)
+
+
+if __name__ == "__main__":
+    sys.exit(main())
