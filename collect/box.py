@@ -1,0 +1,445 @@
+"""The ArUco-marked box: its model file, marker detection and the fused box pose.
+
+Frames: the box frame has its origin at the box centre; each face carries one
+square marker whose own frame (OpenCV ArUco convention) has its origin at the
+marker centre, x to the right, y up and z out of the face. A marker's corners
+in its own frame are, in detection order, top-left, top-right, bottom-right,
+bottom-left: ``(-s/2, s/2, 0), (s/2, s/2, 0), (s/2, -s/2, 0), (-s/2, -s/2, 0)``
+for marker side ``s`` (metres). A pose ``(position, quat_xyzw)`` maps box
+coordinates to world coordinates: ``X_w = R(q) X_b + position``.
+
+Box model JSON (``format: cchp.box``, version 1)::
+
+    {"format": "cchp.box", "version": 1, "dictionary": "DICT_4X4_50",
+     "marker_size_m": 0.07, "size_m": [0.1, 0.1, 0.1],
+     "faces": [{"name": "+x", "marker_id": 0,
+                "R": [[...3x3 marker->box...]], "t": [0.05, 0, 0]}, ...]}
+
+Pose estimation (:func:`estimate_box_pose`): every detected marker of every
+camera gives up to two candidate poses (``SOLVEPNP_IPPE_SQUARE``); the
+candidate (or the prior) that explains the most markers wins, markers it
+does not explain are rejected as outliers, and the pose is refined by
+Levenberg-Marquardt over all corners of the remaining markers in all views.
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from cchp.errors import DataError
+from collect.geometry import CameraModel
+
+def rotvec_to_matrix(rvec: np.ndarray) -> np.ndarray:
+    """(3,) rotation vector (rad) -> (3, 3) rotation matrix (Rodrigues)."""
+    r = np.asarray(rvec, dtype=float)
+    th = float(np.linalg.norm(r))
+    if th < 1e-12:
+        k = np.array([[0, -r[2], r[1]], [r[2], 0, -r[0]], [-r[1], r[0], 0]])
+        return np.eye(3) + k
+    k = r / th
+    Kx = np.array([[0, -k[2], k[1]], [k[2], 0, -k[0]], [-k[1], k[0], 0]])
+    return np.eye(3) + np.sin(th) * Kx + (1 - np.cos(th)) * (Kx @ Kx)
+
+
+def matrix_to_quat(R: np.ndarray) -> np.ndarray:
+    """(3, 3) rotation -> (4,) unit quaternion (x, y, z, w) with w >= 0."""
+    R = np.asarray(R, dtype=float)
+    m = np.array([1 + R[0, 0] - R[1, 1] - R[2, 2], 1 - R[0, 0] + R[1, 1] - R[2, 2],
+                  1 - R[0, 0] - R[1, 1] + R[2, 2], 1 + np.trace(R)])
+    i = int(np.argmax(m))
+    q = np.empty(4)
+    s = 2 * np.sqrt(max(m[i], 1e-300))
+    if i == 3:
+        q[:] = [(R[2, 1] - R[1, 2]) / s, (R[0, 2] - R[2, 0]) / s, (R[1, 0] - R[0, 1]) / s, s / 4]
+    elif i == 0:
+        q[:] = [s / 4, (R[0, 1] + R[1, 0]) / s, (R[0, 2] + R[2, 0]) / s, (R[2, 1] - R[1, 2]) / s]
+    elif i == 1:
+        q[:] = [(R[0, 1] + R[1, 0]) / s, s / 4, (R[1, 2] + R[2, 1]) / s, (R[0, 2] - R[2, 0]) / s]
+    else:
+        q[:] = [(R[0, 2] + R[2, 0]) / s, (R[1, 2] + R[2, 1]) / s, s / 4, (R[1, 0] - R[0, 1]) / s]
+    q /= np.linalg.norm(q)
+    return -q if q[3] < 0 else q
+
+
+def quat_to_matrix(q: np.ndarray) -> np.ndarray:
+    """(4,) quaternion (x, y, z, w), normalised here -> (3, 3) rotation (NaN in, NaN out)."""
+    x, y, z, w = np.asarray(q, dtype=float) / np.linalg.norm(q)
+    return np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+                     [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+                     [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)]])
+
+
+def matrix_to_rotvec(R: np.ndarray) -> np.ndarray:
+    """(3, 3) rotation -> (3,) rotation vector (rad), via the quaternion (stable near 0 and pi)."""
+    q = matrix_to_quat(R)
+    s = np.linalg.norm(q[:3])
+    if s < 1e-12:
+        return 2 * q[:3]
+    return q[:3] / s * 2 * np.arctan2(s, q[3])
+
+
+_DICTIONARIES = ("DICT_4X4_50", "DICT_4X4_100", "DICT_4X4_250", "DICT_5X5_50", "DICT_5X5_100",
+                 "DICT_6X6_50", "DICT_6X6_100", "DICT_ARUCO_ORIGINAL", "DICT_APRILTAG_36h11")
+
+
+@dataclass(frozen=True, eq=False)
+class BoxFace:
+    """One face: marker ``marker_id`` with pose ``R`` (3, 3), ``t`` (3,) metres, marker frame -> box frame."""
+
+    name: str
+    marker_id: int
+    R: np.ndarray
+    t: np.ndarray
+
+    def __post_init__(self) -> None:
+        R = np.asarray(self.R, dtype=float)
+        t = np.asarray(self.t, dtype=float)
+        if R.shape != (3, 3) or t.shape != (3,) or not np.all(np.isfinite(R)) or not np.all(np.isfinite(t)):
+            raise DataError(f"box face {self.name}: R must be (3, 3) and t (3,), finite")
+        if not np.allclose(R @ R.T, np.eye(3), atol=1e-6) or np.linalg.det(R) < 0:
+            raise DataError(f"box face {self.name}: R is not a rotation matrix")
+        object.__setattr__(self, "R", R)
+        object.__setattr__(self, "t", t)
+
+
+@dataclass(frozen=True, eq=False)
+class BoxModel:
+    """Marker dictionary name, marker side (m), box size (m, x y z) and the faces."""
+
+    dictionary: str
+    marker_size_m: float
+    size_m: tuple[float, float, float]
+    faces: tuple[BoxFace, ...]
+
+    def __post_init__(self) -> None:
+        if self.dictionary not in _DICTIONARIES:
+            raise DataError(f"unknown marker dictionary {self.dictionary!r}; use one of {', '.join(_DICTIONARIES)}")
+        if not 0 < self.marker_size_m < 1:
+            raise DataError("marker_size_m must be in (0, 1) metres")
+        ids = [f.marker_id for f in self.faces]
+        if not ids or len(set(ids)) != len(ids):
+            raise DataError(f"box faces need distinct marker ids, got {ids}")
+        object.__setattr__(self, "size_m", tuple(float(s) for s in self.size_m))
+
+    @property
+    def marker_ids(self) -> tuple[int, ...]:
+        return tuple(f.marker_id for f in self.faces)
+
+    def to_dict(self) -> dict:
+        return {"format": "cchp.box", "version": 1, "dictionary": self.dictionary,
+                "marker_size_m": self.marker_size_m, "size_m": list(self.size_m),
+                "faces": [{"name": f.name, "marker_id": f.marker_id, "R": f.R.tolist(), "t": f.t.tolist()}
+                          for f in self.faces]}
+
+    @classmethod
+    def from_dict(cls, d: Mapping) -> "BoxModel":
+        if not isinstance(d, Mapping) or d.get("format") != "cchp.box":
+            raise DataError("not a box model file (format must be 'cchp.box')")
+        if d.get("version") != 1:
+            raise DataError(f"unsupported box model version {d.get('version')!r} (this toolkit reads 1)")
+        try:
+            faces = tuple(BoxFace(str(f["name"]), int(f["marker_id"]), np.array(f["R"], float),
+                                  np.array(f["t"], float)) for f in d["faces"])
+            return cls(str(d["dictionary"]), float(d["marker_size_m"]), tuple(d["size_m"]), faces)
+        except (KeyError, TypeError, ValueError) as e:
+            raise DataError(f"malformed box model: {e}") from e
+
+    def save(self, path: str | Path) -> None:
+        Path(path).write_text(json.dumps(self.to_dict(), indent=2))
+
+    @classmethod
+    def load(cls, path: str | Path) -> "BoxModel":
+        try:
+            return cls.from_dict(json.loads(Path(path).read_text()))
+        except FileNotFoundError as e:
+            raise DataError(f"box model file not found: {path}") from e
+        except (OSError, json.JSONDecodeError, UnicodeDecodeError) as e:
+            raise DataError(f"cannot read box model {path}: {e}") from e
+
+
+def _face_rotation(normal: np.ndarray, x_axis: np.ndarray) -> np.ndarray:
+    z = normal / np.linalg.norm(normal)
+    x = x_axis / np.linalg.norm(x_axis)
+    return np.stack([x, np.cross(z, x), z], axis=1)  # columns: marker axes in the box frame
+
+
+def default_box(side_m: float = 0.10, marker_size_m: float = 0.07) -> BoxModel:
+    """A cube of side ``side_m`` with one DICT_4X4_50 marker per face, ids 0..5 on +x -x +y -y +z -z."""
+    if not 0 < marker_size_m < side_m:
+        raise DataError("the marker must be smaller than the cube face")
+    e = np.eye(3)
+    spec = [("+x", e[0], e[1]), ("-x", -e[0], -e[1]), ("+y", e[1], -e[0]),
+            ("-y", -e[1], e[0]), ("+z", e[2], e[0]), ("-z", -e[2], e[0])]
+    faces = tuple(BoxFace(name, i, _face_rotation(n, x), n * side_m / 2) for i, (name, n, x) in enumerate(spec))
+    return BoxModel("DICT_4X4_50", marker_size_m, (side_m, side_m, side_m), faces)
+
+
+def marker_corners_marker_frame(marker_size_m: float) -> np.ndarray:
+    """(4, 3) corners of a marker in its own frame, ArUco order (TL, TR, BR, BL), metres."""
+    h = marker_size_m / 2
+    return np.array([[-h, h, 0], [h, h, 0], [h, -h, 0], [-h, -h, 0]], dtype=float)
+
+
+def marker_corners_box_frame(model: BoxModel) -> dict[int, np.ndarray]:
+    """``{marker_id: (4, 3)}`` corners in the box frame, metres, ArUco corner order."""
+    local = marker_corners_marker_frame(model.marker_size_m)
+    return {f.marker_id: local @ f.R.T + f.t for f in model.faces}
+
+
+@dataclass(frozen=True)
+class BoxPoseConfig:
+    """Thresholds of :func:`estimate_box_pose` (pixels, metres, degrees)."""
+
+    outlier_px: float = 6.0
+    max_reproj_px: float = 3.0
+    max_jump_m: float = 0.15
+    max_jump_deg: float = 60.0
+    lm_iterations: int = 10
+
+    def __post_init__(self) -> None:
+        if not (self.outlier_px > 0 and self.max_reproj_px > 0 and self.max_jump_m > 0 and self.max_jump_deg > 0):
+            raise DataError("box pose thresholds must be positive")
+        if self.lm_iterations < 1:
+            raise DataError("lm_iterations must be at least 1")
+
+
+@dataclass(frozen=True, eq=False)
+class BoxPose:
+    """Box pose in the world frame: ``position`` (3,) m, ``quat_xyzw`` (4,) unit (box -> world).
+
+    NaN position/quaternion with ``valid=False`` and a reason in ``flags`` when no usable marker was seen.
+    ``n_markers`` counts inlier marker observations over all cameras; ``reproj_px`` is the RMS corner error.
+    """
+
+    position: np.ndarray
+    quat_xyzw: np.ndarray
+    n_markers: int
+    reproj_px: float
+    valid: bool
+    flags: tuple[str, ...] = field(default_factory=tuple)
+
+    @property
+    def R(self) -> np.ndarray:
+        """(3, 3) rotation box -> world (NaN when invalid)."""
+        return quat_to_matrix(self.quat_xyzw)
+
+    @classmethod
+    def invalid(cls, *flags: str, n_markers: int = 0) -> "BoxPose":
+        return cls(np.full(3, np.nan), np.full(4, np.nan), n_markers, float("nan"), False, tuple(flags))
+
+
+def make_detector(model: BoxModel):
+    """A ``cv2.aruco.ArucoDetector`` for the model's dictionary with sub-pixel corner refinement."""
+    import cv2
+
+    params = cv2.aruco.DetectorParameters()
+    params.cornerRefinementMethod = cv2.aruco.CORNER_REFINE_SUBPIX
+    dictionary = cv2.aruco.getPredefinedDictionary(getattr(cv2.aruco, model.dictionary.upper()))
+    return cv2.aruco.ArucoDetector(dictionary, params)
+
+
+def detect_markers(detector, image: np.ndarray, ids: Sequence[int] | None = None) -> dict[int, np.ndarray]:
+    """``{id: (4, 2) pixel corners}`` of the markers found in ``image`` (grey or BGR), restricted to ``ids``.
+
+    A marker id seen twice in one image is ambiguous and dropped.
+    """
+    corners, found, _ = detector.detectMarkers(image)
+    out: dict[int, np.ndarray] = {}
+    if found is None:
+        return out
+    seen: set[int] = set()
+    for c, i in zip(corners, found.ravel()):
+        i = int(i)
+        if ids is not None and i not in ids:
+            continue
+        if i in seen:
+            out.pop(i, None)
+            continue
+        seen.add(i)
+        out[i] = np.asarray(c, dtype=np.float64).reshape(4, 2)
+    return out
+
+
+@dataclass(frozen=True, eq=False)
+class _Corners:
+    """All usable corners of all marker observations, stacked (N = 4 * n_obs).
+
+    ``Pb`` (N, 3) box-frame corners (m); ``xn`` (N, 2) undistorted normalised image coordinates;
+    ``Rc`` (N, 3, 3), ``tc`` (N, 3) world->camera of the corner's camera; ``f`` (N,) focal length (px);
+    ``obs`` list of (cam_index, marker_id) per observation.
+    """
+
+    Pb: np.ndarray
+    xn: np.ndarray
+    Rc: np.ndarray
+    tc: np.ndarray
+    f: np.ndarray
+    obs: list
+
+    def subset(self, keep: np.ndarray) -> "_Corners":
+        m = np.repeat(keep, 4)
+        return _Corners(self.Pb[m], self.xn[m], self.Rc[m], self.tc[m], self.f[m],
+                        [o for o, k in zip(self.obs, keep) if k])
+
+
+def _gather(cameras, detections_per_cam, corners_box) -> _Corners | None:
+    from collect.triangulation import undistort_pixels
+
+    if len(detections_per_cam) != len(cameras):
+        raise DataError(f"{len(cameras)} cameras but detections for {len(detections_per_cam)}")
+    Pb, xn, Rc, tc, f, obs = [], [], [], [], [], []
+    for c, dets in enumerate(detections_per_cam):
+        cam = cameras[c]
+        for mid, px in dets.items():
+            px = np.asarray(px, dtype=np.float64)
+            if px.shape != (4, 2):
+                raise DataError(f"marker {mid} corners must be (4, 2) pixels, got {px.shape}")
+            if int(mid) not in corners_box or not np.all(np.isfinite(px)):
+                continue
+            obs.append((c, int(mid)))
+            Pb.append(corners_box[int(mid)])
+            xn.append(undistort_pixels(cam, px))
+            Rc.append(np.broadcast_to(cam.R, (4, 3, 3)))
+            tc.append(np.broadcast_to(cam.t, (4, 3)))
+            f.append(np.full(4, 0.5 * (cam.K[0, 0] + cam.K[1, 1])))
+    if not obs:
+        return None
+    return _Corners(np.concatenate(Pb), np.concatenate(xn), np.concatenate(Rc), np.concatenate(tc),
+                    np.concatenate(f), obs)
+
+
+def _candidates(corners: _Corners, model: BoxModel, cameras) -> list[tuple[np.ndarray, np.ndarray]]:
+    """Candidate box poses (R_wb, t_wb): both IPPE_SQUARE solutions of each marker observation."""
+    import cv2
+
+    local = marker_corners_marker_frame(model.marker_size_m)
+    faces = {f.marker_id: f for f in model.faces}
+    out = []
+    for k, (c, mid) in enumerate(corners.obs):
+        cam, face = cameras[c], faces[mid]
+        n, rvecs, tvecs, _ = cv2.solvePnPGeneric(local, corners.xn[4 * k:4 * k + 4], np.eye(3), None,
+                                                 flags=cv2.SOLVEPNP_IPPE_SQUARE)
+        for j in range(n):
+            R_cb = rotvec_to_matrix(np.ravel(rvecs[j])) @ face.R.T  # box -> camera
+            t_cb = np.ravel(tvecs[j]) - R_cb @ face.t
+            out.append((cam.R.T @ R_cb, cam.R.T @ (t_cb - cam.t)))
+    return out
+
+
+def _project_n(corners: _Corners, R: np.ndarray, t: np.ndarray):
+    """Camera-frame points (..., N, 3) and normalised projections (..., N, 2) for poses R (..., 3, 3), t (..., 3)."""
+    Xw = np.einsum("...ij,nj->...ni", R, corners.Pb) + t[..., None, :]
+    Xc = np.einsum("nij,...nj->...ni", corners.Rc, Xw) + corners.tc
+    with np.errstate(invalid="ignore", divide="ignore"):
+        xy = Xc[..., :2] / Xc[..., 2:3]
+    return Xw, Xc, xy
+
+
+def _marker_errors(corners: _Corners, R: np.ndarray, t: np.ndarray) -> np.ndarray:
+    """(..., n_obs) RMS corner error in pixels under poses R (..., 3, 3), t (..., 3); inf behind a camera."""
+    _, Xc, xy = _project_n(corners, R, t)
+    d2 = np.sum((xy - corners.xn) ** 2, axis=-1) * corners.f**2
+    d2 = np.where(Xc[..., 2] > 1e-3, d2, np.inf)
+    return np.sqrt(d2.reshape(*d2.shape[:-1], -1, 4).mean(axis=-1))
+
+
+def _refine(corners: _Corners, R: np.ndarray, t: np.ndarray, iterations: int):
+    """Levenberg-Marquardt over all corners (residuals in pixels); returns R, t, RMS px."""
+
+    def residual(R, t):
+        Xw, Xc, xy = _project_n(corners, R, t)
+        return Xw, Xc, ((xy - corners.xn) * corners.f[:, None]).ravel()
+
+    Xw, Xc, r = residual(R, t)
+    cost, lam = float(r @ r), 1e-3
+    for _ in range(iterations):
+        z = Xc[:, 2]
+        dproj = np.zeros((len(z), 2, 3))
+        dproj[:, 0, 0] = dproj[:, 1, 1] = corners.f / z
+        dproj[:, 0, 2] = -corners.f * Xc[:, 0] / z**2
+        dproj[:, 1, 2] = -corners.f * Xc[:, 1] / z**2
+        A = np.einsum("nij,njk->nik", dproj, corners.Rc)  # (N, 2, 3) d residual / d X_w
+        q = Xw - t                                        # R @ Pb
+        skew = np.zeros((len(z), 3, 3))
+        skew[:, 0, 1], skew[:, 0, 2], skew[:, 1, 2] = q[:, 2], -q[:, 1], q[:, 0]
+        skew[:, 1, 0], skew[:, 2, 0], skew[:, 2, 1] = -q[:, 2], q[:, 1], -q[:, 0]
+        J = np.concatenate([np.einsum("nij,njk->nik", A, skew), A], axis=2).reshape(-1, 6)
+        H, g = J.T @ J, J.T @ r
+        step = np.linalg.solve(H + lam * np.diag(np.diag(H) + 1e-9), -g)
+        Rn, tn = rotvec_to_matrix(step[:3]) @ R, t + step[3:]
+        Xwn, Xcn, rn = residual(Rn, tn)
+        cn = float(rn @ rn) if np.all(np.isfinite(rn)) and np.all(Xcn[:, 2] > 1e-3) else np.inf
+        if cn < cost:
+            done = cost - cn < 1e-8 * cost
+            R, t, Xw, Xc, r, cost, lam = Rn, tn, Xwn, Xcn, rn, cn, lam * 0.3
+            if done:
+                break
+        else:
+            lam *= 10
+    return R, t, float(np.sqrt(cost / max(len(r) // 2, 1)))
+
+
+def _angle_deg(Ra: np.ndarray, Rb: np.ndarray) -> np.ndarray:
+    c = (np.einsum("...ij,...ij->...", Ra, Rb) - 1) / 2
+    return np.degrees(np.arccos(np.clip(c, -1, 1)))
+
+
+def _best_candidate(corners, cands, prior, cfg):
+    """Pick the candidate explaining the most markers (then least error, then nearest the prior)."""
+    R = np.stack([c[0] for c in cands])
+    t = np.stack([c[1] for c in cands])
+    e = _marker_errors(corners, R, t)                     # (n_cand, n_obs)
+    n_in = np.sum(e < cfg.outlier_px, axis=1)
+    cost = np.sum(np.minimum(e, cfg.outlier_px) ** 2, axis=1)
+    if prior is not None:
+        cost = cost + 1e-3 * (_angle_deg(R, prior.R) + 100 * np.linalg.norm(t - prior.position, axis=1))
+    best = np.lexsort((cost, -n_in))[0]
+    return R[best], t[best], e[best] < cfg.outlier_px
+
+
+def estimate_box_pose(cameras: Sequence[CameraModel], detections_per_cam: Sequence[Mapping[int, np.ndarray]],
+                      model: BoxModel, prior: BoxPose | None = None,
+                      config: BoxPoseConfig | None = None) -> BoxPose:
+    """Fuse the markers seen by all cameras into one box pose (world frame).
+
+    ``detections_per_cam[c]`` is ``{marker_id: (4, 2) distorted pixel corners}`` for camera ``c``.
+    ``prior`` (the last valid pose, if recent) breaks the single-marker ambiguity and guards against jumps.
+    Returns :class:`BoxPose` (``reproj_px``: RMS corner error in undistorted pixels); invalid (NaN + flag)
+    when no marker, or no consistent set of markers, is usable.
+    """
+    cfg = config or BoxPoseConfig()
+    corners = _gather(cameras, detections_per_cam, marker_corners_box_frame(model))
+    if corners is None:
+        return BoxPose.invalid("no_markers")
+    prior = prior if prior is not None and prior.valid else None
+    cands = _candidates(corners, model, cameras)
+    if prior is not None:
+        cands.append((prior.R, np.asarray(prior.position, float)))
+    R, t, inl = _best_candidate(corners, cands, prior, cfg)
+    if not inl.any():
+        return BoxPose.invalid("no_consistent_markers")
+    for _ in range(2):
+        R, t, rms = _refine(corners.subset(inl), R, t, cfg.lm_iterations)
+        new_inl = _marker_errors(corners, R, t) < cfg.outlier_px
+        if np.array_equal(new_inl, inl) or not new_inl.any():
+            break
+        inl = new_inl
+    flags = []
+    if not inl.all():
+        flags.append("outlier_markers_rejected")
+    if len(cameras) > 1 and len({o[0] for o, k in zip(corners.obs, inl) if k}) == 1:
+        flags.append("single_camera")
+    n_used = int(inl.sum())
+    if n_used == 1:
+        flags.append("single_marker")
+    if not rms <= cfg.max_reproj_px:
+        return BoxPose.invalid("high_reprojection", *flags, n_markers=n_used)
+    if prior is not None and (np.linalg.norm(t - prior.position) > cfg.max_jump_m
+                              or _angle_deg(R, prior.R) > cfg.max_jump_deg):
+        return BoxPose.invalid("jump_rejected", *flags, n_markers=n_used)
+    return BoxPose(np.array(t), matrix_to_quat(R), n_used, rms, True, tuple(flags))
