@@ -1,0 +1,237 @@
+"""Resolved-rate control of the Gen3: a tool twist -> joint velocities within limits.
+
+One step (:meth:`ResolvedRateController.step`):
+
+1. the commanded twist (6,) (v [m/s] of the tool origin, w [rad/s], both in
+   ``base_link``) is clipped to the Cartesian limits (norms of v and w, each
+   scaled down alone) and the clipping is reported; a non-finite twist is
+   replaced by zero and reported;
+2. damped least squares ``qd = J^T (J J^T + lambda^2 I)^-1 v`` with damping
+   that grows as Yoshikawa's manipulability falls below a threshold, so the
+   joint rates stay bounded at and near singularities;
+3. a posture term in the null space of J pulls the arm toward its posture;
+4. the joint rates are scaled (direction kept) into the joint velocity and
+   position-limit boxes, the change from the last rate is scaled into the
+   acceleration box, then a final per-joint clamp guarantees the velocity and
+   position limits whatever happened before.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from cchp.errors import DataError
+from cchp.sim import gen3
+
+
+@dataclass(frozen=True)
+class ControllerConfig:
+    """Resolved-rate controller settings (SI units: s, m/s, rad/s, rad/s^2).
+
+    ``max_linear_speed``/``max_angular_speed`` default to Kinova's own limits
+    and may only be set lower. ``velocity_scale`` (0, 1] scales Kinova's
+    joint speed limits. ``damping`` is the largest lambda (at zero
+    manipulability), applied below ``manipulability_threshold``.
+    """
+
+    dt: float = 1.0 / 30.0
+    max_linear_speed: float = gen3.MAX_LINEAR_SPEED
+    max_angular_speed: float = gen3.MAX_ANGULAR_SPEED
+    velocity_scale: float = 1.0
+    max_joint_acceleration: float = 8.0
+    damping: float = 0.08
+    manipulability_threshold: float = 0.01
+    posture_gain: float = 0.5
+    position_margin: float = 0.02
+    posture: tuple[float, ...] = tuple(float(a) for a in gen3.HOME)
+
+    def __post_init__(self) -> None:
+        if not (np.isfinite(self.dt) and 0 < self.dt <= 0.1):
+            raise DataError(f"controller dt must be in (0, 0.1] s, got {self.dt}")
+        if not 0 < self.max_linear_speed <= gen3.MAX_LINEAR_SPEED:
+            raise DataError(f"max_linear_speed must be in (0, {gen3.MAX_LINEAR_SPEED}] m/s (Kinova's limit)")
+        if not 0 < self.max_angular_speed <= gen3.MAX_ANGULAR_SPEED:
+            raise DataError(f"max_angular_speed must be in (0, {gen3.MAX_ANGULAR_SPEED}] rad/s (Kinova's limit)")
+        if not 0 < self.velocity_scale <= 1:
+            raise DataError("velocity_scale must be in (0, 1]")
+        for name in ("max_joint_acceleration", "damping", "manipulability_threshold"):
+            if not getattr(self, name) > 0:
+                raise DataError(f"{name} must be > 0")
+        if not (self.posture_gain >= 0 and 0 <= self.position_margin < 0.5):
+            raise DataError("posture_gain must be >= 0 and position_margin in [0, 0.5) rad")
+        if len(self.posture) != gen3.N_JOINTS or not np.all(np.isfinite(self.posture)):
+            raise DataError("posture must be 7 finite joint angles (rad)")
+
+    @property
+    def joint_velocity_limits(self) -> np.ndarray:
+        return gen3.VELOCITY_LIMITS * self.velocity_scale
+
+
+@dataclass(frozen=True)
+class StepReport:
+    """What one control step did.
+
+    ``qd`` (7,) rad/s joint rates sent; ``commanded`` (6,) the twist asked
+    for; ``executed`` (6,) after Cartesian clipping; ``achieved`` (6,) = J qd,
+    the tool twist the joint rates produce; flags say which limit acted.
+    """
+
+    qd: np.ndarray
+    commanded: np.ndarray
+    executed: np.ndarray
+    achieved: np.ndarray
+    manipulability: float
+    damping: float
+    linear_clipped: bool
+    angular_clipped: bool
+    nonfinite: bool
+    velocity_limited: bool
+    position_limited: bool
+    acceleration_limited: bool
+
+
+def clip_twist(twist: np.ndarray, max_linear: float, max_angular: float) -> tuple[np.ndarray, bool, bool, bool]:
+    """Scale v and w of a (6,) twist to norms within the limits; NaN/inf -> zero twist.
+
+    Returns ``(clipped, linear_clipped, angular_clipped, nonfinite)``.
+    """
+    twist = np.asarray(twist, dtype=np.float64).reshape(6)
+    if not np.all(np.isfinite(twist)):
+        return np.zeros(6), False, False, True
+    out = twist.copy()
+    flags = []
+    for sl, lim in ((slice(0, 3), max_linear), (slice(3, 6), max_angular)):
+        n = float(np.linalg.norm(out[sl]))
+        flags.append(n > lim)
+        if n > lim:
+            out[sl] *= lim / n
+    return out, flags[0], flags[1], False
+
+
+def _scale_into(qd: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> float:
+    """Largest s in [0, 1] with lo <= s qd <= hi (lo <= 0 <= hi assumed)."""
+    s = 1.0
+    pos, neg = qd > 1e-12, qd < -1e-12
+    if np.any(pos):
+        s = min(s, float(np.min(hi[pos] / qd[pos])))
+    if np.any(neg):
+        s = min(s, float(np.min(lo[neg] / qd[neg])))
+    return max(s, 0.0)
+
+
+@dataclass
+class ResolvedRateController:
+    """Stateful resolved-rate controller (remembers the last joint rates for the acceleration limit)."""
+
+    config: ControllerConfig = field(default_factory=ControllerConfig)
+    tool: np.ndarray | None = None
+
+    def __post_init__(self) -> None:
+        self._qd_prev = np.zeros(gen3.N_JOINTS)
+
+    def reset(self, qd: np.ndarray | None = None) -> None:
+        self._qd_prev = np.zeros(gen3.N_JOINTS) if qd is None else np.asarray(qd, dtype=np.float64).copy()
+
+    def _dls(self, J: np.ndarray, twist: np.ndarray) -> tuple[np.ndarray, np.ndarray, float, float]:
+        c = self.config
+        w = gen3.manipulability(J)
+        lam = c.damping * (1.0 - w / c.manipulability_threshold) if w < c.manipulability_threshold else 0.0
+        A = J @ J.T + (lam**2 + 1e-12) * np.eye(6)
+        Jp = J.T @ np.linalg.solve(A, np.eye(6))
+        return Jp @ twist, Jp, w, lam
+
+    def _joint_box(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        c = self.config
+        vmax = c.joint_velocity_limits
+        lo, hi = -vmax.copy(), vmax.copy()
+        bounded = ~gen3.CONTINUOUS
+        lo[bounded] = np.maximum(lo[bounded], np.minimum(0.0, (gen3.LOWER[bounded] + c.position_margin - q[bounded]) / c.dt))
+        hi[bounded] = np.minimum(hi[bounded], np.maximum(0.0, (gen3.UPPER[bounded] - c.position_margin - q[bounded]) / c.dt))
+        return lo, hi
+
+    def step(self, q: np.ndarray, twist: np.ndarray) -> StepReport:
+        """Joint rates (7,) rad/s for joint angles ``q`` (7,) and a tool twist (6,), base frame."""
+        c = self.config
+        q = np.asarray(q, dtype=np.float64)
+        commanded = np.asarray(twist, dtype=np.float64).reshape(6).copy()
+        executed, lin_c, ang_c, bad = clip_twist(commanded, c.max_linear_speed, c.max_angular_speed)
+        J, _ = gen3.jacobian(q, self.tool)
+        qd, Jp, w, lam = self._dls(J, executed)
+        err = np.asarray(c.posture) - q
+        err[gen3.CONTINUOUS] = np.angle(np.exp(1j * err[gen3.CONTINUOUS]))
+        qd = qd + (np.eye(gen3.N_JOINTS) - Jp @ J) @ (c.posture_gain * err)
+        lo, hi = self._joint_box(q)
+        s = _scale_into(qd, lo, hi)
+        vel_lim = s < 1.0
+        qd = s * qd
+        dmax = c.max_joint_acceleration * c.dt
+        delta = qd - self._qd_prev
+        worst = float(np.max(np.abs(delta)))
+        acc_lim = worst > dmax
+        if acc_lim:
+            qd = self._qd_prev + delta * (dmax / worst)
+        clamped = np.clip(qd, lo, hi)
+        pos_lim = bool(np.any(np.abs(clamped - qd) > 1e-12)) or bool(np.any((hi < 1e-9) | (lo > -1e-9)))
+        qd = clamped
+        self._qd_prev = qd.copy()
+        return StepReport(qd=qd, commanded=commanded, executed=executed, achieved=J @ qd, manipulability=w,
+                          damping=lam, linear_clipped=lin_c, angular_clipped=ang_c, nonfinite=bad,
+                          velocity_limited=vel_lim, position_limited=pos_lim, acceleration_limited=acc_lim)
+
+
+def integrate(q: np.ndarray, qd: np.ndarray, dt: float) -> np.ndarray:
+    """Joint angles after ``dt`` s at rates ``qd``; bounded joints clipped to their limits, continuous wrapped."""
+    q = np.asarray(q, dtype=np.float64) + np.asarray(qd, dtype=np.float64) * dt
+    return gen3.wrap_continuous(np.clip(q, gen3.LOWER, gen3.UPPER))
+
+
+def solve_ik(T_target: np.ndarray, q0: np.ndarray | None = None, tool: np.ndarray | None = None,
+             iterations: int = 300, tol_m: float = 1e-5, tol_rad: float = 1e-4) -> np.ndarray:
+    """Joint angles (7,) putting the tool at pose ``T_target`` (4, 4) in ``base_link``.
+
+    Damped Newton iterations from ``q0`` (default Kinova's home) within the
+    joint limits; raises DataError when the pose is out of reach.
+    """
+    q = gen3.HOME.copy() if q0 is None else np.asarray(q0, dtype=np.float64).copy()
+    for _ in range(iterations):
+        J, T = gen3.jacobian(q, tool)
+        e = np.concatenate([T_target[:3, 3] - T[:3, 3], rotation_error(T[:3, :3], T_target[:3, :3])])
+        if np.linalg.norm(e[:3]) < tol_m and np.linalg.norm(e[3:]) < tol_rad:
+            return q
+        dq = J.T @ np.linalg.solve(J @ J.T + 1e-4 * np.eye(6), e)
+        n = np.linalg.norm(dq)
+        q = gen3.wrap_continuous(np.clip(q + dq * min(1.0, 0.5 / max(n, 1e-12)), gen3.LOWER + 1e-3, gen3.UPPER - 1e-3))
+    raise DataError("start pose out of the Gen3's reach (inverse kinematics did not converge); "
+                    "choose a start position nearer the robot (e.g. --start 0.45 0 0.35)")
+
+
+def rotation_error(R: np.ndarray, R_target: np.ndarray) -> np.ndarray:
+    """(3,) rotation vector (rad, base frame) taking ``R`` to ``R_target``: log(R_target R^T)."""
+    return rotvec(R_target @ R.T)
+
+
+def rotvec(R: np.ndarray) -> np.ndarray:
+    """(3,) axis * angle (rad) of a rotation matrix, robust near 0 and pi."""
+    c = np.clip((np.trace(R) - 1.0) / 2.0, -1.0, 1.0)
+    a = float(np.arccos(c))
+    v = np.array([R[2, 1] - R[1, 2], R[0, 2] - R[2, 0], R[1, 0] - R[0, 1]])
+    if a < 1e-6:
+        return 0.5 * v
+    if np.pi - a < 1e-4:
+        B = (R + np.eye(3)) / 2.0
+        k = int(np.argmax(np.diag(B)))
+        axis = B[:, k] / np.sqrt(max(B[k, k], 1e-12))
+        return axis * a
+    return v * (a / (2.0 * np.sin(a)))
+
+
+def exp_so3(w: np.ndarray) -> np.ndarray:
+    """(3, 3) rotation of rotation vector ``w`` (3,) rad (Rodrigues)."""
+    a = float(np.linalg.norm(w))
+    if a < 1e-12:
+        return np.eye(3)
+    k = w / a
+    K = np.array([[0, -k[2], k[1]], [k[2], 0, -k[0]], [-k[1], k[0], 0]])
+    return np.eye(3) + np.sin(a) * K + (1 - np.cos(a)) * K @ K
