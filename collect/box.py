@@ -168,14 +168,19 @@ def _face_rotation(normal: np.ndarray, x_axis: np.ndarray) -> np.ndarray:
     return np.stack([x, np.cross(z, x), z], axis=1)  # columns: marker axes in the box frame
 
 
-def default_box(side_m: float = 0.10, marker_size_m: float = 0.07) -> BoxModel:
-    """A cube of side ``side_m`` with one DICT_4X4_50 marker per face, ids 0..5 on +x -x +y -y +z -z."""
+def default_box(side_m: float = 0.12, marker_size_m: float = 0.09) -> BoxModel:
+    """A cube of side ``side_m`` with one DICT_4X4_50 marker per face, ids 0..5 on +x -x +y -y +z -z.
+
+    Marker "up" (its y axis) is box +z on the four side faces, +y on the top and -y on the bottom
+    (the layout the synthetic users' box uses, ``collect.synth.box_markers``).
+    """
     if not 0 < marker_size_m < side_m:
         raise DataError("the marker must be smaller than the cube face")
     e = np.eye(3)
-    spec = [("+x", e[0], e[1]), ("-x", -e[0], -e[1]), ("+y", e[1], -e[0]),
-            ("-y", -e[1], e[0]), ("+z", e[2], e[0]), ("-z", -e[2], e[0])]
-    faces = tuple(BoxFace(name, i, _face_rotation(n, x), n * side_m / 2) for i, (name, n, x) in enumerate(spec))
+    spec = [("+x", e[0], e[2]), ("-x", -e[0], e[2]), ("+y", e[1], e[2]),
+            ("-y", -e[1], e[2]), ("+z", e[2], e[1]), ("-z", -e[2], -e[1])]
+    faces = tuple(BoxFace(name, i, _face_rotation(n, np.cross(up, n)), n * side_m / 2)
+                  for i, (name, n, up) in enumerate(spec))
     return BoxModel("DICT_4X4_50", marker_size_m, (side_m, side_m, side_m), faces)
 
 
