@@ -1,0 +1,147 @@
+"""Viewer topics: Foxglove messages that show the hand, the box and the cameras.
+
+All builders return plain dicts in the exact field layout of the Foxglove
+well-known schemas (:mod:`collect.schemas`). Frames: ``world`` is the
+calibration board (z up); ``box`` the tracked box; each camera's frame is
+named after it (OpenCV axes: x right, y down, z forward). A FrameTransform
+gives the pose of ``child_frame_id`` in ``parent_frame_id``.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from cchp.errors import DataError
+from collect import topics
+from collect.geometry import Calibration, CameraModel
+from collect.hand_topology import BONES, N_KEYPOINTS
+from collect.messages import stamp
+
+#: sphere diameter of a keypoint, bone line thickness, metres
+KEYPOINT_DIAMETER_M = 0.012
+BONE_THICKNESS_M = 0.004
+_IDENTITY = {"x": 0.0, "y": 0.0, "z": 0.0, "w": 1.0}
+_FINGER_COLORS = ((0.95, 0.95, 0.95), (0.95, 0.35, 0.25), (0.95, 0.75, 0.2), (0.3, 0.8, 0.35),
+                  (0.25, 0.55, 0.95), (0.7, 0.4, 0.9))
+
+
+def _color(i: int) -> dict[str, float]:
+    r, g, b = _FINGER_COLORS[0 if i == 0 else 1 + (i - 1) // 4]
+    return {"r": r, "g": g, "b": b, "a": 1.0}
+
+
+_KP_COLORS = tuple(_color(i) for i in range(N_KEYPOINTS))
+_BONE_COLOR = {"r": 0.9, "g": 0.9, "b": 0.9, "a": 0.8}
+_SIZE = {"x": KEYPOINT_DIAMETER_M, "y": KEYPOINT_DIAMETER_M, "z": KEYPOINT_DIAMETER_M}
+
+
+def matrix_to_quat_xyzw(R: np.ndarray) -> np.ndarray:
+    """(3, 3) rotation matrix -> (4,) unit quaternion (x, y, z, w) with w >= 0."""
+    m = np.asarray(R, dtype=float)
+    if m.shape != (3, 3):
+        raise DataError(f"rotation matrix must be (3, 3), got {m.shape}")
+    tr = np.trace(m)
+    if tr > 0:
+        s = 2.0 * np.sqrt(1.0 + tr)
+        q = np.array([(m[2, 1] - m[1, 2]) / s, (m[0, 2] - m[2, 0]) / s, (m[1, 0] - m[0, 1]) / s, s / 4])
+    else:
+        i = int(np.argmax(np.diag(m)))
+        j, k = (i + 1) % 3, (i + 2) % 3
+        s = 2.0 * np.sqrt(1.0 + m[i, i] - m[j, j] - m[k, k])
+        q = np.zeros(4)
+        q[i] = s / 4
+        q[j] = (m[j, i] + m[i, j]) / s
+        q[k] = (m[k, i] + m[i, k]) / s
+        q[3] = (m[k, j] - m[j, k]) / s
+    q /= np.linalg.norm(q)
+    return -q if q[3] < 0 else q
+
+
+def _xyz(v: np.ndarray) -> dict[str, float]:
+    x, y, z = (float(a) for a in v)
+    return {"x": x, "y": y, "z": z}
+
+
+def _quat(q: np.ndarray) -> dict[str, float]:
+    x, y, z, w = (float(a) for a in q)
+    return {"x": x, "y": y, "z": z, "w": w}
+
+
+def _pose_arrays(position: np.ndarray, quat_xyzw: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    p = np.asarray(position, dtype=float)
+    q = np.asarray(quat_xyzw, dtype=float)
+    if p.shape != (3,) or q.shape != (4,) or not (np.all(np.isfinite(p)) and np.all(np.isfinite(q))):
+        raise DataError("a pose needs a finite (3,) position [m] and a finite (4,) quaternion xyzw")
+    return p, q / np.linalg.norm(q)
+
+
+def frame_transform(t_ns: int, parent: str, child: str, position: np.ndarray,
+                    quat_xyzw: np.ndarray) -> dict[str, Any]:
+    """foxglove.FrameTransform: pose of ``child`` in ``parent``; ``position`` (3,) m, ``quat_xyzw`` (4,)."""
+    p, q = _pose_arrays(position, quat_xyzw)
+    return {"timestamp": stamp(t_ns), "parent_frame_id": parent, "child_frame_id": child,
+            "translation": _xyz(p), "rotation": _quat(q)}
+
+
+def box_frame_transform(t_ns: int, position: np.ndarray, quat_xyzw: np.ndarray) -> dict[str, Any]:
+    """foxglove.FrameTransform world -> box (the box pose in the world frame)."""
+    return frame_transform(t_ns, "world", "box", position, quat_xyzw)
+
+
+def box_pose_in_frame(t_ns: int, position: np.ndarray, quat_xyzw: np.ndarray) -> dict[str, Any]:
+    """foxglove.PoseInFrame: the box pose in the world frame (``position`` (3,) m, ``quat_xyzw`` (4,))."""
+    p, q = _pose_arrays(position, quat_xyzw)
+    return {"timestamp": stamp(t_ns), "frame_id": "world", "pose": {"position": _xyz(p), "orientation": _quat(q)}}
+
+
+def camera_transform(t_ns: int, cam: CameraModel) -> dict[str, Any]:
+    """foxglove.FrameTransform world -> camera: centre ``-R^T t`` and rotation ``R^T`` (camera axes in world)."""
+    return frame_transform(t_ns, "world", cam.name, cam.center, matrix_to_quat_xyzw(cam.R.T))
+
+
+def camera_calibration(t_ns: int, cam: CameraModel) -> dict[str, Any]:
+    """foxglove.CameraCalibration of ``cam`` (plumb_bob distortion, identity rectification)."""
+    P = np.hstack([cam.K, np.zeros((3, 1))])
+    return {"timestamp": stamp(t_ns), "frame_id": cam.name, "width": int(cam.width), "height": int(cam.height),
+            "distortion_model": "plumb_bob", "D": cam.dist.tolist(), "K": cam.K.ravel().tolist(),
+            "R": np.eye(3).ravel().tolist(), "P": P.ravel().tolist()}
+
+
+def camera_messages(t_ns: int, calibration: Calibration) -> list[tuple[str, str, dict[str, Any]]]:
+    """``(topic, schema_name, message)`` for every camera: its calibration and its world -> camera /tf."""
+    out = []
+    for cam in calibration.cameras:
+        out.append((topics.per_camera(topics.CAMERA_CALIBRATION, cam.name), "foxglove.CameraCalibration",
+                    camera_calibration(t_ns, cam)))
+        out.append((topics.TF, "foxglove.FrameTransform", camera_transform(t_ns, cam)))
+    return out
+
+
+def hand_scene_update(t_ns: int, xyz: np.ndarray) -> dict[str, Any]:
+    """foxglove.SceneUpdate of one hand frame: a sphere per keypoint and a line per bone.
+
+    ``xyz`` (21, 3) metres, world frame, NaN = missing (its sphere and bones are left out).
+    The entity ``hand`` replaces the previous frame's.
+    """
+    a = np.asarray(xyz, dtype=float)
+    if a.shape != (N_KEYPOINTS, 3):
+        raise DataError(f"xyz must have shape ({N_KEYPOINTS}, 3), got {a.shape}")
+    ok = np.isfinite(a).all(axis=1).tolist()
+    pts = a.tolist()
+    spheres = [{"pose": {"position": {"x": p[0], "y": p[1], "z": p[2]}, "orientation": _IDENTITY},
+                "size": _SIZE, "color": _KP_COLORS[i]} for i, (p, good) in enumerate(zip(pts, ok)) if good]
+    line_pts = []
+    for i, j in BONES:
+        if ok[i] and ok[j]:
+            pi, pj = pts[i], pts[j]
+            line_pts.append({"x": pi[0], "y": pi[1], "z": pi[2]})
+            line_pts.append({"x": pj[0], "y": pj[1], "z": pj[2]})
+    ts = stamp(t_ns)
+    entity = {"timestamp": ts, "frame_id": "world", "id": "hand", "lifetime": {"sec": 0, "nsec": 0},
+              "frame_locked": False, "metadata": [], "spheres": spheres,
+              "lines": [{"type": 2, "pose": {"position": {"x": 0.0, "y": 0.0, "z": 0.0}, "orientation": _IDENTITY},
+                         "thickness": BONE_THICKNESS_M, "scale_invariant": False, "points": line_pts,
+                         "color": _BONE_COLOR, "colors": [], "indices": []}] if line_pts else []}
+    return {"deletions": [], "entities": [entity]}
