@@ -1,0 +1,120 @@
+"""Gesture style families: how a user's hand encodes a commanded box twist.
+
+Every family takes the user's command ``c`` (n, 6) (the intended box twist
+after the user's axis mapping and gains; m/s, rad/s, world frame) and its
+running integral ``C`` (n, 6) (m, rad) and returns a :class:`HandCommand`:
+the wrist offset from its rest position, the hand's rotation-vector offset
+from its rest orientation (both world frame), whether the hand turns about
+its palm centre (whole arm) or about the wrist, and the finger angles.
+
+Families:
+
+- ``mimic``: the hand moves as the box should (displacement-coded);
+- ``mirror``: as mimic, but the user faces the robot, so their mapping
+  reflects the lateral axes (see :func:`family_mapping`);
+- ``wrist_only``: translation by the whole hand, rotation by the wrist alone
+  (about the wrist, range-limited, axes remapped to the user's wrist axes);
+- ``pointing``: the index finger points along the commanded translation and
+  extends with its speed (curled when still); rotation turns the hand;
+- ``rate``: rate control, the hand's offset from rest is proportional to the
+  commanded velocity (``rate_k_s`` seconds of gain).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from collect.synth._so3 import exp_so3, log_so3
+
+FAMILIES: tuple[str, ...] = ("mimic", "mirror", "wrist_only", "pointing", "rate")
+
+#: Peak cue speeds of the default protocol (1.875 * 0.20 m / 5 s, 1.875 * 60 deg / 5 s).
+REF_LIN_SPEED = 0.075
+REF_ANG_SPEED = float(np.deg2rad(22.5))
+
+#: Relaxed finger angles (5, 4) rad: abduction, then three flexions (thumb first).
+RELAXED = np.array([[0.25, 0.25, 0.2, 0.15], [0.05, 0.25, 0.3, 0.2], [0.0, 0.25, 0.35, 0.2],
+                    [-0.05, 0.3, 0.35, 0.2], [-0.12, 0.35, 0.35, 0.2]])
+#: A fist with the index finger free (pointing pose) (5, 4) rad.
+CURLED = np.array([[0.1, 0.7, 0.6, 0.5], [0.05, 1.35, 1.5, 0.9], [0.0, 1.45, 1.6, 1.0],
+                   [-0.05, 1.45, 1.6, 1.0], [-0.1, 1.4, 1.55, 1.0]])
+#: Wrist range (rad) used by wrist-only users, per world rotation axis.
+WRIST_RANGE = np.array([0.9, 0.8, 0.6])
+
+
+@dataclass(frozen=True, eq=False)
+class HandCommand:
+    """``dp`` (n, 3) m and ``theta`` (n, 3) rad offsets (world frame), ``about_palm``: turn about
+    the palm centre (True) or the wrist (False), ``fingers`` (n, 5, 4) rad."""
+
+    dp: np.ndarray
+    theta: np.ndarray
+    about_palm: bool
+    fingers: np.ndarray
+
+
+def reflection(yaw_rad: float) -> np.ndarray:
+    """(3, 3) reflection across the vertical plane whose normal points at ``yaw_rad`` from +x."""
+    n = np.array([np.cos(yaw_rad), np.sin(yaw_rad), 0.0])
+    return np.eye(3) - 2.0 * np.outer(n, n)
+
+
+def family_mapping(family: str, yaw_rad: float, wrist_perm: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The family's canonical (translation, rotation) axis maps (3, 3) each: ``c = M @ u``.
+
+    Mirror: a reflection ``S`` maps velocities as ``S v`` and angular
+    velocities (pseudo-vectors) as ``-S w``. Wrist-only users turn box axes
+    into their own wrist axes by the signed permutation ``wrist_perm``.
+    """
+    eye = np.eye(3)
+    if family == "mirror":
+        S = reflection(yaw_rad)
+        return S, -S
+    if family == "wrist_only":
+        return eye, np.asarray(wrist_perm, float)
+    return eye, eye
+
+
+def _pointing_rotation(c_lin: np.ndarray, d0: np.ndarray, lateral: np.ndarray, gain: float) -> tuple:
+    """Rotation vectors (n, 3) turning the rest finger direction d0 towards c_lin, and the speed share (n,)."""
+    speed = np.linalg.norm(c_lin, axis=1)
+    share = np.clip(speed / (REF_LIN_SPEED * gain), 0.0, 1.0)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        v_hat = c_lin / speed[:, None]
+    v_hat = np.where(speed[:, None] > 1e-9, v_hat, d0)
+    axis = np.cross(d0, v_hat)
+    s = np.linalg.norm(axis, axis=1)
+    cosang = np.clip(v_hat @ d0, -1.0, 1.0)
+    angle = np.arctan2(s, cosang)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        axis = np.where(s[:, None] > 1e-6, axis / s[:, None], lateral)
+    return axis * (angle * share)[:, None], share
+
+
+def hand_command(family: str, c: np.ndarray, C: np.ndarray, *, gain_lin: float, rate_k_s: float,
+                 d0: np.ndarray, lateral: np.ndarray) -> HandCommand:
+    """Encode command ``c`` (n, 6) and its integral ``C`` (n, 6) as a hand pose offset (see module doc).
+
+    ``d0`` (3,) is the index finger's rest direction and ``lateral`` (3,) the
+    hand's rest x axis, world frame (pointing family only).
+    """
+    n = c.shape[0]
+    fingers = np.broadcast_to(RELAXED, (n, 5, 4)).copy()
+    if family in ("mimic", "mirror"):
+        return HandCommand(C[:, :3], C[:, 3:], True, fingers)
+    if family == "wrist_only":
+        theta = WRIST_RANGE * np.tanh(C[:, 3:] / WRIST_RANGE)
+        return HandCommand(C[:, :3], theta, False, fingers)
+    if family == "rate":
+        return HandCommand(rate_k_s * c[:, :3], rate_k_s * c[:, 3:], False, fingers)
+    if family == "pointing":
+        rot, share = _pointing_rotation(c[:, :3], d0, lateral, gain_lin)
+        # the pointing turn first, then the commanded rotation, composed as matrices
+        theta = log_so3(exp_so3(C[:, 3:]) @ exp_so3(rot))
+        idx = CURLED[1] * (1.0 - share[:, None])
+        fingers = np.broadcast_to(CURLED, (n, 5, 4)).copy()
+        fingers[:, 1, 1:] = idx[:, 1:]
+        return HandCommand(0.15 * C[:, :3], theta, False, fingers)
+    raise ValueError(f"unknown style family {family!r} (known: {', '.join(FAMILIES)})")
