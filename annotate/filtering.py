@@ -129,9 +129,9 @@ def rts_smooth(zs: np.ndarray, F: np.ndarray, H: np.ndarray, Q: np.ndarray, R: n
     seen = ~np.any(np.isnan(zs), axis=2)  # (b, n)
     # Covariances depend only on which steps were measured: run them once per
     # distinct (mask, prior covariance) and share them between series.
-    key = np.concatenate([seen, P0.reshape(b, -1)], axis=1)
-    _, first, group = np.unique(key, axis=0, return_index=True, return_inverse=True)
-    group = group.ravel()
+    index: dict[bytes, int] = {}
+    group = np.array([index.setdefault(seen[i].tobytes() + P0[i].tobytes(), len(index)) for i in range(b)])
+    first = np.array([int(np.flatnonzero(group == g)[0]) for g in range(len(index))])
     Pp, Pf, K = _forward_cov(seen[first], Fs, H, Qs, R, P0[first])
     C = Pf[:, :-1] @ np.swapaxes(Fs[1:], 1, 2) @ np.linalg.inv(Pp[:, 1:])  # (g, n-1, dx, dx)
     Ps = _backward_cov(Pf, Pp, C)[group]

@@ -1,0 +1,168 @@
+"""Box twists (v, w), world frame, from the tracked box poses.
+
+Pipeline (:func:`box_twists`):
+
+1. keep the valid poses (``valid`` flag, finite position and quaternion),
+   check that time increases, make the quaternion signs continuous
+   (the double cover, :func:`annotate.so3.continuous_sign`);
+2. place them on a uniform grid at the recording's frame rate by gap-aware
+   linear interpolation; grid steps in a gap longer than ``bridge_s`` become
+   missed measurements;
+3. smooth position (3 series) and the quaternion components (4 series) with
+   a constant-acceleration Kalman/RTS smoother (:mod:`annotate.filtering`);
+   the measurement noise is estimated from the data unless given;
+4. linear velocity = the smoothed velocity state; angular velocity from the
+   smoothed quaternion ``q`` and its rate: ``w = 2 vec(q' * conj(q))`` with
+   ``q`` normalised and ``q'`` projected onto the tangent of the unit sphere,
+   which is the world-frame (spatial) angular velocity of ``R(q)``.
+
+Grid steps farther than ``max_gap_s`` from a valid pose are flagged ``lost``:
+their twist is the smoother's guess and a clip that covers them is flagged.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from annotate import so3
+from annotate.filtering import constant_acceleration, rts_smooth
+from annotate.resample import check_times, interp_gaps
+from cchp.errors import DataError
+
+
+@dataclass(frozen=True)
+class TwistConfig:
+    """Smoother settings.
+
+    q_lin: white-noise jerk density of the position [m^2/s^5];
+    q_ang: same for each quaternion component [1/s^5];
+    r_lin / r_ang: measurement variance [m^2] / [quaternion units^2], None =
+    estimated from the data (robust second-difference noise estimate);
+    rate_hz: grid rate, None = the recording's median frame rate;
+    bridge_s: gaps up to this are interpolated before smoothing;
+    max_gap_s: grid steps farther than half of this from a valid pose are ``lost``;
+    min_poses: fewer valid poses than this is an error.
+    """
+
+    q_lin: float = 0.05
+    q_ang: float = 0.05
+    r_lin: float | None = None
+    r_ang: float | None = None
+    rate_hz: float | None = None
+    bridge_s: float = 0.1
+    max_gap_s: float = 0.5
+    min_poses: int = 10
+
+    def __post_init__(self) -> None:
+        if not (self.q_lin > 0 and self.q_ang > 0):
+            raise DataError("TwistConfig: q_lin and q_ang must be > 0")
+        for name in ("r_lin", "r_ang", "rate_hz"):
+            v = getattr(self, name)
+            if v is not None and not v > 0:
+                raise DataError(f"TwistConfig: {name} must be > 0 or None")
+        if not (0 < self.bridge_s <= self.max_gap_s):
+            raise DataError("TwistConfig: need 0 < bridge_s <= max_gap_s")
+        if self.min_poses < 3:
+            raise DataError("TwistConfig: min_poses must be >= 3")
+
+
+@dataclass(frozen=True, eq=False)
+class BoxTwist:
+    """Smoothed box motion on a uniform grid.
+
+    t_ns (m,) int64; position (m, 3) m and quat_xyzw (m, 4) box pose, world frame;
+    twist (m, 6): vx vy vz [m/s], wx wy wz [rad/s], world frame;
+    lost (m,) bool: no valid pose within ``max_gap_s / 2``;
+    noise: the measurement standard deviations used (``lin_m``, ``quat``).
+    """
+
+    t_ns: np.ndarray
+    position: np.ndarray
+    quat_xyzw: np.ndarray
+    twist: np.ndarray
+    lost: np.ndarray
+    noise: dict
+
+    def at(self, t_ns: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Twist (k, 6) linearly interpolated at ``t_ns`` (k,) and the ``lost`` flag (k,)."""
+        ts = (self.t_ns - self.t_ns[0]) * 1e-9
+        tq = (np.asarray(t_ns, dtype=np.int64) - self.t_ns[0]) * 1e-9
+        tw = np.stack([np.interp(tq, ts, self.twist[:, i]) for i in range(6)], axis=1)
+        lost = np.interp(tq, ts, self.lost.astype(float)) > 0
+        lost |= (tq < ts[0] - 1e-9) | (tq > ts[-1] + 1e-9)
+        return tw, lost
+
+
+def noise_std(z: np.ndarray) -> float:
+    """Robust white-noise standard deviation of smooth series ``z`` (n, d) (NaN allowed).
+
+    Uses the median absolute second difference: for white noise of std s the
+    second difference has std s * sqrt(6).
+    """
+    d2 = np.diff(z, n=2, axis=0)
+    d2 = d2[np.isfinite(d2)]
+    if d2.size < 3:
+        return float("nan")
+    return float(np.median(np.abs(d2)) / 0.6745 / np.sqrt(6.0))
+
+
+def box_twists(t_ns: np.ndarray, position: np.ndarray, quat_xyzw: np.ndarray, valid: np.ndarray | None = None,
+               config: TwistConfig = TwistConfig()) -> BoxTwist:
+    """Smoothed pose and twist of the box from its tracked poses.
+
+    t_ns: (n,) int64 capture times [ns]; position: (n, 3) m, world frame;
+    quat_xyzw: (n, 4) box->world; valid: (n,) bool (None = finite rows).
+    Raises DataError when time goes backwards or fewer than ``min_poses``
+    valid poses exist.
+    """
+    t_ns = check_times(t_ns, "box track")
+    position = np.asarray(position, dtype=float)
+    quat = np.asarray(quat_xyzw, dtype=float)
+    if position.shape != (t_ns.size, 3) or quat.shape != (t_ns.size, 4):
+        raise DataError(f"box poses must be (n, 3) and (n, 4) for n = {t_ns.size} timestamps")
+    ok = np.all(np.isfinite(position), axis=1) & np.all(np.isfinite(quat), axis=1)
+    if valid is not None:
+        ok &= np.asarray(valid, dtype=bool)
+    if ok.sum() < config.min_poses:
+        raise DataError(f"box track has {int(ok.sum())} valid poses (need >= {config.min_poses}): "
+                        "the box was never tracked; check the markers and the box model")
+    tv, pv = t_ns[ok], position[ok]
+    qv = so3.continuous_sign(so3.normalize(quat[ok]))
+    rate = config.rate_hz or 1e9 / float(np.median(np.diff(tv)))
+    step_ns = 1e9 / rate
+    grid = tv[0] + np.round(np.arange(int((tv[-1] - tv[0]) / step_ns) + 1) * step_ns).astype(np.int64)
+    rel = (tv - tv[0]) * 1e-9
+    grel = (grid - tv[0]) * 1e-9
+    meas, _ = interp_gaps(rel, np.concatenate([pv, qv], axis=1), grel, config.bridge_s)
+    dt = 1.0 / rate
+    r_lin = config.r_lin or max(noise_std(meas[:, :3]) ** 2, 1e-10)
+    r_ang = config.r_ang or max(noise_std(meas[:, 3:]) ** 2, 1e-12)
+    pos_s, vel = _smooth(meas[:, :3], dt, config.q_lin, r_lin)
+    q_s, qdot = _smooth(meas[:, 3:], dt, config.q_ang, r_ang)
+    quat_out, omega = _angular_velocity(q_s, qdot)
+    near, _ = interp_gaps(rel, np.zeros((rel.size, 1)), grel, config.max_gap_s)
+    lost = np.isnan(near[:, 0])
+    return BoxTwist(grid, pos_s, quat_out, np.concatenate([vel, omega], axis=1), lost,
+                    {"lin_m": float(np.sqrt(r_lin)), "quat": float(np.sqrt(r_ang)), "rate_hz": rate})
+
+
+def _smooth(z: np.ndarray, dt: float, q: float, r: float) -> tuple[np.ndarray, np.ndarray]:
+    """Smooth each column of ``z`` (m, d): returns values and first derivatives (m, d)."""
+    model = constant_acceleration(dt, q=q, r=r, p0=1.0)
+    first = np.flatnonzero(np.all(np.isfinite(z), axis=1))[0]
+    x0 = np.zeros((z.shape[1], 3))
+    x0[:, 0] = z[first]
+    xs, _ = rts_smooth(z.T[:, :, None], model.F, model.H, model.Q, model.R, x0, model.P0)
+    return xs[:, :, 0].T, xs[:, :, 1].T
+
+
+def _angular_velocity(q: np.ndarray, qdot: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Unit quaternions (m, 4) and world-frame angular velocity (m, 3) [rad/s] from smoothed
+    (not unit) quaternion components ``q`` and their rates ``qdot``."""
+    norm = np.linalg.norm(q, axis=1, keepdims=True)
+    qn = q / norm
+    qd = (qdot - qn * np.sum(qn * qdot, axis=1, keepdims=True)) / norm
+    omega = 2.0 * so3.multiply(qd, so3.conjugate(qn))[:, :3]
+    return qn, omega
