@@ -227,3 +227,13 @@ def charuco_views(calib: Calibration, spec, n_views: int, rng: np.random.Generat
         views0.append(render_view(cams[0], [quad], eff, rng))
         views1.append(render_view(cams[1], [quad], eff, rng))
     return views0, views1
+
+
+def box_views(calib: Calibration, model, R_wb: np.ndarray, t_wb: np.ndarray, rng: np.random.Generator,
+              effects: RenderEffects | list[RenderEffects] = RenderEffects(), extra: list[TexturedQuad] = ()
+              ) -> list[np.ndarray]:
+    """Grey images of the box posed at ``R_wb``, ``t_wb`` (box -> world, m) from every camera of ``calib``;
+    ``effects`` is one setting for all cameras or one per camera; ``extra`` quads are drawn first."""
+    quads = [*extra, *box_quads(model, R_wb, t_wb)]
+    per_cam = effects if isinstance(effects, list) else [effects] * len(calib.cameras)
+    return [render_view(cam, quads, eff, rng) for cam, eff in zip(calib.cameras, per_cam)]
