@@ -23,7 +23,7 @@ import numpy as np
 
 from cchp.errors import DataError
 from quality.dtw import NAN_POLICIES, FeatureConfig, clip_features, distance_matrix
-from quality.stats import ttest_ind
+from quality.stats import ttest_ind_result
 
 STATUSES = ("accepted", "rejected", "error")
 
@@ -37,9 +37,9 @@ class VetConfig:
     window: Sakoe-Chiba band in frames (None = exact full DTW).
     nan_policy: how NaN frames are handled before the DTW kernel.
     max_nan_fraction: clips with a larger fraction of missing keypoint
-    coordinates are excluded. redo_ratio: a clip is named for redo when its
-    mean distance to same-label clips is at least ``redo_ratio`` times its
-    median distance to different-label clips.
+    coordinates are excluded. redo_ratio: a clip is named for redo when the
+    distance to its nearest same-label clip is at least ``redo_ratio`` times
+    the user's median distance between clips of different labels.
     """
 
     alpha: float = 1e-4
@@ -47,7 +47,7 @@ class VetConfig:
     window: int | None = None
     nan_policy: str = "interpolate"
     max_nan_fraction: float = 0.5
-    redo_ratio: float = 1.0
+    redo_ratio: float = 0.75
 
     def __post_init__(self) -> None:
         if not 0 < self.alpha < 1:
@@ -80,10 +80,16 @@ class ClipInput:
 
 @dataclass
 class ClipDiagnostic:
-    """Distances of one clip [feature units, m for positions] to the user's other clips."""
+    """Distances of one clip [feature units, m for positions] to the user's other clips.
+
+    same_nearest / same_mean: distance to its nearest / mean distance to all
+    same-label clips; diff_median: median distance to different-label clips;
+    ratio: same_nearest over the user's median different-label distance.
+    """
 
     id: str
     label: str
+    same_nearest: float
     same_mean: float
     diff_median: float
     ratio: float
@@ -111,6 +117,7 @@ class UserVerdict:
     user: str
     status: str
     p_value: float = float("nan")
+    log10_p: float = float("nan")
     statistic: float = float("nan")
     n_same: int = 0
     n_diff: int = 0
@@ -129,13 +136,14 @@ class UserVerdict:
         return [c.id for c in self.clips if c.redo]
 
     def to_dict(self) -> dict:
-        return {"status": self.status, "p_value": self.p_value, "statistic": self.statistic,
+        return {"status": self.status, "p_value": self.p_value, "log10_p": self.log10_p, "statistic": self.statistic,
                 "n_same_pairs": self.n_same, "n_diff_pairs": self.n_diff, "same_mean": self.same_mean,
                 "diff_mean": self.diff_mean, "messages": list(self.messages), "excluded_clips": dict(self.excluded),
                 "redo_clips": self.redo,
                 "motions": {m.label: {"n_clips": m.n_clips, "same_mean": m.same_mean, "diff_mean": m.diff_mean,
                                       "ratio": m.ratio, "redo": m.redo} for m in self.motions},
-                "clips": {c.id: {"label": c.label, "same_mean": c.same_mean, "diff_median": c.diff_median,
+                "clips": {c.id: {"label": c.label, "same_nearest": c.same_nearest, "same_mean": c.same_mean,
+                                 "diff_median": c.diff_median,
                                  "ratio": c.ratio, "nearest": c.nearest_id, "nearest_label": c.nearest_label,
                                  "redo": c.redo} for c in self.clips}}
 
@@ -205,14 +213,16 @@ def _diagnose(verdict: UserVerdict, cfg: VetConfig) -> None:
     d, lab = verdict.distances, np.asarray(verdict.labels)
     same = (lab[:, None] == lab[None, :]) & ~np.eye(len(lab), dtype=bool)
     diff = lab[:, None] != lab[None, :]
+    scale = float(np.median(d[diff]))
     for i, cid in enumerate(verdict.ids):
-        s = float(d[i, same[i]].mean()) if same[i].any() else float("nan")
-        o = float(np.median(d[i, diff[i]]))
+        near = float(d[i, same[i]].min()) if same[i].any() else float("nan")
+        mean = float(d[i, same[i]].mean()) if same[i].any() else float("nan")
         others = np.where(np.arange(len(lab)) == i, np.inf, d[i])
         j = int(np.argmin(others))
-        ratio = s / o if o > 0 else float("inf")
-        verdict.clips.append(ClipDiagnostic(cid, str(lab[i]), s, o, ratio, verdict.ids[j], str(lab[j]),
-                                            bool(np.isfinite(s) and ratio >= cfg.redo_ratio)))
+        ratio = near / scale if scale > 0 else float("inf")
+        verdict.clips.append(ClipDiagnostic(cid, str(lab[i]), near, mean, float(np.median(d[i, diff[i]])), ratio,
+                                            verdict.ids[j], str(lab[j]),
+                                            bool(np.isfinite(near) and ratio >= cfg.redo_ratio)))
     for label in sorted(set(verdict.labels), key=verdict.labels.index):
         rows = lab == label
         pair = np.triu(rows[:, None] & rows[None, :], 1)
@@ -236,7 +246,8 @@ def vet_user(user: str, clips: list[ClipInput], rate_hz: float, cfg: VetConfig =
     same, diff = verdict.distances[same_m], verdict.distances[diff_m]
     verdict.n_same, verdict.n_diff = int(same.size), int(diff.size)
     verdict.same_mean, verdict.diff_mean = float(same.mean()), float(diff.mean())
-    verdict.statistic, verdict.p_value = ttest_ind(same, diff, equal_var=False, alternative="less")
+    test = ttest_ind_result(same, diff, equal_var=False, alternative="less")
+    verdict.statistic, verdict.p_value, verdict.log10_p = test.statistic, test.pvalue, test.log10_pvalue
     if not np.isfinite(verdict.p_value):
         verdict.messages.append("the t-test is undefined (all distances equal); check that the clips differ")
         return verdict

@@ -82,3 +82,11 @@ def fake_dataset(tmp_path):
         return write_dataset(tmp_path / name, clips, users=users, rate_hz=RATE_HZ)
 
     return build
+
+
+@pytest.fixture
+def fakes():
+    """The array factories above, for tests (conftest cannot be imported under --import-mode=importlib)."""
+    from types import SimpleNamespace
+
+    return SimpleNamespace(RATE_HZ=RATE_HZ, fake_x=fake_x, make_clip=make_clip, user_clips=user_clips)
