@@ -24,6 +24,7 @@ from cchp.errors import CchpError
 
 #: Stage CLI modules, in the order their groups appear in ``cchp --help``.
 _STAGE_MODULES: tuple[str, ...] = (
+    "collect.cli_recording",
 )
 
 _GROUP_HELP = {

@@ -1,0 +1,63 @@
+"""`cchp collect info` and `cchp collect recover`: look into and repair recording files."""
+
+from __future__ import annotations
+
+import argparse
+
+from cchp.cli import CommandTree
+
+
+def _info(args: argparse.Namespace) -> int:
+    from cchp.console import emit, progress
+    from collect.info import format_info, recording_info
+
+    info = recording_info(args.file, wrap=lambda it, total: progress(it, "reading", total=total, unit="msg"))
+    emit(info, args.json, format_info)
+    return 0
+
+
+def _recover(args: argparse.Namespace) -> int:
+    from cchp.console import emit, log
+    from collect.recover import recover
+
+    log(f"scanning {args.file} ...")
+    report = recover(args.file, args.output, overwrite=args.force)
+    emit(report.to_dict(), args.json, _format_report)
+    return 0
+
+
+def _format_report(d: dict) -> str:
+    lines = [f"wrote {d['output']}: {d['messages_recovered']} messages from {d['chunks_recovered']} intact chunks"
+             + (f" (+{d['messages_unverified']} unverified from the cut last chunk)" if d["messages_unverified"]
+                else "")]
+    if d["lossless"]:
+        lines.append("nothing lost: the input was complete")
+        return "\n".join(lines)
+    if not d["had_footer"]:
+        lines.append("input had no footer (cut, or left by a killed recorder): the chunk being filled is lost")
+    for c in d["lost_chunks"]:
+        n = f"{c['messages']} messages" if c["messages"] > 0 else "an unknown number of messages"
+        lines.append(f"lost chunk at byte {c['offset']} ({n}, log time {c['start_ns']}..{c['end_ns']} ns): "
+                     f"{c['reason']}")
+    if d["cut_chunk_offset"] is not None:
+        lines.append(f"chunk at byte {d['cut_chunk_offset']} was cut by the end of the file")
+    if d["messages_orphaned"]:
+        lines.append(f"{d['messages_orphaned']} messages dropped: their channel definition was lost")
+    if d["attachments_lost"]:
+        lines.append(f"{d['attachments_lost']} attachments failed their CRC check and were dropped")
+    lines.append(f"{d['bytes_unread']} bytes of the input could not be read")
+    return "\n".join(lines)
+
+
+def register(tree: CommandTree) -> None:
+    p = tree.command("info", _info, group="collect",
+                     help="topics, counts, rates, gaps and drops, metadata and attachments of a recording",
+                     example="cchp collect info rec.mcap\ncchp collect info rec.mcap --json")
+    p.add_argument("file", metavar="FILE", help="an MCAP recording")
+    p = tree.command("recover", _recover, group="collect",
+                     help="salvage a cut, killed or corrupt MCAP file into a valid indexed one",
+                     example="cchp collect recover crashed.mcap -o fixed.mcap\n"
+                             "cchp collect recover crashed.mcap -o fixed.mcap --json")
+    p.add_argument("file", metavar="FILE", help="the damaged MCAP file (never modified)")
+    p.add_argument("-o", "--output", required=True, metavar="OUT", help="the new, indexed MCAP file")
+    p.add_argument("--force", action="store_true", help="replace OUT if it exists")

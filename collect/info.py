@@ -1,0 +1,145 @@
+"""What is in a recording: topics, counts, rates, gaps and drops, metadata, attachments.
+
+:func:`recording_info` checks the file first (summary, chunk and
+data-section CRCs), so a cut or corrupt file raises one
+:class:`~collect.recording.RecordingError` line instead of a partial answer.
+
+Per topic, times are publish (capture) times. A gap is an interval longer
+than ``gap_factor`` times the topic's median interval; the frames a gap is
+estimated to have lost are ``round(gap / median) - 1``. Sequence jumps are
+messages missing from the writer's per-channel counter (written but lost
+later, e.g. by ``recover``).
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Callable, Iterable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from cchp.errors import DataError
+from collect import topics as T
+from collect.recording import Recording, RecordingError, open_recording
+
+#: topics written once (or at irregular times): no rate or gap statistics for them
+_EVENT_TOPICS = (T.CUE, T.HEALTH, T.TRUTH_STYLE)
+
+
+@dataclass(frozen=True)
+class InfoConfig:
+    """``gap_factor``: an interval longer than this many median intervals counts as a gap."""
+
+    gap_factor: float = 2.5
+
+    def __post_init__(self) -> None:
+        if not self.gap_factor > 1.0:
+            raise DataError(f"gap_factor must be > 1, got {self.gap_factor}")
+
+
+def topic_stats(t_ns: np.ndarray, seq: np.ndarray, config: InfoConfig = InfoConfig()) -> dict[str, Any]:
+    """Rate and gap statistics of one topic: ``t_ns`` (n,) int64 publish times, ``seq`` (n,) sequence numbers."""
+    t = np.sort(np.asarray(t_ns, dtype=np.int64))
+    n = int(t.size)
+    out: dict[str, Any] = {"count": n, "first_ns": int(t[0]) if n else None, "last_ns": int(t[-1]) if n else None,
+                           "duration_s": float((t[-1] - t[0]) * 1e-9) if n else 0.0, "rate_hz": None,
+                           "median_period_s": None, "gaps": 0, "max_gap_s": None, "dropped_estimate": 0,
+                           "sequence_jumps": _sequence_jumps(seq)}
+    if n < 3:
+        return out
+    dt = np.diff(t).astype(np.float64) * 1e-9
+    med = float(np.median(dt))
+    if med <= 0:
+        return out
+    big = dt[dt > config.gap_factor * med]
+    out.update(rate_hz=(n - 1) / out["duration_s"] if out["duration_s"] > 0 else None, median_period_s=med,
+               gaps=int(big.size), max_gap_s=float(dt.max()),
+               dropped_estimate=int(np.sum(np.maximum(np.round(big / med) - 1, 0))))
+    return out
+
+
+def _sequence_jumps(seq: np.ndarray) -> int:
+    s = np.sort(np.asarray(seq, dtype=np.int64))
+    if s.size < 2:
+        return 0
+    d = np.diff(s)
+    return int(np.sum(d[d > 1] - 1))
+
+
+def recording_info(path: str | os.PathLike, config: InfoConfig = InfoConfig(),
+                   wrap: Callable[[Iterable, int], Iterable] | None = None) -> dict[str, Any]:
+    """Summary of one recording as a JSON-able dict (see the module docstring).
+
+    ``wrap(iterable, total)`` may wrap the message loop in a progress bar.
+    """
+    rec = open_recording(path)
+    rec.verify()
+    times: dict[str, list[int]] = {}
+    seqs: dict[str, list[int]] = {}
+    health: dict[str, int] = {}
+    total = sum(rec.counts.values())
+    it: Iterable = rec.raw_messages()
+    if wrap is not None:
+        it = wrap(it, total)
+    import json
+
+    for topic, schema_name, m in it:
+        times.setdefault(topic, []).append(m.publish_time)
+        seqs.setdefault(topic, []).append(m.sequence)
+        if schema_name == "cchp.Health":
+            try:
+                d = json.loads(m.data)
+                health[d["kind"]] = health.get(d["kind"], 0) + int(d["count"])
+            except (ValueError, KeyError, TypeError) as e:
+                raise RecordingError(f"{rec.path}: malformed /health message ({e})") from e
+    return _assemble(rec, times, seqs, health, config)
+
+
+def _assemble(rec: Recording, times: dict, seqs: dict, health: dict, config: InfoConfig) -> dict[str, Any]:
+    topics_out = {}
+    for topic, (schema_name, count) in rec.topics().items():
+        st = topic_stats(np.array(times.get(topic, []), dtype=np.int64), np.array(seqs.get(topic, [])), config)
+        if st["count"] != count:
+            raise RecordingError(f"{rec.path}: index says {count} messages on {topic}, chunks hold {st['count']}")
+        if topic in _EVENT_TOPICS:
+            st.update(rate_hz=None, median_period_s=None, gaps=0, max_gap_s=None, dropped_estimate=0)
+        topics_out[topic] = {"schema": schema_name, **st}
+    firsts = [v["first_ns"] for v in topics_out.values() if v["first_ns"] is not None]
+    lasts = [v["last_ns"] for v in topics_out.values() if v["last_ns"] is not None]
+    start, end = (min(firsts), max(lasts)) if firsts else (None, None)
+    compressions = sorted({c.compression or "none" for c in rec.chunks})
+    return {
+        "path": str(rec.path), "bytes": Path(rec.path).stat().st_size, "content_hash": rec.content_hash(),
+        "library": rec.library, "start_ns": start, "end_ns": end,
+        "duration_s": (end - start) * 1e-9 if firsts else 0.0,
+        "messages": sum(v["count"] for v in topics_out.values()), "chunks": len(rec.chunks),
+        "compression": compressions, "topics": topics_out, "health": health,
+        "metadata": rec.metadata,
+        "attachments": [{"name": k, "media_type": rec.attachment_types.get(k, ""), "bytes": len(v)}
+                        for k, v in rec.attachments.items()],
+    }
+
+
+def format_info(info: dict[str, Any]) -> str:
+    """Human-readable text of :func:`recording_info`'s result."""
+    lines = [f"file        {info['path']}  ({info['bytes'] / 1e6:.2f} MB, {info['chunks']} chunks, "
+             f"{'/'.join(info['compression']) or '-'})",
+             f"hash        {info['content_hash']}",
+             f"duration    {info['duration_s']:.2f} s, {info['messages']} messages",
+             "", f"{'topic':<24} {'schema':<28} {'count':>7} {'rate Hz':>8} {'gaps':>5} {'drops':>6} {'max gap s':>9}"]
+    for topic, t in info["topics"].items():
+        rate = f"{t['rate_hz']:.2f}" if t["rate_hz"] else "-"
+        mg = f"{t['max_gap_s']:.3f}" if t["max_gap_s"] is not None else "-"
+        drops = t["dropped_estimate"] + t["sequence_jumps"]
+        lines.append(f"{topic:<24} {t['schema']:<28} {t['count']:>7} {rate:>8} {t['gaps']:>5} {drops:>6} {mg:>9}")
+    if info["health"]:
+        lines += ["", "health      " + ", ".join(f"{k}: {v}" for k, v in sorted(info["health"].items()))]
+    lines.append("")
+    for name, values in info["metadata"].items():
+        lines.append(f"metadata    {name}: " + ", ".join(f"{k}={v}" for k, v in values.items()))
+    for a in info["attachments"]:
+        lines.append(f"attachment  {a['name']} ({a['media_type']}, {a['bytes']} bytes)")
+    return "\n".join(lines)

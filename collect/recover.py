@@ -1,0 +1,351 @@
+"""Salvage a cut, killed or corrupt MCAP file into a valid, indexed one.
+
+Works on any chunked (or unchunked) MCAP file, not only the toolkit's: the
+input is walked record by record from the start. Every chunk whose framing
+is intact, that decompresses and passes its CRC is kept whole; a chunk that
+fails is reported (with the message count its message indexes announce)
+and skipped; where the framing itself is broken the scan resynchronises on
+the next plausible chunk record. A chunk cut by the end of the file gives
+the messages its readable prefix decompresses to (reported as
+unverified: no CRC can cover them). Schemas, channels, metadata and
+(CRC-checked) attachments are carried over; a ``recovery`` metadata record
+names the source file and what was lost. The output is written to a
+temporary name and moved into place, so it is either complete or absent.
+"""
+
+from __future__ import annotations
+
+import mmap
+import os
+import struct
+import zlib
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+from collect import recording as R
+from collect.recording import RecordingError
+
+_VALID_OPS = set(range(0x01, 0x10))
+
+
+@dataclass
+class LostChunk:
+    """A chunk that could not be used: ``offset`` in the input, log-time range (ns), messages it held
+    (from its message indexes, -1 if unknown) and why."""
+
+    offset: int
+    start_ns: int
+    end_ns: int
+    messages: int
+    reason: str
+
+
+@dataclass
+class RecoveryReport:
+    """What ``recover`` kept and what it lost (JSON-able with :meth:`to_dict`)."""
+
+    input: str
+    output: str
+    input_bytes: int
+    had_footer: bool = False
+    chunks_recovered: int = 0
+    messages_recovered: int = 0
+    messages_unverified: int = 0
+    messages_lost_known: int = 0
+    messages_orphaned: int = 0
+    lost_chunks: list[LostChunk] = field(default_factory=list)
+    cut_chunk_offset: int | None = None
+    bytes_unread: int = 0
+    resyncs: int = 0
+    attachments_recovered: int = 0
+    attachments_lost: int = 0
+    metadata_records: int = 0
+    topics: dict[str, int] = field(default_factory=dict)
+    time_range_ns: tuple[int, int] | None = None
+
+    @property
+    def lossless(self) -> bool:
+        """True when the input was complete and nothing was dropped."""
+        return (self.had_footer and not self.lost_chunks and self.cut_chunk_offset is None
+                and self.messages_orphaned == 0 and self.attachments_lost == 0 and self.bytes_unread == 0)
+
+    def to_dict(self) -> dict[str, Any]:
+        d = asdict(self)
+        d["lossless"] = self.lossless
+        return d
+
+
+@dataclass
+class _State:
+    schemas: dict[int, Any] = field(default_factory=dict)
+    channels: dict[int, Any] = field(default_factory=dict)
+    messages: list[R.RawMessage] = field(default_factory=list)
+    metadata: list[tuple[str, dict[str, str]]] = field(default_factory=list)
+    attachments: list[tuple[int, int, str, str, bytes]] = field(default_factory=list)
+    profile: str = ""
+    pending_index: LostChunk | None = None
+
+
+def recover(src: str | os.PathLike, out: str | os.PathLike, *, overwrite: bool = False) -> RecoveryReport:
+    """Salvage ``src`` into a new indexed MCAP file ``out``; returns what was kept and lost."""
+    src_p, out_p = Path(src), Path(out)
+    if not src_p.is_file():
+        raise RecordingError(f"input recording not found: {src_p}")
+    if out_p.exists() and (out_p.resolve() == src_p.resolve() or not overwrite):
+        raise RecordingError(f"output {out_p} exists; recover never overwrites (pass --force to replace it, "
+                             "never the input itself)")
+    with open(src_p, "rb") as f:
+        size = os.fstat(f.fileno()).st_size
+        if size < 8:
+            raise RecordingError(f"{src_p} is too short to be an MCAP file ({size} bytes)")
+        with mmap.mmap(f.fileno(), 0, access=mmap.ACCESS_READ) as mm:
+            view = memoryview(mm)
+            try:
+                if bytes(view[:8]) != R.MAGIC:
+                    raise RecordingError(f"{src_p} is not an MCAP file (bad magic bytes)")
+                report = RecoveryReport(str(src_p), str(out_p), size)
+                state = _State()
+                _scan(view, state, report)
+                if report.had_footer:
+                    _summary_fallback(view, state)
+            finally:
+                view.release()
+    _write(state, report, out_p, src_p)
+    return report
+
+
+def _scan(view: memoryview, st: _State, rep: RecoveryReport) -> None:
+    n, pos = len(view), 8
+    while pos < n:
+        if pos + 9 > n:
+            rep.bytes_unread += n - pos
+            return
+        op, length = struct.unpack_from("<BQ", view, pos)
+        end = pos + 9 + length
+        if op not in _VALID_OPS:
+            pos = _resync(view, pos, rep)
+            continue
+        if end > n:
+            if op == R._OP_CHUNK:
+                _salvage_cut_chunk(view[pos + 9:], pos, st, rep)
+            rep.bytes_unread += n - pos
+            return
+        body = view[pos + 9:end]
+        try:
+            stop = _handle(op, body, pos, st, rep)
+        except Exception:  # broken framing, or a corrupt small record (struct, unicode, mcap errors)
+            pos = _resync(view, pos, rep)
+            continue
+        if stop:
+            rep.had_footer = op == R._OP_FOOTER or _has_footer(view)
+            return
+        pos = end
+
+
+class _Framing(Exception):
+    """The record's own framing is inconsistent: its length cannot be trusted."""
+
+
+def _handle(op: int, body: memoryview, pos: int, st: _State, rep: RecoveryReport) -> bool:
+    """Process one top-level record; True when the data section ends here."""
+    if op != R._OP_MESSAGE_INDEX:
+        st.pending_index = None
+    if op == R._OP_CHUNK:
+        _chunk(body, pos, st, rep)
+    elif op == R._OP_MESSAGE_INDEX:
+        if st.pending_index is not None and len(body) >= 6:
+            (nbytes,) = struct.unpack_from("<I", body, 2)
+            st.pending_index.messages += nbytes // 16
+    elif op == R._OP_SCHEMA:
+        s = R.parse_schema(body)
+        st.schemas.setdefault(s.id, s)
+    elif op == R._OP_CHANNEL:
+        c = R.parse_channel(body)
+        st.channels.setdefault(c.id, c)
+    elif op == R._OP_MESSAGE:
+        st.messages.append(R.parse_message(body))
+    elif op == R._OP_METADATA:
+        from mcap.records import Metadata
+
+        m = R._read_record(Metadata, body)
+        st.metadata.append((m.name, dict(m.metadata)))
+    elif op == R._OP_ATTACHMENT:
+        try:
+            name, media_type, data = R.attachment_from_body(body)
+            log_time, create_time = struct.unpack_from("<QQ", body, 0)
+            st.attachments.append((log_time, create_time, name, media_type, data))
+        except ValueError:
+            rep.attachments_lost += 1
+    elif op == R._OP_HEADER:
+        (plen,) = struct.unpack_from("<I", body, 0)
+        st.profile = bytes(body[4:4 + plen]).decode("utf-8", "replace")
+    elif op in (R._OP_DATA_END, R._OP_FOOTER):
+        return True
+    return False
+
+
+def _chunk(body: memoryview, pos: int, st: _State, rep: RecoveryReport) -> None:
+    try:
+        head = R.parse_chunk_header(body)
+    except (ValueError, UnicodeDecodeError, struct.error) as e:
+        raise _Framing() from e
+    if head.records_offset + head.records_length != len(body) or head.start_time > head.end_time:
+        raise _Framing()
+    try:
+        data = R.decompress_chunk(head, body[head.records_offset:])
+        if head.uncompressed_crc and zlib.crc32(data) != head.uncompressed_crc:
+            raise ValueError("CRC mismatch")
+        found = _chunk_records(data)
+    except Exception as e:  # any decompression or parse failure means the chunk is corrupt
+        lost = LostChunk(pos, head.start_time, head.end_time, 0, f"{type(e).__name__}: {e}"[:200])
+        rep.lost_chunks.append(lost)
+        st.pending_index = lost
+        return
+    schemas, channels, messages = found
+    for s in schemas:
+        st.schemas.setdefault(s.id, s)
+    for c in channels:
+        st.channels.setdefault(c.id, c)
+    st.messages.extend(messages)
+    rep.chunks_recovered += 1
+
+
+def _chunk_records(data: bytes, strict: bool = True) -> tuple[list, list, list]:
+    schemas, channels, messages = [], [], []
+    for op, rb in R.split_records(data, strict=strict):
+        if op == R._OP_MESSAGE:
+            messages.append(R.parse_message(rb))
+        elif op == R._OP_SCHEMA:
+            schemas.append(R.parse_schema(rb))
+        elif op == R._OP_CHANNEL:
+            channels.append(R.parse_channel(rb))
+    return schemas, channels, messages
+
+
+def _salvage_cut_chunk(body: memoryview, pos: int, st: _State, rep: RecoveryReport) -> None:
+    """A chunk cut by the end of the file: keep what its readable prefix decompresses to."""
+    rep.cut_chunk_offset = pos
+    try:
+        head = R.parse_chunk_header(body)
+        payload = body[head.records_offset:head.records_offset + head.records_length]
+        data = R.decompress_chunk(head, payload, partial=True)
+        schemas, channels, messages = _chunk_records(data, strict=False)
+    except Exception:  # a cut or corrupt prefix simply yields nothing
+        return
+    for s in schemas:
+        st.schemas.setdefault(s.id, s)
+    for c in channels:
+        st.channels.setdefault(c.id, c)
+    st.messages.extend(messages)
+    rep.messages_unverified += len(messages)
+
+
+def _plausible_chunk(view: memoryview, q: int) -> bool:
+    n = len(view)
+    if q + 9 + 40 > n:
+        return False
+    (length,) = struct.unpack_from("<Q", view, q + 1)
+    if q + 9 + length > n:
+        return False
+    try:
+        head = R.parse_chunk_header(view[q + 9:q + 9 + length])
+    except (ValueError, UnicodeDecodeError, struct.error):
+        return False
+    return head.records_offset + head.records_length == length and head.start_time <= head.end_time
+
+
+def _resync(view: memoryview, pos: int, rep: RecoveryReport) -> int:
+    """Offset of the next plausible chunk record after ``pos`` (or the end of the file)."""
+    rep.resyncs += 1
+    obj = view.obj
+    q = pos + 1
+    n = len(view)
+    while True:
+        q = obj.find(b"\x06", q)
+        if q < 0 or q >= n:
+            rep.bytes_unread += n - pos
+            return n
+        if _plausible_chunk(view, q):
+            rep.bytes_unread += q - pos
+            return q
+        q += 1
+
+
+def _has_footer(view: memoryview) -> bool:
+    n = len(view)
+    return n >= 8 + R._FOOTER_LEN + 8 and bytes(view[n - 8:]) == R.MAGIC and view[n - 8 - R._FOOTER_LEN] == R._OP_FOOTER
+
+
+def _summary_fallback(view: memoryview, st: _State) -> None:
+    """Take schemas and channels repeated in an intact summary (they may have lived in a lost chunk)."""
+    n = len(view)
+    fpos = n - 8 - R._FOOTER_LEN
+    (summary_start,) = struct.unpack_from("<Q", view, fpos + 9)
+    if not 8 < summary_start <= fpos:
+        return
+    try:
+        for op, body in R.split_records(view[summary_start:fpos]):
+            if op == R._OP_SCHEMA:
+                s = R.parse_schema(body)
+                st.schemas.setdefault(s.id, s)
+            elif op == R._OP_CHANNEL:
+                c = R.parse_channel(body)
+                st.channels.setdefault(c.id, c)
+    except Exception:  # a corrupt summary adds nothing
+        return
+
+
+def _write(st: _State, rep: RecoveryReport, out: Path, src: Path) -> None:
+    from mcap.writer import CompressionType, Writer
+
+    tmp = out.with_name(f".{out.name}.part-{os.getpid()}")
+    try:
+        with open(tmp, "wb") as f:
+            w = Writer(f, chunk_size=1 << 20, compression=CompressionType.ZSTD, enable_crcs=True,
+                       enable_data_crcs=True)
+            w.start(profile=st.profile, library=f"cobot-handling/{R._software_version()} recover")
+            schema_ids = {sid: w.register_schema(s.name, s.encoding, s.data) for sid, s in st.schemas.items()}
+            channel_ids: dict[int, int] = {}
+            for cid, c in st.channels.items():
+                if c.schema_id != 0 and c.schema_id not in schema_ids:
+                    continue
+                channel_ids[cid] = w.register_channel(c.topic, c.message_encoding,
+                                                      schema_ids.get(c.schema_id, 0), dict(c.metadata))
+            lo, hi = None, None
+            for m in st.messages:
+                new = channel_ids.get(m.channel_id)
+                if new is None:
+                    rep.messages_orphaned += 1
+                    continue
+                w.add_message(channel_id=new, log_time=m.log_time, data=m.data, publish_time=m.publish_time,
+                              sequence=m.sequence)
+                rep.messages_recovered += 1
+                topic = st.channels[m.channel_id].topic
+                rep.topics[topic] = rep.topics.get(topic, 0) + 1
+                lo = m.log_time if lo is None else min(lo, m.log_time)
+                hi = m.log_time if hi is None else max(hi, m.log_time)
+            rep.time_range_ns = None if lo is None else (lo, hi)
+            rep.messages_lost_known = sum(max(c.messages, 0) for c in rep.lost_chunks)
+            for name, values in st.metadata:
+                w.add_metadata(name, values)
+            for log_time, create_time, name, media_type, data in st.attachments:
+                w.add_attachment(create_time=create_time, log_time=log_time, name=name, media_type=media_type,
+                                 data=data)
+            rep.attachments_recovered = len(st.attachments)
+            rep.metadata_records = len(st.metadata)
+            w.add_metadata("recovery", _recovery_record(rep, src))
+            w.finish()
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, out)
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
+
+
+def _recovery_record(rep: RecoveryReport, src: Path) -> dict[str, str]:
+    return {"source": src.name, "source_bytes": str(rep.input_bytes), "had_footer": str(rep.had_footer).lower(),
+            "messages_recovered": str(rep.messages_recovered), "messages_unverified": str(rep.messages_unverified),
+            "messages_lost_known": str(rep.messages_lost_known), "chunks_lost": str(len(rep.lost_chunks)),
+            "bytes_unread": str(rep.bytes_unread), "recovered_utc": R._utc_now()}
