@@ -1,0 +1,102 @@
+"""The appendix-B split: every rule, on a 15 x 72 data set of the default protocol."""
+
+import json
+from collections import Counter
+
+import pytest
+
+from annotate.dataset import ClipDataset
+from cchp.errors import DataError
+from collect.protocol import default_protocol
+from quality.splits import SplitConfig, make_split
+from quality.vetting import vet_dataset, write_vetting
+
+
+@pytest.fixture
+def ds15(fake_dataset):
+    return ClipDataset(fake_dataset(n_users=15, n=12, inconsistent=("U04", "U11")))
+
+
+def _label(ds, i):
+    return ds.entries[i]["label"]
+
+
+def test_every_rule_of_the_appendix(ds15):
+    s = make_split(ds15, SplitConfig(seed=3))
+    assert len(s.in_sample_users) == 10 and len(s.out_sample_users) == 5
+    assert not set(s.in_sample_users) & set(s.out_sample_users)
+    all_ids = s.train + s.test_in_sample + s.test_out_sample
+    assert len(all_ids) == len(set(all_ids)) == 15 * 72
+    for user in s.in_sample_users:
+        train = [i for i in s.train if ds15.entries[i]["user"] == user]
+        test = [i for i in s.test_in_sample if ds15.entries[i]["user"] == user]
+        assert sorted(train + test) == sorted(ds15.ids_of(user))
+        for typ, half in ((1, 12), (2, 24)):
+            assert sum(ds15.entries[i]["type"] == typ for i in train) == half
+            assert sum(ds15.entries[i]["type"] == typ for i in test) == half
+        train_labels = {_label(ds15, i) for i in train}
+        t2 = [i for i in test if ds15.entries[i]["type"] == 2]
+        assert sum(_label(ds15, i) in train_labels for i in t2) == 12  # half of the 24
+        counts = Counter(_label(ds15, i) for i in ds15.ids_of(user))
+        for label, k in counts.items():
+            if k == 2:  # one copy of each repeated motion on each side
+                assert Counter(_label(ds15, i) for i in train)[label] == 1
+        assert all(i in s.extra["matching"] for i in test if _label(ds15, i) in train_labels)
+        assert all(i in s.extra["mis_motion"] for i in test if _label(ds15, i) not in train_labels)
+        assert s.extra["per_user"][user]["type2_test_matching"] == 12
+    for user in s.out_sample_users:
+        assert sorted(i for i in s.test_out_sample if ds15.entries[i]["user"] == user) == sorted(ds15.ids_of(user))
+    assert sorted(s.extra["matching"] + s.extra["mis_motion"]) == sorted(s.test_in_sample)
+
+
+def test_type1_test_clips_all_match_with_default_protocol(ds15):
+    s = make_split(ds15)
+    t1 = [i for i in s.test_in_sample if ds15.entries[i]["type"] == 1]
+    assert set(t1) <= set(s.extra["matching"]) and len(t1) == 120
+    assert len(s.extra["mis_motion"]) == 120
+
+
+def test_seeded_and_reproducible(ds15):
+    a, b = make_split(ds15, SplitConfig(seed=1)), make_split(ds15, SplitConfig(seed=1))
+    c = make_split(ds15, SplitConfig(seed=2))
+    assert a.to_dict() == b.to_dict()
+    assert (a.in_sample_users, a.train) != (c.in_sample_users, c.train)
+
+
+def test_rejected_users_excluded_unless_told(ds15):
+    write_vetting(ds15, vet_dataset(ds15))
+    s = make_split(ds15, SplitConfig(n_in_sample=9, n_out_sample=4))
+    assert not {"U04", "U11"} & set(s.in_sample_users + s.out_sample_users)
+    assert set(s.extra["excluded_users"]) == {"U04", "U11"}
+    with pytest.raises(DataError, match="only 13 are eligible.*U04 rejected"):
+        make_split(ds15)
+    everyone = make_split(ds15, SplitConfig(include_rejected=True))
+    assert len(everyone.in_sample_users + everyone.out_sample_users) == 15
+
+
+def test_stale_vetting_file_refused(ds15):
+    write_vetting(ds15, vet_dataset(ds15, users=["U01", "U02"]))
+    m = json.loads((ds15.root / "manifest.json").read_text())
+    m["note"] = "edited"
+    (ds15.root / "manifest.json").write_text(json.dumps(m))
+    with pytest.raises(DataError, match="vet .* again"):
+        make_split(ClipDataset(ds15.root), SplitConfig(n_in_sample=1, n_out_sample=1))
+
+
+def test_save_and_load_round_trip(ds15):
+    s = make_split(ds15, SplitConfig(name="paper-s0"))
+    path = ds15.save_split(s)
+    back = ds15.load_split("paper-s0")
+    assert path.name == "paper-s0.json"
+    assert back.train == s.train and back.extra["matching"] == s.extra["matching"]
+
+
+@pytest.mark.parametrize("kwargs", [{"name": "a/b"}, {"name": ""}, {"n_in_sample": 0}, {"n_out_sample": -1}])
+def test_split_config_rejects_bad_values(kwargs):
+    with pytest.raises(DataError):
+        SplitConfig(**kwargs)
+
+
+def test_protocol_assumption_holds():
+    labels = Counter(c.label for c in default_protocol().cues)
+    assert sorted(Counter(labels.values()).items()) == [(1, 24), (2, 24)]
