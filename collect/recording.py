@@ -128,7 +128,8 @@ class RecordingWriter:
         self._channels: dict[str, tuple[int, str]] = {}
         self._sequence: dict[int, int] = {}
         self._chunk_bytes = 0
-        self._chunk_t0: int | None = None
+        self._chunk_t0: int | None = None  # log-time span of the open chunk
+        self._chunk_t1 = 0
         self._chunk_ns = int(self.config.chunk_seconds * 1e9)
         self._closed = False
         self._camera_topics_done = calibration is None
@@ -192,10 +193,12 @@ class RecordingWriter:
         cid = self._channel(topic, schema_name)
         data = encode_message(message)
         if self._chunk_t0 is None:
-            self._chunk_t0 = log
-        elif abs(log - self._chunk_t0) >= self._chunk_ns:
+            self._chunk_t0 = self._chunk_t1 = log
+        elif max(self._chunk_t1, log) - min(self._chunk_t0, log) >= self._chunk_ns:
             self._close_chunk()
-            self._chunk_t0 = log
+            self._chunk_t0 = self._chunk_t1 = log
+        else:
+            self._chunk_t0, self._chunk_t1 = min(self._chunk_t0, log), max(self._chunk_t1, log)
         seq = self._sequence[cid]
         self._sequence[cid] = (seq + 1) & 0xFFFFFFFF
         self._mcap.add_message(channel_id=cid, log_time=log, data=data, publish_time=pub, sequence=seq)
