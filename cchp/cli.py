@@ -25,6 +25,8 @@ from cchp.errors import CchpError
 #: Stage CLI modules, in the order their groups appear in ``cchp --help``.
 _STAGE_MODULES: tuple[str, ...] = (
     "collect.cli_recording",
+    "quality.cli",
+    "cchp.sim.cli",
 )
 
 _GROUP_HELP = {

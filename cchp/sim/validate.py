@@ -55,6 +55,7 @@ class ValidationResult:
     config: dict
     replays: list[Replay] = field(default_factory=list)
     predictions: list[np.ndarray] = field(default_factory=list)
+    replay_config: ReplayConfig | None = None
 
     def to_dict(self) -> dict:
         return {"format": "cchp.validate", "version": 1, "config": self.config, "summary": self.summary,
@@ -167,7 +168,7 @@ def validate_clips(model: TwistModel, clips: Sequence[Clip], context_of: Callabl
             replays.append(rep)
             preds.append(pred)
     summary = summarise(reports, cfg, time.perf_counter() - t0)
-    return ValidationResult(reports, summary, _config_dict(cfg), replays, preds)
+    return ValidationResult(reports, summary, _config_dict(cfg), replays, preds, cfg.replay)
 
 
 def split_clips(ds: ClipDataset, split_name: str, which: str, limit: int | None = None) -> tuple[list[Clip], object]:

@@ -1,0 +1,122 @@
+"""``cchp validate``: replay a model's predictions on the simulated Kinova Gen3 (PyBullet)."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+from cchp.cli import CommandTree
+from cchp.errors import UsageError
+
+EXAMPLE = """\
+cchp validate data/clips --split default --model mc --out validate-out
+cchp validate data/clips --split default --checkpoint runs/cchp.pt --set test_out_sample --limit 20 --json
+cchp validate data/clips --split default --model mc --start 0.5 0.0 0.35 --max-linear 0.25 --gui"""
+
+
+def register(tree: CommandTree) -> None:
+    p = tree.command("validate", _validate, help="replay a model's twists on a simulated Kinova Gen3 and report "
+                     "safety and pose errors", example=EXAMPLE)
+    p.add_argument("dataset", help="clip data set folder (manifest.json)")
+    p.add_argument("--split", required=True, help="split name in DATASET/splits (or a split .json path)")
+    p.add_argument("--set", dest="which", default="test_in_sample",
+                   choices=("test_in_sample", "test_out_sample", "train"), help="which clips of the split")
+    src = p.add_mutually_exclusive_group(required=True)
+    src.add_argument("--checkpoint", help="trained model checkpoint (cchp train)")
+    src.add_argument("--model", choices=("mc",), help="a model built here: mc = motion cloning fitted on the "
+                     "split's train clips")
+    p.add_argument("--limit", type=int, help="validate at most this many clips")
+    p.add_argument("--start", type=float, nargs=3, metavar=("X", "Y", "Z"),
+                   help="box start position in base_link (m); default: where Kinova's home pose holds it")
+    p.add_argument("--start-rotvec", type=float, nargs=3, metavar=("RX", "RY", "RZ"),
+                   help="box start orientation as a rotation vector in base_link (rad)")
+    p.add_argument("--world-yaw", type=float, default=0.0, help="robot base yaw against the data's world frame (deg)")
+    p.add_argument("--max-linear", type=float, default=0.5, help="linear twist limit (m/s, <= Kinova's 0.5)")
+    p.add_argument("--max-angular", type=float, default=1.74, help="angular twist limit (rad/s, <= Kinova's 1.74)")
+    p.add_argument("--window", type=float, default=5.0, help="pose-error window (s), the paper's 5 s")
+    p.add_argument("--out", default="validate-out", help="output folder: report.json, figures, sim.mcap")
+    p.add_argument("--no-mcap", action="store_true", help="do not write sim.mcap")
+    p.add_argument("--no-figures", action="store_true", help="do not draw the PNG figures")
+    p.add_argument("--no-collisions", action="store_true", help="skip self-collision checks (faster)")
+    p.add_argument("--gui", action="store_true", help="show PyBullet's window (needs a display)")
+
+
+def _configs(args: argparse.Namespace):
+    from cchp.sim.control import ControllerConfig
+    from cchp.sim.replay import ReplayConfig
+    from cchp.sim.validate import ValidateConfig
+
+    if args.limit is not None and args.limit < 1:
+        raise UsageError("--limit must be >= 1")
+    ctl = ControllerConfig(max_linear_speed=args.max_linear, max_angular_speed=args.max_angular)
+    rep = ReplayConfig(controller=ctl, start_position=tuple(args.start) if args.start else None,
+                       start_rotvec=tuple(args.start_rotvec) if args.start_rotvec else None,
+                       world_yaw_deg=args.world_yaw, check_collisions=not args.no_collisions)
+    return ValidateConfig(replay=rep, window_s=args.window)
+
+
+def _model(args: argparse.Namespace, ds, split):
+    if args.checkpoint:
+        from cchp.checkpoint import load_model
+
+        return load_model(args.checkpoint)
+    from cchp.baselines import MotionCloning
+
+    return MotionCloning.fit(ds.clips(split.train), rate_hz=ds.rate_hz)
+
+
+def _text(result: dict) -> str:
+    s = result["summary"]
+    top = s["top_cum_rot_err_deg"]
+    lines = [f"validated {s['n_clips']} clips in {s['wall_s']:.1f} s",
+             f"  commanded vs achieved: {s['commanded_vs_achieved']['trans_rmse_cm_s']:.2f} cm/s, "
+             f"{s['commanded_vs_achieved']['rot_err_deg_s']:.2f} deg/s",
+             f"  prediction vs label:   {s['prediction_vs_label']['trans_rmse_cm_s']:.2f} cm/s, "
+             f"{s['prediction_vs_label']['rot_err_deg_s']:.2f} deg/s",
+             f"  top {100 * s['top_fraction']:.0f}% cumulative rotation error after {s['window_s']:.0f} s: "
+             f"mean {top['mean']:.1f} deg (from {top['threshold']:.1f} deg)",
+             f"  self-collision clips {s['clips_with_self_collision']}, workspace exits "
+             f"{s['clips_with_workspace_exit']}, min manipulability {s['manipulability_min']:.4f}",
+             "  limit hits (steps): " + ", ".join(f"{k} {v}" for k, v in s["limit_hit_steps"].items())]
+    if s["unsafe_clips"]:
+        lines.append(f"  UNSAFE clips: {', '.join(s['unsafe_clips'][:10])}")
+    lines += [f"  {k}: {v}" for k, v in result.get("outputs", {}).items()]
+    return "\n".join(lines)
+
+
+def _validate(args: argparse.Namespace) -> int:
+    import json
+
+    from annotate.dataset import ClipDataset, atomic_write_json
+    from cchp.console import emit, progress, to_json
+    from cchp.sim import figures
+    from cchp.sim.bullet import Gen3Sim
+    from cchp.sim.mcap_out import write_sim_mcap
+    from cchp.sim.validate import context_picker, split_clips, validate_clips
+
+    cfg = _configs(args)
+    ds = ClipDataset(args.dataset)
+    clips, split = split_clips(ds, args.split, args.which, args.limit)
+    model = _model(args, ds, split)
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    keep = not (args.no_mcap and args.no_figures)
+    with Gen3Sim(cfg.replay.box, gui=args.gui) as sim:
+        res = validate_clips(model, clips, context_picker(ds, split, model), cfg, ds.rate_hz, sim,
+                             progress=progress, keep=keep)
+    doc = res.to_dict() | {"dataset": str(ds.root), "split": split.name, "set": args.which,
+                           "model": getattr(model, "name", "?"), "checkpoint": args.checkpoint}
+    outputs = {"report": str(out / "report.json")}
+    if not args.no_figures:
+        outputs["figure_errors"] = str(figures.error_distribution(res, out / "cumulative_rotation_error.png"))
+        outputs["figure_worst"] = str(figures.worst_clip(res, out / "worst_clip.png"))
+    if not args.no_mcap:
+        path = write_sim_mcap(out / "sim.mcap", [c.id for c in clips], res.replays, [c.y for c in clips],
+                              res.replay_config,
+                              {"dataset": str(ds.root), "split": split.name, "model": doc["model"]})
+        outputs["mcap"] = str(path)
+    doc["outputs"] = outputs
+    atomic_write_json(out / "report.json", json.loads(to_json(doc)))
+    emit(doc, args.json, _text)
+    return 0
+

@@ -1,0 +1,147 @@
+"""The simulated arm as an MCAP that Foxglove plays: joint states, per-link transforms, the box.
+
+Topics (JSON encoding, jsonschema schemas):
+
+- ``/sim/joint_states`` ``cchp.JointState``: ``{"timestamp", "frame_id": "base_link",
+  "name": [7 joint names], "position": [rad], "velocity": [rad/s], "clip": str, "version": 1}``
+  (the layout of ROS ``sensor_msgs/JointState``, which Foxglove plots);
+- ``/tf`` ``foxglove.FrameTransform``: ``world -> base_link`` and each link
+  from its parent (Kinova's link names), plus ``end_effector_link -> box_link``;
+- ``/sim/box/pose`` and ``/sim/box/true_pose`` ``foxglove.PoseInFrame``: the
+  achieved box pose and where the true (labelled) motion puts the box, in ``base_link``.
+
+Clips follow each other on one time base with a 1 s gap; the metadata record
+``"validate"`` lists their ids and start times. The writer is the mcap
+library's (chunked, zstd, CRCs). It does not go through
+:class:`collect.recording.RecordingWriter`, whose registry does not know
+``cchp.JointState``; :func:`collect.recording.open_recording` reads the file.
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Sequence
+from pathlib import Path
+
+import numpy as np
+
+from cchp.errors import DataError
+from cchp.sim import gen3
+from cchp.sim.replay import Replay, integrate_twists, world_twists_to_base
+
+JOINT_STATE_SCHEMA = {
+    "$schema": "https://json-schema.org/draft/2020-12/schema", "title": "cchp.JointState",
+    "description": "joint angles (rad) and rates (rad/s) of the simulated arm, ROS JointState layout",
+    "type": "object",
+    "properties": {
+        "timestamp": {"type": "object", "properties": {"sec": {"type": "integer"}, "nsec": {"type": "integer"}}},
+        "frame_id": {"type": "string"}, "clip": {"type": "string"},
+        "name": {"type": "array", "items": {"type": "string"}},
+        "position": {"type": "array", "items": {"type": "number"}},
+        "velocity": {"type": "array", "items": {"type": "number"}},
+        "version": {"const": 1},
+    },
+    "required": ["timestamp", "frame_id", "name", "position", "velocity", "version"],
+}
+_PARENTS = ("base_link",) + gen3.LINKS[1:] + (gen3.EE_LINK,)
+_CHILDREN = gen3.LINKS[1:] + (gen3.EE_LINK, "box_link")
+_GAP_NS = 1_000_000_000
+
+
+def _stamp(t_ns: int) -> dict:
+    return {"sec": int(t_ns // 1_000_000_000), "nsec": int(t_ns % 1_000_000_000)}
+
+
+def _quat_xyzw(R: np.ndarray) -> dict:
+    """Unit quaternion of a rotation matrix (Shepperd's method), as a Foxglove Quaternion."""
+    tr = np.trace(R)
+    if tr > 0:
+        s = 2.0 * np.sqrt(tr + 1.0)
+        q = [(R[2, 1] - R[1, 2]) / s, (R[0, 2] - R[2, 0]) / s, (R[1, 0] - R[0, 1]) / s, 0.25 * s]
+    else:
+        i = int(np.argmax(np.diag(R)))
+        j, k = (i + 1) % 3, (i + 2) % 3
+        s = 2.0 * np.sqrt(1.0 + R[i, i] - R[j, j] - R[k, k])
+        q = [0.0, 0.0, 0.0, (R[k, j] - R[j, k]) / s]
+        q[i], q[j], q[k] = 0.25 * s, (R[j, i] + R[i, j]) / s, (R[k, i] + R[i, k]) / s
+    q = np.asarray(q) / np.linalg.norm(q)
+    return dict(zip("xyzw", map(float, q)))
+
+
+def _tf(t_ns: int, parent: str, child: str, T: np.ndarray) -> dict:
+    return {"timestamp": _stamp(t_ns), "parent_frame_id": parent, "child_frame_id": child,
+            "translation": dict(zip("xyz", map(float, T[:3, 3]))), "rotation": _quat_xyzw(T[:3, :3])}
+
+
+def _pose(t_ns: int, T: np.ndarray) -> dict:
+    return {"timestamp": _stamp(t_ns), "frame_id": "base_link",
+            "pose": {"position": dict(zip("xyz", map(float, T[:3, 3]))), "orientation": _quat_xyzw(T[:3, :3])}}
+
+
+class _Out:
+    def __init__(self, writer) -> None:
+        from collect import schemas
+
+        self.w, self.ch = writer, {}
+        self._schema_bytes = {"cchp.JointState": json.dumps(JOINT_STATE_SCHEMA, sort_keys=True).encode()}
+        for name in ("foxglove.FrameTransform", "foxglove.PoseInFrame"):
+            self._schema_bytes[name] = schemas.schema_bytes(name)
+        self._sids: dict[str, int] = {}
+
+    def write(self, topic: str, schema: str, msg: dict, t_ns: int) -> None:
+        if topic not in self.ch:
+            if schema not in self._sids:
+                self._sids[schema] = self.w.register_schema(schema, "jsonschema", self._schema_bytes[schema])
+            self.ch[topic] = self.w.register_channel(topic, "json", self._sids[schema])
+        data = json.dumps(msg, separators=(",", ":"), allow_nan=False).encode()
+        self.w.add_message(self.ch[topic], log_time=int(t_ns), data=data, publish_time=int(t_ns))
+
+
+def _write_clip(out: _Out, clip_id: str, rep: Replay, truth: np.ndarray, tool: np.ndarray, t0: int) -> int:
+    dt_ns = int(round(rep.dt * 1e9))
+    names = [j.name for j in gen3.JOINTS]
+    for k in range(rep.n + 1):
+        t = t0 + k * dt_ns
+        qd = rep.qd[min(k, rep.n - 1)] if rep.n else np.zeros(7)
+        out.write("/sim/joint_states", "cchp.JointState",
+                  {"timestamp": _stamp(t), "frame_id": "base_link", "clip": clip_id, "name": names,
+                   "position": rep.q[k].tolist(), "velocity": qd.tolist(), "version": 1}, t)
+        P = gen3.link_poses(rep.q[k], tool)
+        frames = list(P[:9]) + [P[9]]
+        out.write("/tf", "foxglove.FrameTransform", _tf(t, "world", "base_link", np.eye(4)), t)
+        for parent, child, A, B in zip(_PARENTS, _CHILDREN, frames[:-1], frames[1:]):
+            out.write("/tf", "foxglove.FrameTransform", _tf(t, parent, child, np.linalg.inv(A) @ B), t)
+        out.write("/sim/box/pose", "foxglove.PoseInFrame", _pose(t, rep.box[k]), t)
+        if k < len(truth):
+            out.write("/sim/box/true_pose", "foxglove.PoseInFrame", _pose(t, truth[k]), t)
+    return t0 + rep.n * dt_ns + _GAP_NS
+
+
+def write_sim_mcap(path: str | Path, clip_ids: Sequence[str], replays: Sequence[Replay],
+                   labels: Sequence[np.ndarray], cfg, metadata: dict[str, str] | None = None) -> Path:
+    """Write the replays (with the true box motion from the (n, 6) world-frame ``labels``) to ``path``.
+
+    ``cfg`` is the :class:`cchp.sim.replay.ReplayConfig` the replays ran with.
+    """
+    from mcap.writer import CompressionType, Writer
+
+    if not (len(clip_ids) == len(replays) == len(labels)):
+        raise DataError("write_sim_mcap: clip_ids, replays and labels must have one entry per clip")
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tool = cfg.box.tool()
+    starts = {}
+    with open(path, "wb") as f:
+        w = Writer(f, chunk_size=1 << 20, compression=CompressionType.ZSTD, enable_crcs=True)
+        w.start(profile="", library="cobot-handling/cchp.sim")
+        out, t0 = _Out(w), 0
+        try:
+            for cid, rep, y in zip(clip_ids, replays, labels):
+                truth = integrate_twists(rep.box[0], world_twists_to_base(y, cfg), rep.dt)
+                starts[cid] = t0
+                t0 = _write_clip(out, cid, rep, truth, tool, t0)
+            w.add_metadata("validate", {"clips": json.dumps(list(clip_ids)),
+                                        "clip_start_ns": json.dumps(starts), **(metadata or {})})
+        finally:
+            w.finish()
+    return path
