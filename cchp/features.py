@@ -1,0 +1,171 @@
+"""The models' per-frame input features, computed causally from hand keypoints.
+
+Feature set ``"hand-v1"`` (:data:`FEATURE_VERSION`), :data:`N_FEATURES` = 192
+values per frame, all in the world frame unless said otherwise. With the
+128-wide hidden state that ``f_hand`` also takes, the paper's 320-wide
+``f_hand`` input is ``192 + 128``.
+
+====================  =====  ==============================================
+block                 width  meaning (units)
+====================  =====  ==============================================
+``rel_pos``           60     keypoints 1-20 minus the wrist (m)
+``vel``               63     keypoint velocities, backward difference (m/s)
+``palm_R``            9      palm frame rotation matrix, row-major
+``palm_omega``        3      palm angular velocity, world frame (rad/s)
+``palm_twist_local``  6      wrist velocity and palm angular velocity in
+                             the palm frame (m/s, rad/s)
+``tip_pos_local``     15     fingertips minus wrist in the palm frame (m)
+``tip_vel_local``     15     fingertip velocities in the palm frame (m/s)
+``missing``           21     1 where the keypoint was NaN and held, else 0
+====================  =====  ==============================================
+
+The palm frame: x from the wrist towards the middle of the index and little
+finger bases, z the normal of the palm plane (index base x little base,
+seen from the wrist), y = z x x; identity when the palm is degenerate.
+
+Causality: frame ``t`` uses only frames ``<= t`` (so the online policy, fed
+one frame at a time through :class:`FeatureStream`, sees exactly the
+features the model was trained on). Missing keypoints (NaN) are held at
+their last seen value (velocity 0) and flagged in ``missing``; a keypoint
+never seen yet sits on the wrist, and a wrist never seen at the origin.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from cchp.errors import DataError
+
+FEATURE_VERSION = "hand-v1"
+N_FEATURES = 192
+N_KP = 21
+_TIPS = np.array([4, 8, 12, 16, 20])
+_INDEX_MCP, _LITTLE_MCP = 5, 17
+
+
+def check_keypoints(x: np.ndarray, what: str = "keypoints") -> np.ndarray:
+    """``x`` as float64 (n, 21, 3); DataError naming the shape otherwise."""
+    arr = np.asarray(x, dtype=np.float64)
+    if arr.ndim != 3 or arr.shape[1:] != (N_KP, 3):
+        raise DataError(f"{what} must have shape (n, 21, 3) (metres, world frame), got {arr.shape}")
+    return arr
+
+
+def hold_missing(x: np.ndarray, last: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Hold NaN (or inf) keypoints at their last seen value.
+
+    x: (n, 21, 3) metres; last: (21, 3) the held frame before ``x`` (None at a
+    clip start). Returns ``(filled (n, 21, 3), missing (n, 21) bool, last (21, 3))``.
+    """
+    x = check_keypoints(x)
+    missing = ~np.all(np.isfinite(x), axis=2)
+    filled = np.empty_like(x)
+    prev = None if last is None else np.asarray(last, dtype=np.float64)
+    for t in range(x.shape[0]):
+        cur = x[t].copy()
+        m = missing[t]
+        if m.any():
+            if prev is not None:
+                cur[m] = prev[m]
+            else:
+                wrist = cur[0] if not m[0] else np.zeros(3)
+                cur[m] = wrist
+        filled[t] = cur
+        prev = cur
+    return filled, missing, (prev if prev is not None else np.zeros((N_KP, 3)))
+
+
+def palm_frames(p: np.ndarray) -> np.ndarray:
+    """(n, 21, 3) filled keypoints -> (n, 3, 3) palm rotations (columns = palm axes in world)."""
+    a = p[:, _INDEX_MCP] - p[:, 0]
+    b = p[:, _LITTLE_MCP] - p[:, 0]
+    ex = a + b
+    ez = np.cross(a, b)
+    nx = np.linalg.norm(ex, axis=1, keepdims=True)
+    nz = np.linalg.norm(ez, axis=1, keepdims=True)
+    ok = (nx[:, 0] > 1e-9) & (nz[:, 0] > 1e-12)
+    ex = ex / np.where(nx > 1e-9, nx, 1.0)
+    ez = ez - np.sum(ez * ex, axis=1, keepdims=True) * ex
+    nz = np.linalg.norm(ez, axis=1, keepdims=True)
+    ok &= nz[:, 0] > 1e-12
+    ez = ez / np.where(nz > 1e-12, nz, 1.0)
+    ey = np.cross(ez, ex)
+    R = np.stack([ex, ey, ez], axis=2)
+    R[~ok] = np.eye(3)
+    return R
+
+
+def rotation_log(R: np.ndarray) -> np.ndarray:
+    """(n, 3, 3) rotations -> (n, 3) rotation vectors (axis * angle, rad)."""
+    tr = np.clip((np.trace(R, axis1=1, axis2=2) - 1.0) / 2.0, -1.0, 1.0)
+    angle = np.arccos(tr)
+    w = np.stack([R[:, 2, 1] - R[:, 1, 2], R[:, 0, 2] - R[:, 2, 0], R[:, 1, 0] - R[:, 0, 1]], axis=1) / 2.0
+    s = np.sin(angle)
+    small = s < 1e-6
+    scale = np.where(small, 1.0, angle / np.where(small, 1.0, s))
+    out = w * scale[:, None]
+    near_pi = small & (angle > 3.0)
+    for i in np.flatnonzero(near_pi):  # rare: axis from the symmetric part
+        M = (R[i] + np.eye(3)) / 2.0
+        k = int(np.argmax(np.diag(M)))
+        axis = M[:, k] / np.sqrt(max(M[k, k], 1e-12))
+        out[i] = axis / np.linalg.norm(axis) * angle[i]
+    return out
+
+
+def frame_features(p: np.ndarray, p_prev: np.ndarray, missing: np.ndarray, rate_hz: float,
+                   first: np.ndarray) -> np.ndarray:
+    """Features (n, 192) float32 of filled frames ``p`` given the filled frames before them.
+
+    p, p_prev: (n, 21, 3) metres, world frame; missing: (n, 21) bool;
+    first: (n,) bool, True where ``p_prev`` does not exist (velocity 0).
+    """
+    n = p.shape[0]
+    rel = p[:, 1:] - p[:, :1]
+    vel = (p - p_prev) * rate_hz
+    vel[first] = 0.0
+    R = palm_frames(p)
+    R_prev = palm_frames(p_prev)
+    omega = rotation_log(R @ np.transpose(R_prev, (0, 2, 1))) * rate_hz
+    omega[first] = 0.0
+    Rt = np.transpose(R, (0, 2, 1))
+    v_local = np.einsum("nij,nj->ni", Rt, vel[:, 0])
+    w_local = np.einsum("nij,nj->ni", Rt, omega)
+    tip_pos = np.einsum("nij,nkj->nki", Rt, p[:, _TIPS] - p[:, :1])
+    tip_vel = np.einsum("nij,nkj->nki", Rt, vel[:, _TIPS])
+    out = np.concatenate([rel.reshape(n, -1), vel.reshape(n, -1), R.reshape(n, -1), omega, v_local, w_local,
+                          tip_pos.reshape(n, -1), tip_vel.reshape(n, -1), missing.astype(np.float64)], axis=1)
+    return out.astype(np.float32)
+
+
+def clip_features(x: np.ndarray, rate_hz: float) -> np.ndarray:
+    """(n, 21, 3) keypoints (m, world, NaN = missing) -> (n, 192) float32 features of one clip."""
+    if not rate_hz > 0:
+        raise DataError(f"rate_hz must be > 0, got {rate_hz}")
+    filled, missing, _ = hold_missing(x)
+    prev = np.concatenate([filled[:1], filled[:-1]], axis=0)
+    first = np.zeros(filled.shape[0], dtype=bool)
+    first[0] = True
+    return frame_features(filled, prev, missing, rate_hz, first)
+
+
+class FeatureStream:
+    """The same features one frame at a time (for online use); ``reset()`` starts a new clip."""
+
+    def __init__(self, rate_hz: float) -> None:
+        if not rate_hz > 0:
+            raise DataError(f"rate_hz must be > 0, got {rate_hz}")
+        self.rate_hz = float(rate_hz)
+        self.reset()
+
+    def reset(self) -> None:
+        self._last: np.ndarray | None = None
+
+    def push(self, frame: np.ndarray) -> np.ndarray:
+        """(21, 3) keypoints -> (192,) float32 features of this frame."""
+        x = check_keypoints(np.asarray(frame)[None], "a keypoint frame")
+        filled, missing, last = hold_missing(x, self._last)
+        first = np.array([self._last is None])
+        prev = filled if self._last is None else self._last[None]
+        self._last = last
+        return frame_features(filled, prev, missing, self.rate_hz, first)[0]

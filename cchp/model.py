@@ -1,0 +1,358 @@
+"""The CCHP network (paper section IV-C) and its context-aware sibling RANP.
+
+Shapes: B batch, K context clips per batch element, T / Tc time steps, F = 192
+features (:mod:`cchp.features`), D_y = 6 twist dimensions, H = 128 hidden.
+All tensors here are *normalised* (features and twists divided by the train
+statistics, see :class:`cchp.data.Normaliser`).
+
+- encoder cell ``f_enc``: ``e = f_hand([feat_t, h_{t-1}])`` (192 + 128 = 320 ->
+  128 -> 64 -> 32), then an LSTM cell on ``[e, y_{t-1}]`` (RANP: on ``e`` only).
+- ``q(z | x, y)``: mean over time (and over all context clips) of
+  ``[h_t, y_t]`` -> ``f_phi`` (134 -> 128 x 4) -> two heads (128 -> 32) for the
+  mean and the standard deviation of a diagonal Gaussian.
+- decoder cell: the same ``f_enc`` (shared weights) gives ``h_T``; dot-product
+  attention of ``h_T`` over the context states ``h_C`` with values ``y_C``
+  gives ``r``; six heads ``f_y`` (one per twist dimension, each
+  ``[r, h_T, z]`` = 6 + 128 + 32 = 166 -> 128 -> 64 -> 2) give mean and std.
+- attention keys: ``key_dim=None`` uses ``h`` itself (the paper's literal
+  form); the default ``key_dim=32`` uses one shared learned projection
+  ``W h`` for keys and queries, which keeps a 9000-step context inside the
+  CPU cache (the online step budget, see docs/model.md).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass, field
+
+import torch
+from torch import nn
+
+from cchp.errors import DataError
+from cchp.features import N_FEATURES
+
+
+@dataclass(frozen=True)
+class CCHPConfig:
+    """Sizes and wiring of CCHP (``autoregressive=False`` gives RANP)."""
+
+    n_features: int = N_FEATURES
+    d_y: int = 6
+    hidden: int = 128
+    d_z: int = 32
+    f_hand: tuple[int, ...] = (128, 64, 32)
+    f_phi: tuple[int, ...] = (128, 128, 128, 128)
+    f_y: tuple[int, ...] = (128, 64)
+    key_dim: int | None = 32
+    autoregressive: bool = True
+    min_std: float = 0.01
+    kl_weight: float = 1.0
+
+    def __post_init__(self) -> None:
+        sizes = (self.n_features, self.d_y, self.hidden, self.d_z, *self.f_hand, *self.f_phi, *self.f_y)
+        if any(int(s) != s or s < 1 for s in sizes):
+            raise DataError(f"CCHP sizes must be positive integers, got {sizes}")
+        if not (self.f_hand and self.f_phi and self.f_y):
+            raise DataError("f_hand, f_phi and f_y need at least one layer each")
+        if self.key_dim is not None and self.key_dim < 1:
+            raise DataError("key_dim must be None or a positive integer")
+        if not (0 < self.min_std < 1) or self.kl_weight < 0:
+            raise DataError("min_std must be in (0, 1) and kl_weight >= 0")
+        object.__setattr__(self, "f_hand", tuple(self.f_hand))
+        object.__setattr__(self, "f_phi", tuple(self.f_phi))
+        object.__setattr__(self, "f_y", tuple(self.f_y))
+
+    def to_dict(self) -> dict:
+        d = asdict(self)
+        return {k: list(v) if isinstance(v, tuple) else v for k, v in d.items()}
+
+
+def mlp(sizes: list[int], last_relu: bool) -> nn.Sequential:
+    """Linear layers ``sizes[0] -> ... -> sizes[-1]`` with ReLU after each hidden layer."""
+    layers: list[nn.Module] = []
+    for i, (a, b) in enumerate(zip(sizes[:-1], sizes[1:])):
+        layers.append(nn.Linear(a, b))
+        if i < len(sizes) - 2 or last_relu:
+            layers.append(nn.ReLU())
+    return nn.Sequential(*layers)
+
+
+class GroupedMLP(nn.Module):
+    """``G`` independent MLPs applied to the same input: (N, in) -> (N, G, out)."""
+
+    def __init__(self, groups: int, sizes: list[int]) -> None:
+        super().__init__()
+        self.weights = nn.ParameterList()
+        self.biases = nn.ParameterList()
+        for a, b in zip(sizes[:-1], sizes[1:]):
+            bound = 1.0 / math.sqrt(a)
+            self.weights.append(nn.Parameter(torch.empty(groups, a, b).uniform_(-bound, bound)))
+            self.biases.append(nn.Parameter(torch.empty(groups, b).uniform_(-bound, bound)))
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        h = torch.einsum("ni,gio->ngo", x, self.weights[0]) + self.biases[0]
+        for w, b in zip(self.weights[1:], self.biases[1:]):
+            h = torch.einsum("ngi,gio->ngo", torch.relu(h), w) + b
+        return h
+
+
+@dataclass
+class Encoded:
+    """Context encoding: states h (B, L, H), keys (B, L, Dk), values y (B, L, D_y), mask (B, L)."""
+
+    h: torch.Tensor
+    keys: torch.Tensor
+    y: torch.Tensor
+    mask: torch.Tensor
+    prior: tuple[torch.Tensor, torch.Tensor] = field(default=None)  # (mu, std) (B, D_z)
+
+
+class CCHPNet(nn.Module):
+    """CCHP (or RANP) as a torch module; see the module docstring for the wiring."""
+
+    def __init__(self, config: CCHPConfig | None = None) -> None:
+        super().__init__()
+        c = self.config = config or CCHPConfig()
+        self.f_hand = mlp([c.n_features + c.hidden, *c.f_hand], last_relu=True)
+        lstm_in = c.f_hand[-1] + (c.d_y if c.autoregressive else 0)
+        self.cell = nn.LSTMCell(lstm_in, c.hidden)
+        self.f_phi = mlp([c.hidden + c.d_y, *c.f_phi], last_relu=True)
+        self.z_mu = nn.Linear(c.f_phi[-1], c.d_z)
+        self.z_std = nn.Linear(c.f_phi[-1], c.d_z)
+        self.key = nn.Linear(c.hidden, c.key_dim, bias=False) if c.key_dim else None
+        self.f_y = GroupedMLP(c.d_y, [c.d_y + c.hidden + c.d_z, *c.f_y, 2])
+
+    # encoder -----------------------------------------------------------------
+    def cell_step(self, feat: torch.Tensor, y_prev: torch.Tensor, state: tuple[torch.Tensor, torch.Tensor]
+                  ) -> tuple[torch.Tensor, torch.Tensor]:
+        """One ``f_enc`` step: feat (N, F), y_prev (N, D_y), state (h, c) each (N, H) -> new (h, c)."""
+        e = self.f_hand(torch.cat([feat, state[0]], dim=1))
+        inp = torch.cat([e, y_prev], dim=1) if self.config.autoregressive else e
+        return self.cell(inp, state)
+
+    def encode_sequences(self, feat: torch.Tensor, y: torch.Tensor) -> torch.Tensor:
+        """Run ``f_enc`` over sequences with their true twists: feat (N, T, F), y (N, T, D_y) -> h (N, T, H)."""
+        n, t_len, _ = feat.shape
+        state = (feat.new_zeros(n, self.config.hidden), feat.new_zeros(n, self.config.hidden))
+        y_prev = torch.cat([y.new_zeros(n, 1, y.shape[2]), y[:, :-1]], dim=1)
+        hs = []
+        for t in range(t_len):
+            state = self.cell_step(feat[:, t], y_prev[:, t], state)
+            hs.append(state[0])
+        return torch.stack(hs, dim=1)
+
+    def latent(self, h: torch.Tensor, y: torch.Tensor, mask: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """Masked mean of ``[h, y]`` over axis 1 -> ``f_phi`` -> (mu, std), each (B, D_z)."""
+        m = mask.unsqueeze(-1)
+        s = (torch.cat([h, y], dim=-1) * m).sum(1) / m.sum(1).clamp_min(1.0)
+        g = self.f_phi(s)
+        return self.z_mu(g), 0.1 + 0.9 * torch.sigmoid(self.z_std(g))
+
+    def keys_of(self, h: torch.Tensor) -> torch.Tensor:
+        return self.key(h) if self.key is not None else h
+
+    # decoder -----------------------------------------------------------------
+    def attend(self, q: torch.Tensor, ctx: Encoded) -> tuple[torch.Tensor, torch.Tensor]:
+        """q (B, Dk) over ctx keys -> (r (B, D_y), weights (B, L))."""
+        scores = torch.einsum("bld,bd->bl", ctx.keys, q) / math.sqrt(ctx.keys.shape[-1])
+        scores = scores.masked_fill(ctx.mask <= 0, float("-inf"))
+        w = torch.softmax(scores, dim=1)
+        return torch.einsum("bl,bly->by", w, ctx.y), w
+
+    def head(self, r: torch.Tensor, h: torch.Tensor, z: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """f_y: r (B, D_y), h (B, H), z (B, D_z) -> mean, std (B, D_y)."""
+        out = self.f_y(torch.cat([r, h, z], dim=1))
+        return out[..., 0], self.config.min_std + nn.functional.softplus(out[..., 1])
+
+    def decode(self, feat: torch.Tensor, ctx: Encoded, z: torch.Tensor, y_true: torch.Tensor | None = None,
+               p_tf: float = 0.0, generator: torch.Generator | None = None, return_attention: bool = False
+               ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor | None]:
+        """Decode a target: feat (B, T, F), z (B, D_z) -> mean, std (B, T, D_y) [, attention (B, T, L)].
+
+        With ``y_true`` (B, T, D_y), the previous twist fed back at step t is
+        the true one with probability ``p_tf`` (teacher forcing), else the
+        model's own (detached) mean; without it, always the model's own.
+        """
+        b, t_len, _ = feat.shape
+        c = self.config
+        state = (feat.new_zeros(b, c.hidden), feat.new_zeros(b, c.hidden))
+        y_prev = feat.new_zeros(b, c.d_y)
+        means, stds, atts = [], [], []
+        for t in range(t_len):
+            state = self.cell_step(feat[:, t], y_prev, state)
+            r, w = self.attend(self.keys_of(state[0]), ctx)
+            mu, sd = self.head(r, state[0], z)
+            means.append(mu)
+            stds.append(sd)
+            if return_attention:
+                atts.append(w)
+            y_prev = mu.detach()
+            if y_true is not None and p_tf > 0:
+                use = torch.rand(b, 1, generator=generator) < p_tf
+                y_prev = torch.where(use, y_true[:, t], y_prev)
+        att = torch.stack(atts, dim=1) if return_attention else None
+        return torch.stack(means, 1), torch.stack(stds, 1), att
+
+    # whole model ---------------------------------------------------------------
+    def encode_context(self, feat: torch.Tensor, y: torch.Tensor, mask: torch.Tensor) -> Encoded:
+        """Context clips feat (B, K, Tc, F), y (B, K, Tc, D_y), mask (B, K, Tc) -> :class:`Encoded`."""
+        b, k, tc, f = feat.shape
+        h = self.encode_sequences(feat.reshape(b * k, tc, f), y.reshape(b * k, tc, -1))
+        return self._pack(h.reshape(b, k * tc, -1), y.reshape(b, k * tc, -1), mask.reshape(b, k * tc))
+
+    def _pack(self, h: torch.Tensor, y: torch.Tensor, mask: torch.Tensor) -> Encoded:
+        return Encoded(h, self.keys_of(h), y, mask, self.latent(h, y, mask))
+
+    def loss(self, batch: dict[str, torch.Tensor], p_tf: float, generator: torch.Generator | None = None
+             ) -> tuple[torch.Tensor, dict[str, float]]:
+        """Negative ELBO per target step (and its terms) of a training batch (:func:`cchp.data.make_batch`)."""
+        pf, py, pm, idx = batch["pool_feat"], batch["pool_y"], batch["pool_mask"], batch["ctx_index"]
+        tf, ty, tm = batch["feat"], batch["y"], batch["mask"]
+        n_pool, tc = pf.shape[0], pf.shape[1]
+        b, t_len = tf.shape[0], tf.shape[1]
+        length = max(tc, t_len)
+        h_all = self.encode_sequences(torch.cat([_pad_t(pf, length), _pad_t(tf, length)]),
+                                      torch.cat([_pad_t(py, length), _pad_t(ty, length)]))
+        k = idx.shape[1]
+        safe = idx.clamp_min(0)
+        valid = (idx >= 0).float()[:, :, None]
+        h_c = h_all[:n_pool, :tc][safe].reshape(b, k * tc, -1)
+        y_c = py[safe].reshape(b, k * tc, -1)
+        m_c = (pm[safe] * valid).reshape(b, k * tc)
+        ctx = self._pack(h_c, y_c, m_c)
+        h_t = h_all[n_pool:, :t_len]
+        post = self.latent(torch.cat([h_c, h_t], 1), torch.cat([y_c, ty], 1), torch.cat([m_c, tm], 1))
+        z = post[0] + post[1] * torch.randn(post[0].shape, generator=generator)
+        mu, sd, _ = self.decode(tf, ctx, z, ty, p_tf, generator)
+        nll = (0.5 * ((ty - mu) / sd) ** 2 + torch.log(sd) + 0.5 * math.log(2 * math.pi)).sum(-1)
+        steps = tm.sum().clamp_min(1.0)
+        nll_step = (nll * tm).sum() / steps
+        kl = gaussian_kl(post, ctx.prior).sum() / steps
+        total = nll_step + self.config.kl_weight * kl
+        mse = (((ty - mu) ** 2).sum(-1) * tm).sum() / steps
+        return total, {"loss": float(total.detach()), "nll": float(nll_step.detach()), "kl": float(kl.detach()),
+                       "mse": float(mse.detach())}
+
+
+def gaussian_kl(q: tuple[torch.Tensor, torch.Tensor], p: tuple[torch.Tensor, torch.Tensor]) -> torch.Tensor:
+    """KL(q || p) of diagonal Gaussians given as (mu, std) (B, D) -> (B,)."""
+    (mq, sq), (mp, sp) = q, p
+    return (torch.log(sp / sq) + (sq**2 + (mq - mp) ** 2) / (2 * sp**2) - 0.5).sum(-1)
+
+
+def _pad_t(x: torch.Tensor, length: int) -> torch.Tensor:
+    """Zero-pad axis 1 of x (N, T, ...) to ``length``."""
+    if x.shape[1] == length:
+        return x
+    pad = x.new_zeros(x.shape[0], length - x.shape[1], *x.shape[2:])
+    return torch.cat([x, pad], dim=1)
+
+
+
+def context_batch(context, norm, rate_hz: float) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """A context (list of (x (n, 21, 3), y (n, 6)) clips) -> normalised (1, K, Tc, F), (1, K, Tc, 6), (1, K, Tc)."""
+    from cchp.data import pad_stack
+    from cchp.features import clip_features
+
+    clips = check_context(context)
+    f, m = pad_stack([norm.feat(clip_features(x, rate_hz)) for x, _ in clips])
+    y, _ = pad_stack([norm.y_in(y) for _, y in clips])
+    return torch.from_numpy(f)[None], torch.from_numpy(y)[None], torch.from_numpy(m)[None]
+
+
+def check_context(context) -> list[tuple]:
+    """Validate a context: a non-empty sequence of (x (n, 21, 3), y (n, 6) finite) pairs."""
+    import numpy as np
+
+    if context is None or len(context) == 0:
+        raise DataError("this model needs a context: a list of (x, y) clips of the user")
+    out = []
+    for i, item in enumerate(context):
+        try:
+            x, y = item
+        except (TypeError, ValueError) as e:
+            raise DataError(f"context item {i} must be an (x, y) pair") from e
+        x = np.asarray(x, np.float32)
+        y = np.asarray(y, np.float32)
+        if x.ndim != 3 or x.shape[1:] != (21, 3) or y.shape != (x.shape[0], 6) or x.shape[0] < 1:
+            raise DataError(f"context clip {i}: x must be (n, 21, 3) and y (n, 6), got {x.shape} and {y.shape}")
+        if not np.all(np.isfinite(y)):
+            raise DataError(f"context clip {i}: y must be finite")
+        out.append((x, y))
+    return out
+
+
+class NetTwistModel:
+    """CCHP or RANP behind the model contract (:mod:`cchp.contract`), with its normalisation.
+
+    ``predict`` is deterministic: z is the mean of q(z | C) and the decoder
+    feeds back its own mean prediction. ``stepper(context, z_mode)`` gives the
+    real-time numpy stepper (:class:`cchp.policy.NetStepper`).
+    """
+
+    uses_context = True
+
+    def __init__(self, name: str, net: CCHPNet, norm, rate_hz: float = 30.0, meta: dict | None = None) -> None:
+        self.name, self.net, self.norm, self.rate_hz = name, net, norm, float(rate_hz)
+        self.meta = dict(meta or {})
+        self.net.eval()
+
+    @classmethod
+    def fresh(cls, name: str, config: CCHPConfig, norm=None, rate_hz: float = 30.0) -> "NetTwistModel":
+        from cchp.data import Normaliser
+
+        return cls(name, CCHPNet(config), norm or Normaliser.identity(config.n_features), rate_hz)
+
+    @property
+    def config(self) -> CCHPConfig:
+        return self.net.config
+
+    @torch.no_grad()
+    def encode(self, context) -> Encoded:
+        """Encode a context once: (1, L) keys/values and the prior q(z | C)."""
+        f, y, m = context_batch(context, self.norm, self.rate_hz)
+        return self.net.encode_context(f, y, m)
+
+    @torch.no_grad()
+    def predict_full(self, x, context, z: torch.Tensor | None = None) -> dict:
+        """x (n, 21, 3) -> {"mean" (n, 6), "std" (n, 6) in m/s rad/s, "attention" (n, L), "z" (D_z,)}."""
+        import numpy as np
+
+        from cchp.features import check_keypoints, clip_features
+
+        x = check_keypoints(x, "x").astype(np.float32)
+        ctx = self.encode(context)
+        z = ctx.prior[0] if z is None else z.reshape(1, -1)
+        f = torch.from_numpy(self.norm.feat(clip_features(x, self.rate_hz)))[None]
+        mu, sd, att = self.net.decode(f, ctx, z, return_attention=True)
+        return {"mean": self.norm.y_out(mu[0].numpy()), "std": self.norm.y_out(sd[0].numpy()),
+                "attention": att[0].numpy(), "z": z[0].numpy()}
+
+    def predict(self, x, context=None):
+        """Whole clip: (n, 21, 3) keypoints (m, world) -> (n, 6) mean twist (m/s, rad/s, world)."""
+        return self.predict_full(x, context)["mean"]
+
+    def stepper(self, context=None, z_mode: str = "mean", seed: int = 0):
+        from cchp.policy import NetStepper
+
+        return NetStepper(self, context, z_mode=z_mode, seed=seed)
+
+
+def CCHP(config: CCHPConfig | None = None) -> NetTwistModel:  # noqa: N802 (the paper's name)
+    """The paper-sized CCHP with its default config, untrained, behind the model contract.
+
+    Train it with :func:`cchp.train.train` (``cchp train``); until then its
+    normalisation is the identity.
+    """
+    cfg = config or CCHPConfig()
+    if not cfg.autoregressive:
+        raise DataError("CCHP has autoregressive=True (autoregressive=False is RANP)")
+    return NetTwistModel.fresh("cchp", cfg)
+
+
+def RANP(config: CCHPConfig | None = None) -> NetTwistModel:  # noqa: N802
+    """RANP: CCHP without the y_{t-1} input (no temporal dependence between the outputs)."""
+    cfg = config or CCHPConfig(autoregressive=False)
+    if cfg.autoregressive:
+        raise DataError("RANP has autoregressive=False")
+    return NetTwistModel.fresh("ranp", cfg)
