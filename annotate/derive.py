@@ -1,0 +1,199 @@
+"""Recording -> labelled clips: the whole annotate pipeline for one or more recordings.
+
+Per recording (:func:`derive_recording`):
+
+1. session facts (the user id) from the ``session`` metadata record; the
+   capture clock is checked (publish times that jump backwards are an error);
+2. box twists from ``/box/track`` (:mod:`annotate.twists`);
+3. hand keypoints from ``/hand/keypoints`` resampled on each clip's time
+   base (:mod:`annotate.resample`): ``x`` (n, 21, 3), ``conf`` (n, 21);
+4. the handler's lag (:mod:`annotate.lag`), reported per recording and, with
+   ``compensate_lag``, removed: the clip's ``y`` at time t is then the box
+   twist at ``t + lag``;
+5. clips from the cue events (:mod:`annotate.clips`), ids ``<user>-<index:03d>``.
+
+Anything odd about a clip goes into its manifest entry's ``flags``:
+``box_lost`` (the box was untracked for part of the clip: ``y`` there is the
+smoother's guess), ``hand_missing`` (the wrist is missing in more than
+``max_missing_frac`` of the frames), ``no_end_event`` / ``no_start_event``.
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Callable, Iterable, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from annotate.clips import ClipConfig, ClipWindow, clip_windows
+from annotate.dataset import Clip, write_dataset
+from annotate.lag import LagEstimate, box_speed, estimate_lag, hand_speed
+from annotate.resample import resample_keypoints
+from annotate.twists import BoxTwist, TwistConfig, box_twists
+from cchp.errors import DataError
+
+#: publish times may step back this much between consecutive messages of one topic
+#: (late frames re-ordered by the recorder); more means the clock went backwards.
+MAX_REORDER_NS = 200_000_000
+
+
+@dataclass(frozen=True)
+class DeriveConfig:
+    """clip / twist: stage configs; compensate_lag: shift ``y`` by the estimated lag;
+    lag_min_s / lag_max_s: the lag search range [s]; user: override the session's user id."""
+
+    clip: ClipConfig = field(default_factory=ClipConfig)
+    twist: TwistConfig = field(default_factory=TwistConfig)
+    compensate_lag: bool = False
+    lag_min_s: float = -0.5
+    lag_max_s: float = 2.0
+    user: str | None = None
+
+    def __post_init__(self) -> None:
+        if not self.lag_min_s < self.lag_max_s:
+            raise DataError("DeriveConfig: need lag_min_s < lag_max_s")
+        if self.user is not None and not self.user.replace("_", "").replace("-", "").isalnum():
+            raise DataError(f"user id {self.user!r} must be letters, digits, '-' or '_'")
+
+
+@dataclass(eq=False)
+class Derived:
+    """One recording's result: its clips, the user's facts and a report (plain JSON types)."""
+
+    user: str
+    clips: list[Clip]
+    facts: dict
+    report: dict
+    box: BoxTwist | None = None
+
+
+def session_user(rec, override: str | None = None) -> str:
+    """The recording's user id (``session.user_id`` metadata) or ``override``."""
+    if override:
+        return override
+    user = rec.metadata.get("session", {}).get("user_id", "").strip()
+    if not user:
+        raise DataError(f"{rec.path}: no session.user_id metadata; pass --user ID to name the user")
+    return user
+
+
+def check_clock(rec, topics: Sequence[str]) -> None:
+    """DataError when a topic's publish times jump backwards by more than MAX_REORDER_NS."""
+    last: dict[str, int] = {}
+    for topic, _, m in rec.raw_messages(topics):
+        prev = last.get(topic)
+        if prev is not None and m.publish_time < prev - MAX_REORDER_NS:
+            raise DataError(f"{rec.path}: {topic} timestamps go backwards ({prev} -> {m.publish_time} ns, "
+                            f"{(prev - m.publish_time) * 1e-9:.3f} s): the capture clock was reset; "
+                            "split the recording at that point before deriving")
+        last[topic] = m.publish_time if prev is None else max(prev, m.publish_time)
+
+
+def _dedupe(t_ns: np.ndarray, *arrays: np.ndarray) -> tuple[int, tuple[np.ndarray, ...]]:
+    """Drop repeated timestamps (keeping the first); returns (dropped count, arrays)."""
+    keep = np.concatenate([[True], np.diff(t_ns) > 0]) if t_ns.size else np.zeros(0, bool)
+    return int((~keep).sum()), (t_ns[keep],) + tuple(a[keep] for a in arrays)
+
+
+def derive_recording(path: str | os.PathLike, config: DeriveConfig = DeriveConfig(),
+                     index_offset: dict[str, int] | None = None) -> Derived:
+    """Clips of one recording (see the module docstring); ``index_offset[user]`` is added to
+    cue indices so that several recordings of one user get distinct clip ids."""
+    from collect import topics
+    from collect.recording import open_recording
+    from collect.streams import read_box_track, read_cues, read_hand3d
+
+    rec = open_recording(path)
+    user = session_user(rec, config.user)
+    check_clock(rec, [topics.HAND_3D, topics.BOX_TRACK])
+    windows = clip_windows(read_cues(rec), config.clip)
+    box = read_box_track(rec)
+    if box.t_ns.size == 0:
+        raise DataError(f"{rec.path}: no box poses (/box/track is empty): the box twist labels come from "
+                        "the tracked box; record with the marked box in view")
+    n_dup_box, (bt_t, bt_p, bt_q, bt_v) = _dedupe(box.t_ns, box.position, box.quat_xyzw, box.valid)
+    bt = box_twists(bt_t, bt_p, bt_q, bt_v, config.twist)
+    t_h, xyz, conf = read_hand3d(rec)
+    if t_h.size == 0:
+        raise DataError(f"{rec.path}: no hand keypoints (/hand/keypoints is empty)")
+    n_dup_hand, (t_h, xyz, conf) = _dedupe(t_h, xyz, conf)
+    lag = _lag(t_h, xyz, conf, bt, rec.protocol, config)
+    shift = int(round(lag.lag_s * 1e9)) if config.compensate_lag else 0
+    offset = (index_offset or {}).get(user, 0)
+    source = {"recording": rec.content_hash(), "path": Path(rec.path).name}
+    clips = [_clip(w, user, offset, t_h, xyz, conf, bt, shift, source, config.clip) for w in windows]
+    session = rec.metadata.get("session", {})
+    facts = {k: session[k] for k in ("handler_id", "protocol", "synthetic") if k in session}
+    facts["lag_s"] = lag.lag_s
+    report = {"recording": str(rec.path), "hash": source["recording"], "user": user, "clips": len(clips),
+              "flagged": sum(1 for c in clips if c.extra["flags"]), "lag": lag.to_dict(),
+              "lag_compensated": config.compensate_lag, "box_noise": bt.noise,
+              "duplicates_dropped": {"box": n_dup_box, "hand": n_dup_hand}}
+    return Derived(user, clips, facts, report, bt)
+
+
+def _lag(t_h, xyz, conf, bt: BoxTwist, protocol, config: DeriveConfig) -> LagEstimate:
+    step = 1e9 / config.clip.rate_hz
+    lo, hi = max(t_h[0], bt.t_ns[0]), min(t_h[-1], bt.t_ns[-1])
+    if hi - lo < 5 * step:
+        raise DataError("hand and box tracks do not overlap in time: cannot align them")
+    grid = lo + np.round(np.arange(int((hi - lo) / step) + 1) * step).astype(np.int64)
+    x, _, _ = resample_keypoints(t_h, xyz, conf, grid, config.clip.max_gap_s)
+    tw, lost = bt.at(grid)
+    lin, ang = 0.075, 0.4
+    if protocol is not None and protocol.cues:
+        dur = float(np.median([c.duration_s for c in protocol.cues]))
+        lin, ang = 1.875 * protocol.lin_amplitude_m / dur, 1.875 * protocol.ang_amplitude_rad / dur
+    b = np.where(lost, np.nan, box_speed(tw, lin, ang))
+    return estimate_lag(hand_speed(x, step * 1e-9), b, step * 1e-9, config.lag_min_s, config.lag_max_s)
+
+
+def _clip(w: ClipWindow, user: str, offset: int, t_h, xyz, conf, bt: BoxTwist, shift_ns: int, source: dict,
+          cfg: ClipConfig) -> Clip:
+    x, c, gap = resample_keypoints(t_h, xyz, conf, w.t_ns, cfg.max_gap_s)
+    y, lost = bt.at(w.t_ns + shift_ns)
+    flags = list(w.flags)
+    if lost.any():
+        flags.append("box_lost")
+    if gap[:, 0].mean() > cfg.max_missing_frac:
+        flags.append("hand_missing")
+    t = (w.t_ns - w.t_ns[0]) * 1e-9
+    src = dict(source, t0_ns=int(w.t_ns[0]), cue_index=w.index, cue_start_s=(w.start_ns - w.t_ns[0]) * 1e-9,
+               cue_end_s=(w.end_ns - w.t_ns[0]) * 1e-9, lag_shift_s=shift_ns * 1e-9)
+    extra = {"flags": flags, "box_lost_frac": float(lost.mean()), "hand_gap_frac": float(gap.mean())}
+    return Clip(f"{user}-{w.index + offset:03d}", user, w.label, w.type, x, c, y, t, source=src, extra=extra)
+
+
+def derive(paths: Iterable[str | os.PathLike], out: str | os.PathLike, config: DeriveConfig = DeriveConfig(),
+           progress: Callable[[Iterable, str, int], Iterable] | None = None) -> dict:
+    """Derive every recording in ``paths`` into the data set folder ``out``; returns the report.
+
+    Recordings of one user are numbered on: the second recording's clip ids
+    continue after the first's. ``progress(iterable, desc, total)`` wraps the loop.
+    """
+    paths = [Path(p) for p in paths]
+    if not paths:
+        raise DataError("no recordings given")
+    missing = [str(p) for p in paths if not p.is_file()]
+    if missing:
+        raise DataError(f"recording not found: {missing[0]}")
+    offsets: dict[str, int] = {}
+    clips: list[Clip] = []
+    users: dict[str, dict] = {}
+    reports = []
+    loop = progress(paths, "derive", len(paths)) if progress else paths
+    for p in loop:
+        d = derive_recording(p, config, offsets)
+        offsets[d.user] = max(offsets.get(d.user, 0), max(c.source["cue_index"] for c in d.clips)
+                              + offsets.get(d.user, 0) + 1)
+        clips += d.clips
+        u = users.setdefault(d.user, {"recordings": []})
+        u["recordings"].append(d.report["hash"])
+        u.update({k: v for k, v in d.facts.items()})
+        reports.append(d.report)
+    write_dataset(out, clips, users, rate_hz=config.clip.rate_hz,
+                  extra={"derived_by": "cchp annotate derive", "lag_compensated": config.compensate_lag})
+    return {"dataset": str(out), "clips": len(clips), "flagged": sum(r["flagged"] for r in reports),
+            "recordings": reports}
