@@ -155,12 +155,12 @@ def load_split_data(root: str | Path, split_name: str) -> SplitData:
 def matching_ids(split: Split, train: Sequence[ClipArrays], test_in: Sequence[ClipArrays]) -> set[str]:
     """Test-in-sample ids whose motion label appears in the same user's train clips.
 
-    Uses the split's own marks when it has them (``extra["test_in_sample_kind"]``
-    mapping id -> "matching" | "mis_motion"), else derives them from the labels.
+    Uses the split's own list when it has one (``extra["matching"]``, written
+    by :mod:`quality.splits`), else derives it from the labels.
     """
-    kinds = split.extra.get("test_in_sample_kind")
-    if isinstance(kinds, dict) and kinds:
-        return {i for i, k in kinds.items() if k == "matching"}
+    marked = split.extra.get("matching")
+    if isinstance(marked, list):
+        return {str(i) for i in marked}
     seen = {(c.user, c.label) for c in train}
     return {c.id for c in test_in if (c.user, c.label) in seen}
 

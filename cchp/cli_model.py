@@ -1,0 +1,157 @@
+"""``cchp train``, ``cchp eval`` and ``cchp run``: thin layers over :mod:`cchp.train`,
+:mod:`cchp.evaluate` and :mod:`cchp.policy` (heavy imports inside the commands)."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+from cchp.errors import DataError, UsageError
+
+
+def register(tree) -> None:
+    p = tree.command("train", _train, help="train CCHP, RANP, the LSTM or motion cloning on a clip data set",
+                     example="cchp train data/synth15 --split paper --model cchp -o models/cchp.pt\n"
+                             "cchp train data/synth15 --split paper --model cchp --p-tf 0.9 --p-tf-end 0.9 "
+                             "-o models/cchp_tf0.9.pt\n"
+                             "torchrun --nproc-per-node 2 -m cchp.cli train data/synth15 --split paper -o m.pt")
+    p.add_argument("dataset", help="clip data set folder")
+    p.add_argument("--split", required=True, help="split name under DATASET/splits (or a split .json)")
+    p.add_argument("--model", default="cchp", help="cchp | ranp | lstm | mc (default cchp)")
+    p.add_argument("-o", "--out", required=True, help="checkpoint file to write (and resume from)")
+    p.add_argument("--steps", type=int, default=1500, help="maximum optimiser steps (default 1500)")
+    p.add_argument("--minutes", type=float, default=None, help="stop after this many minutes")
+    p.add_argument("--batch-size", type=int, default=32)
+    p.add_argument("--lr", type=float, default=5e-4)
+    p.add_argument("--p-match", type=float, default=0.5, help="p_M: probability the target motion is in context")
+    p.add_argument("--p-tf", type=float, default=0.9, help="teacher forcing probability at the start")
+    p.add_argument("--p-tf-hold", type=int, default=600, help="steps p_TF stays at its start value")
+    p.add_argument("--p-tf-end", type=float, default=0.0, help="p_TF after its linear fall")
+    p.add_argument("--p-tf-decay", type=int, default=600, help="steps of the linear fall")
+    p.add_argument("--context-clips", type=int, default=6)
+    p.add_argument("--val-fraction", type=float, default=0.1, help="train clips held out for early stopping")
+    p.add_argument("--patience", type=int, default=8, help="validations without improvement before stopping")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--threads", type=int, default=None, help="torch CPU threads")
+    p.add_argument("--resume", action="store_true", help="continue the run saved in --out")
+
+    p = tree.command("eval", _eval, help="Table I (and its figures) for trained models on a split's test clips",
+                     example="cchp eval data/synth15 --split paper --models-dir models --out report\n"
+                             "cchp eval data/synth15 --split paper --ckpt cchp=models/cchp.pt --ckpt mc=models/mc.pt "
+                             "--json")
+    p.add_argument("dataset", help="clip data set folder")
+    p.add_argument("--split", required=True)
+    p.add_argument("--ckpt", action="append", default=[], metavar="ROW=PATH",
+                   help="a row's checkpoint (rows: mc lstm ranp cchp cchp_pm0.1 cchp_pm1.0 cchp_tf0.1 ...)")
+    p.add_argument("--models-dir", help="folder with <row>.pt checkpoints (every row found is evaluated)")
+    p.add_argument("--out", help="folder for table.json, table.md and the figures")
+    p.add_argument("--context-clips", type=int, default=6)
+    p.add_argument("--max-targets", type=int, default=None, help="cap target clips per setting (quick look)")
+    p.add_argument("--seed", type=int, default=0)
+
+    p = tree.command("run", _run, help="run a trained policy (with its safety filter) on a recording's hand stream",
+                     example="cchp run models/cchp.pt session.mcap --context ctx_dataset --json\n"
+                             "cchp run models/mc.pt session.mcap --max-lin 0.2")
+    p.add_argument("checkpoint")
+    p.add_argument("recording", help="MCAP recording with /hand/keypoints")
+    p.add_argument("--context", help="context clip data set (the user's clips); needed by cchp/ranp")
+    p.add_argument("--user", help="use only this user's clips of the context data set")
+    p.add_argument("--z", default="mean", choices=("mean", "sample"), help="z: mean of q(z|C) or one sample")
+    p.add_argument("--max-lin", type=float, default=None, help="linear speed limit (m/s)")
+    p.add_argument("--max-ang", type=float, default=None, help="angular speed limit (rad/s)")
+
+
+def _train(args: argparse.Namespace) -> int:
+    from cchp.console import emit
+    from cchp.data import load_split_data
+    from cchp.train import TrainConfig, train
+
+    cfg = TrainConfig(model=args.model, lr=args.lr, batch_size=args.batch_size, max_steps=args.steps,
+                      max_minutes=args.minutes, p_tf_start=args.p_tf, p_tf_hold_steps=args.p_tf_hold,
+                      p_tf_end=args.p_tf_end, p_tf_decay_steps=args.p_tf_decay, p_match=args.p_match,
+                      context_clips=args.context_clips, val_fraction=args.val_fraction, patience=args.patience,
+                      seed=args.seed, threads=args.threads)
+    data = load_split_data(args.dataset, args.split)
+    res = train(data, cfg, args.out, resume=args.resume)
+    summary = {"checkpoint": str(args.out), "model": args.model, "steps": res.steps, "seconds": res.seconds,
+               "stopped": res.stopped, "best_val_mse": res.best_val,
+               "last": res.history[-1] if res.history else None}
+    emit(summary, args.json, lambda s: f"{s['model']}: {s['steps']} steps in {s['seconds']:.0f} s "
+                                       f"({s['stopped']}), best validation MSE {s['best_val_mse']:.4g} -> "
+                                       f"{s['checkpoint']}")
+    return 0
+
+
+def _eval_models(args: argparse.Namespace) -> dict[str, Path]:
+    from cchp.evaluate import ROWS
+
+    paths: dict[str, Path] = {}
+    if args.models_dir:
+        d = Path(args.models_dir)
+        if not d.is_dir():
+            raise UsageError(f"--models-dir {d} is not a folder")
+        paths.update({r: d / f"{r}.pt" for r in ROWS if (d / f"{r}.pt").exists()})
+    for item in args.ckpt:
+        row, sep, path = item.partition("=")
+        if not sep or not row or not path:
+            raise UsageError(f"--ckpt takes ROW=PATH, got {item!r}")
+        paths[row] = Path(path)
+    if not paths:
+        raise UsageError("no checkpoints: give --ckpt ROW=PATH or --models-dir DIR with <row>.pt files")
+    return paths
+
+
+def _eval(args: argparse.Namespace) -> int:
+    from cchp.checkpoint import load_model
+    from cchp.console import emit, log, to_json
+    from cchp.data import load_split_data
+    from cchp.evaluate import EvalConfig, evaluate, table_markdown, table_text, write_figures
+
+    models = {row: load_model(p) for row, p in _eval_models(args).items()}
+    data = load_split_data(args.dataset, args.split)
+    cfg = EvalConfig(context_clips=args.context_clips, seed=args.seed, max_targets=args.max_targets)
+    result = evaluate(models, data, cfg, str(args.dataset), data.split.name)
+    if args.out:
+        out = Path(args.out)
+        out.mkdir(parents=True, exist_ok=True)
+        (out / "table.json").write_text(to_json(result) + "\n")
+        (out / "table.md").write_text(table_markdown(result))
+        for f in write_figures(models, data, cfg, out):
+            log(f"wrote {f}")
+    emit(result, args.json, table_text)
+    return 0
+
+
+def _context_clips(path: str, user: str | None) -> list[tuple]:
+    from annotate.dataset import ClipDataset
+
+    ds = ClipDataset(path)
+    ids = ds.ids_of(user) if user else ds.ids
+    if not ids:
+        raise DataError(f"context data set {path} has no clips" + (f" of user {user}" if user else ""))
+    return [(c.x, c.y) for c in ds.clips(ids)]
+
+
+def _run(args: argparse.Namespace) -> int:
+    from cchp.checkpoint import load_model
+    from cchp.console import progress, to_json
+    from cchp.policy import OnlinePolicy
+    from cchp.safety import SafetyConfig
+    from collect.streams import read_hand3d
+
+    model = load_model(args.checkpoint)
+    if model.uses_context and not args.context:
+        raise UsageError(f"model {model.name} needs --context (a clip data set of the user)")
+    ctx = _context_clips(args.context, args.user) if (model.uses_context and args.context) else None
+    over = {k: v for k, v in (("max_lin", args.max_lin), ("max_ang", args.max_ang)) if v is not None}
+    policy = OnlinePolicy(model, ctx, SafetyConfig(**over), z_mode=args.z)
+    t_ns, xyz, _ = read_hand3d(args.recording)
+    if len(t_ns) == 0:
+        raise DataError(f"{args.recording} has no /hand/keypoints messages")
+    for t, frame in progress(zip(t_ns, xyz), "run", total=len(t_ns), unit="frame"):
+        tw = policy.step(frame, t_s=int(t) * 1e-9)
+        if args.json:
+            print(to_json({"t_ns": int(t), "twist": tw.tolist(), "status": policy.status}, indent=None))
+        else:
+            print(f"{int(t)} " + " ".join(f"{v:+.4f}" for v in tw) + f" {policy.status}")
+    return 0
