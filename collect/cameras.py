@@ -39,7 +39,12 @@ class Frame:
 
 
 class FrameSource(ABC):
-    """Base class: ``with source: frame = source.read()``; subclasses implement ``_open``/``_read``/``_close``."""
+    """Base class: ``with source: frame = source.read()``; subclasses implement ``_open``/``_read``/``_close``.
+
+    ``live`` is True for cameras (capture times are wall-clock times, so a receive delay means "late").
+    """
+
+    live: bool = False
 
     def __init__(self, name: str, fps: float) -> None:
         if not fps > 0:
@@ -192,6 +197,8 @@ class ImageFolderSource(FrameSource):
 class DeviceSource(FrameSource):
     """An OpenCV capture device (``/dev/video<index>``, a webcam); capture time = host time at grab."""
 
+    live = True
+
     def __init__(self, index: int, name: str = "", width: int = 640, height: int = 480, fps: float = 30.0,
                  timeout_s: float = 2.0) -> None:
         super().__init__(name or f"cam{index}", fps)
@@ -233,6 +240,8 @@ class RealSenseSource(FrameSource):
 
     Capture time: the device's frame timestamp (ms, global time domain) converted to ns.
     """
+
+    live = True
 
     def __init__(self, serial: str = "", name: str = "", width: int = 640, height: int = 480, fps: float = 30.0,
                  timeout_s: float = 2.0) -> None:

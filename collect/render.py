@@ -237,3 +237,33 @@ def box_views(calib: Calibration, model, R_wb: np.ndarray, t_wb: np.ndarray, rng
     quads = [*extra, *box_quads(model, R_wb, t_wb)]
     per_cam = effects if isinstance(effects, list) else [effects] * len(calib.cameras)
     return [render_view(cam, quads, eff, rng) for cam, eff in zip(calib.cameras, per_cam)]
+
+
+def write_videos(calib: Calibration, model, R_seq: np.ndarray, t_seq: np.ndarray, folder, fps: float = 30.0,
+                 effects: RenderEffects = RenderEffects(noise=2.0, blur_px=0.5), seed: int = 0,
+                 board_spec=None, fourcc: str = "MJPG") -> list:
+    """Render the box moving along ``R_seq`` (T, 3, 3), ``t_seq`` (T, 3) (box -> world, m) over the table
+    (with the ChArUco board when ``board_spec`` is given) into one ``<cam>.avi`` per camera; returns paths."""
+    import cv2
+    from pathlib import Path
+
+    folder = Path(folder)
+    folder.mkdir(parents=True, exist_ok=True)
+    rng = np.random.default_rng(seed)
+    extra = [board_quad(board_spec)] if board_spec is not None else []
+    paths, writers = [], []
+    for cam in calib.cameras:
+        p = folder / f"{cam.name}.avi"
+        w = cv2.VideoWriter(str(p), cv2.VideoWriter_fourcc(*fourcc), fps, (cam.width, cam.height))
+        if not w.isOpened():
+            raise DataError(f"cannot write video {p} with codec {fourcc}")
+        paths.append(p)
+        writers.append(w)
+    try:
+        for R, t in zip(R_seq, t_seq):
+            for w, img in zip(writers, box_views(calib, model, R, t, rng, effects, extra)):
+                w.write(cv2.cvtColor(img, cv2.COLOR_GRAY2BGR))
+    finally:
+        for w in writers:
+            w.release()
+    return paths

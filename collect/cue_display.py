@@ -1,0 +1,121 @@
+"""The cue schedule and the cue display (a viser web page, 127.0.0.1 by default).
+
+Schedule (seconds after the session start, the same clock as the synthetic
+sessions of :mod:`collect.synth.motions`): after ``lead_in_s``, each cue has
+a ``countdown`` event, its ``start`` ``countdown_s`` later, its ``end``
+``duration_s`` after the start, then ``rest_s`` of rest before the next
+countdown. The recorder writes each event as a ``cchp.Cue`` message when the
+capture clock passes it and hands it to the display.
+
+The display shows a box that performs the cued motion (the protocol's
+minimum-jerk profile) during the countdown as a preview and then live, the
+label, the countdown and the progress through the protocol.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from cchp.errors import DataError
+from collect.protocol import CueSpec, Protocol
+
+
+@dataclass(frozen=True)
+class ScheduledCue:
+    """A cue event at ``t_ns`` (capture clock): ``event`` is countdown, start or end of ``cue``."""
+
+    t_ns: int
+    event: str
+    cue: CueSpec
+
+
+def cue_schedule(protocol: Protocol, t0_ns: int, lead_in_s: float = 1.0) -> list[ScheduledCue]:
+    """All cue events of ``protocol`` for a session starting at ``t0_ns``, in time order."""
+    if lead_in_s < 0:
+        raise DataError("lead_in_s must be >= 0")
+    out = []
+    clock = lead_in_s
+    for cue in protocol.cues:
+        start = clock + protocol.countdown_s
+        end = start + cue.duration_s
+        for t, ev in ((clock, "countdown"), (start, "start"), (end, "end")):
+            out.append(ScheduledCue(int(t0_ns + round(t * 1e9)), ev, cue))
+        clock = end + cue.rest_s
+    return out
+
+
+def cue_displacement(protocol: Protocol, cue: CueSpec, t_s: float) -> np.ndarray:
+    """(6,) displacement (m, rad) of the cued motion ``t_s`` seconds after its start (min-jerk position)."""
+    s = float(np.clip(t_s / cue.duration_s, 0.0, 1.0))
+    frac = 10 * s**3 - 15 * s**4 + 6 * s**5
+    amp = np.array([protocol.lin_amplitude_m] * 3 + [protocol.ang_amplitude_rad] * 3)
+    return frac * amp * cue.motion.direction()
+
+
+class CueDisplay:
+    """A viser page showing the next motion on an animated box, with a countdown (context manager).
+
+    ``update(t_ns)`` animates at the capture clock; ``on_event(ScheduledCue)`` switches cues.
+    """
+
+    def __init__(self, protocol: Protocol, host: str = "127.0.0.1", port: int = 8090) -> None:
+        self.protocol, self.host, self.port = protocol, host, int(port)
+        self._server = None
+        self._current: ScheduledCue | None = None
+
+    def __enter__(self) -> "CueDisplay":
+        import viser
+
+        try:
+            self._server = viser.ViserServer(host=self.host, port=self.port, verbose=False)
+        except OSError as e:
+            raise DataError(f"cannot start the cue display on {self.host}:{self.port}: {e.strerror}") from e
+        s = self._server
+        s.scene.add_grid("/grid", width=1.0, height=1.0, cell_size=0.1)
+        self._box = s.scene.add_box("/box", dimensions=(0.12, 0.12, 0.12), color=(230, 150, 40))
+        self._label = s.gui.add_markdown("**waiting for the first cue**")
+        self._count = s.gui.add_markdown("")
+        self._progress = s.gui.add_progress_bar(0.0)
+        return self
+
+    def __exit__(self, *exc) -> None:
+        if self._server is not None:
+            self._server.stop()
+            self._server = None
+
+    @property
+    def url(self) -> str:
+        return f"http://{self.host}:{self.port}"
+
+    def on_event(self, ev: ScheduledCue) -> None:
+        self._current = ev
+        if self._server is None:
+            return
+        n = len(self.protocol.cues)
+        title = {"countdown": "next", "start": "NOW", "end": "rest"}[ev.event]
+        self._label.content = f"## {title}: `{ev.cue.label}`  (type {ev.cue.motion.type}, {ev.cue.duration_s:.0f} s)"
+        self._progress.value = 100.0 * (ev.cue.index + (ev.event == "end")) / n
+
+    def update(self, t_ns: int) -> None:
+        """Animate the box and the countdown for capture time ``t_ns``."""
+        ev = self._current
+        if self._server is None or ev is None:
+            return
+        from collect.box import matrix_to_quat, rotvec_to_matrix
+
+        dt = (t_ns - ev.t_ns) / 1e9
+        if ev.event == "countdown":
+            remaining = self.protocol.countdown_s - dt
+            self._count.content = f"# {max(remaining, 0.0):.1f}"
+            d = cue_displacement(self.protocol, ev.cue, (dt / max(self.protocol.countdown_s, 1e-3)) * ev.cue.duration_s)
+        elif ev.event == "start":
+            self._count.content = f"# go ({max(ev.cue.duration_s - dt, 0.0):.1f} s)"
+            d = cue_displacement(self.protocol, ev.cue, dt)
+        else:
+            self._count.content = "# rest"
+            d = np.zeros(6)
+        q = matrix_to_quat(rotvec_to_matrix(d[3:]))
+        self._box.position = tuple(d[:3] + np.array([0.0, 0.0, 0.1]))
+        self._box.wxyz = (q[3], q[0], q[1], q[2])

@@ -1,0 +1,315 @@
+"""The recorder: two camera sources -> ArUco box track + triangulated hand + cues -> one MCAP file.
+
+Per camera frame: ArUco markers (``/{cam}/aruco``), 2D hand keypoints from
+the detector backend (``/{cam}/hand2d``) and, with ``save_images``, the
+JPEG frame (``/{cam}/image``, foxglove.CompressedImage). Per frame pair
+(paired by capture time, :mod:`collect.pairing`): the fused box pose
+(``/box/track`` every pair, viewer topics for valid poses) and the
+triangulated hand (``/hand/keypoints``). Cue events of the protocol go to
+``/cue`` and to the cue display; drops, duplicates, late frames, a stalled
+camera, detector errors and lost box tracking go to ``/health``.
+
+The file is finished cleanly on the end of a source, a stalled camera,
+``stop`` being set, the end of the protocol, ``max_seconds`` or Ctrl-C; a
+crash or SIGKILL leaves a file whose closed chunks (one a second at most)
+``cchp collect recover`` restores.
+"""
+
+from __future__ import annotations
+
+import base64
+import threading
+import time
+import uuid
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from cchp.errors import DataError
+from collect import messages, topics
+from collect.box import BoxModel, BoxPose, detect_markers, estimate_box_pose, make_detector
+from collect.cameras import FrameSource
+from collect.cue_display import ScheduledCue, cue_schedule
+from collect.detectors.base import DetectorError, HandDetector, Keypoints2D
+from collect.geometry import Calibration
+from collect.pairing import FramePairer, HealthEvent
+from collect.protocol import Protocol
+from collect.triangulation import TriangulationConfig, triangulate
+
+
+@dataclass(frozen=True)
+class RecorderConfig:
+    """Session facts and recorder options (seconds, JPEG quality 1-100)."""
+
+    user_id: str
+    handler_id: str
+    save_images: bool = False
+    jpeg_quality: int = 85
+    max_seconds: float | None = None
+    lead_in_s: float = 1.0
+    tail_s: float = 1.0
+    prior_max_age_s: float = 0.2
+    status_interval_s: float = 0.5
+    synthetic: bool = False
+    chunk_seconds: float = 1.0
+    triangulation: TriangulationConfig = field(default_factory=TriangulationConfig)
+
+    def __post_init__(self) -> None:
+        for name in ("user_id", "handler_id"):
+            v = getattr(self, name)
+            if not v or not str(v).strip():
+                raise DataError(f"{name} must not be empty (it goes into the recording's metadata)")
+        if not 1 <= self.jpeg_quality <= 100:
+            raise DataError("jpeg_quality must be in 1..100")
+        if self.max_seconds is not None and not self.max_seconds > 0:
+            raise DataError("max_seconds must be positive")
+        if self.lead_in_s < 0 or self.tail_s < 0 or not 0 < self.chunk_seconds <= 1.0:
+            raise DataError("lead-in and tail must be >= 0 s and chunk_seconds in (0, 1] s")
+
+
+@dataclass
+class RecordStatus:
+    """Live status: elapsed capture time (s), fps per camera, health totals, last marker count, hand seen."""
+
+    elapsed_s: float = 0.0
+    fps: dict = field(default_factory=dict)
+    frames: dict = field(default_factory=dict)
+    pairs: int = 0
+    drops: int = 0
+    markers: int = 0
+    box_valid: bool = False
+    hand_seen: bool = False
+    cue: str = ""
+
+    def line(self) -> str:
+        fps = " ".join(f"{k} {v:4.1f}fps" for k, v in self.fps.items())
+        box = f"box {'ok' if self.box_valid else '--'} ({self.markers} markers)"
+        return (f"{self.elapsed_s:7.1f}s  {fps}  pairs {self.pairs}  drops {self.drops}  {box}  "
+                f"hand {'yes' if self.hand_seen else 'no '}  {self.cue}")
+
+
+@dataclass
+class RecordingSummary:
+    """What a recording run produced (JSON-able via ``vars``)."""
+
+    path: str
+    recording_id: str
+    stop_reason: str
+    pairs: int
+    frames: dict
+    duration_s: float
+    health: dict
+    box_valid_fraction: float
+    hand_seen_fraction: float
+    cues_written: int
+
+
+def check_sources(calibration: Calibration, sources: tuple[FrameSource, FrameSource]) -> None:
+    """Both sources must be named after calibrated cameras."""
+    for s in sources:
+        calibration.camera(s.name)
+    if sources[0].name == sources[1].name:
+        raise DataError("the two sources must be different cameras")
+
+
+def _jpeg(image: np.ndarray, quality: int) -> str:
+    import cv2
+
+    ok, buf = cv2.imencode(".jpg", image, [cv2.IMWRITE_JPEG_QUALITY, quality])
+    if not ok:
+        raise DataError("JPEG encoding failed")
+    return base64.b64encode(buf.tobytes()).decode("ascii")
+
+
+def session_metadata(cfg: RecorderConfig, protocol: Protocol | None, sources, recording_id: str) -> dict:
+    from collect.recording import _software_version, _utc_now
+
+    return {"session": {"user_id": str(cfg.user_id), "handler_id": str(cfg.handler_id),
+                        "protocol": protocol.name if protocol else "", "software_version": _software_version(),
+                        "camera_serials": ",".join(s.serial or s.name for s in sources),
+                        "synthetic": "true" if cfg.synthetic else "false", "recording_id": recording_id,
+                        "started_utc": _utc_now()}}
+
+
+class _Session:
+    """State of one running recording (used by :func:`record`)."""
+
+    def __init__(self, writer, calibration, sources, box_model, detector, protocol, cfg, cue_sink):
+        self.w, self.calib, self.sources, self.model = writer, calibration, sources, box_model
+        self.detector, self.protocol, self.cfg, self.cue_sink = detector, protocol, cfg, cue_sink
+        self.cams = [calibration.camera(s.name) for s in sources]
+        self.aruco = make_detector(box_model)
+        self.pairer = FramePairer((sources[0].name, sources[1].name), 1.0 / min(s.fps for s in sources))
+        self.schedule: list[ScheduledCue] = []
+        self.t0_ns: int | None = None
+        self.prior: BoxPose | None = None
+        self.prior_t = 0
+        self.health: dict[str, int] = {}
+        self.status = RecordStatus(fps={s.name: 0.0 for s in sources}, frames={s.name: 0 for s in sources})
+        self.n_box_valid = self.n_hand = self.cues_written = 0
+        self.last_pair_t = 0
+        self._fps_window: dict[str, list[float]] = {s.name: [] for s in sources}
+
+    def health_event(self, ev: HealthEvent) -> None:
+        self.w.write(topics.HEALTH, "cchp.Health",
+                     messages.health_message(ev.t_ns, ev.source, ev.kind, ev.count, ev.detail[:200]), ev.t_ns)
+        key = f"{ev.source}.{ev.kind}"
+        self.health[key] = self.health.get(key, 0) + ev.count
+        if ev.kind == "drop":
+            self.status.drops += ev.count
+
+    def frame(self, c: int, frame) -> None:
+        """Markers, hand keypoints (and JPEG) of one camera frame; then pairing."""
+        cam_name = self.sources[c].name
+        recv = time.time_ns()
+        dets = detect_markers(self.aruco, frame.image, self.model.marker_ids)
+        ids = sorted(dets)
+        self.w.write(topics.per_camera(topics.ARUCO, cam_name), "cchp.ArucoDetections",
+                     messages.aruco_message(frame.t_ns, cam_name, ids, np.array([dets[i] for i in ids])),
+                     frame.t_ns, recv)
+        try:
+            kp = self.detector.detect(cam_name, frame.index, frame.t_ns, frame.image)
+        except DetectorError as e:
+            kp = Keypoints2D.missing()
+            self.health_event(HealthEvent(frame.t_ns, cam_name, "detector_error", 1, str(e)))
+        self.w.write(topics.per_camera(topics.HAND_2D, cam_name), "cchp.HandKeypoints2D",
+                     messages.hand2d_message(frame.t_ns, cam_name, kp.uv, kp.conf, self.detector.name),
+                     frame.t_ns, recv)
+        if self.cfg.save_images:
+            self.w.write(topics.per_camera(topics.IMAGE, cam_name), "foxglove.CompressedImage",
+                         {"timestamp": messages.stamp(frame.t_ns), "frame_id": cam_name,
+                          "data": _jpeg(frame.image, self.cfg.jpeg_quality), "format": "jpeg"}, frame.t_ns, recv)
+        self.status.frames[cam_name] += 1
+        win = self._fps_window[cam_name]
+        win.append(frame.t_ns / 1e9)
+        del win[:-30]
+        if len(win) > 1 and win[-1] > win[0]:
+            self.status.fps[cam_name] = (len(win) - 1) / (win[-1] - win[0])
+        live_recv = recv if self.sources[c].live else None
+        for pair in self.pairer.push(c, frame.t_ns, (dets, kp), live_recv):
+            self.pair(pair.t_ns, pair.items)
+        for ev in self.pairer.pop_events():
+            self.health_event(ev)
+
+    def pair(self, t_ns: int, items) -> None:
+        """Box pose and triangulated hand of one frame pair."""
+        if self.t0_ns is None:
+            self.t0_ns = t_ns
+            if self.protocol is not None:
+                self.schedule = cue_schedule(self.protocol, t_ns, self.cfg.lead_in_s)
+        self.cues_until(t_ns)
+        (d0, k0), (d1, k1) = items
+        prior = self.prior if self.prior is not None and t_ns - self.prior_t <= self.cfg.prior_max_age_s * 1e9 else None
+        pose = estimate_box_pose(self.cams, [d0, d1], self.model, prior=prior)
+        self.w.write_box(t_ns, pose.position, pose.quat_xyzw, pose.n_markers, pose.reproj_px, pose.flags)
+        if pose.valid:
+            self.prior, self.prior_t = pose, t_ns
+            self.n_box_valid += 1
+        elif self.status.box_valid:
+            self.health_event(HealthEvent(t_ns, "box", "tracking_lost", 1, ",".join(pose.flags)))
+        uv = np.stack([k0.uv, k1.uv])[:, None]
+        conf = np.stack([k0.conf, k1.conf])[:, None]
+        tri = triangulate(self.cams, uv, conf, self.cfg.triangulation)
+        self.w.write_hand3d(t_ns, tri.xyz[0], tri.conf[0], tri.reproj_px[0])
+        seen = bool(np.any(tri.conf[0] > 0))
+        self.n_hand += seen
+        self.last_pair_t = t_ns
+        s = self.status
+        s.pairs, s.markers, s.box_valid, s.hand_seen = s.pairs + 1, pose.n_markers, pose.valid, seen
+        s.elapsed_s = (t_ns - self.t0_ns) / 1e9
+
+    def cues_until(self, t_ns: int) -> None:
+        while self.schedule and self.schedule[0].t_ns <= t_ns:
+            ev = self.schedule.pop(0)
+            self.w.write(topics.CUE, "cchp.Cue", messages.cue_message(ev.t_ns, ev.event, ev.cue, self.protocol),
+                         ev.t_ns)
+            self.cues_written += 1
+            self.status.cue = f"cue {ev.cue.index + 1}/{len(self.protocol.cues)} {ev.cue.label} {ev.event}"
+            if self.cue_sink is not None:
+                self.cue_sink(ev)
+
+    def protocol_done(self) -> bool:
+        if self.protocol is None or self.t0_ns is None or self.schedule:
+            return False
+        return self.last_pair_t - self.t0_ns >= (self.cfg.lead_in_s + self.protocol.total_s + self.cfg.tail_s) * 1e9
+
+
+def _first_frames(sources, calibration):
+    """Read one frame of each source and check its size against the calibration."""
+    firsts = []
+    for s in sources:
+        f = s.read()
+        if f is None:
+            raise DataError(f"camera {s.name} delivered no frame ({s.end_reason or 'no data'})")
+        cam = calibration.camera(s.name)
+        h, w = f.image.shape[:2]
+        if (w, h) != (cam.width, cam.height):
+            raise DataError(f"camera {s.name} delivers {w}x{h} images but is calibrated for "
+                            f"{cam.width}x{cam.height}; calibrate at the recording resolution")
+        firsts.append(f)
+    return firsts
+
+
+def record(path: str | Path, sources: tuple[FrameSource, FrameSource], calibration: Calibration,
+           box_model: BoxModel, detector: HandDetector, protocol: Protocol | None, config: RecorderConfig,
+           status: Callable[[RecordStatus], None] | None = None,
+           cue_sink: Callable[[ScheduledCue], None] | None = None,
+           stop: threading.Event | None = None) -> RecordingSummary:
+    """Record one session into the new MCAP file ``path`` (see the module docstring); returns its summary.
+
+    ``sources`` are named after calibrated cameras (``cam0``, ``cam1``); ``status`` is called about every
+    ``config.status_interval_s`` of wall time; ``cue_sink`` receives each cue event as it is written.
+    """
+    from collect.recording import RecordingWriter
+
+    check_sources(calibration, sources)
+    rec_id = uuid.uuid4().hex
+    with sources[0], sources[1]:
+        firsts = _first_frames(sources, calibration)
+        meta = session_metadata(config, protocol, sources, rec_id)
+        with RecordingWriter(path, metadata=meta, calibration=calibration, protocol=protocol,
+                             chunk_seconds=config.chunk_seconds) as writer:
+            sess = _Session(writer, calibration, sources, box_model, detector, protocol, config, cue_sink)
+            reason = _run(sess, sources, firsts, config, status, stop)
+            sess.pairer.finish()
+            for ev in sess.pairer.pop_events():
+                sess.health_event(ev)
+            if reason.startswith("camera "):
+                t = sess.last_pair_t or firsts[0].t_ns
+                src = next(s for s in sources if s.end_reason and s.end_reason not in ("end of file", "end of folder"))
+                sess.health_event(HealthEvent(t, src.name, "stall", 1, reason))
+    if status is not None:
+        status(sess.status)
+    n = max(sess.status.pairs, 1)
+    return RecordingSummary(str(path), rec_id, reason, sess.status.pairs, dict(sess.status.frames),
+                            sess.status.elapsed_s, dict(sess.health), sess.n_box_valid / n, sess.n_hand / n,
+                            sess.cues_written)
+
+
+def _run(sess: _Session, sources, firsts, cfg: RecorderConfig, status, stop) -> str:
+    """The capture loop; returns why it stopped."""
+    pending = list(firsts)
+    last_status = time.monotonic()
+    try:
+        while True:
+            for c, src in enumerate(sources):
+                f = pending[c] if pending[c] is not None else src.read()
+                pending[c] = None
+                if f is None:
+                    if src.end_reason in ("end of file", "end of folder"):
+                        return f"{src.name}: {src.end_reason}"
+                    return f"camera {src.name}: {src.end_reason}"
+                sess.frame(c, f)
+            if stop is not None and stop.is_set():
+                return "stopped"
+            if sess.protocol_done():
+                return "protocol finished"
+            if cfg.max_seconds is not None and sess.status.elapsed_s >= cfg.max_seconds:
+                return "max_seconds reached"
+            if status is not None and time.monotonic() - last_status >= cfg.status_interval_s:
+                status(sess.status)
+                last_status = time.monotonic()
+    except KeyboardInterrupt:
+        return "interrupted (Ctrl-C)"
