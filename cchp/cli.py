@@ -27,6 +27,7 @@ _STAGE_MODULES: tuple[str, ...] = (
     "collect.cli_recording",
     "quality.cli",
     "cchp.sim.cli",
+    "cchp.sim.cli_study",
     "cchp.cli_model",
 )
 

@@ -1,0 +1,78 @@
+"""``cchp study``: the paper's user study with simulated users, CCHP-with-context vs motion cloning."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+from cchp.cli import CommandTree
+
+EXAMPLE = """\
+cchp study --checkpoint runs/cchp.pt --users 10 --tasks 4 --out study-out
+cchp study --policy mc-context --users 4 --tasks 2 --timeout 20 --json"""
+
+
+def register(tree: CommandTree) -> None:
+    p = tree.command("study", _study, help="simulated user study: effort with a context policy vs motion cloning "
+                     "(paired t-tests)", example=EXAMPLE)
+    a = p.add_mutually_exclusive_group(required=True)
+    a.add_argument("--checkpoint", help="the context policy under test (a CCHP/RANP checkpoint)")
+    a.add_argument("--policy", choices=("mc-context",), help="mc-context: motion cloning fitted on each user's "
+                   "own context (no network)")
+    p.add_argument("--baseline-checkpoint", help="the context-free baseline checkpoint (default: motion cloning "
+                   "fitted on other simulated users' cued clips)")
+    p.add_argument("--users", type=int, default=10, help="simulated users (>= 2)")
+    p.add_argument("--tasks", type=int, default=4, help="target poses per user")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--timeout", type=float, default=40.0, help="episode timeout (s)")
+    p.add_argument("--context-clips", type=int, default=24, help="cued context clips per user")
+    p.add_argument("--out", default="study-out", help="output folder for study.json")
+
+
+def _policies(args, cfg):
+    from cchp.baselines import MotionCloning
+    from cchp.checkpoint import load_model
+    from cchp.sim.study import PerUserMotionCloning, population_clips
+
+    if args.checkpoint:
+        a = load_model(args.checkpoint)
+        if not getattr(a, "uses_context", False):
+            from cchp.errors import UsageError
+
+            raise UsageError(f"{args.checkpoint} holds {a.name!r}, which uses no context; the study's policy under "
+                             "test is a context model (cchp or ranp)")
+    else:
+        a = PerUserMotionCloning(cfg.rate_hz)
+    b = load_model(args.baseline_checkpoint) if args.baseline_checkpoint else \
+        MotionCloning.fit(population_clips(cfg), rate_hz=cfg.rate_hz)
+    return {f"{a.name} (context)": (a, True), b.name: (b, False)}
+
+
+def _text(doc: dict) -> str:
+    s = doc["summary"]
+    lines = [f"simulated user study: {doc['config']['n_users']} users x {doc['config']['n_tasks']} tasks "
+             "(mean per user, 95% CI)"]
+    for name, m in s["policies"].items():
+        parts = [f"{k} {v['mean']:.2f} [{v['lo']:.2f}, {v['hi']:.2f}]" for k, v in m.items() if k != "success_rate"]
+        lines.append(f"  {name:>16}: " + ", ".join(parts) + f", success {100 * m['success_rate']:.0f}%")
+    for k, t in s["paired_tests"].items():
+        lines.append(f"  paired t-test {k}: t({t['df']:.0f}) = {t['statistic']:.2f}, p = {t['pvalue']:.3g}")
+    lines.append(f"  written: {doc['outputs']['study']}")
+    return "\n".join(lines)
+
+
+def _study(args: argparse.Namespace) -> int:
+    import json
+
+    from annotate.dataset import atomic_write_json
+    from cchp.console import emit, progress, to_json
+    from cchp.sim.study import StudyConfig, run_study
+
+    cfg = StudyConfig(n_users=args.users, n_tasks=args.tasks, seed=args.seed, timeout_s=args.timeout,
+                      n_context=args.context_clips)
+    doc = run_study(_policies(args, cfg), cfg, progress=progress)
+    out = Path(args.out)
+    doc["outputs"] = {"study": str(out / "study.json")}
+    atomic_write_json(out / "study.json", json.loads(to_json(doc)))
+    emit(doc, args.json, _text)
+    return 0

@@ -1,0 +1,284 @@
+"""The paper's user study (section VI), in closed loop with simulated users.
+
+An episode: a simulated user (:class:`collect.synth.users.SimulatedUser`)
+wants the held box at a target pose. Every frame (``dt``) the user looks at
+the box and gestures an intended twist toward the target (a proportional
+law, bounded by the user's comfortable speeds, zero inside the tolerance);
+the user's style turns the intent into hand keypoints; the policy under test
+turns the keypoints into a twist; the simulated Gen3 executes it through the
+resolved-rate controller. The episode ends when the box is within tolerance
+of the target or at the timeout.
+
+Effort, as the paper measures it: total hand translation (path length of
+the wrist, m), total hand rotation (sum of the hand frame's rotation
+increments, deg) and time (s). Both policies meet the same users and tasks;
+the comparison is paired (:func:`cchp.sim.paired.ttest_rel`).
+
+Frames: the world frame of the users is ``base_link`` turned by the replay
+config's ``world_yaw_deg`` (0: the same axes).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from dataclasses import asdict, dataclass, field
+
+import numpy as np
+
+from annotate.dataset import Clip
+from cchp.contract import Context, TwistModel
+from cchp.errors import DataError
+from cchp.sim import gen3
+from cchp.sim.control import ResolvedRateController, exp_so3, integrate, rotation_error, rotvec
+from cchp.sim.paired import mean_ci, ttest_rel
+from cchp.sim.replay import ReplayConfig
+
+METRICS = ("hand_translation_m", "hand_rotation_deg", "time_s")
+
+
+@dataclass(frozen=True)
+class StudyConfig:
+    """Study settings (SI units).
+
+    ``n_users`` simulated users x ``n_tasks`` target poses each; a task moves
+    the box by ``task_translation_m`` (min, max) along a random direction and
+    turns it by ``task_rotation_deg`` (min, max) about a random axis. The
+    user's intent speed saturates at ``user_speed`` m/s and ``user_rate``
+    rad/s, proportional with gain ``user_gain`` (1/s) below; success within
+    ``tol_m`` and ``tol_deg``; ``timeout_s`` ends an episode. ``n_context``
+    cued clips (of ``context_duration_s``) form each user's context.
+    """
+
+    n_users: int = 10
+    n_tasks: int = 4
+    seed: int = 0
+    task_translation_m: tuple[float, float] = (0.08, 0.20)
+    task_rotation_deg: tuple[float, float] = (15.0, 45.0)
+    user_speed: float = 0.08
+    user_rate: float = 0.40
+    user_gain: float = 1.0
+    tol_m: float = 0.02
+    tol_deg: float = 5.0
+    timeout_s: float = 40.0
+    rate_hz: float = 30.0
+    n_context: int = 24
+    context_duration_s: float = 5.0
+    replay: ReplayConfig = field(default_factory=lambda: ReplayConfig(check_collisions=False))
+
+    def __post_init__(self) -> None:
+        if self.n_users < 2 or self.n_tasks < 1:
+            raise DataError("the study needs n_users >= 2 (a paired test) and n_tasks >= 1")
+        for name in ("task_translation_m", "task_rotation_deg"):
+            lo, hi = getattr(self, name)
+            if not 0 <= lo <= hi:
+                raise DataError(f"{name} must be (min, max) with 0 <= min <= max")
+        for name in ("user_speed", "user_rate", "user_gain", "tol_m", "tol_deg", "timeout_s", "rate_hz",
+                     "context_duration_s"):
+            if not (np.isfinite(getattr(self, name)) and getattr(self, name) > 0):
+                raise DataError(f"{name} must be > 0")
+        if self.n_context < 1:
+            raise DataError("n_context must be >= 1")
+
+    @property
+    def dt(self) -> float:
+        return 1.0 / self.rate_hz
+
+
+@dataclass(frozen=True)
+class Task:
+    """A target pose relative to the start: translation (3,) m and rotation vector (3,) rad, base frame."""
+
+    translation: tuple[float, float, float]
+    rotvec: tuple[float, float, float]
+
+
+def sample_tasks(cfg: StudyConfig) -> list[Task]:
+    """``n_tasks`` seeded tasks (the same for every user and policy)."""
+    rng = np.random.default_rng([cfg.seed, 31])
+    out = []
+    for _ in range(cfg.n_tasks):
+        d, a = rng.normal(size=3), rng.normal(size=3)
+        d *= rng.uniform(*cfg.task_translation_m) / np.linalg.norm(d)
+        a *= np.deg2rad(rng.uniform(*cfg.task_rotation_deg)) / np.linalg.norm(a)
+        out.append(Task(tuple(map(float, d)), tuple(map(float, a))))
+    return out
+
+
+def user_intent(T: np.ndarray, T_goal: np.ndarray, cfg: StudyConfig) -> np.ndarray:
+    """The user's intended box twist (6,) toward ``T_goal`` from box pose ``T`` (both (4, 4), same frame).
+
+    Proportional to the pose error, each part's norm saturated at the user's
+    speeds; zero once the box is within tolerance.
+    """
+    e_p = T_goal[:3, 3] - T[:3, 3]
+    e_r = rotation_error(T[:3, :3], T_goal[:3, :3])
+    if np.linalg.norm(e_p) < cfg.tol_m and np.rad2deg(np.linalg.norm(e_r)) < cfg.tol_deg:
+        return np.zeros(6)
+    out = np.zeros(6)
+    for sl, e, lim in ((slice(0, 3), e_p, cfg.user_speed), (slice(3, 6), e_r, cfg.user_rate)):
+        v = cfg.user_gain * e
+        n = np.linalg.norm(v)
+        out[sl] = v * (lim / n) if n > lim else v
+    return out
+
+
+def hand_frame(kp: np.ndarray) -> np.ndarray:
+    """(3, 3) hand orientation from (21, 3) keypoints: x index->little knuckle, y wrist->middle knuckle."""
+    x = kp[5] - kp[17]
+    y = kp[9] - kp[0]
+    x = x / np.linalg.norm(x)
+    y = y - x * (x @ y)
+    y = y / np.linalg.norm(y)
+    return np.stack([x, y, np.cross(x, y)], axis=1)
+
+
+def hand_effort(keypoints: np.ndarray) -> tuple[float, float]:
+    """Path length of the wrist (m) and summed rotation increments of the hand frame (deg) over (n, 21, 3)."""
+    kp = np.asarray(keypoints, dtype=np.float64)
+    if kp.shape[0] < 2:
+        return 0.0, 0.0
+    trans = float(np.sum(np.linalg.norm(np.diff(kp[:, 0], axis=0), axis=1)))
+    R = [hand_frame(k) for k in kp]
+    rot = float(sum(np.linalg.norm(rotvec(b @ a.T)) for a, b in zip(R[:-1], R[1:])))
+    return trans, float(np.rad2deg(rot))
+
+
+def run_episode(user, policy: TwistModel, context: Context | None, task: Task, cfg: StudyConfig) -> dict:
+    """One closed-loop episode; returns effort, success and the final pose error."""
+    rc = cfg.replay
+    tool = rc.box.tool()
+    ctl = ResolvedRateController(rc.controller, tool=tool)
+    R_wb = rc.world_to_base
+    q = rc.start_q()
+    T = gen3.link_poses(q, tool)[9]
+    goal = T.copy()
+    goal[:3, 3] += task.translation
+    goal[:3, :3] = exp_so3(np.asarray(task.rotvec)) @ T[:3, :3]
+    stream = user.stream(cfg.dt)
+    stepper = policy.stepper(context)
+    stepper.reset()
+    frames, n_max, success, k = [], int(round(cfg.timeout_s / cfg.dt)), False, 0
+    for k in range(n_max):
+        intent_b = user_intent(T, goal, cfg)
+        if not intent_b.any():
+            success = True
+            break
+        intent_w = np.concatenate([R_wb.T @ intent_b[:3], R_wb.T @ intent_b[3:]])
+        kp = stream.step(intent_w)
+        frames.append(kp)
+        tw = np.asarray(stepper.step(kp), dtype=np.float64).reshape(6)
+        r = ctl.step(q, np.concatenate([R_wb @ tw[:3], R_wb @ tw[3:]]))
+        q = integrate(q, r.qd, cfg.dt)
+        T = gen3.link_poses(q, tool)[9]
+    trans, rot = hand_effort(np.array(frames)) if frames else (0.0, 0.0)
+    e_r = np.rad2deg(np.linalg.norm(rotation_error(T[:3, :3], goal[:3, :3])))
+    return {"success": success, "time_s": (k if success else n_max) * cfg.dt, "hand_translation_m": trans,
+            "hand_rotation_deg": rot, "final_err_cm": float(np.linalg.norm(goal[:3, 3] - T[:3, 3]) * 100),
+            "final_err_deg": float(e_r)}
+
+
+def context_clips(user, cfg: StudyConfig, protocol=None) -> list[Clip]:
+    """The user's context: ``n_context`` cued clips, labelled by the cue's commanded twist (the
+    five-minute new-user flow without a handler)."""
+    from collect.protocol import default_protocol
+
+    proto = protocol or default_protocol(seed=cfg.seed, duration_s=cfg.context_duration_s)
+    n = int(round(cfg.context_duration_s * cfg.rate_hz))
+    t = np.arange(n) * cfg.dt
+    out = []
+    for i, cue in enumerate(list(proto.cues)[: cfg.n_context]):
+        y = proto.twist(cue, t)
+        x = user.gesture(y, cfg.dt)
+        out.append(Clip(f"{user.spec.id}-ctx{i:03d}", user.spec.id, cue.label, cue.motion.type, x,
+                        np.ones((n, 21), np.float32), y, t))
+    return out
+
+
+def _summaries(episodes: dict[str, list[dict]], names: Sequence[str], cfg: StudyConfig) -> dict:
+    a, b = names
+    per_user = {}
+    for name in names:
+        by_user: dict[str, list[dict]] = {}
+        for e in episodes[name]:
+            by_user.setdefault(e["user"], []).append(e)
+        per_user[name] = {u: {m: float(np.mean([e[m] for e in es])) for m in METRICS} for u, es in by_user.items()}
+    users = list(per_user[a])
+    out = {"policies": {}, "paired_tests": {}, "unit": "per user, mean over tasks"}
+    for name in names:
+        out["policies"][name] = {m: mean_ci([per_user[name][u][m] for u in users]) for m in METRICS}
+        out["policies"][name]["success_rate"] = float(np.mean([e["success"] for e in episodes[name]]))
+    for m in METRICS:
+        stat, p, df = ttest_rel([per_user[a][u][m] for u in users], [per_user[b][u][m] for u in users])
+        out["paired_tests"][m] = {"statistic": stat, "pvalue": p, "df": df, "a": a, "b": b}
+    return out
+
+
+def run_study(policies: dict[str, tuple[TwistModel, bool]], cfg: StudyConfig,
+              progress: Callable | None = None) -> dict:
+    """Run every policy on the same users x tasks; ``policies`` maps a name to ``(model, with_context)``.
+
+    Exactly two policies; the paired tests compare the first against the
+    second (statistic < 0: the first needs less effort). Returns a
+    JSON-ready dict: config, per-episode rows, per-policy means with 95 %
+    CIs over users, paired t-tests (df = n_users - 1).
+    """
+    from collect.synth.users import SimulatedUser, sample_users
+
+    if len(policies) != 2:
+        raise DataError("the study compares exactly two policies")
+    specs = sample_users(cfg.n_users, seed=cfg.seed, n_inconsistent=0)
+    tasks = sample_tasks(cfg)
+    names = list(policies)
+    episodes: dict[str, list[dict]] = {n: [] for n in names}
+    jobs = [(s, ti) for s in specs for ti in range(len(tasks))]
+    it = progress(jobs, "study", len(jobs)) if progress else jobs
+    contexts: dict[str, list] = {}
+    for spec, ti in it:
+        if spec.id not in contexts:
+            ctx_user = SimulatedUser(spec, seed=cfg.seed + 1000)
+            contexts[spec.id] = [(c.x, c.y) for c in context_clips(ctx_user, cfg)]
+        for name, (model, with_ctx) in policies.items():
+            user = SimulatedUser(spec, seed=cfg.seed * 100 + ti)  # same user state for both policies
+            row = run_episode(user, model, contexts[spec.id] if with_ctx else None, tasks[ti], cfg)
+            episodes[name].append({"user": spec.id, "family": spec.family, "task": ti, **row})
+    return {"format": "cchp.study", "version": 1, "config": asdict(cfg), "tasks": [asdict(t) for t in tasks],
+            "episodes": episodes, "summary": _summaries(episodes, names, cfg)}
+
+
+def population_clips(cfg: StudyConfig, n_users: int = 6) -> list[Clip]:
+    """Cued clips of other simulated users (a seed disjoint from the study's), to fit context-free baselines."""
+    from collect.synth.users import SimulatedUser, sample_users
+
+    out = []
+    for spec in sample_users(n_users, seed=cfg.seed + 7777, n_inconsistent=0):
+        out += context_clips(SimulatedUser(spec, seed=1), cfg)
+    return out
+
+
+class PerUserMotionCloning:
+    """Motion cloning fitted on each user's own context (a context-using policy without a network).
+
+    Honours :mod:`cchp.contract`: ``predict``/``stepper`` fit the cloning map
+    on the context clips given (a list of ``(x, y)``), then mirror the hand.
+    """
+
+    name = "mc-context"
+    uses_context = True
+
+    def __init__(self, rate_hz: float = 30.0) -> None:
+        self.rate_hz = float(rate_hz)
+
+    def _fit(self, context: Context | None):
+        from cchp.baselines import MotionCloning
+
+        if not context:
+            raise DataError("mc-context needs the user's context clips")
+        clips = [Clip(f"c{i}", "u", "tx+", 1, x, np.ones(x.shape[:2], np.float32), y,
+                      np.arange(len(x)) / self.rate_hz) for i, (x, y) in enumerate(context)]
+        return MotionCloning.fit(clips, rate_hz=self.rate_hz)
+
+    def predict(self, x: np.ndarray, context: Context | None = None) -> np.ndarray:
+        return self._fit(context).predict(x)
+
+    def stepper(self, context: Context | None = None):
+        return self._fit(context).stepper()
