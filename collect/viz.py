@@ -145,3 +145,35 @@ def hand_scene_update(t_ns: int, xyz: np.ndarray) -> dict[str, Any]:
                          "thickness": BONE_THICKNESS_M, "scale_invariant": False, "points": line_pts,
                          "color": _BONE_COLOR, "colors": [], "indices": []}] if line_pts else []}
     return {"deletions": [], "entities": [entity]}
+
+
+def compressed_image(t_ns: int, cam: str, data: bytes, fmt: str = "jpeg") -> dict[str, Any]:
+    """foxglove.CompressedImage of camera ``cam``: encoded image bytes (base64 in JSON), ``fmt`` 'jpeg' | 'png'."""
+    import base64
+
+    if fmt not in ("jpeg", "png", "webp", "avif"):
+        raise DataError(f"image format must be jpeg, png, webp or avif, got {fmt!r}")
+    return {"timestamp": stamp(t_ns), "frame_id": cam, "data": base64.b64encode(bytes(data)).decode("ascii"),
+            "format": fmt}
+
+
+def hand_image_annotations(t_ns: int, uv: np.ndarray) -> dict[str, Any]:
+    """foxglove.ImageAnnotations of one camera's 2D hand: keypoints as points, bones as a line list.
+
+    ``uv`` (21, 2) distorted pixels, NaN = not detected (left out).
+    """
+    a = np.asarray(uv, dtype=float)
+    if a.shape != (N_KEYPOINTS, 2):
+        raise DataError(f"uv must have shape ({N_KEYPOINTS}, 2), got {a.shape}")
+    ok = np.isfinite(a).all(axis=1).tolist()
+    pts = a.tolist()
+    ts = stamp(t_ns)
+    kp = [{"x": p[0], "y": p[1]} for p, good in zip(pts, ok) if good]
+    bones = [{"x": pts[k][0], "y": pts[k][1]} for i, j in BONES if ok[i] and ok[j] for k in (i, j)]
+    white = {"r": 1.0, "g": 1.0, "b": 1.0, "a": 0.9}
+    red = {"r": 0.95, "g": 0.3, "b": 0.2, "a": 1.0}
+    return {"circles": [], "texts": [], "points": [
+        {"timestamp": ts, "type": 4, "points": bones, "outline_color": white, "outline_colors": [],
+         "fill_color": white, "thickness": 2.0},
+        {"timestamp": ts, "type": 1, "points": kp, "outline_color": red, "outline_colors": [],
+         "fill_color": red, "thickness": 5.0}]}
