@@ -26,9 +26,8 @@ from cchp.errors import CchpError
 _STAGE_MODULES: tuple[str, ...] = (
     "collect.cli_recording",
     "quality.cli",
+    "quality.cli",
     "cchp.sim.cli",
-    "cchp.sim.cli_study",
-    "cchp.cli_model",
 )
 
 _GROUP_HELP = {

@@ -109,12 +109,17 @@ class FeatureConfig:
     stands), "wrist" (minus the same frame's wrist: hand shape only).
     velocity: append finite-difference velocities (m/s) multiplied by
     ``velocity_scale_s`` (s), so that they weigh like positions (m).
+    frame_step: keep every ``frame_step``-th frame (after NaN filling and
+    velocities). The default 2 compares 30 Hz clips at 15 Hz, which keeps the
+    shape of a 5 s gesture and makes the (exact) DTW four times cheaper; 1
+    compares every frame.
     """
 
     keypoints: tuple[int, ...] = DEFAULT_KEYPOINTS
     origin: str = "clip_start"
     velocity: bool = False
     velocity_scale_s: float = 0.2
+    frame_step: int = 2
 
     def __post_init__(self) -> None:
         kp = tuple(int(k) for k in self.keypoints)
@@ -125,6 +130,8 @@ class FeatureConfig:
             raise DataError(f"origin must be one of {ORIGINS}, got {self.origin!r}")
         if not self.velocity_scale_s > 0:
             raise DataError("velocity_scale_s must be > 0")
+        if int(self.frame_step) != self.frame_step or self.frame_step < 1:
+            raise DataError(f"frame_step must be a positive integer, got {self.frame_step!r}")
 
     @property
     def dim(self) -> int:
@@ -134,6 +141,8 @@ class FeatureConfig:
 def clip_features(x: np.ndarray, rate_hz: float, cfg: FeatureConfig = FeatureConfig(),
                   nan_policy: str = "interpolate", name: str = "clip") -> np.ndarray:
     """(n, 21, 3) keypoints [m, world frame, NaN = missing] -> (n', cfg.dim) float64 features, no NaN.
+
+    ``n' = ceil(n / cfg.frame_step)`` (fewer with ``nan_policy="drop"``).
 
     NaN keypoints are filled (``fill_nan`` on the 63 coordinates) before the
     origin is subtracted and velocities are taken, so one missing wrist does
@@ -154,4 +163,4 @@ def clip_features(x: np.ndarray, rate_hz: float, cfg: FeatureConfig = FeatureCon
     if cfg.velocity:
         vel = np.gradient(feats, 1.0 / rate_hz, axis=0) if feats.shape[0] > 1 else np.zeros_like(feats)
         feats = np.concatenate([feats, vel * cfg.velocity_scale_s], axis=1)
-    return np.ascontiguousarray(feats)
+    return np.ascontiguousarray(feats[::int(cfg.frame_step)])

@@ -66,7 +66,7 @@ class VetConfig:
         return {"alpha": self.alpha, "window": self.window, "nan_policy": self.nan_policy,
                 "max_nan_fraction": self.max_nan_fraction, "redo_ratio": self.redo_ratio,
                 "features": {"keypoints": list(f.keypoints), "origin": f.origin, "velocity": f.velocity,
-                             "velocity_scale_s": f.velocity_scale_s}}
+                             "velocity_scale_s": f.velocity_scale_s, "frame_step": f.frame_step}}
 
 
 @dataclass(frozen=True)

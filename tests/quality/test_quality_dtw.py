@@ -86,12 +86,13 @@ def test_tiny_inputs():
 def test_clip_features_shapes_and_origins():
     rng = np.random.default_rng(0)
     x = rng.normal(size=(20, 21, 3)) + 5.0
-    f = clip_features(x, 30.0)
+    f = clip_features(x, 30.0, FeatureConfig(frame_step=1))
     assert f.shape == (20, 18)
     assert np.allclose(f[0, :3], 0.0)  # clip_start origin: the first wrist is the origin
     w = clip_features(x, 30.0, FeatureConfig(origin="wrist", keypoints=(0, 8)))
     assert np.allclose(w[:, :3], 0.0)
-    v = clip_features(x, 30.0, FeatureConfig(velocity=True, keypoints=tuple(range(21)), origin="world"))
+    v = clip_features(x, 30.0, FeatureConfig(velocity=True, keypoints=tuple(range(21)), origin="world",
+                                             frame_step=1))
     assert v.shape == (20, 126)
     assert np.allclose(v[:, :63], x.reshape(20, 63))
     assert np.allclose(v[5, 63:] / 0.2, (x[6] - x[4]).ravel() * 15.0)
@@ -108,3 +109,20 @@ def test_clip_features_fill_missing_keypoints():
 def test_feature_config_rejects_bad_values(kwargs):
     with pytest.raises(DataError):
         FeatureConfig(**kwargs)
+
+
+def test_frame_step_keeps_every_nth_frame():
+    x = np.random.default_rng(1).normal(size=(11, 21, 3))
+    full = clip_features(x, 30.0, FeatureConfig(frame_step=1))
+    assert np.array_equal(clip_features(x, 30.0, FeatureConfig(frame_step=2)), full[::2])
+    assert clip_features(x, 30.0, FeatureConfig(frame_step=3)).shape == (4, 18)
+    with pytest.raises(DataError, match="frame_step"):
+        FeatureConfig(frame_step=0)
+
+
+def test_cli_copies_of_constants_match():
+    import quality.cli as qcli
+    from quality import dtw
+
+    assert qcli.DEFAULT_KEYPOINTS == dtw.DEFAULT_KEYPOINTS
+    assert qcli.ORIGINS == dtw.ORIGINS and qcli.NAN_POLICIES == dtw.NAN_POLICIES
