@@ -25,9 +25,12 @@ from cchp.errors import CchpError
 #: Stage CLI modules, in the order their groups appear in ``cchp --help``.
 _STAGE_MODULES: tuple[str, ...] = (
     "collect.cli_recording",
-    "quality.cli",
+    "collect.cli_capture",
+    "annotate.cli",
     "quality.cli",
     "cchp.sim.cli",
+    "cchp.sim.cli_study",
+    "cchp.cli_model",
 )
 
 _GROUP_HELP = {

@@ -120,14 +120,20 @@ def _as_bgr(image: np.ndarray, name: str) -> np.ndarray:
 
 
 class VideoFileSource(FrameSource):
-    """A video file; capture times are ``start_ns + index / fps`` (fps from the file unless given)."""
+    """A video file; capture times are ``start_ns + index / fps`` (fps from the file unless given).
 
-    def __init__(self, path: str | Path, name: str = "", fps: float | None = None, start_ns: int | None = None) -> None:
+    ``realtime``: deliver frames no faster than ``fps`` (replaying a file as if it were a camera).
+    """
+
+    def __init__(self, path: str | Path, name: str = "", fps: float | None = None, start_ns: int | None = None,
+                 realtime: bool = False) -> None:
         self.path = Path(path)
         super().__init__(name or self.path.stem, fps or 30.0)
         self._fps_given = fps is not None
         self.start_ns = time.time_ns() if start_ns is None else int(start_ns)
+        self.realtime = bool(realtime)
         self._cap = None
+        self._t_open = 0.0
 
     def _open(self) -> None:
         import cv2
@@ -143,8 +149,13 @@ class VideoFileSource(FrameSource):
             fps = cap.get(cv2.CAP_PROP_FPS)
             self.fps = float(fps) if fps and 1 <= fps <= 1000 else 30.0
         self._cap, self._first = cap, first
+        self._t_open = time.monotonic()
 
     def _read(self):
+        if self.realtime:
+            wait = self._t_open + self._index / self.fps - time.monotonic()
+            if wait > 0:
+                time.sleep(wait)
         if self._first is not None:
             img, self._first = self._first, None
         else:
@@ -281,9 +292,10 @@ class RealSenseSource(FrameSource):
             self._pipe = None
 
 
-def open_source(spec: str, name: str, fps: float | None = None, start_ns: int | None = None) -> FrameSource:
+def open_source(spec: str, name: str, fps: float | None = None, start_ns: int | None = None,
+                realtime: bool = False) -> FrameSource:
     """A source from a command-line string: ``0`` (device index), ``realsense[:SERIAL]``, a video file or an
-    image folder. Raises DataError for anything else."""
+    image folder (``realtime`` paces files at their fps). Raises DataError for anything else."""
     s = str(spec)
     if s.isdigit():
         return DeviceSource(int(s), name, fps=fps or 30.0)
@@ -293,6 +305,6 @@ def open_source(spec: str, name: str, fps: float | None = None, start_ns: int | 
     if p.is_dir():
         return ImageFolderSource(p, name, fps=fps or 30.0, start_ns=start_ns)
     if p.is_file():
-        return VideoFileSource(p, name, fps=fps, start_ns=start_ns)
+        return VideoFileSource(p, name, fps=fps, start_ns=start_ns, realtime=realtime)
     raise DataError(f"camera source {s!r} is not a device index, 'realsense[:SERIAL]', a video file or an "
                     f"image folder")

@@ -6,9 +6,9 @@
   dropouts (tests, benchmarks, rendered recordings).
 """
 
-from collect.detectors.base import DetectorError, HandDetector, Keypoints2D
+from collect.detectors.base import DetectorError, HandDetector, Keypoints2D, NoHandDetector
 from collect.detectors.openpose import OpenPoseJsonDetector, parse_openpose_json
 from collect.detectors.synthetic import SyntheticDetector
 
-__all__ = ["DetectorError", "HandDetector", "Keypoints2D", "OpenPoseJsonDetector", "SyntheticDetector",
+__all__ = ["DetectorError", "HandDetector", "Keypoints2D", "NoHandDetector", "OpenPoseJsonDetector", "SyntheticDetector",
            "parse_openpose_json"]

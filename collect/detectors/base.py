@@ -60,3 +60,12 @@ class HandDetector(ABC):
 
     def close(self) -> None:
         """Release resources (default: none)."""
+
+
+class NoHandDetector(HandDetector):
+    """Detects nothing: for box-only sessions (every hand frame is recorded as not seen)."""
+
+    name = "none"
+
+    def detect(self, cam, index, t_ns, image=None) -> Keypoints2D:
+        return Keypoints2D.missing()
