@@ -50,3 +50,14 @@ def test_validate_bad_inputs_one_line(tiny_dataset, tmp_path, capsys):
     assert main(["validate", str(tiny_dataset), "--split", "s0", "--model", "mc", "--start", "3", "0", "0",
                  "--out", str(tmp_path / "y")]) == 1
     assert "reach" in capsys.readouterr().err
+
+
+def test_study_command_writes_json(tmp_path, capsys):
+    out = tmp_path / "st"
+    code = main(["study", "--policy", "mc-context", "--users", "2", "--tasks", "1", "--timeout", "1",
+                 "--context-clips", "2", "--out", str(out), "--json"])
+    assert code == 0
+    doc = json.loads(capsys.readouterr().out)
+    assert set(doc["summary"]["policies"]) == {"mc-context (context)", "mc"}
+    assert json.loads((out / "study.json").read_text())["summary"]["paired_tests"]["time_s"]["df"] == 1
+
