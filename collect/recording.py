@@ -141,6 +141,7 @@ class RecordingWriter:
         if protocol is not None:
             self.add_attachment("protocol.json", json.dumps(protocol.to_dict(), indent=2).encode(),
                                 "application/json")
+        self._file.flush()  # header, metadata and attachments reach the OS before any message
 
     # -- context manager -------------------------------------------------------------
     def __enter__(self) -> "RecordingWriter":
@@ -251,12 +252,14 @@ class RecordingWriter:
         if not all(isinstance(k, str) and isinstance(v, str) for k, v in values.items()):
             raise RecordingError(f"metadata {name!r}: keys and values must be strings (JSON-encode structures)")
         self._mcap.add_metadata(name, dict(values))
+        self._file.flush()
 
     def add_attachment(self, name: str, data: bytes, media_type: str) -> None:
         """Attach a file (``data`` bytes) under ``name`` with its media type."""
         now = _now_ns()
         self._mcap.add_attachment(create_time=now, log_time=now, name=name, media_type=media_type,
                                   data=bytes(data))
+        self._file.flush()
 
     def close(self, status: str = "ok", detail: str = "") -> None:
         """Finish the file: last chunk, an ``end`` metadata record, indexes, summary, footer. Idempotent."""
