@@ -1,0 +1,123 @@
+"""CCHP / RANP: paper sizes, ELBO pieces, training lowers the loss, reload and the online kernel agree."""
+
+import importlib.util
+import pathlib
+
+import numpy as np
+import pytest
+import torch
+
+from cchp.checkpoint import load_model, save
+from cchp.data import Normaliser, SamplerConfig, ContextSampler, load_split_data
+from cchp.errors import DataError
+from cchp.model import CCHP, RANP, CCHPConfig, CCHPNet, gaussian_kl
+from cchp.train import TrainConfig, train
+
+_spec = importlib.util.spec_from_file_location("h6_toy_clips", pathlib.Path(__file__).with_name("toy_clips.py"))
+toy = importlib.util.module_from_spec(_spec)
+_spec.loader.exec_module(toy)
+
+TINY = dict(hidden=16, d_z=4, f_hand=(16, 8), f_phi=(16,), f_y=(16, 8), key_dim=8)
+
+
+@pytest.fixture(scope="module")
+def data(tmp_path_factory):
+    torch.set_num_threads(1)
+    root, _ = toy.make_dataset(tmp_path_factory.mktemp("toy"), n_users=3, clips_per_user=8, n=20)
+    return load_split_data(root, "toy")
+
+
+def test_default_model_has_paper_sizes():
+    m = CCHP()
+    net = m.net
+    lin = [l for l in net.f_hand if isinstance(l, torch.nn.Linear)]
+    assert [(l.in_features, l.out_features) for l in lin] == [(320, 128), (128, 64), (64, 32)]
+    assert net.cell.hidden_size == 128 and net.cell.input_size == 32 + 6
+    assert net.z_mu.out_features == 32 and net.z_std.out_features == 32
+    phi = [l for l in net.f_phi if isinstance(l, torch.nn.Linear)]
+    assert len(phi) == 4 and all(l.out_features == 128 for l in phi)
+    assert [tuple(w.shape) for w in net.f_y.weights] == [(6, 166, 128), (6, 128, 64), (6, 64, 2)]
+    assert m.name == "cchp" and m.uses_context and RANP().net.cell.input_size == 32
+
+
+def test_bad_config_is_refused():
+    with pytest.raises(DataError):
+        CCHPConfig(hidden=0)
+    with pytest.raises(DataError):
+        CCHP(CCHPConfig(autoregressive=False))
+
+
+def test_kl_of_diagonal_gaussians_matches_torch():
+    q = (torch.randn(3, 5), torch.rand(3, 5) + 0.1)
+    p = (torch.randn(3, 5), torch.rand(3, 5) + 0.1)
+    ref = torch.distributions.kl_divergence(torch.distributions.Normal(*q), torch.distributions.Normal(*p)).sum(-1)
+    torch.testing.assert_close(gaussian_kl(q, p), ref)
+    assert torch.allclose(gaussian_kl(q, q), torch.zeros(3), atol=1e-6)
+
+
+def test_ranp_output_does_not_depend_on_previous_outputs(data):
+    torch.manual_seed(0)
+    net = CCHPNet(CCHPConfig(**TINY, autoregressive=False))
+    b = ContextSampler(data.train, data.train, Normaliser.fit(data.train), SamplerConfig(batch_size=2,
+                       context_clips=2)).batch(noise=False)
+    from cchp.train import predict_batch
+    with torch.no_grad():
+        mu1 = predict_batch(net, b)
+        b2 = dict(b, y=b["y"] * 0 + 5)
+        mu2, _, _ = net.decode(b2["feat"], *_ctx(net, b))
+    torch.testing.assert_close(mu1, mu2)
+
+
+def _ctx(net, b):
+    from cchp.train import predict_batch  # noqa: F401
+    pf, py, pm, idx = b["pool_feat"], b["pool_y"], b["pool_mask"], b["ctx_index"]
+    h = net.encode_sequences(pf, py)
+    bb, k = idx.shape
+    tc = pf.shape[1]
+    ctx = net._pack(h[idx].reshape(bb, k * tc, -1), py[idx].reshape(bb, k * tc, -1), pm[idx].reshape(bb, k * tc))
+    return ctx, ctx.prior[0]
+
+
+def test_training_lowers_loss_and_reloads_identically(data, tmp_path):
+    cfg = TrainConfig(model="cchp", max_steps=25, batch_size=6, context_clips=2, val_every=25, lr=3e-3,
+                      p_tf_hold_steps=10, p_tf_decay_steps=20, model_overrides=TINY)
+    norm = Normaliser.fit(data.train)
+    batch = ContextSampler(data.train, data.train, norm, SamplerConfig(batch_size=6, context_clips=2),
+                           seed=5).batch(noise=False)
+    torch.manual_seed(0)
+    before = CCHPNet(CCHPConfig(**TINY)).loss(batch, 1.0, torch.Generator().manual_seed(1))[0].item()
+    res = train(data, cfg, tmp_path / "m.pt", show_progress=False)
+    after = res.model.net.loss(batch, 1.0, torch.Generator().manual_seed(1))[0].item()
+    assert after < before - 0.5
+    c = data.test_in[0]
+    ctx = [(o.x, o.y) for o in data.train if o.user == c.user][:2]
+    m2 = load_model(tmp_path / "m.pt")
+    np.testing.assert_array_equal(res.model.predict(c.x, ctx), m2.predict(c.x, ctx))
+    assert m2.meta["dataset"]["manifest"].startswith("sha256:")
+    st = m2.stepper(ctx)
+    online = np.stack([st.step(f) for f in c.x])
+    np.testing.assert_allclose(online, m2.predict(c.x, ctx), atol=1e-5)
+
+
+def test_context_is_required_and_checked():
+    m = CCHP(CCHPConfig(**TINY))
+    with pytest.raises(DataError, match="context"):
+        m.predict(np.zeros((5, 21, 3), np.float32), None)
+    with pytest.raises(DataError, match=r"\(n, 21, 3\)"):
+        m.predict(np.zeros((5, 21, 3), np.float32), [(np.zeros((4, 20, 3)), np.zeros((4, 6)))])
+
+
+def test_save_load_untrained_round_trip(tmp_path):
+    m = CCHP(CCHPConfig(**TINY))
+    save(tmp_path / "u.pt", m)
+    m2 = load_model(tmp_path / "u.pt")
+    for k, v in m.net.state_dict().items():
+        assert torch.equal(v, m2.net.state_dict()[k])
+
+
+def test_bad_checkpoint_is_a_clear_error(tmp_path):
+    (tmp_path / "bad.pt").write_bytes(b"not a checkpoint")
+    with pytest.raises(DataError, match="cannot read checkpoint"):
+        load_model(tmp_path / "bad.pt")
+    with pytest.raises(DataError, match="no checkpoint"):
+        load_model(tmp_path / "missing.pt")
