@@ -157,6 +157,7 @@ class HandTrajectory:
     wrist: np.ndarray
     R_hand: np.ndarray
     command: np.ndarray
+    variants: tuple = ()
 
 
 class SimulatedUser:
@@ -245,7 +246,9 @@ class SimulatedUser:
             c[a:b] = self._command(shifted, var)
         dt = np.diff(t, prepend=t[0])
         C = np.cumsum(c * dt[:, None], axis=0)
-        return self._pose(t, c, C)
+        traj = self._pose(t, c, C)
+        return HandTrajectory(traj.t, traj.keypoints, traj.wrist, traj.R_hand, traj.command,
+                              tuple(v for _, _, v in parts[1:]))
 
     def gesture(self, intent_twist: np.ndarray, dt: float, t0: float = 0.0) -> np.ndarray:
         """Keypoints (n, 21, 3) m, world frame, for one clip of intended twist (n, 6), sampled every ``dt`` s."""
