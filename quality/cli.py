@@ -61,8 +61,8 @@ def _vet(args: argparse.Namespace) -> int:
     from quality.vetting import vet_dataset, write_vetting
 
     logging.getLogger("be.kuleuven.dtai.distance").setLevel(logging.WARNING)  # its per-call INFO lines
-    ds = ClipDataset(args.dataset)
     cfg = _vet_config(args)
+    ds = ClipDataset(args.dataset)
     users = [u for u in args.users.split(",") if u] if args.users else None
     report = vet_dataset(ds, cfg, users=users, wrap=lambda it: progress(it, "vetting", unit="user"))
     result = report.to_dict()

@@ -65,23 +65,35 @@ def user_clips(user: str, labels: list[str], rng: np.random.Generator, consisten
             for k, lab in enumerate(labels)]
 
 
+def build_dataset(root, n_users: int = 4, inconsistent: tuple[str, ...] = (), labels: list[str] | None = None,
+                  n: int = 60, seed: int = 0):
+    """Write ``n_users`` fake users (default protocol labels) to ``root``; returns the path."""
+    rng = np.random.default_rng(seed)
+    labels = labels or [c.label for c in default_protocol().cues]
+    clips, users = [], {}
+    for u in range(n_users):
+        uid = f"U{u + 1:02d}"
+        ok = uid not in inconsistent
+        clips += user_clips(uid, labels, rng, consistent=ok, n=n)
+        users[uid] = {"consistent": ok}
+    return write_dataset(root, clips, users=users, rate_hz=RATE_HZ)
+
+
 @pytest.fixture
 def fake_dataset(tmp_path):
-    """Factory: ``fake_dataset(n_users, inconsistent=(...), protocol_labels=None, n=60)`` -> data set path."""
+    """Factory: ``fake_dataset(n_users, inconsistent=(...), labels=None, n=60)`` -> data set path."""
 
     def build(n_users: int = 4, inconsistent: tuple[str, ...] = (), labels: list[str] | None = None,
               n: int = 60, seed: int = 0, name: str = "ds"):
-        rng = np.random.default_rng(seed)
-        labels = labels or [c.label for c in default_protocol().cues]
-        clips, users = [], {}
-        for u in range(n_users):
-            uid = f"U{u + 1:02d}"
-            ok = uid not in inconsistent
-            clips += user_clips(uid, labels, rng, consistent=ok, n=n)
-            users[uid] = {"consistent": ok}
-        return write_dataset(tmp_path / name, clips, users=users, rate_hz=RATE_HZ)
+        return build_dataset(tmp_path / name, n_users, inconsistent, labels, n, seed)
 
     return build
+
+
+@pytest.fixture(scope="session")
+def ds15_master(tmp_path_factory):
+    """A 15 x 72 default-protocol data set (U04 and U11 inconsistent), built once; copy before changing it."""
+    return build_dataset(tmp_path_factory.mktemp("ds15") / "ds", 15, ("U04", "U11"), n=12)
 
 
 @pytest.fixture

@@ -1,6 +1,7 @@
 """The appendix-B split: every rule, on a 15 x 72 data set of the default protocol."""
 
 import json
+import shutil
 from collections import Counter
 
 import pytest
@@ -13,8 +14,8 @@ from quality.vetting import vet_dataset, write_vetting
 
 
 @pytest.fixture
-def ds15(fake_dataset):
-    return ClipDataset(fake_dataset(n_users=15, n=12, inconsistent=("U04", "U11")))
+def ds15(ds15_master, tmp_path):
+    return ClipDataset(shutil.copytree(ds15_master, tmp_path / "ds15"))
 
 
 def _label(ds, i):

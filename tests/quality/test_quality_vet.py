@@ -19,7 +19,7 @@ def _inputs(clips):
 
 
 def test_consistent_accepted_inconsistent_rejected(fake_dataset):
-    root = fake_dataset(n_users=3, inconsistent=("U02",))
+    root = fake_dataset(n_users=3, inconsistent=("U02",), n=30)
     report = vet_dataset(ClipDataset(root))
     v = report.verdicts
     assert v["U01"].status == "accepted" and v["U01"].p_value < 1e-4
