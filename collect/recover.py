@@ -127,10 +127,12 @@ def _scan(view: memoryview, st: _State, rep: RecoveryReport) -> None:
             pos = _resync(view, pos, rep)
             continue
         if end > n:
-            if op == R._OP_CHUNK:
+            if op == R._OP_CHUNK and _cut_chunk_header_ok(view[pos + 9:], length):
                 _salvage_cut_chunk(view[pos + 9:], pos, st, rep)
-            rep.bytes_unread += n - pos
-            return
+                rep.bytes_unread += n - pos
+                return
+            pos = _resync(view, pos, rep)  # a corrupt length field, or a cut small record
+            continue
         body = view[pos + 9:end]
         try:
             stop = _handle(op, body, pos, st, rep)
@@ -221,6 +223,15 @@ def _chunk_records(data: bytes, strict: bool = True) -> tuple[list, list, list]:
         elif op == R._OP_CHANNEL:
             channels.append(R.parse_channel(rb))
     return schemas, channels, messages
+
+
+def _cut_chunk_header_ok(body: memoryview, length: int) -> bool:
+    """True when a chunk running past the end of the file has a self-consistent header (a real cut)."""
+    try:
+        head = R.parse_chunk_header(body)
+    except (ValueError, UnicodeDecodeError, struct.error):
+        return len(body) < 48  # too little left to tell: treat as a cut
+    return head.records_offset + head.records_length == length and head.start_time <= head.end_time
 
 
 def _salvage_cut_chunk(body: memoryview, pos: int, st: _State, rep: RecoveryReport) -> None:
