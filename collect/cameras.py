@@ -120,7 +120,8 @@ def _as_bgr(image: np.ndarray, name: str) -> np.ndarray:
 
 
 class VideoFileSource(FrameSource):
-    """A video file; capture times are ``start_ns + index / fps`` (fps from the file unless given).
+    """A video file; capture times are ``start_ns + index / fps`` (fps from the file unless given;
+    ``start_ns`` defaults to the wall-clock time at opening).
 
     ``realtime``: deliver frames no faster than ``fps`` (replaying a file as if it were a camera).
     """
@@ -130,7 +131,8 @@ class VideoFileSource(FrameSource):
         self.path = Path(path)
         super().__init__(name or self.path.stem, fps or 30.0)
         self._fps_given = fps is not None
-        self.start_ns = time.time_ns() if start_ns is None else int(start_ns)
+        self._start_given = start_ns
+        self.start_ns = 0 if start_ns is None else int(start_ns)
         self.realtime = bool(realtime)
         self._cap = None
         self._t_open = 0.0
@@ -150,6 +152,7 @@ class VideoFileSource(FrameSource):
             self.fps = float(fps) if fps and 1 <= fps <= 1000 else 30.0
         self._cap, self._first = cap, first
         self._t_open = time.monotonic()
+        self.start_ns = time.time_ns() if self._start_given is None else int(self._start_given)
 
     def _read(self):
         if self.realtime:
@@ -181,7 +184,8 @@ class ImageFolderSource(FrameSource):
     def __init__(self, path: str | Path, name: str = "", fps: float = 30.0, start_ns: int | None = None) -> None:
         self.path = Path(path)
         super().__init__(name or self.path.name, fps)
-        self.start_ns = time.time_ns() if start_ns is None else int(start_ns)
+        self._start_given = start_ns
+        self.start_ns = 0 if start_ns is None else int(start_ns)
         self._files: list[Path] = []
 
     def _open(self) -> None:
@@ -190,6 +194,7 @@ class ImageFolderSource(FrameSource):
         self._files = sorted((p for p in self.path.iterdir() if p.suffix.lower() in _IMAGE_SUFFIXES), key=_number_key)
         if not self._files:
             raise DataError(f"no images ({', '.join(_IMAGE_SUFFIXES)}) in {self.path}")
+        self.start_ns = time.time_ns() if self._start_given is None else int(self._start_given)
 
     def _read(self):
         import cv2

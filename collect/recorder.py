@@ -41,7 +41,8 @@ from collect.triangulation import TriangulationConfig, triangulate
 
 @dataclass(frozen=True)
 class RecorderConfig:
-    """Session facts and recorder options (seconds, JPEG quality 1-100)."""
+    """Session facts and recorder options (seconds, JPEG quality 1-100). ``chunk_seconds`` below one second
+    keeps the data a SIGKILL can lose (the chunk being filled) under a second."""
 
     user_id: str
     handler_id: str
@@ -53,7 +54,7 @@ class RecorderConfig:
     prior_max_age_s: float = 0.2
     status_interval_s: float = 0.5
     synthetic: bool = False
-    chunk_seconds: float = 1.0
+    chunk_seconds: float = 0.8
     triangulation: TriangulationConfig = field(default_factory=TriangulationConfig)
 
     def __post_init__(self) -> None:

@@ -230,18 +230,18 @@ def charuco_views(calib: Calibration, spec, n_views: int, rng: np.random.Generat
 
 
 def box_views(calib: Calibration, model, R_wb: np.ndarray, t_wb: np.ndarray, rng: np.random.Generator,
-              effects: RenderEffects | list[RenderEffects] = RenderEffects(), extra: list[TexturedQuad] = ()
-              ) -> list[np.ndarray]:
+              effects: RenderEffects | list[RenderEffects] = RenderEffects(), extra: list[TexturedQuad] = (),
+              supersample: int = 2) -> list[np.ndarray]:
     """Grey images of the box posed at ``R_wb``, ``t_wb`` (box -> world, m) from every camera of ``calib``;
     ``effects`` is one setting for all cameras or one per camera; ``extra`` quads are drawn first."""
     quads = [*extra, *box_quads(model, R_wb, t_wb)]
     per_cam = effects if isinstance(effects, list) else [effects] * len(calib.cameras)
-    return [render_view(cam, quads, eff, rng) for cam, eff in zip(calib.cameras, per_cam)]
+    return [render_view(cam, quads, eff, rng, supersample=supersample) for cam, eff in zip(calib.cameras, per_cam)]
 
 
 def write_videos(calib: Calibration, model, R_seq: np.ndarray, t_seq: np.ndarray, folder, fps: float = 30.0,
                  effects: RenderEffects = RenderEffects(noise=2.0, blur_px=0.5), seed: int = 0,
-                 board_spec=None, fourcc: str = "MJPG") -> list:
+                 board_spec=None, fourcc: str = "MJPG", supersample: int = 2) -> list:
     """Render the box moving along ``R_seq`` (T, 3, 3), ``t_seq`` (T, 3) (box -> world, m) over the table
     (with the ChArUco board when ``board_spec`` is given) into one ``<cam>.avi`` per camera; returns paths."""
     import cv2
@@ -261,7 +261,7 @@ def write_videos(calib: Calibration, model, R_seq: np.ndarray, t_seq: np.ndarray
         writers.append(w)
     try:
         for R, t in zip(R_seq, t_seq):
-            for w, img in zip(writers, box_views(calib, model, R, t, rng, effects, extra)):
+            for w, img in zip(writers, box_views(calib, model, R, t, rng, effects, extra, supersample)):
                 w.write(cv2.cvtColor(img, cv2.COLOR_GRAY2BGR))
     finally:
         for w in writers:
