@@ -22,7 +22,7 @@ from __future__ import annotations
 
 import os
 from collections.abc import Callable, Iterable, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields
 from pathlib import Path
 
 import numpy as np
@@ -79,16 +79,33 @@ def session_user(rec, override: str | None = None) -> str:
     return user
 
 
-def check_clock(rec, topics: Sequence[str]) -> None:
-    """DataError when a topic's publish times jump backwards by more than MAX_REORDER_NS."""
-    last: dict[str, int] = {}
-    for topic, _, m in rec.raw_messages(topics):
-        prev = last.get(topic)
-        if prev is not None and m.publish_time < prev - MAX_REORDER_NS:
-            raise DataError(f"{rec.path}: {topic} timestamps go backwards ({prev} -> {m.publish_time} ns, "
-                            f"{(prev - m.publish_time) * 1e-9:.3f} s): the capture clock was reset; "
+class _Prefetched:
+    """Marker base; see :func:`prefetch`."""
+
+
+def prefetch(rec, topics: Sequence[str]):
+    """Read ``topics`` of ``rec`` in one pass (the stream readers then read from memory) and check
+    the capture clock: DataError when a topic's publish times, in arrival order, jump backwards by
+    more than MAX_REORDER_NS."""
+    from collect.recording import Recording
+
+    class Prefetched(Recording, _Prefetched):
+        def messages(self, topics=None, start_ns=None, end_ns=None):
+            wanted = None if topics is None else set(topics)
+            return (m for m in self._cache if wanted is None or m.topic in wanted)
+
+    out = Prefetched(**{f.name: getattr(rec, f.name) for f in fields(rec)})
+    cache, last = [], {}
+    for m in rec.messages(topics):
+        prev = last.get(m.topic)
+        if prev is not None and m.publish_time_ns < prev - MAX_REORDER_NS:
+            raise DataError(f"{rec.path}: {m.topic} timestamps go backwards ({prev} -> {m.publish_time_ns} ns, "
+                            f"{(prev - m.publish_time_ns) * 1e-9:.3f} s): the capture clock was reset; "
                             "split the recording at that point before deriving")
-        last[topic] = m.publish_time if prev is None else max(prev, m.publish_time)
+        last[m.topic] = m.publish_time_ns if prev is None else max(prev, m.publish_time_ns)
+        cache.append(m)
+    out._cache = cache
+    return out
 
 
 def _dedupe(t_ns: np.ndarray, *arrays: np.ndarray) -> tuple[int, tuple[np.ndarray, ...]]:
@@ -107,7 +124,7 @@ def derive_recording(path: str | os.PathLike, config: DeriveConfig = DeriveConfi
 
     rec = open_recording(path)
     user = session_user(rec, config.user)
-    check_clock(rec, [topics.HAND_3D, topics.BOX_TRACK])
+    rec = prefetch(rec, [topics.HAND_3D, topics.BOX_TRACK, topics.CUE])
     windows = clip_windows(read_cues(rec), config.clip)
     box = read_box_track(rec)
     if box.t_ns.size == 0:

@@ -95,7 +95,15 @@ def resample_keypoints(t_ns: np.ndarray, xyz: np.ndarray, conf: np.ndarray, t_ds
     n = xyz.shape[0]
     if xyz.shape[1:] != (21, 3) or np.shape(conf) != (n, 21):
         raise DataError(f"keypoints must be (n, 21, 3) with conf (n, 21), got {xyz.shape}, {np.shape(conf)}")
-    origin = int(np.asarray(t_dst_ns)[0]) if np.size(t_dst_ns) else 0
+    t_ns = np.asarray(t_ns, dtype=np.int64)
+    t_dst_ns = np.asarray(t_dst_ns, dtype=np.int64)
+    if t_dst_ns.size and t_ns.size:  # only the samples that can matter (one beyond each end)
+        pad = int(max_gap_s * 1e9) + 1
+        lo = max(int(np.searchsorted(t_ns, t_dst_ns[0] - pad)) - 1, 0)
+        hi = int(np.searchsorted(t_ns, t_dst_ns[-1] + pad, side="right")) + 1
+        t_ns, xyz, conf = t_ns[lo:hi], xyz[lo:hi], np.asarray(conf)[lo:hi]
+        n = t_ns.size
+    origin = int(t_dst_ns[0]) if t_dst_ns.size else 0
     t_s = (np.asarray(t_ns, dtype=np.int64) - origin) * 1e-9
     t_dst_s = (np.asarray(t_dst_ns, dtype=np.int64) - origin) * 1e-9
     conf = np.where(np.all(np.isfinite(xyz), axis=2), np.asarray(conf, dtype=float), np.nan)
