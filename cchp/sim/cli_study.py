@@ -6,16 +6,20 @@ import argparse
 from pathlib import Path
 
 from cchp.cli import CommandTree
+from cchp.errors import UsageError
 
 EXAMPLE = """\
 cchp study --checkpoint runs/cchp.pt --users 10 --tasks 4 --out study-out
-cchp study --policy mc-context --users 4 --tasks 2 --timeout 20 --json"""
+cchp study --policy mc-context --users 4 --tasks 2 --timeout 20 --json
+cchp study --write-population pop-data   # then: cchp train pop-data --split population -o cchp.pt"""
 
 
 def register(tree: CommandTree) -> None:
     p = tree.command("study", _study, help="simulated user study: effort with a context policy vs motion cloning "
                      "(paired t-tests)", example=EXAMPLE)
     a = p.add_mutually_exclusive_group(required=True)
+    a.add_argument("--write-population", metavar="DIR", help="only write the simulated population (the users "
+                   "MC is fitted on) as a clip data set with split 'population', to train CCHP on, and exit")
     a.add_argument("--checkpoint", help="the context policy under test (a CCHP/RANP checkpoint)")
     a.add_argument("--policy", choices=("mc-context",), help="mc-context: motion cloning fitted on each user's "
                    "own context (no network)")
@@ -26,6 +30,7 @@ def register(tree: CommandTree) -> None:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--timeout", type=float, default=40.0, help="episode timeout (s)")
     p.add_argument("--context-clips", type=int, default=24, help="cued context clips per user")
+    p.add_argument("--population-users", type=int, default=12, help="users in the population (72 cued clips each)")
     p.add_argument("--out", default="study-out", help="output folder for study.json")
 
 
@@ -37,14 +42,12 @@ def _policies(args, cfg):
     if args.checkpoint:
         a = load_model(args.checkpoint)
         if not getattr(a, "uses_context", False):
-            from cchp.errors import UsageError
-
             raise UsageError(f"{args.checkpoint} holds {a.name!r}, which uses no context; the study's policy under "
                              "test is a context model (cchp or ranp)")
     else:
         a = PerUserMotionCloning(cfg.rate_hz)
     b = load_model(args.baseline_checkpoint) if args.baseline_checkpoint else \
-        MotionCloning.fit(population_clips(cfg), rate_hz=cfg.rate_hz)
+        MotionCloning.fit(population_clips(cfg, args.population_users), rate_hz=cfg.rate_hz)
     return {f"{a.name} (context)": (a, True), b.name: (b, False)}
 
 
@@ -66,10 +69,18 @@ def _study(args: argparse.Namespace) -> int:
 
     from annotate.dataset import atomic_write_json
     from cchp.console import emit, progress, to_json
-    from cchp.sim.study import StudyConfig, run_study
+    from cchp.sim.study import StudyConfig, run_study, write_population
 
     cfg = StudyConfig(n_users=args.users, n_tasks=args.tasks, seed=args.seed, timeout_s=args.timeout,
                       n_context=args.context_clips)
+    if args.population_users < 1:
+        raise UsageError("--population-users must be >= 1")
+    if args.write_population:
+        path = write_population(args.write_population, cfg, args.population_users)
+        emit({"dataset": str(path), "split": "population"}, args.json,
+             lambda d: f"wrote {d['dataset']} (split '{d['split']}'); train with: cchp train {d['dataset']} "
+                       "--split population --model cchp -o cchp.pt")
+        return 0
     doc = run_study(_policies(args, cfg), cfg, progress=progress)
     out = Path(args.out)
     doc["outputs"] = {"study": str(out / "study.json")}

@@ -131,8 +131,9 @@ def replay_twists(twists_world: np.ndarray, cfg: ReplayConfig, sim: Gen3Sim | No
 
     def observe(k: int) -> None:
         outside[k] = _outside(box[k], cfg)
-        if check:
+        if sim is not None:  # also drives the GUI when there is one
             sim.set_q(q[k])
+        if check:
             hits = sim.self_collisions()
             coll[k] = bool(hits)
             pairs.update((sim.link_name(a), sim.link_name(b)) for a, b in hits)

@@ -177,19 +177,19 @@ def run_episode(user, policy: TwistModel, context: Context | None, task: Task, c
             "final_err_deg": float(e_r)}
 
 
-def context_clips(user, cfg: StudyConfig, protocol=None) -> list[Clip]:
-    """The user's context: ``n_context`` cued clips, labelled by the cue's commanded twist (the
-    five-minute new-user flow without a handler)."""
+def context_clips(user, cfg: StudyConfig, n_clips: int | None = None) -> list[Clip]:
+    """The user's cued clips (``n_clips``, default ``cfg.n_context``, of the paper's 72-cue protocol),
+    labelled by the cue's commanded twist (the five-minute new-user flow without a handler)."""
     from collect.protocol import default_protocol
 
-    proto = protocol or default_protocol(seed=cfg.seed, duration_s=cfg.context_duration_s)
+    proto = default_protocol(seed=cfg.seed, duration_s=cfg.context_duration_s)
     n = int(round(cfg.context_duration_s * cfg.rate_hz))
     t = np.arange(n) * cfg.dt
     out = []
-    for i, cue in enumerate(list(proto.cues)[: cfg.n_context]):
+    for i, cue in enumerate(list(proto.cues)[: cfg.n_context if n_clips is None else n_clips]):
         y = proto.twist(cue, t)
         x = user.gesture(y, cfg.dt)
-        out.append(Clip(f"{user.spec.id}-ctx{i:03d}", user.spec.id, cue.label, cue.motion.type, x,
+        out.append(Clip(f"{user.spec.id}-{i:03d}", user.spec.id, cue.label, cue.motion.type, x,
                         np.ones((n, 21), np.float32), y, t))
     return out
 
@@ -245,14 +245,31 @@ def run_study(policies: dict[str, tuple[TwistModel, bool]], cfg: StudyConfig,
             "episodes": episodes, "summary": _summaries(episodes, names, cfg)}
 
 
-def population_clips(cfg: StudyConfig, n_users: int = 6) -> list[Clip]:
-    """Cued clips of other simulated users (a seed disjoint from the study's), to fit context-free baselines."""
+POPULATION_SEED_OFFSET = 7777
+
+
+def population_clips(cfg: StudyConfig, n_users: int = 12, n_clips: int = 72) -> list[Clip]:
+    """Cued clips of a population of other simulated users (seed ``cfg.seed + 7777``, so none of them
+    is a study user): what context-free baselines are fitted on and CCHP is trained on."""
     from collect.synth.users import SimulatedUser, sample_users
 
     out = []
-    for spec in sample_users(n_users, seed=cfg.seed + 7777, n_inconsistent=0):
-        out += context_clips(SimulatedUser(spec, seed=1), cfg)
+    for spec in sample_users(n_users, seed=cfg.seed + POPULATION_SEED_OFFSET, n_inconsistent=0):
+        out += context_clips(SimulatedUser(spec, seed=1), cfg, n_clips)
     return out
+
+
+def write_population(root, cfg: StudyConfig, n_users: int = 12, n_clips: int = 72):
+    """Write :func:`population_clips` as a clip data set with split ``population`` (all clips train),
+    for ``cchp train DATASET --split population``. Returns the data set path."""
+    from annotate.dataset import ClipDataset, Split, write_dataset
+
+    clips = population_clips(cfg, n_users, n_clips)
+    users = {c.user: {"synthetic": True, "population_seed": cfg.seed + POPULATION_SEED_OFFSET} for c in clips}
+    path = write_dataset(root, clips, users=users, rate_hz=cfg.rate_hz)
+    ids = tuple(c.id for c in clips)
+    ClipDataset(path).save_split(Split("population", cfg.seed, tuple(users), (), ids, (), ()))
+    return path
 
 
 class PerUserMotionCloning:
