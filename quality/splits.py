@@ -27,7 +27,7 @@ from dataclasses import asdict, dataclass
 
 from annotate.dataset import ClipDataset, Split
 from cchp.errors import DataError
-from quality.vetting import read_vetting
+from quality.vetting import manifest_hash, read_vetting
 
 
 @dataclass(frozen=True)
@@ -90,10 +90,7 @@ def _eligible(ds: ClipDataset, cfg: SplitConfig) -> tuple[list[str], dict[str, s
     vet = None if cfg.include_rejected else read_vetting(ds.root)
     if vet is None:
         return users, {}, set()
-    import hashlib
-
-    now = hashlib.sha256((ds.root / "manifest.json").read_bytes()).hexdigest()
-    if vet.get("manifest_sha256") != now:
+    if vet.get("manifest_sha256") != manifest_hash(ds):
         raise DataError(f"{ds.root}/vetting.json was made for another version of the data set; run "
                         f"`cchp quality vet {ds.root}` again (or split with --include-rejected)")
     verdicts = vet.get("users", {})

@@ -55,7 +55,8 @@ class VettingReport:
                 "rejected_clips": [c for v in self.verdicts.values() for c in v.excluded]}
 
 
-def _manifest_hash(ds: ClipDataset) -> str:
+def manifest_hash(ds: ClipDataset) -> str:
+    """sha256 hex of the data set's manifest.json (vetting.json records the manifest it judged)."""
     return hashlib.sha256((ds.root / "manifest.json").read_bytes()).hexdigest()
 
 
@@ -93,7 +94,7 @@ def vet_dataset(ds: ClipDataset, cfg: VetConfig = VetConfig(), users: Iterable[s
             v.excluded[cid] = reason
             v.messages.insert(0, f"clip {cid} excluded: {reason}")
         verdicts[user] = v
-    return VettingReport(str(ds.root), cfg, verdicts, _manifest_hash(ds), time.perf_counter() - t0)
+    return VettingReport(str(ds.root), cfg, verdicts, manifest_hash(ds), time.perf_counter() - t0)
 
 
 def write_vetting(ds: ClipDataset, report: VettingReport) -> Path:
