@@ -20,8 +20,8 @@ def register(tree) -> None:
     p.add_argument("recordings", nargs="+", metavar="REC", help="MCAP recordings")
     p.add_argument("-o", "--out", required=True, help="data set folder to write")
     p.add_argument("--rate", type=float, default=30.0, help="clip rate in Hz (default 30)")
-    p.add_argument("--margin-before", type=float, default=0.5, help="seconds kept before each cue start")
-    p.add_argument("--margin-after", type=float, default=1.0, help="seconds kept after each cue end")
+    p.add_argument("--margin-before", type=float, default=0.0, help="seconds kept before each cue start (0)")
+    p.add_argument("--margin-after", type=float, default=0.0, help="seconds kept after each cue end (0)")
     p.add_argument("--max-gap", type=float, default=0.2, help="hand gaps up to this (s) are interpolated")
     p.add_argument("--compensate-lag", action="store_true",
                    help="shift the twist labels by the handler's estimated lag")

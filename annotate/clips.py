@@ -21,12 +21,13 @@ from collect.protocol import Motion
 
 @dataclass(frozen=True)
 class ClipConfig:
-    """margin_before_s / margin_after_s: seconds kept before the cue start and after its end;
+    """margin_before_s / margin_after_s: seconds kept before the cue start and after its end
+    (default 0: a clip is the cue, as in the paper's data and the synthetic clip table);
     rate_hz: the clip rate; max_gap_s: hand gaps bridged by interpolation; max_missing_frac:
     a clip whose frames miss the wrist more often than this is flagged ``hand_missing``."""
 
-    margin_before_s: float = 0.5
-    margin_after_s: float = 1.0
+    margin_before_s: float = 0.0
+    margin_after_s: float = 0.0
     rate_hz: float = 30.0
     max_gap_s: float = 0.2
     max_missing_frac: float = 0.1

@@ -18,7 +18,7 @@ from collect.streams import CueEvent
 
 def test_clips_match_the_cue_table_and_twists_the_truth(small_recording):
     tr = small_recording
-    d = derive_recording(tr.path)
+    d = derive_recording(tr.path, DeriveConfig(clip=ClipConfig(margin_before_s=0.5, margin_after_s=1.0)))
     assert [c.id for c in d.clips] == ["U07-000", "U07-001", "U07-002", "U07-003"]
     assert [c.label for c in d.clips] == [c.label for c in tr.protocol.cues]
     assert [c.type for c in d.clips] == [1, 1, 2, 2]
