@@ -39,6 +39,8 @@ def register(tree: CommandTree) -> None:
     p.add_argument("--no-figures", action="store_true", help="do not draw the PNG figures")
     p.add_argument("--no-collisions", action="store_true", help="skip self-collision checks (faster)")
     p.add_argument("--gui", action="store_true", help="show PyBullet's window (needs a display)")
+    p.add_argument("--urdf", help="check self-collisions on this Gen3 URDF (e.g. Kinova's own, same link names) "
+                   "instead of the generated one; the held box is then not collision-checked")
 
 
 def _configs(args: argparse.Namespace):
@@ -101,7 +103,7 @@ def _validate(args: argparse.Namespace) -> int:
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     keep = not (args.no_mcap and args.no_figures)
-    with Gen3Sim(cfg.replay.box, gui=args.gui) as sim:
+    with Gen3Sim(cfg.replay.box, gui=args.gui, urdf_path=args.urdf) as sim:
         res = validate_clips(model, clips, context_picker(ds, split, model), cfg, ds.rate_hz, sim,
                              progress=progress, keep=keep)
     doc = res.to_dict() | {"dataset": str(ds.root), "split": split.name, "set": args.which,

@@ -253,8 +253,11 @@ def population_clips(cfg: StudyConfig, n_users: int = 12, n_clips: int = 72) -> 
     is a study user): what context-free baselines are fitted on and CCHP is trained on."""
     from collect.synth.users import SimulatedUser, sample_users
 
+    from dataclasses import replace
+
     out = []
     for spec in sample_users(n_users, seed=cfg.seed + POPULATION_SEED_OFFSET, n_inconsistent=0):
+        spec = replace(spec, id="P" + spec.id[1:])  # U01 -> P01: not a study user
         out += context_clips(SimulatedUser(spec, seed=1), cfg, n_clips)
     return out
 

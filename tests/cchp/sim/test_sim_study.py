@@ -7,7 +7,7 @@ import scipy.stats
 from cchp.errors import DataError
 from cchp.sim.control import exp_so3
 from cchp.sim.paired import mean_ci, t_ppf, ttest_rel
-from cchp.sim.study import (PerUserMotionCloning, StudyConfig, Task, context_clips, hand_effort, run_episode,
+from cchp.sim.study import (PerUserMotionCloning, StudyConfig, Task, context_clips, hand_effort, run_episode, write_population,
                             run_study, sample_tasks, user_intent)
 from collect.synth.users import SimulatedUser, sample_users
 
@@ -131,3 +131,17 @@ def test_study_config_validates():
         StudyConfig(n_users=1)
     with pytest.raises(DataError):
         StudyConfig(tol_m=0)
+
+
+def test_write_population_is_a_trainable_data_set(tmp_path):
+    from annotate.dataset import ClipDataset
+
+    root = write_population(tmp_path / "pop", StudyConfig(), n_users=2, n_clips=3)
+    ds = ClipDataset(root)
+    split = ds.load_split("population")
+    assert len(ds) == 6 and len(split.train) == 6 and set(split.in_sample_users) == set(ds.user_ids())
+    assert set(ds.user_ids()) == {"P01", "P02"}
+    clip = ds.clip(split.train[0])
+    assert clip.x.shape == (150, 21, 3) and np.isfinite(clip.x).all()
+    study_user = SimulatedUser(sample_users(2, seed=0, n_inconsistent=0)[0], seed=1)
+    assert not np.allclose(clip.x, context_clips(study_user, StudyConfig(), 1)[0].x)  # other people
