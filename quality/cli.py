@@ -107,6 +107,88 @@ def _split(args: argparse.Namespace) -> int:
     return 0
 
 
+def _context_source(args: argparse.Namespace, protocol):
+    from quality.context import RecordingSource, SimulatedSource
+
+    if args.recording:
+        return RecordingSource(args.recording, user=args.user, labels=args.labels, protocol=protocol)
+    from dataclasses import replace
+
+    from collect.synth.users import sample_users
+
+    spec = sample_users(1, seed=args.sim_seed, n_inconsistent=1 if args.sim_inconsistent else 0)[0]
+    spec = replace(spec, id=args.user or "NEW01", **({"family": args.sim_family} if args.sim_family else {}))
+    return SimulatedSource(spec, seed=args.sim_seed)
+
+
+def _new_user(args: argparse.Namespace) -> int:
+    import time
+
+    from cchp.console import emit, log, progress
+    from collect.protocol import Protocol
+    from quality.context import ContextConfig, new_user_protocol, run_new_user
+
+    t0 = time.perf_counter()
+    protocol = Protocol.load(args.protocol) if args.protocol else None
+    if args.write_protocol:
+        (protocol or new_user_protocol(seed=args.seed)).save(args.write_protocol)
+        emit({"protocol_file": args.write_protocol}, args.json,
+             lambda r: f"wrote {r['protocol_file']}; record it with `cchp collect record --protocol "
+                       f"{r['protocol_file']} --cue-display ...`, then pass the MCAP with --recording")
+        return 0
+    if not args.out:
+        raise UsageError("--out CONTEXT_DIR is required (where the context data set goes)")
+    if bool(args.recording) == bool(args.simulate):
+        raise UsageError("choose the source: --simulate (a simulated user) or --recording FILE.mcap")
+    logging.getLogger("be.kuleuven.dtai.distance").setLevel(logging.WARNING)
+    source = _context_source(args, protocol)
+    protocol = protocol or getattr(source, "protocol", None) or new_user_protocol(seed=args.seed)
+    cfg = ContextConfig(budget_s=args.budget_s, max_rounds=0 if args.recording else args.max_rounds,
+                        vet=_vet_config(args))
+    result = run_new_user(source, protocol, args.out, cfg, log=log if not args.json else (lambda s: None),
+                          wrap=lambda cues: progress(cues, "recording", total=len(cues), unit="clip"))
+    out = result.to_dict() | {"wall_s": time.perf_counter() - t0}
+
+    def text(r: dict) -> str:
+        lines = [f"context of {r['user']}: {r['n_clips']} clips -> {r['context']}",
+                 f"vetting {r['status']} (p = {r['p_value']:.3g}); vetting took {r['max_vet_s']:.2f} s at most",
+                 f"session time {r['session_s']:.0f} s of the {args.budget_s:.0f} s budget; "
+                 f"elapsed {r['wall_s']:.1f} s"]
+        lines += [f"redo {m}: {', '.join(ids)}" for m, ids in r["redo_motions"].items()]
+        if r["still_to_redo"]:
+            lines.append(f"still to redo: {len(r['still_to_redo'])} clip(s), cues in {r['context']}/redo-protocol.json")
+        return "\n".join(lines)
+
+    emit(out, args.json, text)
+    return 0
+
+
+def _add_new_user(tree: CommandTree) -> None:
+    p = tree.command("new-user", _new_user, group="context",
+                     help="five-minute context of a new user: short cued protocol, immediate vetting, redo, "
+                          "context data set",
+                     example="cchp context new-user --simulate --out ctx/NEW01\n"
+                             "cchp context new-user --write-protocol new-user.json\n"
+                             "cchp context new-user --recording NEW01.mcap --recording redo.mcap --out ctx/NEW01")
+    p.add_argument("--out", help="context folder to write (a clip data set: manifest.json, clips/, vetting.json)")
+    p.add_argument("--simulate", action="store_true", help="record a simulated user (collect.synth)")
+    p.add_argument("--sim-seed", type=int, default=0, help="seed of the simulated user")
+    p.add_argument("--sim-family", help="style family of the simulated user (default: drawn)")
+    p.add_argument("--sim-inconsistent", action="store_true", help="simulate an inconsistent user")
+    p.add_argument("--recording", action="append",
+                   help="MCAP of the cued session (`cchp collect record --protocol ...`); repeat for recordings "
+                        "of redo cues, which replace earlier clips of the same cues")
+    p.add_argument("--labels", choices=("auto", "cue", "box"), default="auto",
+                   help="clip labels: the cue's commanded twist, the tracked box's twist, or box when tracked")
+    p.add_argument("--user", help="user id (default: the recording's session user, or NEW01)")
+    p.add_argument("--protocol", help="protocol JSON (default: the recording's, else the 32-cue new-user one)")
+    p.add_argument("--seed", type=int, default=0, help="seed of the default new-user protocol's order")
+    p.add_argument("--write-protocol", metavar="FILE", help="only write the new-user protocol to FILE and exit")
+    p.add_argument("--budget-s", type=float, default=300.0, help="session time budget in s (default 300)")
+    p.add_argument("--max-rounds", type=int, default=2, help="redo rounds at most (simulated source)")
+    add_vet_options(p)
+
+
 def register(tree: CommandTree) -> None:
     """Add ``quality vet``, ``datasets split`` and ``context new-user``."""
     p = tree.command("vet", _vet, group="quality",
@@ -131,3 +213,4 @@ def register(tree: CommandTree) -> None:
     p.add_argument("--include-rejected", action="store_true",
                    help="also use users that vetting rejected (default: excluded)")
     p.add_argument("--dry-run", action="store_true", help="print the split without writing it")
+    _add_new_user(tree)

@@ -115,6 +115,75 @@ class SimulatedSource:
                             {"simulated": True, "family": self.spec.family, "attempt": attempt})
 
 
+class RecordingSource:
+    """Clips cut from MCAP recordings of the cued session (the recorder's ``/cue`` events and ``/hand/keypoints``).
+
+    ``paths``: the session recording first, then recordings of redo cues;
+    a later recording's clip of a cue index replaces the earlier one.
+    ``labels``: "cue" (the cue's commanded twist), "box" (the tracked box's
+    twist, via :func:`annotate.derive.derive_recording`) or "auto" (box when
+    ``/box/track`` has valid poses in most frames). The protocol comes from
+    the first recording's ``protocol.json`` attachment unless given.
+    """
+
+    def __init__(self, paths: Sequence[str | Path], user: str | None = None, labels: str = "auto",
+                 protocol: Protocol | None = None) -> None:
+        if labels not in ("auto", "cue", "box"):
+            raise DataError(f"labels must be auto, cue or box, got {labels!r}")
+        if not paths:
+            raise DataError("give at least one recording of the new-user session")
+        from annotate.derive import session_user
+        from collect.recording import open_recording
+
+        recs = [open_recording(p) for p in paths]
+        self.user = session_user(recs[0], user)
+        self.protocol = protocol or recs[0].protocol
+        if self.protocol is None:
+            raise DataError(f"{paths[0]} carries no protocol.json attachment; pass the protocol file")
+        self.clips: dict[int, RecordedClip] = {}
+        for rec in recs:
+            self.clips |= _recording_clips(rec, self.user, labels)
+
+    def record(self, cue: CueSpec, protocol: Protocol, attempt: int) -> RecordedClip:
+        if cue.index not in self.clips:
+            raise DataError(f"cue {cue.index} ({cue.label}) is not in the recordings; record it "
+                            f"(the redo protocol lists it)")
+        return self.clips[cue.index]
+
+
+def _box_usable(rec) -> bool:
+    from collect.streams import read_box_track
+
+    bt = read_box_track(rec)
+    return bt.t_ns.size > 0 and float(np.mean(bt.valid)) > 0.5
+
+
+def _recording_clips(rec, user: str, labels: str) -> dict[int, RecordedClip]:
+    """Cue index -> clip of one recording (see :class:`RecordingSource`)."""
+    from annotate.clips import ClipConfig, clip_windows
+    from annotate.resample import resample_keypoints
+    from collect.streams import read_cues, read_hand3d
+
+    src = {"recording": rec.content_hash(), "path": Path(rec.path).name}
+    if labels == "box" or (labels == "auto" and _box_usable(rec)):
+        from annotate.derive import DeriveConfig, derive_recording
+
+        out = {}
+        for c in derive_recording(rec.path, DeriveConfig(user=user)).clips:
+            idx = int(c.source["cue_index"])
+            out[idx] = RecordedClip(c.t, c.x, c.conf, c.y, float(c.source["cue_start_s"]), dict(src))
+        return out
+    t_h, xyz, conf = read_hand3d(rec)
+    if t_h.size == 0:
+        raise DataError(f"{rec.path}: no hand keypoints (/hand/keypoints is empty)")
+    out = {}
+    for w in clip_windows(read_cues(rec), ClipConfig()):
+        x, c, _ = resample_keypoints(t_h, xyz, conf, w.t_ns)
+        t = (w.t_ns - w.t_ns[0]) * 1e-9
+        out[w.index] = RecordedClip(t, x, c, None, (w.start_ns - w.t_ns[0]) * 1e-9, dict(src))
+    return out
+
+
 def _to_clip(user: str, cue: CueSpec, protocol: Protocol, rc: RecordedClip, attempt: int) -> Clip:
     y = rc.y if rc.y is not None else cue_labels(protocol, cue, rc.t, rc.cue_start_s)
     src = dict(rc.source, cue_index=cue.index, cue_start_s=rc.cue_start_s, attempt=attempt,
@@ -134,13 +203,14 @@ class ContextResult:
     elapsed_s: float
     vet_s: list[float]
     clip_ids: list[str]
+    still_to_redo: list[str]
 
     def to_dict(self) -> dict:
         v = self.verdict
         return {"user": self.user, "context": str(self.path), "status": v.status, "p_value": v.p_value,
                 "log10_p": v.log10_p, "n_clips": len(self.clip_ids), "rounds": self.rounds,
                 "session_s": self.session_s, "elapsed_s": self.elapsed_s, "vet_s": self.vet_s,
-                "max_vet_s": max(self.vet_s), "messages": v.messages,
+                "max_vet_s": max(self.vet_s), "messages": v.messages, "still_to_redo": self.still_to_redo,
                 "redo_motions": {m.label: m.redo for m in v.motions if m.redo}, "excluded": v.excluded}
 
 
@@ -183,41 +253,70 @@ def _affordable(redo: list[int], cues: dict[int, CueSpec], protocol: Protocol, s
     return chosen, session
 
 
+def _record(source: ClipSource, protocol: Protocol, cues: Sequence[CueSpec], attempt: int,
+            clips: dict[int, Clip], missing: dict[int, str]) -> None:
+    """Record ``cues`` into ``clips`` (replacing earlier attempts); a cue the source cannot give goes to ``missing``."""
+    for cue in cues:
+        try:
+            clips[cue.index] = _to_clip(source.user, cue, protocol, source.record(cue, protocol, attempt), attempt)
+            missing.pop(cue.index, None)
+        except DataError as e:
+            missing[cue.index] = str(e)
+
+
 def run_new_user(source: ClipSource, protocol: Protocol, out: str | Path, cfg: ContextConfig = ContextConfig(),
                  log: Callable[[str], None] = lambda s: None,
                  wrap: Callable[[Sequence[CueSpec]], Sequence[CueSpec]] | None = None) -> ContextResult:
-    """Record every cue, vet, redo the named clips within the budget, write the context data set to ``out``."""
+    """Record every cue, vet, redo the named clips within the budget, write the context data set to ``out``.
+
+    Clips still to redo at the end (budget or rounds spent, or a source that
+    cannot record again) are listed in ``out/redo-protocol.json``, a protocol
+    of just those cues (same indices) to record and merge.
+    """
     t_start = time.perf_counter()
     cues = {c.index: c for c in protocol.cues}
     clips: dict[int, Clip] = {}
-    session = 0.0
-    for cue in (wrap(protocol.cues) if wrap else protocol.cues):
-        clips[cue.index] = _to_clip(source.user, cue, protocol, source.record(cue, protocol, 0), 0)
-        session += _cue_cost(cue, protocol)
+    missing: dict[int, str] = {}
+    _record(source, protocol, wrap(protocol.cues) if wrap else protocol.cues, 0, clips, missing)
+    session = sum(_cue_cost(c, protocol) for c in protocol.cues)
     verdict, dt = _vet(source.user, clips, cfg.vet)
     vet_s, rounds = [dt], []
-    log(f"recorded {len(clips)} clips ({session:.0f} s of session); vetting {verdict.status} "
-        f"(p = {verdict.p_value:.2g}) in {dt:.2f} s")
+    log(f"recorded {len(clips)} clips ({session:.0f} s of session, {len(missing)} missing); vetting "
+        f"{verdict.status} (p = {verdict.p_value:.2g}) in {dt:.2f} s")
     for k in range(1, cfg.max_rounds + 1):
-        by_id = {c.id: i for i, c in clips.items()}
-        redo = _to_redo(verdict, by_id)
-        if not redo:
+        redo = sorted(set(_to_redo(verdict, {c.id: i for i, c in clips.items()})) | set(missing))
+        chosen, session = _affordable(redo, cues, protocol, session, cfg.budget_s)
+        if not chosen:
+            log(f"no session time left for the {len(redo)} clip(s) to redo" if redo else "nothing to redo")
             break
-        affordable, session = _affordable(redo, cues, protocol, session, cfg.budget_s)
-        if not affordable:
-            log(f"no session time left for the {len(redo)} clip(s) to redo")
-            break
-        log(f"redo round {k}: " + ", ".join(f"{clips[i].id} ({clips[i].label})" for i in affordable))
-        for i in affordable:
-            clips[i] = _to_clip(source.user, cues[i], protocol, source.record(cues[i], protocol, k), k)
+        log(f"redo round {k}: " + ", ".join(f"cue {i} ({cues[i].label})" for i in chosen))
+        _record(source, protocol, [cues[i] for i in chosen], k, clips, missing)
         verdict, dt = _vet(source.user, clips, cfg.vet)
         vet_s.append(dt)
-        rounds.append({"round": k, "redone": [clips[i].id for i in affordable], "status": verdict.status,
-                       "p_value": verdict.p_value})
+        rounds.append({"round": k, "redone": [f"{source.user}-{i:03d}" for i in chosen],
+                       "status": verdict.status, "p_value": verdict.p_value})
         log(f"  vetting {verdict.status} (p = {verdict.p_value:.2g}) in {dt:.2f} s")
+    for i, why in missing.items():
+        verdict.messages.append(f"cue {i} ({cues[i].label}) missing: {why}")
     path = write_context(out, clips, protocol, verdict, cfg.vet, session)
+    left = sorted(set(_to_redo(verdict, {c.id: i for i, c in clips.items()})) | set(missing))
+    write_redo_protocol(path, protocol, left)
     return ContextResult(source.user, path, verdict, rounds, session, time.perf_counter() - t_start, vet_s,
-                         [c.id for c in clips.values()])
+                         [c.id for c in clips.values()], [f"{source.user}-{i:03d}" for i in left])
+
+
+def write_redo_protocol(root: Path, protocol: Protocol, indices: Sequence[int]) -> Path | None:
+    """``root/redo-protocol.json``: the cues of ``indices`` (same indices, same timing); removed when empty."""
+    path = root / "redo-protocol.json"
+    if not indices:
+        path.unlink(missing_ok=True)
+        return None
+    keep = set(indices)
+    redo = Protocol(name=f"{protocol.name}-redo", cues=tuple(c for c in protocol.cues if c.index in keep),
+                    lin_amplitude_m=protocol.lin_amplitude_m, ang_amplitude_rad=protocol.ang_amplitude_rad,
+                    seed=protocol.seed, countdown_s=protocol.countdown_s, extra={"redo_of": protocol.name})
+    redo.save(path)
+    return path
 
 
 def write_context(out: str | Path, clips: dict[int, Clip], protocol: Protocol, verdict: UserVerdict,
