@@ -103,8 +103,8 @@ def _sample_one(uid: str, family: str, consistent: bool, rng: np.random.Generato
         perm = np.eye(3)[[[1, 0, 2], [2, 1, 0], [0, 2, 1], [1, 2, 0], [2, 0, 1]][rng.integers(5)]]
         perm = perm * rng.choice([-1.0, 1.0], size=3)[:, None]
     dist = DisturbanceSpec(
-        tremor_hz=float(rng.uniform(8.0, 12.0)), tremor_m=float(rng.lognormal(np.log(0.0012), 0.5)),
-        tremor_rad=float(rng.lognormal(np.log(0.012), 0.5)), jerk_rate_hz=float(rng.uniform(0.0, 0.06)),
+        tremor_hz=float(rng.uniform(8.0, 12.0)), tremor_m=float(rng.lognormal(np.log(0.0004), 0.5)),
+        tremor_rad=float(rng.lognormal(np.log(0.004), 0.5)), jerk_rate_hz=float(rng.uniform(0.0, 0.06)),
         jerk_m=float(rng.uniform(0.01, 0.035)), jerk_rad=float(rng.uniform(0.08, 0.25)),
         drift_m=float(rng.uniform(0.004, 0.02)), drift_rad=float(rng.uniform(0.02, 0.08)),
         drift_period_s=float(rng.uniform(20.0, 60.0)))

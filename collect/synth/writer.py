@@ -2,11 +2,13 @@
 
 Topics and times (int ns): per camera and delivered frame ``/{cam}/hand2d``
 and ``/{cam}/aruco`` at the camera's capture stamp (log time = receive);
-a dropped frame gives a ``/health`` ``drop`` event instead. For each frame
-pair both cameras delivered: ``/hand/keypoints`` (triangulated) and
-``/box/track`` at cam0's capture stamp, logged after the later receive
-plus processing, with the viewer topics ``/hand/scene``, ``/box/pose`` and
-``/tf`` when ``viewer_topics``. Cue events on ``/cue``. Ground truth at
+dropped frames give a ``/health`` ``drop`` event at the camera's next
+frame. For each frame pair both cameras delivered, at the pair's mean
+capture time: ``/box/track`` (``/health`` ``tracking_lost`` when the box is
+lost) and ``/hand/keypoints``, with the viewer topics ``/box/pose``,
+``/tf`` and ``/hand/scene`` when ``viewer_topics``. Cue events on ``/cue``
+(``collect.cue_display.cue_schedule`` from the first pair). This is what
+``collect.recorder`` writes for the same frames. Ground truth at
 the true exposure times: ``/truth/twist`` and ``/truth/hand`` every frame,
 ``/truth/style`` once. Metadata ``session`` (``synthetic: "true"``) and
 ``synthetic`` (the generator's parameters, JSON-encoded where structured).
@@ -27,6 +29,7 @@ import numpy as np
 from collect import messages as msg
 from collect import recording as _recording
 from collect import topics
+from collect.cue_display import cue_schedule
 from collect.recording import RecordingWriter
 from collect.synth._so3 import quat_from_matrix
 from collect.synth.session import Session
@@ -89,48 +92,55 @@ def write_session(path: str | Path, s: Session, *, recording_id: str, generator:
     ids = np.asarray(s.box_model.marker_ids)
     corners = np.round(s.marker_px, 3)
     track = s.track
-    cue_events = sorted([(int(s.t0_ns + round(w.countdown_s * 1e9)), 0, "countdown", w) for w in tl.cues]
-                        + [(int(s.t0_ns + round(w.start_s * 1e9)), 1, "start", w) for w in tl.cues]
-                        + [(int(s.t0_ns + round(w.end_s * 1e9)), 2, "end", w) for w in tl.cues],
-                        key=lambda e: (e[0], e[1]))
+    pair_t = ((clock.capture_ns[0] + clock.capture_ns[1]) // 2) if len(cams) == 2 else clock.capture_ns[0]
+    first_pair = int(pair_t[np.flatnonzero(s.pairs)[0]]) if s.pairs.any() else int(clock.exposure_ns[0])
+    cue_events = cue_schedule(s.protocol, first_pair, tl.cues[0].countdown_s if tl.cues else 1.0)
     ci = 0
     meta = session_metadata(s, recording_id, generator)
-    proc_ns = int(6e6)
     with _SessionClockWriter(path, clock_ns=s.t0_ns, end_ns=end_ns, metadata=meta, calibration=s.calibration,
                              protocol=s.protocol, overwrite=overwrite) as w:
         style = s.user
         w.write(topics.TRUTH_STYLE, "cchp.TruthStyle",
                 msg.truth_style_message(s.t0_ns, style.id, style.family, style.params(), style.lag_s,
                                         style.consistent), s.t0_ns)
+        lost = [0] * len(cams)
+        last_t = [0] * len(cams)
+        box_was_valid = False
         for k in range(n):
             t_exp = int(clock.exposure_ns[k])
-            while ci < len(cue_events) and cue_events[ci][0] <= t_exp:
-                t_ev, _, event, win = cue_events[ci]
-                w.write(topics.CUE, "cchp.Cue", msg.cue_message(t_ev, event, win.cue, s.protocol), t_ev)
-                ci += 1
             for c, cam in enumerate(cams):
-                t_c, t_r = int(clock.capture_ns[c, k]), int(clock.receive_ns[c, k])
                 if clock.dropped[c, k]:
-                    w.write(topics.HEALTH, "cchp.Health",
-                            msg.health_message(t_c, cam, "drop", 1, f"frame {k} not delivered"), t_c, t_r)
+                    lost[c] += 1
                     continue
-                w.write(topics.per_camera(topics.HAND_2D, cam), "cchp.HandKeypoints2D",
-                        msg.hand2d_message(t_c, cam, uv[c, k], conf2d[c, k], DETECTOR), t_c, t_r)
+                t_c, t_r = int(clock.capture_ns[c, k]), int(clock.receive_ns[c, k])
+                if lost[c]:  # the recorder notices a drop at the next delivered frame
+                    w.write(topics.HEALTH, "cchp.Health", msg.health_message(
+                        t_c, cam, "drop", lost[c], f"{(t_c - last_t[c]) / 1e6:.1f} ms gap"), t_c)
+                    lost[c] = 0
+                last_t[c] = t_c
                 m = np.flatnonzero(s.marker_seen[c, k])
                 w.write(topics.per_camera(topics.ARUCO, cam), "cchp.ArucoDetections",
                         msg.aruco_message(t_c, cam, ids[m].tolist(), corners[c, k, m]), t_c, t_r)
+                w.write(topics.per_camera(topics.HAND_2D, cam), "cchp.HandKeypoints2D",
+                        msg.hand2d_message(t_c, cam, uv[c, k], conf2d[c, k], DETECTOR), t_c, t_r)
             if s.pairs[k]:
-                t_p = int(clock.capture_ns[0, k])
-                t_log = int(clock.receive_ns[:, k].max()) + proc_ns
-                w.write_hand3d(t_p, xyz[k], conf3d[k], reproj[k], log_time_ns=t_log, scene=viewer_topics)
+                t_p = int(pair_t[k])
+                while ci < len(cue_events) and cue_events[ci].t_ns <= t_p:
+                    ev = cue_events[ci]
+                    w.write(topics.CUE, "cchp.Cue", msg.cue_message(ev.t_ns, ev.event, ev.cue, s.protocol), ev.t_ns)
+                    ci += 1
                 ok = bool(track.valid[k])
                 w.write_box(t_p, track.position[k] if ok else None, track.quat_xyzw[k] if ok else None,
                             int(track.n_markers[k]), None if not np.isfinite(track.reproj_px[k])
-                            else round(float(track.reproj_px[k]), 4), track.flags[k], log_time_ns=t_log,
-                            viz_topics=viewer_topics)
+                            else round(float(track.reproj_px[k]), 4), track.flags[k], viz_topics=viewer_topics)
+                if box_was_valid and not ok:
+                    w.write(topics.HEALTH, "cchp.Health",
+                            msg.health_message(t_p, "box", "tracking_lost", 1, ",".join(track.flags[k])), t_p)
+                box_was_valid = ok
+                w.write_hand3d(t_p, xyz[k], conf3d[k], reproj[k], scene=viewer_topics)
             w.write(topics.TRUTH_TWIST, "cchp.TruthTwist",
                     msg.truth_twist_message(t_exp, twist[k], s.box.position[k], q_box[k]), t_exp)
             w.write(topics.TRUTH_HAND, "cchp.TruthHand", msg.truth_hand_message(t_exp, truth[k]), t_exp)
-        for t_ev, _, event, win in cue_events[ci:]:
-            w.write(topics.CUE, "cchp.Cue", msg.cue_message(t_ev, event, win.cue, s.protocol), t_ev)
+        for ev in cue_events[ci:]:
+            w.write(topics.CUE, "cchp.Cue", msg.cue_message(ev.t_ns, ev.event, ev.cue, s.protocol), ev.t_ns)
     return path
