@@ -32,6 +32,8 @@ never seen yet sits on the wrist, and a wrist never seen at the origin.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from cchp.errors import DataError
@@ -59,20 +61,20 @@ def hold_missing(x: np.ndarray, last: np.ndarray | None = None) -> tuple[np.ndar
     """
     x = check_keypoints(x)
     missing = ~np.all(np.isfinite(x), axis=2)
-    filled = np.empty_like(x)
-    prev = None if last is None else np.asarray(last, dtype=np.float64)
-    for t in range(x.shape[0]):
-        cur = x[t].copy()
-        m = missing[t]
-        if m.any():
-            if prev is not None:
-                cur[m] = prev[m]
-            else:
-                wrist = cur[0] if not m[0] else np.zeros(3)
-                cur[m] = wrist
-        filled[t] = cur
-        prev = cur
-    return filled, missing, (prev if prev is not None else np.zeros((N_KP, 3)))
+    if not missing.any():
+        return x.copy(), missing, x[-1].copy()
+    filled = x.copy()
+    m0 = missing[0]
+    if m0.any():  # the first frame: from the held frame, else the wrist, else the origin
+        if last is not None:
+            filled[0, m0] = np.asarray(last, dtype=np.float64)[m0]
+        else:
+            filled[0, m0] = filled[0, 0] if not m0[0] else 0.0
+    n = x.shape[0]
+    src = np.where(missing, 0, np.arange(n)[:, None])
+    src = np.maximum.accumulate(src, axis=0)  # (n, 21): index of the last frame that saw each keypoint
+    filled = filled[src, np.arange(N_KP)[None, :]]
+    return filled, missing, filled[-1].copy()
 
 
 def palm_frames(p: np.ndarray) -> np.ndarray:
@@ -149,23 +151,89 @@ def clip_features(x: np.ndarray, rate_hz: float) -> np.ndarray:
     return frame_features(filled, prev, missing, rate_hz, first)
 
 
+def _palm_rotation(p: np.ndarray) -> np.ndarray:
+    """One frame's palm rotation (3, 3) from filled keypoints (21, 3); scalar maths, same as :func:`palm_frames`."""
+    w, a, b = p[0].tolist(), p[_INDEX_MCP].tolist(), p[_LITTLE_MCP].tolist()
+    ax, ay, az = a[0] - w[0], a[1] - w[1], a[2] - w[2]
+    bx, by, bz = b[0] - w[0], b[1] - w[1], b[2] - w[2]
+    ex, ey, ez = ax + bx, ay + by, az + bz
+    zx, zy, zz = ay * bz - az * by, az * bx - ax * bz, ax * by - ay * bx
+    nx = math.sqrt(ex * ex + ey * ey + ez * ez)
+    nz = math.sqrt(zx * zx + zy * zy + zz * zz)
+    if nx <= 1e-9 or nz <= 1e-12:
+        return np.eye(3)
+    ex, ey, ez = ex / nx, ey / nx, ez / nx
+    zx, zy, zz = zx / nz, zy / nz, zz / nz
+    d = zx * ex + zy * ey + zz * ez
+    zx, zy, zz = zx - d * ex, zy - d * ey, zz - d * ez
+    nz = math.sqrt(zx * zx + zy * zy + zz * zz)
+    if nz <= 1e-12:
+        return np.eye(3)
+    zx, zy, zz = zx / nz, zy / nz, zz / nz
+    yx, yy, yz = zy * ez - zz * ey, zz * ex - zx * ez, zx * ey - zy * ex
+    return np.array([[ex, yx, zx], [ey, yy, zy], [ez, yz, zz]])
+
+
+def _log1(R: np.ndarray) -> np.ndarray:
+    """Rotation vector (3,) of one rotation (3, 3); scalar fast path of :func:`rotation_log`."""
+    r = R.tolist()
+    tr = min(1.0, max(-1.0, (r[0][0] + r[1][1] + r[2][2] - 1.0) / 2.0))
+    angle = math.acos(tr)
+    s = math.sin(angle)
+    if s < 1e-6 and angle > 3.0:
+        return rotation_log(R[None])[0]
+    k = 0.5 if s < 1e-6 else 0.5 * angle / s
+    return np.array([(r[2][1] - r[1][2]) * k, (r[0][2] - r[2][0]) * k, (r[1][0] - r[0][1]) * k])
+
+
 class FeatureStream:
-    """The same features one frame at a time (for online use); ``reset()`` starts a new clip."""
+    """The same features as :func:`clip_features`, one frame at a time (online use).
+
+    A fast single-frame path (the online step budget is a fraction of a
+    millisecond); ``reset()`` starts a new clip.
+    """
 
     def __init__(self, rate_hz: float) -> None:
         if not rate_hz > 0:
             raise DataError(f"rate_hz must be > 0, got {rate_hz}")
         self.rate_hz = float(rate_hz)
+        self._out = np.zeros(N_FEATURES, np.float64)
         self.reset()
 
     def reset(self) -> None:
         self._last: np.ndarray | None = None
+        self._R_last: np.ndarray | None = None
 
     def push(self, frame: np.ndarray) -> np.ndarray:
-        """(21, 3) keypoints -> (192,) float32 features of this frame."""
-        x = check_keypoints(np.asarray(frame)[None], "a keypoint frame")
-        filled, missing, last = hold_missing(x, self._last)
-        first = np.array([self._last is None])
-        prev = filled if self._last is None else self._last[None]
-        self._last = last
-        return frame_features(filled, prev, missing, self.rate_hz, first)[0]
+        """(21, 3) keypoints (m, world, NaN = missing) -> (192,) float32 features of this frame."""
+        cur = np.array(frame, dtype=np.float64)
+        if cur.shape != (N_KP, 3):
+            raise DataError(f"a keypoint frame must have shape (21, 3) (metres, world frame), got {cur.shape}")
+        missing = ~np.isfinite(cur).all(axis=1)
+        if missing.any():
+            if self._last is not None:
+                cur[missing] = self._last[missing]
+            else:
+                cur[missing] = cur[0] if not missing[0] else 0.0
+        first = self._last is None
+        prev = cur if first else self._last
+        R = _palm_rotation(cur)
+        out = self._out
+        wrist = cur[0]
+        out[0:60] = (cur[1:] - wrist).ravel()
+        if first:
+            vel = np.zeros((N_KP, 3))
+            omega = np.zeros(3)
+        else:
+            vel = (cur - prev) * self.rate_hz
+            omega = _log1(R @ self._R_last.T) * self.rate_hz
+        out[60:123] = vel.ravel()
+        out[123:132] = R.ravel()
+        out[132:135] = omega
+        out[135:138] = vel[0] @ R
+        out[138:141] = omega @ R
+        out[141:156] = ((cur[_TIPS] - wrist) @ R).ravel()
+        out[156:171] = (vel[_TIPS] @ R).ravel()
+        out[171:192] = missing
+        self._last, self._R_last = cur, R
+        return out.astype(np.float32)

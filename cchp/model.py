@@ -123,10 +123,17 @@ class CCHPNet(nn.Module):
         self.f_y = GroupedMLP(c.d_y, [c.d_y + c.hidden + c.d_z, *c.f_y, 2])
 
     # encoder -----------------------------------------------------------------
-    def cell_step(self, feat: torch.Tensor, y_prev: torch.Tensor, state: tuple[torch.Tensor, torch.Tensor]
+    def feat_proj(self, feat: torch.Tensor) -> torch.Tensor:
+        """The feature part of f_hand's first layer (plus its bias) for all steps: (..., F) -> (..., L1)."""
+        lin = self.f_hand[0]
+        return nn.functional.linear(feat, lin.weight[:, : self.config.n_features], lin.bias)
+
+    def cell_step(self, proj: torch.Tensor, y_prev: torch.Tensor, state: tuple[torch.Tensor, torch.Tensor]
                   ) -> tuple[torch.Tensor, torch.Tensor]:
-        """One ``f_enc`` step: feat (N, F), y_prev (N, D_y), state (h, c) each (N, H) -> new (h, c)."""
-        e = self.f_hand(torch.cat([feat, state[0]], dim=1))
+        """One ``f_enc`` step: proj (N, L1) = :meth:`feat_proj` of the frame, y_prev (N, D_y), state (h, c) (N, H)."""
+        lin = self.f_hand[0]
+        e = torch.relu(proj + nn.functional.linear(state[0], lin.weight[:, self.config.n_features:]))
+        e = self.f_hand[2:](e)
         inp = torch.cat([e, y_prev], dim=1) if self.config.autoregressive else e
         return self.cell(inp, state)
 
@@ -135,9 +142,10 @@ class CCHPNet(nn.Module):
         n, t_len, _ = feat.shape
         state = (feat.new_zeros(n, self.config.hidden), feat.new_zeros(n, self.config.hidden))
         y_prev = torch.cat([y.new_zeros(n, 1, y.shape[2]), y[:, :-1]], dim=1)
+        proj = self.feat_proj(feat)
         hs = []
         for t in range(t_len):
-            state = self.cell_step(feat[:, t], y_prev[:, t], state)
+            state = self.cell_step(proj[:, t], y_prev[:, t], state)
             hs.append(state[0])
         return torch.stack(hs, dim=1)
 
@@ -178,8 +186,9 @@ class CCHPNet(nn.Module):
         state = (feat.new_zeros(b, c.hidden), feat.new_zeros(b, c.hidden))
         y_prev = feat.new_zeros(b, c.d_y)
         means, stds, atts = [], [], []
+        proj = self.feat_proj(feat)
         for t in range(t_len):
-            state = self.cell_step(feat[:, t], y_prev, state)
+            state = self.cell_step(proj[:, t], y_prev, state)
             r, w = self.attend(self.keys_of(state[0]), ctx)
             mu, sd = self.head(r, state[0], z)
             means.append(mu)

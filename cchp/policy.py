@@ -44,9 +44,14 @@ class NetStepper:
         self.norm, self.cfg, self.z_mode = model.norm, cfg, z_mode
         self.rng = np.random.default_rng(seed)
         sd = {k: v.detach().numpy().astype(np.float32) for k, v in net.state_dict().items()}
-        lin = [m for m in net.f_hand if hasattr(m, "weight")]
-        self.hand = [(m.weight.detach().numpy().T.copy(), m.bias.detach().numpy().copy()) for m in lin]
-        self.W_ih, self.W_hh = sd["cell.weight_ih"].T.copy(), sd["cell.weight_hh"].T.copy()
+        lin = [(m.weight.detach().numpy().T.copy(), m.bias.detach().numpy().copy())
+               for m in net.f_hand if hasattr(m, "weight")]
+        nf = cfg.n_features
+        self.hand = [(lin[0][0][:nf].copy(), lin[0][0][nf:].copy(), lin[0][1])] + lin[1:]
+        w_ih = sd["cell.weight_ih"].T
+        ne = cfg.f_hand[-1]
+        self.W_e, self.W_y = w_ih[:ne].copy(), w_ih[ne:].copy()
+        self.W_hh = sd["cell.weight_hh"].T.copy()
         self.b_lstm = sd["cell.bias_ih"] + sd["cell.bias_hh"]
         self.W_key = sd["key.weight"].T.copy() if net.key is not None else None
         self.heads = [(w.detach().numpy(), b.detach().numpy()) for w, b in zip(net.f_y.weights, net.f_y.biases)]
@@ -70,14 +75,17 @@ class NetStepper:
     def step(self, frame: np.ndarray) -> np.ndarray:
         """(21, 3) keypoints (m, world; NaN = missing) -> (6,) raw twist (m/s, rad/s, world)."""
         f = self.norm.feat(self.stream.push(frame))
-        a = np.concatenate([f, self.h])
-        for w, b in self.hand:
+        (w_f, w_h, b), *more = self.hand
+        a = np.maximum(f @ w_f + self.h @ w_h + b, 0.0)
+        for w, b in more:
             a = np.maximum(a @ w + b, 0.0)
-        inp = np.concatenate([a, self.y_prev]) if self.cfg.autoregressive else a
-        g = inp @ self.W_ih + self.h @ self.W_hh + self.b_lstm
-        i, fg, gg, o = np.split(g, 4)
-        self.c = _sigmoid(fg) * self.c + _sigmoid(i) * np.tanh(gg)
-        self.h = (_sigmoid(o) * np.tanh(self.c)).astype(np.float32)
+        g = a @ self.W_e + self.h @ self.W_hh + self.b_lstm
+        if self.cfg.autoregressive:
+            g += self.y_prev @ self.W_y
+        hs = self.cfg.hidden
+        sg = _sigmoid(g)
+        self.c = sg[hs:2 * hs] * self.c + sg[:hs] * np.tanh(g[2 * hs:3 * hs])
+        self.h = sg[3 * hs:] * np.tanh(self.c)
         q = self.h @ self.W_key if self.W_key is not None else self.h
         s = self.K @ q
         e = np.exp(s - s.max())
@@ -86,9 +94,10 @@ class NetStepper:
         r = self.VT @ w
         x = np.concatenate([r, self.h, self.z])
         (w0, b0), *rest = self.heads
-        hh = np.einsum("i,gio->go", x, w0) + b0
+        hh = (x @ w0 + b0)[:, None, :]  # (G, 1, out): one matrix-vector product per twist dimension
         for wk, bk in rest:
-            hh = np.einsum("gi,gio->go", np.maximum(hh, 0.0), wk) + bk
+            hh = np.matmul(np.maximum(hh, 0.0), wk) + bk[:, None, :]
+        hh = hh[:, 0]
         mean = hh[:, 0].astype(np.float32)
         self.y_prev = mean
         return self.norm.y_out(mean).astype(np.float64)
