@@ -9,6 +9,7 @@ that :meth:`collect.recording.RecordingWriter.write` stores. Missing values
 
 from __future__ import annotations
 
+import math
 from collections.abc import Mapping, Sequence
 from typing import Any
 
@@ -64,11 +65,20 @@ def _number_or_null(x: float | None) -> float | None:
     return x if np.isfinite(x) else None
 
 
+def _floats(v: Any) -> list[float] | None:
+    """Plain finite floats of a short vector, or None if any is missing (per-frame path: no numpy)."""
+    try:
+        out = [float(x) for x in (v.tolist() if hasattr(v, "tolist") else v)]
+    except (TypeError, ValueError):
+        return None
+    return out if all(map(math.isfinite, out)) else None
+
+
 def _vec(v: np.ndarray, keys: str, name: str) -> dict[str, float]:
-    a = np.asarray(v, dtype=np.float64)
-    if a.shape != (len(keys),) or not np.all(np.isfinite(a)):
-        raise DataError(f"{name} must be a finite ({len(keys)},) vector, got {a.shape}")
-    return dict(zip(keys, a.tolist()))
+    a = _floats(v)
+    if a is None or len(a) != len(keys):
+        raise DataError(f"{name} must be a finite ({len(keys)},) vector, got {np.shape(v)}")
+    return dict(zip(keys, a))
 
 
 def hand2d_message(t_ns: int, cam: str, uv: np.ndarray, conf: np.ndarray, detector: str) -> dict[str, Any]:
@@ -108,16 +118,16 @@ def box_track_message(t_ns: int, position: np.ndarray | None, quat_xyzw: np.ndar
                       reproj_px: float | None, flags: Sequence[str] = ()) -> dict[str, Any]:
     """cchp.BoxTrack: box pose in the world frame, ``position`` (3,) metres, ``quat_xyzw`` (4,) unit
     quaternion; either None (or non-finite) means the box was not tracked (``valid`` false)."""
-    valid = (position is not None and quat_xyzw is not None
-             and bool(np.all(np.isfinite(position))) and bool(np.all(np.isfinite(quat_xyzw))))
+    p = None if position is None else _floats(position)
+    q = None if quat_xyzw is None else _floats(quat_xyzw)
+    valid = p is not None and q is not None
     pos = quat = None
     if valid:
-        pos = _vec(position, "xyz", "position")
-        q = np.asarray(quat_xyzw, dtype=np.float64)
-        norm = float(np.linalg.norm(q))
-        if q.shape != (4,) or not 0.9 < norm < 1.1:
-            raise DataError(f"quat_xyzw must be a unit (4,) quaternion, got norm {norm:.3g}")
-        quat = _vec(q / norm, "xyzw", "quat_xyzw")
+        pos = _vec(p, "xyz", "position")
+        norm = math.sqrt(sum(v * v for v in q)) if len(q) == 4 else 0.0
+        if not 0.9 < norm < 1.1:
+            raise DataError(f"quat_xyzw must be a unit (4,) quaternion, got {np.shape(quat_xyzw)} of norm {norm:.3g}")
+        quat = _vec([v / norm for v in q], "xyzw", "quat_xyzw")
     return {"timestamp": stamp(t_ns), "frame_id": "world", "valid": valid, "position": pos,
             "orientation": quat, "n_markers": int(n_markers), "reprojection_error_px": _number_or_null(reproj_px),
             "flags": [str(f) for f in flags], "version": VERSION}

@@ -191,8 +191,10 @@ class RecordingWriter:
         log = pub if log_time_ns is None else int(log_time_ns)
         if pub < 0 or log < 0:
             raise RecordingError(f"message times are nanoseconds >= 0, got publish={pub} log={log}")
+        self._add(topic, schema_name, encode_message(message), pub, log)
+
+    def _add(self, topic: str, schema_name: str, data: bytes, pub: int, log: int) -> None:
         cid = self._channel(topic, schema_name)
-        data = encode_message(message)
         if self._chunk_t0 is None:
             self._chunk_t0 = self._chunk_t1 = log
         elif max(self._chunk_t1, log) - min(self._chunk_t0, log) >= self._chunk_ns:
@@ -217,8 +219,9 @@ class RecordingWriter:
         self.write(topics.HAND_3D, "cchp.HandKeypoints3D", messages.hand3d_message(t_ns, xyz, conf, reproj),
                    t_ns, log_time_ns)
         if scene:
-            self.write(topics.HAND_SCENE, "foxglove.SceneUpdate", viz.hand_scene_update(t_ns, xyz),
-                       t_ns, log_time_ns)
+            log = int(t_ns) if log_time_ns is None else int(log_time_ns)
+            self._add(topics.HAND_SCENE, "foxglove.SceneUpdate", viz.hand_scene_update_json(t_ns, xyz),
+                      int(t_ns), log)
 
     def write_box(self, t_ns: int, position: Any, quat_xyzw: Any, n_markers: int, reproj_px: float | None,
                   flags: Any = (), *, log_time_ns: int | None = None, viz_topics: bool = True) -> None:

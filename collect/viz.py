@@ -9,6 +9,7 @@ gives the pose of ``child_frame_id`` in ``parent_frame_id``.
 
 from __future__ import annotations
 
+import math
 from typing import Any
 
 import numpy as np
@@ -69,12 +70,17 @@ def _quat(q: np.ndarray) -> dict[str, float]:
     return {"x": x, "y": y, "z": z, "w": w}
 
 
-def _pose_arrays(position: np.ndarray, quat_xyzw: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    p = np.asarray(position, dtype=float)
-    q = np.asarray(quat_xyzw, dtype=float)
-    if p.shape != (3,) or q.shape != (4,) or not (np.all(np.isfinite(p)) and np.all(np.isfinite(q))):
-        raise DataError("a pose needs a finite (3,) position [m] and a finite (4,) quaternion xyzw")
-    return p, q / np.linalg.norm(q)
+def _pose_arrays(position: np.ndarray, quat_xyzw: np.ndarray) -> tuple[list[float], list[float]]:
+    """Checked pose as plain floats (this runs per frame: plain Python beats numpy on 7 numbers)."""
+    try:
+        p = [float(v) for v in (position.tolist() if hasattr(position, "tolist") else position)]
+        q = [float(v) for v in (quat_xyzw.tolist() if hasattr(quat_xyzw, "tolist") else quat_xyzw)]
+    except (TypeError, ValueError) as e:
+        raise DataError("a pose needs a (3,) position [m] and a (4,) quaternion xyzw") from e
+    norm = math.sqrt(sum(v * v for v in q))
+    if len(p) != 3 or len(q) != 4 or not all(map(math.isfinite, p + q)) or norm == 0:
+        raise DataError("a pose needs a finite (3,) position [m] and a finite, non-zero (4,) quaternion xyzw")
+    return p, [v / norm for v in q]
 
 
 def frame_transform(t_ns: int, parent: str, child: str, position: np.ndarray,
@@ -177,3 +183,36 @@ def hand_image_annotations(t_ns: int, uv: np.ndarray) -> dict[str, Any]:
          "fill_color": white, "thickness": 2.0},
         {"timestamp": ts, "type": 1, "points": kp, "outline_color": red, "outline_colors": [],
          "fill_color": red, "thickness": 5.0}]}
+
+
+def _compact(obj: Any) -> str:
+    import json
+
+    return json.dumps(obj, separators=(",", ":"))
+
+
+_SPHERE_TAIL = tuple(f',"orientation":{_compact(_IDENTITY)}}},"size":{_compact(_SIZE)},"color":{_compact(c)}}}'
+                     for c in _KP_COLORS)
+_LINE_HEAD = ('{"type":2,"pose":{"position":{"x":0.0,"y":0.0,"z":0.0},"orientation":' + _compact(_IDENTITY)
+              + '},"thickness":' + repr(BONE_THICKNESS_M) + ',"scale_invariant":false,"points":[')
+_LINE_TAIL = '],"color":' + _compact(_BONE_COLOR) + ',"colors":[],"indices":[]}'
+
+
+def hand_scene_update_json(t_ns: int, xyz: np.ndarray) -> bytes:
+    """The compact JSON bytes of :func:`hand_scene_update` (same message), built without a dict walk.
+
+    The recorder writes one per hand frame, so this path formats each coordinate once and
+    splices pre-encoded constants (colours, sizes, orientations) around it.
+    """
+    a = np.asarray(xyz, dtype=float)
+    if a.shape != (N_KEYPOINTS, 3):
+        raise DataError(f"xyz must have shape ({N_KEYPOINTS}, 3), got {a.shape}")
+    ok = np.isfinite(a).all(axis=1).tolist()
+    pos = [f'{{"x":{x!r},"y":{y!r},"z":{z!r}}}' if good else "" for (x, y, z), good in zip(a.tolist(), ok)]
+    spheres = ",".join('{"pose":{"position":' + pos[i] + _SPHERE_TAIL[i] for i in range(N_KEYPOINTS) if ok[i])
+    bones = ",".join(pos[i] + "," + pos[j] for i, j in BONES if ok[i] and ok[j])
+    lines = _LINE_HEAD + bones + _LINE_TAIL if bones else ""
+    ts = stamp(t_ns)
+    return ('{"deletions":[],"entities":[{"timestamp":{"sec":%d,"nsec":%d},"frame_id":"world","id":"hand",'
+            '"lifetime":{"sec":0,"nsec":0},"frame_locked":false,"metadata":[],"spheres":[%s],"lines":[%s]}]}'
+            % (ts["sec"], ts["nsec"], spheres, lines)).encode()

@@ -16,6 +16,7 @@ from collect import messages as M
 from collect import schemas
 from collect.geometry import CameraModel
 from collect.protocol import default_protocol
+from collect.recording import encode_message
 
 FOXGLOVE = ("foxglove.CompressedImage", "foxglove.CameraCalibration", "foxglove.FrameTransform",
             "foxglove.PoseInFrame", "foxglove.SceneUpdate", "foxglove.ImageAnnotations")
@@ -220,6 +221,9 @@ def test_scene_update_round_trip(t, xyz):
     got = np.array([[s["pose"]["position"][k] for k in "xyz"] for s in ent["spheres"]]).reshape(-1, 3)
     np.testing.assert_array_equal(got, xyz[ok])
     n_bones = sum(1 for i, j in viz.BONES if ok[i] and ok[j])
+    fast = json.loads(viz.hand_scene_update_json(t, xyz))
+    assert fast == json.loads(encode_message(viz.hand_scene_update(t, xyz)))
+    schemas.validate("foxglove.SceneUpdate", fast)
     assert sum(len(line["points"]) for line in ent["lines"]) == 2 * n_bones
 
 
