@@ -1,0 +1,82 @@
+"""Trainer: p_TF schedule, resume == uninterrupted run, baselines train, early stopping, config errors."""
+
+import importlib.util
+import pathlib
+
+import numpy as np
+import pytest
+import torch
+
+from cchp.checkpoint import load_model, read
+from cchp.data import load_split_data
+from cchp.errors import DataError, UsageError
+from cchp.train import TrainConfig, train
+
+_spec = importlib.util.spec_from_file_location("h6_toy_clips_t", pathlib.Path(__file__).with_name("toy_clips.py"))
+toy = importlib.util.module_from_spec(_spec)
+_spec.loader.exec_module(toy)
+
+TINY = dict(hidden=8, d_z=4, f_hand=(8, 8), f_phi=(8,), f_y=(8,), key_dim=4)
+
+
+@pytest.fixture(scope="module")
+def data(tmp_path_factory):
+    torch.set_num_threads(1)
+    root, _ = toy.make_dataset(tmp_path_factory.mktemp("toyt"), n_users=3, clips_per_user=8, n=12)
+    return load_split_data(root, "toy")
+
+
+def test_teacher_forcing_schedule():
+    c = TrainConfig(p_tf_start=0.9, p_tf_hold_steps=600, p_tf_end=0.0, p_tf_decay_steps=600)
+    assert c.p_tf(0) == c.p_tf(599) == 0.9
+    assert c.p_tf(900) == pytest.approx(0.45) and c.p_tf(1200) == 0.0 and c.p_tf(5000) == 0.0
+    const = TrainConfig(p_tf_start=0.5, p_tf_end=0.5)
+    assert const.p_tf(0) == const.p_tf(10_000) == 0.5
+
+
+def test_bad_config_is_a_usage_error():
+    with pytest.raises(UsageError, match="--model"):
+        TrainConfig(model="gpt")
+    with pytest.raises(UsageError):
+        TrainConfig(p_match=1.5)
+
+
+def _cfg(**kw):
+    base = dict(model="cchp", batch_size=4, context_clips=2, val_every=3, checkpoint_every=3, patience=50,
+                model_overrides=TINY)
+    return TrainConfig(**{**base, **kw})
+
+
+def test_resume_continues_exactly(data, tmp_path):
+    full = train(data, _cfg(max_steps=6), tmp_path / "full.pt", show_progress=False)
+    train(data, _cfg(max_steps=3), tmp_path / "part.pt", show_progress=False)
+    resumed = train(data, _cfg(max_steps=6), tmp_path / "part.pt", resume=True, show_progress=False)
+    assert resumed.steps == full.steps == 6
+    a, b = read(tmp_path / "full.pt")["train_state"], read(tmp_path / "part.pt")["train_state"]
+    for k, v in a["current"].items():
+        torch.testing.assert_close(v, b["current"][k], rtol=0, atol=0)
+    assert [h["val_mse"] for h in a["history"]] == [h["val_mse"] for h in b["history"]]
+
+
+def test_resume_refuses_another_model(data, tmp_path):
+    train(data, _cfg(max_steps=3), tmp_path / "m.pt", show_progress=False)
+    with pytest.raises(DataError, match="cannot resume"):
+        train(data, TrainConfig(model="lstm", max_steps=3, model_overrides=dict(hidden=8, head=(4,))),
+              tmp_path / "m.pt", resume=True, show_progress=False)
+
+
+def test_early_stopping_keeps_the_best(data, tmp_path):
+    res = train(data, _cfg(max_steps=200, val_every=1, patience=2, lr=0.5), tmp_path / "es.pt", show_progress=False)
+    assert res.stopped == "early_stop" and res.steps < 200
+    assert res.best_val == min(h["val_mse"] for h in res.history)
+
+
+def test_lstm_and_mc_train_and_reload(data, tmp_path):
+    r = train(data, TrainConfig(model="lstm", max_steps=4, batch_size=4, val_every=2,
+                                model_overrides=dict(hidden=8, head=(4,))), tmp_path / "l.pt", show_progress=False)
+    x = data.test_out[0].x
+    np.testing.assert_array_equal(r.model.predict(x), load_model(tmp_path / "l.pt").predict(x))
+    st = r.model.stepper()
+    np.testing.assert_allclose(np.stack([st.step(f) for f in x]), r.model.predict(x), atol=1e-5)
+    mc = train(data, TrainConfig(model="mc"), tmp_path / "mc.pt", show_progress=False).model
+    np.testing.assert_allclose(load_model(tmp_path / "mc.pt").predict(x), mc.predict(x))
