@@ -94,12 +94,14 @@ class SimulatedSource:
     """A simulated user (``collect.synth.users.SimulatedUser``) performing each cue with margins around it.
 
     The clip spans ``margin_before_s`` before the cue start to
-    ``margin_after_s`` after its end, sampled at ``rate_hz``. Each attempt is a
-    fresh performance (its own variant; inconsistent users improvise).
+    ``margin_after_s`` after its end, sampled at ``rate_hz`` (default: the cue
+    itself, as the annotate stage and the synthetic data sets cut training
+    clips). Each attempt is a fresh performance (its own variant;
+    inconsistent users improvise).
     """
 
-    def __init__(self, spec, seed: int = 0, rate_hz: float = RATE_HZ, margin_before_s: float = 0.5,
-                 margin_after_s: float = 1.0) -> None:
+    def __init__(self, spec, seed: int = 0, rate_hz: float = RATE_HZ, margin_before_s: float = 0.0,
+                 margin_after_s: float = 0.0) -> None:
         from collect.synth.users import SimulatedUser
 
         self.spec, self.user = spec, spec.id
@@ -107,7 +109,7 @@ class SimulatedSource:
         self.rate_hz, self.before, self.after = float(rate_hz), float(margin_before_s), float(margin_after_s)
 
     def record(self, cue: CueSpec, protocol: Protocol, attempt: int) -> RecordedClip:
-        n = int(round((self.before + cue.duration_s + self.after) * self.rate_hz)) + 1
+        n = int(round((self.before + cue.duration_s + self.after) * self.rate_hz))
         t = np.arange(n) / self.rate_hz
         intent = protocol.twist(cue, t - self.before)
         x = self._sim.gesture(intent, 1.0 / self.rate_hz)

@@ -121,3 +121,55 @@ def test_cli_new_user_simulated(tmp_path, capsys):
     assert main(["context", "new-user", "--write-protocol", str(tmp_path / "p.json")]) == 0
     assert len(Protocol.load(tmp_path / "p.json").cues) == 32
     assert main(["context", "new-user", "--out", str(out)]) == 2
+
+
+@pytest.fixture(scope="module")
+def short_recording(tmp_path_factory):
+    """A synthetic MCAP session (collect.synth) of a 4-cue protocol, written as the recorder would."""
+    import numpy as np
+
+    from collect.protocol import CueSpec
+    from collect.synth.handler import sample_handler
+    from collect.synth.rig import default_rig
+    from collect.synth.sensing import SensingSpec
+    from collect.synth.session import simulate_session
+    from collect.synth.writer import write_session
+
+    p = Protocol("tiny", tuple(CueSpec(i, lab, 2.0, 1.0) for i, lab in enumerate(["tx+", "rz-", "tx+", "rz-"])))
+    spec = sample_users(1, seed=5, n_inconsistent=0)[0]
+    s = simulate_session(spec, sample_handler(np.random.default_rng(1)), p, default_rig(), SensingSpec(), seed=0,
+                         t0_ns=1_767_225_600 * 10**9)
+    path = tmp_path_factory.mktemp("rec") / "NEW02.mcap"
+    write_session(path, s, recording_id="t", generator={}, viewer_topics=False)
+    return path, p
+
+
+@pytest.mark.slow
+def test_recording_source_cue_and_box_labels(short_recording):
+    from quality.context import RecordingSource
+
+    path, p = short_recording
+    cue = RecordingSource([path], labels="cue")
+    box = RecordingSource([path], labels="box")
+    assert cue.protocol == p and sorted(cue.clips) == [0, 1, 2, 3]
+    rc = cue.clips[1]
+    from annotate.clips import ClipConfig
+
+    assert rc.x.shape[1:] == (21, 3) and rc.y is None
+    assert rc.cue_start_s == pytest.approx(ClipConfig().margin_before_s, abs=0.04)
+    rb = box.clips[1]
+    assert rb.y is not None and rb.y.shape == (rb.t.shape[0], 6)
+    peak = p.twist(p.cues[1], np.array([1.0]))[0]  # rz- at mid-cue
+    assert np.sign(rb.y[np.argmax(np.abs(rb.y[:, 5])), 5]) == np.sign(peak[5])
+
+
+@pytest.mark.slow
+def test_new_user_from_recording_cli(short_recording, tmp_path, capsys):
+    path, _ = short_recording
+    out = tmp_path / "ctx"
+    assert main(["context", "new-user", "--recording", str(path), "--labels", "cue", "--out", str(out),
+                 "--json"]) == 0
+    r = json.loads(capsys.readouterr().out)
+    assert r["n_clips"] == 4 and r["user"] == sample_users(1, seed=5)[0].id
+    assert r["rounds"] == []  # a recording cannot repeat a cue: clips to redo go to redo-protocol.json
+    assert len(load_context(out)) == 4
