@@ -202,7 +202,7 @@ def _rotation_between(a: np.ndarray, b: np.ndarray) -> np.ndarray:
 
 def charuco_views(calib: Calibration, spec, n_views: int, rng: np.random.Generator,
                   effects: RenderEffects = RenderEffects(), distance_m=(0.45, 0.8),
-                  tilt_deg: float = 35.0) -> tuple[list[np.ndarray], list[np.ndarray]]:
+                  tilt_deg: float = 35.0, supersample: int = 2) -> tuple[list[np.ndarray], list[np.ndarray]]:
     """Rendered calibration image pairs: view 0 is the board lying on the table (the world frame), the
     others show it held at ``distance_m`` from the rig, tilted up to ``tilt_deg`` (grey uint8 images)."""
     from collect.box import rotvec_to_matrix
@@ -223,9 +223,8 @@ def charuco_views(calib: Calibration, spec, n_views: int, rng: np.random.Generat
             R_face = _rotation_between(np.array([0, 0, 1.0]), -fwd)
             R = rotvec_to_matrix(np.radians(tilt_deg) * rng.uniform(-1, 1, 3) * np.array([1, 1, 0.5])) @ R_face
             quad = board_quad(spec, R=R, t=p - R @ center_table)
-        eff = effects
-        views0.append(render_view(cams[0], [quad], eff, rng))
-        views1.append(render_view(cams[1], [quad], eff, rng))
+        views0.append(render_view(cams[0], [quad], effects, rng, supersample=supersample))
+        views1.append(render_view(cams[1], [quad], effects, rng, supersample=supersample))
     return views0, views1
 
 

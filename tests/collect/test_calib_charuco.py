@@ -18,14 +18,13 @@ SPEC = BoardSpec()
 def rendered():
     truth = stereo_rig(distance_m=0.6, height_m=0.6, target=(0.14, -0.1, 0.0), dist=[-0.12, 0.05, 0, 0, 0])
     rng = np.random.default_rng(0)
-    a, b = charuco_views(truth, SPEC, 16, rng, RenderEffects(blur_px=0.6, noise=2.0, ramp=0.15),
+    a, b = charuco_views(truth, SPEC, 12, rng, RenderEffects(blur_px=0.6, noise=2.0, ramp=0.15),
                          distance_m=(0.55, 0.8))
-    return truth, a, b
+    return truth, a, b, calibrate_stereo(a, b, SPEC)
 
 
 def test_calibration_meets_acceptance(rendered, tmp_path):
-    truth, a, b = rendered
-    cal = calibrate_stereo(a, b, SPEC)
+    truth, a, b, cal = rendered
     for est, ref in zip(cal.cameras, truth.cameras):
         assert abs(est.K[0, 0] / ref.K[0, 0] - 1) < 0.005
         assert abs(est.K[1, 1] / ref.K[1, 1] - 1) < 0.005
@@ -40,8 +39,7 @@ def test_calibration_meets_acceptance(rendered, tmp_path):
 
 
 def test_world_frame_puts_the_table_board_at_z0(rendered):
-    truth, a, b = rendered
-    cal = calibrate_stereo(a, b, SPEC)
+    truth, a, b, cal = rendered
     from collect.board import board_to_world
 
     pts = board_to_world(corners_board_frame(SPEC))
@@ -53,7 +51,7 @@ def test_world_frame_puts_the_table_board_at_z0(rendered):
 def test_corrupted_view_is_rejected_as_outlier(rendered):
     import cv2
 
-    truth, a, b = rendered
+    truth, a, b, _ = rendered
     a = list(a)
     h, w = a[7].shape
     v, u = np.mgrid[0:h, 0:w].astype(np.float32)
@@ -65,13 +63,13 @@ def test_corrupted_view_is_rejected_as_outlier(rendered):
 
 
 def test_refuses_when_threshold_exceeded(rendered):
-    truth, a, b = rendered
+    truth, a, b, _ = rendered
     with pytest.raises(DataError, match="refused"):
-        calibrate_stereo(a, b, SPEC, CalibrationConfig(max_rms_px=0.01))
+        calibrate_stereo(a[:7], b[:7], SPEC, CalibrationConfig(max_rms_px=0.01))
 
 
 def test_bad_inputs_raise_clear_errors(rendered):
-    truth, a, b = rendered
+    truth, a, b, _ = rendered
     with pytest.raises(DataError, match="same"):
         calibrate_stereo(a, b[:-1], SPEC)
     small = [img[:240, :320] for img in b]

@@ -75,8 +75,17 @@ def test_record_writes_every_stream(videos, tmp_path):
     assert events[:3] == [("countdown", "tx+"), ("start", "tx+"), ("end", "tx+")]
 
 
-def _cli(*args, **kw):
-    return subprocess.run([sys.executable, "-m", "cchp.cli", *args], capture_output=True, text=True, **kw)
+def _cli(*args):
+    """Run `cchp` in this process; returns (exit code, stdout, stderr)."""
+    import contextlib
+    import io
+
+    from cchp.cli import main
+
+    out, err = io.StringIO(), io.StringIO()
+    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+        code = main(list(args))
+    return subprocess.CompletedProcess(args, code, out.getvalue(), err.getvalue())
 
 
 def test_cli_record_info_recover_round_trip(videos, tmp_path):
@@ -131,7 +140,8 @@ def test_sigkill_loses_at_most_the_last_second(videos, tmp_path):
     killed_ns = time.time_ns()
     proc.wait()
     fixed = tmp_path / "fixed.mcap"
-    r = _cli("collect", "recover", str(out), "-o", str(fixed))
+    r = subprocess.run([sys.executable, "-m", "cchp.cli", "collect", "recover", str(out), "-o", str(fixed)],
+                       capture_output=True, text=True)
     assert r.returncode == 0, r.stderr
     # log time = when the recorder received the frame: what the recorder had done before the kill
     last = max(m.log_time_ns for m in open_recording(fixed).messages(["/box/track"]))
