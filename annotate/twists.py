@@ -43,17 +43,20 @@ class TwistConfig:
     rate_hz: grid rate, None = the recording's median frame rate;
     bridge_s: gaps up to this are interpolated before smoothing;
     max_gap_s: grid steps farther than half of this from a valid pose are ``lost``;
-    min_poses: fewer valid poses than this is an error.
+    min_poses: fewer valid poses than this is an error;
+    outlier_sigma: poses this many noise standard deviations off the first
+    smoothed track are dropped before the second pass.
     """
 
-    q_lin: float = 0.05
-    q_ang: float = 0.05
+    q_lin: float = 0.02
+    q_ang: float = 0.02
     r_lin: float | None = None
     r_ang: float | None = None
     rate_hz: float | None = None
     bridge_s: float = 0.1
     max_gap_s: float = 0.5
     min_poses: int = 10
+    outlier_sigma: float = 6.0
 
     def __post_init__(self) -> None:
         if not (self.q_lin > 0 and self.q_ang > 0):
@@ -66,6 +69,8 @@ class TwistConfig:
             raise DataError("TwistConfig: need 0 < bridge_s <= max_gap_s")
         if self.min_poses < 3:
             raise DataError("TwistConfig: min_poses must be >= 3")
+        if not self.outlier_sigma > 0:
+            raise DataError("TwistConfig: outlier_sigma must be > 0")
 
 
 @dataclass(frozen=True, eq=False)
@@ -133,19 +138,42 @@ def box_twists(t_ns: np.ndarray, position: np.ndarray, quat_xyzw: np.ndarray, va
     rate = config.rate_hz or 1e9 / float(np.median(np.diff(tv)))
     step_ns = 1e9 / rate
     grid = tv[0] + np.round(np.arange(int((tv[-1] - tv[0]) / step_ns) + 1) * step_ns).astype(np.int64)
-    rel = (tv - tv[0]) * 1e-9
-    grel = (grid - tv[0]) * 1e-9
+    rel, grel = (tv - tv[0]) * 1e-9, (grid - tv[0]) * 1e-9
+    keep = np.ones(tv.size, bool)
+    for _ in range(2):  # second pass without the outliers of the first
+        pos_s, vel, quat_s, omega, r_lin, r_ang = _pass(rel[keep], pv[keep], qv[keep], grel, rate, config)
+        outlier = _outliers(rel, pv, qv, grel, pos_s, quat_s, r_lin, r_ang, config)
+        if not (outlier & keep).any():
+            break
+        keep &= ~outlier
+    near, _ = interp_gaps(rel[keep], np.zeros((int(keep.sum()), 1)), grel, config.max_gap_s)
+    return BoxTwist(grid, pos_s, quat_s, np.concatenate([vel, omega], axis=1), np.isnan(near[:, 0]),
+                    {"lin_m": float(np.sqrt(r_lin)), "quat": float(np.sqrt(r_ang)), "rate_hz": rate,
+                     "outliers": int((~keep).sum())})
+
+
+def _pass(rel, pv, qv, grel, rate, config: TwistConfig):
+    """Grid the poses, smooth them; returns position, velocity, unit quaternion, angular velocity
+    (all (m, .) on the grid) and the measurement variances used."""
     meas, _ = interp_gaps(rel, np.concatenate([pv, qv], axis=1), grel, config.bridge_s)
     dt = 1.0 / rate
     r_lin = config.r_lin or max(noise_std(meas[:, :3]) ** 2, 1e-10)
     r_ang = config.r_ang or max(noise_std(meas[:, 3:]) ** 2, 1e-12)
     pos_s, vel = _smooth(meas[:, :3], dt, config.q_lin, r_lin)
     q_s, qdot = _smooth(meas[:, 3:], dt, config.q_ang, r_ang)
-    quat_out, omega = _angular_velocity(q_s, qdot)
-    near, _ = interp_gaps(rel, np.zeros((rel.size, 1)), grel, config.max_gap_s)
-    lost = np.isnan(near[:, 0])
-    return BoxTwist(grid, pos_s, quat_out, np.concatenate([vel, omega], axis=1), lost,
-                    {"lin_m": float(np.sqrt(r_lin)), "quat": float(np.sqrt(r_ang)), "rate_hz": rate})
+    quat_s, omega = _angular_velocity(q_s, qdot)
+    return pos_s, vel, quat_s, omega, r_lin, r_ang
+
+
+def _outliers(rel, pv, qv, grel, pos_s, quat_s, r_lin, r_ang, config: TwistConfig) -> np.ndarray:
+    """(k,) bool: tracked poses farther from the smoothed track than ``outlier_sigma`` noise
+    standard deviations (and at least 1 cm or 2 degrees): pose flips, bad marker fits."""
+    p_at = np.stack([np.interp(rel, grel, pos_s[:, i]) for i in range(3)], axis=1)
+    q_at = so3.normalize(np.stack([np.interp(rel, grel, quat_s[:, i]) for i in range(4)], axis=1))
+    d_lin = np.linalg.norm(pv - p_at, axis=1)
+    d_ang = so3.angle_between(qv, q_at)
+    k = config.outlier_sigma
+    return (d_lin > max(k * np.sqrt(3 * r_lin), 0.01)) | (d_ang > max(k * 2 * np.sqrt(3 * r_ang), np.deg2rad(2)))
 
 
 def _smooth(z: np.ndarray, dt: float, q: float, r: float) -> tuple[np.ndarray, np.ndarray]:

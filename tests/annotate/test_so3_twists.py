@@ -107,3 +107,15 @@ def test_bad_box_input_raises():
         box_twists(t_ns, pm, qm, np.zeros(100, bool))
     with pytest.raises(DataError):
         TwistConfig(q_lin=-1)
+
+
+def test_pose_flips_are_dropped_as_outliers():
+    t_ns, pm, qm, valid, tw, q = _truth(n=900, seed=5)
+    bad = np.arange(100, 900, 97)
+    qm[bad] = so3.multiply(so3.from_rotvec(np.tile([0.0, 0.6, 0.0], (bad.size, 1))), qm[bad])  # 34 deg flips
+    pm[bad[::2]] += [0.05, 0.0, 0.0]
+    bt = box_twists(t_ns, pm, qm, valid)
+    ref = np.stack([np.interp(bt.t_ns, t_ns, tw[:, i]) for i in range(6)], axis=1)
+    assert bt.noise["outliers"] >= bad.size - 1
+    assert np.rad2deg(np.sqrt(np.mean((bt.twist[:, 3:] - ref[:, 3:]) ** 2))) < 1.0
+    assert np.sqrt(np.mean((bt.twist[:, :3] - ref[:, :3]) ** 2)) < 0.005
