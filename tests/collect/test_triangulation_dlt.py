@@ -5,6 +5,8 @@ from __future__ import annotations
 import cv2
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from cchp.errors import DataError
 from collect.render import stereo_rig
@@ -109,3 +111,16 @@ def test_bad_shapes_raise():
         triangulate(cams, np.zeros((2, 3, 21, 2)), np.zeros((2, 3, 20)))
     with pytest.raises(DataError):
         triangulate(cams[:1], np.zeros((1, 3, 21, 2)), np.zeros((1, 3, 21)))
+
+
+@settings(max_examples=15, deadline=None)
+@given(st.floats(0.1, 0.6), st.floats(0.5, 1.2), st.floats(-0.3, 0.6), st.integers(0, 2**16))
+def test_property_exact_recovery_for_any_rig(baseline, distance, height, seed):
+    rng = np.random.default_rng(seed)
+    cams = stereo_rig(baseline_m=baseline, distance_m=distance, height_m=height).cameras
+    X = _hand_points(rng, 2)
+    uv = _observe(cams, X, rng)
+    conf = rng.uniform(0.05, 1.0, uv.shape[:-1])
+    out = triangulate(cams, uv, conf)
+    np.testing.assert_allclose(out.xyz, X, atol=1e-7)
+    assert np.all(out.reproj_px < 1e-5) and np.all((out.conf > 0) & (out.conf <= 1))
