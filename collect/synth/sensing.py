@@ -34,8 +34,8 @@ class SensingSpec:
     """Noise and failure levels of the cameras and detectors (pixels, probabilities per frame, seconds)."""
 
     fps: float = 30.0
-    kp_sigma_px: float = 1.8
-    tip_sigma_factor: float = 1.6
+    kp_sigma_px: float = 1.2
+    tip_sigma_factor: float = 1.4
     kp_miss: float = 0.02
     hand_miss: float = 0.01
     occlusion_rate_hz: float = 0.02
