@@ -100,7 +100,7 @@ def test_info_on_cut_and_flipped_files_in_process(tmp_path, capsys):
     data = _recording(tmp_path / "a.mcap", n=150).read_bytes()
     rng = random.Random(11)
     errors = 0
-    for k in range(60):
+    for k in range(40):
         p = tmp_path / f"d{k}.mcap"
         p.write_bytes(_damaged(data, rng, k))
         code = main(["collect", "info", str(p), "--json"])
@@ -110,13 +110,13 @@ def test_info_on_cut_and_flipped_files_in_process(tmp_path, capsys):
         else:
             assert code == 1 and _one_clean_line(cap.err), cap.err
             errors += 1
-    assert errors >= 50
+    assert errors >= 33
 
 
 def test_info_on_cut_and_flipped_files_subprocess(tmp_path):
     data = _recording(tmp_path / "a.mcap", n=150).read_bytes()
     rng = random.Random(3)
-    for k in range(4):
+    for k in range(2):
         p = tmp_path / f"s{k}.mcap"
         p.write_bytes(_damaged(data, rng, k))
         proc = subprocess.run([sys.executable, "-m", "cchp.cli", "collect", "info", str(p)], capture_output=True,

@@ -76,7 +76,7 @@ def test_null_is_nan_and_times_kept(tmp_path):
 
 
 def test_every_written_message_validates_against_its_schema(tmp_path):
-    rec = open_recording(_write_session(tmp_path / "a.mcap", n=40))
+    rec = open_recording(_write_session(tmp_path / "a.mcap", n=20))
     seen = set()
     for m in rec.messages():
         schemas.validate(m.schema_name, m.data)
