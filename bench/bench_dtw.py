@@ -1,0 +1,58 @@
+"""Overhead of quality.dtw.distance_matrix over calling dtaidistance's parallel C matrix directly.
+
+One user's 72 clips (default protocol lengths: 150 +- 8 frames at 30 Hz,
+18 features), full exact DTW, best of ``--repeat`` runs each. Prints both
+times, their ratio, and the largest difference between the two matrices.
+
+    .venv/bin/python bench/bench_dtw.py [--clips 72] [--frames 150] [--repeat 3]
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import time
+
+import numpy as np
+from dtaidistance import dtw_ndim
+
+from quality.dtw import distance_matrix
+
+
+def _best(fn, repeat: int) -> tuple[float, np.ndarray]:
+    best, out = np.inf, None
+    for _ in range(repeat):
+        t0 = time.perf_counter()
+        out = fn()
+        best = min(best, time.perf_counter() - t0)
+    return best, out
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--clips", type=int, default=72)
+    ap.add_argument("--frames", type=int, default=150)
+    ap.add_argument("--dim", type=int, default=18)
+    ap.add_argument("--repeat", type=int, default=3)
+    args = ap.parse_args()
+    rng = np.random.default_rng(0)
+    seqs = [np.cumsum(rng.normal(0, 0.01, size=(args.frames + int(rng.integers(-8, 9)), args.dim)), axis=0)
+            for _ in range(args.clips)]
+    ref_t, ref = _best(lambda: dtw_ndim.distance_matrix_fast(seqs, ndim=args.dim, parallel=True), args.repeat)
+    ours_t, ours = _best(lambda: distance_matrix(seqs), args.repeat)
+    holes = [s.copy() for s in seqs]
+    for s in holes:
+        s[10:14] = np.nan
+    nan_t, _ = _best(lambda: distance_matrix(holes), args.repeat)
+    iu = np.triu_indices(args.clips, 1)
+    print(f"load average before: {os.getloadavg()[0]:.1f} on {os.cpu_count()} CPUs")
+    print(f"{args.clips} clips x ~{args.frames} frames x {args.dim} features, {len(iu[0])} pairs")
+    print(f"dtaidistance.dtw_ndim.distance_matrix_fast (parallel): {ref_t:.3f} s")
+    print(f"quality.dtw.distance_matrix:                         {ours_t:.3f} s")
+    print(f"ratio ours / dtaidistance:                           {ours_t / ref_t:.3f}")
+    print(f"with NaN frames (interpolated first):                {nan_t:.3f} s")
+    print(f"max |difference| of the upper triangles:             {np.max(np.abs(ours[iu] - ref[iu])):.3g}")
+
+
+if __name__ == "__main__":
+    main()
