@@ -448,3 +448,29 @@ def estimate_box_pose(cameras: Sequence[CameraModel], detections_per_cam: Sequen
                               or _angle_deg(R, prior.R) > cfg.max_jump_deg):
         return BoxPose.invalid("jump_rejected", *flags, n_markers=n_used)
     return BoxPose(np.array(t), matrix_to_quat(R), n_used, rms, True, tuple(flags))
+
+
+def printable_faces(model: BoxModel, dpi: int = 300) -> np.ndarray:
+    """(H, W) uint8 sheet with every face of ``model`` at true scale (marker centred on its face square,
+    a thin cut line around each face, the id and face name underneath)."""
+    import cv2
+
+    if not 72 <= dpi <= 1200:
+        raise DataError("dpi must be between 72 and 1200")
+    px_per_m = dpi / 0.0254
+    dictionary = cv2.aruco.getPredefinedDictionary(getattr(cv2.aruco, model.dictionary))
+    face_px = int(round(max(model.size_m) * px_per_m))
+    marker_px = int(round(model.marker_size_m * px_per_m))
+    gap = int(round(0.01 * px_per_m))
+    cols = 3
+    rows = (len(model.faces) + cols - 1) // cols
+    sheet = np.full((rows * (face_px + 3 * gap) + gap, cols * (face_px + gap) + gap), 255, np.uint8)
+    off = (face_px - marker_px) // 2
+    for k, f in enumerate(model.faces):
+        y, x = gap + (k // cols) * (face_px + 3 * gap), gap + (k % cols) * (face_px + gap)
+        cv2.rectangle(sheet, (x - 1, y - 1), (x + face_px, y + face_px), 180, 1)
+        sheet[y + off:y + off + marker_px, x + off:x + off + marker_px] = cv2.aruco.generateImageMarker(
+            dictionary, f.marker_id, marker_px, borderBits=1)
+        cv2.putText(sheet, f"id {f.marker_id} face {f.name}", (x, y + face_px + 2 * gap), cv2.FONT_HERSHEY_SIMPLEX,
+                    gap / 40, 0, max(1, gap // 30), cv2.LINE_AA)
+    return sheet

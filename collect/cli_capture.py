@@ -215,7 +215,37 @@ def _add_record(tree: CommandTree) -> None:
     p.add_argument("--port", type=int, default=8090, help="cue display port (default 8090)")
 
 
+def _box(args: argparse.Namespace) -> int:
+    from pathlib import Path
+
+    import cv2
+
+    from cchp.console import emit
+    from cchp.errors import DataError
+    from collect.box import default_box, printable_faces
+
+    model = default_box(args.side_mm / 1000, args.marker_mm / 1000)
+    out = Path(args.out)
+    if out.suffix.lower() != ".json":
+        raise UsageError(f"the box model file must end in .json, got {out.name}")
+    model.save(out)
+    sheet = out.with_suffix(".png")
+    if not cv2.imwrite(str(sheet), printable_faces(model, args.dpi)):
+        raise DataError(f"cannot write {sheet}")
+    emit({"model": str(out), "sheet": str(sheet), "side_mm": args.side_mm, "marker_mm": args.marker_mm},
+         args.json, lambda r: f"wrote {r['model']} and the printable faces {r['sheet']} (print at 100% scale)")
+    return 0
+
+
 def register(tree: CommandTree) -> None:
+    p = tree.command("box", _box, group="collect",
+                     help="write a cube box model (one DICT_4X4_50 marker per face) and its printable faces",
+                     example="cchp collect box box.json\ncchp collect box box.json --side-mm 100 --marker-mm 75")
+    p.add_argument("out", metavar="OUT.json", help="box model file; the printable sheet goes next to it (.png)")
+    p.add_argument("--side-mm", type=float, default=120.0, help="cube edge, mm (default 120)")
+    p.add_argument("--marker-mm", type=float, default=90.0, help="printed marker side, mm (default 90)")
+    p.add_argument("--dpi", type=int, default=300, help="print resolution (default 300)")
+
     p = tree.command("board", _board, group="collect", help="write a printable ChArUco calibration board",
                      example="cchp collect board board.png\ncchp collect board board.png --squares 9x6 --square-mm 30")
     p.add_argument("out", metavar="OUT.png", help="image to write (.png or .tif); the board file goes next to it")
