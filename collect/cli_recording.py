@@ -20,8 +20,18 @@ def _recover(args: argparse.Namespace) -> int:
     from cchp.console import emit, log
     from collect.recover import recover
 
+    import sys
+
+    from tqdm import tqdm
+
     log(f"scanning {args.file} ...")
-    report = recover(args.file, args.output, overwrite=args.force)
+    with tqdm(desc="recovering", unit="B", unit_scale=True, file=sys.stderr, disable=not sys.stderr.isatty(),
+              leave=False, dynamic_ncols=True) as bar:
+        def advance(pos: int, total: int) -> None:
+            bar.total = total
+            bar.update(pos - bar.n)
+
+        report = recover(args.file, args.output, overwrite=args.force, on_progress=advance)
     emit(report.to_dict(), args.json, _format_report)
     return 0
 

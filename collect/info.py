@@ -8,7 +8,8 @@ Per topic, times are publish (capture) times. A gap is an interval longer
 than ``gap_factor`` times the topic's median interval; the frames a gap is
 estimated to have lost are ``round(gap / median) - 1``. Sequence jumps are
 messages missing from the writer's per-channel counter (written but lost
-later, e.g. by ``recover``).
+later, e.g. by ``recover``). Latency is ``log_time - publish_time`` (median and
+maximum, seconds): how long the recorder took to receive a frame.
 """
 
 from __future__ import annotations
@@ -40,14 +41,19 @@ class InfoConfig:
             raise DataError(f"gap_factor must be > 1, got {self.gap_factor}")
 
 
-def topic_stats(t_ns: np.ndarray, seq: np.ndarray, config: InfoConfig = InfoConfig()) -> dict[str, Any]:
-    """Rate and gap statistics of one topic: ``t_ns`` (n,) int64 publish times, ``seq`` (n,) sequence numbers."""
+def topic_stats(t_ns: np.ndarray, seq: np.ndarray, config: InfoConfig = InfoConfig(),
+                log_ns: np.ndarray | None = None) -> dict[str, Any]:
+    """Rate and gap statistics of one topic: ``t_ns`` (n,) int64 publish times, ``seq`` (n,) sequence
+    numbers, ``log_ns`` (n,) log times (for the recorder latency ``log - publish``, seconds)."""
     t = np.sort(np.asarray(t_ns, dtype=np.int64))
     n = int(t.size)
+    lat = None if log_ns is None or n == 0 else (np.asarray(log_ns, dtype=np.int64) - np.asarray(t_ns)) * 1e-9
     out: dict[str, Any] = {"count": n, "first_ns": int(t[0]) if n else None, "last_ns": int(t[-1]) if n else None,
                            "duration_s": float((t[-1] - t[0]) * 1e-9) if n else 0.0, "rate_hz": None,
                            "median_period_s": None, "gaps": 0, "max_gap_s": None, "dropped_estimate": 0,
-                           "sequence_jumps": _sequence_jumps(seq)}
+                           "sequence_jumps": _sequence_jumps(seq),
+                           "latency_median_s": None if lat is None else float(np.median(lat)),
+                           "latency_max_s": None if lat is None else float(lat.max())}
     if n < 3:
         return out
     dt = np.diff(t).astype(np.float64) * 1e-9
@@ -78,6 +84,7 @@ def recording_info(path: str | os.PathLike, config: InfoConfig = InfoConfig(),
     rec = open_recording(path)
     rec.verify()
     times: dict[str, list[int]] = {}
+    logs: dict[str, list[int]] = {}
     seqs: dict[str, list[int]] = {}
     health: dict[str, int] = {}
     total = sum(rec.counts.values())
@@ -88,6 +95,7 @@ def recording_info(path: str | os.PathLike, config: InfoConfig = InfoConfig(),
 
     for topic, schema_name, m in it:
         times.setdefault(topic, []).append(m.publish_time)
+        logs.setdefault(topic, []).append(m.log_time)
         seqs.setdefault(topic, []).append(m.sequence)
         if schema_name == "cchp.Health":
             try:
@@ -95,13 +103,15 @@ def recording_info(path: str | os.PathLike, config: InfoConfig = InfoConfig(),
                 health[d["kind"]] = health.get(d["kind"], 0) + int(d["count"])
             except (ValueError, KeyError, TypeError) as e:
                 raise RecordingError(f"{rec.path}: malformed /health message ({e})") from e
-    return _assemble(rec, times, seqs, health, config)
+    return _assemble(rec, times, logs, seqs, health, config)
 
 
-def _assemble(rec: Recording, times: dict, seqs: dict, health: dict, config: InfoConfig) -> dict[str, Any]:
+def _assemble(rec: Recording, times: dict, logs: dict, seqs: dict, health: dict,
+              config: InfoConfig) -> dict[str, Any]:
     topics_out = {}
     for topic, (schema_name, count) in rec.topics().items():
-        st = topic_stats(np.array(times.get(topic, []), dtype=np.int64), np.array(seqs.get(topic, [])), config)
+        st = topic_stats(np.array(times.get(topic, []), dtype=np.int64), np.array(seqs.get(topic, [])), config,
+                         np.array(logs.get(topic, []), dtype=np.int64))
         if st["count"] != count:
             raise RecordingError(f"{rec.path}: index says {count} messages on {topic}, chunks hold {st['count']}")
         if topic in _EVENT_TOPICS:
@@ -129,12 +139,14 @@ def format_info(info: dict[str, Any]) -> str:
              f"{'/'.join(info['compression']) or '-'})",
              f"hash        {info['content_hash']}",
              f"duration    {info['duration_s']:.2f} s, {info['messages']} messages",
-             "", f"{'topic':<24} {'schema':<28} {'count':>7} {'rate Hz':>8} {'gaps':>5} {'drops':>6} {'max gap s':>9}"]
+             "", f"{'topic':<24} {'schema':<28} {'count':>7} {'rate Hz':>8} {'gaps':>5} {'drops':>6} {'max gap s':>9} {'lat ms':>7}"]
     for topic, t in info["topics"].items():
         rate = f"{t['rate_hz']:.2f}" if t["rate_hz"] else "-"
         mg = f"{t['max_gap_s']:.3f}" if t["max_gap_s"] is not None else "-"
         drops = t["dropped_estimate"] + t["sequence_jumps"]
-        lines.append(f"{topic:<24} {t['schema']:<28} {t['count']:>7} {rate:>8} {t['gaps']:>5} {drops:>6} {mg:>9}")
+        lat = f"{t['latency_median_s'] * 1e3:.1f}" if t["latency_median_s"] is not None else "-"
+        lines.append(f"{topic:<24} {t['schema']:<28} {t['count']:>7} {rate:>8} {t['gaps']:>5} {drops:>6} {mg:>9}"
+                     f" {lat:>7}")
     if info["health"]:
         lines += ["", "health      " + ", ".join(f"{k}: {v}" for k, v in sorted(info["health"].items()))]
     lines.append("")

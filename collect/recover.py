@@ -20,6 +20,7 @@ import os
 import struct
 import zlib
 from dataclasses import asdict, dataclass, field
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -87,8 +88,12 @@ class _State:
     pending_index: LostChunk | None = None
 
 
-def recover(src: str | os.PathLike, out: str | os.PathLike, *, overwrite: bool = False) -> RecoveryReport:
-    """Salvage ``src`` into a new indexed MCAP file ``out``; returns what was kept and lost."""
+def recover(src: str | os.PathLike, out: str | os.PathLike, *, overwrite: bool = False,
+            on_progress: Callable[[int, int], None] | None = None) -> RecoveryReport:
+    """Salvage ``src`` into a new indexed MCAP file ``out``; returns what was kept and lost.
+
+    ``on_progress(bytes_scanned, total_bytes)`` is called as the scan advances (for a progress bar).
+    """
     src_p, out_p = Path(src), Path(out)
     if not src_p.is_file():
         raise RecordingError(f"input recording not found: {src_p}")
@@ -106,7 +111,7 @@ def recover(src: str | os.PathLike, out: str | os.PathLike, *, overwrite: bool =
                     raise RecordingError(f"{src_p} is not an MCAP file (bad magic bytes)")
                 report = RecoveryReport(str(src_p), str(out_p), size)
                 state = _State()
-                _scan(view, state, report)
+                _scan(view, state, report, on_progress)
                 if report.had_footer:
                     _summary_fallback(view, state)
             finally:
@@ -115,9 +120,12 @@ def recover(src: str | os.PathLike, out: str | os.PathLike, *, overwrite: bool =
     return report
 
 
-def _scan(view: memoryview, st: _State, rep: RecoveryReport) -> None:
+def _scan(view: memoryview, st: _State, rep: RecoveryReport,
+          on_progress: Callable[[int, int], None] | None = None) -> None:
     n, pos = len(view), 8
     while pos < n:
+        if on_progress is not None:
+            on_progress(pos, n)
         if pos + 9 > n:
             rep.bytes_unread += n - pos
             return

@@ -54,6 +54,9 @@ def test_topic_stats_against_hand_computation():
     s = topic_stats(t, np.r_[np.arange(40), np.arange(42, 74)], InfoConfig(gap_factor=2.5))
     assert s["count"] == 72 and s["gaps"] == 1 and s["dropped_estimate"] == 3 and s["sequence_jumps"] == 2
     assert s["rate_hz"] == pytest.approx(71 / (t[-1] - t[0]) * 1e9)
+    lat = topic_stats(t, np.arange(72), log_ns=t + np.r_[np.full(71, 2_000_000), 9_000_000])
+    assert lat["latency_median_s"] == pytest.approx(0.002) and lat["latency_max_s"] == pytest.approx(0.009)
+    assert s["latency_median_s"] is None
     with pytest.raises(Exception, match="gap_factor"):
         InfoConfig(gap_factor=0.5)
 
