@@ -1,0 +1,114 @@
+"""Table I: settings and contexts, metric units, N/A cells, JSON layout, figures, and the CLI."""
+
+import importlib.util
+import json
+import pathlib
+
+import numpy as np
+import pytest
+import torch
+
+from cchp.baselines import MotionCloning
+from cchp.checkpoint import save
+from cchp.cli import main
+from cchp.data import load_split_data
+from cchp.evaluate import (EvalConfig, cases, cumulative_rotation_error, errors, evaluate, hand_noise,
+                           table_markdown, write_figures)
+from cchp.model import CCHP, CCHPConfig
+
+_spec = importlib.util.spec_from_file_location("h6_toy_clips_e", pathlib.Path(__file__).with_name("toy_clips.py"))
+toy = importlib.util.module_from_spec(_spec)
+_spec.loader.exec_module(toy)
+
+TINY = dict(hidden=8, d_z=4, f_hand=(8, 8), f_phi=(8,), f_y=(8,), key_dim=4)
+
+
+@pytest.fixture(scope="module")
+def ds(tmp_path_factory):
+    torch.set_num_threads(1)
+    root, _ = toy.make_dataset(tmp_path_factory.mktemp("toye"), n_users=3, clips_per_user=8, n=15)
+    # make one in-sample test clip a mis-motion: relabel it so that train lacks its motion
+    return root
+
+
+@pytest.fixture(scope="module")
+def data(ds):
+    d = load_split_data(ds, "toy")
+    d.matching.discard(d.test_in[0].id)
+    return d
+
+
+def test_contexts_follow_the_settings(data):
+    cm = cases(data, EvalConfig(context_clips=2))
+    for target, _, ctx in cm["matching"]:
+        assert any(c.label == target.label for c in ctx)
+        assert all(c.id in {t.id for t in data.train} and c.user == target.user for c in ctx)
+    for target, _, ctx in cm["mis_motion"]:
+        assert all(c.label != target.label for c in ctx)
+    for target, _, ctx in cm["new_user"]:
+        assert target.id not in {c.id for c in ctx} and all(c.user == target.user for c in ctx)
+    assert len(cm["noisy"]) == len(cm["matching"]) and len(cm["new_user"]) == len(data.test_out)
+
+
+def test_noise_is_a_rigid_perturbation_of_the_expected_size():
+    rng = np.random.default_rng(0)
+    x = rng.normal(0, 0.05, (2000, 21, 3)).astype(np.float32)
+    xn = hand_noise(x, 0.005, 0.0, np.random.default_rng(1))
+    d = (xn - x)
+    assert np.allclose(d, d[:, :1], atol=1e-6) and np.std(d[:, 0]) == pytest.approx(0.005, rel=0.05)
+    xr = hand_noise(x, 0.0, 0.025, np.random.default_rng(1))
+    np.testing.assert_allclose(np.linalg.norm(xr - xr[:, :1], axis=2), np.linalg.norm(x - x[:, :1], axis=2),
+                               atol=1e-6)
+
+
+def test_metric_units():
+    y = np.zeros((4, 6))
+    pred = np.zeros((4, 6))
+    pred[:, 0] = 0.03  # 3 cm/s
+    pred[:, 5] = np.deg2rad(10.0)
+    sq, ang, n = errors(pred, y)
+    assert 100 * np.sqrt(sq / n) == pytest.approx(3.0) and np.rad2deg(ang / n) == pytest.approx(10.0)
+    w = np.zeros((150, 6))
+    w[:, 3] = np.deg2rad(2.0)  # 2 deg/s for 5 s = 10 deg
+    assert cumulative_rotation_error(w, np.zeros((150, 6)), 30.0) == pytest.approx(10.0, abs=1e-6)
+
+
+def test_table_layout_and_na_cells(data, tmp_path):
+    models = {"mc": MotionCloning.fit(data.train), "cchp": CCHP(CCHPConfig(**TINY))}
+    cfg = EvalConfig(context_clips=2, max_targets=3)
+    r = evaluate(models, data, cfg, "toy", "toy")
+    assert set(r) >= {"dataset", "split", "rows"} and list(r["rows"]) == ["mc", "cchp"]
+    assert r["rows"]["mc"]["mis_motion"] is None
+    for s in ("matching", "mis_motion", "new_user", "noisy"):
+        assert set(r["rows"]["cchp"][s]) == {"trans_rmse_cm_s", "rot_err_deg_s"}
+    assert "| Motion cloning | (" in table_markdown(r) and "NA" in table_markdown(r)
+    files = write_figures(models, data, cfg, tmp_path)
+    assert [f.name for f in files] == ["cumulative_rotation_error.png", "attention.png"]
+    assert all(f.read_bytes()[:4] == b"\x89PNG" for f in files)
+
+
+def test_cli_eval_writes_table_and_json(ds, data, tmp_path, capsys):
+    save(tmp_path / "mc.pt", MotionCloning.fit(data.train))
+    code = main(["eval", str(ds), "--split", "toy", "--models-dir", str(tmp_path), "--out", str(tmp_path / "rep"),
+                 "--context-clips", "2", "--max-targets", "3", "--json"])
+    assert code == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out["rows"]["mc"]["new_user"]["trans_rmse_cm_s"] > 0
+    assert json.loads((tmp_path / "rep" / "table.json").read_text())["rows"] == out["rows"]
+    assert (tmp_path / "rep" / "table.md").exists()
+
+
+def test_cli_errors_are_one_line(ds, tmp_path, capsys):
+    assert main(["eval", str(ds), "--split", "toy"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "--ckpt" in err[0]
+    assert main(["train", str(ds), "--split", "nosuch", "-o", str(tmp_path / "m.pt")]) == 1
+    assert "no split" in capsys.readouterr().err
+    assert main(["train", str(ds), "--split", "toy", "--model", "gpt", "-o", str(tmp_path / "m.pt")]) == 2
+    assert main(["run", str(tmp_path / "none.pt"), "x.mcap"]) == 1
+    assert "no checkpoint" in capsys.readouterr().err
+
+
+def test_cli_train_mc(ds, tmp_path, capsys):
+    assert main(["train", str(ds), "--split", "toy", "--model", "mc", "-o", str(tmp_path / "mc.pt"), "--json"]) == 0
+    assert json.loads(capsys.readouterr().out)["model"] == "mc"
