@@ -26,6 +26,7 @@ from cchp.errors import CchpError
 _STAGE_MODULES: tuple[str, ...] = (
     "collect.cli_recording",
     "collect.cli_capture",
+    "collect.synth.cli",
     "annotate.cli",
     "quality.cli",
     "cchp.sim.cli",

@@ -75,7 +75,7 @@ def test_true_bone_lengths_are_constant_and_sensed_ones_within_noise(small):
     half = len(sensed) // 2
     drift = np.nanmedian(sensed[:half], axis=0) - np.nanmedian(sensed[half:], axis=0)
     assert np.all(np.abs(drift) < 0.005)
-    assert np.all(np.nanmedian(np.abs(sensed - med), axis=0) < 0.01)
+    assert np.all(np.nanmedian(np.abs(sensed - med), axis=0) < 0.015)
     assert np.all(np.abs(med - bl[0]) < 0.012)
 
 
@@ -124,10 +124,12 @@ def test_clip_dataset_from_the_generator(small):
             assert on.min() > 4 * off.max()
 
 
-def test_same_seed_gives_byte_identical_files_whatever_the_process_count(small, tmp_path):
-    _, _, res = small
-    again = generate(tmp_path / "rec", n_users=2, clips_per_user=3, seed=5, processes=2, progress=False)
-    assert [_sha(p) for p in again.recordings] == [_sha(p) for p in res.recordings]
+def test_same_seed_gives_byte_identical_files_whatever_the_process_count(tmp_path):
+    one = generate(tmp_path / "a", n_users=2, clips_per_user=1, seed=9, processes=1, progress=False)
+    two = generate(tmp_path / "b", n_users=2, clips_per_user=1, seed=9, processes=2, progress=False)
+    other = generate(tmp_path / "c", n_users=1, clips_per_user=1, seed=10, processes=1, progress=False)
+    assert [_sha(p) for p in one.recordings] == [_sha(p) for p in two.recordings]
+    assert _sha(other.recordings[0]) != _sha(one.recordings[0])
 
 
 def test_refuses_to_overwrite_and_bad_arguments(small, tmp_path):

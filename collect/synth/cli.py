@@ -1,0 +1,60 @@
+"""``cchp datasets synth``: the synthetic benchmark recordings (and clips) from simulated users."""
+
+from __future__ import annotations
+
+import argparse
+
+from cchp.cli import CommandTree
+
+
+def _synth(args: argparse.Namespace) -> int:
+    from cchp.console import emit, log
+    from cchp.errors import UsageError
+    from collect.synth.generate import generate
+
+    if args.processes is not None and args.processes < 1:
+        raise UsageError("--processes must be at least 1")
+    res = generate(args.out, n_users=args.users, clips_per_user=args.clips_per_user, seed=args.seed,
+                   clips_out=args.clips_out, processes=args.processes, viewer_topics=not args.no_viewer_topics,
+                   n_inconsistent=args.inconsistent, overwrite=args.overwrite)
+    if not args.json:
+        log(f"wrote {len(res.recordings)} recordings to {args.out} in {res.seconds:.1f} s")
+
+    def text(r: dict) -> str:
+        lines = [f"{u['user']}  {u['family']:<10}  {'consistent' if u['consistent'] else 'INCONSISTENT'}  "
+                 f"lag {u['lag']:+.2f} s" for u in r["users"]]
+        if r["dataset"]:
+            lines.append(f"clip data set: {r['dataset']}")
+        return "\n".join(lines)
+
+    emit(res.to_dict(), args.json, text)
+    return 0
+
+
+def register(tree: CommandTree) -> None:
+    """Add ``datasets synth``."""
+    p = tree.command(
+        "synth", _synth, group="datasets",
+        help="generate simulated users' recordings (MCAP, as the recorder writes them) and, optionally, clips",
+        example="cchp datasets synth --users 15 --clips-per-user 72 --seed 0 -o data/synth-rec "
+                "--clips-out data/synth15\n"
+                "cchp datasets synth --users 3 --clips-per-user 6 -o /tmp/synth --json",
+        description="Simulate users with distinct gesture styles (mimic, mirror, wrist-only, pointing, rate "
+                    "control), a human handler moving the ArUco box, and two cameras with realistic detection "
+                    "noise; write one MCAP recording per user with ground truth on /truth/*. The default is "
+                    "the paper's layout: 15 users x 72 clips (24 type 1, 48 type 2), 3 users inconsistent. "
+                    "The same seed gives byte-identical files. See datasets/synth/README.md.")
+    p.add_argument("-o", "--out", required=True, metavar="DIR", help="folder for the recordings (<user>.mcap)")
+    p.add_argument("--users", type=int, default=15, help="number of simulated users (default 15)")
+    p.add_argument("--clips-per-user", type=int, default=72,
+                   help="cues per user: the default protocol's first N (default all 72)")
+    p.add_argument("--seed", type=int, default=0, help="seed of everything (default 0)")
+    p.add_argument("--clips-out", metavar="DATASET", default=None,
+                   help="also write the clip data set straight from the simulation (x: sensed 3D keypoints, "
+                        "y: the handler's true box twist)")
+    p.add_argument("--inconsistent", type=int, default=None, metavar="K",
+                   help="number of inconsistent users (default: users / 5)")
+    p.add_argument("--processes", type=int, default=None, help="worker processes (default: CPU count)")
+    p.add_argument("--no-viewer-topics", action="store_true",
+                   help="leave out /hand/scene, /box/pose and box /tf (viewer-only topics; faster, smaller)")
+    p.add_argument("--overwrite", action="store_true", help="replace recordings already in DIR")
