@@ -1,1 +1,34 @@
-"""quality stage."""
+"""Quality: DTW consistency vetting of users and clips, per-user splits, the five-minute new-user context.
+
+Public names (loaded on first use, so that ``import quality.cli`` stays light):
+
+- :func:`distance_matrix`, :class:`FeatureConfig`, :func:`clip_features` (``quality.dtw``)
+- :func:`ttest_ind`, :func:`ttest_ind_result` (``quality.stats``)
+- :class:`VetConfig`, :func:`vet_user`, :class:`UserVerdict` (``quality.vet``)
+- :func:`vet_dataset`, :func:`write_vetting`, :func:`read_vetting` (``quality.vetting``)
+- :class:`SplitConfig`, :func:`make_split` (``quality.splits``)
+- :func:`new_user_protocol`, :func:`run_new_user`, :func:`load_context`, :class:`SimulatedSource`,
+  :class:`RecordingSource`, :class:`ContextConfig` (``quality.context``)
+"""
+
+from __future__ import annotations
+
+import importlib
+
+_PUBLIC = {
+    "distance_matrix": "quality.dtw", "FeatureConfig": "quality.dtw", "clip_features": "quality.dtw",
+    "ttest_ind": "quality.stats", "ttest_ind_result": "quality.stats",
+    "VetConfig": "quality.vet", "vet_user": "quality.vet", "UserVerdict": "quality.vet",
+    "vet_dataset": "quality.vetting", "write_vetting": "quality.vetting", "read_vetting": "quality.vetting",
+    "SplitConfig": "quality.splits", "make_split": "quality.splits",
+    "new_user_protocol": "quality.context", "run_new_user": "quality.context", "load_context": "quality.context",
+    "SimulatedSource": "quality.context", "RecordingSource": "quality.context", "ContextConfig": "quality.context",
+}
+
+__all__ = sorted(_PUBLIC)
+
+
+def __getattr__(name: str):
+    if name in _PUBLIC:
+        return getattr(importlib.import_module(_PUBLIC[name]), name)
+    raise AttributeError(f"module 'quality' has no attribute {name!r}")

@@ -5,6 +5,8 @@ import shutil
 from collections import Counter
 
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from annotate.dataset import ClipDataset
 from cchp.errors import DataError
@@ -101,3 +103,36 @@ def test_split_config_rejects_bad_values(kwargs):
 def test_protocol_assumption_holds():
     labels = Counter(c.label for c in default_protocol().cues)
     assert sorted(Counter(labels.values()).items()) == [(1, 24), (2, 24)]
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.lists(st.tuples(st.sampled_from(["tx+", "ty-", "rz+", "rx-", "tz+"]), st.integers(1, 2)),
+                min_size=1, max_size=30), st.integers(0, 1000))
+def test_split_user_clips_properties(items, seed):
+    import random
+
+    from quality.splits import split_user_clips
+
+    entries = [{"id": f"c{i}", "label": f"{lab}{'ry+' if t == 2 and lab[0] == 't' else ''}", "type": t}
+               for i, (lab, t) in enumerate(items)]
+    for e in entries:
+        e["type"] = 2 if e["label"].endswith("ry+") else 1
+    train, test = split_user_clips(entries, random.Random(seed))
+    assert sorted(train + test) == sorted(e["id"] for e in entries)
+    by_id = {e["id"]: e for e in entries}
+    for typ in (1, 2):
+        a = sum(by_id[i]["type"] == typ for i in train)
+        b = sum(by_id[i]["type"] == typ for i in test)
+        assert abs(a - b) <= 1
+    counts = Counter(e["label"] for e in entries)
+    for label, k in counts.items():
+        if k >= 2:
+            assert any(by_id[i]["label"] == label for i in train) and any(by_id[i]["label"] == label for i in test)
+
+
+def test_public_names_resolve():
+    import quality
+
+    assert callable(quality.distance_matrix) and callable(quality.ttest_ind) and quality.SplitConfig
+    with pytest.raises(AttributeError):
+        quality.no_such_name
