@@ -614,7 +614,7 @@ def _open(p: Path, f: Any) -> Recording:
         raise RecordingError(f"{p}: summary section fails its CRC check (corrupt file); {fix}")
     schemas: dict[int, str] = {}
     channels_raw: dict[int, tuple[str, int]] = {}
-    counts: dict[int, int] = {}
+    counts: dict[int, int] | None = None
     chunks: list[_ChunkRef] = []
     att_index: list[tuple[int, int]] = []
     meta_index: list[tuple[int, int]] = []
@@ -644,11 +644,18 @@ def _open(p: Path, f: Any) -> Recording:
             off, length = struct.unpack_from("<QQ", body, 0)
             meta_index.append((off, length))
     channels = {cid: (topic, schemas.get(sid, "")) for cid, (topic, sid) in channels_raw.items()}
+    if not chunks and counts and sum(counts.values()) > 0:
+        raise RecordingError(f"{p} holds messages outside chunks (an unchunked MCAP file); "
+                             f"run `cchp collect recover {p} -o CHUNKED.mcap` to rewrite it chunked and indexed")
     metadata, attachments, types = _read_side_records(p, f, summary_start, meta_index, att_index)
     data_end, data_crc = _data_end(f, summary_start)
     f.seek(8)
     library = _header_library(f)
-    return Recording(p, metadata, attachments, types, channels, counts, chunks, library, data_end, data_crc)
+    rec = Recording(p, metadata, attachments, types, channels, counts or {}, chunks, library, data_end, data_crc)
+    if counts is None:  # no Statistics record (other writers may omit it): count from the chunks
+        for _, _, m in rec.raw_messages():
+            rec.counts[m.channel_id] = rec.counts.get(m.channel_id, 0) + 1
+    return rec
 
 
 def _read_side_records(p: Path, f: Any, limit: int, meta_index: list[tuple[int, int]],

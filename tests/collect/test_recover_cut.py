@@ -159,3 +159,27 @@ def test_recover_refuses_bad_arguments(tmp_path):
     with pytest.raises(RecordingError, match="not an MCAP"):
         recover(tmp_path / "junk", tmp_path / "o.mcap")
     assert not (tmp_path / "o.mcap").exists()
+
+
+def test_reader_handles_files_without_statistics_and_unchunked_files(tmp_path):
+    path = tmp_path / "nostats.mcap"
+    with open(path, "wb") as f:
+        w = Writer(f, chunk_size=512, use_statistics=False)
+        w.start()
+        cid = w.register_channel("/a", "json", w.register_schema("s", "jsonschema", b"{}"))
+        for i in range(50):
+            w.add_message(cid, i, b"{}", i)
+        w.finish()
+    assert open_recording(path).topics() == {"/a": ("s", 50)}
+    flat = tmp_path / "flat.mcap"
+    with open(flat, "wb") as f:
+        w = Writer(f, use_chunking=False)
+        w.start()
+        cid = w.register_channel("/a", "json", w.register_schema("s", "jsonschema", b"{}"))
+        for i in range(20):
+            w.add_message(cid, i, b"{}", i)
+        w.finish()
+    with pytest.raises(RecordingError, match="unchunked"):
+        open_recording(flat)
+    rep = recover(flat, tmp_path / "chunked.mcap")
+    assert rep.messages_recovered == 20 and open_recording(tmp_path / "chunked.mcap").topics()["/a"][1] == 20
