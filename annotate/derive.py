@@ -7,9 +7,10 @@ Per recording (:func:`derive_recording`):
 2. box twists from ``/box/track`` (:mod:`annotate.twists`);
 3. hand keypoints from ``/hand/keypoints`` resampled on each clip's time
    base (:mod:`annotate.resample`): ``x`` (n, 21, 3), ``conf`` (n, 21);
-4. the handler's lag (:mod:`annotate.lag`), reported per recording and, with
-   ``compensate_lag``, removed: the clip's ``y`` at time t is then the box
-   twist at ``t + lag``;
+4. the handler's lag (:mod:`annotate.lag`), reported per recording (with its
+   correlation peak, and the box's total reaction time behind the cues) and,
+   with ``compensate_lag``, removed when reliable (peak >= MIN_LAG_PEAK):
+   the clip's ``y`` at time t is then the box twist at ``t + lag``;
 5. clips from the cue events (:mod:`annotate.clips`), ids ``<user>-<index:03d>``.
 
 Anything odd about a clip goes into its manifest entry's ``flags``:
@@ -29,7 +30,7 @@ import numpy as np
 
 from annotate.clips import ClipConfig, ClipWindow, clip_windows
 from annotate.dataset import Clip, write_dataset
-from annotate.lag import LagEstimate, box_speed, estimate_lag, hand_speed
+from annotate.lag import box_speed, cue_speed, estimate_lag, hand_speed, pose_offset
 from annotate.resample import resample_keypoints
 from annotate.twists import BoxTwist, TwistConfig, box_twists
 from cchp.errors import DataError
@@ -37,6 +38,10 @@ from cchp.errors import DataError
 #: publish times may step back this much between consecutive messages of one topic
 #: (late frames re-ordered by the recorder); more means the clock went backwards.
 MAX_REORDER_NS = 200_000_000
+#: the lag search keeps this much of each cue's aftermath (the handler finishes late)
+LAG_TAIL_S = 1.5
+#: below this correlation peak the lag estimate is not trusted (and not compensated)
+MIN_LAG_PEAK = 0.75
 
 
 @dataclass(frozen=True)
@@ -136,22 +141,27 @@ def derive_recording(path: str | os.PathLike, config: DeriveConfig = DeriveConfi
     if t_h.size == 0:
         raise DataError(f"{rec.path}: no hand keypoints (/hand/keypoints is empty)")
     n_dup_hand, (t_h, xyz, conf) = _dedupe(t_h, xyz, conf)
-    lag = _lag(t_h, xyz, conf, bt, rec.protocol, config)
-    shift = int(round(lag.lag_s * 1e9)) if config.compensate_lag else 0
+    lag = _lag(t_h, xyz, conf, bt, windows, rec.protocol, config)
+    compensate = config.compensate_lag and lag["reliable"]
+    shift = int(round(lag["lag_s"] * 1e9)) if compensate else 0
     offset = (index_offset or {}).get(user, 0)
     source = {"recording": rec.content_hash(), "path": Path(rec.path).name}
     clips = [_clip(w, user, offset, t_h, xyz, conf, bt, shift, source, config.clip) for w in windows]
     session = rec.metadata.get("session", {})
     facts = {k: session[k] for k in ("handler_id", "protocol", "synthetic") if k in session}
-    facts["lag_s"] = lag.lag_s
+    facts["lag_s"] = lag["lag_s"]
     report = {"recording": str(rec.path), "hash": source["recording"], "user": user, "clips": len(clips),
-              "flagged": sum(1 for c in clips if c.extra["flags"]), "lag": lag.to_dict(),
-              "lag_compensated": config.compensate_lag, "box_noise": bt.noise,
+              "flagged": sum(1 for c in clips if c.extra["flags"]), "lag": lag,
+              "lag_compensated": compensate, "box_noise": bt.noise,
               "duplicates_dropped": {"box": n_dup_box, "hand": n_dup_hand}}
     return Derived(user, clips, facts, report, bt)
 
 
-def _lag(t_h, xyz, conf, bt: BoxTwist, protocol, config: DeriveConfig) -> LagEstimate:
+def _lag(t_h, xyz, conf, bt: BoxTwist, windows, protocol, config: DeriveConfig) -> dict:
+    """The handler's lag behind the user and the box's total reaction behind the cues, on the
+    clip-rate grid, inside the cue windows (plus ``LAG_TAIL_S``). The hand activity is the hand
+    speed or the offset from the pre-cue pose, whichever follows the box speed better (higher
+    correlation peak): the first suits displacement-coded styles, the second velocity-coded ones."""
     step = 1e9 / config.clip.rate_hz
     lo, hi = max(t_h[0], bt.t_ns[0]), min(t_h[-1], bt.t_ns[-1])
     if hi - lo < 5 * step:
@@ -163,8 +173,28 @@ def _lag(t_h, xyz, conf, bt: BoxTwist, protocol, config: DeriveConfig) -> LagEst
     if protocol is not None and protocol.cues:
         dur = float(np.median([c.duration_s for c in protocol.cues]))
         lin, ang = 1.875 * protocol.lin_amplitude_m / dur, 1.875 * protocol.ang_amplitude_rad / dur
-    b = np.where(lost, np.nan, box_speed(tw, lin, ang))
-    return estimate_lag(hand_speed(x, step * 1e-9), b, step * 1e-9, config.lag_min_s, config.lag_max_s)
+    inside = np.zeros(grid.size, bool)
+    for w in windows:
+        inside |= (grid >= w.start_ns) & (grid <= w.end_ns + int(LAG_TAIL_S * 1e9))
+    b = np.where(lost | ~inside, np.nan, box_speed(tw, lin, ang))
+    dt = step * 1e-9
+    candidates = {}
+    for name, h in (("hand_speed", np.where(inside, hand_speed(x, dt), np.nan)),
+                    ("pose_offset", pose_offset(x, grid, windows, dt))):
+        try:
+            candidates[name] = estimate_lag(h, b, dt, config.lag_min_s, config.lag_max_s)
+        except DataError:
+            continue
+    if not candidates:
+        raise DataError("cannot estimate the handler's lag: too few frames with both hand and box tracked")
+    feature = max(candidates, key=lambda k: candidates[k].peak)
+    handler = candidates[feature]
+    try:
+        reaction = estimate_lag(cue_speed(grid, windows), b, dt, 0.0, config.lag_max_s).to_dict()
+    except DataError:
+        reaction = None
+    return {**handler.to_dict(), "feature": feature, "reliable": handler.peak >= MIN_LAG_PEAK,
+            "box_behind_cue": reaction}
 
 
 def _clip(w: ClipWindow, user: str, offset: int, t_h, xyz, conf, bt: BoxTwist, shift_ns: int, source: dict,
