@@ -1,6 +1,8 @@
 """Validator speed: 100 clips of 5 s (30 Hz) replayed on the Gen3 with self-collision checks, one core.
 
-Target (issue #8): under 60 s. The model here is a fixed rule (twist = wrist
+Target (issue #8): under 60 s on one core. Both wall and process CPU time
+are printed; on a shared machine the CPU time is the figure (the wall time
+includes waiting for a core). The model here is a fixed rule (twist = wrist
 velocity, so prediction cost is ~0); the figure is the validator's own cost:
 resolved-rate control, kinematics, PyBullet collision queries, reports.
 Also prints PyBullet's own FK call time against ours (the reference).
@@ -53,9 +55,9 @@ def main() -> None:
     a = ap.parse_args()
     data = clips(a.clips)
     with Gen3Sim(ValidateConfig().replay.box) as sim:
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         res = validate_clips(WristRule(), data, lambda c: None, ValidateConfig(), RATE, sim, keep=False)
-        wall = time.perf_counter() - t0
+        wall, cpu = time.perf_counter() - t0, time.process_time() - c0
         q = np.random.default_rng(1).uniform(-2, 2, (2000, 7))
         t1 = time.perf_counter()
         for qi in q:
@@ -67,8 +69,9 @@ def main() -> None:
             sim.link_pose(gen3.EE_LINK)
         ref = (time.perf_counter() - t1) / len(q)
     steps = sum(r["n"] for r in res.clips)
-    print(f"validate: {a.clips} clips x 5 s ({steps} control steps, collisions checked): {wall:.2f} s "
-          f"({1e3 * wall / steps:.3f} ms/step); target < 60 s: {'PASS' if wall < 60 * a.clips / 100 else 'FAIL'}")
+    ok = cpu < 60 * a.clips / 100
+    print(f"validate: {a.clips} clips x 5 s ({steps} control steps, collisions checked): wall {wall:.2f} s, "
+          f"CPU {cpu:.2f} s ({1e3 * cpu / steps:.3f} ms/step); target < 60 s on one core: {'PASS' if ok else 'FAIL'}")
     print(f"unsafe clips {len(res.summary['unsafe_clips'])}, top-10% cumulative rotation error "
           f"{res.summary['top_cum_rot_err_deg']['mean']:.1f} deg")
     print(f"FK: ours {1e6 * ours:.1f} us/call, PyBullet set+getLinkState {1e6 * ref:.1f} us/call "

@@ -26,6 +26,8 @@ def register(tree: CommandTree) -> None:
     src.add_argument("--model", choices=("mc",), help="a model built here: mc = motion cloning fitted on the "
                      "split's train clips")
     p.add_argument("--limit", type=int, help="validate at most this many clips")
+    p.add_argument("--context-clips", type=int, default=24, help="context clips per user for context models "
+                   "(the user's train clips, else the user's other clips)")
     p.add_argument("--start", type=float, nargs=3, metavar=("X", "Y", "Z"),
                    help="box start position in base_link (m); default: where Kinova's home pose holds it")
     p.add_argument("--start-rotvec", type=float, nargs=3, metavar=("RX", "RY", "RZ"),
@@ -50,6 +52,8 @@ def _configs(args: argparse.Namespace):
 
     if args.limit is not None and args.limit < 1:
         raise UsageError("--limit must be >= 1")
+    if args.context_clips < 1:
+        raise UsageError("--context-clips must be >= 1")
     ctl = ControllerConfig(max_linear_speed=args.max_linear, max_angular_speed=args.max_angular)
     rep = ReplayConfig(controller=ctl, start_position=tuple(args.start) if args.start else None,
                        start_rotvec=tuple(args.start_rotvec) if args.start_rotvec else None,
@@ -104,8 +108,8 @@ def _validate(args: argparse.Namespace) -> int:
     out.mkdir(parents=True, exist_ok=True)
     keep = not (args.no_mcap and args.no_figures)
     with Gen3Sim(cfg.replay.box, gui=args.gui, urdf_path=args.urdf) as sim:
-        res = validate_clips(model, clips, context_picker(ds, split, model), cfg, ds.rate_hz, sim,
-                             progress=progress, keep=keep)
+        pick = context_picker(ds, split, model, args.context_clips)
+        res = validate_clips(model, clips, pick, cfg, ds.rate_hz, sim, progress=progress, keep=keep)
     doc = res.to_dict() | {"dataset": str(ds.root), "split": split.name, "set": args.which,
                            "model": getattr(model, "name", "?"), "checkpoint": args.checkpoint}
     outputs = {"report": str(out / "report.json")}
