@@ -7,7 +7,10 @@ JPEG frame (``/{cam}/image``, foxglove.CompressedImage). Per frame pair
 (``/box/track`` every pair, viewer topics for valid poses) and the
 triangulated hand (``/hand/keypoints``). Cue events of the protocol go to
 ``/cue`` and to the cue display; drops, duplicates, late frames, a stalled
-camera, detector errors and lost box tracking go to ``/health``.
+camera, detector errors and lost box tracking go to ``/health``. Every
+message's ``publish_time`` is the capture time (of the frame, or the pair's
+mean); its ``log_time`` is the wall-clock time the recorder received the
+frame or produced the result.
 
 The file is finished cleanly on the end of a source, a stalled camera,
 ``stop`` being set, the end of the protocol, ``max_seconds`` or Ctrl-C; a
@@ -155,7 +158,8 @@ class _Session:
 
     def health_event(self, ev: HealthEvent) -> None:
         self.w.write(topics.HEALTH, "cchp.Health",
-                     messages.health_message(ev.t_ns, ev.source, ev.kind, ev.count, ev.detail[:200]), ev.t_ns)
+                     messages.health_message(ev.t_ns, ev.source, ev.kind, ev.count, ev.detail[:200]), ev.t_ns,
+                     time.time_ns())
         key = f"{ev.source}.{ev.kind}"
         self.health[key] = self.health.get(key, 0) + ev.count
         if ev.kind == "drop":
@@ -204,7 +208,9 @@ class _Session:
         (d0, k0), (d1, k1) = items
         prior = self.prior if self.prior is not None and t_ns - self.prior_t <= self.cfg.prior_max_age_s * 1e9 else None
         pose = estimate_box_pose(self.cams, [d0, d1], self.model, prior=prior)
-        self.w.write_box(t_ns, pose.position, pose.quat_xyzw, pose.n_markers, pose.reproj_px, pose.flags)
+        now = time.time_ns()
+        self.w.write_box(t_ns, pose.position, pose.quat_xyzw, pose.n_markers, pose.reproj_px, pose.flags,
+                         log_time_ns=now)
         if pose.valid:
             self.prior, self.prior_t = pose, t_ns
             self.n_box_valid += 1
@@ -213,7 +219,7 @@ class _Session:
         uv = np.stack([k0.uv, k1.uv])[:, None]
         conf = np.stack([k0.conf, k1.conf])[:, None]
         tri = triangulate(self.cams, uv, conf, self.cfg.triangulation)
-        self.w.write_hand3d(t_ns, tri.xyz[0], tri.conf[0], tri.reproj_px[0])
+        self.w.write_hand3d(t_ns, tri.xyz[0], tri.conf[0], tri.reproj_px[0], log_time_ns=now)
         seen = bool(np.any(tri.conf[0] > 0))
         self.n_hand += seen
         self.last_pair_t = t_ns
@@ -225,7 +231,7 @@ class _Session:
         while self.schedule and self.schedule[0].t_ns <= t_ns:
             ev = self.schedule.pop(0)
             self.w.write(topics.CUE, "cchp.Cue", messages.cue_message(ev.t_ns, ev.event, ev.cue, self.protocol),
-                         ev.t_ns)
+                         ev.t_ns, time.time_ns())
             self.cues_written += 1
             self.status.cue = f"cue {ev.cue.index + 1}/{len(self.protocol.cues)} {ev.cue.label} {ev.event}"
             if self.cue_sink is not None:

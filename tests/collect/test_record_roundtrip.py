@@ -228,3 +228,23 @@ def test_cli_bad_inputs_one_line(videos, tmp_path):
         assert r.returncode == 1 and msg in r.stderr and "Traceback" not in r.stderr
         assert len(r.stderr.strip().splitlines()) == 1
     assert shutil.which  # keep import used
+
+
+@pytest.mark.slow
+def test_ctrl_c_finishes_the_file_cleanly(videos, tmp_path):
+    d, paths, _, _ = videos
+    out = tmp_path / "int.mcap"
+    proc = subprocess.Popen([sys.executable, "-m", "cchp.cli", "collect", "record", "--cam0", str(paths[0]),
+                             "--cam1", str(paths[1]), "--calibration", str(d / "calib.json"), "--user", "U",
+                             "--handler", "H", "--protocol", "none", "--realtime", "-o", str(out), "--json"],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    deadline = time.time() + 30
+    while not out.exists() and time.time() < deadline:
+        time.sleep(0.05)
+    time.sleep(0.5)
+    proc.send_signal(signal.SIGINT)
+    stdout, stderr = proc.communicate(timeout=30)
+    assert proc.returncode == 0, stderr
+    assert json.loads(stdout)["stop_reason"] == "stopped"
+    rec = open_recording(out)  # complete: readable without recover
+    assert rec.metadata["end"]["status"] == "ok" and rec.topics()["/box/track"][1] > 0
