@@ -162,7 +162,7 @@ def _usable(clip: ClipInput, rate_hz: float, cfg: VetConfig) -> np.ndarray:
 
 
 def _prepare(clips: list[ClipInput], rate_hz: float, cfg: VetConfig, verdict: UserVerdict) -> list[np.ndarray]:
-    feats = []
+    feats, gaps = [], {}
     for c in clips:
         try:
             f = _usable(c, rate_hz, cfg)
@@ -170,14 +170,17 @@ def _prepare(clips: list[ClipInput], rate_hz: float, cfg: VetConfig, verdict: Us
             verdict.excluded[c.id] = str(e)
             verdict.messages.append(f"clip {c.id} ({c.label}) excluded: {e}")
             continue
-        x = np.asarray(c.x)
-        nan_frames = int(np.sum(~np.isfinite(x).all(axis=(1, 2))))
+        nan_frames = int(np.sum(~np.isfinite(np.asarray(c.x)).all(axis=(1, 2))))
         if nan_frames:
-            how = "interpolated" if cfg.nan_policy == "interpolate" else "dropped"
-            verdict.messages.append(f"clip {c.id}: {nan_frames} frame(s) with missing keypoints {how}")
+            gaps[c.id] = nan_frames
         verdict.ids.append(c.id)
         verdict.labels.append(c.label)
         feats.append(f)
+    if gaps:
+        how = "interpolated" if cfg.nan_policy == "interpolate" else "dropped"
+        worst = max(gaps, key=gaps.get)
+        verdict.messages.append(f"{len(gaps)} clip(s) have frames with missing keypoints ({sum(gaps.values())} "
+                                f"frames {how}; most in {worst}: {gaps[worst]} frame(s))")
     return feats
 
 
