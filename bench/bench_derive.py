@@ -7,6 +7,14 @@ and CPU time of deriving (reading the MCAP included) and the twist RMSE against 
 inline truth.
 
     .venv/bin/python bench/bench_derive.py [--recording REC.mcap]
+
+With ``--synthetic DIR --truth DATASET`` (the recordings and the clip data
+set written by the synthetic-user generator, ``collect.synth.generate`` with
+``clips_out``) it derives every ``DIR/*.mcap`` and prints, per user, the
+issue's acceptance figures: twist RMSE against ``/truth/twist`` [cm/s, deg/s],
+whether the clips match the true clip table (ids, labels, types, start within
+one frame, length within one frame), and the estimated handler lag against
+the generator's handler delay.
 """
 
 from __future__ import annotations
@@ -35,10 +43,54 @@ def _writer():
     return mod.write_recording
 
 
+def acceptance(rec_dir: Path, truth_root: Path) -> None:
+    """Per-user acceptance figures on the synthetic benchmark (see the module docstring)."""
+    import json
+
+    from annotate.dataset import ClipDataset
+    from annotate.derive import derive_recording
+    from collect.recording import open_recording
+    from collect.streams import read_truth_style, read_truth_twist
+
+    truth = ClipDataset(truth_root)
+    for rec in sorted(rec_dir.glob("*.mcap")):
+        c0 = time.process_time()
+        d = derive_recording(rec)
+        cpu = time.process_time() - c0
+        r = open_recording(rec)
+        style = read_truth_style(r) or {}
+        handler = json.loads(r.metadata.get("synthetic", {}).get("handler", "{}"))
+        tt, tw, _, _ = read_truth_twist(r)
+        err = np.concatenate([c.y - np.stack([np.interp(c.source["t0_ns"] + np.round(c.t * 1e9), tt, tw[:, i])
+                                              for i in range(6)], axis=1) for c in d.clips])
+        ids, mine = truth.ids_of(d.user), {c.id: c for c in d.clips}
+
+        def same(i):
+            a, b = truth.clip(i), mine.get(i)
+            return (b is not None and (a.label, a.type) == (b.label, b.type) and abs(a.n - b.n) <= 1
+                    and abs(a.source["t0_ns"] - b.source["t0_ns"]) <= 1e9 / 30 + 1e6)
+
+        match = list(mine) == ids and all(same(i) for i in ids)
+        lag = d.report["lag"]
+        delay = handler.get("delay_s", float("nan"))
+        print(f"{d.user} {style.get('family', '?'):10s} {cpu:5.2f} s CPU | twist RMSE "
+              f"{np.sqrt(np.mean(err[:, :3] ** 2)) * 100:.3f} cm/s {np.rad2deg(np.sqrt(np.mean(err[:, 3:] ** 2))):.3f}"
+              f" deg/s | clips {len(ids)} match {match} | handler lag {lag['lag_s'] * 1000:4.0f} ms "
+              f"(peak {lag['peak']:.2f}, {lag['feature']}, reliable {lag['reliable']}) vs delay {delay * 1000:4.0f} ms"
+              f" = {(lag['lag_s'] - delay) * 30:+.1f} frames")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--recording", default=None, help="derive this recording instead of a generated one")
+    ap.add_argument("--synthetic", default=None, help="folder of synthetic recordings (acceptance mode)")
+    ap.add_argument("--truth", default=None, help="the generator's clip data set (acceptance mode)")
     args = ap.parse_args()
+    if args.synthetic:
+        if not args.truth:
+            ap.error("--synthetic needs --truth DATASET")
+        acceptance(Path(args.synthetic), Path(args.truth))
+        return
     from annotate.derive import derive_recording
 
     truth = None
