@@ -26,7 +26,7 @@ import math
 import os
 import struct
 import zlib
-from collections.abc import Iterable, Iterator, Mapping
+from collections.abc import Callable, Iterable, Iterator, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -72,12 +72,30 @@ def _plain(obj: Any) -> Any:
     return obj
 
 
+def _not_json(obj: Any) -> Any:
+    raise TypeError(f"{type(obj).__name__} is not JSON")
+
+
+def _make_encoder() -> Callable[[Any], str]:
+    """One reusable compact, strict (no NaN) JSON encoder: the C one without circularity checks if present."""
+    import json.encoder as je
+
+    if je.c_make_encoder is None:
+        enc = json.JSONEncoder(separators=(",", ":"), allow_nan=False)
+        return enc.encode
+    c = je.c_make_encoder(None, _not_json, je.encode_basestring_ascii, None, ":", ",", False, False, False)
+    return lambda obj: "".join(c(obj, 0))
+
+
+_encode = _make_encoder()
+
+
 def encode_message(message: Mapping[str, Any]) -> bytes:
     """Compact UTF-8 JSON of ``message``; NaN/inf become ``null`` and numpy values plain numbers."""
     try:
-        return json.dumps(message, separators=(",", ":"), allow_nan=False).encode()
+        return _encode(message).encode()
     except (ValueError, TypeError):
-        return json.dumps(_plain(message), separators=(",", ":"), allow_nan=False).encode()
+        return _encode(_plain(message)).encode()
 
 
 @dataclass(frozen=True)
