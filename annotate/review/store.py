@@ -23,6 +23,8 @@ import json
 import threading
 from pathlib import Path
 
+import numpy as np
+
 from annotate.dataset import atomic_write_json
 from cchp.errors import DataError
 from collect.protocol import Motion
@@ -117,3 +119,28 @@ def _validate(clip_id: str, e: dict) -> None:
         raise DataError(f"clip {clip_id}: start ({s} s) must be before end ({t} s)")
     if not isinstance(e["note"], str) or len(e["note"]) > MAX_NOTE:
         raise DataError(f"clip {clip_id}: a note is text of at most {MAX_NOTE} characters")
+
+
+def apply_annotations(clips, store: AnnotationStore, keep_pending: bool = True) -> list:
+    """The reviewed version of ``clips`` (``annotate.dataset.Clip`` objects): rejected clips
+    dropped (and pending ones too unless ``keep_pending``), trims cut on the clip's time base
+    ``t`` (the kept part starts at ``t = 0`` again, ``source["trim_s"]`` records the cut),
+    relabels applied (type follows the new label). The data set itself is not changed."""
+    from annotate.dataset import Clip
+
+    out = []
+    for c in clips:
+        e = store.entry(c.id)
+        if e["status"] == "rejected" or (e["status"] == "pending" and not keep_pending):
+            continue
+        lo = -np.inf if e["start_s"] is None else float(e["start_s"])
+        hi = np.inf if e["end_s"] is None else float(e["end_s"])
+        keep = (c.t >= lo - 1e-9) & (c.t <= hi + 1e-9)
+        if not keep.any():
+            raise DataError(f"clip {c.id}: its trim {lo}..{hi} s keeps no frame")
+        label = e["label"] or c.label
+        t = c.t[keep]
+        src = dict(c.source, trim_s=[float(t[0]), float(t[-1])]) if not keep.all() else dict(c.source)
+        out.append(Clip(c.id, c.user, label, Motion.parse(label).type, c.x[keep], c.conf[keep], c.y[keep],
+                        t - t[0], source=src, extra={**c.extra, "review": e["status"], "note": e["note"]}))
+    return out

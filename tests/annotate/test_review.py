@@ -111,3 +111,22 @@ def test_app_edit_lands_in_the_file_and_survives_reload(small_recording, tmp_pat
         assert "accepted" in again.g_info.content
     finally:
         again.stop()
+
+
+def test_apply_annotations_drops_trims_and_relabels(small_recording, tmp_path):
+    from annotate.dataset import ClipDataset
+    from annotate.review.store import apply_annotations
+
+    derive([small_recording.path], tmp_path / "ds")
+    ds = ClipDataset(tmp_path / "ds")
+    store = AnnotationStore(default_path(tmp_path / "ds"), {"kind": "dataset"})
+    store.edit("U07-000", status="rejected")
+    store.edit("U07-001", status="accepted", start_s=0.5, end_s=1.5)
+    store.edit("U07-002", label="tz-")
+    out = {c.id: c for c in apply_annotations(ds.clips(), store)}
+    assert "U07-000" not in out and len(out) == 3
+    c1 = out["U07-001"]
+    assert c1.n == 31 and c1.t[0] == 0 and c1.source["trim_s"][0] >= 0.5
+    assert (out["U07-002"].label, out["U07-002"].type) == ("tz-", 1)
+    assert list(apply_annotations(ds.clips(), store, keep_pending=False)) and \
+        [c.id for c in apply_annotations(ds.clips(), store, keep_pending=False)] == ["U07-001"]
