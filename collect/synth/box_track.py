@@ -82,7 +82,8 @@ def _gauss_newton(cameras, Pb, xn, seen, R, t, iterations: int = 5):
     def project(R, t):
         q = np.matmul(Pb[None], R.transpose(0, 2, 1))                      # R Pb (n, P, 3)
         Xw = (q + t[:, None]).reshape(-1, 3)
-        Xc = np.stack([(Xw @ c.R.T + c.t).reshape(n, -1, 3) for c in cameras], axis=1)  # (n, C, P, 3)
+        Xc = np.stack([(Xw[:, 0:1] * c.R[:, 0] + Xw[:, 1:2] * c.R[:, 1] + Xw[:, 2:3] * c.R[:, 2] + c.t)
+                       .reshape(n, -1, 3) for c in cameras], axis=1)                  # (n, C, P, 3)
         xy = Xc[..., :2] / Xc[..., 2:3]
         r = (xy - xn) * f[..., None] * w[..., None]
         return q, Xc, xy, r
