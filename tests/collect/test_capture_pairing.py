@@ -34,13 +34,11 @@ def test_pairs_within_half_a_period():
 
 def test_dropped_frame_counts_gap_and_unpaired_partner():
     pr = FramePairer(("cam0", "cam1"), P)
-    t0 = [i * NS for i in range(10) if i != 4]  # cam0 lost frame 4
-    t1 = [i * NS for i in range(10)]
     pairs = []
     for i in range(10):
-        if i != 4:
+        if i != 4:  # cam0 lost frame 4
             pairs += pr.push(0, i * NS, i)
-        pairs += pr.push(1, t1[i], i)
+        pairs += pr.push(1, i * NS, i)
     pr.finish()
     assert len(pairs) == 9
     c = pr.counts()
@@ -48,7 +46,6 @@ def test_dropped_frame_counts_gap_and_unpaired_partner():
     kinds = {(e.source, e.kind) for e in pr.pop_events()}
     assert ("cam0", "drop") in kinds and ("cam1", "drop") in kinds
     assert pr.pop_events() == []
-    assert t0  # used
 
 
 def test_duplicate_and_late_frames():

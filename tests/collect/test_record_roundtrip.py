@@ -4,12 +4,10 @@ from __future__ import annotations
 
 import json
 import os
-import shutil
 import signal
 import subprocess
 import sys
 import time
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -227,7 +225,6 @@ def test_cli_bad_inputs_one_line(videos, tmp_path):
         r = _cli(*base, *extra, "-o", str(tmp_path / "o.mcap"))
         assert r.returncode == 1 and msg in r.stderr and "Traceback" not in r.stderr
         assert len(r.stderr.strip().splitlines()) == 1
-    assert shutil.which  # keep import used
 
 
 @pytest.mark.slow
