@@ -113,6 +113,175 @@ class WriterConfig:
             raise DataError(f"chunk_seconds must be in (0, 3600], got {self.chunk_seconds}")
 
 
+class _McapStream:
+    """A minimal MCAP writer with a cheap per-message path (one ``struct.pack`` per message).
+
+    Same file layout as the ``mcap`` package's Writer with CRCs, zstd chunks,
+    message/chunk/metadata/attachment indexes, statistics and summary
+    offsets; the rare records are serialised by ``mcap.records``. Chunks are
+    closed only by :meth:`flush`, which also hands them to the OS. Every chunk
+    repeats the Schema and Channel records known so far, so each chunk can be
+    decoded (and recovered) on its own.
+    """
+
+    def __init__(self, f: Any, library: str) -> None:
+        import zstandard
+        from mcap.data_stream import RecordBuilder
+        from mcap.records import Header
+
+        self._f = f
+        self._zstd = zstandard.ZstdCompressor()
+        self._crc = zlib.crc32(MAGIC)
+        self._pos = 0
+        self._emit(MAGIC, crc=False)
+        rb = RecordBuilder()
+        Header(profile="", library=library).write(rb)
+        self._emit(rb.end())
+        self._schemas: list[Any] = []
+        self._channels: list[Any] = []
+        self._counts: dict[int, int] = {}
+        self._chunk = bytearray()
+        self._defs = bytearray()  # every Schema and Channel record so far: each chunk starts with them
+        self._index: dict[int, list[tuple[int, int]]] = {}
+        self._t0 = self._t1 = 0
+        self._n_chunk = 0
+        self._first = self._last = None
+        self._chunk_indexes: list[Any] = []
+        self._att_indexes: list[Any] = []
+        self._meta_indexes: list[Any] = []
+
+    def _emit(self, data: bytes, crc: bool = True) -> None:
+        if crc:
+            self._crc = zlib.crc32(data, self._crc)
+        self._f.write(data)
+        self._pos += len(data)
+
+    def _record(self, rec: Any) -> bytes:
+        from mcap.data_stream import RecordBuilder
+
+        rb = RecordBuilder()
+        rec.write(rb)
+        return rb.end()
+
+    def register_schema(self, name: str, encoding: str, data: bytes) -> int:
+        from mcap.records import Schema
+
+        sch = Schema(id=len(self._schemas) + 1, data=data, encoding=encoding, name=name)
+        self._schemas.append(sch)
+        rec = self._record(sch)
+        self._defs += rec
+        self._chunk += rec
+        return sch.id
+
+    def register_channel(self, topic: str, message_encoding: str, schema_id: int) -> int:
+        from mcap.records import Channel
+
+        ch = Channel(id=len(self._channels) + 1, topic=topic, message_encoding=message_encoding, metadata={},
+                     schema_id=schema_id)
+        self._channels.append(ch)
+        self._counts[ch.id] = 0
+        rec = self._record(ch)
+        self._defs += rec
+        self._chunk += rec
+        return ch.id
+
+    def add_message(self, channel_id: int, log_time: int, data: bytes, publish_time: int, sequence: int) -> None:
+        buf = self._chunk
+        self._index.setdefault(channel_id, []).append((log_time, len(buf)))
+        buf += struct.pack("<BQHIQQ", _OP_MESSAGE, 22 + len(data), channel_id, sequence, log_time, publish_time)
+        buf += data
+        if self._n_chunk == 0:
+            self._t0 = self._t1 = log_time
+        elif log_time < self._t0:
+            self._t0 = log_time
+        elif log_time > self._t1:
+            self._t1 = log_time
+        self._n_chunk += 1
+        self._counts[channel_id] += 1
+
+    def flush(self) -> None:
+        """Close the open chunk (if it holds messages) and flush the file."""
+        if self._n_chunk:
+            self._write_chunk()
+        self._f.flush()
+
+    def _write_chunk(self) -> None:
+        from mcap.records import Chunk, ChunkIndex, MessageIndex
+
+        raw = bytes(self._chunk)
+        comp = self._zstd.compress(raw)
+        rec = self._record(Chunk(compression="zstd", data=comp, message_start_time=self._t0,
+                                 message_end_time=self._t1, uncompressed_crc=zlib.crc32(raw),
+                                 uncompressed_size=len(raw)))
+        start = self._pos
+        self._emit(rec)
+        offsets, idx = {}, bytearray()
+        for cid, entries in self._index.items():
+            offsets[cid] = self._pos + len(idx)
+            idx += self._record(MessageIndex(channel_id=cid, records=entries))
+        self._emit(bytes(idx))
+        self._chunk_indexes.append(ChunkIndex(
+            message_start_time=self._t0, message_end_time=self._t1, chunk_start_offset=start,
+            chunk_length=len(rec), message_index_offsets=offsets, message_index_length=len(idx),
+            compression="zstd", compressed_size=len(comp), uncompressed_size=len(raw)))
+        self._first = self._t0 if self._first is None else min(self._first, self._t0)
+        self._last = self._t1 if self._last is None else max(self._last, self._t1)
+        self._chunk = bytearray(self._defs)
+        self._index = {}
+        self._n_chunk = 0
+
+    def add_metadata(self, name: str, data: dict[str, str]) -> None:
+        from mcap.records import Metadata, MetadataIndex
+
+        rec = self._record(Metadata(name=name, metadata=data))
+        self._meta_indexes.append(MetadataIndex(offset=self._pos, length=len(rec), name=name))
+        self._emit(rec)
+
+    def add_attachment(self, create_time: int, log_time: int, name: str, media_type: str, data: bytes) -> None:
+        from mcap.records import Attachment, AttachmentIndex
+
+        rec = self._record(Attachment(create_time=create_time, log_time=log_time, name=name,
+                                      media_type=media_type, data=data))
+        self._att_indexes.append(AttachmentIndex(offset=self._pos, length=len(rec), log_time=log_time,
+                                                 create_time=create_time, data_size=len(data), name=name,
+                                                 media_type=media_type))
+        self._emit(rec)
+
+    def finish(self) -> None:
+        """Last chunk, DataEnd (data-section CRC), summary with its offsets, footer (summary CRC), magic."""
+        from mcap.records import DataEnd, Footer, Statistics, SummaryOffset
+
+        if self._n_chunk:
+            self._write_chunk()
+        self._emit(self._record(DataEnd(data_section_crc=self._crc)))
+        summary_start = self._pos
+        stats = Statistics(attachment_count=len(self._att_indexes), channel_count=len(self._channels),
+                           channel_message_counts=dict(self._counts), chunk_count=len(self._chunk_indexes),
+                           message_count=sum(self._counts.values()), message_end_time=self._last or 0,
+                           message_start_time=self._first or 0, metadata_count=len(self._meta_indexes),
+                           schema_count=len(self._schemas))
+        groups = [(_OP_SCHEMA, self._schemas), (_OP_CHANNEL, self._channels), (_OP_STATISTICS, [stats]),
+                  (_OP_CHUNK_INDEX, self._chunk_indexes), (_OP_ATTACHMENT_INDEX, self._att_indexes),
+                  (_OP_METADATA_INDEX, self._meta_indexes)]
+        summary = bytearray()
+        offsets = []
+        for op, recs in groups:
+            start = len(summary)
+            for r in recs:
+                summary += self._record(r)
+            offsets.append(SummaryOffset(group_opcode=op, group_start=summary_start + start,
+                                         group_length=len(summary) - start))
+        offsets_start = summary_start + len(summary)
+        for o in offsets:
+            summary += self._record(o)
+        head = struct.pack("<BQQQ", _OP_FOOTER, 20, summary_start, offsets_start)
+        crc = zlib.crc32(head, zlib.crc32(bytes(summary)))
+        self._emit(bytes(summary), crc=False)
+        self._emit(self._record(Footer(summary_start=summary_start, summary_offset_start=offsets_start,
+                                       summary_crc=crc)), crc=False)
+        self._emit(MAGIC, crc=False)
+
+
 class RecordingWriter:
     """Write one recording (context manager; the file is finished on exceptions and Ctrl-C).
 
@@ -127,8 +296,6 @@ class RecordingWriter:
     def __init__(self, path: str | os.PathLike, *, metadata: Mapping[str, Mapping[str, str]] | None = None,
                  calibration: Calibration | None = None, protocol: Protocol | None = None,
                  chunk_size: int = 1 << 20, chunk_seconds: float = 1.0, overwrite: bool = False) -> None:
-        from mcap.writer import CompressionType, Writer
-
         self.config = WriterConfig(chunk_size, chunk_seconds)
         self.path = Path(path)
         self.calibration = calibration
@@ -139,9 +306,7 @@ class RecordingWriter:
                                  "name") from e
         except OSError as e:
             raise RecordingError(f"cannot create recording {self.path}: {e.strerror}") from e
-        self._mcap = Writer(self._file, chunk_size=1 << 62, compression=CompressionType.ZSTD,
-                            enable_crcs=True, enable_data_crcs=True)
-        self._mcap.start(profile="", library=f"cobot-handling/{_software_version()}")
+        self._mcap = _McapStream(self._file, library=f"cobot-handling/{_software_version()}")
         self._schema_ids: dict[str, int] = {}
         self._channels: dict[str, tuple[int, str]] = {}
         self._sequence: dict[int, int] = {}

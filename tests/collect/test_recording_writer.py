@@ -221,3 +221,25 @@ def test_chunk_bit_flip_is_detected_on_read(tmp_path):
         list(bad.messages())
     with pytest.raises(RecordingError, match="CRC"):
         bad.verify()
+
+
+def test_file_reads_with_the_mcap_library(tmp_path):
+    """Independent check of the file layout: mcap's own readers, CRCs validated, indexes and statistics."""
+    from mcap.reader import make_reader
+    from mcap.stream_reader import StreamReader
+
+    path = _write_session(tmp_path / "a.mcap", n=120)
+    ours = [(m.topic, m.log_time_ns, m.data) for m in open_recording(path).messages()]
+    with open(path, "rb") as f:
+        reader = make_reader(f, validate_crcs=True)
+        theirs = [(c.topic, m.log_time, json.loads(m.data)) for _, c, m in reader.iter_messages()]
+        summary = reader.get_summary()
+        meta = {m.name: dict(m.metadata) for m in reader.iter_metadata()}
+        atts = {a.name for a in reader.iter_attachments()}
+    assert sorted(theirs, key=lambda x: (x[1], x[0])) == sorted(ours, key=lambda x: (x[1], x[0]))
+    assert summary.statistics.message_count == len(ours)
+    assert summary.statistics.chunk_count == len(summary.chunk_indexes) >= 4
+    assert meta["session"]["user_id"] == "U01" and atts == {"calibration.json", "protocol.json"}
+    with open(path, "rb") as f:
+        records = list(StreamReader(f, validate_crcs=True).records)  # checks the data-section CRC too
+    assert type(records[-1]).__name__ == "Footer"
