@@ -105,18 +105,18 @@ def _eval(args: argparse.Namespace) -> int:
     from cchp.checkpoint import load_model
     from cchp.console import emit, log, to_json
     from cchp.data import load_split_data
-    from cchp.evaluate import EvalConfig, evaluate, table_markdown, table_text, write_figures
+    from cchp.evaluate import EvalConfig, run_table, table_markdown, table_text, write_figures
 
     models = {row: load_model(p) for row, p in _eval_models(args).items()}
     data = load_split_data(args.dataset, args.split)
     cfg = EvalConfig(context_clips=args.context_clips, seed=args.seed, max_targets=args.max_targets)
-    result = evaluate(models, data, cfg, str(args.dataset), data.split.name)
+    result, case_map, preds = run_table(models, data, cfg, str(args.dataset), data.split.name)
     if args.out:
         out = Path(args.out)
         out.mkdir(parents=True, exist_ok=True)
         (out / "table.json").write_text(to_json(result) + "\n")
         (out / "table.md").write_text(table_markdown(result))
-        for f in write_figures(models, data, cfg, out):
+        for f in write_figures(models, case_map, preds, data.rate_hz, out):
             log(f"wrote {f}")
     emit(result, args.json, table_text)
     return 0

@@ -116,36 +116,60 @@ def errors(pred: np.ndarray, y: np.ndarray) -> tuple[float, float, int]:
     return float((d[:, :3] ** 2).sum()), float(np.linalg.norm(d[:, 3:], axis=1).sum()), d.shape[0]
 
 
-def evaluate_model(model, case_map: dict[str, list[tuple]]) -> dict:
-    """One Table I row: {setting: {"trans_rmse_cm_s", "rot_err_deg_s", "n_clips", "n_steps"} | None}."""
+def predict_cases(model, items: list[tuple]) -> list[np.ndarray]:
+    """Mean predictions (n_i, 6) for (target, x, context) items; batched for CCHP / RANP."""
+    if not items:
+        return []
+    if hasattr(model, "net") and hasattr(model, "encode"):
+        from cchp.model import predict_many
+
+        return predict_many(model, [x for _, x, _ in items], [ctx for _, _, ctx in items])
+    return [model.predict(x, [(c.x, c.y) for c in ctx] if model.uses_context else None) for _, x, ctx in items]
+
+
+def evaluate_model(model, case_map: dict[str, list[tuple]]) -> tuple[dict, dict]:
+    """One Table I row {setting: {"trans_rmse_cm_s", "rot_err_deg_s", "n_clips", "n_steps"} | None}
+    and the predictions {setting: [(n_i, 6)]}."""
     from cchp.console import progress
 
     row: dict = {}
-    for setting in SETTINGS:
+    preds: dict = {}
+    for setting in progress(SETTINGS, f"eval {model.name}", total=len(SETTINGS), unit="setting"):
         items = case_map.get(setting, [])
         if not items or (setting == "mis_motion" and not model.uses_context):
             row[setting] = None
             continue
+        preds[setting] = predict_cases(model, items)
         sq = ang = n = 0.0
-        for target, x, ctx in progress(items, f"{model.name} {setting}", total=len(items), unit="clip"):
-            pred = model.predict(x, [(c.x, c.y) for c in ctx] if model.uses_context else None)
+        for (target, _, _), pred in zip(items, preds[setting]):
             a, b, m = errors(pred, target.y)
             sq, ang, n = sq + a, ang + b, n + m
         row[setting] = {"trans_rmse_cm_s": 100.0 * float(np.sqrt(sq / n)),
                         "rot_err_deg_s": float(np.rad2deg(ang / n)), "n_clips": len(items), "n_steps": int(n)}
-    return row
+    return row, preds
 
 
-def evaluate(models: dict, data, config: EvalConfig, dataset: str, split: str) -> dict:
-    """Table I: ``models`` maps a row name (:data:`ROWS` or any) to a loaded model."""
+def run_table(models: dict, data, config: EvalConfig, dataset: str, split: str) -> tuple[dict, dict, dict]:
+    """Table I: ``models`` maps a row name (:data:`ROWS` or any) to a loaded model.
+
+    Returns (result in the DESIGN.md JSON layout, the cases, predictions {row: {setting: [...]}}).
+    """
     if not models:
         raise DataError("no models to evaluate")
     case_map = cases(data, config)
-    rows = {name: evaluate_model(m, case_map) for name, m in models.items()}
-    return {"dataset": dataset, "split": split, "config": config.to_dict(),
-            "rows": {name: {s: (None if cell is None else {k: cell[k] for k in ("trans_rmse_cm_s", "rot_err_deg_s")})
-                            for s, cell in row.items()} for name, row in rows.items()},
-            "counts": {s: len(v) for s, v in case_map.items()}}
+    rows, preds = {}, {}
+    for name, m in models.items():
+        rows[name], preds[name] = evaluate_model(m, case_map)
+    result = {"dataset": dataset, "split": split, "config": config.to_dict(),
+              "rows": {name: {s: (None if cell is None else {k: cell[k] for k in ("trans_rmse_cm_s", "rot_err_deg_s")})
+                              for s, cell in row.items()} for name, row in rows.items()},
+              "counts": {s: len(v) for s, v in case_map.items()}}
+    return result, case_map, preds
+
+
+def evaluate(models: dict, data, config: EvalConfig, dataset: str, split: str) -> dict:
+    """Table I only (see :func:`run_table`)."""
+    return run_table(models, data, config, dataset, split)[0]
 
 
 def _cell(cell) -> str:
@@ -194,13 +218,9 @@ def cumulative_rotation_error(pred: np.ndarray, y: np.ndarray, rate_hz: float, h
     return float(np.rad2deg(np.arccos(c)))
 
 
-def top_cumulative_errors(model, items: list[tuple], rate_hz: float, top: float = 0.1) -> np.ndarray:
-    """The top ``top`` fraction (at least one) of per-clip cumulative rotation errors (deg), sorted."""
-    errs = []
-    for target, x, ctx in items:
-        pred = model.predict(x, [(c.x, c.y) for c in ctx] if model.uses_context else None)
-        errs.append(cumulative_rotation_error(pred, target.y, rate_hz))
-    errs = np.sort(np.asarray(errs))[::-1]
+def top_cumulative_errors(preds: list[np.ndarray], items: list[tuple], rate_hz: float, top: float = 0.1) -> np.ndarray:
+    """The top ``top`` fraction (at least one) of per-clip cumulative rotation errors (deg), largest first."""
+    errs = np.sort([cumulative_rotation_error(p, t.y, rate_hz) for p, (t, _, _) in zip(preds, items)])[::-1]
     return errs[: max(1, int(np.ceil(top * len(errs))))]
 
 
@@ -257,16 +277,16 @@ def plot_attention(model, case: tuple, path, axis: int = 4) -> None:
     plt.close(fig)
 
 
-def write_figures(models: dict, data, config: EvalConfig, out) -> list:
-    """Write the cumulative-error figure (all models) and the attention figure (CCHP, if present) into ``out``."""
+def write_figures(models: dict, case_map: dict, preds: dict, rate_hz: float, out) -> list:
+    """Write the cumulative-error figure (all models, Matching) and the attention figure (CCHP) into ``out``."""
     from pathlib import Path
 
     out = Path(out)
-    case_map = cases(data, config)
     written = []
     items = case_map["matching"]
     if items:
-        tops = {name: top_cumulative_errors(m, items, data.rate_hz) for name, m in models.items()}
+        tops = {name: top_cumulative_errors(p["matching"], items, rate_hz) for name, p in preds.items()
+                if "matching" in p}
         plot_cumulative_errors(tops, out / "cumulative_rotation_error.png")
         written.append(out / "cumulative_rotation_error.png")
         net_model = models.get("cchp") or next((m for m in models.values() if hasattr(m, "predict_full")), None)

@@ -365,3 +365,25 @@ def RANP(config: CCHPConfig | None = None) -> NetTwistModel:  # noqa: N802
     if cfg.autoregressive:
         raise DataError("RANP has autoregressive=False")
     return NetTwistModel.fresh("ranp", cfg)
+
+
+def predict_many(model: NetTwistModel, xs, contexts, batch_size: int = 32) -> list:
+    """Batched :meth:`NetTwistModel.predict`: xs list of (n_i, 21, 3), contexts list of lists of clips
+    (objects with ``id``, ``x``, ``y``, ``features``, e.g. :class:`cchp.data.ClipArrays`) -> list of (n_i, 6)."""
+    import numpy as np
+
+    from cchp.data import ClipArrays, make_batch
+    from cchp.features import check_keypoints
+
+    out = []
+    for s in range(0, len(xs), batch_size):
+        chunk = [check_keypoints(x, "x").astype(np.float32) for x in xs[s:s + batch_size]]
+        targets = [ClipArrays(f"target{s + i}", "", "", x, np.zeros((x.shape[0], 6), np.float32), model.rate_hz)
+                   for i, x in enumerate(chunk)]
+        batch = make_batch(targets, contexts[s:s + batch_size], model.norm)
+        with torch.no_grad():
+            from cchp.train import predict_batch
+
+            mu = predict_batch(model.net, batch).numpy()
+        out += [model.norm.y_out(mu[i, : x.shape[0]]) for i, x in enumerate(chunk)]
+    return out

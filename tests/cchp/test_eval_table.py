@@ -12,8 +12,8 @@ from cchp.baselines import MotionCloning
 from cchp.checkpoint import save
 from cchp.cli import main
 from cchp.data import load_split_data
-from cchp.evaluate import (EvalConfig, cases, cumulative_rotation_error, errors, evaluate, hand_noise,
-                           table_markdown, write_figures)
+from cchp.evaluate import (EvalConfig, cases, cumulative_rotation_error, errors, hand_noise, predict_cases,
+                           run_table, table_markdown, write_figures)
 from cchp.model import CCHP, CCHPConfig
 
 _spec = importlib.util.spec_from_file_location("h6_toy_clips_e", pathlib.Path(__file__).with_name("toy_clips.py"))
@@ -76,13 +76,13 @@ def test_metric_units():
 def test_table_layout_and_na_cells(data, tmp_path):
     models = {"mc": MotionCloning.fit(data.train), "cchp": CCHP(CCHPConfig(**TINY))}
     cfg = EvalConfig(context_clips=2, max_targets=3)
-    r = evaluate(models, data, cfg, "toy", "toy")
+    r, case_map, preds = run_table(models, data, cfg, "toy", "toy")
     assert set(r) >= {"dataset", "split", "rows"} and list(r["rows"]) == ["mc", "cchp"]
     assert r["rows"]["mc"]["mis_motion"] is None
     for s in ("matching", "mis_motion", "new_user", "noisy"):
         assert set(r["rows"]["cchp"][s]) == {"trans_rmse_cm_s", "rot_err_deg_s"}
     assert "| Motion cloning | (" in table_markdown(r) and "NA" in table_markdown(r)
-    files = write_figures(models, data, cfg, tmp_path)
+    files = write_figures(models, case_map, preds, data.rate_hz, tmp_path)
     assert [f.name for f in files] == ["cumulative_rotation_error.png", "attention.png"]
     assert all(f.read_bytes()[:4] == b"\x89PNG" for f in files)
 
@@ -112,3 +112,10 @@ def test_cli_errors_are_one_line(ds, tmp_path, capsys):
 def test_cli_train_mc(ds, tmp_path, capsys):
     assert main(["train", str(ds), "--split", "toy", "--model", "mc", "-o", str(tmp_path / "mc.pt"), "--json"]) == 0
     assert json.loads(capsys.readouterr().out)["model"] == "mc"
+
+
+def test_batched_predictions_equal_single_clip_predict(data):
+    m = CCHP(CCHPConfig(**TINY))
+    items = cases(data, EvalConfig(context_clips=2, max_targets=3))["new_user"]
+    for (t, x, ctx), p in zip(items, predict_cases(m, items)):
+        np.testing.assert_allclose(p, m.predict(x, [(c.x, c.y) for c in ctx]), atol=1e-5)
