@@ -20,6 +20,7 @@ from quality.dtw import distance_matrix
 
 
 def _best(fn, repeat: int) -> tuple[float, np.ndarray]:
+    """Best wall time of ``repeat`` runs (the least disturbed by other processes) and the result."""
     best, out = np.inf, None
     for _ in range(repeat):
         t0 = time.perf_counter()

@@ -54,17 +54,18 @@ def main() -> None:
         root = Path(args.dataset) if args.dataset else build(Path(tmp) / "ds")
         ds = ClipDataset(root)
         print(f"load average before: {os.getloadavg()[0]:.1f} on {os.cpu_count()} CPUs")
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         report = vet_dataset(ds, cfg)
-        vet_s = time.perf_counter() - t0
+        vet_s, vet_cpu = time.perf_counter() - t0, time.process_time() - c0
         from quality.report import write_html
 
         t0 = time.perf_counter()
         write_html(report, Path(tmp) / "vetting.html")
         html_s = time.perf_counter() - t0
         n = len(ds)
-        print(f"vetting {len(report.verdicts)} users / {n} clips (frame_step {args.frame_step}): {vet_s:.2f} s "
-              f"(target < 30 s); HTML report {html_s:.2f} s")
+        print(f"vetting {len(report.verdicts)} users / {n} clips (frame_step {args.frame_step}): wall {vet_s:.2f} s "
+              f"(target < 30 s), CPU {vet_cpu:.2f} s over all threads; HTML report {html_s:.2f} s")
+        print(f"load average after: {os.getloadavg()[0]:.1f}")
         for u, v in report.verdicts.items():
             truth = ds.users.get(u, {}).get("consistent")
             print(f"  {u}  consistent={truth!s:5}  {v.status:8}  p = {v.p_value:.3g}  (log10 p = {v.log10_p:.1f})")
@@ -74,9 +75,10 @@ def main() -> None:
         for c in clips:
             by_label.setdefault(c.label, []).append(c)
         ctx = [c for cs in list(by_label.values()) if len(cs) >= 2 for c in cs[:2]][:32]
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         vet_user(user, [ClipInput(c.id, c.label, c.x) for c in ctx], ds.rate_hz, cfg)
-        print(f"new-user context vetting ({len(ctx)} clips): {time.perf_counter() - t0:.3f} s (target < 2 s)")
+        print(f"new-user context vetting ({len(ctx)} clips): wall {time.perf_counter() - t0:.3f} s "
+              f"(target < 2 s), CPU {time.process_time() - c0:.3f} s")
 
 
 if __name__ == "__main__":

@@ -2,8 +2,9 @@
 
 Figures (matplotlib, Agg backend): the per-user one-sided p-values against
 alpha; per-user distributions of same-label and different-label DTW
-distances; per user, the per-motion ratio of same-label to different-label
-distance with the motions that hold clips to redo marked.
+distances; for each user not accepted, the per-motion ratio of same-label to
+different-label distance with the motions that hold clips to redo marked.
+Every user's clips to redo are listed in a table with their nearest clip.
 """
 
 from __future__ import annotations
@@ -123,7 +124,7 @@ def _user_section(v: UserVerdict, redo_ratio: float) -> str:
              f"p = {_p_text(v)}</h3>"]
     if v.messages:
         parts.append("<ul>" + "".join(f"<li>{e(m)}</li>" for m in v.messages) + "</ul>")
-    if v.motions and (v.status != "accepted" or v.redo):
+    if v.motions and v.status != "accepted":
         parts.append(f"<img src='data:image/png;base64,{_motion_figure(v, redo_ratio)}'>")
     redo = [c for c in v.clips if c.redo]
     if redo:
