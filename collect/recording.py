@@ -206,7 +206,7 @@ class _McapStream:
         self._f.flush()
 
     def _write_chunk(self) -> None:
-        from mcap.records import Chunk, ChunkIndex, MessageIndex
+        from mcap.records import Chunk, ChunkIndex
 
         raw = bytes(self._chunk)
         comp = self._zstd.compress(raw)
@@ -218,7 +218,9 @@ class _McapStream:
         offsets, idx = {}, bytearray()
         for cid, entries in self._index.items():
             offsets[cid] = self._pos + len(idx)
-            idx += self._record(MessageIndex(channel_id=cid, records=entries))
+            n = len(entries)
+            flat = [v for pair in entries for v in pair]
+            idx += struct.pack(f"<BQHI{2 * n}Q", _OP_MESSAGE_INDEX, 6 + 16 * n, cid, 16 * n, *flat)
         self._emit(bytes(idx))
         self._chunk_indexes.append(ChunkIndex(
             message_start_time=self._t0, message_end_time=self._t1, chunk_start_offset=start,
