@@ -31,13 +31,38 @@ def test_simulated_users_vetted_as_their_truth(tmp_path):
         assert (v.status == "accepted") == spec.consistent, (spec.id, spec.family, v.p_value)
 
 
-@pytest.mark.slow
-def test_generated_15_user_set_vetted_as_its_manifest(tmp_path):
-    """The full generator (sensing, triangulation, drops) for 15 x 72: the manifest's facts decide."""
+@pytest.fixture(scope="module")
+def generated15(tmp_path_factory):
+    """The full generator (sensing, triangulation, drops) for the paper's 15 x 72 layout."""
     from collect.synth.generate import generate
 
-    res = generate(tmp_path / "rec", clips_out=tmp_path / "ds", viewer_topics=False, progress=False)
-    ds = ClipDataset(res.dataset)
-    report = vet_dataset(ds)
-    for user, facts in ds.users.items():
+    root = tmp_path_factory.mktemp("gen15")
+    return ClipDataset(generate(root / "rec", clips_out=root / "ds", viewer_topics=False, progress=False).dataset)
+
+
+@pytest.mark.slow
+def test_generated_15_user_set_vetted_as_its_manifest(generated15):
+    report = vet_dataset(generated15)
+    for user, facts in generated15.users.items():
         assert (report.verdicts[user].status == "accepted") == facts["consistent"], (user, facts)
+
+
+@pytest.mark.slow
+def test_split_rules_on_the_generated_set(generated15):
+    from collections import Counter
+
+    from quality.splits import SplitConfig, make_split
+
+    ds = generated15
+    s = make_split(ds, SplitConfig(include_rejected=True))
+    assert len(s.in_sample_users) == 10 and len(s.out_sample_users) == 5
+    for user in s.in_sample_users:
+        tr = [i for i in s.train if ds.entries[i]["user"] == user]
+        te = [i for i in s.test_in_sample if ds.entries[i]["user"] == user]
+        for typ, half in ((1, 12), (2, 24)):
+            assert sum(ds.entries[i]["type"] == typ for i in tr) == half == sum(ds.entries[i]["type"] == typ for i in te)
+        labels = {ds.entries[i]["label"] for i in tr}
+        t2 = [i for i in te if ds.entries[i]["type"] == 2]
+        assert sum(ds.entries[i]["label"] in labels for i in t2) == 12
+        assert Counter(ds.entries[i]["label"] for i in tr + te) == Counter(ds.entries[i]["label"] for i in ds.ids_of(user))
+    assert sorted(s.test_out_sample) == sorted(i for u in s.out_sample_users for i in ds.ids_of(u))
