@@ -124,25 +124,57 @@ def rts_smooth(zs: np.ndarray, F: np.ndarray, H: np.ndarray, Q: np.ndarray, R: n
     if H.shape != (dz, dx) or R.shape != (dz, dz):
         raise DataError(f"H must be ({dz}, dim_x) and R ({dz}, {dz}), got {H.shape} and {R.shape}")
     Fs, Qs = _per_step(F, n, dx, "F"), _per_step(Q, n, dx, "Q")
+    xs, Ps = _smooth(zs, Fs, H, np.broadcast_to(Qs, (b, n, dx, dx)), np.broadcast_to(R, (b, dz, dz)), x0, P0)
+    return (xs, Ps) if batched else (xs[0], Ps[0])
+
+
+def rts_smooth_each(zs: np.ndarray, F: np.ndarray, H: np.ndarray, Q: np.ndarray, R: np.ndarray,
+                    x0: np.ndarray, P0: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`rts_smooth` of ``b`` series that share ``F`` (dim_x, dim_x) and ``H`` but each have
+    their own process and measurement noise: ``Q`` (b, dim_x, dim_x), ``R`` (b, dim_z, dim_z).
+
+    Equal to calling :func:`rts_smooth` once per series, at the cost of one call
+    (series with equal noise and missing-measurement pattern share their covariances).
+    zs: (b, n, dim_z); returns xs (b, n, dim_x) and Ps (b, n, dim_x, dim_x).
+    """
+    zs = np.asarray(zs, dtype=float)
+    if zs.ndim != 3 or zs.shape[1] < 1:
+        raise DataError(f"zs must be (b, n, dim_z) with n >= 1, got {zs.shape}")
+    b, n, dz = zs.shape
+    H = np.asarray(H, dtype=float)
+    dx = H.shape[-1]
+    Q, R = np.asarray(Q, dtype=float), np.asarray(R, dtype=float)
+    if H.shape != (dz, dx) or Q.shape != (b, dx, dx) or R.shape != (b, dz, dz):
+        raise DataError(f"need H ({dz}, dim_x), Q ({b}, {dx}, {dx}), R ({b}, {dz}, {dz}); got "
+                        f"{H.shape}, {Q.shape}, {R.shape}")
+    return _smooth(zs, _per_step(F, n, dx, "F"), H, np.broadcast_to(Q[:, None], (b, n, dx, dx)), R, x0, P0)
+
+
+def _smooth(zs, Fs, H, Qb, Rb, x0, P0):
+    """Core: zs (b, n, dz); Fs (n, dx, dx); Qb (b, n, dx, dx); Rb (b, dz, dz)."""
+    b, n, _ = zs.shape
+    dx = H.shape[1]
     x0 = np.broadcast_to(np.asarray(x0, dtype=float), (b, dx))
     P0 = np.broadcast_to(np.asarray(P0, dtype=float), (b, dx, dx))
     seen = ~np.any(np.isnan(zs), axis=2)  # (b, n)
-    # Covariances depend only on which steps were measured: run them once per
-    # distinct (mask, prior covariance) and share them between series.
+    # Covariances depend only on the noise, the prior and which steps were
+    # measured: run them once per distinct combination and share them.
     index: dict[bytes, int] = {}
-    group = np.array([index.setdefault(seen[i].tobytes() + P0[i].tobytes(), len(index)) for i in range(b)])
+    group = np.array([index.setdefault(seen[i].tobytes() + P0[i].tobytes() + Qb[i, 0].tobytes()
+                                       + Rb[i].tobytes(), len(index)) for i in range(b)])
     first = np.array([int(np.flatnonzero(group == g)[0]) for g in range(len(index))])
-    Pp, Pf, K = _forward_cov(seen[first], Fs, H, Qs, R, P0[first])
+    Qg = np.broadcast_to(Qb[first, :1] if Qb.strides[1] == 0 else Qb[first], (first.size, n, dx, dx))
+    Pp, Pf, K = _forward_cov(seen[first], Fs, H, Qg, Rb[first], P0[first])
     C = Pf[:, :-1] @ np.swapaxes(Fs[1:], 1, 2) @ np.linalg.inv(Pp[:, 1:])  # (g, n-1, dx, dx)
     Ps = _backward_cov(Pf, Pp, C)[group]
     Kb = K[group] * seen[:, :, None, None]  # zero gain where no measurement
     xf, xp = _forward_mean(np.where(seen[..., None], zs, 0.0), Fs, H, Kb, x0)
-    xs = _backward_mean(xf, xp, C[group])
-    return (xs, Ps) if batched else (xs[0], Ps[0])
+    return _backward_mean(xf, xp, C[group]), Ps
 
 
 def _forward_cov(seen, Fs, H, Qs, R, P):
-    """Prior and posterior covariances (g, n, dx, dx) and gains (g, n, dx, dz) of each mask group.
+    """Prior and posterior covariances (g, n, dx, dx) and gains (g, n, dx, dz) of each group;
+    ``Qs`` (g, n, dx, dx), ``R`` (g, dz, dz).
 
     With a time-invariant model, once a run of equally-masked steps has reached
     the filter's steady state (posterior unchanged to 1e-15 relative) the rest
@@ -154,12 +186,12 @@ def _forward_cov(seen, Fs, H, Qs, R, P):
     Pf = np.empty((g, n, dx, dx))
     K = np.zeros((g, n, dx, dz))
     eye, HT = np.eye(dx), H.T
-    invariant = Fs.strides[0] == 0 and Qs.strides[0] == 0
+    invariant = Fs.strides[0] == 0 and Qs.strides[1] == 0
     change = np.flatnonzero(np.any(seen[:, 1:] != seen[:, :-1], axis=0)) + 1  # mask changes at these steps
     k = 0
     while k < n:
         Fk = Fs[k]
-        P = Fk @ P @ Fk.T + Qs[k]
+        P = Fk @ P @ Fk.T + Qs[:, k]
         Pp[:, k] = P
         PHT = P @ HT
         Kk = PHT @ np.linalg.inv(H @ PHT + R)

@@ -27,7 +27,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from annotate import so3
-from annotate.filtering import constant_acceleration, rts_smooth
+from annotate.filtering import constant_acceleration, rts_smooth_each
 from annotate.resample import check_times, interp_gaps
 from cchp.errors import DataError
 
@@ -159,8 +159,8 @@ def _pass(rel, pv, qv, grel, rate, config: TwistConfig):
     dt = 1.0 / rate
     r_lin = config.r_lin or max(noise_std(meas[:, :3]) ** 2, 1e-10)
     r_ang = config.r_ang or max(noise_std(meas[:, 3:]) ** 2, 1e-12)
-    pos_s, vel = _smooth(meas[:, :3], dt, config.q_lin, r_lin)
-    q_s, qdot = _smooth(meas[:, 3:], dt, config.q_ang, r_ang)
+    val, rate_of = _smooth(meas, dt, [config.q_lin] * 3 + [config.q_ang] * 4, [r_lin] * 3 + [r_ang] * 4)
+    pos_s, vel, q_s, qdot = val[:, :3], rate_of[:, :3], val[:, 3:], rate_of[:, 3:]
     quat_s, omega = _angular_velocity(q_s, qdot)
     return pos_s, vel, quat_s, omega, r_lin, r_ang
 
@@ -176,13 +176,16 @@ def _outliers(rel, pv, qv, grel, pos_s, quat_s, r_lin, r_ang, config: TwistConfi
     return (d_lin > max(k * np.sqrt(3 * r_lin), 0.01)) | (d_ang > max(k * 2 * np.sqrt(3 * r_ang), np.deg2rad(2)))
 
 
-def _smooth(z: np.ndarray, dt: float, q: float, r: float) -> tuple[np.ndarray, np.ndarray]:
-    """Smooth each column of ``z`` (m, d): returns values and first derivatives (m, d)."""
-    model = constant_acceleration(dt, q=q, r=r, p0=1.0)
+def _smooth(z: np.ndarray, dt: float, q: list[float], r: list[float]) -> tuple[np.ndarray, np.ndarray]:
+    """Smooth each column ``j`` of ``z`` (m, d) with noise ``q[j]``, ``r[j]`` in one batched pass:
+    returns values and first derivatives (m, d)."""
+    models = [constant_acceleration(dt, q=qj, r=rj, p0=1.0) for qj, rj in zip(q, r)]
     first = np.flatnonzero(np.all(np.isfinite(z), axis=1))[0]
     x0 = np.zeros((z.shape[1], 3))
     x0[:, 0] = z[first]
-    xs, _ = rts_smooth(z.T[:, :, None], model.F, model.H, model.Q, model.R, x0, model.P0)
+    m0 = models[0]
+    xs, _ = rts_smooth_each(z.T[:, :, None], m0.F, m0.H, np.stack([m.Q for m in models]),
+                            np.stack([m.R for m in models]), x0, m0.P0)
     return xs[:, :, 0].T, xs[:, :, 1].T
 
 

@@ -93,3 +93,20 @@ def test_steady_state_shortcut_still_matches_filterpy():
         rx, rP = _filterpy(zs[i], m.F, m.H, m.Q, m.R, m.x0, m.P0)
         np.testing.assert_allclose(xs[i], rx, rtol=0, atol=1e-9)
         np.testing.assert_allclose(Ps[i], rP, rtol=0, atol=1e-9)
+
+
+def test_each_series_own_noise_equals_separate_calls():
+    from annotate.filtering import rts_smooth_each
+
+    rng = np.random.default_rng(4)
+    ms = [constant_acceleration(1 / 30, q=q, r=r, p0=1.0) for q, r in ((0.1, 1e-4), (2.0, 1e-2), (0.1, 1e-4))]
+    zs = rng.normal(0, 0.05, (3, 200, 1))
+    zs[1, 50:60] = np.nan
+    xs, Ps = rts_smooth_each(zs, ms[0].F, ms[0].H, np.stack([m.Q for m in ms]), np.stack([m.R for m in ms]),
+                             np.zeros((3, 3)), ms[0].P0)
+    for i, m in enumerate(ms):
+        rx, rP = m.smooth(zs[i])
+        np.testing.assert_allclose(xs[i], rx, rtol=0, atol=1e-12)
+        np.testing.assert_allclose(Ps[i], rP, rtol=0, atol=1e-12)
+    with pytest.raises(DataError):
+        rts_smooth_each(zs, ms[0].F, ms[0].H, ms[0].Q, ms[0].R, np.zeros(3), ms[0].P0)
