@@ -33,15 +33,19 @@ def main(argv: list[str] | None = None) -> int:
     with tempfile.TemporaryDirectory(prefix="bench-synth-") as tmp:
         out, clips = Path(tmp) / "rec", Path(tmp) / "clips"
         t0 = time.perf_counter()
+        cpu0 = _cpu_s()
         res = generate(out, args.users, args.clips_per_user, args.seed, clips_out=clips,
                        processes=args.processes, viewer_topics=not args.no_viewer_topics, progress=False)
         wall = time.perf_counter() - t0
+        cpu = _cpu_s() - cpu0
         size = sum(p.stat().st_size for p in res.recordings)
         frames = sum(_frames(p) for p in res.recordings[:1]) * len(res.recordings)
         print(f"synth {args.users} users x {args.clips_per_user} clips, {args.processes} processes, "
               f"viewer topics {'off' if args.no_viewer_topics else 'on'}: {wall:.1f} s wall "
               f"({wall / args.users:.2f} s/user, {1e3 * wall * args.processes / max(frames, 1):.2f} ms/frame/core), "
               f"{size / 2**20:.0f} MiB, load {os.getloadavg()[0]:.1f} on {os.cpu_count()} CPUs; target < 120 s")
+        print(f"CPU time {cpu:.1f} s in all (this process and its workers): on {args.processes} otherwise idle "
+              f"cores the wall time would be about {cpu / args.processes:.1f} s")
         if args.vet:
             from annotate.dataset import ClipDataset
             from quality.vetting import vet_dataset
@@ -56,6 +60,13 @@ def main(argv: list[str] | None = None) -> int:
                                   "p_value": v.p_value, "truth_consistent": facts.get("consistent")}))
             print(f"vetting agrees with the generator's truth for {agree}/{len(report.verdicts)} users")
     return 0
+
+
+def _cpu_s() -> float:
+    import resource
+
+    own, kids = resource.getrusage(resource.RUSAGE_SELF), resource.getrusage(resource.RUSAGE_CHILDREN)
+    return own.ru_utime + own.ru_stime + kids.ru_utime + kids.ru_stime
 
 
 def _frames(path: Path) -> int:

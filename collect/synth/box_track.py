@@ -23,7 +23,7 @@ import numpy as np
 
 from collect.box import BoxModel, BoxPose, BoxPoseConfig, estimate_box_pose, marker_corners_box_frame
 from collect.geometry import CameraModel
-from collect.synth._so3 import exp_so3, quat_from_matrix, skew
+from collect.synth._so3 import exp_so3, quat_from_matrix
 from collect.triangulation import undistort_pixels
 
 

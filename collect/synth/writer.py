@@ -72,75 +72,97 @@ def session_metadata(s: Session, recording_id: str, generator: dict[str, str]) -
     return {"session": session, "synthetic": synthetic}
 
 
+class _Frames:
+    """The session's arrays rounded once, in bulk, to what a detector reports (micrometres, millipixels,
+    1e-4 confidences), and the per-frame writing of camera frames, frame pairs and ground truth."""
+
+    def __init__(self, w: RecordingWriter, s: Session, viewer_topics: bool) -> None:
+        self.w, self.s, self.viewer = w, s, viewer_topics
+        self.cams = [c.name for c in s.calibration.cameras]
+        self.uv, self.conf2d = np.round(s.uv, 3), np.round(s.uv_conf, 4)
+        self.xyz, self.conf3d = np.round(s.hand3d.xyz, 6), np.round(s.hand3d.conf, 4)
+        self.reproj = np.round(s.hand3d.reproj_px, 3)
+        self.truth, self.twist = np.round(s.hand.keypoints, 6), np.round(s.box.twist, 7)
+        self.q_box = quat_from_matrix(s.box.R)
+        self.ids, self.corners = np.asarray(s.box_model.marker_ids), np.round(s.marker_px, 3)
+        cap = s.clock.capture_ns
+        self.pair_t = (cap[0] + cap[1]) // 2 if len(self.cams) == 2 else cap[0]
+        first = int(self.pair_t[np.flatnonzero(s.pairs)[0]]) if s.pairs.any() else int(s.clock.exposure_ns[0])
+        lead_in = s.timeline.cues[0].countdown_s if s.timeline.cues else 1.0
+        self.cues = cue_schedule(s.protocol, first, lead_in)
+        self.next_cue = 0
+        self.lost = [0] * len(self.cams)
+        self.last_t = [0] * len(self.cams)
+        self.box_was_valid = False
+
+    def camera_frame(self, c: int, k: int) -> None:
+        """ArUco corners and 2D hand of camera ``c`` at frame ``k`` (or nothing, when it dropped the frame)."""
+        s, w, cam = self.s, self.w, self.cams[c]
+        if s.clock.dropped[c, k]:
+            self.lost[c] += 1
+            return
+        t_c, t_r = int(s.clock.capture_ns[c, k]), int(s.clock.receive_ns[c, k])
+        if self.lost[c]:  # the recorder notices a drop at the camera's next delivered frame
+            gap_ms = (t_c - self.last_t[c]) / 1e6
+            w.write(topics.HEALTH, "cchp.Health",
+                    msg.health_message(t_c, cam, "drop", self.lost[c], f"{gap_ms:.1f} ms gap"), t_c)
+            self.lost[c] = 0
+        self.last_t[c] = t_c
+        m = np.flatnonzero(s.marker_seen[c, k])
+        w.write(topics.per_camera(topics.ARUCO, cam), "cchp.ArucoDetections",
+                msg.aruco_message(t_c, cam, self.ids[m].tolist(), self.corners[c, k, m]), t_c, t_r)
+        w.write(topics.per_camera(topics.HAND_2D, cam), "cchp.HandKeypoints2D",
+                msg.hand2d_message(t_c, cam, self.uv[c, k], self.conf2d[c, k], DETECTOR), t_c, t_r)
+
+    def cues_until(self, t_ns: int | None) -> None:
+        """Cue events up to ``t_ns`` (all remaining ones for None)."""
+        while self.next_cue < len(self.cues) and (t_ns is None or self.cues[self.next_cue].t_ns <= t_ns):
+            ev = self.cues[self.next_cue]
+            self.w.write(topics.CUE, "cchp.Cue", msg.cue_message(ev.t_ns, ev.event, ev.cue, self.s.protocol),
+                         ev.t_ns)
+            self.next_cue += 1
+
+    def pair(self, k: int) -> None:
+        """Box track and triangulated hand of frame pair ``k`` at its mean capture time."""
+        w, tr = self.w, self.s.track
+        t_p = int(self.pair_t[k])
+        self.cues_until(t_p)
+        ok = bool(tr.valid[k])
+        rp = None if not np.isfinite(tr.reproj_px[k]) else round(float(tr.reproj_px[k]), 4)
+        w.write_box(t_p, tr.position[k] if ok else None, tr.quat_xyzw[k] if ok else None, int(tr.n_markers[k]),
+                    rp, tr.flags[k], viz_topics=self.viewer)
+        if self.box_was_valid and not ok:
+            w.write(topics.HEALTH, "cchp.Health",
+                    msg.health_message(t_p, "box", "tracking_lost", 1, ",".join(tr.flags[k])), t_p)
+        self.box_was_valid = ok
+        w.write_hand3d(t_p, self.xyz[k], self.conf3d[k], self.reproj[k], scene=self.viewer)
+
+    def truth_frame(self, k: int) -> None:
+        """True box twist and pose, and the true hand, at the exposure time of frame ``k``."""
+        s, w = self.s, self.w
+        t = int(s.clock.exposure_ns[k])
+        w.write(topics.TRUTH_TWIST, "cchp.TruthTwist",
+                msg.truth_twist_message(t, self.twist[k], s.box.position[k], self.q_box[k]), t)
+        w.write(topics.TRUTH_HAND, "cchp.TruthHand", msg.truth_hand_message(t, self.truth[k]), t)
+
+
 def write_session(path: str | Path, s: Session, *, recording_id: str, generator: dict[str, str],
                   viewer_topics: bool = True, overwrite: bool = False) -> Path:
     """Write session ``s`` to ``path`` (MCAP); returns the path."""
     path = Path(path)
-    tl, clock = s.timeline, s.clock
-    cams = [c.name for c in s.calibration.cameras]
-    n = len(tl.t)
-    end_ns = int(clock.receive_ns.max()) + 10_000_000
-    q_box = quat_from_matrix(s.box.R)
-    # round once, in bulk: micrometres, millipixels, 1e-4 confidences (the precision a detector reports)
-    uv = np.round(s.uv, 3)
-    conf2d = np.round(s.uv_conf, 4)
-    xyz = np.round(s.hand3d.xyz, 6)
-    conf3d = np.round(s.hand3d.conf, 4)
-    reproj = np.round(s.hand3d.reproj_px, 3)
-    truth = np.round(s.hand.keypoints, 6)
-    twist = np.round(s.box.twist, 7)
-    ids = np.asarray(s.box_model.marker_ids)
-    corners = np.round(s.marker_px, 3)
-    track = s.track
-    pair_t = ((clock.capture_ns[0] + clock.capture_ns[1]) // 2) if len(cams) == 2 else clock.capture_ns[0]
-    first_pair = int(pair_t[np.flatnonzero(s.pairs)[0]]) if s.pairs.any() else int(clock.exposure_ns[0])
-    cue_events = cue_schedule(s.protocol, first_pair, tl.cues[0].countdown_s if tl.cues else 1.0)
-    ci = 0
+    end_ns = int(s.clock.receive_ns.max()) + 10_000_000
     meta = session_metadata(s, recording_id, generator)
     with _SessionClockWriter(path, clock_ns=s.t0_ns, end_ns=end_ns, metadata=meta, calibration=s.calibration,
                              protocol=s.protocol, overwrite=overwrite) as w:
-        style = s.user
+        u = s.user
         w.write(topics.TRUTH_STYLE, "cchp.TruthStyle",
-                msg.truth_style_message(s.t0_ns, style.id, style.family, style.params(), style.lag_s,
-                                        style.consistent), s.t0_ns)
-        lost = [0] * len(cams)
-        last_t = [0] * len(cams)
-        box_was_valid = False
-        for k in range(n):
-            t_exp = int(clock.exposure_ns[k])
-            for c, cam in enumerate(cams):
-                if clock.dropped[c, k]:
-                    lost[c] += 1
-                    continue
-                t_c, t_r = int(clock.capture_ns[c, k]), int(clock.receive_ns[c, k])
-                if lost[c]:  # the recorder notices a drop at the next delivered frame
-                    w.write(topics.HEALTH, "cchp.Health", msg.health_message(
-                        t_c, cam, "drop", lost[c], f"{(t_c - last_t[c]) / 1e6:.1f} ms gap"), t_c)
-                    lost[c] = 0
-                last_t[c] = t_c
-                m = np.flatnonzero(s.marker_seen[c, k])
-                w.write(topics.per_camera(topics.ARUCO, cam), "cchp.ArucoDetections",
-                        msg.aruco_message(t_c, cam, ids[m].tolist(), corners[c, k, m]), t_c, t_r)
-                w.write(topics.per_camera(topics.HAND_2D, cam), "cchp.HandKeypoints2D",
-                        msg.hand2d_message(t_c, cam, uv[c, k], conf2d[c, k], DETECTOR), t_c, t_r)
+                msg.truth_style_message(s.t0_ns, u.id, u.family, u.params(), u.lag_s, u.consistent), s.t0_ns)
+        frames = _Frames(w, s, viewer_topics)
+        for k in range(len(s.timeline.t)):
+            for c in range(len(frames.cams)):
+                frames.camera_frame(c, k)
             if s.pairs[k]:
-                t_p = int(pair_t[k])
-                while ci < len(cue_events) and cue_events[ci].t_ns <= t_p:
-                    ev = cue_events[ci]
-                    w.write(topics.CUE, "cchp.Cue", msg.cue_message(ev.t_ns, ev.event, ev.cue, s.protocol), ev.t_ns)
-                    ci += 1
-                ok = bool(track.valid[k])
-                w.write_box(t_p, track.position[k] if ok else None, track.quat_xyzw[k] if ok else None,
-                            int(track.n_markers[k]), None if not np.isfinite(track.reproj_px[k])
-                            else round(float(track.reproj_px[k]), 4), track.flags[k], viz_topics=viewer_topics)
-                if box_was_valid and not ok:
-                    w.write(topics.HEALTH, "cchp.Health",
-                            msg.health_message(t_p, "box", "tracking_lost", 1, ",".join(track.flags[k])), t_p)
-                box_was_valid = ok
-                w.write_hand3d(t_p, xyz[k], conf3d[k], reproj[k], scene=viewer_topics)
-            w.write(topics.TRUTH_TWIST, "cchp.TruthTwist",
-                    msg.truth_twist_message(t_exp, twist[k], s.box.position[k], q_box[k]), t_exp)
-            w.write(topics.TRUTH_HAND, "cchp.TruthHand", msg.truth_hand_message(t_exp, truth[k]), t_exp)
-        for ev in cue_events[ci:]:
-            w.write(topics.CUE, "cchp.Cue", msg.cue_message(ev.t_ns, ev.event, ev.cue, s.protocol), ev.t_ns)
+                frames.pair(k)
+            frames.truth_frame(k)
+        frames.cues_until(None)
     return path
