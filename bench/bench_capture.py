@@ -67,16 +67,16 @@ def bench_box(n_frames: int) -> None:
             eff = RenderEffects(blur_px=rng.uniform(0.3, 1.0), noise=rng.uniform(1, 4), gain=rng.uniform(0.7, 1.2),
                                 ramp=rng.uniform(-0.3, 0.3))
             dets = [detect_markers(det, im, model.marker_ids) for im in box_views(calib, model, R, t, rng, eff)]
-            t0 = time.perf_counter()
+            t0 = time.process_time()
             p = estimate_box_pose(cams, dets, model)
-            t_pose += time.perf_counter() - t0
+            t_pose += time.process_time() - t0
             if p.valid:
                 n_valid += 1
                 pe.append(np.linalg.norm(p.position - t))
                 ae.append(_angle(p.R, R))
         print(f"box pose {lo:.1f}-{hi:.1f} m: tracked {n_valid}/{n_frames}, median error {1000 * np.median(pe):.2f} mm "
               f"(< 3), {np.median(ae):.3f} deg (< 1); p90 {1000 * np.percentile(pe, 90):.2f} mm; "
-              f"fusion {1000 * t_pose / n_frames:.2f} ms/frame")
+              f"fusion {1000 * t_pose / n_frames:.2f} CPU ms/frame")
     R, t = rotvec_to_matrix([0.4, -0.3, 0.6]), np.array([0.0, 0.0, 0.2])
     blocked = RenderEffects(occluders=((320, 240, 400, 300),))
     one = [detect_markers(det, im, model.marker_ids)
@@ -96,12 +96,13 @@ def bench_triangulation() -> None:
     X = rng.uniform(-0.1, 0.1, (T, 21, 3)) + np.array([0, 0, 0.1])
     uv = np.stack([c.project(X) for c in cams]) + rng.normal(0, 1.0, (2, T, 21, 2))
     conf = np.ones((2, T, 21))
-    t0 = time.perf_counter()
+    triangulate(cams, uv[:, :2], conf[:, :2])  # warm-up (imports)
+    t0 = time.process_time()
     out = triangulate(cams, uv, conf)
-    t_own = time.perf_counter() - t0
-    t0 = time.perf_counter()
+    t_own = time.process_time() - t0
+    t0 = time.process_time()
     ref = cv2.triangulatePoints(cams[0].P, cams[1].P, uv[0].reshape(-1, 2).T, uv[1].reshape(-1, 2).T)
-    t_cv = time.perf_counter() - t0
+    t_cv = time.process_time() - t0
     ref = (ref[:3] / ref[3]).T.reshape(T, 21, 3)
     err = np.linalg.norm(out.xyz - X, axis=-1)
     err_cv = np.linalg.norm(ref - X, axis=-1)
@@ -109,7 +110,7 @@ def bench_triangulation() -> None:
     nan_ok = bool(np.all(np.isnan(triangulate(cams, uv, conf).xyz[:, 3])))
     print(f"triangulation 1 px noise at 0.8 m: median error {1000 * np.median(err):.2f} mm (< 5), "
           f"cv2.triangulatePoints {1000 * np.median(err_cv):.2f} mm; conf 0 in one view -> NaN: {nan_ok}")
-    print(f"triangulation speed: {T * 21 / t_own / 1e3:.0f} k points/s (with undistortion, reprojection check), "
+    print(f"triangulation speed (CPU time): {T * 21 / t_own / 1e3:.0f} k points/s (with undistortion, reprojection check), "
           f"cv2.triangulatePoints {T * 21 / t_cv / 1e3:.0f} k points/s, ratio own/cv2 time {t_own / t_cv:.1f}")
 
 

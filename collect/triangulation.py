@@ -3,8 +3,10 @@
 Vectorised over frames and keypoints: one call triangulates a whole clip.
 Pixels are undistorted first (OpenCV distortion model), each view adds two
 rows ``w * (x P3 - P1)``, ``w * (y P3 - P2)`` to a direct linear transform
-(DLT) system written in normalised camera coordinates, and the homogeneous
-least-squares solution is taken from a batched SVD. The weight ``w`` of a
+(DLT) system written in normalised camera coordinates, solved by linear
+least squares with the point's fourth homogeneous coordinate fixed to 1
+(batched 3x3 normal equations; noise-free it equals the SVD solution of
+``cv2.triangulatePoints``). The weight ``w`` of a
 view is the detector confidence of that keypoint in that view.
 
 A keypoint is NaN when fewer than two views see it (NaN pixel or confidence
@@ -82,10 +84,11 @@ def _solve_dlt(Rt: np.ndarray, xn: np.ndarray, w: np.ndarray) -> np.ndarray:
     rows_x = (xn[..., 0:1] * P3 - P1) * w[..., None]  # (C, N, 4)
     rows_y = (xn[..., 1:2] * P3 - P2) * w[..., None]
     A = np.concatenate([rows_x, rows_y], axis=0).transpose(1, 0, 2)  # (N, 2C, 4)
-    _, _, vt = np.linalg.svd(A, full_matrices=False)
-    X = vt[:, -1, :]
-    with np.errstate(invalid="ignore", divide="ignore"):
-        return X[:, :3] / X[:, 3:4]
+    # linear least squares with X = (x, y, z, 1): normal equations (A3^T A3) x = -A3^T a4, batched;
+    # a tiny ridge keeps degenerate (parallel-ray) points solvable, they fail the checks downstream
+    M = A.transpose(0, 2, 1) @ A
+    ridge = 1e-12 * np.eye(3)
+    return np.linalg.solve(M[:, :3, :3] + ridge, -M[:, :3, 3:])[..., 0]
 
 
 def _reprojection(cameras: Sequence[CameraModel], X: np.ndarray, uv: np.ndarray) -> np.ndarray:
