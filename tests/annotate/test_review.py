@@ -7,6 +7,7 @@ import socket
 import time
 
 import msgspec
+import numpy as np
 import pytest
 
 from annotate.derive import derive
@@ -130,3 +131,14 @@ def test_apply_annotations_drops_trims_and_relabels(small_recording, tmp_path):
     assert (out["U07-002"].label, out["U07-002"].type) == ("tz-", 1)
     assert list(apply_annotations(ds.clips(), store, keep_pending=False)) and \
         [c.id for c in apply_annotations(ds.clips(), store, keep_pending=False)] == ["U07-001"]
+
+
+def test_review_source_from_a_recording(small_recording):
+    from annotate.review.source import load_source
+
+    src = load_source(small_recording.path)
+    assert src.kind == "recording" and src.hash.startswith("sha256:") and len(src.clips) == 4
+    c = src.clips[0]
+    assert c.box_pos.shape == (c.t.size, 3) and c.box_quat.shape == (c.t.size, 4)
+    assert c.hand_speed.shape == c.t.shape and np.all(np.isfinite(c.hand_speed))
+    assert default_path(small_recording.path).parent == small_recording.path.parent
