@@ -395,15 +395,18 @@ def _angle_deg(Ra: np.ndarray, Rb: np.ndarray) -> np.ndarray:
 
 
 def _best_candidate(corners, cands, prior, cfg):
-    """Pick the candidate explaining the most markers (then least error, then nearest the prior)."""
+    """Pick the candidate explaining the most markers with the least error; with a prior, the one nearest
+    the prior among those that fit about as well (this resolves the single-marker IPPE ambiguity)."""
     R = np.stack([c[0] for c in cands])
     t = np.stack([c[1] for c in cands])
     e = _marker_errors(corners, R, t)                     # (n_cand, n_obs)
     n_in = np.sum(e < cfg.outlier_px, axis=1)
     cost = np.sum(np.minimum(e, cfg.outlier_px) ** 2, axis=1)
+    best = int(np.lexsort((cost, -n_in))[0])
     if prior is not None:
-        cost = cost + 1e-3 * (_angle_deg(R, prior.R) + 100 * np.linalg.norm(t - prior.position, axis=1))
-    best = np.lexsort((cost, -n_in))[0]
+        near_best = (n_in == n_in[best]) & (cost <= cost[best] + e.shape[1] * 1.0)  # within ~1 px per marker
+        dist = _angle_deg(R, prior.R) + 100 * np.linalg.norm(t - prior.position, axis=1)  # deg + 1 cm ~ 1 deg
+        best = int(np.flatnonzero(near_best)[np.argmin(dist[near_best])])
     return R[best], t[best], e[best] < cfg.outlier_px
 
 

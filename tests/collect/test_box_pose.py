@@ -130,3 +130,27 @@ def test_prior_guards_against_jumps():
     p = estimate_box_pose(cams, far, m, prior=prior)
     assert not p.valid and "jump_rejected" in p.flags and np.all(np.isnan(p.position))
     assert isinstance(BoxPose.invalid("x"), BoxPose)
+
+
+def test_prior_resolves_single_marker_ambiguity():
+    rng = np.random.default_rng(7)
+    cams = stereo_rig().cameras
+    m = default_box()
+    cb = marker_corners_box_frame(m)
+    face = m.faces[3]  # -y, facing the cameras
+    with_prior, without = [], []
+    for _ in range(40):
+        R = rotvec_to_matrix(rng.normal(0, 0.3, 3))
+        t = np.array([0.0, 0.3, 0.1]) + rng.uniform(-0.03, 0.03, 3)  # about 1.25 m away
+        px = cams[0].project(cb[face.marker_id] @ R.T + t) + rng.normal(0, 0.5, (4, 2))
+        prior = BoxPose(t + rng.normal(0, 0.002, 3), matrix_to_quat(R @ rotvec_to_matrix(rng.normal(0, 0.02, 3))),
+                        4, 0.3, True)
+        p = estimate_box_pose(cams, [{face.marker_id: px}, {}], m, prior=prior)
+        q = estimate_box_pose(cams, [{face.marker_id: px}, {}], m)
+        assert p.valid and "single_marker" in p.flags
+        with_prior.append(_angle(p.R, R))
+        without.append(_angle(q.R, R))
+    # one far marker is ambiguous (IPPE's two solutions fit equally well): flips of tens of degrees ...
+    assert sum(e > 25 for e in without) >= 2
+    # ... which the previous pose resolves; what remains is the single marker's own noise
+    assert max(with_prior) < 15 and np.median(with_prior) < 3
