@@ -10,10 +10,14 @@ One step (:meth:`ResolvedRateController.step`):
    that grows as Yoshikawa's manipulability falls below a threshold, so the
    joint rates stay bounded at and near singularities;
 3. a posture term in the null space of J pulls the arm toward its posture;
-4. the joint rates are scaled (direction kept) into the joint velocity and
+4. a joint that would cross its position limit within the step is held at
+   the limit rate and the task is solved again with the other joints
+   (joint clamping), so the arm keeps tracking with six joints;
+5. the joint rates are scaled (direction kept) into the joint velocity and
    position-limit boxes, the change from the last rate is scaled into the
    acceleration box, then a final per-joint clamp guarantees the velocity and
-   position limits whatever happened before.
+   position limits whatever happened before, and a last uniform scaling
+   keeps the achieved tool twist within the Cartesian limits.
 """
 
 from __future__ import annotations
@@ -142,14 +146,41 @@ class ResolvedRateController:
         Jp = J.T @ np.linalg.solve(A, np.eye(6))
         return Jp @ twist, Jp, w, lam
 
-    def _joint_box(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def _position_box(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Joint-rate bounds (7,) that keep the bounded joints inside their limits (minus the margin)."""
         c = self.config
-        vmax = c.joint_velocity_limits
-        lo, hi = -vmax.copy(), vmax.copy()
-        bounded = ~gen3.CONTINUOUS
-        lo[bounded] = np.maximum(lo[bounded], np.minimum(0.0, (gen3.LOWER[bounded] + c.position_margin - q[bounded]) / c.dt))
-        hi[bounded] = np.minimum(hi[bounded], np.maximum(0.0, (gen3.UPPER[bounded] - c.position_margin - q[bounded]) / c.dt))
+        lo, hi = np.full(gen3.N_JOINTS, -np.inf), np.full(gen3.N_JOINTS, np.inf)
+        b = ~gen3.CONTINUOUS
+        lo[b] = np.minimum(0.0, (gen3.LOWER[b] + c.position_margin - q[b]) / c.dt)
+        hi[b] = np.maximum(0.0, (gen3.UPPER[b] - c.position_margin - q[b]) / c.dt)
         return lo, hi
+
+    def _joint_box(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        vmax = self.config.joint_velocity_limits
+        plo, phi = self._position_box(q)
+        return np.maximum(-vmax, plo), np.minimum(vmax, phi)
+
+    def _solve(self, J: np.ndarray, twist: np.ndarray, q: np.ndarray) -> tuple[np.ndarray, float, bool]:
+        """DLS + null-space posture with joint clamping at the position limits; (qd, damping, clamped)."""
+        c = self.config
+        err = np.asarray(c.posture) - q
+        err[gen3.CONTINUOUS] = np.angle(np.exp(1j * err[gen3.CONTINUOUS]))
+        plo, phi = self._position_box(q)
+        free = np.ones(gen3.N_JOINTS, bool)
+        qd = np.zeros(gen3.N_JOINTS)
+        lam = 0.0
+        for _ in range(gen3.N_JOINTS):
+            Jf = J[:, free]
+            x, Jp, _, lam = self._dls(Jf, twist - J[:, ~free] @ qd[~free])
+            qd[free] = x + (np.eye(Jf.shape[1]) - Jp @ Jf) @ (c.posture_gain * err[free])
+            over = free & ((qd < plo - 1e-12) | (qd > phi + 1e-12))
+            if not over.any():
+                break
+            qd[over] = np.clip(qd[over], plo[over], phi[over])
+            free &= ~over
+            if not free.any():
+                break
+        return qd, lam, bool((~free).any())
 
     def step(self, q: np.ndarray, twist: np.ndarray) -> StepReport:
         """Joint rates (7,) rad/s for joint angles ``q`` (7,) and a tool twist (6,), base frame."""
@@ -158,10 +189,8 @@ class ResolvedRateController:
         commanded = np.asarray(twist, dtype=np.float64).reshape(6).copy()
         executed, lin_c, ang_c, bad = clip_twist(commanded, c.max_linear_speed, c.max_angular_speed)
         J, _ = gen3.jacobian(q, self.tool)
-        qd, Jp, w, lam = self._dls(J, executed)
-        err = np.asarray(c.posture) - q
-        err[gen3.CONTINUOUS] = np.angle(np.exp(1j * err[gen3.CONTINUOUS]))
-        qd = qd + (np.eye(gen3.N_JOINTS) - Jp @ J) @ (c.posture_gain * err)
+        w = gen3.manipulability(J)
+        qd, lam, clamped = self._solve(J, executed, q)
         lo, hi = self._joint_box(q)
         s = _scale_into(qd, lo, hi)
         vel_lim = s < 1.0
@@ -172,11 +201,18 @@ class ResolvedRateController:
         acc_lim = worst > dmax
         if acc_lim:
             qd = self._qd_prev + delta * (dmax / worst)
-        clamped = np.clip(qd, lo, hi)
-        pos_lim = bool(np.any(np.abs(clamped - qd) > 1e-12)) or bool(np.any((hi < 1e-9) | (lo > -1e-9)))
-        qd = clamped
+        clamped_qd = np.clip(qd, lo, hi)
+        pos_lim = clamped or bool(np.any(np.abs(clamped_qd - qd) > 1e-12))
+        qd = clamped_qd
+        achieved = J @ qd
+        over = max(np.linalg.norm(achieved[:3]) / c.max_linear_speed,
+                   np.linalg.norm(achieved[3:]) / c.max_angular_speed)
+        if over > 1.0:  # a clamped joint dragged the tool: never exceed the Cartesian limits
+            qd = qd / over
+            achieved = achieved / over
+            vel_lim = True
         self._qd_prev = qd.copy()
-        return StepReport(qd=qd, commanded=commanded, executed=executed, achieved=J @ qd, manipulability=w,
+        return StepReport(qd=qd, commanded=commanded, executed=executed, achieved=achieved, manipulability=w,
                           damping=lam, linear_clipped=lin_c, angular_clipped=ang_c, nonfinite=bad,
                           velocity_limited=vel_lim, position_limited=pos_lim, acceleration_limited=acc_lim)
 

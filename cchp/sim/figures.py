@@ -30,7 +30,8 @@ def error_distribution(res: ValidationResult, path: Path) -> Path:
     ax.hist(arm, bins=bins, alpha=0.6, label="achieved by the simulated Gen3")
     thr = res.summary["top_cum_rot_err_deg"]["threshold"]
     if thr is not None:
-        ax.axvline(thr, color="k", ls="--", lw=1, label=f"top {100 * res.summary['top_fraction']:.0f}% from {thr:.1f} deg")
+        top = 100 * res.summary["top_fraction"]
+        ax.axvline(thr, color="k", ls="--", lw=1, label=f"top {top:.0f}% from {thr:.1f} deg")
     ax.set_xlabel(f"cumulative rotation error after {res.summary['window_s']:.0f} s (deg)")
     ax.set_ylabel("clips")
     ax.legend(fontsize=8)
@@ -62,7 +63,8 @@ def worst_clip(res: ValidationResult, path: Path) -> Path | None:
     axes[2].set_xlabel("time (s)")
     for ax in axes[:2]:
         ax.legend(fontsize=6, ncol=6)
-    fig.suptitle(f"{rpt['id']} ({rpt['label']}): cumulative rotation error {rpt['cum_rot_err_deg']:.1f} deg", fontsize=9)
+    fig.suptitle(f"{rpt['id']} ({rpt['label']}): cumulative rotation error {rpt['cum_rot_err_deg']:.1f} deg",
+                 fontsize=9)
     fig.tight_layout()
     fig.savefig(path)
     plt.close(fig)

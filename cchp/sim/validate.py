@@ -161,7 +161,8 @@ def validate_clips(model: TwistModel, clips: Sequence[Clip], context_of: Callabl
     for clip in it:
         pred = np.asarray(model.predict(clip.x, context_of(clip)), dtype=np.float64)
         if pred.shape != (clip.n, 6):
-            raise DataError(f"model {model.name!r} returned shape {pred.shape} for clip {clip.id}, expected ({clip.n}, 6)")
+            raise DataError(f"model {model.name!r} returned shape {pred.shape} for clip {clip.id}, "
+                            f"expected ({clip.n}, 6)")
         rep = replay_twists(pred, cfg.replay, sim, q0=q0)
         reports.append(clip_report(clip, pred, rep, cfg))
         if keep:

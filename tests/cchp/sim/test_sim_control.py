@@ -135,3 +135,20 @@ def test_rotvec_exp_roundtrip():
         w = rng.normal(size=3)
         w *= rng.uniform(0, np.pi - 1e-3) / np.linalg.norm(w)
         np.testing.assert_allclose(rotvec(exp_so3(w)), w, atol=1e-7)
+
+
+def test_a_joint_at_its_limit_is_clamped_and_the_others_keep_tracking():
+    tool = BoxSpec().tool()
+    q = gen3.HOME + np.array([0.3, 0.2, -0.3, 0.4, 0.5, -0.2, 0.1])
+    q[5] = gen3.LOWER[5] + 0.021  # the wrist (joint 6) right at its limit (margin 0.02 rad)
+    rng = np.random.default_rng(5)
+    hits = 0
+    cfg = ControllerConfig(posture_gain=0.0, max_joint_acceleration=1e3, manipulability_threshold=1e-3)
+    for _ in range(40):
+        twist = np.concatenate([rng.normal(0, 0.03, 3), rng.normal(0, 0.1, 3)])
+        r = ResolvedRateController(cfg, tool=tool).step(q, twist)
+        assert q[5] + r.qd[5] * cfg.dt >= gen3.LOWER[5] + 0.02 - 1e-12
+        if r.position_limited and not r.velocity_limited:
+            hits += 1
+            np.testing.assert_allclose(r.achieved, r.executed, atol=1e-6)  # six joints still do the task
+    assert hits >= 5

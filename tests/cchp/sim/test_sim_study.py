@@ -7,8 +7,8 @@ import scipy.stats
 from cchp.errors import DataError
 from cchp.sim.control import exp_so3
 from cchp.sim.paired import mean_ci, t_ppf, ttest_rel
-from cchp.sim.study import (PerUserMotionCloning, StudyConfig, Task, context_clips, hand_effort, run_episode, write_population,
-                            run_study, sample_tasks, user_intent)
+from cchp.sim.study import (PerUserMotionCloning, StudyConfig, Task, context_clips, hand_effort, run_episode,
+                            run_study, sample_tasks, user_intent, write_population)
 from collect.synth.users import SimulatedUser, sample_users
 
 
