@@ -416,7 +416,8 @@ def estimate_box_pose(cameras: Sequence[CameraModel], detections_per_cam: Sequen
     """Fuse the markers seen by all cameras into one box pose (world frame).
 
     ``detections_per_cam[c]`` is ``{marker_id: (4, 2) distorted pixel corners}`` for camera ``c``.
-    ``prior`` (the last valid pose, if recent) breaks the single-marker ambiguity and guards against jumps.
+    ``prior`` (the last valid pose, if recent) breaks the single-marker ambiguity, and a pose resting on a
+    single marker observation that jumps away from it (``max_jump_m`` / ``max_jump_deg``) is rejected.
     Returns :class:`BoxPose` (``reproj_px``: RMS corner error in undistorted pixels); invalid (NaN + flag)
     when no marker, or no consistent set of markers, is usable.
     """
@@ -447,8 +448,8 @@ def estimate_box_pose(cameras: Sequence[CameraModel], detections_per_cam: Sequen
         flags.append("single_marker")
     if not rms <= cfg.max_reproj_px:
         return BoxPose.invalid("high_reprojection", *flags, n_markers=n_used)
-    if prior is not None and (np.linalg.norm(t - prior.position) > cfg.max_jump_m
-                              or _angle_deg(R, prior.R) > cfg.max_jump_deg):
+    if prior is not None and n_used == 1 and (np.linalg.norm(t - prior.position) > cfg.max_jump_m
+                                              or _angle_deg(R, prior.R) > cfg.max_jump_deg):
         return BoxPose.invalid("jump_rejected", *flags, n_markers=n_used)
     return BoxPose(np.array(t), matrix_to_quat(R), n_used, rms, True, tuple(flags))
 

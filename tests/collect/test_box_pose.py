@@ -127,8 +127,12 @@ def test_prior_guards_against_jumps():
     R, t = rotvec_to_matrix([0.1, 0.2, 0.3]), np.array([0.0, 0.0, 0.15])
     prior = estimate_box_pose(cams, _detections(cams, m, R, t, rng), m)
     far = _detections(cams, m, R, t + np.array([0.3, 0.0, 0.0]), rng)
-    p = estimate_box_pose(cams, far, m, prior=prior)
+    one = next(iter(far[0]))
+    p = estimate_box_pose(cams, [{one: far[0][one]}, {}], m, prior=prior)  # one marker, 30 cm away
     assert not p.valid and "jump_rejected" in p.flags and np.all(np.isnan(p.position))
+    # well-constrained by several markers: a real fast move (or a stale prior) is accepted
+    p = estimate_box_pose(cams, far, m, prior=prior)
+    assert p.valid and np.linalg.norm(p.position - (t + np.array([0.3, 0.0, 0.0]))) < 0.003
     assert isinstance(BoxPose.invalid("x"), BoxPose)
 
 
