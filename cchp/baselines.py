@@ -74,7 +74,10 @@ class MotionCloningParams:
             raise DataError("motion cloning needs window >= 1, rate_hz > 0 and non-negative gains")
 
     def to_dict(self) -> dict:
-        return asdict(self)
+        """Plain Python numbers only (checkpoints load with ``weights_only=True``)."""
+        plain = lambda q: [[float(v) for v in row] for row in q]  # noqa: E731
+        return {"q_v": plain(self.q_v), "g_v": float(self.g_v), "q_w": plain(self.q_w), "g_w": float(self.g_w),
+                "window": int(self.window), "rate_hz": float(self.rate_hz)}
 
 
 class MotionCloning:

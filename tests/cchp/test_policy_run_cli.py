@@ -1,0 +1,49 @@
+"""`cchp run`: a replayed recording's hand stream through a checkpoint and the safety filter."""
+
+import importlib.util
+import json
+import pathlib
+
+import numpy as np
+
+from cchp.baselines import MotionCloning, MotionCloningParams
+from cchp.checkpoint import save
+from cchp.cli import main
+from collect.messages import hand3d_message
+from collect.recording import RecordingWriter
+
+_spec = importlib.util.spec_from_file_location("h6_toy_clips_r", pathlib.Path(__file__).with_name("toy_clips.py"))
+toy = importlib.util.module_from_spec(_spec)
+_spec.loader.exec_module(toy)
+EYE = tuple(map(tuple, np.eye(3)))
+
+
+def _recording(path, x):
+    with RecordingWriter(path) as w:
+        for i, frame in enumerate(x):
+            t = 1_000_000_000 + i * 33_333_333
+            w.write("/hand/keypoints", "cchp.HandKeypoints3D", hand3d_message(t, frame, np.ones(21)), t)
+    return path
+
+
+def test_run_prints_safe_twists_as_json_lines(tmp_path, capsys):
+    clip = toy.make_clips(n_users=1, clips_per_user=2, n=30)[0]
+    x = clip.x.astype(np.float64)
+    x[10:20] = np.nan  # the hand is lost for a third of a second
+    rec = _recording(tmp_path / "r.mcap", x)
+    save(tmp_path / "mc.pt", MotionCloning(MotionCloningParams(EYE, 20.0, EYE, 20.0)))
+    assert main(["run", str(tmp_path / "mc.pt"), str(rec), "--json", "--max-lin", "0.1"]) == 0
+    lines = [json.loads(s) for s in capsys.readouterr().out.strip().splitlines()]
+    assert len(lines) == 30
+    tw = np.array([ln["twist"] for ln in lines])
+    assert np.all(np.isfinite(tw)) and np.all(np.linalg.norm(tw[:, :3], axis=1) <= 0.1)
+    assert lines[19]["status"] == "hand-lost" and np.all(tw[19] == 0)
+    assert lines[5]["status"] == "ok"
+
+
+def test_run_context_model_needs_context(tmp_path, capsys):
+    from cchp.model import CCHP, CCHPConfig
+
+    save(tmp_path / "c.pt", CCHP(CCHPConfig(hidden=8, d_z=4, f_hand=(8,), f_phi=(8,), f_y=(8,), key_dim=4)))
+    assert main(["run", str(tmp_path / "c.pt"), str(tmp_path / "none.mcap")]) == 2
+    assert "--context" in capsys.readouterr().err
