@@ -77,3 +77,15 @@ def test_read_requires_open(tmp_path):
     _write_video(tmp_path / "v.avi", n=2)
     with pytest.raises(DataError, match="not open"):
         VideoFileSource(tmp_path / "v.avi").read()
+
+
+def test_unavailable_hardware_is_a_clear_error():
+    from collect.cameras import DeviceSource
+
+    with pytest.raises(DataError, match="cannot open camera device 97"):
+        DeviceSource(97).open()
+    try:
+        import pyrealsense2  # noqa: F401
+    except ImportError:
+        with pytest.raises(DataError, match="realsense"):
+            RealSenseSource("123").open()
