@@ -87,7 +87,7 @@ def _distance_figure(report: VettingReport) -> str | None:
         return None
     cols = min(5, len(vetted))
     rows = math.ceil(len(vetted) / cols)
-    fig, axes = plt.subplots(rows, cols, figsize=(3 * cols, 2.3 * rows), squeeze=False)
+    fig, axes = plt.subplots(rows, cols, figsize=(3 * cols, 2.4 * rows), squeeze=False, layout="constrained")
     for ax in axes.ravel()[len(vetted):]:
         ax.axis("off")
     for ax, v in zip(axes.ravel(), vetted):
@@ -112,7 +112,7 @@ def _motion_figure(v: UserVerdict, redo_ratio: float) -> str:
     ax.bar([m.label for m in ms], [m.ratio for m in ms],
            color=["#c92a2a" if m.redo else "#4dabf7" for m in ms])
     ax.axhline(redo_ratio, color="k", ls=":", lw=1)
-    ax.set_ylabel("same / different", fontsize=8)
+    ax.set_ylabel("same / median different", fontsize=8)
     ax.set_title(f"{v.user}: per-motion distance ratio (red: has clips to redo)", fontsize=9)
     ax.tick_params(axis="x", rotation=90, labelsize=6)
     return _png(fig)

@@ -100,7 +100,9 @@ class ClipDiagnostic:
 
 @dataclass
 class MotionDiagnostic:
-    """One label: mean same-label pair distance against the mean distance of its clips to other labels."""
+    """One label: mean distance of its same-label pairs (``same_mean``), mean distance of its clips to
+    other labels (``diff_mean``), and ``ratio``: same_mean over the user's median different-label distance
+    (the scale of :attr:`ClipDiagnostic.ratio`)."""
 
     label: str
     n_clips: int
@@ -232,8 +234,8 @@ def _diagnose(verdict: UserVerdict, cfg: VetConfig) -> None:
         s = float(d[pair].mean()) if pair.any() else float("nan")
         o = float(d[np.ix_(rows, ~rows)].mean())
         redo = [c.id for c in verdict.clips if c.label == label and c.redo]
-        verdict.motions.append(MotionDiagnostic(label, int(rows.sum()), s, o, s / o if o > 0 else float("inf"),
-                                                redo))
+        verdict.motions.append(MotionDiagnostic(label, int(rows.sum()), s, o,
+                                                s / scale if scale > 0 else float("inf"), redo))
 
 
 def vet_user(user: str, clips: list[ClipInput], rate_hz: float, cfg: VetConfig = VetConfig()) -> UserVerdict:
