@@ -245,3 +245,18 @@ def test_ctrl_c_finishes_the_file_cleanly(videos, tmp_path):
     assert json.loads(stdout)["stop_reason"] == "stopped"
     rec = open_recording(out)  # complete: readable without recover
     assert rec.metadata["end"]["status"] == "ok" and rec.topics()["/box/track"][1] > 0
+
+
+def test_stops_at_max_seconds_and_at_the_end_of_the_protocol(videos, tmp_path):
+    d, paths, _, _ = videos
+
+    def srcs():
+        return (VideoFileSource(paths[0], "cam0", start_ns=START), VideoFileSource(paths[1], "cam1", start_ns=START))
+
+    s = record(tmp_path / "a.mcap", srcs(), CALIB, MODEL, NoHandDetector(), None,
+               RecorderConfig("U", "H", max_seconds=0.5))
+    assert s.stop_reason == "max_seconds reached" and 15 <= s.pairs <= 17
+    tiny = Protocol("tiny", (CueSpec(0, "tz+", 0.3, 0.1),), countdown_s=0.1)
+    s = record(tmp_path / "b.mcap", srcs(), CALIB, MODEL, NoHandDetector(), tiny,
+               RecorderConfig("U", "H", lead_in_s=0.1, tail_s=0.1))
+    assert s.stop_reason == "protocol finished" and s.cues_written == 3 and s.pairs < N
