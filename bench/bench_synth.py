@@ -27,11 +27,13 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--no-viewer-topics", action="store_true")
     ap.add_argument("--vet", action="store_true", help="vet the generated clips with quality's filter")
+    ap.add_argument("--keep", metavar="DIR", default=None, help="write into DIR and keep the files")
     args = ap.parse_args(argv)
     from collect.synth.generate import generate
 
     with tempfile.TemporaryDirectory(prefix="bench-synth-") as tmp:
-        out, clips = Path(tmp) / "rec", Path(tmp) / "clips"
+        base = Path(args.keep) if args.keep else Path(tmp)
+        out, clips = base / "rec", base / "clips"
         t0 = time.perf_counter()
         cpu0 = _cpu_s()
         res = generate(out, args.users, args.clips_per_user, args.seed, clips_out=clips,
@@ -46,6 +48,11 @@ def main(argv: list[str] | None = None) -> int:
               f"{size / 2**20:.0f} MiB, load {os.getloadavg()[0]:.1f} on {os.cpu_count()} CPUs; target < 120 s")
         print(f"CPU time {cpu:.1f} s in all (this process and its workers): on {args.processes} otherwise idle "
               f"cores the wall time would be about {cpu / args.processes:.1f} s")
+        from collect.recording import open_recording
+
+        for p in res.recordings:
+            open_recording(p).verify()
+        print(f"the recording reader opened and verified all {len(res.recordings)} files")
         if args.vet:
             from annotate.dataset import ClipDataset
             from quality.vetting import vet_dataset
