@@ -109,3 +109,11 @@ def test_filter_nan_raw_is_stop():
     f = SafetyFilter()
     f.apply(np.full(6, 0.01), 1 / 30)
     assert np.all(f.apply(np.array([np.nan] * 6), 1 / 30) == 0)
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.lists(st.integers(0, 25), min_size=0, max_size=3).filter(lambda s: tuple(s) != (21, 3)))
+def test_fuzzed_wrong_shapes_raise_a_clear_error(cchp_policy, shape):
+    with pytest.raises(DataError, match=r"\(21, 3\)"):
+        cchp_policy.step(np.zeros(shape))
+    assert np.all(cchp_policy.safety.last == 0)
