@@ -40,6 +40,8 @@ def register(tree: CommandTree) -> None:
     p.add_argument("--no-mcap", action="store_true", help="do not write sim.mcap")
     p.add_argument("--no-figures", action="store_true", help="do not draw the PNG figures")
     p.add_argument("--no-collisions", action="store_true", help="skip self-collision checks (faster)")
+    p.add_argument("--online", action="store_true", help="replay the live policy (the model's stepper behind the "
+                   "safety filter, frame by frame) instead of whole-clip predictions")
     p.add_argument("--gui", action="store_true", help="show PyBullet's window (needs a display)")
     p.add_argument("--urdf", help="check self-collisions on this Gen3 URDF (e.g. Kinova's own, same link names) "
                    "instead of the generated one; the held box is then not collision-checked")
@@ -109,9 +111,11 @@ def _validate(args: argparse.Namespace) -> int:
     keep = not (args.no_mcap and args.no_figures)
     with Gen3Sim(cfg.replay.box, gui=args.gui, urdf_path=args.urdf) as sim:
         pick = context_picker(ds, split, model, args.context_clips)
-        res = validate_clips(model, clips, pick, cfg, ds.rate_hz, sim, progress=progress, keep=keep)
+        res = validate_clips(model, clips, pick, cfg, ds.rate_hz, sim, progress=progress, keep=keep,
+                             online=args.online)
     doc = res.to_dict() | {"dataset": str(ds.root), "split": split.name, "set": args.which,
-                           "model": getattr(model, "name", "?"), "checkpoint": args.checkpoint}
+                           "model": getattr(model, "name", "?"), "checkpoint": args.checkpoint,
+                           "online": args.online}
     outputs = {"report": str(out / "report.json")}
     if not args.no_figures:
         outputs["figure_errors"] = str(figures.error_distribution(res, out / "cumulative_rotation_error.png"))

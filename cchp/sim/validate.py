@@ -142,14 +142,29 @@ def _config_dict(cfg: ValidateConfig) -> dict:
     return asdict(cfg)
 
 
+def predict_clip(model: TwistModel, clip: Clip, context: Context | None, online: bool, rate_hz: float) -> np.ndarray:
+    """(n, 6) world-frame twists for a clip: the whole-clip prediction, or with ``online`` what the live
+    policy (:class:`cchp.policy.OnlinePolicy`: the model's stepper behind the safety filter) outputs
+    frame by frame."""
+    if not online:
+        return np.asarray(model.predict(clip.x, context), dtype=np.float64)
+    from cchp.policy import OnlinePolicy
+
+    policy = OnlinePolicy(model, context)
+    policy.reset()
+    return np.stack([np.asarray(policy.step(f, t_s=k / rate_hz), dtype=np.float64).reshape(6)
+                     for k, f in enumerate(clip.x)])
+
+
 def validate_clips(model: TwistModel, clips: Sequence[Clip], context_of: Callable[[Clip], Context | None],
                    cfg: ValidateConfig, rate_hz: float, sim: Gen3Sim | None = None,
-                   progress: Callable | None = None, keep: bool = True) -> ValidationResult:
+                   progress: Callable | None = None, keep: bool = True, online: bool = False) -> ValidationResult:
     """Predict, replay and report every clip; ``context_of(clip)`` gives the model's context for it.
 
     ``rate_hz``: the clips' rate; the controller runs one step per frame
     (its ``dt`` is set to ``1 / rate_hz``). ``keep``: keep replays and
-    predictions (for figures and the MCAP).
+    predictions (for figures and the MCAP). ``online``: replay the live
+    policy's output (see :func:`predict_clip`) instead of whole-clip predictions.
     """
     if not clips:
         raise DataError("no clips to validate (check the split and --set)")
@@ -159,7 +174,7 @@ def validate_clips(model: TwistModel, clips: Sequence[Clip], context_of: Callabl
     reports, replays, preds = [], [], []
     it = progress(clips, "validate", len(clips)) if progress else clips
     for clip in it:
-        pred = np.asarray(model.predict(clip.x, context_of(clip)), dtype=np.float64)
+        pred = predict_clip(model, clip, context_of(clip), online, rate_hz)
         if pred.shape != (clip.n, 6):
             raise DataError(f"model {model.name!r} returned shape {pred.shape} for clip {clip.id}, "
                             f"expected ({clip.n}, 6)")

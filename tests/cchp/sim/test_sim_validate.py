@@ -114,3 +114,17 @@ def test_top_fraction_and_bad_inputs(tiny_dataset):
         split_clips(ClipDataset(tiny_dataset), "s0", "nope")
     with pytest.raises(DataError):
         replay_twists(np.zeros((5, 3)), ReplayConfig(), None)
+
+
+def test_online_replay_goes_through_the_live_policy(tiny_dataset):
+    from cchp.baselines import MotionCloning
+
+    ds = ClipDataset(tiny_dataset)
+    clips, split = split_clips(ds, "s0", "train", limit=1)
+    model = MotionCloning.fit(ds.clips(split.train))
+    offline = validate_clips(model, clips, lambda c: None, ValidateConfig(), RATE, None)
+    online = validate_clips(model, clips, lambda c: None, ValidateConfig(), RATE, None, online=True)
+    a, b = offline.predictions[0], online.predictions[0]
+    assert a.shape == b.shape == (150, 6) and np.all(np.isfinite(b))
+    assert np.linalg.norm(b[:, :3], axis=1).max() <= gen3.MAX_LINEAR_SPEED  # the safety filter's limits
+    np.testing.assert_allclose(b, a, atol=1e-6)  # MC's stepper equals its whole-clip prediction here
