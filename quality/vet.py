@@ -34,7 +34,7 @@ class VetConfig:
 
     alpha: accept a user when the one-sided p-value is below it.
     features: which keypoint features the DTW compares.
-    window: Sakoe-Chiba band in frames (None = exact full DTW).
+    window: Sakoe-Chiba band in compared frames, i.e. after ``features.frame_step`` (None = full DTW).
     nan_policy: how NaN frames are handled before the DTW kernel.
     max_nan_fraction: clips with a larger fraction of missing keypoint
     coordinates are excluded. redo_ratio: a clip is named for redo when the
