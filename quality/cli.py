@@ -44,7 +44,8 @@ def add_vet_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--velocity", action="store_true", help="also compare keypoint velocities")
     p.add_argument("--frame-step", type=int, default=2,
                    help="compare every N-th frame (default 2: 30 Hz clips at 15 Hz; 1 = every frame)")
-    p.add_argument("--window", type=int, default=None, help="Sakoe-Chiba band in compared frames (after --frame-step; default: no band)")
+    p.add_argument("--window", type=int, default=None,
+                   help="Sakoe-Chiba band in compared frames (after --frame-step; default: no band)")
     p.add_argument("--nan-policy", choices=NAN_POLICIES, default="interpolate",
                    help="missing keypoints: interpolate over time (default) or drop the frames")
     p.add_argument("--max-nan-fraction", type=float, default=0.5,
