@@ -172,7 +172,8 @@ def _record(args: argparse.Namespace) -> int:
             with CueDisplay(protocol, args.host, args.port) as display:
                 log(f"cue display: {display.url}")
                 summary = record(args.out, sources, calib, model, detector, protocol, cfg,
-                                 status=_status_printer(), cue_sink=display.on_event, stop=stop)
+                                 status=_status_printer(), cue_sink=display.on_event, stop=stop,
+                                 clock=display.update)
         else:
             summary = record(args.out, sources, calib, model, detector, protocol, cfg, status=_status_printer(),
                              stop=stop)

@@ -64,6 +64,8 @@ class CueDisplay:
         self.protocol, self.host, self.port = protocol, host, int(port)
         self._server = None
         self._current: ScheduledCue | None = None
+        self._last_update_ns = -(10**18)
+        self.min_interval_ns = 40_000_000  # animate at 25 Hz at most
 
     def __enter__(self) -> "CueDisplay":
         import viser
@@ -91,6 +93,7 @@ class CueDisplay:
 
     def on_event(self, ev: ScheduledCue) -> None:
         self._current = ev
+        self._last_update_ns = -(10**18)
         if self._server is None:
             return
         n = len(self.protocol.cues)
@@ -101,8 +104,9 @@ class CueDisplay:
     def update(self, t_ns: int) -> None:
         """Animate the box and the countdown for capture time ``t_ns``."""
         ev = self._current
-        if self._server is None or ev is None:
+        if self._server is None or ev is None or 0 <= t_ns - self._last_update_ns < self.min_interval_ns:
             return
+        self._last_update_ns = t_ns
         from collect.box import matrix_to_quat, rotvec_to_matrix
 
         dt = (t_ns - ev.t_ns) / 1e9

@@ -140,9 +140,9 @@ def session_metadata(cfg: RecorderConfig, protocol: Protocol | None, sources, re
 class _Session:
     """State of one running recording (used by :func:`record`)."""
 
-    def __init__(self, writer, calibration, sources, box_model, detector, protocol, cfg, cue_sink):
+    def __init__(self, writer, calibration, sources, box_model, detector, protocol, cfg, cue_sink, clock):
         self.w, self.calib, self.sources, self.model = writer, calibration, sources, box_model
-        self.detector, self.protocol, self.cfg, self.cue_sink = detector, protocol, cfg, cue_sink
+        self.detector, self.protocol, self.cfg, self.cue_sink, self.clock = detector, protocol, cfg, cue_sink, clock
         self.cams = [calibration.camera(s.name) for s in sources]
         self.aruco = make_detector(box_model)
         self.pairer = FramePairer((sources[0].name, sources[1].name), 1.0 / min(s.fps for s in sources))
@@ -205,6 +205,8 @@ class _Session:
             if self.protocol is not None:
                 self.schedule = cue_schedule(self.protocol, t_ns, self.cfg.lead_in_s)
         self.cues_until(t_ns)
+        if self.clock is not None:
+            self.clock(t_ns)
         (d0, k0), (d1, k1) = items
         prior = self.prior if self.prior is not None and t_ns - self.prior_t <= self.cfg.prior_max_age_s * 1e9 else None
         pose = estimate_box_pose(self.cams, [d0, d1], self.model, prior=prior)
@@ -263,11 +265,13 @@ def record(path: str | Path, sources: tuple[FrameSource, FrameSource], calibrati
            box_model: BoxModel, detector: HandDetector, protocol: Protocol | None, config: RecorderConfig,
            status: Callable[[RecordStatus], None] | None = None,
            cue_sink: Callable[[ScheduledCue], None] | None = None,
-           stop: threading.Event | None = None) -> RecordingSummary:
+           stop: threading.Event | None = None,
+           clock: Callable[[int], None] | None = None) -> RecordingSummary:
     """Record one session into the new MCAP file ``path`` (see the module docstring); returns its summary.
 
     ``sources`` are named after calibrated cameras (``cam0``, ``cam1``); ``status`` is called about every
-    ``config.status_interval_s`` of wall time; ``cue_sink`` receives each cue event as it is written.
+    ``config.status_interval_s`` of wall time; ``cue_sink`` receives each cue event as it is written and
+    ``clock`` every frame pair's capture time (ns; the cue display animates with it).
     """
     from collect.recording import RecordingWriter
 
@@ -278,7 +282,7 @@ def record(path: str | Path, sources: tuple[FrameSource, FrameSource], calibrati
         meta = session_metadata(config, protocol, sources, rec_id)
         with RecordingWriter(path, metadata=meta, calibration=calibration, protocol=protocol,
                              chunk_seconds=config.chunk_seconds) as writer:
-            sess = _Session(writer, calibration, sources, box_model, detector, protocol, config, cue_sink)
+            sess = _Session(writer, calibration, sources, box_model, detector, protocol, config, cue_sink, clock)
             reason = _run(sess, sources, firsts, config, status, stop)
             sess.pairer.finish()
             for ev in sess.pairer.pop_events():

@@ -55,8 +55,11 @@ def test_record_writes_every_stream(videos, tmp_path):
     srcs = (VideoFileSource(paths[0], "cam0", start_ns=START), VideoFileSource(paths[1], "cam1", start_ns=START))
     cfg = RecorderConfig("U01", "H07", save_images=True, lead_in_s=0.1)
     out = tmp_path / "rec.mcap"
-    summary = record(out, srcs, CALIB, MODEL, SyntheticDetector(CALIB, hand, noise_px=1.0), _protocol(), cfg)
+    seen_events, ticks = [], []
+    summary = record(out, srcs, CALIB, MODEL, SyntheticDetector(CALIB, hand, noise_px=1.0), _protocol(), cfg,
+                     cue_sink=seen_events.append, clock=ticks.append)
     assert summary.pairs == N and summary.stop_reason == "cam0: end of file"
+    assert len(ticks) == N and ticks == sorted(ticks) and len(seen_events) == summary.cues_written
     rec = open_recording(out)
     topics = rec.topics()
     for topic in ("/box/track", "/hand/keypoints", "/cam0/aruco", "/cam1/hand2d", "/cam0/image", "/cue"):
