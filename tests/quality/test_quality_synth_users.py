@@ -60,9 +60,11 @@ def test_split_rules_on_the_generated_set(generated15):
         tr = [i for i in s.train if ds.entries[i]["user"] == user]
         te = [i for i in s.test_in_sample if ds.entries[i]["user"] == user]
         for typ, half in ((1, 12), (2, 24)):
-            assert sum(ds.entries[i]["type"] == typ for i in tr) == half == sum(ds.entries[i]["type"] == typ for i in te)
+            n_tr, n_te = (sum(ds.entries[i]["type"] == typ for i in ids) for ids in (tr, te))
+            assert n_tr == half == n_te
         labels = {ds.entries[i]["label"] for i in tr}
         t2 = [i for i in te if ds.entries[i]["type"] == 2]
         assert sum(ds.entries[i]["label"] in labels for i in t2) == 12
-        assert Counter(ds.entries[i]["label"] for i in tr + te) == Counter(ds.entries[i]["label"] for i in ds.ids_of(user))
+        every = Counter(ds.entries[i]["label"] for i in ds.ids_of(user))
+        assert Counter(ds.entries[i]["label"] for i in tr + te) == every
     assert sorted(s.test_out_sample) == sorted(i for u in s.out_sample_users for i in ds.ids_of(u))
