@@ -9,6 +9,7 @@ that :meth:`collect.recording.RecordingWriter.write` stores. Missing values
 
 from __future__ import annotations
 
+import json
 import math
 from collections.abc import Mapping, Sequence
 from typing import Any
@@ -169,3 +170,33 @@ def truth_style_message(t_ns: int, user: str, family: str, params: Mapping[str, 
     """cchp.TruthStyle: the synthetic user's style family, parameters (JSON-able), reaction lag [s]."""
     return {"timestamp": stamp(t_ns), "user": str(user), "family": str(family), "params": dict(params),
             "lag_s": float(lag_s), "consistent": bool(consistent), "version": VERSION}
+
+
+_encode_list = json.JSONEncoder(separators=(",", ":"), allow_nan=False).encode
+
+
+def keypoint_reprs(xyz: np.ndarray) -> list[tuple[str, str, str] | None]:
+    """The JSON text of each of the 21 (21, 3) keypoints' coordinates (None where any is non-finite).
+
+    Formatting floats is the recorder's main cost; the hand message and its
+    SceneUpdate share these strings instead of formatting every coordinate twice.
+    """
+    a = np.asarray(xyz, dtype=np.float64)
+    if a.shape != (N_KEYPOINTS, 3):
+        raise DataError(f"xyz must have shape ({N_KEYPOINTS}, 3), got {a.shape}")
+    ok = np.isfinite(a).all(axis=1).tolist()
+    return [(repr(x), repr(y), repr(z)) if good else None for (x, y, z), good in zip(a.tolist(), ok)]
+
+
+def hand3d_message_json(t_ns: int, xyz: np.ndarray, conf: np.ndarray, reproj: np.ndarray | None = None,
+                        reprs: list[tuple[str, str, str] | None] | None = None) -> bytes:
+    """The compact JSON bytes of :func:`hand3d_message` (the same message); ``reprs`` from
+    :func:`keypoint_reprs` of ``xyz`` if already computed."""
+    r = keypoint_reprs(xyz) if reprs is None else reprs
+    kp = ",".join("[" + ",".join(p) + "]" if p is not None else "null" for p in r)
+    c = _encode_list(floats_or_null(conf, N_KEYPOINTS, "conf"))
+    rep = ("[" + ",".join(["null"] * N_KEYPOINTS) + "]" if reproj is None
+           else _encode_list(floats_or_null(reproj, N_KEYPOINTS, "reproj")))
+    ts = stamp(t_ns)
+    return ('{"timestamp":{"sec":%d,"nsec":%d},"frame_id":"world","keypoints":[%s],"confidence":%s,'
+            '"reprojection_error_px":%s,"version":1}' % (ts["sec"], ts["nsec"], kp, c, rep)).encode()

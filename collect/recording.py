@@ -367,16 +367,21 @@ class RecordingWriter:
         ``publish_time_ns``: capture time; ``log_time_ns``: receive time
         (None: the publish time), both int nanoseconds >= 0.
         """
+        pub, log = self._times(publish_time_ns, log_time_ns)
+        self._add(topic, schema_name, encode_message(message), pub, log)
+
+    def _times(self, publish_time_ns: int, log_time_ns: int | None) -> tuple[int, int]:
+        """Checked (publish, log) times; also brings the camera topics before the first message."""
         if self._closed:
             raise RecordingError(f"{self.path} is closed; open a new RecordingWriter")
-        if not self._camera_topics_done:
-            self._camera_topics_done = True
-            self._write_camera_topics(int(publish_time_ns))
         pub = int(publish_time_ns)
         log = pub if log_time_ns is None else int(log_time_ns)
         if pub < 0 or log < 0:
             raise RecordingError(f"message times are nanoseconds >= 0, got publish={pub} log={log}")
-        self._add(topic, schema_name, encode_message(message), pub, log)
+        if not self._camera_topics_done:
+            self._camera_topics_done = True
+            self._write_camera_topics(pub)
+        return pub, log
 
     def _add(self, topic: str, schema_name: str, data: bytes, pub: int, log: int) -> None:
         cid = self._channel(topic, schema_name)
@@ -401,12 +406,13 @@ class RecordingWriter:
         ``/hand/scene``. ``xyz`` (21, 3) metres, world frame, NaN = missing; ``conf``, ``reproj`` (21,)."""
         from collect import messages, topics, viz
 
-        self.write(topics.HAND_3D, "cchp.HandKeypoints3D", messages.hand3d_message(t_ns, xyz, conf, reproj),
-                   t_ns, log_time_ns)
+        pub, log = self._times(t_ns, log_time_ns)
+        reprs = messages.keypoint_reprs(xyz)
+        self._add(topics.HAND_3D, "cchp.HandKeypoints3D",
+                  messages.hand3d_message_json(pub, xyz, conf, reproj, reprs), pub, log)
         if scene:
-            log = int(t_ns) if log_time_ns is None else int(log_time_ns)
-            self._add(topics.HAND_SCENE, "foxglove.SceneUpdate", viz.hand_scene_update_json(t_ns, xyz),
-                      int(t_ns), log)
+            self._add(topics.HAND_SCENE, "foxglove.SceneUpdate", viz.hand_scene_update_json(pub, xyz, reprs),
+                      pub, log)
 
     def write_box(self, t_ns: int, position: Any, quat_xyzw: Any, n_markers: int, reproj_px: float | None,
                   flags: Any = (), *, log_time_ns: int | None = None, viz_topics: bool = True) -> None:

@@ -18,7 +18,7 @@ from cchp.errors import DataError
 from collect import topics
 from collect.geometry import Calibration, CameraModel
 from collect.hand_topology import BONES, N_KEYPOINTS
-from collect.messages import stamp
+from collect.messages import keypoint_reprs, stamp
 
 #: sphere diameter of a keypoint, bone line thickness, metres
 KEYPOINT_DIAMETER_M = 0.012
@@ -198,17 +198,17 @@ _LINE_HEAD = ('{"type":2,"pose":{"position":{"x":0.0,"y":0.0,"z":0.0},"orientati
 _LINE_TAIL = '],"color":' + _compact(_BONE_COLOR) + ',"colors":[],"indices":[]}'
 
 
-def hand_scene_update_json(t_ns: int, xyz: np.ndarray) -> bytes:
+def hand_scene_update_json(t_ns: int, xyz: np.ndarray,
+                           reprs: list[tuple[str, str, str] | None] | None = None) -> bytes:
     """The compact JSON bytes of :func:`hand_scene_update` (same message), built without a dict walk.
 
-    The recorder writes one per hand frame, so this path formats each coordinate once and
-    splices pre-encoded constants (colours, sizes, orientations) around it.
+    The recorder writes one per hand frame, so this path formats each coordinate once (or takes
+    ``reprs`` from :func:`collect.messages.keypoint_reprs`) and splices pre-encoded constants
+    (colours, sizes, orientations) around it.
     """
-    a = np.asarray(xyz, dtype=float)
-    if a.shape != (N_KEYPOINTS, 3):
-        raise DataError(f"xyz must have shape ({N_KEYPOINTS}, 3), got {a.shape}")
-    ok = np.isfinite(a).all(axis=1).tolist()
-    pos = [f'{{"x":{x!r},"y":{y!r},"z":{z!r}}}' if good else "" for (x, y, z), good in zip(a.tolist(), ok)]
+    r = keypoint_reprs(xyz) if reprs is None else reprs
+    ok = [p is not None for p in r]
+    pos = ['{"x":' + p[0] + ',"y":' + p[1] + ',"z":' + p[2] + "}" if p is not None else "" for p in r]
     spheres = ",".join('{"pose":{"position":' + pos[i] + _SPHERE_TAIL[i] for i in range(N_KEYPOINTS) if ok[i])
     bones = ",".join(pos[i] + "," + pos[j] for i, j in BONES if ok[i] and ok[j])
     lines = _LINE_HEAD + bones + _LINE_TAIL if bones else ""

@@ -115,6 +115,10 @@ def test_hand3d_round_trip(frames):
     np.testing.assert_array_equal(xyz, np.stack([_missing_rows(frames[i][1]) for i in order]))
     np.testing.assert_array_equal(cc, np.stack([frames[i][2] for i in order]))
     assert xyz.dtype == np.float64 and xyz.shape == (len(frames), 21, 3)
+    for t, x, c, r in frames:
+        fast = json.loads(M.hand3d_message_json(t, x, c, r))
+        assert fast == json.loads(encode_message(M.hand3d_message(t, x, c, r)))
+        assert json.loads(M.hand3d_message_json(t, x, c)) == json.loads(encode_message(M.hand3d_message(t, x, c)))
 
 
 @SETTINGS
