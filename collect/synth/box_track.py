@@ -68,7 +68,7 @@ def _pnp_inits(cameras, Pb, uv, seen_c, seen) -> tuple[np.ndarray, np.ndarray, n
     return R, t, has
 
 
-def _gauss_newton(cameras, Pb, xn, seen, R, t, iterations: int = 5):
+def _gauss_newton(cameras, Pb, xn, seen, R, t, iterations: int = 3):
     """Refine poses R (n, 3, 3), t (n, 3) on corners Pb (P, 3) seen as xn (n, C, P, 2) where seen (n, C, P).
 
     Returns R, t and the RMS corner error (pixels). Left perturbations:
