@@ -8,7 +8,11 @@ Topics (JSON encoding, jsonschema schemas):
 - ``/tf`` ``foxglove.FrameTransform``: ``world -> base_link`` and each link
   from its parent (Kinova's link names), plus ``end_effector_link -> box_link``;
 - ``/sim/box/pose`` and ``/sim/box/true_pose`` ``foxglove.PoseInFrame``: the
-  achieved box pose and where the true (labelled) motion puts the box, in ``base_link``.
+  achieved box pose and where the true (labelled) motion puts the box, in ``base_link``;
+- ``/sim/robot`` ``foxglove.SceneUpdate`` (once): the arm's collision
+  capsules as cylinders and the box as a cube, frame-locked to the links, so
+  the 3D panel draws the arm moving with ``/tf``. The generated URDF is
+  attached as ``gen3.urdf``.
 
 Clips follow each other on one time base with a 1 s gap; the metadata record
 ``"validate"`` lists their ids and start times. The writer is the mcap
@@ -84,7 +88,7 @@ class _Out:
 
         self.w, self.ch = writer, {}
         self._schema_bytes = {"cchp.JointState": json.dumps(JOINT_STATE_SCHEMA, sort_keys=True).encode()}
-        for name in ("foxglove.FrameTransform", "foxglove.PoseInFrame"):
+        for name in ("foxglove.FrameTransform", "foxglove.PoseInFrame", "foxglove.SceneUpdate"):
             self._schema_bytes[name] = schemas.schema_bytes(name)
         self._sids: dict[str, int] = {}
 
@@ -95,6 +99,38 @@ class _Out:
             self.ch[topic] = self.w.register_channel(topic, "json", self._sids[schema])
         data = json.dumps(msg, separators=(",", ":"), allow_nan=False).encode()
         self.w.add_message(self.ch[topic], log_time=int(t_ns), data=data, publish_time=int(t_ns))
+
+
+def _color(r: float, g: float, b: float, a: float = 1.0) -> dict:
+    return {"r": r, "g": g, "b": b, "a": a}
+
+
+def _robot_scene(box) -> dict:
+    """A SceneUpdate with one frame-locked entity per link (cylinder along the link) and the box."""
+    from cchp.sim.urdf import _LINK_RADIUS, _align_z
+
+    ends = [np.array(j.xyz) for j in gen3.JOINTS] + [np.array(gen3.EE_XYZ)]
+    forever = {"sec": 0, "nsec": 0}
+    entities = []
+    for i, (name, end) in enumerate(zip(gen3.LINKS, ends)):
+        length = float(np.linalg.norm(end))
+        R = _align_z(end / length)
+        d = 2 * _LINK_RADIUS[i]
+        entities.append({
+            "timestamp": _stamp(0), "frame_id": name, "id": name, "lifetime": forever, "frame_locked": True,
+            "metadata": [], "arrows": [], "cubes": [], "lines": [], "triangles": [], "texts": [], "models": [],
+            "cylinders": [{"pose": {"position": dict(zip("xyz", map(float, end / 2))), "orientation": _quat_xyzw(R)},
+                           "size": {"x": d, "y": d, "z": length}, "bottom_scale": 1.0, "top_scale": 1.0,
+                           "color": _color(0.75, 0.75, 0.78)}],
+            "spheres": [{"pose": {"position": {"x": 0.0, "y": 0.0, "z": 0.0}, "orientation": _quat_xyzw(np.eye(3))},
+                         "size": {"x": d, "y": d, "z": d}, "color": _color(0.3, 0.4, 0.8)}]})
+    entities.append({
+        "timestamp": _stamp(0), "frame_id": "box_link", "id": "box", "lifetime": forever, "frame_locked": True,
+        "metadata": [], "arrows": [], "spheres": [], "cylinders": [], "lines": [], "triangles": [], "texts": [],
+        "models": [], "cubes": [{"pose": {"position": {"x": 0.0, "y": 0.0, "z": 0.0},
+                                          "orientation": _quat_xyzw(np.eye(3))},
+                                 "size": dict(zip("xyz", map(float, box.size))), "color": _color(0.85, 0.6, 0.3)}]})
+    return {"deletions": [], "entities": entities}
 
 
 def _write_clip(out: _Out, clip_id: str, rep: Replay, truth: np.ndarray, tool: np.ndarray, t0: int) -> int:
@@ -136,6 +172,10 @@ def write_sim_mcap(path: str | Path, clip_ids: Sequence[str], replays: Sequence[
         w.start(profile="", library="cobot-handling/cchp.sim")
         out, t0 = _Out(w), 0
         try:
+            from cchp.sim.urdf import gen3_urdf
+
+            w.add_attachment(0, 0, "gen3.urdf", "application/xml", gen3_urdf(cfg.box).encode())
+            out.write("/sim/robot", "foxglove.SceneUpdate", _robot_scene(cfg.box), 0)
             for cid, rep, y in zip(clip_ids, replays, labels):
                 truth = integrate_twists(rep.box[0], world_twists_to_base(y, cfg), rep.dt)
                 starts[cid] = t0

@@ -27,6 +27,15 @@ def test_validate_mc_writes_report_figures_and_mcap(tiny_dataset, tmp_path, caps
     q = np.array([[t["rotation"][k] for k in "xyzw"] for t in tf])
     np.testing.assert_allclose(np.linalg.norm(q, axis=1), 1.0, atol=1e-9)
     assert json.loads(rec.metadata["validate"]["clips"]) == [c["id"] for c in doc["clips"]]
+    from collect import schemas
+
+    scene = next(iter(rec.messages(topics=["/sim/robot"]))).data
+    schemas.validate("foxglove.SceneUpdate", scene)
+    assert {e["frame_id"] for e in scene["entities"]} >= {"base_link", "bracelet_link", "box_link"}
+    for name in ("/tf", "/sim/box/pose"):
+        m = next(iter(rec.messages(topics=[name])))
+        schemas.validate(m.schema_name, m.data)
+    assert b"<robot" in rec.attachments["gen3.urdf"]
 
 
 def test_validate_text_output_and_no_extras(tiny_dataset, tmp_path, capsys):
