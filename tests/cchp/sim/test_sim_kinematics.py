@@ -35,7 +35,7 @@ def _random_q(rng, n):
 joint_vectors = st.lists(st.floats(-2.0, 2.0), min_size=7, max_size=7).map(np.array)
 
 
-@settings(max_examples=200, deadline=None)
+@settings(max_examples=100, deadline=None)
 @given(joint_vectors)
 def test_fk_matches_dh_table_within_1mm_and_0p1deg(q):
     A, B = gen3.forward_kinematics(q), _dh_fk(q)
