@@ -183,6 +183,8 @@ class CCHPNet(nn.Module):
         """
         b, t_len, _ = feat.shape
         c = self.config
+        if not c.autoregressive:  # RANP: outputs do not feed back, so attend and predict all steps at once
+            return self._decode_parallel(feat, ctx, z, return_attention)
         state = (feat.new_zeros(b, c.hidden), feat.new_zeros(b, c.hidden))
         y_prev = feat.new_zeros(b, c.d_y)
         means, stds, atts = [], [], []
@@ -201,6 +203,19 @@ class CCHPNet(nn.Module):
                 y_prev = torch.where(use, y_true[:, t], y_prev)
         att = torch.stack(atts, dim=1) if return_attention else None
         return torch.stack(means, 1), torch.stack(stds, 1), att
+
+    def _decode_parallel(self, feat: torch.Tensor, ctx: Encoded, z: torch.Tensor, return_attention: bool
+                         ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor | None]:
+        b, t_len, _ = feat.shape
+        h = self.encode_sequences(feat, feat.new_zeros(b, t_len, self.config.d_y))
+        q = self.keys_of(h)
+        scores = torch.einsum("bld,btd->btl", ctx.keys, q) / math.sqrt(ctx.keys.shape[-1])
+        w = torch.softmax(scores.masked_fill(ctx.mask[:, None, :] <= 0, float("-inf")), dim=2)
+        r = torch.einsum("btl,bly->bty", w, ctx.y)
+        zz = z[:, None, :].expand(b, t_len, z.shape[-1])
+        mu, sd = self.head(r.reshape(b * t_len, -1), h.reshape(b * t_len, -1), zz.reshape(b * t_len, -1))
+        shape = (b, t_len, self.config.d_y)
+        return mu.reshape(shape), sd.reshape(shape), (w if return_attention else None)
 
     # whole model ---------------------------------------------------------------
     def encode_context(self, feat: torch.Tensor, y: torch.Tensor, mask: torch.Tensor) -> Encoded:

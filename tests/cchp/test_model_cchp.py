@@ -121,3 +121,13 @@ def test_bad_checkpoint_is_a_clear_error(tmp_path):
         load_model(tmp_path / "bad.pt")
     with pytest.raises(DataError, match="no checkpoint"):
         load_model(tmp_path / "missing.pt")
+
+
+def test_ranp_parallel_decoder_equals_online_kernel():
+    rng = np.random.default_rng(0)
+    m = RANP(CCHPConfig(**TINY, autoregressive=False))
+    ctx = [(rng.normal(0.3, 0.05, (12, 21, 3)).astype(np.float32), rng.normal(0, .1, (12, 6)).astype(np.float32))
+           for _ in range(2)]
+    x = rng.normal(0.3, 0.05, (15, 21, 3)).astype(np.float32)
+    st = m.stepper(ctx)
+    np.testing.assert_allclose(np.stack([st.step(f) for f in x]), m.predict(x, ctx), atol=1e-5)
