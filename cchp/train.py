@@ -229,6 +229,11 @@ def train(data, config: TrainConfig, out: str | Path | None = None, resume: bool
                 v = val_mse(net, val_batch) if val_batch is not None else terms["mse"]
                 state["history"].append({"step": state["step"], **terms, "val_mse": v,
                                          "seconds": time.monotonic() - t0})
+                if show_progress and rank == 0 and not sys.stderr.isatty():
+                    from cchp.console import log
+
+                    log(f"step {state['step']}: " + " ".join(f"{k} {v_:.4g}" for k, v_ in terms.items())
+                        + f" val_mse {v:.4g}")
                 if v < state["best"]:
                     state["best"], state["bad"] = v, 0
                     state["best_state"] = copy.deepcopy(net.state_dict())
@@ -239,6 +244,10 @@ def train(data, config: TrainConfig, out: str | Path | None = None, resume: bool
             if state["bad"] >= config.patience:
                 stopped = "early_stop"
                 break
+    except KeyboardInterrupt:
+        if out is not None and rank == 0:  # keep what was learnt: `--resume` continues from here
+            _save(out, model, meta, state, opt, sampler, gen, finished=False)
+        raise
     finally:
         bar.close()
     if state["best_state"] is not None:
