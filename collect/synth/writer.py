@@ -20,7 +20,6 @@ end record's time come from the session clock, not the wall clock.
 from __future__ import annotations
 
 import json
-from contextlib import ExitStack
 from pathlib import Path
 from unittest import mock
 
@@ -51,12 +50,11 @@ class _SessionClockWriter(RecordingWriter):
         super().__init__(path, **kwargs)
 
     def add_attachment(self, name: str, data: bytes, media_type: str) -> None:
-        self._mcap.add_attachment(create_time=self._clock_ns, log_time=self._clock_ns, name=name,
-                                  media_type=media_type, data=bytes(data))
+        with mock.patch.object(_recording, "_now_ns", lambda: self._clock_ns):
+            super().add_attachment(name, data, media_type)
 
     def close(self, status: str = "ok", detail: str = "") -> None:
-        with ExitStack() as stack:
-            stack.enter_context(mock.patch.object(_recording, "_utc_now", lambda: _utc(self._end_ns)))
+        with mock.patch.object(_recording, "_utc_now", lambda: _utc(self._end_ns)):
             super().close(status, detail)
 
 
