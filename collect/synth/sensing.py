@@ -47,7 +47,6 @@ class SensingSpec:
     drop_prob: float = 0.004
     jitter_ms: float = 1.5
     latency_ms: tuple[float, float] = (18.0, 35.0)
-    processing_ms: float = 6.0
 
     def __post_init__(self) -> None:
         probs = (self.kp_miss, self.hand_miss, self.marker_miss, self.drop_prob)
