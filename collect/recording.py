@@ -292,13 +292,17 @@ class RecordingWriter:
     / ``protocol.json``; with a calibration, the first message also brings the
     camera topics (``/{cam}/calibration`` and world->camera ``/tf``) that
     viewers need. Refuses to overwrite an existing file (raw recordings are
-    never rewritten) unless ``overwrite`` is set.
+    never rewritten) unless ``overwrite`` is set. ``clock_ns`` (default: the
+    system clock) gives the attachment times and the ``end`` record's time, so
+    that a generator can write byte-identical files.
     """
 
     def __init__(self, path: str | os.PathLike, *, metadata: Mapping[str, Mapping[str, str]] | None = None,
                  calibration: Calibration | None = None, protocol: Protocol | None = None,
-                 chunk_size: int = 1 << 20, chunk_seconds: float = 1.0, overwrite: bool = False) -> None:
+                 chunk_size: int = 1 << 20, chunk_seconds: float = 1.0, overwrite: bool = False,
+                 clock_ns: Callable[[], int] | None = None) -> None:
         self.config = WriterConfig(chunk_size, chunk_seconds)
+        self._clock_ns = clock_ns
         self.path = Path(path)
         self.calibration = calibration
         try:
@@ -450,7 +454,7 @@ class RecordingWriter:
 
     def add_attachment(self, name: str, data: bytes, media_type: str) -> None:
         """Attach a file (``data`` bytes) under ``name`` with its media type."""
-        now = _now_ns()
+        now = _now_ns() if self._clock_ns is None else int(self._clock_ns())
         self._mcap.add_attachment(create_time=now, log_time=now, name=name, media_type=media_type,
                                   data=bytes(data))
         self._file.flush()
@@ -461,7 +465,8 @@ class RecordingWriter:
             return
         self._closed = True
         try:
-            self._mcap.add_metadata("end", {"status": status, "detail": detail, "ended_utc": _utc_now(),
+            ended = _utc_now() if self._clock_ns is None else _utc_from_ns(int(self._clock_ns()))
+            self._mcap.add_metadata("end", {"status": status, "detail": detail, "ended_utc": ended,
                                             "messages": str(self.message_count)})
             self._mcap.finish()
             self._file.flush()
@@ -478,6 +483,10 @@ def _now_ns() -> int:
 
 def _utc_now() -> str:
     return _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds")
+
+
+def _utc_from_ns(t_ns: int) -> str:
+    return _dt.datetime.fromtimestamp(t_ns / 1e9, tz=_dt.timezone.utc).isoformat(timespec="seconds")
 
 
 # ----------------------------------------------------------------------------------

@@ -243,3 +243,14 @@ def test_file_reads_with_the_mcap_library(tmp_path):
     with open(path, "rb") as f:
         records = list(StreamReader(f, validate_crcs=True).records)  # checks the data-section CRC too
     assert type(records[-1]).__name__ == "Footer"
+
+
+def test_clock_makes_files_byte_identical(tmp_path):
+    def write(name):
+        clock = iter(range(10**9, 10**9 + 100))
+        with RecordingWriter(tmp_path / name, calibration=_calibration(), clock_ns=lambda: next(clock)) as w:
+            w.write_hand3d(5, np.zeros((21, 3)), np.ones(21))
+        return (tmp_path / name).read_bytes()
+
+    assert write("a.mcap") == write("b.mcap")
+    assert open_recording(tmp_path / "a.mcap").metadata["end"]["ended_utc"].startswith("1970-01-01T00:00:01")
