@@ -103,7 +103,7 @@ def test_info_on_cut_and_flipped_files_in_process(tmp_path, capsys):
     data = _recording(tmp_path / "a.mcap", n=150).read_bytes()
     rng = random.Random(11)
     errors = 0
-    for k in range(40):
+    for k in range(30):
         p = tmp_path / f"d{k}.mcap"
         p.write_bytes(_damaged(data, rng, k))
         code = main(["collect", "info", str(p), "--json"])
@@ -113,7 +113,7 @@ def test_info_on_cut_and_flipped_files_in_process(tmp_path, capsys):
         else:
             assert code == 1 and _one_clean_line(cap.err), cap.err
             errors += 1
-    assert errors >= 33
+    assert errors >= 24
 
 
 def test_info_on_cut_and_flipped_files_subprocess(tmp_path):

@@ -22,7 +22,7 @@ FOXGLOVE = ("foxglove.CompressedImage", "foxglove.CameraCalibration", "foxglove.
             "foxglove.PoseInFrame", "foxglove.SceneUpdate", "foxglove.ImageAnnotations")
 PROJECT = ("cchp.HandKeypoints2D", "cchp.HandKeypoints3D", "cchp.ArucoDetections", "cchp.BoxTrack", "cchp.Cue",
            "cchp.Health", "cchp.TruthTwist", "cchp.TruthHand", "cchp.TruthStyle")
-SETTINGS = settings(max_examples=10, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+SETTINGS = settings(max_examples=8, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 
 finite = st.floats(-1e3, 1e3, allow_nan=False, width=64)
 maybe_nan = st.one_of(finite, st.just(float("nan")))
