@@ -90,10 +90,13 @@ class GroupedMLP(nn.Module):
             self.biases.append(nn.Parameter(torch.empty(groups, b).uniform_(-bound, bound)))
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
-        h = torch.einsum("ni,gio->ngo", x, self.weights[0]) + self.biases[0]
+        w0 = self.weights[0]
+        g, i, o = w0.shape
+        h = (x @ w0.permute(1, 0, 2).reshape(i, g * o)).reshape(-1, g, o).transpose(0, 1)  # (G, N, out)
+        h = h + self.biases[0][:, None, :]
         for w, b in zip(self.weights[1:], self.biases[1:]):
-            h = torch.einsum("ngi,gio->ngo", torch.relu(h), w) + b
-        return h
+            h = torch.baddbmm(b[:, None, :], torch.relu(h), w)
+        return h.transpose(0, 1)
 
 
 @dataclass
@@ -162,10 +165,10 @@ class CCHPNet(nn.Module):
     # decoder -----------------------------------------------------------------
     def attend(self, q: torch.Tensor, ctx: Encoded) -> tuple[torch.Tensor, torch.Tensor]:
         """q (B, Dk) over ctx keys -> (r (B, D_y), weights (B, L))."""
-        scores = torch.einsum("bld,bd->bl", ctx.keys, q) / math.sqrt(ctx.keys.shape[-1])
+        scores = torch.bmm(ctx.keys, q[:, :, None])[:, :, 0] / math.sqrt(ctx.keys.shape[-1])
         scores = scores.masked_fill(ctx.mask <= 0, float("-inf"))
         w = torch.softmax(scores, dim=1)
-        return torch.einsum("bl,bly->by", w, ctx.y), w
+        return torch.bmm(w[:, None, :], ctx.y)[:, 0], w
 
     def head(self, r: torch.Tensor, h: torch.Tensor, z: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """f_y: r (B, D_y), h (B, H), z (B, D_z) -> mean, std (B, D_y)."""
