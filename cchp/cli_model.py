@@ -9,11 +9,16 @@ from pathlib import Path
 from cchp.errors import DataError, UsageError
 
 
+#: Table I's ablation rows: TrainConfig fields each one changes (row name "cchp_<key>").
+ABLATIONS = {"pm0.1": {"p_match": 0.1}, "pm1.0": {"p_match": 1.0},
+             "tf0.1": {"p_tf_start": 0.1, "p_tf_end": 0.1}, "tf0.5": {"p_tf_start": 0.5, "p_tf_end": 0.5},
+             "tf0.9": {"p_tf_start": 0.9, "p_tf_end": 0.9}}
+
+
 def register(tree) -> None:
     p = tree.command("train", _train, help="train CCHP, RANP, the LSTM or motion cloning on a clip data set",
                      example="cchp train data/synth15 --split paper --model cchp -o models/cchp.pt\n"
-                             "cchp train data/synth15 --split paper --model cchp --p-tf 0.9 --p-tf-end 0.9 "
-                             "-o models/cchp_tf0.9.pt\n"
+                             "cchp train data/synth15 --split paper --ablation tf0.9 -o models/cchp_tf0.9.pt\n"
                              "torchrun --nproc-per-node 2 -m cchp.cli train data/synth15 --split paper -o m.pt")
     p.add_argument("dataset", help="clip data set folder")
     p.add_argument("--split", required=True, help="split name under DATASET/splits (or a split .json)")
@@ -34,6 +39,8 @@ def register(tree) -> None:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--threads", type=int, default=None, help="torch CPU threads")
     p.add_argument("--resume", action="store_true", help="continue the run saved in --out")
+    p.add_argument("--ablation", choices=sorted(ABLATIONS),
+                   help="a Table I ablation of CCHP: pm0.1 / pm1.0 set p_M; tf0.1 / tf0.5 / tf0.9 a constant p_TF")
 
     p = tree.command("eval", _eval, help="Table I (and its figures) for trained models on a split's test clips",
                      example="cchp eval data/synth15 --split paper --models-dir models --out report\n"
@@ -66,11 +73,16 @@ def _train(args: argparse.Namespace) -> int:
     from cchp.data import load_split_data
     from cchp.train import TrainConfig, train
 
-    cfg = TrainConfig(model=args.model, lr=args.lr, batch_size=args.batch_size, max_steps=args.steps,
-                      max_minutes=args.minutes, p_tf_start=args.p_tf, p_tf_hold_steps=args.p_tf_hold,
-                      p_tf_end=args.p_tf_end, p_tf_decay_steps=args.p_tf_decay, p_match=args.p_match,
-                      context_clips=args.context_clips, val_fraction=args.val_fraction, patience=args.patience,
-                      seed=args.seed, threads=args.threads)
+    fields = dict(model=args.model, lr=args.lr, batch_size=args.batch_size, max_steps=args.steps,
+                  max_minutes=args.minutes, p_tf_start=args.p_tf, p_tf_hold_steps=args.p_tf_hold,
+                  p_tf_end=args.p_tf_end, p_tf_decay_steps=args.p_tf_decay, p_match=args.p_match,
+                  context_clips=args.context_clips, val_fraction=args.val_fraction, patience=args.patience,
+                  seed=args.seed, threads=args.threads)
+    if args.ablation:
+        if args.model != "cchp":
+            raise UsageError("--ablation applies to --model cchp")
+        fields.update(ABLATIONS[args.ablation])
+    cfg = TrainConfig(**fields)
     data = load_split_data(args.dataset, args.split)
     res = train(data, cfg, args.out, resume=args.resume)
     summary = {"checkpoint": str(args.out), "model": args.model, "steps": res.steps, "seconds": res.seconds,

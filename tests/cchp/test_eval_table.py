@@ -105,6 +105,8 @@ def test_cli_errors_are_one_line(ds, tmp_path, capsys):
     assert main(["train", str(ds), "--split", "nosuch", "-o", str(tmp_path / "m.pt")]) == 1
     assert "no split" in capsys.readouterr().err
     assert main(["train", str(ds), "--split", "toy", "--model", "gpt", "-o", str(tmp_path / "m.pt")]) == 2
+    assert main(["train", str(ds), "--split", "toy", "--model", "lstm", "--ablation", "tf0.5",
+                 "-o", str(tmp_path / "m.pt")]) == 2
     assert main(["run", str(tmp_path / "none.pt"), "x.mcap"]) == 1
     assert "no checkpoint" in capsys.readouterr().err
 
