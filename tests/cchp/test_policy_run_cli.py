@@ -47,3 +47,16 @@ def test_run_context_model_needs_context(tmp_path, capsys):
     save(tmp_path / "c.pt", CCHP(CCHPConfig(hidden=8, d_z=4, f_hand=(8,), f_phi=(8,), f_y=(8,), key_dim=4)))
     assert main(["run", str(tmp_path / "c.pt"), str(tmp_path / "none.mcap")]) == 2
     assert "--context" in capsys.readouterr().err
+
+
+def test_run_cchp_with_a_context_data_set(tmp_path, capsys):
+    from cchp.model import CCHP, CCHPConfig
+
+    root, _ = toy.make_dataset(tmp_path / "ctx", n_users=2, clips_per_user=4, n=12, out_users=1)
+    save(tmp_path / "c.pt", CCHP(CCHPConfig(hidden=8, d_z=4, f_hand=(8,), f_phi=(8,), f_y=(8,), key_dim=4)))
+    rec = _recording(tmp_path / "r.mcap", toy.make_clips(n_users=1, clips_per_user=2, n=20)[0].x)
+    assert main(["run", str(tmp_path / "c.pt"), str(rec), "--context", str(root), "--user", "U00", "--z", "sample",
+                 "--json"]) == 0
+    tw = np.array([json.loads(s)["twist"] for s in capsys.readouterr().out.strip().splitlines()])
+    assert tw.shape == (20, 6) and np.all(np.isfinite(tw)) and np.all(np.linalg.norm(tw[:, :3], axis=1) <= 0.25)
+    assert main(["run", str(tmp_path / "c.pt"), str(rec), "--context", str(root), "--user", "NOBODY"]) == 1
