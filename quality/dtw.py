@@ -138,23 +138,33 @@ class FeatureConfig:
         return 3 * len(self.keypoints) * (2 if self.velocity else 1)
 
 
+def used_keypoints(cfg: FeatureConfig) -> tuple[int, ...]:
+    """Keypoint indices the features read: ``cfg.keypoints`` plus the wrist (0) when it is the origin."""
+    extra = (0,) if cfg.origin != "world" and 0 not in cfg.keypoints else ()
+    return tuple(sorted(set(cfg.keypoints) | set(extra)))
+
+
 def clip_features(x: np.ndarray, rate_hz: float, cfg: FeatureConfig = FeatureConfig(),
                   nan_policy: str = "interpolate", name: str = "clip") -> np.ndarray:
     """(n, 21, 3) keypoints [m, world frame, NaN = missing] -> (n', cfg.dim) float64 features, no NaN.
 
     ``n' = ceil(n / cfg.frame_step)`` (fewer with ``nan_policy="drop"``).
 
-    NaN keypoints are filled (``fill_nan`` on the 63 coordinates) before the
+    Only the keypoints the features use (plus the wrist when it is the
+    origin) are read: their NaN values are filled (``fill_nan``) before the
     origin is subtracted and velocities are taken, so one missing wrist does
-    not blank a whole frame.
+    not blank a whole frame, and a keypoint the features ignore may be
+    missing throughout.
     """
     x = np.asarray(x, dtype=np.float64)
     if x.ndim != 3 or x.shape[1:] != (21, 3):
         raise DataError(f"{name}: keypoints must be (n, 21, 3), got {x.shape}")
     if x.shape[0] == 0:
         raise DataError(f"{name}: empty clip (no frames)")
-    flat = fill_nan(x.reshape(x.shape[0], 63), nan_policy, name=name)
-    kp = flat.reshape(-1, 21, 3)
+    used = used_keypoints(cfg)
+    flat = fill_nan(x[:, list(used), :].reshape(x.shape[0], 3 * len(used)), nan_policy, name=name)
+    kp = np.zeros((flat.shape[0], 21, 3))
+    kp[:, list(used), :] = flat.reshape(-1, len(used), 3)
     if cfg.origin == "wrist":
         kp = kp - kp[:, :1, :]
     elif cfg.origin == "clip_start":

@@ -22,7 +22,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from cchp.errors import DataError
-from quality.dtw import NAN_POLICIES, FeatureConfig, clip_features, distance_matrix
+from quality.dtw import NAN_POLICIES, FeatureConfig, clip_features, distance_matrix, used_keypoints
 from quality.stats import ttest_ind_result
 
 STATUSES = ("accepted", "rejected", "error")
@@ -156,9 +156,9 @@ def _usable(clip: ClipInput, rate_hz: float, cfg: VetConfig) -> np.ndarray:
         raise DataError(f"keypoints have shape {x.shape}, expected (n, 21, 3)")
     if x.shape[0] == 0:
         raise DataError("empty clip (no frames); record it again")
-    missing = float(np.mean(~np.isfinite(x)))
+    missing = float(np.mean(~np.isfinite(x[:, list(used_keypoints(cfg.features))])))
     if missing > cfg.max_nan_fraction:
-        raise DataError(f"{missing:.0%} of keypoint values are missing (NaN), more than "
+        raise DataError(f"{missing:.0%} of the compared keypoints' values are missing (NaN), more than "
                         f"{cfg.max_nan_fraction:.0%}; record it again")
     return clip_features(x, rate_hz, cfg.features, cfg.nan_policy, name=clip.id)
 
@@ -172,7 +172,8 @@ def _prepare(clips: list[ClipInput], rate_hz: float, cfg: VetConfig, verdict: Us
             verdict.excluded[c.id] = str(e)
             verdict.messages.append(f"clip {c.id} ({c.label}) excluded: {e}")
             continue
-        nan_frames = int(np.sum(~np.isfinite(np.asarray(c.x)).all(axis=(1, 2))))
+        used = np.asarray(c.x)[:, list(used_keypoints(cfg.features))]
+        nan_frames = int(np.sum(~np.isfinite(used).all(axis=(1, 2))))
         if nan_frames:
             gaps[c.id] = nan_frames
         verdict.ids.append(c.id)
@@ -181,8 +182,8 @@ def _prepare(clips: list[ClipInput], rate_hz: float, cfg: VetConfig, verdict: Us
     if gaps:
         how = "interpolated" if cfg.nan_policy == "interpolate" else "dropped"
         worst = max(gaps, key=gaps.get)
-        verdict.messages.append(f"{len(gaps)} clip(s) have frames with missing keypoints ({sum(gaps.values())} "
-                                f"frames {how}; most in {worst}: {gaps[worst]} frame(s))")
+        verdict.messages.append(f"{len(gaps)} clip(s) have frames with compared keypoints missing "
+                                f"({sum(gaps.values())} frames {how}; most in {worst}: {gaps[worst]} frame(s))")
     return feats
 
 

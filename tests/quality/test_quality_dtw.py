@@ -5,7 +5,7 @@ import pytest
 from dtaidistance import dtw_ndim
 
 from cchp.errors import DataError
-from quality.dtw import FeatureConfig, clip_features, distance_matrix, fill_nan
+from quality.dtw import FeatureConfig, clip_features, distance_matrix, fill_nan, used_keypoints
 
 
 def _seqs(n=6, d=3, seed=0):
@@ -126,3 +126,14 @@ def test_cli_copies_of_constants_match():
 
     assert qcli.DEFAULT_KEYPOINTS == dtw.DEFAULT_KEYPOINTS
     assert qcli.ORIGINS == dtw.ORIGINS and qcli.NAN_POLICIES == dtw.NAN_POLICIES
+
+
+def test_keypoints_outside_the_feature_set_may_be_missing_throughout():
+    x = np.random.default_rng(2).normal(size=(12, 21, 3))
+    x[:, 18] = np.nan  # a little-finger joint never seen
+    f = clip_features(x, 30.0, FeatureConfig(keypoints=(0, 8), frame_step=1))
+    assert np.isfinite(f).all() and f.shape == (12, 6)
+    with pytest.raises(DataError, match="every frame"):
+        clip_features(x, 30.0, FeatureConfig(keypoints=(0, 18)))
+    assert used_keypoints(FeatureConfig(keypoints=(8,))) == (0, 8)
+    assert used_keypoints(FeatureConfig(keypoints=(8,), origin="world")) == (8,)

@@ -95,7 +95,7 @@ def test_nan_frames_interpolated_with_a_message(fakes):
     clips[3].x[5:9] = np.nan
     clips[4].x[:, 0] = np.nan  # wrist lost throughout
     v = vet_user("U", _inputs(clips), RATE_HZ)
-    assert any("1 clip(s) have frames with missing keypoints (4 frames interpolated" in m and clips[3].id in m
+    assert any("1 clip(s) have frames with compared keypoints missing (4 frames interpolated" in m and clips[3].id in m
                for m in v.messages)
     assert clips[4].id in v.excluded and "every frame" in v.excluded[clips[4].id]
     assert v.status == "accepted"
