@@ -36,6 +36,7 @@ def register(tree) -> None:
     p.add_argument("--context-clips", type=int, default=6)
     p.add_argument("--val-fraction", type=float, default=0.1, help="train clips held out for early stopping")
     p.add_argument("--patience", type=int, default=8, help="validations without improvement before stopping")
+    p.add_argument("--val-every", type=int, default=50, help="steps between validations (and early-stop checks)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--threads", type=int, default=None, help="torch CPU threads")
     p.add_argument("--resume", action="store_true", help="continue the run saved in --out")
@@ -77,7 +78,7 @@ def _train(args: argparse.Namespace) -> int:
                   max_minutes=args.minutes, p_tf_start=args.p_tf, p_tf_hold_steps=args.p_tf_hold,
                   p_tf_end=args.p_tf_end, p_tf_decay_steps=args.p_tf_decay, p_match=args.p_match,
                   context_clips=args.context_clips, val_fraction=args.val_fraction, patience=args.patience,
-                  seed=args.seed, threads=args.threads)
+                  val_every=args.val_every, seed=args.seed, threads=args.threads)
     if args.ablation:
         if args.model != "cchp":
             raise UsageError("--ablation applies to --model cchp")
