@@ -52,11 +52,14 @@ def _policies(args, cfg):
 
 
 def _text(doc: dict) -> str:
+    from cchp.sim.study import METRICS
+
     s = doc["summary"]
     lines = [f"simulated user study: {doc['config']['n_users']} users x {doc['config']['n_tasks']} tasks "
              "(mean per user, 95% CI)"]
     for name, m in s["policies"].items():
-        parts = [f"{k} {v['mean']:.2f} [{v['lo']:.2f}, {v['hi']:.2f}]" for k, v in m.items() if k != "success_rate"]
+        parts = [f"{k} {m[k]['mean']:.2f} [{m[k]['lo']:.2f}, {m[k]['hi']:.2f}]" for k in METRICS]
+        parts.append(f"final error {m['final_err_cm']['mean']:.1f} cm / {m['final_err_deg']['mean']:.1f} deg")
         lines.append(f"  {name:>16}: " + ", ".join(parts) + f", success {100 * m['success_rate']:.0f}%")
     for k, t in s["paired_tests"].items():
         lines.append(f"  paired t-test {k}: t({t['df']:.0f}) = {t['statistic']:.2f}, p = {t['pvalue']:.3g}")

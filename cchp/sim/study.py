@@ -207,6 +207,8 @@ def _summaries(episodes: dict[str, list[dict]], names: Sequence[str], cfg: Study
     for name in names:
         out["policies"][name] = {m: mean_ci([per_user[name][u][m] for u in users]) for m in METRICS}
         out["policies"][name]["success_rate"] = float(np.mean([e["success"] for e in episodes[name]]))
+        for m in ("final_err_cm", "final_err_deg"):  # over episodes: how close each policy got
+            out["policies"][name][m] = mean_ci([e[m] for e in episodes[name]])
     for m in METRICS:
         stat, p, df = ttest_rel([per_user[a][u][m] for u in users], [per_user[b][u][m] for u in users])
         out["paired_tests"][m] = {"statistic": stat, "pvalue": p, "df": df, "a": a, "b": b}
