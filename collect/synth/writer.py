@@ -13,16 +13,14 @@ the true exposure times: ``/truth/twist`` and ``/truth/hand`` every frame,
 ``/truth/style`` once. Metadata ``session`` (``synthetic: "true"``) and
 ``synthetic`` (the generator's parameters, JSON-encoded where structured).
 
-Byte-identical output for the same inputs: the attachment times and the
-end record's time come from the session clock, not the wall clock.
+Byte-identical output for the same inputs: the writer's clock (attachment
+and end record times) is the session's clock, not the wall clock.
 """
 
 from __future__ import annotations
 
 import json
 from pathlib import Path
-from unittest import mock
-
 import numpy as np
 
 from collect import messages as msg
@@ -36,26 +34,20 @@ from collect.synth.session import Session
 DETECTOR = "synthetic-openpose"
 
 
+class _SessionClock:
+    """The writer's clock (attachment and end times, ns): the session start, then its end."""
+
+    def __init__(self, t_ns: int) -> None:
+        self.t_ns = int(t_ns)
+
+    def __call__(self) -> int:
+        return self.t_ns
+
+
 def _utc(t_ns: int) -> str:
     import datetime as dt
 
     return dt.datetime.fromtimestamp(t_ns / 1e9, tz=dt.timezone.utc).strftime("%Y-%m-%dT%H:%M:%S.%fZ")
-
-
-class _SessionClockWriter(RecordingWriter):
-    """A :class:`RecordingWriter` whose attachment and end times come from a given clock (reproducible files)."""
-
-    def __init__(self, path: Path, *, clock_ns: int, end_ns: int, **kwargs) -> None:
-        self._clock_ns, self._end_ns = int(clock_ns), int(end_ns)
-        super().__init__(path, **kwargs)
-
-    def add_attachment(self, name: str, data: bytes, media_type: str) -> None:
-        with mock.patch.object(_recording, "_now_ns", lambda: self._clock_ns):
-            super().add_attachment(name, data, media_type)
-
-    def close(self, status: str = "ok", detail: str = "") -> None:
-        with mock.patch.object(_recording, "_utc_now", lambda: _utc(self._end_ns)):
-            super().close(status, detail)
 
 
 def session_metadata(s: Session, recording_id: str, generator: dict[str, str]) -> dict[str, dict[str, str]]:
@@ -150,8 +142,9 @@ def write_session(path: str | Path, s: Session, *, recording_id: str, generator:
     path = Path(path)
     end_ns = int(s.clock.receive_ns.max()) + 10_000_000
     meta = session_metadata(s, recording_id, generator)
-    with _SessionClockWriter(path, clock_ns=s.t0_ns, end_ns=end_ns, metadata=meta, calibration=s.calibration,
-                             protocol=s.protocol, overwrite=overwrite) as w:
+    clock = _SessionClock(s.t0_ns)
+    with RecordingWriter(path, metadata=meta, calibration=s.calibration, protocol=s.protocol, overwrite=overwrite,
+                         clock_ns=clock) as w:
         u = s.user
         w.write(topics.TRUTH_STYLE, "cchp.TruthStyle",
                 msg.truth_style_message(s.t0_ns, u.id, u.family, u.params(), u.lag_s, u.consistent), s.t0_ns)
@@ -163,4 +156,5 @@ def write_session(path: str | Path, s: Session, *, recording_id: str, generator:
                 frames.pair(k)
             frames.truth_frame(k)
         frames.cues_until(None)
+        clock.t_ns = end_ns
     return path
