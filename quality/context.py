@@ -323,8 +323,17 @@ def write_redo_protocol(root: Path, protocol: Protocol, indices: Sequence[int]) 
 
 def write_context(out: str | Path, clips: dict[int, Clip], protocol: Protocol, verdict: UserVerdict,
                   vet_cfg: VetConfig, session_s: float) -> Path:
-    """The context as a clip data set (one user) with its protocol and vetting file; returns the folder."""
+    """The context as a clip data set (one user) with its protocol and vetting file; returns the folder.
+
+    Refuses (DataError) to write over a folder that holds another data set
+    than a context of the same user.
+    """
     root = Path(out)
+    if (root / "manifest.json").exists():
+        old = ClipDataset(root)
+        if old.manifest.get("kind") != "context" or old.user_ids() not in ([], [verdict.user]):
+            raise DataError(f"{root} already holds a data set that is not {verdict.user}'s context; "
+                            f"choose another --out folder")
     user = verdict.user
     facts = {"context": True, "protocol": protocol.name, "status": verdict.status, "p_value": verdict.p_value,
              "session_s": session_s}

@@ -173,3 +173,11 @@ def test_new_user_from_recording_cli(short_recording, tmp_path, capsys):
     assert r["n_clips"] == 4 and r["user"] == sample_users(1, seed=5)[0].id
     assert r["rounds"] == []  # a recording cannot repeat a cue: clips to redo go to redo-protocol.json
     assert len(load_context(out)) == 4
+
+
+def test_context_never_overwrites_another_data_set(fake_dataset, fakes):
+    root = fake_dataset(n_users=1, labels=["tx+", "ty+"], n=12)
+    before = (root / "manifest.json").read_bytes()
+    with pytest.raises(DataError, match="not NEW01's context"):
+        run_new_user(FakeSource(fakes), _short(), root)
+    assert (root / "manifest.json").read_bytes() == before
