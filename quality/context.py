@@ -276,6 +276,7 @@ def run_new_user(source: ClipSource, protocol: Protocol, out: str | Path, cfg: C
     of just those cues (same indices) to record and merge.
     """
     t_start = time.perf_counter()
+    check_out(Path(out), source.user)
     cues = {c.index: c for c in protocol.cues}
     clips: dict[int, Clip] = {}
     missing: dict[int, str] = {}
@@ -321,6 +322,15 @@ def write_redo_protocol(root: Path, protocol: Protocol, indices: Sequence[int]) 
     return path
 
 
+def check_out(root: Path, user: str) -> None:
+    """DataError when ``root`` holds a data set other than ``user``'s context (checked before recording)."""
+    if (root / "manifest.json").exists():
+        old = ClipDataset(root)
+        if old.manifest.get("kind") != "context" or old.user_ids() not in ([], [user]):
+            raise DataError(f"{root} already holds a data set that is not {user}'s context; "
+                            f"choose another --out folder")
+
+
 def write_context(out: str | Path, clips: dict[int, Clip], protocol: Protocol, verdict: UserVerdict,
                   vet_cfg: VetConfig, session_s: float) -> Path:
     """The context as a clip data set (one user) with its protocol and vetting file; returns the folder.
@@ -329,11 +339,7 @@ def write_context(out: str | Path, clips: dict[int, Clip], protocol: Protocol, v
     than a context of the same user.
     """
     root = Path(out)
-    if (root / "manifest.json").exists():
-        old = ClipDataset(root)
-        if old.manifest.get("kind") != "context" or old.user_ids() not in ([], [verdict.user]):
-            raise DataError(f"{root} already holds a data set that is not {verdict.user}'s context; "
-                            f"choose another --out folder")
+    check_out(root, verdict.user)
     user = verdict.user
     facts = {"context": True, "protocol": protocol.name, "status": verdict.status, "p_value": verdict.p_value,
              "session_s": session_s}

@@ -178,6 +178,8 @@ def test_new_user_from_recording_cli(short_recording, tmp_path, capsys):
 def test_context_never_overwrites_another_data_set(fake_dataset, fakes):
     root = fake_dataset(n_users=1, labels=["tx+", "ty+"], n=12)
     before = (root / "manifest.json").read_bytes()
+    src = FakeSource(fakes)
     with pytest.raises(DataError, match="not NEW01's context"):
-        run_new_user(FakeSource(fakes), _short(), root)
+        run_new_user(src, _short(), root)
     assert (root / "manifest.json").read_bytes() == before
+    assert not src.calls  # refused before anything was recorded
