@@ -77,6 +77,8 @@ def _window(n: int, dt: float, window_s: float) -> int:
 def clip_report(clip: Clip, pred: np.ndarray, rep: Replay, cfg: ValidateConfig) -> dict:
     """The per-clip report (JSON-ready) of one replay; ``pred`` (n, 6) world-frame predictions."""
     dt = rep.dt
+    bad = ~np.all(np.isfinite(pred), axis=1)
+    pred = np.where(bad[:, None], 0.0, pred)  # what the controller executes for a non-finite twist
     y_base = world_twists_to_base(clip.y, cfg.replay)
     p_base = world_twists_to_base(pred, cfg.replay)
     m = _window(rep.n, dt, cfg.window_s)
@@ -90,6 +92,7 @@ def clip_report(clip: Clip, pred: np.ndarray, rep: Replay, cfg: ValidateConfig) 
         "duration_s": rep.n * dt,
         "commanded_vs_achieved": twist_errors(rep.commanded, rep.achieved),
         "prediction_vs_label": twist_errors(pred, clip.y),
+        "nonfinite_predictions": int(bad.sum()),
         "limit_hits": {k: int(v.sum()) for k, v in rep.flags.items()},
         "self_collision_steps": int(rep.collision.sum()),
         "first_self_collision_s": float(first[0] * dt) if first.size else None,

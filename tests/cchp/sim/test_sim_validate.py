@@ -128,3 +128,20 @@ def test_online_replay_goes_through_the_live_policy(tiny_dataset):
     assert a.shape == b.shape == (150, 6) and np.all(np.isfinite(b))
     assert np.linalg.norm(b[:, :3], axis=1).max() <= gen3.MAX_LINEAR_SPEED  # the safety filter's limits
     np.testing.assert_allclose(b, a, atol=1e-6)  # MC's stepper equals its whole-clip prediction here
+
+
+def test_nonfinite_predictions_are_counted_and_not_executed(tiny_dataset):
+    class NaNModel(WristVelocityModel):
+        def predict(self, x, context=None):
+            out = super().predict(x)
+            out[10:20] = np.nan
+            return out
+
+    ds = ClipDataset(tiny_dataset)
+    clips, split = split_clips(ds, "s0", "train", limit=1)
+    res = validate_clips(NaNModel(), clips, lambda c: None, ValidateConfig(), RATE, None)
+    r = res.clips[0]
+    assert r["nonfinite_predictions"] == 10 and r["limit_hits"]["nonfinite"] == 10 and not r["safe"]
+    assert np.isfinite(r["cum_trans_err_cm"]) and np.isfinite(r["model_cum_trans_err_cm"])
+    assert np.all(np.isfinite(res.replays[0].q))
+    assert res.summary["unsafe_clips"] == [clips[0].id]
