@@ -223,14 +223,8 @@ def integrate(q: np.ndarray, qd: np.ndarray, dt: float) -> np.ndarray:
     return gen3.wrap_continuous(np.clip(q, gen3.LOWER, gen3.UPPER))
 
 
-def solve_ik(T_target: np.ndarray, q0: np.ndarray | None = None, tool: np.ndarray | None = None,
-             iterations: int = 300, tol_m: float = 1e-5, tol_rad: float = 1e-4) -> np.ndarray:
-    """Joint angles (7,) putting the tool at pose ``T_target`` (4, 4) in ``base_link``.
-
-    Damped Newton iterations from ``q0`` (default Kinova's home) within the
-    joint limits; raises DataError when the pose is out of reach.
-    """
-    q = gen3.HOME.copy() if q0 is None else np.asarray(q0, dtype=np.float64).copy()
+def _newton_ik(T_target: np.ndarray, q: np.ndarray, tool: np.ndarray | None, iterations: int, tol_m: float,
+               tol_rad: float) -> np.ndarray | None:
     for _ in range(iterations):
         J, T = gen3.jacobian(q, tool)
         e = np.concatenate([T_target[:3, 3] - T[:3, 3], rotation_error(T[:3, :3], T_target[:3, :3])])
@@ -238,9 +232,38 @@ def solve_ik(T_target: np.ndarray, q0: np.ndarray | None = None, tool: np.ndarra
             return q
         dq = J.T @ np.linalg.solve(J @ J.T + 1e-4 * np.eye(6), e)
         n = np.linalg.norm(dq)
-        q = gen3.wrap_continuous(np.clip(q + dq * min(1.0, 0.5 / max(n, 1e-12)), gen3.LOWER + 1e-3, gen3.UPPER - 1e-3))
-    raise DataError("start pose out of the Gen3's reach (inverse kinematics did not converge); "
-                    "choose a start position nearer the robot (e.g. --start 0.45 0 0.35)")
+        q = gen3.wrap_continuous(np.clip(q + dq * min(1.0, 0.5 / max(n, 1e-12)), gen3.LOWER + 1e-3,
+                                         gen3.UPPER - 1e-3))
+    return None
+
+
+def solve_ik(T_target: np.ndarray, q0: np.ndarray | None = None, tool: np.ndarray | None = None,
+             iterations: int = 200, tol_m: float = 1e-5, tol_rad: float = 1e-4, restarts: int = 16) -> np.ndarray:
+    """Joint angles (7,) putting the tool at pose ``T_target`` (4, 4) in ``base_link``.
+
+    Damped Newton iterations within the joint limits, from ``q0`` (default
+    Kinova's home) and then from seeded perturbations of it; of the solutions
+    found, the one farthest from the bounded joints' limits. Raises
+    DataError when the pose is out of reach.
+    """
+    base = gen3.HOME.copy() if q0 is None else np.asarray(q0, dtype=np.float64).copy()
+    rng = np.random.default_rng(0)
+    best, best_margin = None, -np.inf
+    for k in range(restarts + 1):
+        start = base if k == 0 else np.clip(base + rng.normal(0.0, 0.6, 7), gen3.LOWER + 1e-3, gen3.UPPER - 1e-3)
+        q = _newton_ik(T_target, start, tool, iterations, tol_m, tol_rad)
+        if q is None:
+            continue
+        b = ~gen3.CONTINUOUS
+        margin = float(np.min(np.minimum(q[b] - gen3.LOWER[b], gen3.UPPER[b] - q[b])))
+        if margin > best_margin:
+            best, best_margin = q, margin
+        if k == 0 and margin > 0.3:
+            break
+    if best is None:
+        raise DataError("start pose out of the Gen3's reach (inverse kinematics did not converge); "
+                        "choose another start (Kinova home holds the box at 0.577 0 0.434; e.g. --start 0.6 0 0.4)")
+    return best
 
 
 def rotation_error(R: np.ndarray, R_target: np.ndarray) -> np.ndarray:
