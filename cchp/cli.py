@@ -32,6 +32,7 @@ _STAGE_MODULES: tuple[str, ...] = (
     "cchp.sim.cli",
     "cchp.sim.cli_study",
     "cchp.cli_model",
+    "cchp.demo.cli",
 )
 
 _GROUP_HELP = {
@@ -109,6 +110,17 @@ def _version() -> str:
         return "0+unknown"
 
 
+def _silence_stdout() -> None:
+    """Point stdout at /dev/null so that the interpreter's final flush does not fail again."""
+    import os
+
+    try:
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+    except (OSError, ValueError):
+        pass
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point; returns the process exit code."""
     parser = build_parser()
@@ -128,6 +140,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     except KeyboardInterrupt:
         print("cchp: interrupted", file=sys.stderr)
         return 130
+    except BrokenPipeError:  # stdout closed early (e.g. piped to `head`): not an error of the data
+        _silence_stdout()
+        return 0
     except (OSError, ValueError) as e:
         if args.debug:
             raise

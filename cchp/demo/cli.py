@@ -1,0 +1,62 @@
+"""`cchp demo`: the whole pipeline on simulated users, with a report (what `make demo` runs)."""
+
+from __future__ import annotations
+
+import argparse
+import time
+from dataclasses import replace
+from pathlib import Path
+
+
+def _demo(args: argparse.Namespace) -> int:
+    from annotate.dataset import atomic_write_bytes
+    from cchp.console import emit, log, to_json
+    from cchp.demo.config import QUICK, DemoConfig
+    from cchp.demo.report import render_html, results
+    from cchp.demo.runner import RunContext, run_stages
+    from cchp.demo.stages import STAGES
+
+    cfg = replace(QUICK if args.quick else DemoConfig(), seed=args.seed)
+    out = Path(args.out).resolve()
+    if args.restart and out.exists():
+        import shutil
+
+        shutil.rmtree(out)
+    ctx = RunContext(out=out, config=cfg.to_dict() | {"quick": bool(args.quick)})
+    t0 = time.perf_counter()
+    run_stages(STAGES, ctx)
+    res = results(ctx, time.perf_counter() - t0)
+    atomic_write_bytes(out / "results.json", (to_json(res) + "\n").encode())
+    atomic_write_bytes(out / "report.html", render_html(ctx, res).encode())
+    art = {k: str(out / v) for k, v in res["artifacts"].items()}
+    how = {"recording": "Foxglove: open the file (File > Open local file)",
+           "rerun": f"rerun {art['rerun']}",
+           "checkpoint": f"cchp run {art['checkpoint']} {art['recording']} --context "
+                         f"{out / 'derive' / 'data'} --user {ctx.summary('run')['user']}",
+           "sim_mcap": "Foxglove: open the file (joint states, link transforms, box)",
+           "report": f"python3 -m webbrowser file://{art['report']}"}
+    summary = {"out": str(out), "results": str(out / "results.json"), "artifacts": art, "open_with": how,
+               "wall_s": res["provenance"]["wall_total_s"]}
+
+    def text(s: dict) -> str:
+        lines = [f"demo finished in {s['wall_s']:.0f} s; results in {s['results']}"]
+        lines += [f"  {k:10s} {v}\n             open: {how[k]}" for k, v in s["artifacts"].items()]
+        return "\n".join(lines)
+
+    log("")
+    emit(summary, args.json, text)
+    return 0
+
+
+def register(tree) -> None:
+    p = tree.command("demo", _demo, help="run the whole pipeline on simulated users and write a report",
+                     example="cchp demo --out demo-out\ncchp demo --quick --out /tmp/demo-quick --json",
+                     description="Simulated users -> MCAP recordings -> annotate derive -> quality vet -> "
+                                 "datasets split -> train (MC, LSTM, RANP, CCHP, ablations) -> eval (Table I) -> "
+                                 "validate on the simulated Gen3 + user study -> new-user context -> online run "
+                                 "-> rerun export; writes OUT/report.html and OUT/results.json. A killed demo "
+                                 "resumes at the first unfinished stage when run again with the same options.")
+    p.add_argument("--out", default="demo-out", help="output folder (default demo-out)")
+    p.add_argument("--quick", action="store_true", help="tiny sizes: the same pipeline in about 2 minutes")
+    p.add_argument("--seed", type=int, default=0, help="seed of the whole run (default 0)")
+    p.add_argument("--restart", action="store_true", help="delete OUT first instead of resuming")

@@ -1,0 +1,50 @@
+"""Sizes of the end-to-end demo (full and ``--quick``), one frozen config each."""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass
+
+from cchp.errors import UsageError
+
+
+@dataclass(frozen=True)
+class DemoConfig:
+    """What the demo generates and how long it trains.
+
+    ``users`` simulated users with ``clips_per_user`` cued clips each (the
+    paper's protocol order, first N); ``in_sample`` / ``out_sample`` users in
+    the split; ``train_steps`` optimiser steps per network (CCHP, RANP, LSTM
+    and the ablations); ``study_users`` x ``study_tasks`` closed-loop
+    episodes on the simulated Gen3.
+    """
+
+    seed: int = 0
+    users: int = 8
+    clips_per_user: int = 72
+    inconsistent: int = 1
+    in_sample: int = 4
+    out_sample: int = 2
+    train_steps: int = 300
+    ablation_steps: int = 150
+    ablations: tuple[str, ...] = ("pm0.1", "pm1.0", "tf0.1", "tf0.5", "tf0.9")
+    eval_max_targets: int | None = 48
+    validate_clips: int = 12
+    study_users: int = 3
+    study_tasks: int = 2
+    study_timeout_s: float = 20.0
+    threads: int = 2
+
+    def __post_init__(self) -> None:
+        if self.users < self.in_sample + self.out_sample + self.inconsistent:
+            raise UsageError(f"the demo needs users >= in_sample + out_sample + inconsistent "
+                             f"({self.in_sample}+{self.out_sample}+{self.inconsistent})")
+        if min(self.users, self.clips_per_user, self.train_steps, self.in_sample, self.out_sample) < 1:
+            raise UsageError("demo sizes must be positive")
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+
+QUICK = DemoConfig(users=4, clips_per_user=24, inconsistent=1, in_sample=2, out_sample=1, train_steps=40,
+                   ablation_steps=20, eval_max_targets=8, validate_clips=3, study_users=2, study_tasks=1,
+                   study_timeout_s=8.0)

@@ -1,0 +1,158 @@
+"""The demo's report: ``results.json`` and a static ``report.html`` (opens from disk, no network).
+
+Every number comes from the stage summaries of this run (``OUT/<stage>/stage.json``);
+figures are the PNG files the stages wrote, linked by relative paths.
+"""
+
+from __future__ import annotations
+
+import html
+import platform
+from pathlib import Path
+
+from cchp.demo.runner import RunContext
+
+SETTINGS = ("matching", "mis_motion", "new_user", "noisy")
+
+
+def _fmt(v, digits: int = 2) -> str:
+    if v is None:
+        return "n/a"
+    if isinstance(v, float):
+        return f"{v:.{digits}g}" if abs(v) < 1e-3 and v != 0 else f"{v:.{digits}f}"
+    return html.escape(str(v))
+
+
+def _table(head: list[str], rows: list[list[str]]) -> str:
+    th = "".join(f"<th>{h}</th>" for h in head)
+    body = "".join("<tr>" + "".join(f"<td>{c}</td>" for c in r) + "</tr>" for r in rows)
+    return f"<table><thead><tr>{th}</tr></thead><tbody>{body}</tbody></table>"
+
+
+def _img(path: str, caption: str) -> str:
+    return (f'<figure><img src="{html.escape(path)}" alt="{html.escape(caption)}">'
+            f"<figcaption>{html.escape(caption)}</figcaption></figure>")
+
+
+def table_one(table: dict) -> str:
+    rows = []
+    for model, cells in table.get("rows", {}).items():
+        r = [html.escape(model)]
+        for s in SETTINGS:
+            c = cells.get(s)
+            r.append("n/a" if not c else f"({_fmt(c.get('trans_rmse_cm_s'), 2)}, {_fmt(c.get('rot_err_deg_s'), 3)})")
+        rows.append(r)
+    return _table(["Model", "Matching", "Mis-motion", "New user", "Noisy"], rows)
+
+
+def vetting_table(vet: dict, truth: dict) -> str:
+    rows = [[html.escape(u), _fmt(v.get("p_value"), 3), html.escape(str(v.get("status"))),
+             html.escape(str(truth.get(u, {}).get("family", ""))),
+             html.escape(str(truth.get(u, {}).get("consistent", ""))), html.escape(", ".join(v.get("redo_clips") or []))]
+            for u, v in vet["users"].items()]
+    return _table(["User", "p-value", "Verdict", "True style", "Truly consistent", "Clips to redo"], rows)
+
+
+def study_table(study: dict) -> str:
+    summ = study.get("summary", {})
+    rows = []
+    for pol, metrics in summ.get("policies", {}).items():
+        for m in ("hand_translation_m", "hand_rotation_deg", "time_s"):
+            s = metrics.get(m, {})
+            rows.append([html.escape(pol), m, _fmt(s.get("mean"), 3), f"[{_fmt(s.get('lo'), 3)}, {_fmt(s.get('hi'), 3)}]",
+                         str(s.get("n", ""))])
+        rows.append([html.escape(pol), "success rate", _fmt(metrics.get("success_rate"), 2), "", ""])
+    tests = [[m, html.escape(f"{t.get('a')} vs {t.get('b')}"), _fmt(t.get("statistic"), 3), _fmt(t.get("pvalue"), 3)]
+             for m, t in summ.get("paired_tests", {}).items()]
+    return (_table(["Policy", "Effort", "Mean", "95 % CI", "n"], rows)
+            + "<p>Paired t-tests (per user):</p>" + _table(["Effort", "Pair", "t", "p"], tests))
+
+
+def validate_table(val: dict) -> str:
+    rows = []
+    for model, v in val.items():
+        s = v.get("summary", {})
+        top = s.get("top_cum_rot_err_deg", {})
+        pvl = s.get("prediction_vs_label", {})
+        hits = sum((s.get("limit_hit_steps") or {}).values())
+        rows.append([html.escape(model), str(s.get("n_clips")), _fmt(pvl.get("trans_rmse_cm_s")),
+                     _fmt(pvl.get("rot_err_deg_s")), _fmt(top.get("median")), str(hits),
+                     str(s.get("clips_with_self_collision")), str(s.get("clips_with_workspace_exit")),
+                     _fmt(s.get("manipulability_min"), 3)])
+    return _table(["Model", "Clips", "Trans RMSE (cm/s)", "Rot err (deg/s)", "Top-10 % cum. rot err, median (deg)",
+                   "Limit hits (steps)", "Self-collisions", "Workspace exits", "Min manipulability"], rows)
+
+
+def provenance(ctx: RunContext, wall_total_s: float) -> dict:
+    from importlib.metadata import PackageNotFoundError, version
+
+    vers = {}
+    for pkg in ("cobot-handling", "numpy", "torch", "opencv-python-headless", "mcap", "pybullet", "dtaidistance",
+                "rerun-sdk", "viser"):
+        try:
+            vers[pkg] = version(pkg)
+        except PackageNotFoundError:
+            vers[pkg] = None
+    return {"python": platform.python_version(), "platform": platform.platform(), "versions": vers,
+            "config": ctx.config, "stage_wall_s": {n: r["wall_s"] for n, r in ctx.done.items()},
+            "stages_kept_from_earlier_run": [n for n, r in ctx.done.items() if r.get("skipped")],
+            "wall_total_s": round(wall_total_s, 2)}
+
+
+def results(ctx: RunContext, wall_total_s: float) -> dict:
+    """``results.json``: Table I in the eval layout plus everything else the report shows."""
+    s = {n: r["summary"] for n, r in ctx.done.items()}
+    return {"format": "cchp.demo-results", "version": 1, "table1": s["eval"]["table"],
+            "vetting": s["vet"], "split": s["split"], "validate": s["validate"], "study": s["study"].get("summary"),
+            "context": s["context"], "online_step_ms": s["run"]["step_ms"], "artifacts": artifacts(ctx),
+            "provenance": provenance(ctx, wall_total_s)}
+
+
+def artifacts(ctx: RunContext) -> dict:
+    s = {n: r["summary"] for n, r in ctx.done.items()}
+    return {"recording": s["run"]["recording"], "rerun": s["export"]["rrd"],
+            "checkpoint": f"{s['train']['models']}/cchp.pt", "sim_mcap": s["validate"]["cchp"]["mcap"],
+            "report": "report.html"}
+
+
+_CSS = """body{font-family:system-ui,sans-serif;max-width:1100px;margin:2em auto;padding:0 1em;color:#222}
+table{border-collapse:collapse;margin:1em 0}td,th{border:1px solid #ccc;padding:4px 8px;text-align:right}
+th{background:#f0f0f0}td:first-child{text-align:left}figure{display:inline-block;margin:1em}
+img{max-width:520px;border:1px solid #ddd}code{background:#f4f4f4;padding:1px 4px}"""
+
+
+def render_html(ctx: RunContext, res: dict) -> str:
+    s = {n: r["summary"] for n, r in ctx.done.items()}
+    figs = "".join(_img(p, Path(p).stem.replace("_", " ")) for p in s["eval"]["figures"])
+    vfigs = "".join(_img(p, f"{m}: {Path(p).stem.replace('_', ' ')}") for m, v in s["validate"].items()
+                    for p in v["figures"])
+    lat = s["run"]["step_ms"]
+    prov = res["provenance"]
+    stage_rows = [[html.escape(n), _fmt(w, 1)] for n, w in prov["stage_wall_s"].items()]
+    art = res["artifacts"]
+    ctx_users = s["context"].get("users", {})
+    parts = [
+        "<h1>CCHP toolkit demo report</h1>",
+        f"<p>Seed {ctx.config['seed']}, {ctx.config['users']} simulated users x {ctx.config['clips_per_user']} clips; "
+        f"total wall time {_fmt(prov['wall_total_s'], 1)} s. All numbers below were computed in this run.</p>",
+        "<h2>Table I: test errors (translational RMSE cm/s, rotational error deg/s)</h2>", table_one(s["eval"]["table"]),
+        figs,
+        "<h2>Per-user consistency (DTW + one-sided Welch t-test)</h2>", vetting_table(s["vet"], s["synth"]["truth"]),
+        f"<p>Split: in-sample {', '.join(s['split']['in_sample_users'])}; out-sample "
+        f"{', '.join(s['split']['out_sample_users'])}; {s['split']['n_train']} train clips.</p>",
+        "<h2>Simulated Gen3 replay</h2>", validate_table(s["validate"]), vfigs,
+        "<h2>Simulated user study: effort, CCHP with context vs motion cloning</h2>", study_table(s["study"]),
+        "<h2>Five-minute new-user context</h2>",
+        f"<p>{s['context']['clips']} clips recorded from a simulated new user in {_fmt(s['context']['wall_s'], 1)} s "
+        f"of compute; verdicts: "
+        + html.escape(", ".join(f"{u}: {v.get('status')} (p={_fmt(v.get('p_value'), 3)})" for u, v in ctx_users.items()))
+        + "</p>",
+        "<h2>Online policy</h2>",
+        f"<p>{s['run']['frames']} frames of {html.escape(s['run']['recording'])}: step latency p50 {_fmt(lat['p50'], 3)} ms, "
+        f"p99 {_fmt(lat['p99'], 3)} ms, max {_fmt(lat['max'], 3)} ms.</p>",
+        "<h2>Artifacts</h2>", _table(["What", "Path"], [[k, f"<code>{html.escape(v)}</code>"] for k, v in art.items()]),
+        "<h2>Provenance</h2>", _table(["Stage", "Wall time (s)"], stage_rows),
+        _table(["Package", "Version"], [[k, html.escape(str(v))] for k, v in prov["versions"].items()]),
+    ]
+    return (f"<!doctype html><html><head><meta charset='utf-8'><title>CCHP demo report</title>"
+            f"<style>{_CSS}</style></head><body>{''.join(parts)}</body></html>")

@@ -1,0 +1,206 @@
+"""The demo's stages: each one runs the same `cchp` command a lab types, on the demo's data.
+
+A stage calls :func:`cchp.cli.main` with the command's arguments (so the
+demo exercises exactly the command-line code path) and reads back the files
+that command wrote. Paths in summaries are relative to the output root.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from pathlib import Path
+
+import numpy as np
+
+from cchp.demo.runner import RunContext, Stage
+from cchp.errors import DataError
+
+SPLIT = "paper"
+
+
+def cli(*argv: str | Path) -> None:
+    """Run one `cchp` command in-process; a non-zero exit becomes a DataError (its line already printed)."""
+    from cchp.cli import main
+
+    args = [str(a) for a in argv]
+    code = main(args)
+    if code != 0:
+        raise DataError(f"`cchp {' '.join(args[:2])}` exited with {code}")
+
+
+def _rel(ctx: RunContext, path: Path) -> str:
+    return str(path.relative_to(ctx.out)) if path.is_relative_to(ctx.out) else str(path)
+
+
+def _final(ctx: RunContext, work: Path, path: Path) -> str:
+    """Where ``path`` (inside the stage's partial folder) will be once the stage is done."""
+    return str(Path(work.name.strip(".").removesuffix(".partial")) / path.relative_to(work))
+
+
+def dataset_dir(ctx: RunContext) -> Path:
+    return ctx.path("derive") / "data"
+
+
+def synth(ctx: RunContext, work: Path) -> dict:
+    c = ctx.config
+    cli("datasets", "synth", "--users", c["users"], "--clips-per-user", c["clips_per_user"], "--seed", c["seed"],
+        "--inconsistent", c["inconsistent"], "-o", work / "recordings")
+    recs = sorted((work / "recordings").glob("*.mcap"))
+    if not recs:
+        raise DataError("the synthesiser wrote no recordings")
+    from collect.recording import open_recording
+    from collect.streams import read_truth_style
+
+    truth = {}
+    for p in recs:
+        style = read_truth_style(open_recording(p)) or {}
+        truth[p.stem] = {k: style.get(k) for k in ("family", "consistent", "lag_s")}
+    return {"recordings": [_final(ctx, work, p) for p in recs], "truth": truth}
+
+
+def derive(ctx: RunContext, work: Path) -> dict:
+    recs = [ctx.out / r for r in ctx.summary("synth")["recordings"]]
+    cli("annotate", "derive", *recs, "-o", work / "data")
+    from annotate.dataset import ClipDataset
+
+    ds = ClipDataset(work / "data")
+    return {"clips": len(ds), "users": ds.user_ids(), "dataset": _final(ctx, work, work / "data")}
+
+
+def vet(ctx: RunContext, work: Path) -> dict:
+    data = dataset_dir(ctx)
+    cli("quality", "vet", data, "--html", work / "vetting.html")
+    doc = json.loads((data / "vetting.json").read_text())
+    users = {u: {"status": v.get("status"), "p_value": v.get("p_value"), "redo_clips": v.get("redo_clips", [])}
+             for u, v in doc["users"].items()}
+    return {"users": users, "accepted": doc.get("accepted_users", []), "rejected": doc.get("rejected_users", []),
+            "html": _final(ctx, work, work / "vetting.html")}
+
+
+def split(ctx: RunContext, work: Path) -> dict:
+    c = ctx.config
+    data = dataset_dir(ctx)
+    cli("datasets", "split", data, "--name", SPLIT, "--seed", c["seed"], "--in-sample", c["in_sample"],
+        "--out-sample", c["out_sample"])
+    doc = json.loads((data / "splits" / f"{SPLIT}.json").read_text())
+    return {"in_sample_users": doc["in_sample_users"], "out_sample_users": doc["out_sample_users"],
+            "n_train": len(doc["train"]), "n_test_in_sample": len(doc["test_in_sample"]),
+            "n_test_out_sample": len(doc["test_out_sample"])}
+
+
+def train(ctx: RunContext, work: Path) -> dict:
+    c = ctx.config
+    data = dataset_dir(ctx)
+    models = work / "models"
+    models.mkdir()
+    runs = [("mc", ["--model", "mc"], 0), ("lstm", ["--model", "lstm"], c["train_steps"]),
+            ("ranp", ["--model", "ranp"], c["train_steps"]), ("cchp", ["--model", "cchp"], c["train_steps"])]
+    runs += [(f"cchp_{a}", ["--model", "cchp", "--ablation", a], c["ablation_steps"]) for a in c["ablations"]]
+    walls = {}
+    for row, extra, steps in runs:
+        t0 = time.perf_counter()
+        cli("train", data, "--split", SPLIT, *extra, "-o", models / f"{row}.pt", "--seed", c["seed"],
+            "--threads", c["threads"], *(["--steps", steps] if steps else []))
+        walls[row] = round(time.perf_counter() - t0, 2)
+    return {"models": _final(ctx, work, models), "rows": [r for r, _, _ in runs], "wall_s": walls}
+
+
+def evaluate(ctx: RunContext, work: Path) -> dict:
+    c = ctx.config
+    models = ctx.out / ctx.summary("train")["models"]
+    extra = ["--max-targets", c["eval_max_targets"]] if c["eval_max_targets"] else []
+    cli("eval", dataset_dir(ctx), "--split", SPLIT, "--models-dir", models, "--out", work, "--seed", c["seed"],
+        *extra)
+    table = json.loads((work / "table.json").read_text())
+    figures = sorted(_final(ctx, work, p) for p in work.glob("*.png"))
+    return {"table": table, "figures": figures}
+
+
+def validate(ctx: RunContext, work: Path) -> dict:
+    c = ctx.config
+    models = ctx.out / ctx.summary("train")["models"]
+    out = {}
+    for row in ("cchp", "mc"):
+        cli("validate", dataset_dir(ctx), "--split", SPLIT, "--set", "test_in_sample", "--checkpoint",
+            models / f"{row}.pt", "--limit", c["validate_clips"], "--out", work / row)
+        report = json.loads((work / row / "report.json").read_text())
+        out[row] = {"summary": report.get("summary", {}),
+                    "figures": sorted(_final(ctx, work, p) for p in (work / row).glob("*.png")),
+                    "mcap": _final(ctx, work, work / row / "sim.mcap")}
+    return out
+
+
+def study(ctx: RunContext, work: Path) -> dict:
+    c = ctx.config
+    models = ctx.out / ctx.summary("train")["models"]
+    cli("study", "--checkpoint", models / "cchp.pt", "--baseline-checkpoint", models / "mc.pt",
+        "--users", c["study_users"], "--tasks", c["study_tasks"], "--timeout", c["study_timeout_s"],
+        "--seed", c["seed"], "--out", work)
+    return json.loads((work / "study.json").read_text())
+
+
+def context(ctx: RunContext, work: Path) -> dict:
+    c = ctx.config
+    t0 = time.perf_counter()
+    cli("context", "new-user", "--simulate", "--sim-seed", c["seed"] + 101, "--user", "NEW01",
+        "--out", work / "context")
+    wall = time.perf_counter() - t0
+    vet_doc = json.loads((work / "context" / "vetting.json").read_text())
+    from annotate.dataset import ClipDataset
+
+    ds = ClipDataset(work / "context")
+    return {"context": _final(ctx, work, work / "context"), "clips": len(ds), "wall_s": round(wall, 2),
+            "users": {u: {k: v.get(k) for k in ("status", "p_value", "redo_clips")}
+                      for u, v in vet_doc.get("users", {}).items()}}
+
+
+def run_policy(ctx: RunContext, work: Path) -> dict:
+    """The online policy on a replayed out-sample recording, context = that user's other clips."""
+    from annotate.dataset import ClipDataset
+    from cchp.checkpoint import load_model
+    from cchp.policy import OnlinePolicy
+    from collect.streams import read_hand3d
+
+    user = ctx.summary("split")["out_sample_users"][0]
+    rec = next(ctx.out / r for r in ctx.summary("synth")["recordings"] if Path(r).stem == user)
+    models = ctx.out / ctx.summary("train")["models"]
+    ds = ClipDataset(dataset_dir(ctx))
+    context_clips = [(cl.x, cl.y) for cl in ds.clips(ds.ids_of(user)[:6])]
+    policy = OnlinePolicy(load_model(models / "cchp.pt"), context_clips)
+    t_ns, xyz, _ = read_hand3d(rec)
+    if len(t_ns) == 0:
+        raise DataError(f"{rec} has no hand keypoints")
+    twists = np.zeros((len(t_ns), 6), np.float32)
+    lat = np.zeros(len(t_ns))
+    for i, (t, frame) in enumerate(zip(t_ns, xyz)):
+        t0 = time.perf_counter()
+        twists[i] = policy.step(frame, t_s=int(t) * 1e-9)
+        lat[i] = time.perf_counter() - t0
+    np.savez_compressed(work / "twists.npz", t_ns=t_ns, twist=twists)
+    return {"recording": _rel(ctx, rec), "user": user, "frames": int(len(t_ns)),
+            "step_ms": {"p50": float(np.percentile(lat, 50) * 1e3), "p99": float(np.percentile(lat, 99) * 1e3),
+                        "max": float(lat.max() * 1e3)},
+            "max_abs_twist": np.abs(twists).max(axis=0).tolist(),
+            "twists": _final(ctx, work, work / "twists.npz")}
+
+
+def export(ctx: RunContext, work: Path) -> dict:
+    rec = ctx.out / ctx.summary("run")["recording"]
+    cli("annotate", "export-rerun", rec, "-o", work / f"{rec.stem}.rrd")
+    return {"rrd": _final(ctx, work, work / f"{rec.stem}.rrd"), "recording": _rel(ctx, rec)}
+
+
+STAGES: list[Stage] = [
+    Stage("synth", "simulated users -> MCAP recordings (cchp datasets synth)", synth),
+    Stage("derive", "recordings -> clip data set (cchp annotate derive)", derive, ("synth",)),
+    Stage("vet", "consistency vetting (cchp quality vet)", vet, ("derive",)),
+    Stage("split", "per-user split (cchp datasets split)", split, ("vet",)),
+    Stage("train", "train MC, LSTM, RANP, CCHP and ablations (cchp train)", train, ("split",)),
+    Stage("eval", "Table I (cchp eval)", evaluate, ("train",)),
+    Stage("validate", "replay on the simulated Gen3 (cchp validate)", validate, ("train",)),
+    Stage("study", "simulated user study (cchp study)", study, ("train",)),
+    Stage("context", "five-minute new-user context (cchp context new-user)", context, ("train",)),
+    Stage("run", "online policy on a replayed recording (cchp run)", run_policy, ("train", "synth")),
+    Stage("export", "rerun export (cchp annotate export-rerun)", export, ("run",)),
+]
