@@ -150,7 +150,11 @@ def _record(args: argparse.Namespace) -> int:
     protocol = None if args.protocol == "none" else (default_protocol(args.seed) if args.protocol == "default"
                                                      else Protocol.load(args.protocol))
     names = [c.name for c in calib.cameras[:2]]
-    sources = tuple(open_source(s, n, realtime=args.realtime) for s, n in zip((args.cam0, args.cam1), names))
+    import time
+
+    t0_ns = time.time_ns()  # one time base for file sources, so pairing never depends on opening order/speed
+    sources = tuple(open_source(s, n, start_ns=t0_ns, realtime=args.realtime)
+                    for s, n in zip((args.cam0, args.cam1), names))
     for s, c in zip(sources, calib.cameras[:2]):
         s.serial = s.serial or c.serial
     detector = _detector(args.detector, calib, live=any(s.live for s in sources) or args.realtime)

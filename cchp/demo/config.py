@@ -27,6 +27,9 @@ class DemoConfig:
     train_steps: int = 300
     ablation_steps: int = 150
     ablations: tuple[str, ...] = ("pm0.1", "pm1.0", "tf0.1", "tf0.5", "tf0.9")
+    batch_size: int = 16
+    context_clips: int = 3
+    val_every: int = 50
     eval_max_targets: int | None = 48
     validate_clips: int = 12
     study_users: int = 3
@@ -45,6 +48,6 @@ class DemoConfig:
         return asdict(self)
 
 
-QUICK = DemoConfig(users=4, clips_per_user=24, inconsistent=1, in_sample=2, out_sample=1, train_steps=40,
-                   ablation_steps=20, eval_max_targets=8, validate_clips=3, study_users=2, study_tasks=1,
-                   study_timeout_s=8.0)
+QUICK = DemoConfig(users=3, clips_per_user=24, inconsistent=1, in_sample=1, out_sample=1, train_steps=6,
+                   ablation_steps=2, batch_size=4, context_clips=2, val_every=3, eval_max_targets=4,
+                   validate_clips=2, study_users=2, study_tasks=1, study_timeout_s=4.0)

@@ -100,8 +100,10 @@ def train(ctx: RunContext, work: Path) -> dict:
     walls = {}
     for row, extra, steps in runs:
         t0 = time.perf_counter()
+        sizes = ["--steps", steps, "--batch-size", c["batch_size"], "--context-clips", c["context_clips"],
+                 "--val-every", c["val_every"]] if steps else []
         cli("train", data, "--split", SPLIT, *extra, "-o", models / f"{row}.pt", "--seed", c["seed"],
-            "--threads", c["threads"], *(["--steps", steps] if steps else []))
+            "--threads", c["threads"], *sizes)
         walls[row] = round(time.perf_counter() - t0, 2)
     return {"models": _final(ctx, work, models), "rows": [r for r, _, _ in runs], "wall_s": walls}
 
@@ -111,7 +113,7 @@ def evaluate(ctx: RunContext, work: Path) -> dict:
     models = ctx.out / ctx.summary("train")["models"]
     extra = ["--max-targets", c["eval_max_targets"]] if c["eval_max_targets"] else []
     cli("eval", dataset_dir(ctx), "--split", SPLIT, "--models-dir", models, "--out", work, "--seed", c["seed"],
-        *extra)
+        "--context-clips", c["context_clips"], *extra)
     table = json.loads((work / "table.json").read_text())
     figures = sorted(_final(ctx, work, p) for p in work.glob("*.png"))
     return {"table": table, "figures": figures}
@@ -123,7 +125,8 @@ def validate(ctx: RunContext, work: Path) -> dict:
     out = {}
     for row in ("cchp", "mc"):
         cli("validate", dataset_dir(ctx), "--split", SPLIT, "--set", "test_in_sample", "--checkpoint",
-            models / f"{row}.pt", "--limit", c["validate_clips"], "--out", work / row)
+            models / f"{row}.pt", "--limit", c["validate_clips"], "--context-clips", c["context_clips"],
+            "--out", work / row)
         report = json.loads((work / row / "report.json").read_text())
         out[row] = {"summary": report.get("summary", {}),
                     "figures": sorted(_final(ctx, work, p) for p in (work / row).glob("*.png")),
@@ -136,7 +139,7 @@ def study(ctx: RunContext, work: Path) -> dict:
     models = ctx.out / ctx.summary("train")["models"]
     cli("study", "--checkpoint", models / "cchp.pt", "--baseline-checkpoint", models / "mc.pt",
         "--users", c["study_users"], "--tasks", c["study_tasks"], "--timeout", c["study_timeout_s"],
-        "--seed", c["seed"], "--out", work)
+        "--seed", c["seed"], "--context-clips", c["context_clips"], "--out", work)
     return json.loads((work / "study.json").read_text())
 
 
@@ -166,7 +169,7 @@ def run_policy(ctx: RunContext, work: Path) -> dict:
     rec = next(ctx.out / r for r in ctx.summary("synth")["recordings"] if Path(r).stem == user)
     models = ctx.out / ctx.summary("train")["models"]
     ds = ClipDataset(dataset_dir(ctx))
-    context_clips = [(cl.x, cl.y) for cl in ds.clips(ds.ids_of(user)[:6])]
+    context_clips = [(cl.x, cl.y) for cl in ds.clips(ds.ids_of(user)[:ctx.config["context_clips"]])]
     policy = OnlinePolicy(load_model(models / "cchp.pt"), context_clips)
     t_ns, xyz, _ = read_hand3d(rec)
     if len(t_ns) == 0:

@@ -1,0 +1,52 @@
+"""The demo's resumable stage runner: skips finished stages, never trusts a half-written one."""
+
+import json
+
+import pytest
+
+from cchp.demo.runner import RunContext, Stage, StageFailed, run_stages
+from cchp.errors import DataError
+
+
+def _stages(calls, fail_at=None):
+    def make(name):
+        def run(ctx, work):
+            calls.append(name)
+            (work / "out.txt").write_text(name)
+            if name == fail_at:
+                raise DataError(f"{name} broke")
+            return {"name": name, "upstream": [ctx.summary(n)["name"] for n in ctx.done]}
+        return run
+
+    return [Stage("a", "A", make("a")), Stage("b", "B", make("b"), ("a",)), Stage("c", "C", make("c"), ("b",))]
+
+
+def test_runs_all_then_skips_all(tmp_path):
+    calls = []
+    done = run_stages(_stages(calls), RunContext(tmp_path, {"seed": 0}))
+    assert calls == ["a", "b", "c"] and not any(r["skipped"] for r in done.values())
+    assert (tmp_path / "c" / "out.txt").read_text() == "c"
+    assert json.loads((tmp_path / "b" / "stage.json").read_text())["summary"]["upstream"] == ["a"]
+    calls.clear()
+    done = run_stages(_stages(calls), RunContext(tmp_path, {"seed": 0}))
+    assert calls == [] and all(r["skipped"] for r in done.values())
+
+
+def test_failed_stage_leaves_no_trusted_output_and_resumes(tmp_path):
+    calls = []
+    with pytest.raises(StageFailed, match="stage 'b' failed: b broke"):
+        run_stages(_stages(calls, fail_at="b"), RunContext(tmp_path, {"seed": 0}))
+    assert (tmp_path / "a" / "stage.json").exists()
+    assert not (tmp_path / "b").exists()  # only the hidden partial folder holds b's output
+    calls.clear()
+    run_stages(_stages(calls), RunContext(tmp_path, {"seed": 0}))
+    assert calls == ["b", "c"]
+    assert not list(tmp_path.glob(".*.partial"))
+
+
+def test_changed_config_reruns(tmp_path):
+    calls = []
+    run_stages(_stages(calls), RunContext(tmp_path, {"seed": 0}))
+    calls.clear()
+    run_stages(_stages(calls), RunContext(tmp_path, {"seed": 1}))
+    assert calls == ["a", "b", "c"]
