@@ -19,6 +19,7 @@ killed writer never leaves a half-written file that a reader trusts.
 
 from __future__ import annotations
 
+import io
 import json
 import os
 import tempfile
@@ -127,18 +128,9 @@ def atomic_write_json(path: Path, obj: object) -> None:
 
 
 def _write_npz(path: Path, arrays: dict[str, np.ndarray]) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    os.close(fd)
-    try:
-        with open(tmp, "wb") as f:
-            np.savez_compressed(f, **arrays)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+    buf = io.BytesIO()
+    np.savez_compressed(buf, **arrays)
+    atomic_write_bytes(path, buf.getvalue())
 
 
 def write_dataset(root: str | Path, clips: Iterable[Clip], users: Mapping[str, dict] | None = None,

@@ -35,7 +35,7 @@ class DemoConfig:
     study_users: int = 3
     study_tasks: int = 2
     study_timeout_s: float = 20.0
-    threads: int = 2
+    threads: int = 1
 
     def __post_init__(self) -> None:
         if self.users < self.in_sample + self.out_sample + self.inconsistent:

@@ -1,0 +1,62 @@
+"""`cchp demo --quick` end to end: every stage writes its files, results.json holds the whole Table I."""
+
+import json
+import re
+
+import pytest
+
+from cchp.cli import main
+from cchp.demo.stages import STAGES
+from cchp.evaluate import ROWS
+
+
+@pytest.fixture(scope="module")
+def quick_demo(tmp_path_factory):
+    out = tmp_path_factory.mktemp("demo")
+    assert main(["demo", "--quick", "--out", str(out)]) == 0
+    return out
+
+
+def test_every_stage_finished_with_its_files(quick_demo):
+    for stage in STAGES:
+        record = json.loads((quick_demo / stage.name / "stage.json").read_text())
+        assert record["wall_s"] >= 0 and record["summary"]
+    assert not list(quick_demo.glob(".*.partial"))
+    assert list((quick_demo / "synth" / "recordings").glob("*.mcap"))
+    assert (quick_demo / "derive" / "data" / "manifest.json").exists()
+    assert (quick_demo / "derive" / "data" / "vetting.json").exists()
+    assert (quick_demo / "derive" / "data" / "splits" / "paper.json").exists()
+    assert {p.stem for p in (quick_demo / "train" / "models").glob("*.pt")} == set(ROWS)
+    assert (quick_demo / "validate" / "cchp" / "sim.mcap").exists()
+    assert (quick_demo / "context" / "context" / "manifest.json").exists()
+    assert list((quick_demo / "export").glob("*.rrd"))
+
+
+def test_results_hold_table_one_and_the_rest(quick_demo):
+    res = json.loads((quick_demo / "results.json").read_text())
+    rows = res["table1"]["rows"]
+    assert set(rows) == set(ROWS)
+    for row, cells in rows.items():
+        assert set(cells) == {"matching", "mis_motion", "new_user", "noisy"}
+        for setting, cell in cells.items():
+            if cell is None:
+                assert row in ("mc", "lstm") and setting == "mis_motion"
+            else:
+                assert cell["trans_rmse_cm_s"] >= 0 and cell["rot_err_deg_s"] >= 0
+    assert set(res["vetting"]["users"]) and res["online_step_ms"]["p50"] > 0
+    assert res["study"]["policies"] and res["provenance"]["stage_wall_s"].keys() == {s.name for s in STAGES}
+    for path in res["artifacts"].values():
+        assert (quick_demo / path).exists(), path
+
+
+def test_report_links_only_existing_figures(quick_demo):
+    page = (quick_demo / "report.html").read_text()
+    assert "Table I" in page and "Provenance" in page
+    images = re.findall(r'<img src="([^"]+)"', page)
+    assert images and all((quick_demo / p).exists() for p in images)
+
+
+def test_second_run_keeps_every_stage(quick_demo):
+    assert main(["demo", "--quick", "--out", str(quick_demo)]) == 0
+    res = json.loads((quick_demo / "results.json").read_text())
+    assert set(res["provenance"]["stages_kept_from_earlier_run"]) == {s.name for s in STAGES}
