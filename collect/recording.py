@@ -31,6 +31,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+import orjson
+
 from cchp.errors import DataError
 from collect import schemas as _schemas
 from collect.geometry import Calibration
@@ -72,30 +74,17 @@ def _plain(obj: Any) -> Any:
     return obj
 
 
-def _not_json(obj: Any) -> Any:
-    raise TypeError(f"{type(obj).__name__} is not JSON")
-
-
-def _make_encoder() -> Callable[[Any], str]:
-    """One reusable compact, strict (no NaN) JSON encoder: the C one without circularity checks if present."""
-    import json.encoder as je
-
-    if je.c_make_encoder is None:
-        enc = json.JSONEncoder(separators=(",", ":"), allow_nan=False)
-        return enc.encode
-    c = je.c_make_encoder(None, _not_json, je.encode_basestring_ascii, None, ":", ",", False, False, False)
-    return lambda obj: "".join(c(obj, 0))
-
-
-_encode = _make_encoder()
-
-
 def encode_message(message: Mapping[str, Any]) -> bytes:
-    """Compact UTF-8 JSON of ``message``; NaN/inf become ``null`` and numpy values plain numbers."""
+    """Compact UTF-8 JSON of ``message``; NaN/inf become ``null`` and numpy values plain numbers.
+
+    orjson writes non-finite floats as ``null`` (the format's rule for a missing
+    value) and serialises numpy arrays and scalars natively; anything it cannot
+    take (e.g. non-string keys) goes through :func:`_plain` first.
+    """
     try:
-        return _encode(message).encode()
-    except (ValueError, TypeError):
-        return _encode(_plain(message)).encode()
+        return orjson.dumps(message, option=orjson.OPT_SERIALIZE_NUMPY)
+    except TypeError:
+        return orjson.dumps(_plain(message), option=orjson.OPT_SERIALIZE_NUMPY)
 
 
 @dataclass(frozen=True)
