@@ -19,19 +19,19 @@ class DemoConfig:
     """
 
     seed: int = 0
-    users: int = 8
+    users: int = 6
     clips_per_user: int = 72
     inconsistent: int = 1
-    in_sample: int = 4
+    in_sample: int = 3
     out_sample: int = 2
-    train_steps: int = 300
-    ablation_steps: int = 150
+    train_steps: int = 120
+    ablation_steps: int = 20
     ablations: tuple[str, ...] = ("pm0.1", "pm1.0", "tf0.1", "tf0.5", "tf0.9")
     batch_size: int = 16
     context_clips: int = 3
     val_every: int = 50
-    eval_max_targets: int | None = 48
-    validate_clips: int = 12
+    eval_max_targets: int | None = 16
+    validate_clips: int = 8
     study_users: int = 3
     study_tasks: int = 2
     study_timeout_s: float = 20.0

@@ -100,8 +100,9 @@ def train(ctx: RunContext, work: Path) -> dict:
     walls = {}
     for row, extra, steps in runs:
         t0 = time.perf_counter()
+        # the paper's p_TF schedule (hold, then linear fall) scaled to the demo's step budget
         sizes = ["--steps", steps, "--batch-size", c["batch_size"], "--context-clips", c["context_clips"],
-                 "--val-every", c["val_every"]] if steps else []
+                 "--val-every", c["val_every"], "--p-tf-hold", steps // 3, "--p-tf-decay", steps // 3] if steps else []
         cli("train", data, "--split", SPLIT, *extra, "-o", models / f"{row}.pt", "--seed", c["seed"],
             "--threads", c["threads"], *sizes)
         walls[row] = round(time.perf_counter() - t0, 2)
