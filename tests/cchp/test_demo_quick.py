@@ -60,3 +60,11 @@ def test_second_run_keeps_every_stage(quick_demo):
     assert main(["demo", "--quick", "--out", str(quick_demo)]) == 0
     res = json.loads((quick_demo / "results.json").read_text())
     assert set(res["provenance"]["stages_kept_from_earlier_run"]) == {s.name for s in STAGES}
+
+
+@pytest.mark.slow
+def test_same_seed_gives_the_same_table_one(quick_demo, tmp_path):
+    assert main(["demo", "--quick", "--out", str(tmp_path)]) == 0
+    first = json.loads((quick_demo / "results.json").read_text())["table1"]["rows"]
+    again = json.loads((tmp_path / "results.json").read_text())["table1"]["rows"]
+    assert again == first
