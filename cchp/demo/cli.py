@@ -18,6 +18,10 @@ def _demo(args: argparse.Namespace) -> int:
 
     cfg = replace(QUICK if args.quick else DemoConfig(), seed=args.seed)
     out = Path(args.out).resolve()
+    if out.exists() and not out.is_dir():
+        from cchp.errors import UsageError
+
+        raise UsageError(f"--out {out} is a file; give a folder for the demo's outputs")
     if args.restart and out.exists():
         import shutil
 
