@@ -32,6 +32,7 @@ from pathlib import Path
 import numpy as np
 
 from cchp.errors import DataError
+from collect.jsonfile import read_json
 from collect.geometry import CameraModel
 
 def rotvec_to_matrix(rvec: np.ndarray) -> np.ndarray:
@@ -154,12 +155,7 @@ class BoxModel:
 
     @classmethod
     def load(cls, path: str | Path) -> "BoxModel":
-        try:
-            return cls.from_dict(json.loads(Path(path).read_text()))
-        except FileNotFoundError as e:
-            raise DataError(f"box model file not found: {path}") from e
-        except (OSError, json.JSONDecodeError, UnicodeDecodeError) as e:
-            raise DataError(f"cannot read box model {path}: {e}") from e
+        return cls.from_dict(read_json(path, "box model"))
 
 
 def _face_rotation(normal: np.ndarray, x_axis: np.ndarray) -> np.ndarray:

@@ -51,10 +51,9 @@ def _load_board(path: str):
     from cchp.errors import DataError
     from collect.board import BoardSpec
 
-    try:
-        d = json.loads(Path(path).read_text())
-    except (OSError, json.JSONDecodeError) as e:
-        raise DataError(f"cannot read board file {path}: {e}") from e
+    from collect.jsonfile import read_json
+
+    d = read_json(path, "board")
     if not isinstance(d, dict) or d.get("format") != "cchp.board":
         raise DataError(f"{path} is not a board file (write one with `cchp collect board`)")
     return BoardSpec.from_dict(d)

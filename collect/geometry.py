@@ -24,6 +24,7 @@ from pathlib import Path
 import numpy as np
 
 from cchp.errors import DataError
+from collect.jsonfile import read_json
 
 
 @dataclass(frozen=True, eq=False)
@@ -152,12 +153,7 @@ class Calibration:
 
     @classmethod
     def load(cls, path: str | Path) -> "Calibration":
-        try:
-            return cls.from_dict(json.loads(Path(path).read_text()))
-        except FileNotFoundError as e:
-            raise DataError(f"calibration file not found: {path}") from e
-        except (OSError, json.JSONDecodeError, UnicodeDecodeError) as e:
-            raise DataError(f"cannot read calibration {path}: {e}") from e
+        return cls.from_dict(read_json(path, "calibration"))
 
     def save(self, path: str | Path) -> None:
         Path(path).write_text(self.to_json())

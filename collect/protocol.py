@@ -20,6 +20,7 @@ from pathlib import Path
 import numpy as np
 
 from cchp.errors import DataError
+from collect.jsonfile import read_json
 
 AXES: tuple[str, ...] = ("tx", "ty", "tz", "rx", "ry", "rz")
 
@@ -154,10 +155,7 @@ class Protocol:
 
     @classmethod
     def load(cls, path: str | Path) -> "Protocol":
-        try:
-            return cls.from_dict(json.loads(Path(path).read_text()))
-        except (OSError, json.JSONDecodeError) as e:
-            raise DataError(f"cannot read protocol {path}: {e}") from e
+        return cls.from_dict(read_json(path, "protocol"))
 
 
 def cue_twist(motion: Motion, t: np.ndarray, duration_s: float, lin_amplitude_m: float,
