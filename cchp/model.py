@@ -142,9 +142,13 @@ class CCHPNet(nn.Module):
 
     def encode_sequences(self, feat: torch.Tensor, y: torch.Tensor) -> torch.Tensor:
         """Run ``f_enc`` over sequences with their true twists: feat (N, T, F), y (N, T, D_y) -> h (N, T, H)."""
+        n = feat.shape[0]
+        return self.encode_prev(feat, torch.cat([y.new_zeros(n, 1, y.shape[2]), y[:, :-1]], dim=1))
+
+    def encode_prev(self, feat: torch.Tensor, y_prev: torch.Tensor) -> torch.Tensor:
+        """Run ``f_enc`` given the twist fed back at each step: feat (N, T, F), y_prev (N, T, D_y) -> h (N, T, H)."""
         n, t_len, _ = feat.shape
         state = (feat.new_zeros(n, self.config.hidden), feat.new_zeros(n, self.config.hidden))
-        y_prev = torch.cat([y.new_zeros(n, 1, y.shape[2]), y[:, :-1]], dim=1)
         proj = self.feat_proj(feat)
         hs = []
         for t in range(t_len):
@@ -165,10 +169,16 @@ class CCHPNet(nn.Module):
     # decoder -----------------------------------------------------------------
     def attend(self, q: torch.Tensor, ctx: Encoded) -> tuple[torch.Tensor, torch.Tensor]:
         """q (B, Dk) over ctx keys -> (r (B, D_y), weights (B, L))."""
-        scores = torch.bmm(ctx.keys, q[:, :, None])[:, :, 0] / math.sqrt(ctx.keys.shape[-1])
-        scores = scores.masked_fill(ctx.mask <= 0, float("-inf"))
-        w = torch.softmax(scores, dim=1)
-        return torch.bmm(w[:, None, :], ctx.y)[:, 0], w
+        kt, bias = attention_parts(ctx)
+        return self._attend(q, kt, bias, ctx.y)
+
+    @staticmethod
+    def _attend(q: torch.Tensor, kt: torch.Tensor, bias: torch.Tensor, values: torch.Tensor
+                ) -> tuple[torch.Tensor, torch.Tensor]:
+        """Scaled dot-product attention of q (B, Dk) given :func:`attention_parts` -> (r (B, D_y), w (B, L))."""
+        scores = torch.baddbmm(bias, q[:, None, :] / math.sqrt(q.shape[-1]), kt)
+        w = torch.softmax(scores, dim=2)
+        return torch.bmm(w, values)[:, 0], w[:, 0]
 
     def head(self, r: torch.Tensor, h: torch.Tensor, z: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """f_y: r (B, D_y), h (B, H), z (B, D_z) -> mean, std (B, D_y)."""
@@ -184,37 +194,81 @@ class CCHPNet(nn.Module):
         the true one with probability ``p_tf`` (teacher forcing), else the
         model's own (detached) mean; without it, always the model's own.
         """
+        if not self.config.autoregressive:  # RANP: outputs do not feed back, so attend and predict all steps at once
+            b, t_len, _ = feat.shape
+            return self._decode_parallel(feat, feat.new_zeros(b, t_len, self.config.d_y), ctx, z, return_attention)
+        mu, sd, att, _ = self._decode_loop(feat, ctx, z, y_true, p_tf, generator, return_attention)
+        return mu, sd, att
+
+    def decode_train(self, feat: torch.Tensor, ctx: Encoded, z: torch.Tensor, y_true: torch.Tensor,
+                     p_tf: float, generator: torch.Generator | None = None) -> tuple[torch.Tensor, torch.Tensor]:
+        """:meth:`decode` with teacher forcing, the same values and gradients, about twice as fast to train.
+
+        The twist fed back is detached, so the gradient sees the fed-back
+        sequence as a constant: a no-grad pass finds that sequence (the same
+        random draws as :meth:`decode`), then one recurrent pass with grad and
+        one batched attention-and-heads pass over all steps give mean and std
+        (B, T, D_y). Per-step attention under autograd was most of a step's cost.
+        """
+        if not self.config.autoregressive:
+            mu, sd, _ = self.decode(feat, ctx, z)
+            return mu, sd
+        with torch.no_grad():
+            frozen = Encoded(ctx.h.detach(), ctx.keys.detach(), ctx.y.detach(), ctx.mask, None)
+            *_, fed = self._decode_loop(feat, frozen, z.detach(), y_true, p_tf, generator, False)
+        mu, sd, _ = self._decode_parallel(feat, fed, ctx, z, False)
+        return mu, sd
+
+    def _decode_loop(self, feat, ctx: Encoded, z, y_true, p_tf, generator, return_attention):
+        """The step-by-step autoregressive decoder; also returns the fed-back twists (B, T, D_y).
+
+        Without grad and with teacher forcing, a step computes attention and
+        heads only for the rows that feed back their own prediction (the others'
+        outputs are then not returned: use this mode only for the fed sequence).
+        """
         b, t_len, _ = feat.shape
         c = self.config
-        if not c.autoregressive:  # RANP: outputs do not feed back, so attend and predict all steps at once
-            return self._decode_parallel(feat, ctx, z, return_attention)
         state = (feat.new_zeros(b, c.hidden), feat.new_zeros(b, c.hidden))
         y_prev = feat.new_zeros(b, c.d_y)
-        means, stds, atts = [], [], []
+        means, stds, atts, fed = [], [], [], []
         proj = self.feat_proj(feat)
+        kt, bias = attention_parts(ctx)
+        forcing = y_true is not None and p_tf > 0
+        only_fed = forcing and not torch.is_grad_enabled() and not return_attention
         for t in range(t_len):
+            fed.append(y_prev)
             state = self.cell_step(proj[:, t], y_prev, state)
-            r, w = self.attend(self.keys_of(state[0]), ctx)
+            use = torch.rand(b, 1, generator=generator) < p_tf if forcing else None
+            if only_fed:
+                rows = torch.nonzero(~use[:, 0])[:, 0]
+                y_prev = y_true[:, t].clone()
+                if rows.numel():
+                    h = state[0][rows]
+                    r, _ = self._attend(self.keys_of(h), kt[rows], bias[rows], ctx.y[rows])
+                    y_prev[rows] = self.head(r, h, z[rows])[0]
+                continue
+            r, w = self._attend(self.keys_of(state[0]), kt, bias, ctx.y)
             mu, sd = self.head(r, state[0], z)
             means.append(mu)
             stds.append(sd)
             if return_attention:
                 atts.append(w)
-            y_prev = mu.detach()
-            if y_true is not None and p_tf > 0:
-                use = torch.rand(b, 1, generator=generator) < p_tf
-                y_prev = torch.where(use, y_true[:, t], y_prev)
+            y_prev = mu.detach() if use is None else torch.where(use, y_true[:, t], mu.detach())
+        fed_t = torch.stack(fed, 1)
+        if only_fed:
+            return None, None, None, fed_t
         att = torch.stack(atts, dim=1) if return_attention else None
-        return torch.stack(means, 1), torch.stack(stds, 1), att
+        return torch.stack(means, 1), torch.stack(stds, 1), att, fed_t
 
-    def _decode_parallel(self, feat: torch.Tensor, ctx: Encoded, z: torch.Tensor, return_attention: bool
-                         ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor | None]:
+    def _decode_parallel(self, feat: torch.Tensor, y_prev: torch.Tensor, ctx: Encoded, z: torch.Tensor,
+                         return_attention: bool) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor | None]:
+        """All steps at once given the twists fed back, y_prev (B, T, D_y) (zeros for RANP)."""
         b, t_len, _ = feat.shape
-        h = self.encode_sequences(feat, feat.new_zeros(b, t_len, self.config.d_y))
+        h = self.encode_prev(feat, y_prev)
         q = self.keys_of(h)
-        scores = torch.einsum("bld,btd->btl", ctx.keys, q) / math.sqrt(ctx.keys.shape[-1])
-        w = torch.softmax(scores.masked_fill(ctx.mask[:, None, :] <= 0, float("-inf")), dim=2)
-        r = torch.einsum("btl,bly->bty", w, ctx.y)
+        kt, bias = attention_parts(ctx)
+        w = torch.softmax(torch.baddbmm(bias, q / math.sqrt(q.shape[-1]), kt), dim=2)
+        r = torch.bmm(w, ctx.y)
         zz = z[:, None, :].expand(b, t_len, z.shape[-1])
         mu, sd = self.head(r.reshape(b * t_len, -1), h.reshape(b * t_len, -1), zz.reshape(b * t_len, -1))
         shape = (b, t_len, self.config.d_y)
@@ -250,7 +304,7 @@ class CCHPNet(nn.Module):
         h_t = h_all[n_pool:, :t_len]
         post = self.latent(torch.cat([h_c, h_t], 1), torch.cat([y_c, ty], 1), torch.cat([m_c, tm], 1))
         z = post[0] + post[1] * torch.randn(post[0].shape, generator=generator)
-        mu, sd, _ = self.decode(tf, ctx, z, ty, p_tf, generator)
+        mu, sd = self.decode_train(tf, ctx, z, ty, p_tf, generator)
         nll = (0.5 * ((ty - mu) / sd) ** 2 + torch.log(sd) + 0.5 * math.log(2 * math.pi)).sum(-1)
         steps = tm.sum().clamp_min(1.0)
         nll_step = (nll * tm).sum() / steps
@@ -259,6 +313,12 @@ class CCHPNet(nn.Module):
         mse = (((ty - mu) ** 2).sum(-1) * tm).sum() / steps
         return total, {"loss": float(total.detach()), "nll": float(nll_step.detach()), "kl": float(kl.detach()),
                        "mse": float(mse.detach())}
+
+
+def attention_parts(ctx: Encoded) -> tuple[torch.Tensor, torch.Tensor]:
+    """Keys transposed (B, Dk, L) and the additive mask (B, 1, L) (0 on valid steps, -inf on padding)."""
+    bias = torch.zeros_like(ctx.mask).masked_fill(ctx.mask <= 0, float("-inf"))
+    return ctx.keys.transpose(1, 2), bias[:, None, :]
 
 
 def gaussian_kl(q: tuple[torch.Tensor, torch.Tensor], p: tuple[torch.Tensor, torch.Tensor]) -> torch.Tensor:

@@ -131,3 +131,49 @@ def test_ranp_parallel_decoder_equals_online_kernel():
     x = rng.normal(0.3, 0.05, (15, 21, 3)).astype(np.float32)
     st = m.stepper(ctx)
     np.testing.assert_allclose(np.stack([st.step(f) for f in x]), m.predict(x, ctx), atol=1e-5)
+
+
+def _reference_decode(net, feat, ctx, z, y_true, p_tf, gen):
+    """The decoder written plainly: one step at a time, masked softmax, teacher forcing drawn after each step."""
+    b, t_len, _ = feat.shape
+    state = (feat.new_zeros(b, net.config.hidden), feat.new_zeros(b, net.config.hidden))
+    y_prev, proj, means, stds = feat.new_zeros(b, 6), net.feat_proj(feat), [], []
+    for t in range(t_len):
+        state = net.cell_step(proj[:, t], y_prev, state)
+        q = net.keys_of(state[0])
+        scores = (ctx.keys * q[:, None, :]).sum(-1) / q.shape[-1] ** 0.5
+        w = torch.softmax(scores.masked_fill(ctx.mask <= 0, float("-inf")), dim=1)
+        mu, sd = net.head((w[:, :, None] * ctx.y).sum(1), state[0], z)
+        means.append(mu)
+        stds.append(sd)
+        use = torch.rand(b, 1, generator=gen) < p_tf
+        y_prev = torch.where(use, y_true[:, t], mu.detach())
+    return torch.stack(means, 1), torch.stack(stds, 1)
+
+
+@pytest.mark.parametrize("p_tf", [0.0, 0.6, 1.0])
+def test_fast_training_decoder_has_the_reference_values_and_gradients(p_tf):
+    from cchp.model import Encoded
+
+    torch.manual_seed(0)
+    net = CCHPNet(CCHPConfig(**TINY))
+    b, t_len, length = 3, 12, 17
+    feat, y = torch.randn(b, t_len, net.config.n_features), torch.randn(b, t_len, 6)
+    z = torch.randn(b, TINY["d_z"], requires_grad=True)
+    h_c = torch.randn(b, length, TINY["hidden"], requires_grad=True)
+    y_c, mask = torch.randn(b, length, 6), torch.ones(b, length)
+    mask[1, 9:] = 0.0
+
+    def run(decoder):
+        net.zero_grad()
+        z.grad = h_c.grad = None
+        ctx = Encoded(h_c, net.keys_of(h_c), y_c, mask)
+        mu, sd = decoder(feat, ctx, z, y, p_tf, torch.Generator().manual_seed(5))[:2]
+        (mu.sin().sum() + sd.log().sum()).backward()
+        grads = [torch.zeros_like(p) if p.grad is None else p.grad.clone() for p in net.parameters()]
+        return [mu.detach(), sd.detach(), z.grad.clone(), h_c.grad.clone(), *grads]
+
+    ref = run(lambda *a: _reference_decode(net, *a))
+    for got in (run(net.decode_train), run(net.decode)):
+        for a, r in zip(got, ref):
+            torch.testing.assert_close(a, r, rtol=1e-4, atol=1e-6)
