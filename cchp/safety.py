@@ -10,6 +10,7 @@ which is immediate. Limits default well below Kinova Gen3's own
 
 from __future__ import annotations
 
+import math
 from dataclasses import asdict, dataclass
 
 import numpy as np
@@ -47,13 +48,22 @@ class SafetyConfig:
         return asdict(self)
 
 
-def _clamp_norm(v: np.ndarray, limit: float) -> np.ndarray:
-    n = float(np.sqrt(v @ v))
-    return v * (limit * (1.0 - 1e-9) / n) if n > limit else v
+def _clamp3(x: float, y: float, z: float, limit: float) -> tuple[float, float, float]:
+    """The 3-vector (x, y, z) scaled to norm just below ``limit`` if its norm is above it."""
+    n = math.sqrt(x * x + y * y + z * z)
+    if n > limit:
+        k = limit * (1.0 - 1e-9) / n
+        return x * k, y * k, z * k
+    return x, y, z
 
 
 class SafetyFilter:
-    """Stateful limiter: ``apply(raw, dt)`` -> safe twist; ``stop()`` -> zero twist."""
+    """Stateful limiter: ``apply(raw, dt)`` -> safe twist; ``stop()`` -> zero twist.
+
+    ``last`` is the latest output (6,) float64. The limiting runs on Python
+    floats: for six numbers that is several times faster than numpy calls
+    (the online step budget is a fraction of a millisecond).
+    """
 
     def __init__(self, config: SafetyConfig | None = None) -> None:
         self.config = config or SafetyConfig()
@@ -71,17 +81,19 @@ class SafetyFilter:
         """Limit ``raw`` (6,) twist given ``dt`` seconds since the last output; non-finite -> stop."""
         c = self.config
         raw = np.asarray(raw, dtype=np.float64).reshape(-1)
-        if raw.shape != (6,) or not np.all(np.isfinite(raw)) or not (np.isfinite(dt) and dt > 0):
+        if raw.shape != (6,) or not (math.isfinite(dt) and dt > 0):
             return self.stop()
-        v = _clamp_norm(raw[:3], c.max_lin)
-        w = _clamp_norm(raw[3:], c.max_ang)
-        dv = _clamp_norm(v - self.last[:3], c.max_lin_acc * dt)
-        dw = _clamp_norm(w - self.last[3:], c.max_ang_acc * dt)
-        out = np.concatenate([self.last[:3] + dv, self.last[3:] + dw])
-        out[:3] = _clamp_norm(out[:3], c.max_lin)
-        out[3:] = _clamp_norm(out[3:], c.max_ang)
-        self.last = out
-        return out.copy()
+        r = raw.tolist()
+        if not all(map(math.isfinite, r)):
+            return self.stop()
+        lx, ly, lz, ax, ay, az = self.last.tolist()
+        vx, vy, vz = _clamp3(r[0], r[1], r[2], c.max_lin)
+        wx, wy, wz = _clamp3(r[3], r[4], r[5], c.max_ang)
+        dvx, dvy, dvz = _clamp3(vx - lx, vy - ly, vz - lz, c.max_lin_acc * dt)
+        dwx, dwy, dwz = _clamp3(wx - ax, wy - ay, wz - az, c.max_ang_acc * dt)
+        out = (*_clamp3(lx + dvx, ly + dvy, lz + dvz, c.max_lin), *_clamp3(ax + dwx, ay + dwy, az + dwz, c.max_ang))
+        self.last = np.array(out)
+        return np.array(out)
 
     def decay(self, dt: float) -> np.ndarray:
         """Brake towards zero within the acceleration limits (hand briefly lost)."""
