@@ -8,8 +8,9 @@ Per recording (:func:`derive_recording`):
 3. hand keypoints from ``/hand/keypoints`` resampled on each clip's time
    base (:mod:`annotate.resample`): ``x`` (n, 21, 3), ``conf`` (n, 21);
 4. the handler's lag (:mod:`annotate.lag`), reported per recording (with its
-   correlation peak, and the box's total reaction time behind the cues) and,
-   with ``compensate_lag``, removed when reliable (peak >= MIN_LAG_PEAK):
+   correlation peak, the spread of the per-cue delays, and the box's total
+   reaction time behind the cues) and, with ``compensate_lag``, removed when
+   reliable (peak >= MIN_LAG_PEAK and standard error <= MAX_LAG_STDERR_S):
    the clip's ``y`` at time t is then the box twist at ``t + lag``;
 5. clips from the cue events (:mod:`annotate.clips`), ids ``<user>-<index:03d>``.
 
@@ -42,6 +43,8 @@ MAX_REORDER_NS = 200_000_000
 LAG_TAIL_S = 1.5
 #: below this correlation peak the lag estimate is not trusted (and not compensated)
 MIN_LAG_PEAK = 0.75
+#: nor when the per-cue delays spread so much that their median's standard error exceeds this [s]
+MAX_LAG_STDERR_S = 0.025
 
 
 @dataclass(frozen=True)
@@ -178,11 +181,12 @@ def _lag(t_h, xyz, conf, bt: BoxTwist, windows, protocol, config: DeriveConfig) 
         inside |= (grid >= w.start_ns) & (grid <= w.end_ns + int(LAG_TAIL_S * 1e9))
     b = np.where(lost | ~inside, np.nan, box_speed(tw, lin, ang))
     dt = step * 1e-9
+    segments = [tuple(np.searchsorted(grid, [w.start_ns, w.end_ns + int(LAG_TAIL_S * 1e9)])) for w in windows]
     candidates = {}
     for name, h in (("hand_speed", np.where(inside, hand_speed(x, dt), np.nan)),
-                    ("pose_offset", pose_offset(x, grid, windows, dt))):
+                    ("pose_offset", pose_offset(x, grid, windows, dt, tail_s=LAG_TAIL_S))):
         try:
-            candidates[name] = estimate_lag(h, b, dt, config.lag_min_s, config.lag_max_s)
+            candidates[name] = estimate_lag(h, b, dt, config.lag_min_s, config.lag_max_s, segments=segments)
         except DataError:
             continue
     if not candidates:
@@ -193,8 +197,8 @@ def _lag(t_h, xyz, conf, bt: BoxTwist, windows, protocol, config: DeriveConfig) 
         reaction = estimate_lag(cue_speed(grid, windows), b, dt, 0.0, config.lag_max_s).to_dict()
     except DataError:
         reaction = None
-    return {**handler.to_dict(), "feature": feature, "reliable": handler.peak >= MIN_LAG_PEAK,
-            "box_behind_cue": reaction}
+    reliable = bool(handler.peak >= MIN_LAG_PEAK and handler.stderr_s <= MAX_LAG_STDERR_S)
+    return {**handler.to_dict(), "feature": feature, "reliable": reliable, "box_behind_cue": reaction}
 
 
 def _clip(w: ClipWindow, user: str, offset: int, t_h, xyz, conf, bt: BoxTwist, shift_ns: int, source: dict,

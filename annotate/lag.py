@@ -1,25 +1,50 @@
-"""The handler's reaction lag behind the user, per recording.
+"""The handler's reaction delay behind the user, per recording.
 
-The box moves when the handler reacts to the user's gesture, so the box
-speed is a delayed copy of the hand's activity. :func:`estimate_lag`
-cross-correlates the two speed signals on a common uniform time base and
-returns the delay (box after hand) that maximises their normalised
-correlation, refined below one sample by a parabola through the peak.
+The box moves when the handler reacts to the user's gesture. Model: the box
+activity is a scaled copy of the hand's activity, passed through the
+handler's first-order lag (time constant ``tau``) and delayed by their pure
+reaction delay ``d``::
 
-Signals (both (n,) on the same uniform grid, ``dt`` seconds apart):
+    box(t) ~ gain * FO_tau[hand](t - d)
+
+:func:`estimate_lag` returns ``d`` (box after hand). For each candidate
+``tau`` (:func:`first_order_lag`, exact for a piecewise-linear input; 0 = no
+lag) it correlates the *rates of change* (:func:`rate_of_change`) of the
+lagged hand activity and the box activity over a range of delays, refines
+the best delay below one sample with a parabola through the peak, and keeps
+the ``tau`` with the highest peak. The rates weight the quick parts of a
+motion (onsets, stops, the returns home), where a first-order lag adds
+little delay; on slow, smooth motion a first-order lag cannot be told from
+extra delay (it shifts a smooth bell by about ``tau``), which is why the
+plain correlation of the activities read the handler about one frame late.
+On the minimum-jerk cues of the synthetic users the ``tau`` grid does not
+separate the two either (fits trade ``d`` for ``tau``), so
+:mod:`annotate.derive` correlates with ``tau = 0`` on the rates, where the
+smear matters least; ``taus_s`` fits ``tau`` where the hand activity is
+broadband enough to pin it down.
+
+Reliability: ``peak`` is the best correlation of the activities themselves
+(does the box follow this hand feature at all?), and, given ``segments``
+(one index range per cue), ``stderr_s`` is the standard error of the median
+of the per-cue delays (do the cues agree?). A user whose hand does not
+follow the box (an improvised style every clip, a pointing code that the
+features below do not see) shows a low peak or a wide spread.
+
+Signals (all (n,) on the same uniform grid, ``dt`` seconds apart):
 
 - hand activity: mean over the visible keypoints of the keypoint speed
-  [m/s] (:func:`hand_speed`), which sees translations and rotations alike;
-  this suits users whose hand moves as the box should (mimic, mirror,
-  wrist-only); for users who encode velocity in a held pose (pointing, rate
-  control) the correlation is weak, which the reported ``peak`` shows;
+  [m/s] (:func:`hand_speed`), which sees translations and rotations alike
+  and suits users whose hand moves as the box should (mimic, mirror,
+  wrist-only); or the mean keypoint distance from the pose held just before
+  each cue [m] (:func:`pose_offset`), for users who encode velocity in a held
+  pose (rate control);
 - box activity: ``|v| / lin_scale + |w| / ang_scale`` (:func:`box_speed`),
   dimensionless, so that translation and rotation count alike;
 - the cues' commanded speed profile (:func:`cue_speed`), exact, against which
   the box's total reaction (user and handler together) is measured.
 
-Only samples inside the cue windows (plus a tail) count: in the rests the
-handler brings the box home on their own, which is no reaction to the user.
+Only samples inside the cue windows (plus a tail that holds the box's
+return home) count; NaN samples are left out of every correlation.
 """
 
 from __future__ import annotations
@@ -29,19 +54,6 @@ from dataclasses import dataclass
 import numpy as np
 
 from cchp.errors import DataError
-
-
-@dataclass(frozen=True)
-class LagEstimate:
-    """``lag_s``: box delay behind the hand [s] (positive = box later);
-    ``peak``: correlation at the peak in [-1, 1]; ``dt_s``: grid step used."""
-
-    lag_s: float
-    peak: float
-    dt_s: float
-
-    def to_dict(self) -> dict:
-        return {"lag_s": self.lag_s, "peak": self.peak, "dt_s": self.dt_s}
 
 
 def hand_speed(x: np.ndarray, dt: float, smooth_s: float = 0.3) -> np.ndarray:
@@ -126,32 +138,150 @@ def _moving_average(s: np.ndarray, w: int) -> np.ndarray:
     return out.reshape(s.shape)
 
 
-def estimate_lag(hand: np.ndarray, box: np.ndarray, dt: float, min_lag_s: float = -0.5,
-                 max_lag_s: float = 2.0, min_overlap: int = 60) -> LagEstimate:
-    """Delay of ``box`` (n,) behind ``hand`` (n,) sampled every ``dt`` s.
+@dataclass(frozen=True)
+class LagEstimate:
+    """``lag_s``: the handler's pure delay behind the hand [s] (positive = box later);
+    ``peak``: best correlation of the two activities in [-1, 1] (the model's fit);
+    ``dt_s``: grid step used [s]; ``tau_s``: the first-order lag time constant of the
+    best fit [s]; ``rate_peak``: correlation of the activities' rates at ``lag_s``;
+    ``stderr_s``: standard error of the median per-segment delay [s] (NaN without
+    at least :data:`MIN_SEGMENTS` segment estimates); ``n_segments``: segments
+    that gave an estimate."""
 
-    NaN samples are left out of each lag's correlation. Raises DataError when
-    the signals are too short, constant or do not overlap.
+    lag_s: float
+    peak: float
+    dt_s: float
+    tau_s: float = 0.0
+    rate_peak: float = float("nan")
+    stderr_s: float = float("nan")
+    n_segments: int = 0
+
+    def to_dict(self) -> dict:
+        """JSON-ready: NaN becomes None."""
+        def num(v: float) -> float | None:
+            return float(v) if np.isfinite(v) else None
+        return {"lag_s": self.lag_s, "peak": self.peak, "dt_s": self.dt_s, "tau_s": self.tau_s,
+                "rate_peak": num(self.rate_peak), "stderr_s": num(self.stderr_s), "n_segments": self.n_segments}
+
+
+#: fewest per-segment delays for a standard error
+MIN_SEGMENTS = 3
+
+
+def first_order_lag(u: np.ndarray, tau_s: float, dt: float) -> np.ndarray:
+    """(n,) signal on a grid ``dt`` s apart -> (n,) its response through ``1 / (1 + tau s)``.
+
+    Exact for an input that is linear between samples (so ``tau_s = 0`` returns
+    ``u`` and the low-frequency delay is exactly ``tau_s``). Each run of finite
+    samples starts at rest on its first value; NaN samples stay NaN.
+    """
+    u = np.asarray(u, dtype=float)
+    if not dt > 0 or not tau_s >= 0:
+        raise DataError(f"first_order_lag: need dt > 0 and tau_s >= 0 s, got dt={dt}, tau_s={tau_s}")
+    if tau_s == 0:
+        return u.copy()
+    a = float(np.exp(-dt / tau_s))
+    b0 = 1.0 - tau_s / dt * (1.0 - a)
+    b1 = tau_s / dt * (1.0 - a) - a
+    y = np.full_like(u, np.nan)
+    acc, prev = np.nan, np.nan
+    for k, uk in enumerate(u.tolist()):
+        if uk != uk:  # NaN: the next finite sample starts a new run
+            acc = np.nan
+            continue
+        if acc != acc:
+            acc, prev = uk, uk
+        acc = a * acc + b0 * uk + b1 * prev
+        prev = uk
+        y[k] = acc
+    return y
+
+
+def rate_of_change(s: np.ndarray, dt: float) -> np.ndarray:
+    """(n,) -> (n,) central difference ``(s[k+1] - s[k-1]) / (2 dt)``; NaN at the ends and
+    wherever a neighbour is NaN."""
+    s = np.asarray(s, dtype=float)
+    out = np.full_like(s, np.nan)
+    if s.size >= 3:
+        out[1:-1] = (s[2:] - s[:-2]) / (2.0 * dt)
+    return out
+
+
+def estimate_lag(hand: np.ndarray, box: np.ndarray, dt: float, min_lag_s: float = -0.5,
+                 max_lag_s: float = 2.0, min_overlap: int = 60, segments=None,
+                 taus_s=(0.0,)) -> LagEstimate:
+    """Pure delay of ``box`` (n,) behind ``hand`` (n,), both sampled every ``dt`` s.
+
+    Fits the module's delay + first-order-lag model for each ``tau`` in
+    ``taus_s`` [s] and keeps the best. ``segments``: ``(start, stop)`` index
+    ranges (one per cue) for the per-segment spread (``stderr_s``). Raises
+    DataError when the signals are too short, constant, NaN or do not overlap.
     """
     hand, box = np.asarray(hand, dtype=float), np.asarray(box, dtype=float)
     if hand.shape != box.shape or hand.ndim != 1:
-        raise DataError(f"hand and box speeds must be (n,) arrays of one length, got {hand.shape}, {box.shape}")
+        raise DataError(f"hand and box activities must be (n,) arrays of one length, got {hand.shape}, {box.shape}")
+    taus = np.atleast_1d(np.asarray(taus_s, dtype=float))
+    if not dt > 0 or taus.size == 0 or np.any(~np.isfinite(taus) | (taus < 0)) or not min_lag_s < max_lag_s:
+        raise DataError("estimate_lag: need dt > 0, taus_s >= 0 s (at least one) and min_lag_s < max_lag_s")
     lags = np.arange(int(np.floor(min_lag_s / dt)), int(np.ceil(max_lag_s / dt)) + 1)
-    corr = np.array([_corr_at(hand, box, int(k), min_overlap) for k in lags])
+    rate_box = rate_of_change(box, dt)
+    best = None
+    for tau in taus:
+        h = first_order_lag(hand, float(tau), dt)
+        fit = _best_delay(rate_of_change(h, dt), rate_box, lags, min_overlap)
+        if fit is not None and (best is None or fit[1] > best[1]):
+            best = (*fit, float(tau), h)
+    if best is None:
+        raise DataError("cannot estimate the handler's lag: hand and box activities do not overlap or do not "
+                        "vary (too few tracked frames)")
+    k, rate_peak, tau, h = best
+    peak = np.nanmax([_corr_at(h, box, int(j), min_overlap) for j in lags])
+    se, n_seg = _segment_spread(rate_of_change(h, dt), rate_box, lags, segments)
+    return LagEstimate(float(k * dt), float(peak), float(dt), tau, float(rate_peak), float(se * dt), n_seg)
+
+
+def _best_delay(a: np.ndarray, b: np.ndarray, lags: np.ndarray, min_overlap: int) -> tuple[float, float] | None:
+    """(delay [samples, sub-sample], correlation there) maximising corr(a[t], b[t + k]), or None."""
+    corr = np.array([_corr_at(a, b, int(k), min_overlap) for k in lags])
     if not np.any(np.isfinite(corr)):
-        raise DataError("cannot estimate the handler's lag: hand and box speeds do not overlap or do not vary "
-                        "(too few tracked frames)")
+        return None
     i = int(np.nanargmax(corr))
     frac = 0.0
     if 0 < i < len(lags) - 1 and np.all(np.isfinite(corr[i - 1:i + 2])):
-        a, b, c = corr[i - 1], corr[i], corr[i + 1]
-        den = a - 2 * b + c
-        frac = 0.5 * (a - c) / den if den < 0 else 0.0
-    return LagEstimate(float((lags[i] + frac) * dt), float(corr[i]), float(dt))
+        lo, mid, hi = corr[i - 1], corr[i], corr[i + 1]
+        den = lo - 2 * mid + hi
+        frac = 0.5 * (lo - hi) / den if den < 0 else 0.0
+    return float(lags[i] + frac), float(corr[i])
+
+
+def _segment_spread(a: np.ndarray, b: np.ndarray, lags: np.ndarray, segments) -> tuple[float, int]:
+    """Standard error [samples] of the median of the per-segment delays, and their count.
+
+    Each segment's delay uses only its own samples of ``a``; ``b`` may run
+    past the segment by the largest lag. The median's standard error is
+    ``1.2533 * 1.4826 * MAD / sqrt(m)`` (normal errors)."""
+    if not segments:
+        return float("nan"), 0
+    n, reach = a.size, int(max(lags.max(), 0))
+    found = []
+    for lo, hi in segments:
+        lo, hi = max(0, int(lo)), min(n, int(hi))
+        sa = np.full(n, np.nan)
+        sa[lo:hi] = a[lo:hi]
+        sb = np.full(n, np.nan)
+        sb[lo:min(n, hi + reach)] = b[lo:min(n, hi + reach)]
+        fit = _best_delay(sa, sb, lags, max(10, (hi - lo) // 3))
+        if fit is not None:
+            found.append(fit[0])
+    if len(found) < MIN_SEGMENTS:
+        return float("nan"), len(found)
+    d = np.asarray(found)
+    mad = float(np.median(np.abs(d - np.median(d))))
+    return 1.2533 * 1.4826 * mad / np.sqrt(d.size), d.size
 
 
 def _corr_at(hand: np.ndarray, box: np.ndarray, k: int, min_overlap: int) -> float:
-    """Pearson correlation of hand[t] and box[t + k]."""
+    """Pearson correlation of hand[t] and box[t + k] over the samples where both are finite."""
     n = hand.size
     if k >= 0:
         a, b = hand[:n - k], box[k:]
@@ -162,4 +292,4 @@ def _corr_at(hand: np.ndarray, box: np.ndarray, k: int, min_overlap: int) -> flo
         return np.nan
     a, b = a[ok] - a[ok].mean(), b[ok] - b[ok].mean()
     den = np.sqrt(np.sum(a * a) * np.sum(b * b))
-    return float(np.sum(a * b) / den) if den > 0 else np.nan
+    return float(np.sum(a * b) / den) if den > 1e-300 else np.nan

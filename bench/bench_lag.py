@@ -1,0 +1,104 @@
+"""The handler-lag estimate of `annotate.derive` against the synthetic generator's truth.
+
+For every synthetic recording it runs ``derive_recording`` (which estimates
+the lag exactly as ``cchp annotate derive`` does) and prints, per user: the
+style family, the true handler delay (``collect.synth.handler``: the box
+follows the user's intent ``user lag + delay`` late, so the pure delay of the
+box behind the hand is ``delay``), the estimate, the error in frames (30 Hz),
+whether the estimate is marked reliable, its correlation peak and per-cue
+standard error; then a summary: the largest error among the reliable users
+(the acceptance: under one frame) and the unreliable count per family.
+
+    .venv/bin/python bench/bench_lag.py                       # generate 10 users x 24 clips, seed 3
+    .venv/bin/python bench/bench_lag.py --users 10 --seed 4
+    .venv/bin/python bench/bench_lag.py --recordings DIR      # DIR/*.mcap from `cchp datasets synth`
+"""
+
+from __future__ import annotations
+
+import os
+
+for _v in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ[_v] = "1"
+
+import argparse  # noqa: E402
+import json  # noqa: E402
+import tempfile  # noqa: E402
+import time  # noqa: E402
+from collections import defaultdict  # noqa: E402
+from pathlib import Path  # noqa: E402
+
+FRAME_S = 1 / 30
+
+
+def truth_of(path: Path) -> tuple[str, float]:
+    """(family, handler delay [s]) of one synthetic recording."""
+    from collect.recording import open_recording
+    from collect.streams import read_truth_style
+
+    rec = open_recording(path)
+    handler = json.loads(rec.metadata.get("synthetic", {}).get("handler", "{}"))
+    if "delay_s" not in handler:
+        raise SystemExit(f"{path}: no synthetic handler metadata: not a `cchp datasets synth` recording")
+    return (read_truth_style(rec) or {}).get("family", "?"), float(handler["delay_s"])
+
+
+def run(rec_dir: Path) -> list[dict]:
+    """Per-user rows: family, truth, estimate, error [frames], reliable, peak, stderr."""
+    from annotate.derive import derive_recording
+
+    rows = []
+    for path in sorted(rec_dir.glob("*.mcap")):
+        family, delay = truth_of(path)
+        c0 = time.process_time()
+        d = derive_recording(path)
+        lag = d.report["lag"]
+        rows.append({"user": d.user, "family": family, "true_s": delay, "est_s": lag["lag_s"],
+                     "err_frames": (lag["lag_s"] - delay) / FRAME_S, "reliable": lag["reliable"],
+                     "peak": lag["peak"], "stderr_frames": (lag["stderr_s"] or float("nan")) / FRAME_S,
+                     "feature": lag["feature"], "cpu_s": time.process_time() - c0})
+        r = rows[-1]
+        print(f"{r['user']} {family:10s} true {delay * 1000:5.1f} ms  est {r['est_s'] * 1000:6.1f} ms  "
+              f"err {r['err_frames']:+6.2f} frames  reliable {str(r['reliable']):5s}  peak {r['peak']:.2f}  "
+              f"se {r['stderr_frames']:5.2f} frames  ({r['feature']}, derive {r['cpu_s']:.1f} s CPU)", flush=True)
+    return rows
+
+
+def summary(rows: list[dict]) -> str:
+    ok = [r for r in rows if r["reliable"]]
+    worst = max((abs(r["err_frames"]) for r in ok), default=float("nan"))
+    fams: dict = defaultdict(lambda: [0, 0])
+    for r in rows:
+        fams[r["family"]][0] += 1
+        fams[r["family"]][1] += 0 if r["reliable"] else 1
+    per = ", ".join(f"{f} {u}/{n}" for f, (n, u) in sorted(fams.items()))
+    return (f"summary: {len(ok)}/{len(rows)} reliable, max |error| of the reliable {worst:.2f} frames "
+            f"(acceptance < 1: {'met' if worst < 1 else 'NOT met'}); unreliable per family: {per}")
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--recordings", default=None, help="folder of synthetic recordings (default: generate)")
+    ap.add_argument("--users", type=int, default=10, help="users to generate (default 10: 2 per family)")
+    ap.add_argument("--clips-per-user", type=int, default=24, help="cues per user (default 24)")
+    ap.add_argument("--seed", type=int, default=3, help="generator seed (default 3)")
+    args = ap.parse_args()
+    if args.recordings:
+        rows = run(Path(args.recordings))
+    else:
+        from collect.synth.generate import generate
+
+        with tempfile.TemporaryDirectory() as tmp:
+            t0 = time.perf_counter()
+            generate(tmp, n_users=args.users, clips_per_user=args.clips_per_user, seed=args.seed,
+                     viewer_topics=False, processes=1, progress=False)
+            print(f"generated {args.users} users x {args.clips_per_user} clips (seed {args.seed}) "
+                  f"in {time.perf_counter() - t0:.0f} s")
+            rows = run(Path(tmp))
+    if not rows:
+        raise SystemExit("no *.mcap recordings found")
+    print(summary(rows))
+
+
+if __name__ == "__main__":
+    main()
