@@ -21,7 +21,7 @@ from dataclasses import asdict, dataclass
 import numpy as np
 
 from cchp.errors import DataError
-from cchp.features import FeatureStream, check_keypoints, clip_features
+from cchp.features import N_FEATURES, FeatureStream, check_keypoints, clip_features
 
 _WRIST_VEL = slice(60, 63)
 _PALM_OMEGA = slice(132, 135)
@@ -141,7 +141,7 @@ class MotionCloningStepper:
 class LSTMConfig:
     """The context-free LSTM baseline: features -> ``layers`` x LSTM(``hidden``) -> MLP ``head`` -> mean, std."""
 
-    n_features: int = 192
+    n_features: int = N_FEATURES
     d_y: int = 6
     hidden: int = 128
     layers: int = 2

@@ -62,7 +62,7 @@ class ClipArrays:
 
     @property
     def features(self) -> np.ndarray:
-        """(n, 192) float32 clean features (cached)."""
+        """(n, N_FEATURES) float32 clean features (cached)."""
         if self._feat is None:
             self._feat = clip_features(self.x, self.rate_hz)
         return self._feat

@@ -1,9 +1,11 @@
 """The models' per-frame input features, computed causally from hand keypoints.
 
-Feature set ``"hand-v1"`` (:data:`FEATURE_VERSION`), :data:`N_FEATURES` = 192
-values per frame, all in the world frame unless said otherwise. With the
-128-wide hidden state that ``f_hand`` also takes, the paper's 320-wide
-``f_hand`` input is ``192 + 128``.
+Feature set ``"hand-v2"`` (:data:`FEATURE_VERSION`), :data:`N_FEATURES` = 198
+values per frame, all in the world frame unless said otherwise. The keypoints
+are first held where missing, then smoothed by two causal first-order
+low-pass filters (exponential moving averages, :func:`ema`): a fast one
+(time constant :data:`TAU_FAST_S` = 0.12 s) that every block below reads, and
+a slow one (:data:`TAU_SLOW_S` = 1.5 s) that tracks the resting hand.
 
 ====================  =====  ==============================================
 block                 width  meaning (units)
@@ -16,8 +18,19 @@ block                 width  meaning (units)
                              the palm frame (m/s, rad/s)
 ``tip_pos_local``     15     fingertips minus wrist in the palm frame (m)
 ``tip_vel_local``     15     fingertip velocities in the palm frame (m/s)
+``offset``            6      wrist position minus the slow filter's (m) and
+                             the palm rotation relative to the slow
+                             filter's palm frame (rotation vector, rad)
 ``missing``           21     1 where the keypoint was NaN and held, else 0
 ====================  =====  ==============================================
+
+Why smoothed (``hand-v1`` differenced the raw keypoints): triangulated
+keypoints carry about 6 mm of independent noise a frame, which a backward
+difference at 30 Hz turns into about 25 cm/s of velocity noise against
+gestures of a few cm/s; the fast filter cuts it about fourfold for 0.12 s of
+delay, less than the handler's own reaction time. The ``offset`` block gives
+the displacement of the hand from where it rested, which rate-control users
+(hand offset = commanded velocity) and rotations read directly.
 
 The palm frame: x from the wrist towards the middle of the index and little
 finger bases, z the normal of the palm plane (index base x little base,
@@ -26,8 +39,9 @@ seen from the wrist), y = z x x; identity when the palm is degenerate.
 Causality: frame ``t`` uses only frames ``<= t`` (so the online policy, fed
 one frame at a time through :class:`FeatureStream`, sees exactly the
 features the model was trained on). Missing keypoints (NaN) are held at
-their last seen value (velocity 0) and flagged in ``missing``; a keypoint
-never seen yet sits on the wrist, and a wrist never seen at the origin.
+their last seen value and flagged in ``missing``; a keypoint never seen yet
+sits on the wrist, and a wrist never seen at the origin. Both filters start
+at the first frame of a clip (or of a stream after ``reset``).
 """
 
 from __future__ import annotations
@@ -38,8 +52,11 @@ import numpy as np
 
 from cchp.errors import DataError
 
-FEATURE_VERSION = "hand-v1"
-N_FEATURES = 192
+FEATURE_VERSION = "hand-v2"
+N_FEATURES = 198
+#: time constants of the fast and slow keypoint filters [s]
+TAU_FAST_S = 0.12
+TAU_SLOW_S = 1.5
 N_KP = 21
 _TIPS = np.array([4, 8, 12, 16, 20])
 _INDEX_MCP, _LITTLE_MCP = 5, 17
@@ -51,6 +68,24 @@ def check_keypoints(x: np.ndarray, what: str = "keypoints") -> np.ndarray:
     if arr.ndim != 3 or arr.shape[1:] != (N_KP, 3):
         raise DataError(f"{what} must have shape (n, 21, 3) (metres, world frame), got {arr.shape}")
     return arr
+
+
+def ema_alpha(tau_s: float, rate_hz: float) -> float:
+    """Per-frame gain of a first-order low-pass of time constant ``tau_s`` [s] sampled at ``rate_hz``."""
+    return 1.0 - math.exp(-1.0 / (tau_s * rate_hz))
+
+
+def ema(p: np.ndarray, alpha: float) -> np.ndarray:
+    """Causal exponential moving average along axis 0, started at the first row.
+
+    ``s[0] = p[0]``, ``s[t] = s[t-1] + alpha (p[t] - s[t-1])``; p (n, ...) -> s (n, ...).
+    """
+    out = np.empty_like(p)
+    acc = p[0].copy()
+    for t in range(p.shape[0]):
+        acc += alpha * (p[t] - acc)
+        out[t] = acc
+    return out
 
 
 def hold_missing(x: np.ndarray, last: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -115,11 +150,12 @@ def rotation_log(R: np.ndarray) -> np.ndarray:
     return out
 
 
-def frame_features(p: np.ndarray, p_prev: np.ndarray, missing: np.ndarray, rate_hz: float,
+def frame_features(p: np.ndarray, p_prev: np.ndarray, p_slow: np.ndarray, missing: np.ndarray, rate_hz: float,
                    first: np.ndarray) -> np.ndarray:
-    """Features (n, 192) float32 of filled frames ``p`` given the filled frames before them.
+    """Features (n, 198) float32 of smoothed frames ``p`` given the smoothed frames before them.
 
-    p, p_prev: (n, 21, 3) metres, world frame; missing: (n, 21) bool;
+    p, p_prev: (n, 21, 3) fast-filtered keypoints, metres, world frame;
+    p_slow: (n, 21, 3) slow-filtered keypoints; missing: (n, 21) bool;
     first: (n,) bool, True where ``p_prev`` does not exist (velocity 0).
     """
     n = p.shape[0]
@@ -135,20 +171,25 @@ def frame_features(p: np.ndarray, p_prev: np.ndarray, missing: np.ndarray, rate_
     w_local = np.einsum("nij,nj->ni", Rt, omega)
     tip_pos = np.einsum("nij,nkj->nki", Rt, p[:, _TIPS] - p[:, :1])
     tip_vel = np.einsum("nij,nkj->nki", Rt, vel[:, _TIPS])
+    offset = np.concatenate([p[:, 0] - p_slow[:, 0],
+                             rotation_log(R @ np.transpose(palm_frames(p_slow), (0, 2, 1)))], axis=1)
     out = np.concatenate([rel.reshape(n, -1), vel.reshape(n, -1), R.reshape(n, -1), omega, v_local, w_local,
-                          tip_pos.reshape(n, -1), tip_vel.reshape(n, -1), missing.astype(np.float64)], axis=1)
+                          tip_pos.reshape(n, -1), tip_vel.reshape(n, -1), offset, missing.astype(np.float64)],
+                         axis=1)
     return out.astype(np.float32)
 
 
 def clip_features(x: np.ndarray, rate_hz: float) -> np.ndarray:
-    """(n, 21, 3) keypoints (m, world, NaN = missing) -> (n, 192) float32 features of one clip."""
+    """(n, 21, 3) keypoints (m, world, NaN = missing) -> (n, 198) float32 features of one clip."""
     if not rate_hz > 0:
         raise DataError(f"rate_hz must be > 0, got {rate_hz}")
     filled, missing, _ = hold_missing(x)
-    prev = np.concatenate([filled[:1], filled[:-1]], axis=0)
+    fast = ema(filled, ema_alpha(TAU_FAST_S, rate_hz))
+    slow = ema(filled, ema_alpha(TAU_SLOW_S, rate_hz))
+    prev = np.concatenate([fast[:1], fast[:-1]], axis=0)
     first = np.zeros(filled.shape[0], dtype=bool)
     first[0] = True
-    return frame_features(filled, prev, missing, rate_hz, first)
+    return frame_features(fast, prev, slow, missing, rate_hz, first)
 
 
 def _palm_rotation(p: np.ndarray) -> np.ndarray:
@@ -197,15 +238,19 @@ class FeatureStream:
         if not rate_hz > 0:
             raise DataError(f"rate_hz must be > 0, got {rate_hz}")
         self.rate_hz = float(rate_hz)
+        self._a_fast = ema_alpha(TAU_FAST_S, self.rate_hz)
+        self._a_slow = ema_alpha(TAU_SLOW_S, self.rate_hz)
         self._out = np.zeros(N_FEATURES, np.float64)
         self.reset()
 
     def reset(self) -> None:
-        self._last: np.ndarray | None = None
+        self._last: np.ndarray | None = None  # held raw frame
+        self._fast: np.ndarray | None = None
+        self._slow: np.ndarray | None = None
         self._R_last: np.ndarray | None = None
 
     def push(self, frame: np.ndarray) -> np.ndarray:
-        """(21, 3) keypoints (m, world, NaN = missing) -> (192,) float32 features of this frame."""
+        """(21, 3) keypoints (m, world, NaN = missing) -> (198,) float32 features of this frame."""
         cur = np.array(frame, dtype=np.float64)
         if cur.shape != (N_KP, 3):
             raise DataError(f"a keypoint frame must have shape (21, 3) (metres, world frame), got {cur.shape}")
@@ -216,24 +261,31 @@ class FeatureStream:
             else:
                 cur[missing] = cur[0] if not missing[0] else 0.0
         first = self._last is None
-        prev = cur if first else self._last
-        R = _palm_rotation(cur)
+        self._last = cur
+        if first:
+            fast, slow = cur.copy(), cur.copy()
+        else:
+            fast = self._fast + self._a_fast * (cur - self._fast)
+            slow = self._slow + self._a_slow * (cur - self._slow)
+        R = _palm_rotation(fast)
         out = self._out
-        wrist = cur[0]
-        out[0:60] = (cur[1:] - wrist).ravel()
+        wrist = fast[0]
+        out[0:60] = (fast[1:] - wrist).ravel()
         if first:
             vel = np.zeros((N_KP, 3))
             omega = np.zeros(3)
         else:
-            vel = (cur - prev) * self.rate_hz
+            vel = (fast - self._fast) * self.rate_hz
             omega = _log1(R @ self._R_last.T) * self.rate_hz
         out[60:123] = vel.ravel()
         out[123:132] = R.ravel()
         out[132:135] = omega
         out[135:138] = vel[0] @ R
         out[138:141] = omega @ R
-        out[141:156] = ((cur[_TIPS] - wrist) @ R).ravel()
+        out[141:156] = ((fast[_TIPS] - wrist) @ R).ravel()
         out[156:171] = (vel[_TIPS] @ R).ravel()
-        out[171:192] = missing
-        self._last, self._R_last = cur, R
+        out[171:174] = wrist - slow[0]
+        out[174:177] = _log1(R @ _palm_rotation(slow).T)
+        out[177:198] = missing
+        self._fast, self._slow, self._R_last = fast, slow, R
         return out.astype(np.float32)

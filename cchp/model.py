@@ -1,11 +1,11 @@
 """The CCHP network (paper section IV-C) and its context-aware sibling RANP.
 
-Shapes: B batch, K context clips per batch element, T / Tc time steps, F = 192
+Shapes: B batch, K context clips per batch element, T / Tc time steps, F = 198
 features (:mod:`cchp.features`), D_y = 6 twist dimensions, H = 128 hidden.
 All tensors here are *normalised* (features and twists divided by the train
 statistics, see :class:`cchp.data.Normaliser`).
 
-- encoder cell ``f_enc``: ``e = f_hand([feat_t, h_{t-1}])`` (192 + 128 = 320 ->
+- encoder cell ``f_enc``: ``e = f_hand([feat_t, h_{t-1}])`` (198 + 128 = 326 ->
   128 -> 64 -> 32), then an LSTM cell on ``[e, y_{t-1}]`` (RANP: on ``e`` only).
 - ``q(z | x, y)``: mean over time (and over all context clips) of
   ``[h_t, y_t]`` -> ``f_phi`` (134 -> 128 x 4) -> two heads (128 -> 32) for the

@@ -31,7 +31,7 @@ def test_default_model_has_paper_sizes():
     m = CCHP()
     net = m.net
     lin = [l for l in net.f_hand if isinstance(l, torch.nn.Linear)]
-    assert [(l.in_features, l.out_features) for l in lin] == [(320, 128), (128, 64), (64, 32)]
+    assert [(l.in_features, l.out_features) for l in lin] == [(326, 128), (128, 64), (64, 32)]
     assert net.cell.hidden_size == 128 and net.cell.input_size == 32 + 6
     assert net.z_mu.out_features == 32 and net.z_std.out_features == 32
     phi = [l for l in net.f_phi if isinstance(l, torch.nn.Linear)]
