@@ -198,12 +198,13 @@ def first_order_lag(u: np.ndarray, tau_s: float, dt: float) -> np.ndarray:
 
 
 def rate_of_change(s: np.ndarray, dt: float) -> np.ndarray:
-    """(n,) -> (n,) central difference ``(s[k+1] - s[k-1]) / (2 dt)``; NaN at the ends and
-    wherever a neighbour is NaN."""
+    """(n,) -> (n,) central difference ``(s[k+1] - s[k-1]) / (2 dt)`` [units of s per second];
+    NaN at the ends and wherever ``s[k]`` or a neighbour is NaN."""
     s = np.asarray(s, dtype=float)
     out = np.full_like(s, np.nan)
     if s.size >= 3:
         out[1:-1] = (s[2:] - s[:-2]) / (2.0 * dt)
+    out[np.isnan(s)] = np.nan
     return out
 
 
@@ -283,6 +284,8 @@ def _segment_spread(a: np.ndarray, b: np.ndarray, lags: np.ndarray, segments) ->
 def _corr_at(hand: np.ndarray, box: np.ndarray, k: int, min_overlap: int) -> float:
     """Pearson correlation of hand[t] and box[t + k] over the samples where both are finite."""
     n = hand.size
+    if abs(k) >= n:
+        return np.nan
     if k >= 0:
         a, b = hand[:n - k], box[k:]
     else:
