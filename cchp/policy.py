@@ -27,27 +27,25 @@ _PALM_FLAT = np.array([3 * k + i for k in (0, 5, 17) for i in range(3)])
 class _Weights:
     """CCHP / RANP weights laid out for one frame (float32, C-contiguous; F features, H hidden, G = D_y heads).
 
-    hand: f_hand layers after the first, (in, out) weights and (out,) biases;
-    w_feat (F, L1), b_feat (L1,): the feature part of f_hand's first layer;
-    w_in (E [+ D_y], 4H), b_gates (4H,): LSTM input weights on ``[e, y_prev]``
-    and both biases, gates ordered i, f, o, g with the i, f, o columns halved
-    (so one tanh gives tanh(x / 2) = 2 sigmoid(x) - 1 for them and tanh(x)
-    for g); w_h (H, G*O0 + Dk + L1 + 4H): everything the new h multiplies,
+    w_feat (F, L1): the feature part of f_hand's first layer; hand: f_hand's
+    other layers, (in + 1, out) with the bias as the last row; w_in
+    (E [+ D_y], 4H): LSTM input weights on ``[e, y_prev]``, gates ordered
+    o, i, f, g with the o, i, f columns halved (one tanh then gives
+    tanh(x / 2) = 2 sigmoid(x) - 1 for them and tanh(x) for g); w_h
+    (H + 1, G*O0 + Dk + L1 + 4H): all that the new h multiplies, columns
     [head layer 0 | key projection / sqrt(Dk) | next f_hand layer 0 | next
-    LSTM recurrence]; w_r (D_y, G*O0), w_z (D_z, G*O0), b0 (G*O0,): the rest of
-    head layer 0; mid: the heads' hidden layers, (G, in, out) and (G, 1, out);
-    w_last (G, 1, O, 1), b_last (G,): the mean column of the heads' last layer.
+    LSTM recurrence], the last row their biases (b0, 0, f_hand's, both LSTM
+    biases); w_r (D_y, G*O0), w_z (D_z, G*O0): the rest of head layer 0;
+    mid: the heads' hidden layers, (G, in, out) and (G, 1, out); w_last
+    (G, 1, O, 1), b_last (G,): the mean column of the heads' last layer.
     """
 
     w_feat: np.ndarray
-    b_feat: np.ndarray
-    hand: tuple[tuple[np.ndarray, np.ndarray], ...]
+    hand: tuple[np.ndarray, ...]
     w_in: np.ndarray
-    b_gates: np.ndarray
     w_h: np.ndarray
     w_r: np.ndarray
     w_z: np.ndarray
-    b0: np.ndarray
     mid: tuple[tuple[np.ndarray, np.ndarray], ...]
     w_last: np.ndarray
     b_last: np.ndarray
@@ -56,27 +54,34 @@ class _Weights:
     def of(cls, net, key_dim: int) -> "_Weights":
         """Copy a :class:`cchp.model.CCHPNet`'s weights (``key_dim``: width of the attention keys)."""
         c = net.config
-        f32 = lambda t: np.ascontiguousarray(t.detach().numpy(), dtype=np.float32)  # noqa: E731
+        hs, nf, d_y = c.hidden, c.n_features, c.d_y
         lin = [m for m in net.f_hand if hasattr(m, "weight")]
-        w0 = f32(lin[0].weight).T
-        hs, nf = c.hidden, c.n_features
-        order = np.r_[0:2 * hs, 3 * hs:4 * hs, 2 * hs:3 * hs]  # torch's i, f, g, o -> i, f, o, g
+        w0 = _f32(lin[0].weight).T
+        order = np.r_[3 * hs:4 * hs, 0:3 * hs]  # torch's i, f, g, o -> o, i, f, g
         half = np.r_[np.full(3 * hs, 0.5), np.ones(hs)].astype(np.float32)
-        w_ih = f32(net.cell.weight_ih)[order].T * half
-        w_hh = f32(net.cell.weight_hh)[order].T * half
-        b_g = (f32(net.cell.bias_ih) + f32(net.cell.bias_hh))[order] * half
+        w_ih = _f32(net.cell.weight_ih)[order].T * half
+        w_hh = _f32(net.cell.weight_hh)[order].T * half
+        b_gates = (_f32(net.cell.bias_ih) + _f32(net.cell.bias_hh))[order] * half
         g, n_in, o0 = net.f_y.weights[0].shape
-        wy0 = f32(net.f_y.weights[0]).transpose(1, 0, 2).reshape(n_in, g * o0)
-        d_y = c.d_y
-        w_key = f32(net.key.weight).T if net.key is not None else np.eye(hs, dtype=np.float32)
+        wy0 = _f32(net.f_y.weights[0]).transpose(1, 0, 2).reshape(n_in, g * o0)
+        w_key = _f32(net.key.weight).T if net.key is not None else np.eye(hs, dtype=np.float32)
         w_key = w_key * np.float32(1.0 / np.sqrt(key_dim))
-        w_h = np.concatenate([wy0[d_y:d_y + hs], w_key, w0[nf:], w_hh], axis=1)
-        mid = tuple((f32(w), f32(b)[:, None, :]) for w, b in zip(net.f_y.weights[1:-1], net.f_y.biases[1:-1]))
-        last = f32(net.f_y.weights[-1])[:, :, 0]
+        bias = np.concatenate([_f32(net.f_y.biases[0]).ravel(), np.zeros(key_dim, np.float32), _f32(lin[0].bias),
+                               b_gates])
+        w_h = np.vstack([np.hstack([wy0[d_y:d_y + hs], w_key, w0[nf:], w_hh]), bias])
+        hand = tuple(np.vstack([_f32(m.weight).T, _f32(m.bias)]) for m in lin[1:])
+        mid = tuple((_f32(w), _f32(b)[:, None, :]) for w, b in zip(net.f_y.weights[1:-1], net.f_y.biases[1:-1]))
+        last = _f32(net.f_y.weights[-1])[:, None, :, :1]
         c_ = np.ascontiguousarray
-        return cls(c_(w0[:nf]), f32(lin[0].bias), tuple((c_(f32(m.weight).T), f32(m.bias)) for m in lin[1:]),
-                   c_(w_ih), c_(b_g), c_(w_h), c_(wy0[:d_y]), c_(wy0[d_y + hs:]), f32(net.f_y.biases[0]).ravel(),
-                   mid, c_(last[:, None, :, None]), c_(f32(net.f_y.biases[-1])[:, 0]))
+        return cls(c_(w0[:nf]), tuple(map(c_, hand)), c_(w_ih), c_(w_h), c_(wy0[:d_y]), c_(wy0[d_y + hs:]), mid,
+                   c_(last), c_(_f32(net.f_y.biases[-1])[:, 0]))
+
+
+def _f32(t) -> np.ndarray:
+    return np.ascontiguousarray(t.detach().numpy(), dtype=np.float32)
+
+
+_EXP_SAFE = 30.0  # scores within +-30: exp without the max shift neither overflows nor underflows in float32
 
 
 class NetStepper:
@@ -86,66 +91,86 @@ class NetStepper:
     from q(z | C) once per interaction (at construction and each ``reset``),
     from a generator seeded with ``seed``.
 
-    The step allocates nothing of the context's size: every product writes
-    into a buffer made here. The new h meets all its weights in one
-    matrix-vector product (this frame's query and head input, the next
-    frame's f_hand and LSTM recurrence), the context keys are stored
-    transposed (Dk, L) and the values with a row of ones (D_y + 1, L), so the
-    softmax normaliser comes out of the same product as the read-out.
+    A step allocates nothing of the context's size: every product writes
+    into a buffer (or a view of one) made here. The new h, with a trailing 1
+    for the biases, meets all its weights in one matrix-vector product (this
+    frame's query and head input, the next frame's f_hand and LSTM
+    recurrence); z's share of the head input is folded into that product's
+    bias row at each ``reset``. The keys are stored transposed (Dk, L), the
+    values with a row of ones (D_y + 1, L), so that the softmax normaliser
+    comes out of the read-out product; the softmax's max shift is skipped
+    when Cauchy-Schwarz bounds every score by :data:`_EXP_SAFE`.
     """
 
     def __init__(self, model, context, z_mode: str = "mean", seed: int = 0) -> None:
         if z_mode not in ("mean", "sample"):
             raise DataError(f"z_mode must be 'mean' or 'sample', got {z_mode!r}")
-        cfg = self.cfg = model.config
+        self.cfg = model.config
         ctx = model.encode(context)
         valid = ctx.mask[0].numpy() > 0
-        self.KT = np.ascontiguousarray(ctx.keys[0].numpy()[valid].T, dtype=np.float32)  # (Dk, L)
+        keys = ctx.keys[0].numpy()[valid].astype(np.float32)
+        self.KT = np.ascontiguousarray(keys.T)  # (Dk, L)
+        self._kmax2 = float(np.max(np.einsum("ld,ld->l", keys, keys)))
         vals = ctx.y[0].numpy()[valid].T
         self.VT1 = np.ascontiguousarray(np.vstack([vals, np.ones((1, vals.shape[1]))]), dtype=np.float32)
         self.z_mu, self.z_std = (p[0].numpy().astype(np.float32) for p in ctx.prior)
         self.norm, self.z_mode = model.norm, z_mode
         self.rng = np.random.default_rng(seed)
         self.w = _Weights.of(model.net, self.KT.shape[0])
+        self._wh = self.w.w_h.copy()  # its bias row also carries z's share of head layer 0 (set at reset)
         self.stream = FeatureStream(model.rate_hz)
         self._alloc()
         self.reset()
 
     def _alloc(self) -> None:
-        """The per-frame buffers (float32); ``_x_in`` is ``[e, y_prev]``, the last f_hand layer writes its front."""
-        c, w, z = self.cfg, self.w, np.zeros
-        hs, n_e = c.hidden, c.f_hand[-1]
-        self._f = z(c.n_features, np.float32)
-        self._x_in = z(w.w_in.shape[0], np.float32)
-        sizes = [w.b_feat.shape[0]] + [b.shape[0] for _, b in w.hand]
-        self._hand = [z(n, np.float32) for n in sizes[:-1]] + [self._x_in[:n_e]]
-        self._gates = z(4 * hs, np.float32)
-        self._c, self._h, self._tmp = z(hs, np.float32), z(hs, np.float32), z(hs, np.float32)
-        self._ph = z(w.w_h.shape[1], np.float32)
-        n0, dk = w.b0.shape[0], self.KT.shape[0]
-        self._sl_head, self._sl_q = slice(0, n0), slice(n0, n0 + dk)
-        self._sl_hand = slice(n0 + dk, n0 + dk + sizes[0])
-        self._sl_rec = slice(n0 + dk + sizes[0], None)
-        self._s = z(self.KT.shape[1], np.float32)
-        self._r1, self._r = z(c.d_y + 1, np.float32), z(c.d_y, np.float32)
+        """Per-frame buffers (float32) and fixed views into them, so that a step slices nothing."""
+        c, w, z, f4 = self.cfg, self.w, np.zeros, np.float32
+        hs, n_e, d_y = c.hidden, c.f_hand[-1], c.d_y
+        self._zero, self._half = z((), f4), np.full((), 0.5, f4)
+        self._lo, self._hi = np.full((), -self.norm.clip, f4), np.full((), self.norm.clip, f4)
+        self._f = z(c.n_features, f4)
+        self._x_in = z(w.w_in.shape[0], f4)  # [e, y_prev]
+        sizes = [w.w_feat.shape[1]] + [m.shape[1] for m in w.hand]
+        full = [np.ones(n + 1, f4) for n in sizes[:-1]]  # layer outputs with a trailing 1 for the next bias
+        self._hand_in, self._hand_out = full, [b[:-1] for b in full] + [self._x_in[:n_e]]
+        self._b = z(5 * hs, f4)  # o, i, f, g gates, then c
+        self._gates, self._sig, self._o = self._b[:4 * hs], self._b[:3 * hs], self._b[:hs]
+        self._ig, self._fc, self._c = self._b[hs:3 * hs], self._b[3 * hs:], self._b[4 * hs:]
+        self._t = z(2 * hs, f4)
+        self._t_ig, self._t_fc = self._t[:hs], self._t[hs:]
+        self._hx = np.ones(hs + 1, f4)  # [h, 1]
+        self._h = self._hx[:hs]
+        ph = self._ph = z(self._wh.shape[1], f4)
+        n0, dk = w.w_r.shape[1], self.KT.shape[0]
+        self._ph_head, self._q = ph[:n0], ph[n0:n0 + dk]
+        self._ph_hand, self._ph_rec = ph[n0 + dk:n0 + dk + sizes[0]], ph[n0 + dk + sizes[0]:]
+        self._head_bias, self._b0 = self._wh[-1, :n0], w.w_h[-1, :n0]
+        self._s = z(self.KT.shape[1], f4)
+        self._r1, self._r = z(d_y + 1, f4), z(d_y, f4)
+        self._r_num, self._r_den = self._r1[:-1], self._r1[-1:]
         g = w.w_last.shape[0]
-        self._l0, self._zc = z(n0, np.float32), z(n0, np.float32)
-        self._mid = [z((g, 1, b.shape[2]), np.float32) for _, b in w.mid]
-        self._mean4 = z((g, 1, 1, 1), np.float32)
-        self._mean, self._y = self._mean4.reshape(g), z(c.d_y, np.float32)
+        self._l0 = z(n0, f4)
+        self._l0g = self._l0.reshape(g, 1, -1)
+        self._mid = [z((g, 1, b.shape[2]), f4) for _, b in w.mid]
+        self._mid_in = (self._mid[-1] if self._mid else self._l0g)[:, None]  # (G, 1, 1, O): the last layer's input
+        self._mean = self._x_in[-d_y:] if c.autoregressive else z(d_y, f4)  # fed back as y_prev
+        self._mean4 = self._mean.reshape(g, 1, 1, 1)
+        self._y = z(d_y, f4)
 
     def reset(self) -> None:
         """Start a new interaction: zero state, new feature stream, z drawn again (``"sample"``)."""
-        for buf in (self._h, self._c, self._ph, self._x_in):
-            buf.fill(0.0)  # h = 0, so its products are 0 too
+        self._h.fill(0.0)
+        self._c.fill(0.0)
+        self._x_in.fill(0.0)
         self.stream.reset()
         if self.z_mode == "sample":
             eps = self.rng.standard_normal(self.z_mu.shape).astype(np.float32)
             self.z = self.z_mu + self.z_std * eps
         else:
             self.z = self.z_mu.copy()
-        np.dot(self.z, self.w.w_z, out=self._zc)
-        self._zc += self.w.b0
+        np.dot(self.z, self.w.w_z, out=self._head_bias)
+        self._head_bias += self._b0
+        self._ph[:] = self._wh[-1]  # the product of h = 0: the bias row
         self._stepped = False
 
     @property
@@ -155,72 +180,67 @@ class NetStepper:
 
     def step(self, frame: np.ndarray) -> np.ndarray:
         """(21, 3) keypoints (m, world; NaN = missing) -> (6,) raw twist (m/s, rad/s, world)."""
-        w, nm = self.w, self.norm
-        f = self._f
+        nm, f = self.norm, self._f
         np.subtract(self.stream.push(frame), nm.feat_mean, out=f)  # = Normaliser.feat, into a buffer
         np.divide(f, nm.feat_std, out=f)
-        np.clip(f, -nm.clip, nm.clip, out=f)
-        a = self._hand[0]
-        np.dot(f, w.w_feat, out=a)
-        a += w.b_feat
-        a += self._ph[self._sl_hand]
-        np.maximum(a, 0.0, out=a)
-        for (wk, bk), out in zip(w.hand, self._hand[1:]):
-            np.dot(a, wk, out=out)
-            out += bk
-            np.maximum(out, 0.0, out=out)
-            a = out
+        np.minimum(f, self._hi, out=f)
+        np.maximum(f, self._lo, out=f)
+        self._hand()
         self._lstm()
-        np.dot(self._h, w.w_h, out=self._ph)
+        np.dot(self._hx, self._wh, out=self._ph)
         self._attend()
         mean = self._heads()
-        if self.cfg.autoregressive:
-            self._x_in[-self.cfg.d_y:] = mean
         self._stepped = True
         np.multiply(mean, nm.y_std, out=self._y)  # = Normaliser.y_out
         return self._y.astype(np.float64)
 
+    def _hand(self) -> None:
+        """f_hand on ``[features, h]`` (h's share is in ``_ph``) -> e, written into the front of ``_x_in``."""
+        outs, zero = self._hand_out, self._zero
+        a = outs[0]
+        np.dot(self._f, self.w.w_feat, out=a)
+        a += self._ph_hand
+        np.maximum(a, zero, out=a)
+        for w, a_in, out in zip(self.w.hand, self._hand_in, outs[1:]):
+            np.dot(a_in, w, out=out)
+            np.maximum(out, zero, out=out)
+
     def _lstm(self) -> None:
-        """LSTM cell on ``[e, y_prev]`` and the previous h (its product is in ``_ph``): updates ``_c``, ``_h``."""
-        g, hs = self._gates, self.cfg.hidden
+        """LSTM cell on ``[e, y_prev]`` and the previous h (its share is in ``_ph``): updates c and h."""
+        g, sig, t = self._gates, self._sig, self._t
         np.dot(self._x_in, self.w.w_in, out=g)
-        g += self.w.b_gates
-        g += self._ph[self._sl_rec]
+        g += self._ph_rec
         np.tanh(g, out=g)
-        sig = g[:3 * hs]  # tanh(x / 2) -> sigmoid(x)
-        np.multiply(sig, 0.5, out=sig)
-        np.add(sig, 0.5, out=sig)
-        c, tmp = self._c, self._tmp
-        np.multiply(g[hs:2 * hs], c, out=c)
-        np.multiply(g[:hs], g[3 * hs:], out=tmp)
-        c += tmp
-        np.tanh(c, out=tmp)
-        np.multiply(g[2 * hs:3 * hs], tmp, out=self._h)
+        np.multiply(sig, self._half, out=sig)  # tanh(x / 2) -> sigmoid(x) for o, i, f
+        np.add(sig, self._half, out=sig)
+        np.multiply(self._ig, self._fc, out=t)  # [i * g, f * c]
+        np.add(self._t_ig, self._t_fc, out=self._c)
+        np.tanh(self._c, out=self._t_ig)
+        np.multiply(self._o, self._t_ig, out=self._h)
 
     def _attend(self) -> None:
-        """Scaled dot-product attention of this frame's query over the context: ``_r`` (D_y,) = read-out."""
-        s, r1 = self._s, self._r1
-        np.dot(self._ph[self._sl_q], self.KT, out=s)
-        np.subtract(s, s.max(), out=s)
+        """Scaled dot-product attention of this frame's query over the context -> ``_r`` (D_y,) read-out."""
+        s, q = self._s, self._q
+        np.dot(q, self.KT, out=s)
+        if float(np.dot(q, q)) * self._kmax2 > _EXP_SAFE * _EXP_SAFE:
+            np.subtract(s, s.max(), out=s)
         np.exp(s, out=s)
-        np.dot(self.VT1, s, out=r1)
-        np.divide(r1[:-1], r1[-1], out=self._r)
+        np.dot(self.VT1, s, out=self._r1)
+        np.divide(self._r_num, self._r_den, out=self._r)
 
     def _heads(self) -> np.ndarray:
-        """The six f_y heads on ``[r, h, z]`` -> (D_y,) normalised mean (a view of a buffer)."""
-        w, x = self.w, self._l0
-        g = w.w_last.shape[0]
+        """The six f_y heads on ``[r, h, z]`` -> (D_y,) normalised mean (a buffer; y_prev of the next frame)."""
+        w, x, zero = self.w, self._l0, self._zero
         np.dot(self._r, w.w_r, out=x)
-        x += self._zc
-        x += self._ph[self._sl_head]
-        np.maximum(x, 0.0, out=x)
-        x = x.reshape(g, 1, -1)
+        x += self._ph_head
+        np.maximum(x, zero, out=x)
+        x = self._l0g
         for (wk, bk), out in zip(w.mid, self._mid):
             np.matmul(x, wk, out=out)
             out += bk
-            np.maximum(out, 0.0, out=out)
+            np.maximum(out, zero, out=out)
             x = out
-        np.matmul(x[:, None], w.w_last, out=self._mean4)  # (G, 1, 1, O) @ (G, 1, O, 1)
+        np.matmul(self._mid_in, w.w_last, out=self._mean4)  # (G, 1, 1, O) @ (G, 1, O, 1)
         self._mean += w.b_last
         return self._mean
 
