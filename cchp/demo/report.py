@@ -93,8 +93,10 @@ def provenance(ctx: RunContext, wall_total_s: float) -> dict:
             vers[pkg] = version(pkg)
         except PackageNotFoundError:
             vers[pkg] = None
+    from cchp.demo.runner import code_fingerprint
+
     return {"python": platform.python_version(), "platform": platform.platform(), "versions": vers,
-            "config": ctx.config, "stage_wall_s": {n: r["wall_s"] for n, r in ctx.done.items()},
+            "code_fingerprint": code_fingerprint(), "config": ctx.config, "stage_wall_s": {n: r["wall_s"] for n, r in ctx.done.items()},
             "stages_kept_from_earlier_run": [n for n, r in ctx.done.items() if r.get("skipped")],
             "wall_total_s": round(wall_total_s, 2)}
 
@@ -152,7 +154,8 @@ def render_html(ctx: RunContext, res: dict) -> str:
         f"p99 {_fmt(lat['p99'], 3)} ms, max {_fmt(lat['max'], 3)} ms.</p>",
         "<h2>Artifacts</h2>", _table(["What", "Path"], [[k, f"<code>{html.escape(v)}</code>"] for k, v in art.items()]),
         "<h2>Provenance</h2>", _table(["Stage", "Wall time (s)"], stage_rows),
-        _table(["Package", "Version"], [[k, html.escape(str(v))] for k, v in prov["versions"].items()]),
+        _table(["Package", "Version"], [[k, html.escape(str(v))] for k, v in prov["versions"].items()]
+               + [["toolkit source (sha256, 16 digits)", f"<code>{html.escape(prov['code_fingerprint'])}</code>"]]),
     ]
     return (f"<!doctype html><html><head><meta charset='utf-8'><title>CCHP demo report</title>"
             f"<style>{_CSS}</style></head><body>{''.join(parts)}</body></html>")

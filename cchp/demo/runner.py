@@ -5,11 +5,14 @@ the folder is renamed to ``OUT/<name>/`` with a ``stage.json`` that records
 the stage's key (its configuration and its inputs' keys), its summary and its
 wall time. A later run skips a stage whose ``stage.json`` carries the same
 key, and deletes any ``.partial`` folder left by a killed run, so no stage
-ever reads a half-written output.
+ever reads a half-written output. The key includes a fingerprint of the
+toolkit's own source (:func:`code_fingerprint`), so outputs made by other
+code are made again rather than kept.
 """
 
 from __future__ import annotations
 
+import functools
 import hashlib
 import json
 import shutil
@@ -52,9 +55,28 @@ class StageFailed(CchpError):
     """A demo stage failed; the message names the stage and its one-line reason."""
 
 
+#: the toolkit's import packages whose source decides what a stage writes
+CODE_PACKAGES = ("collect", "annotate", "quality", "cchp")
+
+
+@functools.lru_cache(maxsize=1)
+def code_fingerprint() -> str:
+    """sha256 (16 hex digits) of the paths and bytes of every ``.py`` file of :data:`CODE_PACKAGES`."""
+    import importlib
+
+    h = hashlib.sha256()
+    for name in CODE_PACKAGES:
+        root = Path(importlib.import_module(name).__file__).parent
+        for f in sorted(root.rglob("*.py")):
+            h.update(f"{name}/{f.relative_to(root).as_posix()}\0".encode())
+            h.update(f.read_bytes())
+    return h.hexdigest()[:16]
+
+
 def _key(stage: Stage, ctx: RunContext) -> str:
     upstream = {n: ctx.done[n]["key"] for n in stage.needs}
-    blob = json.dumps({"stage": stage.name, "config": ctx.config, "upstream": upstream}, sort_keys=True)
+    blob = json.dumps({"stage": stage.name, "config": ctx.config, "upstream": upstream,
+                       "code": code_fingerprint()}, sort_keys=True)
     return hashlib.sha256(blob.encode()).hexdigest()[:16]
 
 

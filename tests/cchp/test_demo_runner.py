@@ -50,3 +50,21 @@ def test_changed_config_reruns(tmp_path):
     calls.clear()
     run_stages(_stages(calls), RunContext(tmp_path, {"seed": 1}))
     assert calls == ["a", "b", "c"]
+
+
+def test_changed_code_reruns(tmp_path, monkeypatch):
+    from cchp.demo import runner
+
+    calls = []
+    run_stages(_stages(calls), RunContext(tmp_path, {"seed": 0}))
+    calls.clear()
+    monkeypatch.setattr(runner, "code_fingerprint", lambda: "0123456789abcdef")
+    run_stages(_stages(calls), RunContext(tmp_path, {"seed": 0}))
+    assert calls == ["a", "b", "c"]
+
+
+def test_code_fingerprint_covers_the_sources():
+    from cchp.demo.runner import code_fingerprint
+
+    fp = code_fingerprint()
+    assert len(fp) == 16 and int(fp, 16) >= 0 and code_fingerprint() == fp
