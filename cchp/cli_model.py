@@ -56,6 +56,8 @@ def register(tree) -> None:
     p.add_argument("--context-clips", type=int, default=6)
     p.add_argument("--max-targets", type=int, default=None, help="cap target clips per setting (quick look)")
     p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--threads", type=int, default=None,
+                   help="torch CPU threads (1 is fastest on a small machine that is doing anything else)")
 
     p = tree.command("run", _run, help="run a trained policy (with its safety filter) on a recording's hand stream",
                      example="cchp run models/cchp.pt session.mcap --context ctx_dataset --json\n"
@@ -120,6 +122,12 @@ def _eval(args: argparse.Namespace) -> int:
     from cchp.data import load_split_data
     from cchp.evaluate import EvalConfig, run_table, table_markdown, table_text, write_figures
 
+    if args.threads is not None:
+        if args.threads < 1:
+            raise UsageError("--threads must be >= 1")
+        import torch
+
+        torch.set_num_threads(args.threads)
     models = {row: load_model(p) for row, p in _eval_models(args).items()}
     data = load_split_data(args.dataset, args.split)
     cfg = EvalConfig(context_clips=args.context_clips, seed=args.seed, max_targets=args.max_targets)

@@ -114,7 +114,7 @@ def evaluate(ctx: RunContext, work: Path) -> dict:
     models = ctx.out / ctx.summary("train")["models"]
     extra = ["--max-targets", c["eval_max_targets"]] if c["eval_max_targets"] else []
     cli("eval", dataset_dir(ctx), "--split", SPLIT, "--models-dir", models, "--out", work, "--seed", c["seed"],
-        "--context-clips", c["context_clips"], *extra)
+        "--context-clips", c["context_clips"], "--threads", c["threads"], *extra)
     table = json.loads((work / "table.json").read_text())
     figures = sorted(_final(ctx, work, p) for p in work.glob("*.png"))
     return {"table": table, "figures": figures}

@@ -90,8 +90,8 @@ def test_table_layout_and_na_cells(data, tmp_path):
 def test_cli_eval_writes_table_and_json(ds, data, tmp_path, capsys):
     save(tmp_path / "mc.pt", MotionCloning.fit(data.train))
     code = main(["eval", str(ds), "--split", "toy", "--models-dir", str(tmp_path), "--out", str(tmp_path / "rep"),
-                 "--context-clips", "2", "--max-targets", "3", "--json"])
-    assert code == 0
+                 "--context-clips", "2", "--max-targets", "3", "--threads", "1", "--json"])
+    assert code == 0 and torch.get_num_threads() == 1
     out = json.loads(capsys.readouterr().out)
     assert out["rows"]["mc"]["new_user"]["trans_rmse_cm_s"] > 0
     assert json.loads((tmp_path / "rep" / "table.json").read_text())["rows"] == out["rows"]
@@ -102,6 +102,8 @@ def test_cli_errors_are_one_line(ds, tmp_path, capsys):
     assert main(["eval", str(ds), "--split", "toy"]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "--ckpt" in err[0]
+    assert main(["eval", str(ds), "--split", "toy", "--models-dir", str(tmp_path), "--threads", "0"]) == 2
+    assert "--threads" in capsys.readouterr().err
     assert main(["train", str(ds), "--split", "nosuch", "-o", str(tmp_path / "m.pt")]) == 1
     assert "no split" in capsys.readouterr().err
     assert main(["train", str(ds), "--split", "toy", "--model", "gpt", "-o", str(tmp_path / "m.pt")]) == 2
