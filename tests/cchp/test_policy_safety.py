@@ -117,3 +117,57 @@ def test_fuzzed_wrong_shapes_raise_a_clear_error(cchp_policy, shape):
     with pytest.raises(DataError, match=r"\(21, 3\)"):
         cchp_policy.step(np.zeros(shape))
     assert np.all(cchp_policy.safety.last == 0)
+
+
+def _reference_filter(raws, dts, cfg):
+    """The limiter written with numpy vectors (clamp the twist, then its change, then the result again)."""
+    def clamp(v, limit):
+        n = np.linalg.norm(v)
+        return v * (limit * (1.0 - 1e-9) / n) if n > limit else v
+
+    last, outs = np.zeros(6), []
+    for raw, dt in zip(raws, dts):
+        if not np.all(np.isfinite(raw)):
+            last = np.zeros(6)
+        else:
+            v, w = clamp(raw[:3], cfg.max_lin), clamp(raw[3:], cfg.max_ang)
+            out = np.concatenate([last[:3] + clamp(v - last[:3], cfg.max_lin_acc * dt),
+                                  last[3:] + clamp(w - last[3:], cfg.max_ang_acc * dt)])
+            last = np.concatenate([clamp(out[:3], cfg.max_lin), clamp(out[3:], cfg.max_ang)])
+        outs.append(last)
+    return np.array(outs)
+
+
+twists = arrays(np.float64, (6,), elements=st.one_of(st.floats(-3.0, 3.0), st.floats(-1e-3, 1e-3), st.just(np.nan)))
+
+
+@settings(max_examples=150, deadline=None)
+@given(st.lists(st.tuples(twists, st.sampled_from([1 / 30, 1e-3, 0.2])), min_size=1, max_size=12))
+def test_filter_equals_the_vector_reference(seq):
+    cfg = SafetyConfig()
+    f = SafetyFilter(cfg)
+    got = np.array([f.apply(raw, dt) for raw, dt in seq])
+    ref = _reference_filter([r for r, _ in seq], [d for _, d in seq], cfg)
+    np.testing.assert_allclose(got, ref, rtol=1e-12, atol=1e-15)
+    assert got.dtype == np.float64 and np.array_equal(f.last, got[-1])
+
+
+def test_filter_output_is_a_fresh_array():
+    f = SafetyFilter()
+    out = f.apply(np.full(6, 0.01), 1 / 30)
+    out[:] = 99.0
+    assert np.all(f.last < 1.0)
+
+
+def test_inf_beside_a_missing_palm_is_malformed_and_a_missing_palm_alone_is_hand_missing():
+    pol = OnlinePolicy(MotionCloning(MotionCloningParams(EYE, 50.0, EYE, 50.0)))
+    pol.step(_hand())
+    f = _hand()
+    f[5] = np.nan
+    pol.step(f)
+    assert pol.status == "hand-missing"
+    f[9, 2] = -np.inf
+    assert np.all(pol.step(f) == 0) and pol.status == "malformed"
+    f[9, 2] = 0.1
+    f[12, 0] = 6.0  # beyond max_abs_coord_m = 5 m
+    assert np.all(pol.step(f) == 0) and pol.status == "malformed"
