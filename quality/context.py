@@ -97,14 +97,20 @@ class SimulatedSource:
     ``margin_after_s`` after its end, sampled at ``rate_hz`` (default: the cue
     itself, as the annotate stage and the synthetic data sets cut training
     clips). Each attempt is a fresh performance (its own variant;
-    inconsistent users improvise).
+    inconsistent users improvise). With ``sensing`` (default), the hand goes
+    through the synthetic capture rig as the synthetic data sets do
+    (``collect.synth.rig.default_rig`` cameras, ``collect.synth.sensing``
+    detection noise, misses and occlusions, then
+    ``collect.triangulation.triangulate``), so the clip has the keypoint
+    noise and NaN gaps of a recorded one; ``sensing=False`` gives the true hand.
     """
 
     def __init__(self, spec, seed: int = 0, rate_hz: float = RATE_HZ, margin_before_s: float = 0.0,
-                 margin_after_s: float = 0.0) -> None:
+                 margin_after_s: float = 0.0, sensing: bool = True) -> None:
         from collect.synth.users import SimulatedUser
 
         self.spec, self.user = spec, spec.id
+        self.seed, self.sensing = int(seed), bool(sensing)
         self._sim = SimulatedUser(spec, seed=seed)
         self.rate_hz, self.before, self.after = float(rate_hz), float(margin_before_s), float(margin_after_s)
 
@@ -112,9 +118,27 @@ class SimulatedSource:
         n = int(round((self.before + cue.duration_s + self.after) * self.rate_hz))
         t = np.arange(n) / self.rate_hz
         intent = protocol.twist(cue, t - self.before)
-        x = self._sim.gesture(intent, 1.0 / self.rate_hz)
-        return RecordedClip(t, x, np.ones((n, 21), np.float32), None, self.before,
-                            {"simulated": True, "family": self.spec.family, "attempt": attempt})
+        source = {"simulated": True, "family": self.spec.family, "attempt": attempt, "sensing": self.sensing}
+        if not self.sensing:
+            x = self._sim.gesture(intent, 1.0 / self.rate_hz)
+            return RecordedClip(t, x, np.ones((n, 21), np.float32), None, self.before, source)
+        hand = self._sim.perform(t, intent, [(0, n)])
+        x, conf = self._sense(hand.keypoints, hand.R_hand, cue.index, attempt)
+        return RecordedClip(t, x, conf, None, self.before, source)
+
+    def _sense(self, keypoints: np.ndarray, R_hand: np.ndarray, cue_index: int, attempt: int
+               ) -> tuple[np.ndarray, np.ndarray]:
+        """True hand (n, 21, 3) m, (n, 3, 3) -> triangulated (n, 21, 3) float32 (NaN = missed), conf (n, 21)."""
+        from collect.synth.rig import default_rig
+        from collect.synth.sensing import SensingSpec, sense_hand
+        from collect.triangulation import triangulate
+
+        cams = default_rig().cameras
+        rng = np.random.default_rng([self.seed, self.spec.seed, 31, cue_index, attempt])
+        spec = SensingSpec(fps=self.rate_hz)
+        uv, conf = sense_hand(cams, keypoints, R_hand, spec, rng)
+        tri = triangulate(cams, uv, conf)
+        return tri.xyz.astype(np.float32), tri.conf.astype(np.float32)
 
 
 class RecordingSource:

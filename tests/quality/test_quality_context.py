@@ -183,3 +183,18 @@ def test_context_never_overwrites_another_data_set(fake_dataset, fakes):
         run_new_user(src, _short(), root)
     assert (root / "manifest.json").read_bytes() == before
     assert not src.calls  # refused before anything was recorded
+
+
+def test_simulated_source_goes_through_the_cameras():
+    spec = sample_users(1, seed=2, n_inconsistent=0)[0]
+    cue = _short().cues[0]
+    sensed = SimulatedSource(spec, seed=0).record(cue, _short(), 0)
+    clean = SimulatedSource(spec, seed=0, sensing=False).record(cue, _short(), 0)
+    assert sensed.x.shape == clean.x.shape and sensed.source["sensing"] and not clean.source["sensing"]
+    missing = ~np.isfinite(sensed.x).all(axis=2)
+    assert 0.01 < missing.mean() < 0.5 and np.all(sensed.conf[missing] == 0)
+    assert np.isfinite(clean.x).all() and np.all(clean.conf == 1)
+    err = np.linalg.norm(sensed.x - clean.x, axis=2)[~missing]
+    assert 0.001 < np.median(err) < 0.02  # triangulated from noisy pixels: millimetres off, not centimetres
+    again = SimulatedSource(spec, seed=0).record(cue, _short(), 0)
+    np.testing.assert_array_equal(again.x, sensed.x)
