@@ -9,6 +9,16 @@ whether the estimate is marked reliable, its correlation peak and per-cue
 standard error; then a summary: the largest error among the reliable users
 (the acceptance: under one frame) and the unreliable count per family.
 
+A second error column compares with the delay of the box's *motion* behind
+the hand's, which is what a tracker can measure: the generator integrates
+the box with an exclusive sum (``p[k+1] = p[k] + v[k] dt``: the motion is
+half a sample behind the twist samples) and, for the displacement-coded
+families (mimic, mirror, wrist_only), the hand with an inclusive one
+(``C[k]`` holds ``c[k]``: half a sample ahead), so that delay is ``delay + 1``
+frame for those and ``delay + 0.5`` frame for rate and pointing, whose pose
+is set from the command itself (and the returns home start on the first
+frame after ``return_start + lag + delay``: up to one frame more).
+
     .venv/bin/python bench/bench_lag.py                       # generate 10 users x 24 clips, seed 3
     .venv/bin/python bench/bench_lag.py --users 10 --seed 4
     .venv/bin/python bench/bench_lag.py --recordings DIR      # DIR/*.mcap from `cchp datasets synth`
@@ -43,6 +53,11 @@ def truth_of(path: Path) -> tuple[str, float]:
     return (read_truth_style(rec) or {}).get("family", "?"), float(handler["delay_s"])
 
 
+def _motion_offset(family: str) -> float:
+    """Frames by which the box's motion trails the hand's beyond ``delay`` (module docstring)."""
+    return 1.0 if family in ("mimic", "mirror", "wrist_only") else 0.5
+
+
 def run(rec_dir: Path) -> list[dict]:
     """Per-user rows: family, truth, estimate, error [frames], reliable, peak, stderr."""
     from annotate.derive import derive_recording
@@ -55,11 +70,12 @@ def run(rec_dir: Path) -> list[dict]:
         lag = d.report["lag"]
         rows.append({"user": d.user, "family": family, "true_s": delay, "est_s": lag["lag_s"],
                      "err_frames": (lag["lag_s"] - delay) / FRAME_S, "reliable": lag["reliable"],
+                     "err_motion_frames": (lag["lag_s"] - delay) / FRAME_S - _motion_offset(family),
                      "peak": lag["peak"], "stderr_frames": (lag["stderr_s"] or float("nan")) / FRAME_S,
                      "feature": lag["feature"], "cpu_s": time.process_time() - c0})
         r = rows[-1]
         print(f"{r['user']} {family:10s} true {delay * 1000:5.1f} ms  est {r['est_s'] * 1000:6.1f} ms  "
-              f"err {r['err_frames']:+6.2f} frames  reliable {str(r['reliable']):5s}  peak {r['peak']:.2f}  "
+              f"err {r['err_frames']:+6.2f} frames (vs motion {r['err_motion_frames']:+6.2f})  reliable {str(r['reliable']):5s}  peak {r['peak']:.2f}  "
               f"se {r['stderr_frames']:5.2f} frames  ({r['feature']}, derive {r['cpu_s']:.1f} s CPU)", flush=True)
     return rows
 
@@ -67,13 +83,15 @@ def run(rec_dir: Path) -> list[dict]:
 def summary(rows: list[dict]) -> str:
     ok = [r for r in rows if r["reliable"]]
     worst = max((abs(r["err_frames"]) for r in ok), default=float("nan"))
+    worst_motion = max((abs(r["err_motion_frames"]) for r in ok), default=float("nan"))
     fams: dict = defaultdict(lambda: [0, 0])
     for r in rows:
         fams[r["family"]][0] += 1
         fams[r["family"]][1] += 0 if r["reliable"] else 1
     per = ", ".join(f"{f} {u}/{n}" for f, (n, u) in sorted(fams.items()))
     return (f"summary: {len(ok)}/{len(rows)} reliable, max |error| of the reliable {worst:.2f} frames "
-            f"(acceptance < 1: {'met' if worst < 1 else 'NOT met'}); unreliable per family: {per}")
+            f"(acceptance < 1: {'met' if worst < 1 else 'NOT met'}; vs the motion delay: {worst_motion:.2f}); "
+            f"unreliable per family: {per}")
 
 
 def main() -> None:
