@@ -79,6 +79,18 @@ class TrainConfig:
         frac = min(1.0, (step - self.p_tf_hold_steps) / self.p_tf_decay_steps)
         return self.p_tf_start + frac * (self.p_tf_end - self.p_tf_start)
 
+    def schedule_end(self) -> int:
+        """First step at which p_TF is constant: early stopping counts only from here.
+
+        While p_TF still falls, a model that copies the fed-back truth looks
+        worse free-running than it will be (the paper's p_TF = 0.9 row), so
+        validations then update the best weights but never stop the run.
+        Models without fed-back twists (RANP, LSTM) and constant p_TF: 0.
+        """
+        if self.model != "cchp" or self.p_tf_end == self.p_tf_start or self.p_tf_decay_steps == 0:
+            return 0
+        return self.p_tf_hold_steps + self.p_tf_decay_steps
+
     def to_dict(self) -> dict:
         return asdict(self)
 
@@ -237,7 +249,7 @@ def train(data, config: TrainConfig, out: str | Path | None = None, resume: bool
                 if v < state["best"]:
                     state["best"], state["bad"] = v, 0
                     state["best_state"] = copy.deepcopy(net.state_dict())
-                else:
+                elif state["step"] > config.schedule_end():
                     state["bad"] += 1
             if out is not None and rank == 0 and state["step"] % config.checkpoint_every == 0:
                 _save(out, model, meta, state, opt, sampler, gen, finished=False)

@@ -66,9 +66,18 @@ def test_resume_refuses_another_model(data, tmp_path):
 
 
 def test_early_stopping_keeps_the_best(data, tmp_path):
-    res = train(data, _cfg(max_steps=200, val_every=1, patience=2, lr=0.5), tmp_path / "es.pt", show_progress=False)
-    assert res.stopped == "early_stop" and res.steps < 200
+    cfg = _cfg(max_steps=200, val_every=1, patience=2, lr=0.5, p_tf_hold_steps=5, p_tf_decay_steps=5)
+    res = train(data, cfg, tmp_path / "es.pt", show_progress=False)
+    assert res.stopped == "early_stop" and cfg.schedule_end() + 2 <= res.steps < 200
     assert res.best_val == min(h["val_mse"] for h in res.history)
+
+
+def test_no_early_stop_while_teacher_forcing_falls(data, tmp_path):
+    cfg = _cfg(max_steps=30, val_every=1, patience=1, lr=0.5, p_tf_hold_steps=20, p_tf_decay_steps=10)
+    assert cfg.schedule_end() == 30 and _cfg(p_tf_end=0.9).schedule_end() == 0
+    assert TrainConfig(model="ranp").schedule_end() == 0
+    res = train(data, cfg, tmp_path / "tf.pt", show_progress=False)
+    assert res.stopped == "max_steps" and res.steps == 30
 
 
 def test_lstm_and_mc_train_and_reload(data, tmp_path):
