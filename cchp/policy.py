@@ -37,7 +37,8 @@ class _Weights:
     LSTM recurrence], the last row their biases (b0, 0, f_hand's, both LSTM
     biases); w_r (D_y, G*O0), w_z (D_z, G*O0): the rest of head layer 0;
     mid: the heads' hidden layers, (G, in, out) and (G, 1, out); w_last
-    (G, 1, O, 1), b_last (G,): the mean column of the heads' last layer.
+    (G*O, G) block-diagonal, b_last (G,): the mean column of the heads' last
+    layer, as one product on the flat (G*O,) activations of all heads.
     """
 
     w_feat: np.ndarray
@@ -71,10 +72,12 @@ class _Weights:
         w_h = np.vstack([np.hstack([wy0[d_y:d_y + hs], w_key, w0[nf:], w_hh]), bias])
         hand = tuple(np.vstack([_f32(m.weight).T, _f32(m.bias)]) for m in lin[1:])
         mid = tuple((_f32(w), _f32(b)[:, None, :]) for w, b in zip(net.f_y.weights[1:-1], net.f_y.biases[1:-1]))
-        last = _f32(net.f_y.weights[-1])[:, None, :, :1]
+        w_mean = _f32(net.f_y.weights[-1])[:, :, 0]  # (G, O)
+        last = np.zeros((g, w_mean.shape[1], g), np.float32)
+        last[np.arange(g), :, np.arange(g)] = w_mean
         c_ = np.ascontiguousarray
         return cls(c_(w0[:nf]), tuple(map(c_, hand)), c_(w_ih), c_(w_h), c_(wy0[:d_y]), c_(wy0[d_y + hs:]), mid,
-                   c_(last), c_(_f32(net.f_y.biases[-1])[:, 0]))
+                   c_(last.reshape(-1, g)), c_(_f32(net.f_y.biases[-1])[:, 0]))
 
 
 def _f32(t) -> np.ndarray:
@@ -82,6 +85,15 @@ def _f32(t) -> np.ndarray:
 
 
 _EXP_SAFE = 30.0  # scores within +-30: exp without the max shift neither overflows nor underflows in float32
+
+
+def _score_bound(w_q: np.ndarray, keys: np.ndarray) -> float:
+    """A bound on every attention score |q . k|: |h_i| < 1 (h = sigmoid * tanh), so |q| <= sqrt(H) ||w_q||_2.
+
+    w_q: (H, Dk) query projection (scale included); keys: (L, Dk).
+    """
+    k_max = float(np.sqrt(np.max(np.einsum("ld,ld->l", keys, keys))))
+    return float(np.sqrt(w_q.shape[0]) * np.linalg.norm(w_q.astype(np.float64), 2)) * k_max
 
 
 class NetStepper:
@@ -99,7 +111,8 @@ class NetStepper:
     bias row at each ``reset``. The keys are stored transposed (Dk, L), the
     values with a row of ones (D_y + 1, L), so that the softmax normaliser
     comes out of the read-out product; the softmax's max shift is skipped
-    when Cauchy-Schwarz bounds every score by :data:`_EXP_SAFE`.
+    when Cauchy-Schwarz bounds every score by :data:`_EXP_SAFE` (for any h
+    when the weights allow it, else frame by frame).
     """
 
     def __init__(self, model, context, z_mode: str = "mean", seed: int = 0) -> None:
@@ -110,7 +123,6 @@ class NetStepper:
         valid = ctx.mask[0].numpy() > 0
         keys = ctx.keys[0].numpy()[valid].astype(np.float32)
         self.KT = np.ascontiguousarray(keys.T)  # (Dk, L)
-        self._kmax2 = float(np.max(np.einsum("ld,ld->l", keys, keys)))
         vals = ctx.y[0].numpy()[valid].T
         self.VT1 = np.ascontiguousarray(np.vstack([vals, np.ones((1, vals.shape[1]))]), dtype=np.float32)
         self.z_mu, self.z_std = (p[0].numpy().astype(np.float32) for p in ctx.prior)
@@ -118,6 +130,9 @@ class NetStepper:
         self.rng = np.random.default_rng(seed)
         self.w = _Weights.of(model.net, self.KT.shape[0])
         self._wh = self.w.w_h.copy()  # its bias row also carries z's share of head layer 0 (set at reset)
+        n0, dk = self.w.w_r.shape[1], keys.shape[1]
+        self._kmax2 = float(np.max(np.einsum("ld,ld->l", keys, keys)))
+        self._shift_never = _score_bound(self.w.w_h[:-1, n0:n0 + dk], keys) <= _EXP_SAFE
         self.stream = FeatureStream(model.rate_hz)
         self._alloc()
         self.reset()
@@ -148,13 +163,12 @@ class NetStepper:
         self._s = z(self.KT.shape[1], f4)
         self._r1, self._r = z(d_y + 1, f4), z(d_y, f4)
         self._r_num, self._r_den = self._r1[:-1], self._r1[-1:]
-        g = w.w_last.shape[0]
+        g = w.b_last.shape[0]
         self._l0 = z(n0, f4)
         self._l0g = self._l0.reshape(g, 1, -1)
         self._mid = [z((g, 1, b.shape[2]), f4) for _, b in w.mid]
-        self._mid_in = (self._mid[-1] if self._mid else self._l0g)[:, None]  # (G, 1, 1, O): the last layer's input
+        self._last_in = (self._mid[-1] if self._mid else self._l0g).reshape(-1)  # (G*O,) the last layer's input
         self._mean = self._x_in[-d_y:] if c.autoregressive else z(d_y, f4)  # fed back as y_prev
-        self._mean4 = self._mean.reshape(g, 1, 1, 1)
         self._y = z(d_y, f4)
 
     def reset(self) -> None:
@@ -222,7 +236,7 @@ class NetStepper:
         """Scaled dot-product attention of this frame's query over the context -> ``_r`` (D_y,) read-out."""
         s, q = self._s, self._q
         np.dot(q, self.KT, out=s)
-        if float(np.dot(q, q)) * self._kmax2 > _EXP_SAFE * _EXP_SAFE:
+        if not self._shift_never and float(np.dot(q, q)) * self._kmax2 > _EXP_SAFE * _EXP_SAFE:
             np.subtract(s, s.max(), out=s)
         np.exp(s, out=s)
         np.dot(self.VT1, s, out=self._r1)
@@ -240,7 +254,7 @@ class NetStepper:
             out += bk
             np.maximum(out, zero, out=out)
             x = out
-        np.matmul(self._mid_in, w.w_last, out=self._mean4)  # (G, 1, 1, O) @ (G, 1, O, 1)
+        np.dot(self._last_in, w.w_last, out=self._mean)
         self._mean += w.b_last
         return self._mean
 

@@ -158,3 +158,15 @@ def test_a_step_allocates_nothing_of_the_context_size():
         tracemalloc.stop()
     assert st.KT.shape == (8, 6000)
     assert peak < 6000 * 4 / 2  # numpy's own small iterator buffers (~1 kB) only
+
+
+@pytest.mark.parametrize("scale", [1.0, 30.0])
+def test_score_bound_holds_for_every_hidden_state(scale):
+    """|q . k| <= _score_bound for any h in (-1, 1)^H (the corners are the worst case of a linear form)."""
+    from cchp.policy import _score_bound
+
+    rng = np.random.default_rng(6)
+    w_q = rng.normal(0, scale / 8, (16, 8)).astype(np.float32)
+    keys = rng.normal(0, 2.0, (500, 8)).astype(np.float32)
+    h = np.sign(rng.normal(size=(4000, 16))).astype(np.float32)
+    assert np.abs((h @ w_q) @ keys.T).max() <= _score_bound(w_q, keys)
