@@ -39,8 +39,9 @@ from cchp.errors import DataError
 #: publish times may step back this much between consecutive messages of one topic
 #: (late frames re-ordered by the recorder); more means the clock went backwards.
 MAX_REORDER_NS = 200_000_000
-#: the lag search keeps this much of each cue's aftermath (the handler finishes late)
-LAG_TAIL_S = 1.5
+#: the lag search keeps this much of each cue's aftermath: the handler finishes late, and the
+#: box's return home (which follows the hand's return) carries the sharpest timing
+LAG_TAIL_S = 2.5
 #: below this correlation peak the lag estimate is not trusted (and not compensated)
 MIN_LAG_PEAK = 0.75
 #: nor when the per-cue delays spread so much that their median's standard error exceeds this [s]
@@ -176,12 +177,9 @@ def _lag(t_h, xyz, conf, bt: BoxTwist, windows, protocol, config: DeriveConfig) 
     if protocol is not None and protocol.cues:
         dur = float(np.median([c.duration_s for c in protocol.cues]))
         lin, ang = 1.875 * protocol.lin_amplitude_m / dur, 1.875 * protocol.ang_amplitude_rad / dur
-    inside = np.zeros(grid.size, bool)
-    for w in windows:
-        inside |= (grid >= w.start_ns) & (grid <= w.end_ns + int(LAG_TAIL_S * 1e9))
+    inside, segments = _lag_windows(grid, windows)
     b = np.where(lost | ~inside, np.nan, box_speed(tw, lin, ang))
     dt = step * 1e-9
-    segments = [tuple(np.searchsorted(grid, [w.start_ns, w.end_ns + int(LAG_TAIL_S * 1e9)])) for w in windows]
     candidates = {}
     for name, h in (("hand_speed", np.where(inside, hand_speed(x, dt), np.nan)),
                     ("pose_offset", pose_offset(x, grid, windows, dt, tail_s=LAG_TAIL_S))):
@@ -199,6 +197,18 @@ def _lag(t_h, xyz, conf, bt: BoxTwist, windows, protocol, config: DeriveConfig) 
         reaction = None
     reliable = bool(handler.peak >= MIN_LAG_PEAK and handler.stderr_s <= MAX_LAG_STDERR_S)
     return {**handler.to_dict(), "feature": feature, "reliable": reliable, "box_behind_cue": reaction}
+
+
+def _lag_windows(grid: np.ndarray, windows) -> tuple[np.ndarray, list[tuple[int, int]]]:
+    """(n,) mask of the grid [ns] inside any cue plus ``LAG_TAIL_S``, and per cue the
+    ``[start, stop)`` grid indices of that span, cut at the next cue's start."""
+    inside = np.zeros(grid.size, bool)
+    for w in windows:
+        inside |= (grid >= w.start_ns) & (grid <= w.end_ns + int(LAG_TAIL_S * 1e9))
+    ends = [w.end_ns + int(LAG_TAIL_S * 1e9) for w in windows]
+    ends = [min(e, nxt.start_ns) for e, nxt in zip(ends, windows[1:])] + ends[len(windows) - 1:]
+    segments = [(int(a), int(b)) for a, b in (np.searchsorted(grid, [w.start_ns, e]) for w, e in zip(windows, ends))]
+    return inside, segments
 
 
 def _clip(w: ClipWindow, user: str, offset: int, t_h, xyz, conf, bt: BoxTwist, shift_ns: int, source: dict,

@@ -41,20 +41,30 @@ from pathlib import Path  # noqa: E402
 FRAME_S = 1 / 30
 
 
-def truth_of(path: Path) -> tuple[str, float]:
-    """(family, handler delay [s]) of one synthetic recording."""
+def truth_of(path: Path) -> tuple[str, float, float]:
+    """(family, handler delay [s], delay of the box's motion behind the hand's [s]) of one
+    synthetic recording (see the module docstring for the second)."""
+    import numpy as np
+
     from collect.recording import open_recording
     from collect.streams import read_truth_style
+    from collect.synth.motions import session_timeline
 
     rec = open_recording(path)
     handler = json.loads(rec.metadata.get("synthetic", {}).get("handler", "{}"))
-    if "delay_s" not in handler:
-        raise SystemExit(f"{path}: no synthetic handler metadata: not a `cchp datasets synth` recording")
-    return (read_truth_style(rec) or {}).get("family", "?"), float(handler["delay_s"])
+    style = read_truth_style(rec)
+    if "delay_s" not in handler or style is None or rec.protocol is None:
+        raise SystemExit(f"{path}: no synthetic truth (handler, style, protocol): not a `cchp datasets synth` "
+                         "recording")
+    family, delay = style.get("family", "?"), float(handler["delay_s"])
+    late = float(style["lag_s"]) + delay
+    r0 = np.array([w.return_start_s for w in session_timeline(rec.protocol, rate_hz=1 / FRAME_S).cues]) + late
+    rounding = float(np.mean(np.ceil(r0 / FRAME_S - 1e-9) - r0 / FRAME_S))  # returns start on the next frame
+    return family, delay, delay + (_motion_offset(family) + rounding) * FRAME_S
 
 
 def _motion_offset(family: str) -> float:
-    """Frames by which the box's motion trails the hand's beyond ``delay`` (module docstring)."""
+    """Frames by which the box's motion trails the hand's beyond ``delay``, returns' rounding aside."""
     return 1.0 if family in ("mimic", "mirror", "wrist_only") else 0.5
 
 
@@ -64,19 +74,21 @@ def run(rec_dir: Path) -> list[dict]:
 
     rows = []
     for path in sorted(rec_dir.glob("*.mcap")):
-        family, delay = truth_of(path)
+        family, delay, motion = truth_of(path)
         c0 = time.process_time()
         d = derive_recording(path)
         lag = d.report["lag"]
         rows.append({"user": d.user, "family": family, "true_s": delay, "est_s": lag["lag_s"],
                      "err_frames": (lag["lag_s"] - delay) / FRAME_S, "reliable": lag["reliable"],
-                     "err_motion_frames": (lag["lag_s"] - delay) / FRAME_S - _motion_offset(family),
+                     "motion_s": motion, "err_motion_frames": (lag["lag_s"] - motion) / FRAME_S,
                      "peak": lag["peak"], "stderr_frames": (lag["stderr_s"] or float("nan")) / FRAME_S,
                      "feature": lag["feature"], "cpu_s": time.process_time() - c0})
         r = rows[-1]
-        print(f"{r['user']} {family:10s} true {delay * 1000:5.1f} ms  est {r['est_s'] * 1000:6.1f} ms  "
-              f"err {r['err_frames']:+6.2f} frames (vs motion {r['err_motion_frames']:+6.2f})  reliable {str(r['reliable']):5s}  peak {r['peak']:.2f}  "
-              f"se {r['stderr_frames']:5.2f} frames  ({r['feature']}, derive {r['cpu_s']:.1f} s CPU)", flush=True)
+        print(f"{r['user']} {family:10s} true {delay * 1e3:5.1f} ms (motion {motion * 1e3:5.1f})  "
+              f"est {r['est_s'] * 1e3:6.1f} ms  err {r['err_frames']:+6.2f} frames "
+              f"(vs motion {r['err_motion_frames']:+6.2f})  reliable {str(r['reliable']):5s}  "
+              f"peak {r['peak']:.2f}  se {r['stderr_frames']:5.2f} frames  ({r['feature']}, "
+              f"derive {r['cpu_s']:.1f} s CPU)", flush=True)
     return rows
 
 
