@@ -8,26 +8,32 @@ reaction delay ``d``::
     box(t) ~ gain * FO_tau[hand](t - d)
 
 :func:`estimate_lag` returns ``d`` (box after hand). For each candidate
-``tau`` (:func:`first_order_lag`, exact for a piecewise-linear input; 0 = no
-lag) it correlates the *rates of change* (:func:`rate_of_change`) of the
-lagged hand activity and the box activity over a range of delays, refines
-the best delay below one sample with a parabola through the peak, and keeps
-the ``tau`` with the highest peak. The rates weight the quick parts of a
-motion (onsets, stops, the returns home), where a first-order lag adds
-little delay; on slow, smooth motion a first-order lag cannot be told from
-extra delay (it shifts a smooth bell by about ``tau``), which is why the
-plain correlation of the activities read the handler about one frame late.
-On the minimum-jerk cues of the synthetic users the ``tau`` grid does not
-separate the two either (fits trade ``d`` for ``tau``), so
-:mod:`annotate.derive` correlates with ``tau = 0`` on the rates, where the
-smear matters least; ``taus_s`` fits ``tau`` where the hand activity is
-broadband enough to pin it down.
+``tau`` in ``taus_s`` (:func:`first_order_lag`, exact for an input that is
+linear between samples; 0 = no lag) it correlates the *rates of change*
+(:func:`rate_of_change`) of the lagged hand activity and of the box
+activity over a range of delays, refines the best delay below one sample
+with a parabola through the peak, and keeps the ``tau`` with the highest
+peak. The rates weight the quick parts of a motion (onsets, stops, the
+returns home), where timing is sharp; on slow, smooth motion a first-order
+lag cannot be told from extra delay (it shifts a smooth bell by about
+``tau``). On the synthetic users' minimum-jerk cues the ``tau`` grid does
+not pin ``tau`` down (fits trade ``d`` for ``tau``), so :mod:`annotate.derive`
+uses ``tau = 0`` and lets the quick returns home, which the synthetic
+handler does not low-pass, set the delay; ``taus_s`` fits ``tau`` where the
+hand activity is broadband enough (tests/annotate/test_lag_model.py).
+
+What is measured is the delay of the box's *motion* behind the hand's
+motion, which is what a label shift must undo. In the synthetic data that is
+not exactly the handler's ``delay_s``: the generator integrates the box
+half a sample late and displacement-coded hands half a sample early, and
+starts the box's return on the frame after the intended time, so the motion
+delay is ``delay_s`` plus 0.5 to 2 frames (bench/bench_lag.py prints both).
 
 Reliability: ``peak`` is the best correlation of the activities themselves
 (does the box follow this hand feature at all?), and, given ``segments``
 (one index range per cue), ``stderr_s`` is the standard error of the median
 of the per-cue delays (do the cues agree?). A user whose hand does not
-follow the box (an improvised style every clip, a pointing code that the
+follow the box (an improvised style in most clips, a pointing code that the
 features below do not see) shows a low peak or a wide spread.
 
 Signals (all (n,) on the same uniform grid, ``dt`` seconds apart):
