@@ -172,6 +172,29 @@ def truth_style_message(t_ns: int, user: str, family: str, params: Mapping[str, 
             "lag_s": float(lag_s), "consistent": bool(consistent), "version": VERSION}
 
 
+def joint_state_message(t_ns: int, clip: str, names: Sequence[str], position: np.ndarray,
+                        velocity: np.ndarray, frame_id: str = "base_link") -> dict[str, Any]:
+    """cchp.JointState: joint angles ``position`` (n,) [rad] and rates ``velocity`` (n,) [rad/s] of the
+    joints ``names`` (n,), in the order given (ROS ``sensor_msgs/JointState`` layout), during ``clip``.
+
+    Joint states are never missing: a non-finite value raises DataError instead of becoming ``null``.
+    """
+    joint_names = [str(n) for n in names]
+    if not joint_names:
+        raise DataError("a joint state needs at least one joint name")
+    out: dict[str, Any] = {"timestamp": stamp(t_ns), "frame_id": str(frame_id), "clip": str(clip),
+                           "name": joint_names}
+    for key, unit, arr in (("position", "rad", position), ("velocity", "rad/s", velocity)):
+        a = np.asarray(arr, dtype=np.float64)
+        if a.shape != (len(joint_names),):
+            raise DataError(f"joint {key} must have shape ({len(joint_names)},) (one per name), got {a.shape}")
+        if not np.isfinite(a).all():
+            raise DataError(f"joint {key} [{unit}] must be finite, got {a.tolist()}")
+        out[key] = a.tolist()
+    out["version"] = VERSION
+    return out
+
+
 _encode_list = json.JSONEncoder(separators=(",", ":"), allow_nan=False).encode
 
 

@@ -168,6 +168,9 @@ def _project() -> dict[str, dict]:
                             "orientation": _XYZW, "version": _VERSION},
         "cchp.TruthStyle": {"timestamp": _STIME, "user": _STR, "family": _STR, "params": {"type": "object"},
                             "lag_s": _NUM, "consistent": _BOOL, "version": _VERSION},
+        "cchp.JointState": {"timestamp": _STIME, "frame_id": _STR, "clip": _STR,
+                            "name": {**_arr(_STR), "minItems": 1}, "position": _arr(_NUM), "velocity": _arr(_NUM),
+                            "version": _VERSION},
     }
 
 
@@ -181,6 +184,7 @@ _DESCRIPTIONS = {
     "cchp.Health": "recorder health event: dropped, duplicated or late frames, stalls, errors",
     "cchp.TruthTwist": "true box twist [m/s, rad/s] and pose, world frame (synthetic only)",
     "cchp.TruthStyle": "the synthetic user's style parameters (synthetic only)",
+    "cchp.JointState": "joint angles [rad] and rates [rad/s] of the (simulated) arm, ROS JointState layout",
 }
 
 

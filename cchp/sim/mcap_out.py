@@ -15,10 +15,12 @@ Topics (JSON encoding, jsonschema schemas):
   attached as ``gen3.urdf``.
 
 Clips follow each other on one time base with a 1 s gap; the metadata record
-``"validate"`` lists their ids and start times. The writer is the mcap
-library's (chunked, zstd, CRCs). It does not go through
-:class:`collect.recording.RecordingWriter`, whose registry does not know
-``cchp.JointState``; :func:`collect.recording.open_recording` reads the file.
+``"validate"`` lists their ids and start times. The file is written by
+:class:`collect.recording.RecordingWriter` like every recording of the toolkit
+(zstd chunks of at most 1 MiB or 1 s, CRCs, indexes, the ``end`` record, every
+schema from :mod:`collect.schemas`); the writer's clock is the simulation's
+(0 for the attachment, the end of the last clip for ``end``), so the same
+replays give the same bytes. :func:`collect.recording.open_recording` reads it.
 """
 
 from __future__ import annotations
@@ -32,21 +34,9 @@ import numpy as np
 from cchp.errors import DataError
 from cchp.sim import gen3
 from cchp.sim.replay import Replay, integrate_twists, world_twists_to_base
+from collect.messages import joint_state_message
+from collect.recording import RecordingWriter
 
-JOINT_STATE_SCHEMA = {
-    "$schema": "https://json-schema.org/draft/2020-12/schema", "title": "cchp.JointState",
-    "description": "joint angles (rad) and rates (rad/s) of the simulated arm, ROS JointState layout",
-    "type": "object",
-    "properties": {
-        "timestamp": {"type": "object", "properties": {"sec": {"type": "integer"}, "nsec": {"type": "integer"}}},
-        "frame_id": {"type": "string"}, "clip": {"type": "string"},
-        "name": {"type": "array", "items": {"type": "string"}},
-        "position": {"type": "array", "items": {"type": "number"}},
-        "velocity": {"type": "array", "items": {"type": "number"}},
-        "version": {"const": 1},
-    },
-    "required": ["timestamp", "frame_id", "name", "position", "velocity", "version"],
-}
 _PARENTS = ("base_link",) + gen3.LINKS[1:] + (gen3.EE_LINK,)
 _CHILDREN = gen3.LINKS[1:] + (gen3.EE_LINK, "box_link")
 _GAP_NS = 1_000_000_000
@@ -82,23 +72,14 @@ def _pose(t_ns: int, T: np.ndarray) -> dict:
             "pose": {"position": dict(zip("xyz", map(float, T[:3, 3]))), "orientation": _quat_xyzw(T[:3, :3])}}
 
 
-class _Out:
-    def __init__(self, writer) -> None:
-        from collect import schemas
+class _SimClock:
+    """The writer's clock (attachment and ``end`` record times, ns): simulation time, set by the caller."""
 
-        self.w, self.ch = writer, {}
-        self._schema_bytes = {"cchp.JointState": json.dumps(JOINT_STATE_SCHEMA, sort_keys=True).encode()}
-        for name in ("foxglove.FrameTransform", "foxglove.PoseInFrame", "foxglove.SceneUpdate"):
-            self._schema_bytes[name] = schemas.schema_bytes(name)
-        self._sids: dict[str, int] = {}
+    def __init__(self) -> None:
+        self.t_ns = 0
 
-    def write(self, topic: str, schema: str, msg: dict, t_ns: int) -> None:
-        if topic not in self.ch:
-            if schema not in self._sids:
-                self._sids[schema] = self.w.register_schema(schema, "jsonschema", self._schema_bytes[schema])
-            self.ch[topic] = self.w.register_channel(topic, "json", self._sids[schema])
-        data = json.dumps(msg, separators=(",", ":"), allow_nan=False).encode()
-        self.w.add_message(self.ch[topic], log_time=int(t_ns), data=data, publish_time=int(t_ns))
+    def __call__(self) -> int:
+        return self.t_ns
 
 
 def _color(r: float, g: float, b: float, a: float = 1.0) -> dict:
@@ -133,24 +114,32 @@ def _robot_scene(box) -> dict:
     return {"deletions": [], "entities": entities}
 
 
-def _write_clip(out: _Out, clip_id: str, rep: Replay, truth: np.ndarray, tool: np.ndarray, t0: int) -> int:
+def _clip_starts(replays: Sequence[Replay]) -> list[int]:
+    """Start time (ns) of each clip on the file's time base: back to back with a 1 s gap."""
+    starts, t0 = [], 0
+    for rep in replays:
+        starts.append(t0)
+        t0 += rep.n * int(round(rep.dt * 1e9)) + _GAP_NS
+    return starts
+
+
+def _write_clip(w: RecordingWriter, clip_id: str, rep: Replay, truth: np.ndarray, tool: np.ndarray,
+                t0: int) -> None:
+    """One clip from ``t0`` (ns): per sim step a joint state, the link transforms and the box poses."""
     dt_ns = int(round(rep.dt * 1e9))
     names = [j.name for j in gen3.JOINTS]
     for k in range(rep.n + 1):
         t = t0 + k * dt_ns
         qd = rep.qd[min(k, rep.n - 1)] if rep.n else np.zeros(7)
-        out.write("/sim/joint_states", "cchp.JointState",
-                  {"timestamp": _stamp(t), "frame_id": "base_link", "clip": clip_id, "name": names,
-                   "position": rep.q[k].tolist(), "velocity": qd.tolist(), "version": 1}, t)
+        w.write("/sim/joint_states", "cchp.JointState", joint_state_message(t, clip_id, names, rep.q[k], qd), t)
         P = gen3.link_poses(rep.q[k], tool)
         frames = list(P[:9]) + [P[9]]
-        out.write("/tf", "foxglove.FrameTransform", _tf(t, "world", "base_link", np.eye(4)), t)
+        w.write("/tf", "foxglove.FrameTransform", _tf(t, "world", "base_link", np.eye(4)), t)
         for parent, child, A, B in zip(_PARENTS, _CHILDREN, frames[:-1], frames[1:]):
-            out.write("/tf", "foxglove.FrameTransform", _tf(t, parent, child, np.linalg.inv(A) @ B), t)
-        out.write("/sim/box/pose", "foxglove.PoseInFrame", _pose(t, rep.box[k]), t)
+            w.write("/tf", "foxglove.FrameTransform", _tf(t, parent, child, np.linalg.inv(A) @ B), t)
+        w.write("/sim/box/pose", "foxglove.PoseInFrame", _pose(t, rep.box[k]), t)
         if k < len(truth):
-            out.write("/sim/box/true_pose", "foxglove.PoseInFrame", _pose(t, truth[k]), t)
-    return t0 + rep.n * dt_ns + _GAP_NS
+            w.write("/sim/box/true_pose", "foxglove.PoseInFrame", _pose(t, truth[k]), t)
 
 
 def write_sim_mcap(path: str | Path, clip_ids: Sequence[str], replays: Sequence[Replay],
@@ -159,29 +148,22 @@ def write_sim_mcap(path: str | Path, clip_ids: Sequence[str], replays: Sequence[
 
     ``cfg`` is the :class:`cchp.sim.replay.ReplayConfig` the replays ran with.
     """
-    from mcap.writer import CompressionType, Writer
+    from cchp.sim.urdf import gen3_urdf
 
     if not (len(clip_ids) == len(replays) == len(labels)):
         raise DataError("write_sim_mcap: clip_ids, replays and labels must have one entry per clip")
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     tool = cfg.box.tool()
-    starts = {}
-    with open(path, "wb") as f:
-        w = Writer(f, chunk_size=1 << 20, compression=CompressionType.ZSTD, enable_crcs=True)
-        w.start(profile="", library="cobot-handling/cchp.sim")
-        out, t0 = _Out(w), 0
-        try:
-            from cchp.sim.urdf import gen3_urdf
-
-            w.add_attachment(0, 0, "gen3.urdf", "application/xml", gen3_urdf(cfg.box).encode())
-            out.write("/sim/robot", "foxglove.SceneUpdate", _robot_scene(cfg.box), 0)
-            for cid, rep, y in zip(clip_ids, replays, labels):
-                truth = integrate_twists(rep.box[0], world_twists_to_base(y, cfg), rep.dt)
-                starts[cid] = t0
-                t0 = _write_clip(out, cid, rep, truth, tool, t0)
-            w.add_metadata("validate", {"clips": json.dumps(list(clip_ids)),
-                                        "clip_start_ns": json.dumps(starts), **(metadata or {})})
-        finally:
-            w.finish()
+    starts = _clip_starts(replays)
+    meta = {"validate": {"clips": json.dumps(list(clip_ids)),
+                         "clip_start_ns": json.dumps(dict(zip(clip_ids, starts))), **(metadata or {})}}
+    clock = _SimClock()
+    with RecordingWriter(path, metadata=meta, overwrite=True, clock_ns=clock) as w:
+        w.add_attachment("gen3.urdf", gen3_urdf(cfg.box).encode(), "application/xml")
+        w.write("/sim/robot", "foxglove.SceneUpdate", _robot_scene(cfg.box), 0)
+        for cid, rep, y, t0 in zip(clip_ids, replays, labels, starts):
+            truth = integrate_twists(rep.box[0], world_twists_to_base(y, cfg), rep.dt)
+            _write_clip(w, cid, rep, truth, tool, t0)
+            clock.t_ns = t0 + rep.n * int(round(rep.dt * 1e9))
     return path

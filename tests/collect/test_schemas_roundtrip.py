@@ -21,7 +21,7 @@ from collect.recording import encode_message
 FOXGLOVE = ("foxglove.CompressedImage", "foxglove.CameraCalibration", "foxglove.FrameTransform",
             "foxglove.PoseInFrame", "foxglove.SceneUpdate", "foxglove.ImageAnnotations")
 PROJECT = ("cchp.HandKeypoints2D", "cchp.HandKeypoints3D", "cchp.ArucoDetections", "cchp.BoxTrack", "cchp.Cue",
-           "cchp.Health", "cchp.TruthTwist", "cchp.TruthHand", "cchp.TruthStyle")
+           "cchp.Health", "cchp.TruthTwist", "cchp.TruthHand", "cchp.TruthStyle", "cchp.JointState")
 SETTINGS = settings(max_examples=8, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 
 finite = st.floats(-1e3, 1e3, allow_nan=False, width=64)
@@ -213,6 +213,36 @@ def test_truth_style_round_trip(t, params, lag, consistent):
                          [(t, M.truth_style_message(t, "U03", "mirror", params, lag, consistent))])
     d = streams.read_truth_style(rec)
     assert d["params"] == params and d["lag_s"] == lag and d["consistent"] is consistent and d["t_ns"] == t
+
+
+@SETTINGS
+@given(times, st.integers(1, 9).flatmap(lambda n: st.tuples(
+    st.lists(st.text(min_size=1, max_size=12), min_size=n, max_size=n),
+    arrays(np.float64, (n,), elements=finite), arrays(np.float64, (n,), elements=finite))), st.text(max_size=10))
+def test_joint_state_round_trip(t, joints, clip):
+    names, q, qd = joints
+    m = M.joint_state_message(t, clip, names, q, qd)
+    _, out = _round_trip("/sim/joint_states", "cchp.JointState", [(t, m)])
+    d = out[0].data
+    assert d == m and out[0].publish_time_ns == t and M.stamp_ns(d["timestamp"]) == t
+    np.testing.assert_array_equal(d["position"], q)
+    np.testing.assert_array_equal(d["velocity"], qd)
+    assert d["name"] == names and d["clip"] == clip and d["frame_id"] == "base_link"
+
+
+def test_joint_state_schema_is_strict_and_builder_checks_inputs():
+    m = M.joint_state_message(5, "c0", ["j1", "j2"], np.array([0.1, -0.2]), np.array([0.0, 1.5]))
+    schemas.validate("cchp.JointState", m)
+    for broken in ({**m, "extra": 1}, {k: v for k, v in m.items() if k != "clip"}, {**m, "name": []},
+                   {**m, "position": [0.1, None]}, {**m, "version": 2}):
+        with pytest.raises(DataError, match="cchp.JointState"):
+            schemas.validate("cchp.JointState", broken)
+    with pytest.raises(DataError, match=r"shape \(2,\)"):
+        M.joint_state_message(0, "c0", ["j1", "j2"], np.zeros(3), np.zeros(2))
+    with pytest.raises(DataError, match="finite"):
+        M.joint_state_message(0, "c0", ["j1", "j2"], np.zeros(2), np.array([0.0, np.nan]))
+    with pytest.raises(DataError, match="at least one"):
+        M.joint_state_message(0, "c0", [], np.zeros(0), np.zeros(0))
 
 
 @SETTINGS
