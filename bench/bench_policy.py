@@ -55,6 +55,10 @@ def main() -> None:
     enc = time.perf_counter() - t0
     print(f"context: {n_clips} clips x {args.clip_len} = {n_clips * args.clip_len} steps; "
           f"encoding {enc:.3f} s (target <= 0.5 s)")
+    if getattr(model, "uses_context", False) and hasattr(model, "encode"):
+        t0 = time.perf_counter()
+        model.encode(ctx)
+        print(f"    of which model.encode (features + torch encoder) {time.perf_counter() - t0:.3f} s when run alone")
     frames = walk(args.steps + 100)
     for f in frames[:100]:
         policy.step(f)
