@@ -110,7 +110,6 @@ class WriterConfig:
             raise DataError(f"chunk_seconds must be in (0, 3600], got {self.chunk_seconds}")
 
 
-
 class RecordingWriter:
     """Write one recording (context manager; the file is finished on exceptions and Ctrl-C).
 
