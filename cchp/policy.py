@@ -307,9 +307,9 @@ class OnlinePolicy:
             self._fault("malformed")
             raise DataError(f"keypoints must have shape (21, 3) (metres, world frame), got {arr.shape}")
         dt = self._dt(t_s)
-        if dt is None or (np.abs(arr) > self.config.max_abs_coord_m).any():  # inf or far (NaN compares False)
-            return self._fault("malformed")
-        if math.isnan(arr.take(_PALM_FLAT).sum()):  # the values are NaN or bounded here, so the sum is NaN iff one is
+        if dt is None or np.fmax.reduce(np.abs(arr), axis=None) > self.config.max_abs_coord_m:  # inf or far
+            return self._fault("malformed")  # (fmax skips NaN: missing keypoints are not malformed)
+        if math.isnan(np.add.reduce(arr.take(_PALM_FLAT))):  # values are NaN or bounded here: NaN iff one is
             return self._lost(dt)
         self._lost_s = 0.0
         if self._ended:

@@ -69,31 +69,35 @@ class SafetyFilter:
         self.config = config or SafetyConfig()
         self.reset()
 
+    @property
+    def last(self) -> np.ndarray:
+        return np.array(self._last)
+
     def reset(self) -> None:
-        self.last = np.zeros(6)
+        self._last = (0.0,) * 6
 
     def stop(self) -> np.ndarray:
         """Zero twist now (faults: malformed input, hand lost past the timeout)."""
-        self.last = np.zeros(6)
-        return self.last.copy()
+        self._last = (0.0,) * 6
+        return np.zeros(6)
 
     def apply(self, raw: np.ndarray, dt: float) -> np.ndarray:
         """Limit ``raw`` (6,) twist given ``dt`` seconds since the last output; non-finite -> stop."""
         c = self.config
-        raw = np.asarray(raw, dtype=np.float64).reshape(-1)
-        if raw.shape != (6,) or not (math.isfinite(dt) and dt > 0):
+        raw = np.asarray(raw, dtype=np.float64)
+        if raw.size != 6 or not (math.isfinite(dt) and dt > 0):
             return self.stop()
-        r = raw.tolist()
+        r = raw.ravel().tolist()
         if not all(map(math.isfinite, r)):
             return self.stop()
-        lx, ly, lz, ax, ay, az = self.last.tolist()
+        lx, ly, lz, ax, ay, az = self._last
         vx, vy, vz = _clamp3(r[0], r[1], r[2], c.max_lin)
         wx, wy, wz = _clamp3(r[3], r[4], r[5], c.max_ang)
         dvx, dvy, dvz = _clamp3(vx - lx, vy - ly, vz - lz, c.max_lin_acc * dt)
         dwx, dwy, dwz = _clamp3(wx - ax, wy - ay, wz - az, c.max_ang_acc * dt)
-        out = (*_clamp3(lx + dvx, ly + dvy, lz + dvz, c.max_lin), *_clamp3(ax + dwx, ay + dwy, az + dwz, c.max_ang))
-        self.last = np.array(out)
-        return np.array(out)
+        self._last = (*_clamp3(lx + dvx, ly + dvy, lz + dvz, c.max_lin),
+                      *_clamp3(ax + dwx, ay + dwy, az + dwz, c.max_ang))
+        return np.array(self._last)
 
     def decay(self, dt: float) -> np.ndarray:
         """Brake towards zero within the acceleration limits (hand briefly lost)."""
