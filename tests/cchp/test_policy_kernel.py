@@ -14,6 +14,11 @@ from cchp.policy import NetStepper
 TINY = dict(hidden=16, d_z=4, f_hand=(16, 8), f_phi=(16,), f_y=(16, 8), key_dim=8)
 
 
+@pytest.fixture(autouse=True, scope="module")
+def _one_thread():
+    torch.set_num_threads(1)
+
+
 def _model(make, seed=0, **over):
     torch.manual_seed(seed)
     m = make(CCHPConfig(**{**TINY, **over}))
