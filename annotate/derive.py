@@ -44,8 +44,9 @@ MAX_REORDER_NS = 200_000_000
 LAG_TAIL_S = 2.5
 #: below this correlation peak the lag estimate is not trusted (and not compensated)
 MIN_LAG_PEAK = 0.75
-#: nor when the per-cue delays spread so much that their median's standard error exceeds this [s]
-MAX_LAG_STDERR_S = 0.025
+#: nor when the per-cue delays spread so much that their median's standard error exceeds this
+#: [s] (half a frame at 30 Hz: an error of one frame is then two standard errors out)
+MAX_LAG_STDERR_S = 1 / 60
 
 
 @dataclass(frozen=True)
