@@ -9,16 +9,16 @@ reaction delay ``d``::
 
 :func:`estimate_lag` returns ``d`` (box after hand). For each candidate
 ``tau`` in ``taus_s`` (:func:`first_order_lag`, exact for an input that is
-linear between samples; 0 = no lag) it correlates the *rates of change*
-(:func:`rate_of_change`) of the lagged hand activity and of the box
-activity over a range of delays, refines the best delay below one sample
-with a parabola through the peak, and keeps the ``tau`` with the highest
-peak. The rates weight the quick parts of a motion (onsets, stops, the
-returns home), where timing is sharp; on slow, smooth motion a first-order
-lag cannot be told from extra delay (it shifts a smooth bell by about
-``tau``). On the synthetic users' minimum-jerk cues the ``tau`` grid does
-not pin ``tau`` down (fits trade ``d`` for ``tau``), so :mod:`annotate.derive`
-uses ``tau = 0`` and lets the quick returns home, which the synthetic
+linear between samples; 0 = no lag) it correlates the lagged hand activity
+with the box activity over a range of delays (or, with ``on_rates``, their
+rates of change, :func:`rate_of_change`, which weight the quick parts of a
+motion), refines the best delay below one sample with a least-squares
+parabola through the peak, and keeps the ``tau`` with the highest peak.
+On slow, smooth motion a first-order lag cannot be told from extra delay:
+it shifts a smooth bell by about ``tau``. On the synthetic users'
+minimum-jerk cues the ``tau`` grid does not pin ``tau`` down (fits trade
+``d`` for ``tau``, with or without rates), so :mod:`annotate.derive` uses
+``tau = 0`` and lets the box's quick returns home, which the synthetic
 handler does not low-pass, set the delay; ``taus_s`` fits ``tau`` where the
 hand activity is broadband enough (tests/annotate/test_lag_model.py).
 
@@ -149,7 +149,8 @@ class LagEstimate:
     """``lag_s``: the handler's pure delay behind the hand [s] (positive = box later);
     ``peak``: best correlation of the two activities in [-1, 1] (the model's fit);
     ``dt_s``: grid step used [s]; ``tau_s``: the first-order lag time constant of the
-    best fit [s]; ``rate_peak``: correlation of the activities' rates at ``lag_s``;
+    best fit [s]; ``fit_peak``: correlation of the compared signals (the activities, or
+    their rates with ``on_rates``) at ``lag_s``;
     ``stderr_s``: standard error of the median per-segment delay [s] (NaN without
     at least :data:`MIN_SEGMENTS` segment estimates); ``n_segments``: segments
     that gave an estimate."""
@@ -158,7 +159,7 @@ class LagEstimate:
     peak: float
     dt_s: float
     tau_s: float = 0.0
-    rate_peak: float = float("nan")
+    fit_peak: float = float("nan")
     stderr_s: float = float("nan")
     n_segments: int = 0
 
@@ -167,7 +168,7 @@ class LagEstimate:
         def num(v: float) -> float | None:
             return float(v) if np.isfinite(v) else None
         return {"lag_s": self.lag_s, "peak": self.peak, "dt_s": self.dt_s, "tau_s": self.tau_s,
-                "rate_peak": num(self.rate_peak), "stderr_s": num(self.stderr_s), "n_segments": self.n_segments}
+                "fit_peak": num(self.fit_peak), "stderr_s": num(self.stderr_s), "n_segments": self.n_segments}
 
 
 #: fewest per-segment delays for a standard error
@@ -216,11 +217,12 @@ def rate_of_change(s: np.ndarray, dt: float) -> np.ndarray:
 
 def estimate_lag(hand: np.ndarray, box: np.ndarray, dt: float, min_lag_s: float = -0.5,
                  max_lag_s: float = 2.0, min_overlap: int = 60, segments=None,
-                 taus_s=(0.0,)) -> LagEstimate:
+                 taus_s=(0.0,), on_rates: bool = False) -> LagEstimate:
     """Pure delay of ``box`` (n,) behind ``hand`` (n,), both sampled every ``dt`` s.
 
     Fits the module's delay + first-order-lag model for each ``tau`` in
-    ``taus_s`` [s] and keeps the best. ``segments``: ``(start, stop)`` index
+    ``taus_s`` [s] and keeps the best; ``on_rates``: correlate the signals' rates of
+    change instead of the signals. ``segments``: ``(start, stop)`` index
     ranges (one per cue) for the per-segment spread (``stderr_s``). Raises
     DataError when the signals are too short, constant, NaN or do not overlap.
     """
@@ -231,20 +233,21 @@ def estimate_lag(hand: np.ndarray, box: np.ndarray, dt: float, min_lag_s: float 
     if not dt > 0 or taus.size == 0 or np.any(~np.isfinite(taus) | (taus < 0)) or not min_lag_s < max_lag_s:
         raise DataError("estimate_lag: need dt > 0, taus_s >= 0 s (at least one) and min_lag_s < max_lag_s")
     lags = np.arange(int(np.floor(min_lag_s / dt)), int(np.ceil(max_lag_s / dt)) + 1)
-    rate_box = rate_of_change(box, dt)
+    box_c = rate_of_change(box, dt) if on_rates else box
     best = None
     for tau in taus:
         h = first_order_lag(hand, float(tau), dt)
-        fit = _best_delay(rate_of_change(h, dt), rate_box, lags, min_overlap)
+        h_c = rate_of_change(h, dt) if on_rates else h
+        fit = _best_delay(h_c, box_c, lags, min_overlap)
         if fit is not None and (best is None or fit[1] > best[1]):
-            best = (*fit, float(tau), h)
+            best = (*fit, float(tau), h, h_c)
     if best is None:
         raise DataError("cannot estimate the handler's lag: hand and box activities do not overlap or do not "
                         "vary (too few tracked frames)")
-    k, rate_peak, tau, h = best
-    peak = np.nanmax([_corr_at(h, box, int(j), min_overlap) for j in lags])
-    se, n_seg = _segment_spread(rate_of_change(h, dt), rate_box, lags, segments)
-    return LagEstimate(float(k * dt), float(peak), float(dt), tau, float(rate_peak), float(se * dt), n_seg)
+    k, fit_peak, tau, h, h_c = best
+    peak = np.nanmax([_corr_at(h, box, int(j), min_overlap) for j in lags]) if on_rates else fit_peak
+    se, n_seg = _segment_spread(h_c, box_c, lags, segments)
+    return LagEstimate(float(k * dt), float(peak), float(dt), tau, float(fit_peak), float(se * dt), n_seg)
 
 
 def _best_delay(a: np.ndarray, b: np.ndarray, lags: np.ndarray, min_overlap: int) -> tuple[float, float] | None:
@@ -253,12 +256,26 @@ def _best_delay(a: np.ndarray, b: np.ndarray, lags: np.ndarray, min_overlap: int
     if not np.any(np.isfinite(corr)):
         return None
     i = int(np.nanargmax(corr))
-    frac = 0.0
-    if 0 < i < len(lags) - 1 and np.all(np.isfinite(corr[i - 1:i + 2])):
-        lo, mid, hi = corr[i - 1], corr[i], corr[i + 1]
-        den = lo - 2 * mid + hi
-        frac = 0.5 * (lo - hi) / den if den < 0 else 0.0
-    return float(lags[i] + frac), float(corr[i])
+    return float(lags[i] + _vertex(corr, i)), float(corr[i])
+
+
+#: the sub-sample peak is the vertex of a least-squares parabola through this many samples each side
+PEAK_HALF_WIDTH = 3
+
+
+def _vertex(corr: np.ndarray, i: int) -> float:
+    """Sub-sample offset in [-1, 1] of the peak of ``corr`` near its maximum ``i``: the vertex of the
+    least-squares parabola through ``i +- PEAK_HALF_WIDTH`` (fewer samples near the ends or NaN; 0 when
+    no parabola opens downwards). A wider fit than three points is not pulled towards whole samples
+    by the sample-to-sample jitter of masked correlations."""
+    for h in (PEAK_HALF_WIDTH, 1):
+        if i - h < 0 or i + h >= corr.size or not np.all(np.isfinite(corr[i - h:i + h + 1])):
+            continue
+        x = np.arange(-h, h + 1, dtype=float)
+        c2, c1, _ = np.polyfit(x, corr[i - h:i + h + 1], 2)
+        if c2 < 0:
+            return float(np.clip(-c1 / (2 * c2), -1.0, 1.0))
+    return 0.0
 
 
 def _segment_spread(a: np.ndarray, b: np.ndarray, lags: np.ndarray, segments) -> tuple[float, int]:

@@ -39,7 +39,7 @@ def test_clips_match_the_cue_table_and_twists_the_truth(small_recording):
 def test_lag_report_has_the_per_cue_spread(small_recording):
     lag = derive_recording(small_recording.path).report["lag"]
     assert lag["n_segments"] == 4 and lag["stderr_s"] < 0.5 / 30 and lag["reliable"]
-    assert lag["tau_s"] == 0.0 and lag["rate_peak"] > 0.5
+    assert lag["tau_s"] == 0.0 and lag["fit_peak"] == lag["peak"] > 0.75
     assert abs(lag["box_behind_cue"]["lag_s"] - small_recording.lag_s) < 2 / 30  # the hand follows the cue at once
 
 

@@ -32,15 +32,16 @@ def _reference_lag(t: np.ndarray, delay_s: float, tau_s: float, seed: int, fine:
     return y[::fine]
 
 
-def test_model_recovers_a_known_delay_and_tau():
+@pytest.mark.parametrize("on_rates", [False, True])
+def test_model_recovers_a_known_delay_and_tau(on_rates):
     t = np.arange(1800) * DT
     hand = _bumps(t, seed=1)
     box = 1.7 * _reference_lag(t, 0.27, 0.12, seed=1) + np.random.default_rng(2).normal(0, 0.005, t.size)
-    fit = estimate_lag(hand, box, DT, taus_s=np.arange(0.0, 0.301, 0.01))
+    fit = estimate_lag(hand, box, DT, taus_s=np.arange(0.0, 0.301, 0.01), on_rates=on_rates)
     assert abs(fit.lag_s - 0.27) / DT < 0.2
-    assert abs(fit.tau_s - 0.12) <= 0.021 and fit.rate_peak > 0.98
+    assert abs(fit.tau_s - 0.12) <= 0.021 and fit.fit_peak > 0.98 and fit.peak > 0.98
     # without the lag in the model the delay reads late (the first-order lag's smear)
-    plain = estimate_lag(hand, box, DT)
+    plain = estimate_lag(hand, box, DT, on_rates=on_rates)
     assert plain.tau_s == 0 and plain.lag_s - 0.27 > 0.5 * DT
 
 
