@@ -241,16 +241,23 @@ class FeatureStream:
         self._a_fast = ema_alpha(TAU_FAST_S, self.rate_hz)
         self._a_slow = ema_alpha(TAU_SLOW_S, self.rate_hz)
         self._out = np.zeros(N_FEATURES, np.float64)
+        self._rel = self._out[0:60].reshape(20, 3)  # views into the output
+        self._vel = self._out[60:123].reshape(N_KP, 3)
+        self._local = self._out[135:171].reshape(12, 3)
+        self._fast, self._slow, self._d = (np.zeros((N_KP, 3)) for _ in range(3))
+        self._loc = np.zeros((12, 3))
         self.reset()
 
     def reset(self) -> None:
         self._last: np.ndarray | None = None  # held raw frame
-        self._fast: np.ndarray | None = None
-        self._slow: np.ndarray | None = None
         self._R_last: np.ndarray | None = None
 
     def push(self, frame: np.ndarray) -> np.ndarray:
-        """(21, 3) keypoints (m, world, NaN = missing) -> (198,) float32 features of this frame."""
+        """(21, 3) keypoints (m, world, NaN = missing) -> (198,) float32 features of this frame.
+
+        Works in buffers made once (the online step budget is a fraction of a
+        millisecond); equal to :func:`clip_features` row by row.
+        """
         cur = np.array(frame, dtype=np.float64)
         if cur.shape != (N_KP, 3):
             raise DataError(f"a keypoint frame must have shape (21, 3) (metres, world frame), got {cur.shape}")
@@ -260,32 +267,35 @@ class FeatureStream:
                 cur[missing] = self._last[missing]
             else:
                 cur[missing] = cur[0] if not missing[0] else 0.0
-        first = self._last is None
+        fast, slow, vel, loc = self._fast, self._slow, self._vel, self._loc
+        if self._last is None:
+            fast[:] = cur
+            slow[:] = cur
+            vel[:] = 0.0
+        else:  # vel = rate * (fast_new - fast_old) = rate * alpha * (cur - fast_old)
+            np.subtract(cur, fast, out=vel)
+            vel *= self._a_fast
+            fast += vel
+            vel *= self.rate_hz
+            np.subtract(cur, slow, out=self._d)
+            self._d *= self._a_slow
+            slow += self._d
         self._last = cur
-        if first:
-            fast, slow = cur.copy(), cur.copy()
-        else:
-            fast = self._fast + self._a_fast * (cur - self._fast)
-            slow = self._slow + self._a_slow * (cur - self._slow)
         R = _palm_rotation(fast)
         out = self._out
         wrist = fast[0]
-        out[0:60] = (fast[1:] - wrist).ravel()
-        if first:
-            vel = np.zeros((N_KP, 3))
-            omega = np.zeros(3)
-        else:
-            vel = (fast - self._fast) * self.rate_hz
-            omega = _log1(R @ self._R_last.T) * self.rate_hz
-        out[60:123] = vel.ravel()
+        np.subtract(fast[1:], wrist, out=self._rel)
         out[123:132] = R.ravel()
-        out[132:135] = omega
-        out[135:138] = vel[0] @ R
-        out[138:141] = omega @ R
-        out[141:156] = ((fast[_TIPS] - wrist) @ R).ravel()
-        out[156:171] = (vel[_TIPS] @ R).ravel()
-        out[171:174] = wrist - slow[0]
+        omega = out[132:135]
+        omega[:] = 0.0 if self._R_last is None else _log1(R @ self._R_last.T) * self.rate_hz
+        # palm-frame blocks, out[135:171] in order: wrist velocity, palm rate, tips minus wrist, tip velocities
+        loc[0] = vel[0]
+        loc[1] = omega
+        np.subtract(fast[_TIPS], wrist, out=loc[2:7])
+        loc[7:12] = vel[_TIPS]
+        np.dot(loc, R, out=self._local)
+        np.subtract(wrist, slow[0], out=out[171:174])
         out[174:177] = _log1(R @ _palm_rotation(slow).T)
         out[177:198] = missing
-        self._fast, self._slow, self._R_last = fast, slow, R
+        self._R_last = R
         return out.astype(np.float32)
