@@ -17,7 +17,11 @@ families (mimic, mirror, wrist_only), the hand with an inclusive one
 (``C[k]`` holds ``c[k]``: half a sample ahead), so that delay is ``delay + 1``
 frame for those and ``delay + 0.5`` frame for rate and pointing, whose pose
 is set from the command itself (and the returns home start on the first
-frame after ``return_start + lag + delay``: up to one frame more).
+frame after ``return_start + lag + delay``: up to one frame more). With
+consistent conventions in the generator (hand command and box twist both
+integrated by the trapezoid rule, returns starting at their exact time) the
+two truths coincide and the estimate lands within 0.62 frames of ``delay``
+(seeds 3, 4, 5; measured with a patched copy of the generator, not shipped).
 
     .venv/bin/python bench/bench_lag.py                       # generate 10 users x 24 clips, seed 3
     .venv/bin/python bench/bench_lag.py --users 10 --seed 4
