@@ -10,18 +10,19 @@ standard error; then a summary: the largest error among the reliable users
 (the acceptance: under one frame) and the unreliable count per family.
 
 A second error column compares with the delay of the box's *motion* behind
-the hand's, which is what a tracker can measure: the generator integrates
-the box with an exclusive sum (``p[k+1] = p[k] + v[k] dt``: the motion is
-half a sample behind the twist samples) and, for the displacement-coded
-families (mimic, mirror, wrist_only), the hand with an inclusive one
-(``C[k]`` holds ``c[k]``: half a sample ahead), so that delay is ``delay + 1``
-frame for those and ``delay + 0.5`` frame for rate and pointing, whose pose
-is set from the command itself (and the returns home start on the first
-frame after ``return_start + lag + delay``: up to one frame more). With
-consistent conventions in the generator (hand command and box twist both
-integrated by the trapezoid rule, returns starting at their exact time) the
-two truths coincide and the estimate lands within 0.62 frames of ``delay``
-(seeds 3, 4, 5; measured with a patched copy of the generator, not shipped).
+the hand's, which is what a tracker can measure. From generator version 2
+on (``generator_version`` in the ``synthetic`` metadata) the two truths are
+the same: the hand is the continuous-time pose for the intent ``lag`` late
+(displacement-coded families integrate by the trapezoid rule), the box
+twist is held over each frame step and sampled at its middle, so the
+exclusive sum ``p[k+1] = p[k] + v[k] dt`` gives the continuous motion
+``lag + delay`` late, and the returns home start at their exact times.
+Version 1 recordings (``--recordings``) had the box's motion ``delay + 1``
+frame behind displacement-coded hands (mimic, mirror, wrist_only: an
+inclusive sum for the hand, an exclusive one for the box), ``delay + 0.5``
+frame behind rate and pointing hands, and the returns starting on the first
+frame after ``return_start + lag + delay``; the motion column then adds
+those offsets.
 
     .venv/bin/python bench/bench_lag.py                       # generate 10 users x 24 clips, seed 3
     .venv/bin/python bench/bench_lag.py --users 10 --seed 4
@@ -61,6 +62,8 @@ def truth_of(path: Path) -> tuple[str, float, float]:
         raise SystemExit(f"{path}: no synthetic truth (handler, style, protocol): not a `cchp datasets synth` "
                          "recording")
     family, delay = style.get("family", "?"), float(handler["delay_s"])
+    if int(rec.metadata.get("synthetic", {}).get("generator_version", "1")) >= 2:
+        return family, delay, delay  # consistent timing conventions: the motion delay is the delay
     late = float(style["lag_s"]) + delay
     r0 = np.array([w.return_start_s for w in session_timeline(rec.protocol, rate_hz=1 / FRAME_S).cues]) + late
     rounding = float(np.mean(np.ceil(r0 / FRAME_S - 1e-9) - r0 / FRAME_S))  # returns start on the next frame
@@ -68,7 +71,8 @@ def truth_of(path: Path) -> tuple[str, float, float]:
 
 
 def _motion_offset(family: str) -> float:
-    """Frames by which the box's motion trails the hand's beyond ``delay``, returns' rounding aside."""
+    """Generator version 1: frames by which the box's motion trails the hand's beyond ``delay``, returns'
+    rounding aside."""
     return 1.0 if family in ("mimic", "mirror", "wrist_only") else 0.5
 
 
@@ -105,9 +109,15 @@ def summary(rows: list[dict]) -> str:
         fams[r["family"]][0] += 1
         fams[r["family"]][1] += 0 if r["reliable"] else 1
     per = ", ".join(f"{f} {u}/{n}" for f, (n, u) in sorted(fams.items()))
+    same = all(r["motion_s"] == r["true_s"] for r in rows)
+    motion = "motion delay = delay (generator >= 2)" if same else f"vs the motion delay: {worst_motion:.2f}"
+    fam_worst = defaultdict(float)
+    for r in ok:
+        fam_worst[r["family"]] = max(fam_worst[r["family"]], abs(r["err_frames"]))
+    per_worst = ", ".join(f"{f} {e:.2f}" for f, e in sorted(fam_worst.items()))
     return (f"summary: {len(ok)}/{len(rows)} reliable, max |error| of the reliable {worst:.2f} frames "
-            f"(acceptance < 1: {'met' if worst < 1 else 'NOT met'}; vs the motion delay: {worst_motion:.2f}); "
-            f"unreliable per family: {per}")
+            f"(acceptance < 1: {'met' if worst < 1 else 'NOT met'}; {motion}); max |error| per family "
+            f"(reliable): {per_worst}; unreliable per family: {per}")
 
 
 def main() -> None:

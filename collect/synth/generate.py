@@ -26,7 +26,7 @@ from collect.synth.rig import default_rig
 from collect.synth.sensing import SensingSpec
 from collect.synth.users import sample_users
 
-GENERATOR_VERSION = "1"
+GENERATOR_VERSION = "2"
 #: session start of user index i: 2026-01-01T00:00:00Z plus i hours (ns)
 _EPOCH_NS = 1_767_225_600 * 1_000_000_000
 

@@ -7,6 +7,14 @@ the box back to its home pose (from wherever it actually is). The box
 motion is the label: its twist ``(n, 6)`` (v [m/s], w [rad/s], world frame)
 integrates exactly to its poses: ``p[k+1] = p[k] + v[k] dt``,
 ``R[k+1] = exp(w[k] dt) R[k]``.
+
+Timing: ``v[k]`` is the handler's continuous-time twist at the middle of
+the step ``[t[k], t[k+1]]`` (the intent read at ``t[k] + dt/2 - late``, the
+first-order lag discretised exactly for an input linear between samples,
+each return's profile evaluated at the exact time since its intended
+start), so the poses are the continuous motion at the frame times, with no
+half-sample offset: the box's motion trails the user's hand by exactly
+``lag_s + delay_s`` behind the cue (plus ``tau_s`` on the followed part).
 """
 
 from __future__ import annotations
@@ -66,12 +74,17 @@ def _wobble(t: np.ndarray, rng: np.random.Generator, rms: np.ndarray) -> np.ndar
     return np.einsum("kc,nkc->nc", a, np.sin(2 * np.pi * f * t[:, None, None] + ph)) * rms
 
 
-def _lowpass(u: np.ndarray, alpha: float) -> np.ndarray:
+def _lowpass(u: np.ndarray, dt: float, tau: float) -> np.ndarray:
+    """First-order lag ``tau y' = u - y`` (y = 0 before the first sample) of ``u`` (n, m) sampled every
+    ``dt`` s, exact for an input linear between samples (so it delays a slow input by ``tau``, no more)."""
+    a = np.exp(-dt / tau)
+    b = 1.0 - tau / dt * (1.0 - a)  # weight of the step's input change
     y = np.empty_like(u)
-    acc = np.zeros(u.shape[1])
+    acc, prev = np.zeros(u.shape[1]), np.zeros(u.shape[1])
     for k in range(u.shape[0]):
+        acc = a * acc + (1.0 - a) * prev + b * (u[k] - prev)
+        prev = u[k]
         y[k] = acc
-        acc = acc + alpha * (u[k] - acc)
     return y
 
 
@@ -79,29 +92,30 @@ def box_motion(tl: Timeline, spec: HandlerSpec, user_lag_s: float, rng: np.rando
                home_position: np.ndarray = BOX_HOME, home_R: np.ndarray | None = None) -> BoxMotion:
     """Simulate the handler over a session timeline; returns the true box twist and poses."""
     t, dt = tl.t, 1.0 / tl.rate_hz
+    tm = t + 0.5 * dt  # step midpoints: twist k is held over [t[k], t[k+1]]
     home_R = np.eye(3) if home_R is None else np.asarray(home_R, float)
     late = user_lag_s + spec.delay_s
-    u = np.stack([np.interp(t - late, t, tl.intent[:, k], left=0.0, right=0.0) for k in range(6)], axis=1)
+    u = np.stack([np.interp(tm - late, t, tl.intent[:, k], left=0.0, right=0.0) for k in range(6)], axis=1)
     # remove the intent's own return phases: the handler returns the box from where it really is
     follow = np.zeros_like(u)
     for w in tl.cues:
-        inside = (t >= w.start_s + late) & (t < w.end_s + late + 0.5 * (w.return_start_s - w.end_s))
+        inside = (tm >= w.start_s + late) & (tm < w.end_s + late + 0.5 * (w.return_start_s - w.end_s))
         follow[inside] = u[inside] * rng.lognormal(0.0, spec.gain_sd, 6)
-    wob = _wobble(t, rng, np.array([spec.wobble_lin] * 3 + [spec.wobble_ang] * 3))
+    wob = _wobble(tm, rng, np.array([spec.wobble_lin] * 3 + [spec.wobble_ang] * 3))
     activity = np.clip(np.abs(follow) / (np.abs(follow).max(axis=0) + 1e-12), 0, 1).max(axis=1, keepdims=True)
-    twist = _lowpass(follow, 1.0 - np.exp(-dt / spec.tau_s)) + wob * (0.2 + activity)
+    twist = _lowpass(follow, dt, spec.tau_s) + wob * (0.2 + activity)
     # returns: piecewise, from the actual pose after the clip back to home (poses before k0 are final)
     p_done, R_done, k_done = home_position, home_R, 0
     for w in tl.cues:
         r0, r1 = w.return_start_s + late, w.return_end_s + late
-        k0 = int(np.searchsorted(t, r0))
+        k0 = int(np.searchsorted(tm, r0))  # first step whose midpoint is past the return's start
         if k0 >= len(t) or r1 <= r0:
             continue
         p, R = _integrate(twist[k_done:k0 + 1], p_done, R_done, dt)
         p_done, R_done, k_done = p[-1], R[-1], k0
         dp = home_position - p_done
         dth = log_so3(home_R @ R_done.T)
-        prof = min_jerk_velocity((t - t[k0]) / (r1 - r0)) / (r1 - r0)
+        prof = min_jerk_velocity((tm - r0) / (r1 - r0)) / (r1 - r0)  # exact onset, zero before r0
         prof[:k0] = 0.0
         # the profile's Riemann sum is not exactly 1: rescale so the return lands on home
         prof *= 1.0 / max(prof.sum() * dt, 1e-12)

@@ -15,7 +15,10 @@ Families:
 - ``wrist_only``: translation by the whole hand, rotation by the wrist alone
   (about the wrist, range-limited, axes remapped to the user's wrist axes);
 - ``pointing``: the index finger points along the commanded translation and
-  extends with its speed (curled when still); rotation turns the hand;
+  extends with its speed (curled when still); rotation turns the hand. The
+  pointing turn and the finger's extension follow their targets at a
+  limited rate (:data:`POINT_TURN_RATE`, :data:`POINT_EXTEND_RATE`), so the
+  finger sweeps instead of jumping when a fast command swings it;
 - ``rate``: rate control, the hand's offset from rest is proportional to the
   commanded velocity (``rate_k_s`` seconds of gain).
 """
@@ -42,6 +45,10 @@ CURLED = np.array([[0.1, 0.7, 0.6, 0.5], [0.05, 1.35, 1.5, 0.9], [0.0, 1.45, 1.6
                    [-0.05, 1.45, 1.6, 1.0], [-0.1, 1.4, 1.55, 1.0]])
 #: Wrist range (rad) used by wrist-only users, per world rotation axis.
 WRIST_RANGE = np.array([0.9, 0.8, 0.6])
+#: Fastest turn of the pointing direction (rad/s; ~0.7 m/s at the index tip) and fastest change of the
+#: finger's extension (full range per second x this) of pointing users.
+POINT_TURN_RATE = 3.0
+POINT_EXTEND_RATE = 3.0
 
 
 @dataclass(frozen=True, eq=False)
@@ -53,6 +60,9 @@ class HandCommand:
     theta: np.ndarray
     about_palm: bool
     fingers: np.ndarray
+    #: pointing family: the rate-limited (turn rotation vector (3,), extension share) after the last
+    #: sample, (4,), to continue from in the next call; None for the other families
+    state: np.ndarray | None = None
 
 
 def reflection(yaw_rad: float) -> np.ndarray:
@@ -93,12 +103,29 @@ def _pointing_rotation(c_lin: np.ndarray, d0: np.ndarray, lateral: np.ndarray, g
     return axis * (angle * share)[:, None], share
 
 
+def rate_limit(target: np.ndarray, step: np.ndarray, start: np.ndarray) -> np.ndarray:
+    """Follow ``target`` (n, m) from ``start`` (m,), moving at most ``step[k]`` (n,) (Euclidean norm)
+    at sample k: the output (n, m) is continuous whatever the target does."""
+    out = np.empty_like(target)
+    x = np.asarray(start, float).copy()
+    for k in range(target.shape[0]):
+        d = target[k] - x
+        norm = float(np.sqrt(d @ d))
+        x = target[k].copy() if norm <= step[k] else x + d * (step[k] / norm)
+        out[k] = x
+    return out
+
+
 def hand_command(family: str, c: np.ndarray, C: np.ndarray, *, gain_lin: float, rate_k_s: float,
-                 d0: np.ndarray, lateral: np.ndarray) -> HandCommand:
+                 d0: np.ndarray, lateral: np.ndarray, dt: np.ndarray | None = None,
+                 state: np.ndarray | None = None) -> HandCommand:
     """Encode command ``c`` (n, 6) and its integral ``C`` (n, 6) as a hand pose offset (see module doc).
 
     ``d0`` (3,) is the index finger's rest direction and ``lateral`` (3,) the
-    hand's rest x axis, world frame (pointing family only).
+    hand's rest x axis, world frame; ``dt`` (n,) s the time from the previous
+    sample to each (0 for a first sample; None: no rate limit), ``state`` (4,)
+    the pointing pose reached before the first sample (default: rest, zeros);
+    pointing only.
     """
     n = c.shape[0]
     fingers = np.broadcast_to(RELAXED, (n, 5, 4)).copy()
@@ -111,10 +138,14 @@ def hand_command(family: str, c: np.ndarray, C: np.ndarray, *, gain_lin: float, 
         return HandCommand(rate_k_s * c[:, :3], rate_k_s * c[:, 3:], False, fingers)
     if family == "pointing":
         rot, share = _pointing_rotation(c[:, :3], d0, lateral, gain_lin)
+        step = np.full(n, np.inf) if dt is None else np.broadcast_to(np.asarray(dt, float), (n,))
+        s0 = np.zeros(4) if state is None else np.asarray(state, float)
+        rot = rate_limit(rot, POINT_TURN_RATE * step, s0[:3])
+        share = rate_limit(share[:, None], POINT_EXTEND_RATE * step, s0[3:])[:, 0]
         # the pointing turn first, then the commanded rotation, composed as matrices
         theta = log_so3(exp_so3(C[:, 3:]) @ exp_so3(rot))
         idx = CURLED[1] * (1.0 - share[:, None])
         fingers = np.broadcast_to(CURLED, (n, 5, 4)).copy()
         fingers[:, 1, 1:] = idx[:, 1:]
-        return HandCommand(0.15 * C[:, :3], theta, False, fingers)
+        return HandCommand(0.15 * C[:, :3], theta, False, fingers, np.concatenate([rot[-1], share[-1:]]))
     raise ValueError(f"unknown style family {family!r} (known: {', '.join(FAMILIES)})")

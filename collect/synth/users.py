@@ -207,10 +207,13 @@ class SimulatedUser:
         return np.concatenate([g[:, :3] @ v.Mt.T, g[:, 3:] @ v.Mr.T], axis=1)
 
     # --- pose from command -------------------------------------------------
-    def _pose(self, t: np.ndarray, c: np.ndarray, C: np.ndarray) -> HandTrajectory:
+    def _pose(self, t: np.ndarray, c: np.ndarray, C: np.ndarray, dt: np.ndarray,
+              state: np.ndarray | None = None) -> tuple[HandTrajectory, np.ndarray | None]:
+        """The hand at times ``t`` (n,) s for command ``c`` (n, 6) and its integral ``C`` (n, 6), ``dt`` (n,)
+        s since each previous sample; also the pointing state to continue from (see ``hand_command``)."""
         sp = self.spec
         hc = hand_command(sp.family, c, C, gain_lin=sp.gain_lin, rate_k_s=sp.rate_k_s,
-                          d0=self.R_rest[:, 1], lateral=self.R_rest[:, 0])
+                          d0=self.R_rest[:, 1], lateral=self.R_rest[:, 0], dt=dt, state=state)
         dist = self.disturbance.pose(t)
         R = exp_so3(hc.theta + dist[:, 3:]) @ self.R_rest
         wrist = self.wrist_rest + hc.dp + dist[:, :3]
@@ -219,7 +222,7 @@ class SimulatedUser:
             wrist = wrist + self.R_rest @ palm - R @ palm
         fingers = hc.fingers + self.disturbance.fingers(t)
         kp = hand_keypoints(self.shape, wrist, R, fingers)
-        return HandTrajectory(t, kp, wrist, R, c)
+        return HandTrajectory(t, kp, wrist, R, c), hc.state
 
     def perform(self, t: np.ndarray, intent: np.ndarray, segments: list[tuple[int, int]] | None = None
                 ) -> HandTrajectory:
@@ -228,7 +231,10 @@ class SimulatedUser:
         ``segments``: ``[start, stop)`` index ranges that are separate clips,
         each performed with its own :meth:`draw_variant`; samples outside any
         segment use the user's own mapping. The intent is read ``lag_s``
-        late (earlier for negative lag) by linear interpolation.
+        late (earlier for negative lag) by linear interpolation. The
+        displacement-coded families integrate the command by the trapezoid
+        rule, so every family's hand pose at ``t[k]`` is the continuous-time
+        pose for the intent at ``t[k] - lag_s`` (no half-sample offset).
         """
         t = np.asarray(t, dtype=float)
         u = np.asarray(intent, dtype=float)
@@ -245,8 +251,9 @@ class SimulatedUser:
                                 for k in range(6)], axis=1)
             c[a:b] = self._command(shifted, var)
         dt = np.diff(t, prepend=t[0])
-        C = np.cumsum(c * dt[:, None], axis=0)
-        traj = self._pose(t, c, C)
+        C = np.zeros_like(c)
+        C[1:] = np.cumsum(0.5 * (c[1:] + c[:-1]) * dt[1:, None], axis=0)
+        traj, _ = self._pose(t, c, C, dt)
         return HandTrajectory(traj.t, traj.keypoints, traj.wrist, traj.R_hand, traj.command,
                               tuple(v for _, _, v in parts[1:]))
 
@@ -282,6 +289,8 @@ class UserStream:
         """Back to the rest pose at time 0 with an empty delay line."""
         self.t = 0.0
         self._C = np.zeros(6)
+        self._c = np.zeros(6)  # the previous command (trapezoid rule), m/s and rad/s
+        self._state: np.ndarray | None = None  # pointing pose reached (see styles.hand_command)
         self._variant = self.user.draw_variant(self._rng)
         self._delay = [np.zeros(6)] * max(0, int(round(self._variant.lag_s / self.dt)))
 
@@ -295,7 +304,10 @@ class UserStream:
         if self._rng.random() < self.dt / 6.0:
             self._variant = self.user.draw_variant(self._rng)
         c = self.user._command(u_late[None, :], self._variant)
-        self._C = self._C + c[0] * self.dt
-        out = self.user._pose(np.array([self.t]), c, self._C[None, :]).keypoints[0]
+        self._C = self._C + 0.5 * (self._c + c[0]) * self.dt
+        self._c = c[0]
+        traj, self._state = self.user._pose(np.array([self.t]), c, self._C[None, :], np.array([self.dt]),
+                                            self._state)
+        out = traj.keypoints[0]
         self.t += self.dt
         return out
