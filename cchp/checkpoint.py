@@ -34,8 +34,11 @@ def save(path: str | Path, model, meta: dict | None = None, train_state: dict | 
            "meta": {**getattr(model, "meta", {}), **(meta or {})}, "train_state": train_state,
            "state_dict": None, "mc": None, "config": None, "normaliser": None}
     if model.name == "mc":
+        from cchp.features import FEATURE_VERSION
+
         doc["mc"] = model.params.to_dict()
         doc["rate_hz"] = float(model.params.rate_hz)
+        doc["feature_version"] = FEATURE_VERSION  # MC reads the wrist and palm velocity features
     else:
         doc["config"] = model.config.to_dict()
         doc["normaliser"] = model.norm.to_dict()
@@ -70,6 +73,14 @@ def read(path: str | Path) -> dict:
     return doc
 
 
+def _check_features(version) -> None:
+    from cchp.features import FEATURE_VERSION
+
+    if version != FEATURE_VERSION:
+        raise DataError(f"checkpoint uses feature set {version!r}; this toolkit computes {FEATURE_VERSION!r}: "
+                        f"retrain the model")
+
+
 def model_from_doc(doc: dict):
     """Build the model a checkpoint dict describes (weights loaded, eval mode)."""
     from cchp.baselines import LSTMConfig, LSTMTwistModel, MotionCloning, MotionCloningParams, _lstm_net
@@ -80,6 +91,7 @@ def model_from_doc(doc: dict):
     meta = doc.get("meta") or {}
     try:
         if name == "mc":
+            _check_features(doc.get("feature_version"))
             p = dict(doc["mc"])
             p["q_v"], p["q_w"] = tuple(map(tuple, p["q_v"])), tuple(map(tuple, p["q_w"]))
             return MotionCloning(MotionCloningParams(**p))

@@ -49,3 +49,19 @@ def test_fit_on_one_user_matches_its_mapping_and_stepper_agrees():
 def test_fit_needs_clips():
     with pytest.raises(DataError):
         MotionCloning.fit([])
+
+
+def test_mc_checkpoint_reloads_and_refuses_other_features(tmp_path):
+    import torch
+
+    from cchp.checkpoint import load_model, read, save
+
+    clips = toy.make_clips(n_users=1, clips_per_user=4, n=30)
+    mc = MotionCloning.fit(clips)
+    save(tmp_path / "mc.pt", mc)
+    np.testing.assert_array_equal(load_model(tmp_path / "mc.pt").predict(clips[0].x), mc.predict(clips[0].x))
+    doc = read(tmp_path / "mc.pt")
+    doc["feature_version"] = "hand-v1"
+    torch.save(doc, tmp_path / "old.pt")
+    with pytest.raises(DataError, match="hand-v1.*retrain"):
+        load_model(tmp_path / "old.pt")
