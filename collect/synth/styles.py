@@ -45,7 +45,7 @@ CURLED = np.array([[0.1, 0.7, 0.6, 0.5], [0.05, 1.35, 1.5, 0.9], [0.0, 1.45, 1.6
                    [-0.05, 1.45, 1.6, 1.0], [-0.1, 1.4, 1.55, 1.0]])
 #: Wrist range (rad) used by wrist-only users, per world rotation axis.
 WRIST_RANGE = np.array([0.9, 0.8, 0.6])
-#: Fastest turn of the pointing direction (rad/s; ~0.7 m/s at the index tip) and fastest change of the
+#: Fastest turn of the pointing direction (rad/s; ~0.6 m/s at the index tip) and fastest change of the
 #: finger's extension (full range per second x this) of pointing users.
 POINT_TURN_RATE = 3.0
 POINT_EXTEND_RATE = 3.0
