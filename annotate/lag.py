@@ -23,11 +23,12 @@ handler does not low-pass, set the delay; ``taus_s`` fits ``tau`` where the
 hand activity is broadband enough (tests/annotate/test_lag_model.py).
 
 What is measured is the delay of the box's *motion* behind the hand's
-motion, which is what a label shift must undo. In the synthetic data that is
-not exactly the handler's ``delay_s``: the generator integrates the box
-half a sample late and displacement-coded hands half a sample early, and
-starts the box's return on the frame after the intended time, so the motion
-delay is ``delay_s`` plus 0.5 to 2 frames (bench/bench_lag.py prints both).
+motion, which is what a label shift must undo. In synthetic data of
+generator version 2 that is exactly the handler's ``delay_s``; version 1
+integrated the box half a sample late and displacement-coded hands half a
+sample early, and started the box's return on the frame after the intended
+time, so its motion delay was ``delay_s`` plus 0.5 to 2 frames
+(bench/bench_lag.py prints both).
 
 Reliability: ``peak`` is the best correlation of the activities themselves
 (does the box follow this hand feature at all?), and, given ``segments``

@@ -24,7 +24,7 @@ class DemoConfig:
     inconsistent: int = 1
     in_sample: int = 3
     out_sample: int = 2
-    train_steps: int = 120
+    train_steps: int = 200
     ablation_steps: int = 20
     ablations: tuple[str, ...] = ("pm0.1", "pm1.0", "tf0.1", "tf0.5", "tf0.9")
     batch_size: int = 16
