@@ -46,6 +46,7 @@ at the first frame of a clip (or of a stream after ``reset``).
 
 from __future__ import annotations
 
+import functools
 import math
 
 import numpy as np
@@ -79,13 +80,32 @@ def ema(p: np.ndarray, alpha: float) -> np.ndarray:
     """Causal exponential moving average along axis 0, started at the first row.
 
     ``s[0] = p[0]``, ``s[t] = s[t-1] + alpha (p[t] - s[t-1])``; p (n, ...) -> s (n, ...).
+    Computed a block of frames at a time as one product with the filter's
+    lower-triangular impulse response, carrying the state between blocks.
     """
-    out = np.empty_like(p)
-    acc = p[0].copy()
-    for t in range(p.shape[0]):
-        acc += alpha * (p[t] - acc)
-        out[t] = acc
-    return out
+    n = p.shape[0]
+    flat = p.reshape(n, -1)
+    out = np.empty_like(flat)
+    W, carry_w = _ema_weights(float(alpha), _EMA_BLOCK)
+    carry = flat[0]
+    for s in range(0, n, _EMA_BLOCK):
+        m = min(_EMA_BLOCK, n - s)
+        np.matmul(W[:m, :m], flat[s:s + m], out=out[s:s + m])
+        out[s:s + m] += carry_w[:m, None] * carry
+        carry = out[s + m - 1]
+    return out.reshape(p.shape)
+
+
+_EMA_BLOCK = 128
+
+
+@functools.lru_cache(maxsize=8)
+def _ema_weights(alpha: float, block: int) -> tuple[np.ndarray, np.ndarray]:
+    """W[i, j] = alpha (1 - alpha)^(i - j) for j <= i (else 0), and the carried state's weights (1 - alpha)^(i + 1)."""
+    k = np.arange(block)
+    lag = k[:, None] - k[None, :]
+    W = np.where(lag >= 0, alpha * (1.0 - alpha) ** np.maximum(lag, 0), 0.0)
+    return W, (1.0 - alpha) ** (k + 1)
 
 
 def hold_missing(x: np.ndarray, last: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -151,19 +171,21 @@ def rotation_log(R: np.ndarray) -> np.ndarray:
 
 
 def frame_features(p: np.ndarray, p_prev: np.ndarray, p_slow: np.ndarray, missing: np.ndarray, rate_hz: float,
-                   first: np.ndarray) -> np.ndarray:
+                   first: np.ndarray, p_shift: bool | None = None) -> np.ndarray:
     """Features (n, 198) float32 of smoothed frames ``p`` given the smoothed frames before them.
 
     p, p_prev: (n, 21, 3) fast-filtered keypoints, metres, world frame;
     p_slow: (n, 21, 3) slow-filtered keypoints; missing: (n, 21) bool;
-    first: (n,) bool, True where ``p_prev`` does not exist (velocity 0).
+    first: (n,) bool, True where ``p_prev`` does not exist (velocity 0);
+    ``p_shift``: True when ``p_prev`` is ``p`` shifted by one frame (its first
+    row repeated), which lets the palm frames be computed once.
     """
     n = p.shape[0]
     rel = p[:, 1:] - p[:, :1]
     vel = (p - p_prev) * rate_hz
     vel[first] = 0.0
     R = palm_frames(p)
-    R_prev = palm_frames(p_prev)
+    R_prev = palm_frames(p_prev) if p_shift is None else np.concatenate([R[:1], R[:-1]], axis=0)
     omega = rotation_log(R @ np.transpose(R_prev, (0, 2, 1))) * rate_hz
     omega[first] = 0.0
     Rt = np.transpose(R, (0, 2, 1))
@@ -189,7 +211,7 @@ def clip_features(x: np.ndarray, rate_hz: float) -> np.ndarray:
     prev = np.concatenate([fast[:1], fast[:-1]], axis=0)
     first = np.zeros(filled.shape[0], dtype=bool)
     first[0] = True
-    return frame_features(fast, prev, slow, missing, rate_hz, first)
+    return frame_features(fast, prev, slow, missing, rate_hz, first, p_shift=True)
 
 
 def _palm_rotation(p: np.ndarray) -> np.ndarray:
