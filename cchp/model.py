@@ -101,9 +101,10 @@ class GroupedMLP(nn.Module):
 
 @dataclass
 class Encoded:
-    """Context encoding: states h (B, L, H), keys (B, L, Dk), values y (B, L, D_y), mask (B, L)."""
+    """Context encoding: states h (B, L, H) (None where only keys are kept), keys (B, L, Dk),
+    values y (B, L, D_y), mask (B, L)."""
 
-    h: torch.Tensor
+    h: torch.Tensor | None
     keys: torch.Tensor
     y: torch.Tensor
     mask: torch.Tensor
@@ -159,7 +160,10 @@ class CCHPNet(nn.Module):
     def latent(self, h: torch.Tensor, y: torch.Tensor, mask: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """Masked mean of ``[h, y]`` over axis 1 -> ``f_phi`` -> (mu, std), each (B, D_z)."""
         m = mask.unsqueeze(-1)
-        s = (torch.cat([h, y], dim=-1) * m).sum(1) / m.sum(1).clamp_min(1.0)
+        return self.latent_of_mean((torch.cat([h, y], dim=-1) * m).sum(1) / m.sum(1).clamp_min(1.0))
+
+    def latent_of_mean(self, s: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """``f_phi`` of the mean ``[h, y]`` (B, H + D_y) -> (mu, std), each (B, D_z)."""
         g = self.f_phi(s)
         return self.z_mu(g), 0.1 + 0.9 * torch.sigmoid(self.z_std(g))
 
@@ -214,7 +218,7 @@ class CCHPNet(nn.Module):
             mu, sd, _ = self.decode(feat, ctx, z)
             return mu, sd
         with torch.no_grad():
-            frozen = Encoded(ctx.h.detach(), ctx.keys.detach(), ctx.y.detach(), ctx.mask, None)
+            frozen = Encoded(None, ctx.keys.detach(), ctx.y.detach(), ctx.mask, None)
             *_, fed = self._decode_loop(feat, frozen, z.detach(), y_true, p_tf, generator, False)
         mu, sd, _ = self._decode_parallel(feat, fed, ctx, z, False)
         return mu, sd
@@ -263,8 +267,12 @@ class CCHPNet(nn.Module):
     def _decode_parallel(self, feat: torch.Tensor, y_prev: torch.Tensor, ctx: Encoded, z: torch.Tensor,
                          return_attention: bool) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor | None]:
         """All steps at once given the twists fed back, y_prev (B, T, D_y) (zeros for RANP)."""
-        b, t_len, _ = feat.shape
-        h = self.encode_prev(feat, y_prev)
+        return self._heads_parallel(self.encode_prev(feat, y_prev), ctx, z, return_attention)
+
+    def _heads_parallel(self, h: torch.Tensor, ctx: Encoded, z: torch.Tensor, return_attention: bool
+                        ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor | None]:
+        """Attention and heads for all steps of decoder states h (B, T, H) -> mean, std (B, T, D_y) [, weights]."""
+        b, t_len, _ = h.shape
         q = self.keys_of(h)
         kt, bias = attention_parts(ctx)
         w = torch.softmax(torch.baddbmm(bias, q / math.sqrt(q.shape[-1]), kt), dim=2)
@@ -286,25 +294,37 @@ class CCHPNet(nn.Module):
 
     def loss(self, batch: dict[str, torch.Tensor], p_tf: float, generator: torch.Generator | None = None
              ) -> tuple[torch.Tensor, dict[str, float]]:
-        """Negative ELBO per target step (and its terms) of a training batch (:func:`cchp.data.make_batch`)."""
+        """Negative ELBO per target step (and its terms) of a training batch (:func:`cchp.data.make_batch`).
+
+        The same value and gradients as encoding the context and the targets,
+        drawing z from the posterior and running :meth:`decode` with teacher
+        forcing, computed in three passes: (1) without grad, the context and
+        target states, z and the twists the decoder feeds back (the draws of
+        :meth:`decode`); (2) with grad, one recurrent pass over the pool clips,
+        the targets with their true twists and the targets with the fed-back
+        twists together; (3) attention and heads for all steps at once.
+        """
         pf, py, pm, idx = batch["pool_feat"], batch["pool_y"], batch["pool_mask"], batch["ctx_index"]
         tf, ty, tm = batch["feat"], batch["y"], batch["mask"]
-        n_pool, tc = pf.shape[0], pf.shape[1]
-        b, t_len = tf.shape[0], tf.shape[1]
-        length = max(tc, t_len)
-        h_all = self.encode_sequences(torch.cat([_pad_t(pf, length), _pad_t(tf, length)]),
-                                      torch.cat([_pad_t(py, length), _pad_t(ty, length)]))
-        k = idx.shape[1]
-        safe = idx.clamp_min(0)
-        valid = (idx >= 0).float()[:, :, None]
-        h_c = h_all[:n_pool, :tc][safe].reshape(b, k * tc, -1)
-        y_c = py[safe].reshape(b, k * tc, -1)
-        m_c = (pm[safe] * valid).reshape(b, k * tc)
-        ctx = self._pack(h_c, y_c, m_c)
-        h_t = h_all[n_pool:, :t_len]
-        post = self.latent(torch.cat([h_c, h_t], 1), torch.cat([y_c, ty], 1), torch.cat([m_c, tm], 1))
-        z = post[0] + post[1] * torch.randn(post[0].shape, generator=generator)
-        mu, sd = self.decode_train(tf, ctx, z, ty, p_tf, generator)
+        n_pool, b, t_len = pf.shape[0], tf.shape[0], tf.shape[1]
+        length = max(pf.shape[1], t_len)
+        feat_all = torch.cat([_pad_t(pf, length), _pad_t(tf, length)])
+        prev_all = _shift(torch.cat([_pad_t(py, length), _pad_t(ty, length)]))
+        with torch.no_grad():
+            ctx0, post0 = self._context_and_posterior(self.encode_prev(feat_all, prev_all), batch)
+        eps = torch.randn(post0[0].shape, generator=generator)
+        if self.config.autoregressive:
+            with torch.no_grad():
+                z0 = post0[0] + post0[1] * eps
+                fed = self._decode_loop(tf, ctx0, z0, ty, p_tf, generator, False)[3]
+            h = self.encode_prev(torch.cat([feat_all, _pad_t(tf, length)]), torch.cat([prev_all, _pad_t(fed, length)]))
+            h_dec = h[n_pool + b:, :t_len]
+        else:  # RANP: no twist fed back anywhere
+            h = self.encode_prev(feat_all, prev_all)
+            h_dec = self.encode_prev(tf, torch.zeros_like(ty))
+        ctx, post = self._context_and_posterior(h[: n_pool + b], batch)
+        z = post[0] + post[1] * eps
+        mu, sd, _ = self._heads_parallel(h_dec, ctx, z, False)
         nll = (0.5 * ((ty - mu) / sd) ** 2 + torch.log(sd) + 0.5 * math.log(2 * math.pi)).sum(-1)
         steps = tm.sum().clamp_min(1.0)
         nll_step = (nll * tm).sum() / steps
@@ -313,6 +333,36 @@ class CCHPNet(nn.Module):
         mse = (((ty - mu) ** 2).sum(-1) * tm).sum() / steps
         return total, {"loss": float(total.detach()), "nll": float(nll_step.detach()), "kl": float(kl.detach()),
                        "mse": float(mse.detach())}
+
+    def _context_and_posterior(self, h_all: torch.Tensor, batch: dict) -> tuple[Encoded, tuple]:
+        """States of [pool clips; targets] (P + B, T, H) -> each target's context and q(z | C, T).
+
+        Keys and the latent's sums are taken per pool clip and then gathered,
+        so a clip shared by several contexts is processed once; the context's
+        states themselves are not gathered (``Encoded.h`` is None).
+        """
+        py, pm, idx, ty, tm = batch["pool_y"], batch["pool_mask"], batch["ctx_index"], batch["y"], batch["mask"]
+        n_pool, tc = py.shape[0], py.shape[1]
+        b, k = idx.shape
+        safe = idx.clamp_min(0)
+        valid = (idx >= 0).float()
+        h_p = h_all[:n_pool, :tc]
+        keys = self.keys_of(h_p)[safe].reshape(b, k * tc, -1)
+        y_c = py[safe].reshape(b, k * tc, -1)
+        m_c = (pm[safe] * valid[:, :, None]).reshape(b, k * tc)
+        clip_sum = (torch.cat([h_p, py], dim=-1) * pm[..., None]).sum(1)  # (P, H + D_y)
+        c_sum = (clip_sum[safe] * valid[..., None]).sum(1)
+        c_n = (pm.sum(1)[safe] * valid).sum(1)
+        h_t = h_all[n_pool:, : ty.shape[1]]
+        t_sum = (torch.cat([h_t, ty], dim=-1) * tm[..., None]).sum(1)
+        prior = self.latent_of_mean(c_sum / c_n.clamp_min(1.0)[:, None])
+        post = self.latent_of_mean((c_sum + t_sum) / (c_n + tm.sum(1)).clamp_min(1.0)[:, None])
+        return Encoded(None, keys, y_c, m_c, prior), post
+
+
+def _shift(y: torch.Tensor) -> torch.Tensor:
+    """The twist fed back at each step when it is the true one: y (N, T, D) -> zeros then y[:, :-1]."""
+    return torch.cat([y.new_zeros(y.shape[0], 1, y.shape[2]), y[:, :-1]], dim=1)
 
 
 def attention_parts(ctx: Encoded) -> tuple[torch.Tensor, torch.Tensor]:

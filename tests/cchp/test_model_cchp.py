@@ -177,3 +177,49 @@ def test_fast_training_decoder_has_the_reference_values_and_gradients(p_tf):
     for got in (run(net.decode_train), run(net.decode)):
         for a, r in zip(got, ref):
             torch.testing.assert_close(a, r, rtol=1e-4, atol=1e-6)
+
+
+@pytest.mark.parametrize("autoregressive", [True, False])
+def test_training_loss_equals_the_plain_composition(data, autoregressive):
+    """net.loss (three passes, per-clip sums) == encode, gather, posterior, step-by-step decoder, ELBO."""
+    import math
+
+    from cchp.model import gaussian_kl
+
+    torch.manual_seed(0)
+    net = CCHPNet(CCHPConfig(**TINY, autoregressive=autoregressive))
+    norm = Normaliser.fit(data.train)
+    batch = ContextSampler(data.train, data.train, norm, SamplerConfig(0.5, 2, 6, 0.0), seed=3).batch()
+
+    def reference(gen):
+        pf, py, pm, idx = batch["pool_feat"], batch["pool_y"], batch["pool_mask"], batch["ctx_index"]
+        tf, ty, tm = batch["feat"], batch["y"], batch["mask"]
+        b, k, tc = idx.shape[0], idx.shape[1], pf.shape[1]
+        h_pool, h_t = net.encode_sequences(pf, py), net.encode_sequences(tf, ty)
+        keep = (idx >= 0).float()[:, :, None]
+        h_c = h_pool[idx.clamp_min(0)].reshape(b, k * tc, -1)
+        y_c = py[idx.clamp_min(0)].reshape(b, k * tc, -1)
+        m_c = (pm[idx.clamp_min(0)] * keep).reshape(b, k * tc)
+        ctx = net._pack(h_c, y_c, m_c)
+        post = net.latent(torch.cat([h_c, h_t], 1), torch.cat([y_c, ty], 1), torch.cat([m_c, tm], 1))
+        z = post[0] + post[1] * torch.randn(post[0].shape, generator=gen)
+        if autoregressive:
+            mu, sd = _reference_decode(net, tf, ctx, z, ty, 0.5, gen)
+        else:
+            mu, sd, _ = net._decode_parallel(tf, torch.zeros_like(ty), ctx, z, False)
+        nll = (0.5 * ((ty - mu) / sd) ** 2 + torch.log(sd) + 0.5 * math.log(2 * math.pi)).sum(-1)
+        steps = tm.sum()
+        return (nll * tm).sum() / steps + gaussian_kl(post, ctx.prior).sum() / steps
+
+    def grads(loss):
+        net.zero_grad()
+        loss.backward()
+        return [torch.zeros_like(p) if p.grad is None else p.grad.clone() for p in net.parameters()]
+
+    ref = reference(torch.Generator().manual_seed(9))
+    g_ref = grads(ref)
+    got, _ = net.loss(batch, 0.5, torch.Generator().manual_seed(9))
+    g_got = grads(got)
+    torch.testing.assert_close(got, ref, rtol=1e-5, atol=1e-6)
+    for a, r in zip(g_got, g_ref):
+        torch.testing.assert_close(a, r, rtol=1e-4, atol=1e-6)
