@@ -246,7 +246,10 @@ class CCHPNet(nn.Module):
             if only_fed:
                 rows = torch.nonzero(~use[:, 0])[:, 0]
                 y_prev = y_true[:, t].clone()
-                if rows.numel():
+                if rows.numel() > b // 4:  # gathering the rows' contexts would cost more than all rows
+                    r, _ = self._attend(self.keys_of(state[0]), kt, bias, ctx.y)
+                    y_prev[rows] = self.head(r, state[0], z)[0][rows]
+                elif rows.numel():
                     h = state[0][rows]
                     r, _ = self._attend(self.keys_of(h), kt[rows], bias[rows], ctx.y[rows])
                     y_prev[rows] = self.head(r, h, z[rows])[0]
