@@ -322,9 +322,9 @@ class CCHPNet(nn.Module):
                 fed = self._decode_loop(tf, ctx0, z0, ty, p_tf, generator, False)[3]
             h = self.encode_prev(torch.cat([feat_all, _pad_t(tf, length)]), torch.cat([prev_all, _pad_t(fed, length)]))
             h_dec = h[n_pool + b:, :t_len]
-        else:  # RANP: no twist fed back anywhere
+        else:  # RANP: the cell takes no twist, so the decoder's target states are the encoder's
             h = self.encode_prev(feat_all, prev_all)
-            h_dec = self.encode_prev(tf, torch.zeros_like(ty))
+            h_dec = h[n_pool:, :t_len]
         ctx, post = self._context_and_posterior(h[: n_pool + b], batch)
         z = post[0] + post[1] * eps
         mu, sd, _ = self._heads_parallel(h_dec, ctx, z, False)
