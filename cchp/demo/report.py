@@ -137,7 +137,11 @@ def render_html(ctx: RunContext, res: dict) -> str:
         "<h1>CCHP toolkit demo report</h1>",
         f"<p>Seed {ctx.config['seed']}, {ctx.config['users']} simulated users x {ctx.config['clips_per_user']} clips; "
         f"total wall time {_fmt(prov['wall_total_s'], 1)} s. All numbers below were computed in this run.</p>",
-        "<h2>Table I: test errors (translational RMSE cm/s, rotational error deg/s)</h2>", table_one(s["eval"]["table"]),
+        "<h2>Table I: test errors (translational RMSE cm/s, rotational error deg/s)</h2>",
+        f"<p>Trained in this run: LSTM, RANP and CCHP {ctx.config['train_steps']} optimiser steps each, the "
+        f"ablations {ctx.config['ablation_steps']} each, motion cloning fitted (the demo's time budget; the "
+        f"default training is 1500 steps, see docs/model.md).</p>",
+        table_one(s["eval"]["table"]),
         figs,
         "<h2>Per-user consistency (DTW + one-sided Welch t-test)</h2>", vetting_table(s["vet"], s["synth"]["truth"]),
         f"<p>Split: in-sample {', '.join(s['split']['in_sample_users'])}; out-sample "
