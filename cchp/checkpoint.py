@@ -73,25 +73,18 @@ def read(path: str | Path) -> dict:
     return doc
 
 
-def _check_features(version) -> None:
-    from cchp.features import FEATURE_VERSION
-
-    if version != FEATURE_VERSION:
-        raise DataError(f"checkpoint uses feature set {version!r}; this toolkit computes {FEATURE_VERSION!r}: "
-                        f"retrain the model")
-
-
 def model_from_doc(doc: dict):
     """Build the model a checkpoint dict describes (weights loaded, eval mode)."""
     from cchp.baselines import LSTMConfig, LSTMTwistModel, MotionCloning, MotionCloningParams, _lstm_net
     from cchp.data import Normaliser
+    from cchp.features import check_feature_version
     from cchp.model import CCHPConfig, CCHPNet, NetTwistModel
 
     name = doc.get("model")
     meta = doc.get("meta") or {}
     try:
         if name == "mc":
-            _check_features(doc.get("feature_version"))
+            check_feature_version(doc.get("feature_version"))
             p = dict(doc["mc"])
             p["q_v"], p["q_w"] = tuple(map(tuple, p["q_v"])), tuple(map(tuple, p["q_w"]))
             return MotionCloning(MotionCloningParams(**p))

@@ -23,7 +23,7 @@ import numpy as np
 
 from annotate.dataset import Clip, ClipDataset, Split
 from cchp.errors import DataError
-from cchp.features import FEATURE_VERSION, N_FEATURES, clip_features
+from cchp.features import FEATURE_VERSION, N_FEATURES, check_feature_version, clip_features
 
 
 @dataclass(frozen=True)
@@ -110,9 +110,7 @@ class Normaliser:
 
     @classmethod
     def from_dict(cls, d: dict) -> "Normaliser":
-        if d.get("feature_version") != FEATURE_VERSION:
-            raise DataError(f"checkpoint uses feature set {d.get('feature_version')!r}; this toolkit computes "
-                            f"{FEATURE_VERSION!r}: retrain the model")
+        check_feature_version(d.get("feature_version"))
         return cls(np.asarray(d["feat_mean"], np.float32), np.asarray(d["feat_std"], np.float32),
                    np.asarray(d["y_std"], np.float32), float(d.get("clip", 10.0)))
 

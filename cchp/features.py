@@ -63,6 +63,13 @@ _TIPS = np.array([4, 8, 12, 16, 20])
 _INDEX_MCP, _LITTLE_MCP = 5, 17
 
 
+def check_feature_version(version) -> None:
+    """DataError unless a saved model's feature set ``version`` is the one this toolkit computes."""
+    if version != FEATURE_VERSION:
+        raise DataError(f"checkpoint uses feature set {version!r}; this toolkit computes {FEATURE_VERSION!r}: "
+                        f"retrain the model")
+
+
 def check_keypoints(x: np.ndarray, what: str = "keypoints") -> np.ndarray:
     """``x`` as float64 (n, 21, 3); DataError naming the shape otherwise."""
     arr = np.asarray(x, dtype=np.float64)
@@ -170,24 +177,18 @@ def rotation_log(R: np.ndarray) -> np.ndarray:
     return out
 
 
-def frame_features(p: np.ndarray, p_prev: np.ndarray, p_slow: np.ndarray, missing: np.ndarray, rate_hz: float,
-                   first: np.ndarray, p_shift: bool | None = None) -> np.ndarray:
-    """Features (n, 198) float32 of smoothed frames ``p`` given the smoothed frames before them.
+def frame_features(p: np.ndarray, p_slow: np.ndarray, missing: np.ndarray, rate_hz: float) -> np.ndarray:
+    """Features (n, 198) float32 of one clip's smoothed frames (velocities 0 on the first frame).
 
-    p, p_prev: (n, 21, 3) fast-filtered keypoints, metres, world frame;
-    p_slow: (n, 21, 3) slow-filtered keypoints; missing: (n, 21) bool;
-    first: (n,) bool, True where ``p_prev`` does not exist (velocity 0);
-    ``p_shift``: True when ``p_prev`` is ``p`` shifted by one frame (its first
-    row repeated), which lets the palm frames be computed once.
+    p: (n, 21, 3) fast-filtered keypoints, metres, world frame; p_slow: (n, 21, 3)
+    slow-filtered keypoints; missing: (n, 21) bool.
     """
     n = p.shape[0]
     rel = p[:, 1:] - p[:, :1]
-    vel = (p - p_prev) * rate_hz
-    vel[first] = 0.0
+    vel = np.diff(p, axis=0, prepend=p[:1]) * rate_hz
     R = palm_frames(p)
-    R_prev = palm_frames(p_prev) if p_shift is None else np.concatenate([R[:1], R[:-1]], axis=0)
-    omega = rotation_log(R @ np.transpose(R_prev, (0, 2, 1))) * rate_hz
-    omega[first] = 0.0
+    omega = rotation_log(R @ np.transpose(np.concatenate([R[:1], R[:-1]], axis=0), (0, 2, 1))) * rate_hz
+    omega[0] = 0.0
     Rt = np.transpose(R, (0, 2, 1))
     v_local = np.einsum("nij,nj->ni", Rt, vel[:, 0])
     w_local = np.einsum("nij,nj->ni", Rt, omega)
@@ -205,13 +206,12 @@ def clip_features(x: np.ndarray, rate_hz: float) -> np.ndarray:
     """(n, 21, 3) keypoints (m, world, NaN = missing) -> (n, 198) float32 features of one clip."""
     if not rate_hz > 0:
         raise DataError(f"rate_hz must be > 0, got {rate_hz}")
+    if check_keypoints(x).shape[0] == 0:
+        raise DataError("a clip needs at least one keypoint frame, got 0")
     filled, missing, _ = hold_missing(x)
     fast = ema(filled, ema_alpha(TAU_FAST_S, rate_hz))
     slow = ema(filled, ema_alpha(TAU_SLOW_S, rate_hz))
-    prev = np.concatenate([fast[:1], fast[:-1]], axis=0)
-    first = np.zeros(filled.shape[0], dtype=bool)
-    first[0] = True
-    return frame_features(fast, prev, slow, missing, rate_hz, first, p_shift=True)
+    return frame_features(fast, slow, missing, rate_hz)
 
 
 def _palm_rotation(p: np.ndarray) -> np.ndarray:

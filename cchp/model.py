@@ -143,8 +143,7 @@ class CCHPNet(nn.Module):
 
     def encode_sequences(self, feat: torch.Tensor, y: torch.Tensor) -> torch.Tensor:
         """Run ``f_enc`` over sequences with their true twists: feat (N, T, F), y (N, T, D_y) -> h (N, T, H)."""
-        n = feat.shape[0]
-        return self.encode_prev(feat, torch.cat([y.new_zeros(n, 1, y.shape[2]), y[:, :-1]], dim=1))
+        return self.encode_prev(feat, _shift(y))
 
     def encode_prev(self, feat: torch.Tensor, y_prev: torch.Tensor) -> torch.Tensor:
         """Run ``f_enc`` given the twist fed back at each step: feat (N, T, F), y_prev (N, T, D_y) -> h (N, T, H)."""
@@ -203,25 +202,6 @@ class CCHPNet(nn.Module):
             return self._decode_parallel(feat, feat.new_zeros(b, t_len, self.config.d_y), ctx, z, return_attention)
         mu, sd, att, _ = self._decode_loop(feat, ctx, z, y_true, p_tf, generator, return_attention)
         return mu, sd, att
-
-    def decode_train(self, feat: torch.Tensor, ctx: Encoded, z: torch.Tensor, y_true: torch.Tensor,
-                     p_tf: float, generator: torch.Generator | None = None) -> tuple[torch.Tensor, torch.Tensor]:
-        """:meth:`decode` with teacher forcing, the same values and gradients, about twice as fast to train.
-
-        The twist fed back is detached, so the gradient sees the fed-back
-        sequence as a constant: a no-grad pass finds that sequence (the same
-        random draws as :meth:`decode`), then one recurrent pass with grad and
-        one batched attention-and-heads pass over all steps give mean and std
-        (B, T, D_y). Per-step attention under autograd was most of a step's cost.
-        """
-        if not self.config.autoregressive:
-            mu, sd, _ = self.decode(feat, ctx, z)
-            return mu, sd
-        with torch.no_grad():
-            frozen = Encoded(None, ctx.keys.detach(), ctx.y.detach(), ctx.mask, None)
-            *_, fed = self._decode_loop(feat, frozen, z.detach(), y_true, p_tf, generator, False)
-        mu, sd, _ = self._decode_parallel(feat, fed, ctx, z, False)
-        return mu, sd
 
     def _decode_loop(self, feat, ctx: Encoded, z, y_true, p_tf, generator, return_attention):
         """The step-by-step autoregressive decoder; also returns the fed-back twists (B, T, D_y).
@@ -337,30 +317,38 @@ class CCHPNet(nn.Module):
         return total, {"loss": float(total.detach()), "nll": float(nll_step.detach()), "kl": float(kl.detach()),
                        "mse": float(mse.detach())}
 
-    def _context_and_posterior(self, h_all: torch.Tensor, batch: dict) -> tuple[Encoded, tuple]:
-        """States of [pool clips; targets] (P + B, T, H) -> each target's context and q(z | C, T).
+    def pooled_context(self, h_pool: torch.Tensor, batch: dict) -> tuple[Encoded, torch.Tensor, torch.Tensor]:
+        """Pool clip states (P, Tc, H) -> each target's context (with its prior q(z | C)), and the
+        context's masked sums of ``[h, y]`` (B, H + D_y) and step counts (B,).
 
-        Keys and the latent's sums are taken per pool clip and then gathered,
-        so a clip shared by several contexts is processed once; the context's
-        states themselves are not gathered (``Encoded.h`` is None).
+        Keys and sums are taken per pool clip and then gathered, so a clip
+        shared by several contexts is processed once; the context's states
+        themselves are not gathered (``Encoded.h`` is None).
         """
-        py, pm, idx, ty, tm = batch["pool_y"], batch["pool_mask"], batch["ctx_index"], batch["y"], batch["mask"]
-        n_pool, tc = py.shape[0], py.shape[1]
+        py, pm, idx = batch["pool_y"], batch["pool_mask"], batch["ctx_index"]
+        tc = py.shape[1]
         b, k = idx.shape
         safe = idx.clamp_min(0)
         valid = (idx >= 0).float()
-        h_p = h_all[:n_pool, :tc]
+        h_p = h_pool[:, :tc]
         keys = self.keys_of(h_p)[safe].reshape(b, k * tc, -1)
         y_c = py[safe].reshape(b, k * tc, -1)
         m_c = (pm[safe] * valid[:, :, None]).reshape(b, k * tc)
         clip_sum = (torch.cat([h_p, py], dim=-1) * pm[..., None]).sum(1)  # (P, H + D_y)
         c_sum = (clip_sum[safe] * valid[..., None]).sum(1)
         c_n = (pm.sum(1)[safe] * valid).sum(1)
+        prior = self.latent_of_mean(c_sum / c_n.clamp_min(1.0)[:, None])
+        return Encoded(None, keys, y_c, m_c, prior), c_sum, c_n
+
+    def _context_and_posterior(self, h_all: torch.Tensor, batch: dict) -> tuple[Encoded, tuple]:
+        """States of [pool clips; targets] (P + B, T, H) -> each target's context and q(z | C, T)."""
+        ty, tm = batch["y"], batch["mask"]
+        n_pool = batch["pool_y"].shape[0]
+        ctx, c_sum, c_n = self.pooled_context(h_all[:n_pool], batch)
         h_t = h_all[n_pool:, : ty.shape[1]]
         t_sum = (torch.cat([h_t, ty], dim=-1) * tm[..., None]).sum(1)
-        prior = self.latent_of_mean(c_sum / c_n.clamp_min(1.0)[:, None])
         post = self.latent_of_mean((c_sum + t_sum) / (c_n + tm.sum(1)).clamp_min(1.0)[:, None])
-        return Encoded(None, keys, y_c, m_c, prior), post
+        return ctx, post
 
 
 def _shift(y: torch.Tensor) -> torch.Tensor:

@@ -71,6 +71,8 @@ class TrainConfig:
             raise UsageError("schedule steps must be >= 0, val_every and patience >= 1")
         if self.max_minutes is not None and not self.max_minutes > 0:
             raise UsageError("max_minutes must be > 0")
+        if self.threads is not None and self.threads < 1:
+            raise UsageError("--threads must be >= 1")
 
     def p_tf(self, step: int) -> float:
         """Teacher-forcing probability at optimiser step ``step`` (0-based)."""
@@ -132,18 +134,8 @@ def val_mse(net, batch: dict) -> float:
 
 def predict_batch(net, batch: dict):
     """CCHP/RANP free-running means (B, T, D_y) with z the mean of q(z | C), for a pooled batch."""
-    import torch
-
-    pf, py, pm, idx = batch["pool_feat"], batch["pool_y"], batch["pool_mask"], batch["ctx_index"]
-    b, k = idx.shape
-    tc = pf.shape[1]
-    h = net.encode_sequences(pf, py)
-    safe = idx.clamp_min(0)
-    valid = (idx >= 0).float()[:, :, None]
-    ctx = net._pack(h[safe].reshape(b, k * tc, -1), py[safe].reshape(b, k * tc, -1),
-                    (pm[safe] * valid).reshape(b, k * tc))
-    mu, _, _ = net.decode(batch["feat"], ctx, ctx.prior[0])
-    return mu if isinstance(mu, torch.Tensor) else torch.as_tensor(mu)
+    ctx, _, _ = net.pooled_context(net.encode_sequences(batch["pool_feat"], batch["pool_y"]), batch)
+    return net.decode(batch["feat"], ctx, ctx.prior[0])[0]
 
 
 class _LossModule:

@@ -104,6 +104,8 @@ def test_cli_errors_are_one_line(ds, tmp_path, capsys):
     assert len(err) == 1 and "--ckpt" in err[0]
     assert main(["eval", str(ds), "--split", "toy", "--models-dir", str(tmp_path), "--threads", "0"]) == 2
     assert "--threads" in capsys.readouterr().err
+    assert main(["train", str(ds), "--split", "toy", "-o", str(tmp_path / "m.pt"), "--threads", "0"]) == 2
+    assert "--threads" in capsys.readouterr().err
     assert main(["train", str(ds), "--split", "nosuch", "-o", str(tmp_path / "m.pt")]) == 1
     assert "no split" in capsys.readouterr().err
     assert main(["train", str(ds), "--split", "toy", "--model", "gpt", "-o", str(tmp_path / "m.pt")]) == 2

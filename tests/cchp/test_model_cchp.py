@@ -152,7 +152,7 @@ def _reference_decode(net, feat, ctx, z, y_true, p_tf, gen):
 
 
 @pytest.mark.parametrize("p_tf", [0.0, 0.6, 1.0])
-def test_fast_training_decoder_has_the_reference_values_and_gradients(p_tf):
+def test_decoder_has_the_reference_values_and_gradients(p_tf):
     from cchp.model import Encoded
 
     torch.manual_seed(0)
@@ -174,9 +174,8 @@ def test_fast_training_decoder_has_the_reference_values_and_gradients(p_tf):
         return [mu.detach(), sd.detach(), z.grad.clone(), h_c.grad.clone(), *grads]
 
     ref = run(lambda *a: _reference_decode(net, *a))
-    for got in (run(net.decode_train), run(net.decode)):
-        for a, r in zip(got, ref):
-            torch.testing.assert_close(a, r, rtol=1e-4, atol=1e-6)
+    for a, r in zip(run(net.decode), ref):
+        torch.testing.assert_close(a, r, rtol=1e-4, atol=1e-6)
 
 
 @pytest.mark.parametrize("autoregressive", [True, False])

@@ -93,6 +93,8 @@ def test_offset_block_is_the_displacement_from_rest():
 def test_wrong_shape_is_a_clear_error():
     with pytest.raises(DataError, match=r"\(n, 21, 3\)"):
         clip_features(np.zeros((5, 20, 3)), 30.0)
+    with pytest.raises(DataError, match="at least one"):
+        clip_features(np.zeros((0, 21, 3)), 30.0)
 
 
 @settings(max_examples=50, deadline=None)
