@@ -34,6 +34,8 @@ def register(tree) -> None:
     p.add_argument("--p-tf-end", type=float, default=0.0, help="p_TF after its linear fall")
     p.add_argument("--p-tf-decay", type=int, default=600, help="steps of the linear fall")
     p.add_argument("--context-clips", type=int, default=6)
+    p.add_argument("--remap-p", type=float, default=0.0,
+                   help="probability a user's twist axes are remapped in a batch (cchp, ranp; docs/model.md)")
     p.add_argument("--val-fraction", type=float, default=0.1, help="train clips held out for early stopping")
     p.add_argument("--patience", type=int, default=8, help="validations without improvement before stopping")
     p.add_argument("--val-every", type=int, default=50, help="steps between validations (and early-stop checks)")
@@ -79,8 +81,8 @@ def _train(args: argparse.Namespace) -> int:
     fields = dict(model=args.model, lr=args.lr, batch_size=args.batch_size, max_steps=args.steps,
                   max_minutes=args.minutes, p_tf_start=args.p_tf, p_tf_hold_steps=args.p_tf_hold,
                   p_tf_end=args.p_tf_end, p_tf_decay_steps=args.p_tf_decay, p_match=args.p_match,
-                  context_clips=args.context_clips, val_fraction=args.val_fraction, patience=args.patience,
-                  val_every=args.val_every, seed=args.seed, threads=args.threads)
+                  context_clips=args.context_clips, remap_p=args.remap_p, val_fraction=args.val_fraction,
+                  patience=args.patience, val_every=args.val_every, seed=args.seed, threads=args.threads)
     if args.ablation:
         if args.model != "cchp":
             raise UsageError("--ablation applies to --model cchp")

@@ -7,6 +7,14 @@ with that label. During training the keypoints get Gaussian noise of
 variance ``noise_var`` (1e-6 m^2) before the features are computed. The
 normalisation statistics come from the train clips only.
 
+Axis remapping (``remap_p``, a departure from the paper, docs/model.md): with
+probability ``remap_p`` a user's twists in one batch (targets and context
+alike) go through a random signed permutation of the linear axes and another
+of the angular axes. Each remap is a plausible other user (one who mirrors,
+or turns the wrist about other axes) who gestures like this one, so the
+model must read the mapping from the context instead of memorising the
+training users' own.
+
 A batch (:meth:`ContextSampler.batch`) is a dict of float32 tensors, all
 normalised: ``feat`` (B, T, F), ``y`` (B, T, 6), ``mask`` (B, T) for the
 targets and a pool of context clips with ``ctx_index`` (see :func:`make_batch`).
@@ -34,10 +42,12 @@ class SamplerConfig:
     context_clips: int = 6
     batch_size: int = 32
     noise_var: float = 1e-6
+    remap_p: float = 0.0
 
     def __post_init__(self) -> None:
-        if not 0.0 <= self.p_match <= 1.0:
-            raise DataError(f"p_match must be in [0, 1], got {self.p_match}")
+        for name in ("p_match", "remap_p"):
+            if not 0.0 <= getattr(self, name) <= 1.0:
+                raise DataError(f"{name} must be in [0, 1], got {getattr(self, name)}")
         if self.context_clips < 1 or self.batch_size < 1:
             raise DataError("context_clips and batch_size must be >= 1")
         if self.noise_var < 0:
@@ -196,16 +206,33 @@ def pad_stack(arrays: Sequence[np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
     return out, mask
 
 
+def random_remap(rng: np.random.Generator) -> np.ndarray:
+    """(6, 6) block-diagonal map of a twist: a random signed permutation of (vx, vy, vz), another of
+    (wx, wy, wz). Improper maps included (a mirroring user)."""
+    out = np.zeros((6, 6))
+    for b in (0, 3):
+        out[b:b + 3, b:b + 3] = np.eye(3)[rng.permutation(3)] * rng.choice([-1.0, 1.0], size=3)[:, None]
+    return out
+
+
 def make_batch(targets: Sequence[ClipArrays], contexts: Sequence[Sequence[ClipArrays]], norm: Normaliser,
-               noise_std: float = 0.0, rng: np.random.Generator | None = None) -> dict:
+               noise_std: float = 0.0, rng: np.random.Generator | None = None,
+               remaps: dict[str, np.ndarray] | None = None) -> dict:
     """Normalised torch batch of targets and their contexts (see the module docstring).
 
     The context clips are stored once each in a pool (``pool_feat`` (P, Tc, F),
     ``pool_y`` (P, Tc, 6), ``pool_mask`` (P, Tc)); ``ctx_index`` (B, K) int64
     names each target's context clips in the pool (-1 = none), so that a
-    clip shared by several targets is encoded once.
+    clip shared by several targets is encoded once. ``remaps``: user -> (6, 6)
+    map applied to that user's normalised twists (targets and pool).
     """
     import torch
+
+    remaps = remaps or {}
+
+    def twists(c: ClipArrays) -> np.ndarray:
+        y = norm.y_in(c.y)
+        return (y @ remaps[c.user].T).astype(np.float32) if c.user in remaps else y
 
     def feats(c: ClipArrays) -> np.ndarray:
         if noise_std > 0 and rng is not None:
@@ -214,14 +241,14 @@ def make_batch(targets: Sequence[ClipArrays], contexts: Sequence[Sequence[ClipAr
         return norm.feat(c.features)
 
     f, m = pad_stack([feats(c) for c in targets])
-    y, _ = pad_stack([norm.y_in(c.y) for c in targets])
+    y, _ = pad_stack([twists(c) for c in targets])
     pool: dict[str, ClipArrays] = {}
     for ctx in contexts:
         for c in ctx:
             pool.setdefault(c.id, c)
     order = {cid: i for i, cid in enumerate(pool)}
     pf, pm = pad_stack([feats(c) for c in pool.values()])
-    py, _ = pad_stack([norm.y_in(c.y) for c in pool.values()])
+    py, _ = pad_stack([twists(c) for c in pool.values()])
     k = max(len(ctx) for ctx in contexts)
     index = np.full((len(targets), k), -1, np.int64)
     for j, ctx in enumerate(contexts):
@@ -237,7 +264,8 @@ class ContextSampler:
     A batch holds ``users_per_batch`` users with an equal share of targets;
     the targets of one user draw their contexts from one shared random set of
     that user's clips (plus, with probability p_M, a clip with the target's
-    label), so each context clip is encoded once per batch.
+    label), so each context clip is encoded once per batch. With
+    ``config.remap_p`` > 0 some users' twists are remapped (module docstring).
     """
 
     def __init__(self, targets: Sequence[ClipArrays], pool: Sequence[ClipArrays], norm: Normaliser,
@@ -279,15 +307,17 @@ class ContextSampler:
         size = size or c.batch_size
         users = list(self.by_user)
         chosen = [users[i] for i in self.rng.choice(len(users), size=self.users_per_batch, replace=False)]
-        targets, contexts = [], []
+        targets, contexts, remaps = [], [], {}
         for j, u in enumerate(chosen):
             n = size // len(chosen) + (1 if j < size % len(chosen) else 0)
             own = self.by_user[u]
             tg = [own[i] for i in self.rng.choice(len(own), size=n, replace=len(own) < n)]
             targets += tg
             contexts += self._contexts(tg, u)
+        if c.remap_p > 0:  # drawn after the clips: the same seed draws the same clips whatever remap_p is
+            remaps = {u: random_remap(self.rng) for u in chosen if self.rng.random() < c.remap_p}
         std = float(np.sqrt(c.noise_var)) if noise else 0.0
-        return make_batch(targets, contexts, self.norm, std, self.rng)
+        return make_batch(targets, contexts, self.norm, std, self.rng, remaps)
 
 
 def validation_split(train: Sequence[ClipArrays], fraction: float, seed: int) -> tuple[list, list]:

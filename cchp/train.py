@@ -19,7 +19,7 @@ import math
 import os
 import sys
 import time
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -36,6 +36,8 @@ class TrainConfig:
     p_TF schedule: ``p_tf_start`` for ``p_tf_hold_steps`` steps, then linear to
     ``p_tf_end`` over ``p_tf_decay_steps`` steps (the paper's main model:
     0.9, 600 steps, then falling); a constant p_TF has ``p_tf_end == p_tf_start``.
+    ``remap_p``: probability a user's twists are axis-remapped in a batch
+    (:mod:`cchp.data`; CCHP and RANP only).
     """
 
     model: str = "cchp"
@@ -50,6 +52,7 @@ class TrainConfig:
     p_match: float = 0.5
     context_clips: int = 6
     noise_var: float = 1e-6
+    remap_p: float = 0.0
     val_fraction: float = 0.1
     val_every: int = 50
     patience: int = 8
@@ -64,7 +67,7 @@ class TrainConfig:
             raise UsageError(f"--model must be one of {', '.join(MODELS)}, got {self.model!r}")
         if not (self.lr > 0 and self.batch_size >= 1 and self.max_steps >= 1):
             raise UsageError("lr must be > 0, batch size and max steps >= 1")
-        for name in ("p_tf_start", "p_tf_end", "p_match"):
+        for name in ("p_tf_start", "p_tf_end", "p_match", "remap_p"):
             if not 0.0 <= getattr(self, name) <= 1.0:
                 raise UsageError(f"{name} must be in [0, 1]")
         if min(self.p_tf_hold_steps, self.p_tf_decay_steps) < 0 or self.val_every < 1 or self.patience < 1:
@@ -197,7 +200,9 @@ def train(data, config: TrainConfig, out: str | Path | None = None, resume: bool
     model = build_model(config, norm, data.rate_hz)
     net = model.net
     scfg = SamplerConfig(config.p_match, config.context_clips, config.batch_size, config.noise_var)
-    sampler = ContextSampler(fit, data.train, norm, scfg, seed=config.seed * 1000 + rank)
+    # twist remapping only teaches models that read a context (an LSTM would just see noise)
+    remap = replace(scfg, remap_p=config.remap_p if config.model in ("cchp", "ranp") else 0.0)
+    sampler = ContextSampler(fit, data.train, norm, remap, seed=config.seed * 1000 + rank)
     val_batch = (ContextSampler(val, fit, norm, scfg, seed=config.seed + 99).batch(max(len(val), 8), noise=False)
                  if val else None)
     opt = torch.optim.Adam(net.parameters(), lr=config.lr)

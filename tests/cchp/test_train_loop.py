@@ -89,3 +89,57 @@ def test_lstm_and_mc_train_and_reload(data, tmp_path):
     np.testing.assert_allclose(np.stack([st.step(f) for f in x]), r.model.predict(x), atol=1e-5)
     mc = train(data, TrainConfig(model="mc"), tmp_path / "mc.pt", show_progress=False).model
     np.testing.assert_allclose(load_model(tmp_path / "mc.pt").predict(x), mc.predict(x))
+
+
+def test_remap_is_one_signed_permutation_per_user_and_block():
+    from cchp.data import random_remap
+
+    rng = np.random.default_rng(0)
+    for _ in range(20):
+        a = random_remap(rng)
+        assert a.shape == (6, 6) and np.all(a[:3, 3:] == 0) and np.all(a[3:, :3] == 0)
+        np.testing.assert_array_equal(np.abs(a).sum(0), 1.0)
+        np.testing.assert_array_equal(np.abs(a).sum(1), 1.0)
+        np.testing.assert_allclose(a @ a.T, np.eye(6))
+
+
+def test_remapped_batch_maps_targets_and_context_alike(data):
+    from cchp.data import ContextSampler, Normaliser, SamplerConfig, make_batch, random_remap
+
+    norm = Normaliser.fit(data.train)
+    users = sorted({c.user for c in data.train})
+    targets = [next(c for c in data.train if c.user == u) for u in users]
+    contexts = [[c for c in data.train if c.user == t.user and c.id != t.id][:2] for t in targets]
+    remap = random_remap(np.random.default_rng(3))
+    a = make_batch(targets, contexts, norm)
+    b = make_batch(targets, contexts, norm, remaps={users[0]: remap})
+    torch.testing.assert_close(a["feat"], b["feat"])
+    torch.testing.assert_close(a["pool_feat"], b["pool_feat"])
+    np.testing.assert_allclose(b["y"][0].numpy(), a["y"][0].numpy() @ remap.T, atol=1e-6)
+    torch.testing.assert_close(a["y"][1:], b["y"][1:])
+    for p in a["ctx_index"][0].tolist():
+        np.testing.assert_allclose(b["pool_y"][p].numpy(), a["pool_y"][p].numpy() @ remap.T, atol=1e-6)
+    for p in a["ctx_index"][1:].flatten().tolist():
+        if p >= 0:
+            torch.testing.assert_close(a["pool_y"][p], b["pool_y"][p])
+    # the sampler draws the same clips whatever remap_p is, and remaps keep each block's speed
+    plain = ContextSampler(data.train, data.train, norm, SamplerConfig(batch_size=6, context_clips=2), seed=4)
+    mapped = ContextSampler(data.train, data.train, norm, SamplerConfig(batch_size=6, context_clips=2, remap_p=1.0),
+                            seed=4)
+    a, b = plain.batch(noise=False), mapped.batch(noise=False)
+    torch.testing.assert_close(a["feat"], b["feat"])
+    assert not torch.allclose(a["y"], b["y"])
+    for blk in (slice(0, 3), slice(3, 6)):
+        torch.testing.assert_close(a["y"][..., blk].norm(dim=-1), b["y"][..., blk].norm(dim=-1))
+    with pytest.raises(DataError, match="remap_p"):
+        SamplerConfig(remap_p=1.5)
+    with pytest.raises(UsageError, match="remap_p"):
+        TrainConfig(remap_p=-0.1)
+
+
+def test_remap_trains_context_models_only(data, tmp_path):
+    res = train(data, _cfg(max_steps=3, remap_p=1.0), tmp_path / "c.pt", show_progress=False)
+    assert read(tmp_path / "c.pt")["meta"]["train"]["remap_p"] == 1.0 and res.steps == 3
+    lstm = train(data, _cfg(model="lstm", max_steps=3, remap_p=1.0, model_overrides={"hidden": 8}),
+                 tmp_path / "l.pt", show_progress=False)
+    assert lstm.steps == 3
