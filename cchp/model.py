@@ -132,11 +132,17 @@ class CCHPNet(nn.Module):
         lin = self.f_hand[0]
         return nn.functional.linear(feat, lin.weight[:, : self.config.n_features], lin.bias)
 
-    def cell_step(self, proj: torch.Tensor, y_prev: torch.Tensor, state: tuple[torch.Tensor, torch.Tensor]
-                  ) -> tuple[torch.Tensor, torch.Tensor]:
-        """One ``f_enc`` step: proj (N, L1) = :meth:`feat_proj` of the frame, y_prev (N, D_y), state (h, c) (N, H)."""
-        lin = self.f_hand[0]
-        e = torch.relu(proj + nn.functional.linear(state[0], lin.weight[:, self.config.n_features:]))
+    def state_weight(self) -> torch.Tensor:
+        """The state part (L1, H) of f_hand's first layer (take it once per sequence: a slice per
+        step would cost a full-size weight gradient per step in the backward)."""
+        return self.f_hand[0].weight[:, self.config.n_features:]
+
+    def cell_step(self, proj: torch.Tensor, y_prev: torch.Tensor, state: tuple[torch.Tensor, torch.Tensor],
+                  w_state: torch.Tensor | None = None) -> tuple[torch.Tensor, torch.Tensor]:
+        """One ``f_enc`` step: proj (N, L1) = :meth:`feat_proj` of the frame, y_prev (N, D_y), state (h, c)
+        (N, H); ``w_state``: :meth:`state_weight` (taken here when None)."""
+        w_state = self.state_weight() if w_state is None else w_state
+        e = torch.relu(proj + nn.functional.linear(state[0], w_state))
         e = self.f_hand[2:](e)
         inp = torch.cat([e, y_prev], dim=1) if self.config.autoregressive else e
         return self.cell(inp, state)
@@ -149,10 +155,10 @@ class CCHPNet(nn.Module):
         """Run ``f_enc`` given the twist fed back at each step: feat (N, T, F), y_prev (N, T, D_y) -> h (N, T, H)."""
         n, t_len, _ = feat.shape
         state = (feat.new_zeros(n, self.config.hidden), feat.new_zeros(n, self.config.hidden))
-        proj = self.feat_proj(feat)
-        hs = []
-        for t in range(t_len):
-            state = self.cell_step(proj[:, t], y_prev[:, t], state)
+        # unbind, not proj[:, t]: the backward of one slice per step would fill a (N, T, L1) zero tensor each
+        hs, w_state = [], self.state_weight()
+        for p_t, y_t in zip(self.feat_proj(feat).unbind(1), y_prev.unbind(1)):
+            state = self.cell_step(p_t, y_t, state, w_state)
             hs.append(state[0])
         return torch.stack(hs, dim=1)
 
@@ -219,9 +225,10 @@ class CCHPNet(nn.Module):
         kt, bias = attention_parts(ctx)
         forcing = y_true is not None and p_tf > 0
         only_fed = forcing and not torch.is_grad_enabled() and not return_attention
-        for t in range(t_len):
+        w_state = self.state_weight()
+        for t, p_t in enumerate(proj.unbind(1)):
             fed.append(y_prev)
-            state = self.cell_step(proj[:, t], y_prev, state)
+            state = self.cell_step(p_t, y_prev, state, w_state)
             use = torch.rand(b, 1, generator=generator) < p_tf if forcing else None
             if only_fed:
                 rows = torch.nonzero(~use[:, 0])[:, 0]
