@@ -31,7 +31,8 @@ import numpy as np
 
 from annotate.clips import ClipConfig, ClipWindow, clip_windows
 from annotate.dataset import Clip, write_dataset
-from annotate.lag import box_speed, cue_speed, estimate_lag, hand_speed, pose_offset
+from annotate.lag import (articulation_offset, box_speed, cue_speed, estimate_lag, estimate_lag_per_cue, hand_speed,
+                          pose_offset, shape_offset)
 from annotate.resample import resample_keypoints
 from annotate.twists import BoxTwist, TwistConfig, box_twists
 from cchp.errors import DataError
@@ -164,9 +165,11 @@ def derive_recording(path: str | os.PathLike, config: DeriveConfig = DeriveConfi
 
 def _lag(t_h, xyz, conf, bt: BoxTwist, windows, protocol, config: DeriveConfig) -> dict:
     """The handler's lag behind the user and the box's total reaction behind the cues, on the
-    clip-rate grid, inside the cue windows (plus ``LAG_TAIL_S``). The hand activity is the hand
-    speed or the offset from the pre-cue pose, whichever follows the box speed better (higher
-    correlation peak): the first suits displacement-coded styles, the second velocity-coded ones."""
+    clip-rate grid, inside the cue windows (plus ``LAG_TAIL_S``). The hand activity is chosen per
+    cue (:func:`annotate.lag.estimate_lag_per_cue`) among the hand speed (displacement-coded
+    styles, and pointing users' rotations), the offset from the pre-cue pose (rate control), the
+    wrist-relative shape offset and the fingers' articulation (pointing users' translations);
+    ``feature`` is the one chosen for most cues, ``features`` counts them all."""
     step = 1e9 / config.clip.rate_hz
     lo, hi = max(t_h[0], bt.t_ns[0]), min(t_h[-1], bt.t_ns[-1])
     if hi - lo < 5 * step:
@@ -181,23 +184,23 @@ def _lag(t_h, xyz, conf, bt: BoxTwist, windows, protocol, config: DeriveConfig) 
     inside, segments = _lag_windows(grid, windows)
     b = np.where(lost | ~inside, np.nan, box_speed(tw, lin, ang))
     dt = step * 1e-9
-    candidates = {}
-    for name, h in (("hand_speed", np.where(inside, hand_speed(x, dt), np.nan)),
-                    ("pose_offset", pose_offset(x, grid, windows, dt, tail_s=LAG_TAIL_S))):
-        try:
-            candidates[name] = estimate_lag(h, b, dt, config.lag_min_s, config.lag_max_s, segments=segments)
-        except DataError:
-            continue
-    if not candidates:
-        raise DataError("cannot estimate the handler's lag: too few frames with both hand and box tracked")
-    feature = max(candidates, key=lambda k: candidates[k].peak)
-    handler = candidates[feature]
+    candidates = {"hand_speed": np.where(inside, hand_speed(x, dt), np.nan),
+                  "pose_offset": pose_offset(x, grid, windows, dt, tail_s=LAG_TAIL_S),
+                  "shape_offset": shape_offset(x, grid, windows, dt, tail_s=LAG_TAIL_S),
+                  "articulation": articulation_offset(x, grid, windows, dt, tail_s=LAG_TAIL_S)}
+    try:
+        handler, chosen = estimate_lag_per_cue(candidates, b, dt, segments, config.lag_min_s, config.lag_max_s)
+    except DataError:
+        raise DataError("cannot estimate the handler's lag: too few frames with both hand and box tracked") from None
+    counts = {k: chosen.count(k) for k in candidates if chosen.count(k)}
+    feature = max(counts, key=counts.get) if counts else None
     try:
         reaction = estimate_lag(cue_speed(grid, windows), b, dt, 0.0, config.lag_max_s).to_dict()
     except DataError:
         reaction = None
     reliable = bool(handler.peak >= MIN_LAG_PEAK and handler.stderr_s <= MAX_LAG_STDERR_S)
-    return {**handler.to_dict(), "feature": feature, "reliable": reliable, "box_behind_cue": reaction}
+    return {**handler.to_dict(), "feature": feature, "features": counts, "reliable": reliable,
+            "box_behind_cue": reaction}
 
 
 def _lag_windows(grid: np.ndarray, windows) -> tuple[np.ndarray, list[tuple[int, int]]]:

@@ -34,17 +34,29 @@ Reliability: ``peak`` is the best correlation of the activities themselves
 (does the box follow this hand feature at all?), and, given ``segments``
 (one index range per cue), ``stderr_s`` is the standard error of the median
 of the per-cue delays (do the cues agree?). A user whose hand does not
-follow the box (an improvised style in most clips, a pointing code that the
-features below do not see) shows a low peak or a wide spread.
+follow the box (an improvised style in most clips) shows a low peak or a
+wide spread.
 
 Signals (all (n,) on the same uniform grid, ``dt`` seconds apart):
 
-- hand activity: mean over the visible keypoints of the keypoint speed
-  [m/s] (:func:`hand_speed`), which sees translations and rotations alike
-  and suits users whose hand moves as the box should (mimic, mirror,
-  wrist-only); or the mean keypoint distance from the pose held just before
-  each cue [m] (:func:`pose_offset`), for users who encode velocity in a held
-  pose (rate control);
+- hand activity, one of these per cue (:func:`estimate_lag_per_cue`: the
+  candidate that follows the box best at the delay common to all cues; the
+  chosen ones, standardised per cue, make one activity):
+
+  - the mean over the visible keypoints of the keypoint speed [m/s]
+    (:func:`hand_speed`), which sees translations and rotations alike and
+    suits hands that move as the box should (mimic, mirror, wrist-only, and
+    pointing users' rotations, which turn the hand by the commanded angle);
+  - the mean keypoint distance from the pose held just before each cue [m]
+    (:func:`pose_offset`), for users who encode velocity in a held pose
+    (rate control);
+  - the same for the keypoints relative to the wrist (:func:`shape_offset`:
+    the hand's turn about the wrist and the fingers, not the wrist's
+    translation) and the change of the keypoints' distances from the wrist
+    (:func:`articulation_offset`: the fingers alone), for pointing users'
+    translations (the index finger points along the commanded velocity and
+    extends with its speed, the wrist moves only a little);
+
 - box activity: ``|v| / lin_scale + |w| / ang_scale`` (:func:`box_speed`),
   dimensionless, so that translation and rotation count alike;
 - the cues' commanded speed profile (:func:`cue_speed`), exact, against which
@@ -52,6 +64,18 @@ Signals (all (n,) on the same uniform grid, ``dt`` seconds apart):
 
 Only samples inside the cue windows (plus a tail that holds the box's
 return home) count; NaN samples are left out of every correlation.
+
+Pointing users stay the hard case (bench/bench_lag.py, seeds 3-5: 0.1-2.1
+frames off, mostly early, correlation peak 0.67-0.73, so not marked
+reliable; one feature per recording had them 9-13 frames late). Their pose is
+not a memoryless function of the commanded speed: the pointing turn and the
+finger's extension are rate-limited and the extension saturates. On the
+return home after a translation the finger swings round to point back
+(0.5-1 s at the turn's rate limit), stays extended while the box returns,
+and swings back after the box has stopped, so the hand speed puts the delay
+about 0.4 s late; the finger's extension is a plateau against the box's
+bell; and during the slow cue the box trails the hand by ``d`` plus the
+handler's first-order lag, which ``tau = 0`` does not model.
 """
 
 from __future__ import annotations
@@ -86,14 +110,46 @@ def pose_offset(x: np.ndarray, t_ns: np.ndarray, windows, dt: float, smooth_s: f
                 base_s: tuple[float, float] = (-0.7, -0.2), tail_s: float = 1.5) -> np.ndarray:
     """(n,) mean keypoint distance [m] from the hand's pose just before each cue.
 
-    For users who hold a pose to ask for a velocity (rate control, pointing)
-    this, not the hand speed, follows the box speed. ``x`` (n, 21, 3) m on the
-    grid ``t_ns`` (n,) ns, ``dt`` s apart; the reference pose is the median over
+    For users who hold a pose to ask for a velocity (rate control) this, not
+    the hand speed, follows the box speed. ``x`` (n, 21, 3) m on the grid
+    ``t_ns`` (n,) ns, ``dt`` s apart; the reference pose is the median over
     ``base_s`` around each cue start; NaN outside ``[start, end + tail_s]``.
     """
     x = np.asarray(x, dtype=float)
     n = x.shape[0]
     xs = _moving_average(x.reshape(n, -1), max(1, int(round(smooth_s / dt)))).reshape(x.shape)
+    return _offset_from_pre_cue(xs, t_ns, windows, base_s, tail_s)
+
+
+def shape_offset(x: np.ndarray, t_ns: np.ndarray, windows, dt: float, smooth_s: float = 0.3,
+                 base_s: tuple[float, float] = (-0.7, -0.2), tail_s: float = 1.5) -> np.ndarray:
+    """(n,) mean distance [m] of the wrist-relative keypoints (``x[:, k] - x[:, 0]``, k >= 1) from
+    their pre-cue pose: :func:`pose_offset` without the wrist's translation. It sees the hand's
+    turn about the wrist and the fingers' articulation (a pointing turn, an extended finger), not
+    where the wrist went. Arguments as :func:`pose_offset`."""
+    x = np.asarray(x, dtype=float)
+    n = x.shape[0]
+    xs = _moving_average(x.reshape(n, -1), max(1, int(round(smooth_s / dt)))).reshape(x.shape)
+    return _offset_from_pre_cue(xs[:, 1:] - xs[:, :1], t_ns, windows, base_s, tail_s)
+
+
+def articulation_offset(x: np.ndarray, t_ns: np.ndarray, windows, dt: float, smooth_s: float = 0.3,
+                        base_s: tuple[float, float] = (-0.7, -0.2), tail_s: float = 1.5) -> np.ndarray:
+    """(n,) mean change [m] of the keypoints' distances from the wrist (``|x[:, k] - x[:, 0]|``,
+    k >= 1) since the pre-cue pose: the fingers' articulation alone (a finger extending or
+    curling), blind to where the hand is and how it is turned. Arguments as :func:`pose_offset`."""
+    x = np.asarray(x, dtype=float)
+    n = x.shape[0]
+    xs = _moving_average(x.reshape(n, -1), max(1, int(round(smooth_s / dt)))).reshape(x.shape)
+    r = np.linalg.norm(xs[:, 1:] - xs[:, :1], axis=2)
+    return _offset_from_pre_cue(r[:, :, None], t_ns, windows, base_s, tail_s)
+
+
+def _offset_from_pre_cue(xs: np.ndarray, t_ns: np.ndarray, windows, base_s: tuple[float, float],
+                         tail_s: float) -> np.ndarray:
+    """(n,) mean over points of the distance of ``xs`` (n, k, d) from its median over ``base_s``
+    around each cue start, inside ``[start, end + tail_s]`` of each cue, NaN elsewhere."""
+    n = xs.shape[0]
     out = np.full(n, np.nan)
     for w in windows:
         sel = (t_ns >= w.start_ns) & (t_ns <= w.end_ns + int(tail_s * 1e9))
@@ -249,6 +305,120 @@ def estimate_lag(hand: np.ndarray, box: np.ndarray, dt: float, min_lag_s: float 
     peak = np.nanmax([_corr_at(h, box, int(j), min_overlap) for j in lags]) if on_rates else fit_peak
     se, n_seg = _segment_spread(h_c, box_c, lags, segments)
     return LagEstimate(float(k * dt), float(peak), float(dt), tau, float(fit_peak), float(se * dt), n_seg)
+
+
+def estimate_lag_per_cue(candidates: dict[str, np.ndarray], box: np.ndarray, dt: float, segments,
+                         min_lag_s: float = -0.5, max_lag_s: float = 2.0,
+                         min_overlap: int = 60) -> tuple[LagEstimate, list[str | None]]:
+    """Pure delay of ``box`` (n,) behind a hand activity chosen per cue among ``candidates``
+    (name -> (n,) activity), and the name chosen for each of ``segments`` (None: no data).
+
+    A user may code one kind of cue by moving and another by holding a pose
+    (pointing users: translation as a held pointing pose, rotation as a turn
+    of the hand), so no single feature fits a whole recording. Per segment
+    each candidate is standardised over the segment and correlated with the
+    box activity at every delay in ``[min_lag_s, max_lag_s]`` (the box may
+    run past the segment by the largest delay, as for ``stderr_s``); the
+    delay is the one at which the mean over segments of the best
+    candidate's correlation is highest, and each segment takes the candidate
+    that is best at that common delay. Choosing per segment at each segment's
+    own best delay would let a wrong feature win at a wrong delay. The chosen
+    candidates, standardised per segment and scaled to the box activity's
+    spread there, and the box activity less its mean per segment, are then
+    joined into one pair of activities for :func:`estimate_lag` (sub-sample
+    delay, ``peak``, ``stderr_s``): cues weigh as the box's activity does, as
+    with a single feature (the quick returns home most). When every segment
+    takes the same candidate, that candidate is fitted as it is. Without
+    segments the candidate with the highest :func:`estimate_lag` peak over the
+    whole recording is taken (the same name for every segment).
+    """
+    box = np.asarray(box, dtype=float)
+    if not candidates:
+        raise DataError("estimate_lag_per_cue: no candidate hand activities")
+    if not segments:
+        fits = {}
+        for name, h in candidates.items():
+            try:
+                fits[name] = estimate_lag(h, box, dt, min_lag_s, max_lag_s, min_overlap)
+            except DataError:
+                continue
+        if not fits:
+            raise DataError("cannot estimate the handler's lag: no hand activity overlaps the box activity")
+        name = max(fits, key=lambda k: fits[k].peak)
+        return fits[name], [name]
+    if not dt > 0 or not min_lag_s < max_lag_s:
+        raise DataError("estimate_lag_per_cue: need dt > 0 and min_lag_s < max_lag_s")
+    names = list(candidates)
+    hands = [np.asarray(candidates[k], dtype=float) for k in names]
+    if any(h.shape != box.shape or h.ndim != 1 for h in hands):
+        raise DataError("hand and box activities must be (n,) arrays of one length")
+    n = box.size
+    lags = np.arange(int(np.floor(min_lag_s / dt)), int(np.ceil(max_lag_s / dt)) + 1)
+    reach = int(max(lags.max(), 0))
+    segs = [(max(0, int(lo)), min(n, int(hi))) for lo, hi in segments]
+    curves = np.full((len(segs), len(names), lags.size), -np.inf)
+    for i, (lo, hi) in enumerate(segs):
+        if hi - lo < 3:
+            continue
+        for j, h in enumerate(hands):
+            c = _segment_curve(_standardised(h[lo:hi]), box, lo, hi, lags, reach, max(10, (hi - lo) // 3))
+            curves[i, j] = np.where(np.isfinite(c), c, -np.inf)
+    best = curves.max(axis=1)  # (segments, lags): the best candidate's correlation
+    seen = np.isfinite(best)
+    if not seen.any():
+        raise DataError("cannot estimate the handler's lag: hand and box activities do not overlap or do not "
+                        "vary (too few tracked frames)")
+    with np.errstate(invalid="ignore", divide="ignore"):
+        score = np.where(seen, best, 0.0).sum(axis=0) / seen.sum(axis=0)
+    score[seen.sum(axis=0) == 0] = -np.inf
+    k = int(np.argmax(score))
+    chosen: list[str | None] = []
+    hand_c, box_c = np.full(n, np.nan), np.full(n, np.nan)
+    for i, (lo, hi) in enumerate(segs):
+        if not np.isfinite(curves[i, :, k]).any():
+            chosen.append(None)
+            continue
+        j = int(np.argmax(curves[i, :, k]))
+        chosen.append(names[j])
+        ok = np.isfinite(box[lo:hi])
+        scale = float(box[lo:hi][ok].std()) if ok.sum() >= 3 else np.nan
+        hand_c[lo:hi] = _standardised(hands[j][lo:hi]) * scale
+        box_c[lo:hi] = box[lo:hi] - (box[lo:hi][ok].mean() if ok.any() else np.nan)
+    used = {c for c in chosen if c is not None}
+    if len(used) == 1:  # one feature for every cue: the plain fit, unscaled
+        only = np.asarray(candidates[used.pop()], dtype=float)
+        return estimate_lag(only, box, dt, min_lag_s, max_lag_s, min_overlap, segments=segs), chosen
+    return estimate_lag(hand_c, box_c, dt, min_lag_s, max_lag_s, min_overlap, segments=segs), chosen
+
+
+def _standardised(s: np.ndarray) -> np.ndarray:
+    """``s`` minus its mean over the finite samples, divided by their standard deviation (all NaN when
+    fewer than 3 are finite or they do not vary)."""
+    ok = np.isfinite(s)
+    if ok.sum() < 3:
+        return np.full(s.shape, np.nan)
+    sd = float(s[ok].std())
+    return (s - s[ok].mean()) / sd if sd > 1e-12 else np.full(s.shape, np.nan)
+
+
+def _segment_curve(a: np.ndarray, b: np.ndarray, lo: int, hi: int, lags: np.ndarray, reach: int,
+                   min_overlap: int) -> np.ndarray:
+    """(lags,) Pearson correlation of ``a`` (the segment's ``hi - lo`` samples) with ``b[t + k]``
+    for each delay ``k`` in ``lags``, ``b`` restricted to ``[lo, hi + reach)`` (NaN where fewer than
+    ``min_overlap`` samples are finite in both)."""
+    n = b.size
+    idx = lo + np.arange(hi - lo)[None, :] + lags[:, None]
+    valid = (idx >= lo) & (idx < min(n, hi + reach))
+    B = np.where(valid, b[np.clip(idx, 0, n - 1)], np.nan)
+    ok = np.isfinite(B) & np.isfinite(a)[None, :]
+    cnt = ok.sum(axis=1)
+    A = np.where(ok, a[None, :], 0.0)
+    B = np.where(ok, B, 0.0)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        da = np.where(ok, A - (A.sum(axis=1) / cnt)[:, None], 0.0)
+        db = np.where(ok, B - (B.sum(axis=1) / cnt)[:, None], 0.0)
+        den = np.sqrt((da * da).sum(axis=1) * (db * db).sum(axis=1))
+        return np.where((cnt >= min_overlap) & (den > 1e-300), (da * db).sum(axis=1) / den, np.nan)
 
 
 def _best_delay(a: np.ndarray, b: np.ndarray, lags: np.ndarray, min_overlap: int) -> tuple[float, float] | None:

@@ -6,8 +6,10 @@ style family, the true handler delay (``collect.synth.handler``: the box
 follows the user's intent ``user lag + delay`` late, so the pure delay of the
 box behind the hand is ``delay``), the estimate, the error in frames (30 Hz),
 whether the estimate is marked reliable, its correlation peak and per-cue
-standard error; then a summary: the largest error among the reliable users
-(the acceptance: under one frame) and the unreliable count per family.
+standard error, the hand feature chosen for most cues (and how many cues
+took each, ``annotate.lag.estimate_lag_per_cue``); then a summary: the
+largest error among the reliable users (the acceptance: under one frame)
+and the unreliable count per family.
 
 A second error column compares with the delay of the box's *motion* behind
 the hand's, which is what a tracker can measure. From generator version 2
@@ -90,12 +92,14 @@ def run(rec_dir: Path) -> list[dict]:
                      "err_frames": (lag["lag_s"] - delay) / FRAME_S, "reliable": lag["reliable"],
                      "motion_s": motion, "err_motion_frames": (lag["lag_s"] - motion) / FRAME_S,
                      "peak": lag["peak"], "stderr_frames": (lag["stderr_s"] or float("nan")) / FRAME_S,
-                     "feature": lag["feature"], "cpu_s": time.process_time() - c0})
+                     "feature": lag["feature"], "features": lag.get("features", {}),
+                     "cpu_s": time.process_time() - c0})
         r = rows[-1]
         print(f"{r['user']} {family:10s} true {delay * 1e3:5.1f} ms (motion {motion * 1e3:5.1f})  "
               f"est {r['est_s'] * 1e3:6.1f} ms  err {r['err_frames']:+6.2f} frames "
               f"(vs motion {r['err_motion_frames']:+6.2f})  reliable {str(r['reliable']):5s}  "
-              f"peak {r['peak']:.2f}  se {r['stderr_frames']:5.2f} frames  ({r['feature']}, "
+              f"peak {r['peak']:.2f}  se {r['stderr_frames']:5.2f} frames  ({r['feature']} "
+              f"{' '.join(f'{k}:{v}' for k, v in r['features'].items())}, "
               f"derive {r['cpu_s']:.1f} s CPU)", flush=True)
     return rows
 
