@@ -127,8 +127,24 @@ def predict_cases(model, items: list[tuple]) -> list[np.ndarray]:
     return [model.predict(x, [(c.x, c.y) for c in ctx] if model.uses_context else None) for _, x, ctx in items]
 
 
+def _metrics(sq: float, ang: float, n: float) -> dict:
+    """Table I cell from summed errors (see :func:`errors`)."""
+    return {"trans_rmse_cm_s": 100.0 * float(np.sqrt(sq / n)), "rot_err_deg_s": float(np.rad2deg(ang / n)),
+            "n_steps": int(n)}
+
+
+def setting_cells(items: list[tuple], preds: list[np.ndarray]) -> tuple[dict, dict[str, dict]]:
+    """The cell of one setting over all its target steps, and one cell per user (sorted by user)."""
+    total, users = np.zeros(3), {}
+    for (target, _, _), pred in zip(items, preds):
+        e = np.asarray(errors(pred, target.y))
+        total += e
+        users[target.user] = users.get(target.user, np.zeros(3)) + e
+    return _metrics(*total), {u: _metrics(*users[u]) for u in sorted(users)}
+
+
 def evaluate_model(model, case_map: dict[str, list[tuple]]) -> tuple[dict, dict]:
-    """One Table I row {setting: {"trans_rmse_cm_s", "rot_err_deg_s", "n_clips", "n_steps"} | None}
+    """One Table I row {setting: {"trans_rmse_cm_s", "rot_err_deg_s", "n_clips", "n_steps", "per_user"} | None}
     and the predictions {setting: [(n_i, 6)]}."""
     from cchp.console import progress
 
@@ -140,13 +156,19 @@ def evaluate_model(model, case_map: dict[str, list[tuple]]) -> tuple[dict, dict]
             row[setting] = None
             continue
         preds[setting] = predict_cases(model, items)
-        sq = ang = n = 0.0
-        for (target, _, _), pred in zip(items, preds[setting]):
-            a, b, m = errors(pred, target.y)
-            sq, ang, n = sq + a, ang + b, n + m
-        row[setting] = {"trans_rmse_cm_s": 100.0 * float(np.sqrt(sq / n)),
-                        "rot_err_deg_s": float(np.rad2deg(ang / n)), "n_clips": len(items), "n_steps": int(n)}
+        cell, per_user = setting_cells(items, preds[setting])
+        row[setting] = {**cell, "n_clips": len(items), "per_user": per_user}
     return row, preds
+
+
+def zero_twist_row(case_map: dict[str, list[tuple]]) -> dict:
+    """The cells of predicting zero twist (the reference a useful model beats), with ``per_user``."""
+    row = {}
+    for setting, items in case_map.items():
+        if items:
+            cell, per_user = setting_cells(items, [np.zeros_like(t.y) for t, _, _ in items])
+            row[setting] = {**cell, "per_user": per_user}
+    return row
 
 
 def run_table(models: dict, data, config: EvalConfig, dataset: str, split: str) -> tuple[dict, dict, dict]:
@@ -160,10 +182,15 @@ def run_table(models: dict, data, config: EvalConfig, dataset: str, split: str) 
     rows, preds = {}, {}
     for name, m in models.items():
         rows[name], preds[name] = evaluate_model(m, case_map)
+    keep = ("trans_rmse_cm_s", "rot_err_deg_s")
     result = {"dataset": dataset, "split": split, "config": config.to_dict(),
-              "rows": {name: {s: (None if cell is None else {k: cell[k] for k in ("trans_rmse_cm_s", "rot_err_deg_s")})
+              "rows": {name: {s: (None if cell is None else {k: cell[k] for k in keep})
                               for s, cell in row.items()} for name, row in rows.items()},
-              "counts": {s: len(v) for s, v in case_map.items()}}
+              "counts": {s: len(v) for s, v in case_map.items()},
+              # additions to the DESIGN.md layout: per-user cells, and the zero-twist reference
+              "per_user": {name: {s: cell["per_user"] for s, cell in row.items() if cell is not None}
+                           for name, row in rows.items()},
+              "zero_twist": zero_twist_row(case_map)}
     return result, case_map, preds
 
 
@@ -194,7 +221,24 @@ def table_markdown(result: dict) -> str:
            "| Model | Matching | Mis-motion | New user | Noisy |", "|---|---|---|---|---|"]
     for r, row in result["rows"].items():
         out.append("| " + " | ".join([ROW_LABELS.get(r, r)] + [_cell(row[s]) for s in SETTINGS]) + " |")
-    return "\n".join(out) + "\n"
+    zero = result.get("zero_twist") or {}
+    if zero:
+        out.append("| Zero twist (reference) | " + " | ".join(_cell(zero.get(s)) for s in SETTINGS) + " |")
+    return "\n".join(out + _per_user_markdown(result)) + "\n"
+
+
+def _per_user_markdown(result: dict, setting: str = "new_user") -> list[str]:
+    """Lines of a per-user table of one setting (rows: models, then zero twist)."""
+    per = {r: v[setting] for r, v in (result.get("per_user") or {}).items() if setting in v}
+    zero = ((result.get("zero_twist") or {}).get(setting) or {}).get("per_user")
+    if not per:
+        return []
+    users = sorted({u for cells in per.values() for u in cells})
+    lines = ["", f"Per user, {setting.replace('_', ' ')}:", "", "| Model | " + " | ".join(users) + " |",
+             "|---" * (len(users) + 1) + "|"]
+    for r, cells in [*per.items(), *([("Zero twist", zero)] if zero else [])]:
+        lines.append("| " + " | ".join([ROW_LABELS.get(r, r)] + [_cell(cells.get(u)) for u in users]) + " |")
+    return lines
 
 
 # figures ---------------------------------------------------------------------

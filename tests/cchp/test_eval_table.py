@@ -82,6 +82,21 @@ def test_table_layout_and_na_cells(data, tmp_path):
     for s in ("matching", "mis_motion", "new_user", "noisy"):
         assert set(r["rows"]["cchp"][s]) == {"trans_rmse_cm_s", "rot_err_deg_s"}
     assert "| Motion cloning | (" in table_markdown(r) and "NA" in table_markdown(r)
+    # per-user cells recombine to the setting's cell (weighted by steps); zero twist is a reference row
+    for name in ("mc", "cchp"):
+        for s, per in r["per_user"][name].items():
+            n = sum(c["n_steps"] for c in per.values())
+            trans = np.sqrt(sum(c["n_steps"] * c["trans_rmse_cm_s"] ** 2 for c in per.values()) / n)
+            rot = sum(c["n_steps"] * c["rot_err_deg_s"] for c in per.values()) / n
+            assert trans == pytest.approx(r["rows"][name][s]["trans_rmse_cm_s"], rel=1e-9)
+            assert rot == pytest.approx(r["rows"][name][s]["rot_err_deg_s"], rel=1e-9)
+            assert set(per) == {t.user for t, _, _ in case_map[s]}
+    y = np.concatenate([t.y for t, _, _ in case_map["new_user"]]).astype(np.float64)
+    zero = r["zero_twist"]["new_user"]
+    assert zero["trans_rmse_cm_s"] == pytest.approx(100 * np.sqrt((y[:, :3] ** 2).sum(1).mean()), rel=1e-9)
+    assert zero["rot_err_deg_s"] == pytest.approx(np.rad2deg(np.linalg.norm(y[:, 3:], axis=1).mean()), rel=1e-9)
+    md = table_markdown(r)
+    assert "| Zero twist (reference) |" in md and "Per user, new user:" in md
     files = write_figures(models, case_map, preds, data.rate_hz, tmp_path)
     assert [f.name for f in files] == ["cumulative_rotation_error.png", "attention.png"]
     assert all(f.read_bytes()[:4] == b"\x89PNG" for f in files)
