@@ -90,5 +90,6 @@ def _export(args: argparse.Namespace) -> int:
     if not args.out.endswith(".rrd"):
         raise UsageError(f"the output must be a .rrd file, got {args.out}")
     result = export_rerun(args.source, args.out, user=args.user)
-    emit(result, args.json, lambda r: f"wrote {r['out']} ({r['frames']} frames, {r['clips']} clips)")
+    emit(result, args.json, lambda r: f"wrote {r['out']} ({r['frames']} frames, "
+         + (f"{r['clips']} clips)" if r["clips"] else f"{r['cues']} cue events)"))
     return 0
