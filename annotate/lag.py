@@ -94,11 +94,8 @@ def hand_speed(x: np.ndarray, dt: float, smooth_s: float = 0.3) -> np.ndarray:
     noise would otherwise dominate the speed), then differentiated by central
     differences; frames with no visible keypoint get NaN.
     """
-    x = np.asarray(x, dtype=float)
-    w = max(1, int(round(smooth_s / dt)))
-    n = x.shape[0]
-    flat = _moving_average(x.reshape(n, -1), w)
-    v = np.gradient(flat.reshape(x.shape), dt, axis=0) if n > 1 else np.zeros_like(x)
+    xs = _smoothed(x, dt, smooth_s)
+    v = np.gradient(xs, dt, axis=0) if xs.shape[0] > 1 else np.zeros_like(xs)
     speed = np.linalg.norm(v, axis=2)
     ok = np.isfinite(speed)
     count = ok.sum(axis=1)
@@ -115,9 +112,7 @@ def pose_offset(x: np.ndarray, t_ns: np.ndarray, windows, dt: float, smooth_s: f
     ``t_ns`` (n,) ns, ``dt`` s apart; the reference pose is the median over
     ``base_s`` around each cue start; NaN outside ``[start, end + tail_s]``.
     """
-    x = np.asarray(x, dtype=float)
-    n = x.shape[0]
-    xs = _moving_average(x.reshape(n, -1), max(1, int(round(smooth_s / dt)))).reshape(x.shape)
+    xs = _smoothed(x, dt, smooth_s)
     return _offset_from_pre_cue(xs, t_ns, windows, base_s, tail_s)
 
 
@@ -127,9 +122,7 @@ def shape_offset(x: np.ndarray, t_ns: np.ndarray, windows, dt: float, smooth_s: 
     their pre-cue pose: :func:`pose_offset` without the wrist's translation. It sees the hand's
     turn about the wrist and the fingers' articulation (a pointing turn, an extended finger), not
     where the wrist went. Arguments as :func:`pose_offset`."""
-    x = np.asarray(x, dtype=float)
-    n = x.shape[0]
-    xs = _moving_average(x.reshape(n, -1), max(1, int(round(smooth_s / dt)))).reshape(x.shape)
+    xs = _smoothed(x, dt, smooth_s)
     return _offset_from_pre_cue(xs[:, 1:] - xs[:, :1], t_ns, windows, base_s, tail_s)
 
 
@@ -138,9 +131,7 @@ def articulation_offset(x: np.ndarray, t_ns: np.ndarray, windows, dt: float, smo
     """(n,) mean change [m] of the keypoints' distances from the wrist (``|x[:, k] - x[:, 0]|``,
     k >= 1) since the pre-cue pose: the fingers' articulation alone (a finger extending or
     curling), blind to where the hand is and how it is turned. Arguments as :func:`pose_offset`."""
-    x = np.asarray(x, dtype=float)
-    n = x.shape[0]
-    xs = _moving_average(x.reshape(n, -1), max(1, int(round(smooth_s / dt)))).reshape(x.shape)
+    xs = _smoothed(x, dt, smooth_s)
     r = np.linalg.norm(xs[:, 1:] - xs[:, :1], axis=2)
     return _offset_from_pre_cue(r[:, :, None], t_ns, windows, base_s, tail_s)
 
@@ -182,6 +173,13 @@ def box_speed(twist: np.ndarray, lin_scale: float = 0.075, ang_scale: float = 0.
     """
     twist = np.asarray(twist, dtype=float)
     return np.linalg.norm(twist[:, :3], axis=1) / lin_scale + np.linalg.norm(twist[:, 3:], axis=1) / ang_scale
+
+
+def _smoothed(x: np.ndarray, dt: float, smooth_s: float) -> np.ndarray:
+    """Keypoints (n, 21, 3) averaged over a centred window of ``smooth_s`` seconds (float64)."""
+    x = np.asarray(x, dtype=float)
+    n = x.shape[0]
+    return _moving_average(x.reshape(n, -1), max(1, int(round(smooth_s / dt)))).reshape(x.shape)
 
 
 def _moving_average(s: np.ndarray, w: int) -> np.ndarray:
