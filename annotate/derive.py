@@ -32,7 +32,7 @@ import numpy as np
 from annotate.clips import ClipConfig, ClipWindow, clip_windows
 from annotate.dataset import Clip, write_dataset
 from annotate.lag import (articulation_offset, box_speed, cue_speed, estimate_lag, estimate_lag_per_cue, hand_speed,
-                          pose_offset, shape_offset)
+                          pose_offset, shape_offset, wrist_speed)
 from annotate.resample import resample_keypoints
 from annotate.twists import BoxTwist, TwistConfig, box_twists
 from cchp.errors import DataError
@@ -167,9 +167,10 @@ def _lag(t_h, xyz, conf, bt: BoxTwist, windows, protocol, config: DeriveConfig) 
     """The handler's lag behind the user and the box's total reaction behind the cues, on the
     clip-rate grid, inside the cue windows (plus ``LAG_TAIL_S``). The hand activity is chosen per
     cue (:func:`annotate.lag.estimate_lag_per_cue`) among the hand speed (displacement-coded
-    styles, and pointing users' rotations), the offset from the pre-cue pose (rate control), the
-    wrist-relative shape offset and the fingers' articulation (pointing users' translations);
-    ``feature`` is the one chosen for most cues, ``features`` counts them all."""
+    styles, and pointing users' rotations), the wrist's speed (the hand's translation alone: pointing
+    users' translations), the offset from the pre-cue pose (rate control), the wrist-relative shape
+    offset and the fingers' articulation; ``feature`` is the one chosen for most cues, ``features``
+    counts them all; cues whose own delay is an outlier are left out of the delay (``n_outliers``)."""
     step = 1e9 / config.clip.rate_hz
     lo, hi = max(t_h[0], bt.t_ns[0]), min(t_h[-1], bt.t_ns[-1])
     if hi - lo < 5 * step:
@@ -185,6 +186,7 @@ def _lag(t_h, xyz, conf, bt: BoxTwist, windows, protocol, config: DeriveConfig) 
     b = np.where(lost | ~inside, np.nan, box_speed(tw, lin, ang))
     dt = step * 1e-9
     candidates = {"hand_speed": np.where(inside, hand_speed(x, dt), np.nan),
+                  "wrist_speed": np.where(inside, wrist_speed(x, dt), np.nan),
                   "pose_offset": pose_offset(x, grid, windows, dt, tail_s=LAG_TAIL_S),
                   "shape_offset": shape_offset(x, grid, windows, dt, tail_s=LAG_TAIL_S),
                   "articulation": articulation_offset(x, grid, windows, dt, tail_s=LAG_TAIL_S)}

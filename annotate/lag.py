@@ -47,6 +47,9 @@ Signals (all (n,) on the same uniform grid, ``dt`` seconds apart):
     (:func:`hand_speed`), which sees translations and rotations alike and
     suits hands that move as the box should (mimic, mirror, wrist-only, and
     pointing users' rotations, which turn the hand by the commanded angle);
+  - the wrist keypoint's speed [m/s] (:func:`wrist_speed`), the hand's
+    translation without its turn about the wrist: pointing users'
+    translations, whose wrist drifts along the commanded velocity;
   - the mean keypoint distance from the pose held just before each cue [m]
     (:func:`pose_offset`), for users who encode velocity in a held pose
     (rate control);
@@ -65,22 +68,29 @@ Signals (all (n,) on the same uniform grid, ``dt`` seconds apart):
 Only samples inside the cue windows (plus a tail that holds the box's
 return home) count; NaN samples are left out of every correlation.
 
-Pointing users stay the hard case (bench/bench_lag.py, seeds 3-5: 0.1-2.1
-frames off, mostly early, correlation peak 0.67-0.73, so not marked
-reliable; one feature per recording had them 9-13 frames late). Their pose is
-not a memoryless function of the commanded speed: the pointing turn and the
-finger's extension are rate-limited and the extension saturates. On the
-return home after a translation the finger swings round to point back
-(0.5-1 s at the turn's rate limit), stays extended while the box returns,
-and swings back after the box has stopped, so the hand speed puts the delay
-about 0.4 s late; the finger's extension is a plateau against the box's
-bell; and during the slow cue the box trails the hand by ``d`` plus the
-handler's first-order lag, which ``tau = 0`` does not model.
+Pointing users were the hard case (one feature per recording had them 9-13
+frames late; the per-cue choice without the wrist's speed 0.1-4 frames off,
+peak 0.67-0.77). Their pose is not a memoryless function of the commanded
+speed: the pointing turn and the finger's extension are rate-limited and the
+extension saturates. On the return home after a translation the finger
+swings round to point back (0.5-1 s at the turn's rate limit), stays
+extended while the box returns, and swings back after the box has stopped,
+so the hand speed puts the delay about 0.4 s late, and the finger's
+extension (a plateau against the box's bell) and the hand's shape put it
+2-5 frames early on the returns (bench/bench_lag.py, per-phase delays). The
+wrist alone, which such a hand translates by a fraction of the commanded
+displacement, has the box's timing on the returns (within a frame, median
+of the cues) but little motion, so :func:`wrist_speed` averages it over
+0.8 s; with it the pointing users of seeds 3-7 are within one frame.
+
+Cues a user performed another way (an improvised clip) or with a jerk have
+their own delay, several frames off; :func:`estimate_lag_per_cue` leaves
+those out of the delay (``OUTLIER_*``) but not out of ``stderr_s``.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -101,6 +111,20 @@ def hand_speed(x: np.ndarray, dt: float, smooth_s: float = 0.3) -> np.ndarray:
     count = ok.sum(axis=1)
     with np.errstate(invalid="ignore", divide="ignore"):
         return np.where(count > 0, np.where(ok, speed, 0.0).sum(axis=1) / count, np.nan)
+
+
+def wrist_speed(x: np.ndarray, dt: float, smooth_s: float = 0.8) -> np.ndarray:
+    """(n, 21, 3) keypoints [m] on a grid ``dt`` s apart -> (n,) speed of the wrist keypoint [m/s].
+
+    The wrist is the one keypoint that a turn of the hand about the wrist does not move, so its speed
+    is the hand's translation speed alone: for pointing users, whose wrist drifts along the
+    commanded translation (a few cm) while the finger turns and extends, a speed proxy with the
+    box's timing. It moves little, so it is averaged over a longer centred window (``smooth_s``)
+    than :func:`hand_speed`'s; NaN where the wrist is missing.
+    """
+    xs = _smoothed(np.asarray(x)[:, :1], dt, smooth_s)[:, 0]
+    v = np.gradient(xs, dt, axis=0) if xs.shape[0] > 1 else np.zeros_like(xs)
+    return np.linalg.norm(v, axis=1)
 
 
 def pose_offset(x: np.ndarray, t_ns: np.ndarray, windows, dt: float, smooth_s: float = 0.3,
@@ -208,7 +232,8 @@ class LagEstimate:
     their rates with ``on_rates``) at ``lag_s``;
     ``stderr_s``: standard error of the median per-segment delay [s] (NaN without
     at least :data:`MIN_SEGMENTS` segment estimates); ``n_segments``: segments
-    that gave an estimate."""
+    that gave an estimate; ``n_outliers``: segments left out of the delay as outliers
+    (:func:`estimate_lag_per_cue`; ``stderr_s`` still counts them)."""
 
     lag_s: float
     peak: float
@@ -217,17 +242,26 @@ class LagEstimate:
     fit_peak: float = float("nan")
     stderr_s: float = float("nan")
     n_segments: int = 0
+    n_outliers: int = 0
 
     def to_dict(self) -> dict:
         """JSON-ready: NaN becomes None."""
         def num(v: float) -> float | None:
             return float(v) if np.isfinite(v) else None
         return {"lag_s": self.lag_s, "peak": self.peak, "dt_s": self.dt_s, "tau_s": self.tau_s,
-                "fit_peak": num(self.fit_peak), "stderr_s": num(self.stderr_s), "n_segments": self.n_segments}
+                "fit_peak": num(self.fit_peak), "stderr_s": num(self.stderr_s), "n_segments": self.n_segments,
+                "n_outliers": self.n_outliers}
 
 
 #: fewest per-segment delays for a standard error
 MIN_SEGMENTS = 3
+#: a segment whose own delay is further than this [s] and than OUTLIER_SDS robust standard deviations
+#: from the segments' median delay is left out of :func:`estimate_lag_per_cue`'s delay (a clip the
+#: user performed their own way, or with a disturbance)
+OUTLIER_MIN_S = 0.1
+OUTLIER_SDS = 3.0
+#: more outliers than this share of the segments: the cues disagree, none is left out
+MAX_OUTLIER_FRAC = 0.25
 
 
 def first_order_lag(u: np.ndarray, tau_s: float, dt: float) -> np.ndarray:
@@ -384,9 +418,34 @@ def estimate_lag_per_cue(candidates: dict[str, np.ndarray], box: np.ndarray, dt:
         box_c[lo:hi] = box[lo:hi] - (box[lo:hi][ok].mean() if ok.any() else np.nan)
     used = {c for c in chosen if c is not None}
     if len(used) == 1:  # one feature for every cue: the plain fit, unscaled
-        only = np.asarray(candidates[used.pop()], dtype=float)
-        return estimate_lag(only, box, dt, min_lag_s, max_lag_s, min_overlap, segments=segs), chosen
-    return estimate_lag(hand_c, box_c, dt, min_lag_s, max_lag_s, min_overlap, segments=segs), chosen
+        hand_c, box_c = np.asarray(candidates[used.pop()], dtype=float), box
+    return _fit_without_outliers(hand_c, box_c, dt, lags, segs, min_lag_s, max_lag_s, min_overlap), chosen
+
+
+def _fit_without_outliers(hand: np.ndarray, box: np.ndarray, dt: float, lags: np.ndarray, segs,
+                          min_lag_s: float, max_lag_s: float, min_overlap: int) -> LagEstimate:
+    """:func:`estimate_lag` of ``box`` (n,) behind ``hand`` (n,) without the outlier segments (own
+    delay off the median by more than ``OUTLIER_MIN_S`` and ``OUTLIER_SDS`` robust standard
+    deviations); ``stderr_s`` and ``n_segments`` from all of ``segs``, so that a user whose cues
+    disagree is still seen as such. Every segment counts when more than ``MAX_OUTLIER_FRAC`` of
+    them would be left out (then the cues disagree, and ``peak`` should show it)."""
+    d = _segment_delays(hand, box, lags, segs)
+    ok = np.isfinite(d)
+    keep = np.ones(len(segs), bool)
+    if ok.sum() >= MIN_SEGMENTS:
+        med = float(np.median(d[ok]))
+        sd = 1.4826 * float(np.median(np.abs(d[ok] - med)))
+        keep = ~ok | (np.abs(d - med) <= max(OUTLIER_MIN_S / dt, OUTLIER_SDS * sd))
+    if (~keep).sum() > MAX_OUTLIER_FRAC * ok.sum():
+        keep[:] = True
+    h, b = hand.copy(), box.copy()
+    for (lo, hi), k in zip(segs, keep):
+        if not k:
+            h[lo:hi] = np.nan
+            b[lo:hi] = np.nan
+    fit = estimate_lag(h, b, dt, min_lag_s, max_lag_s, min_overlap)
+    se, n_seg = _spread(d)
+    return replace(fit, stderr_s=float(se * dt), n_segments=n_seg, n_outliers=int((~keep).sum()))
 
 
 def _standardised(s: np.ndarray) -> np.ndarray:
@@ -448,16 +507,20 @@ def _vertex(corr: np.ndarray, i: int) -> float:
 
 
 def _segment_spread(a: np.ndarray, b: np.ndarray, lags: np.ndarray, segments) -> tuple[float, int]:
-    """Standard error [samples] of the median of the per-segment delays, and their count.
-
-    Each segment's delay uses only its own samples of ``a``; ``b`` may run
-    past the segment by the largest lag. The median's standard error is
-    ``1.2533 * 1.4826 * MAD / sqrt(m)`` (normal errors)."""
+    """Standard error [samples] of the median of the per-segment delays (:func:`_segment_delays`),
+    and their count (:func:`_spread`)."""
     if not segments:
         return float("nan"), 0
+    return _spread(_segment_delays(a, b, lags, segments))
+
+
+def _segment_delays(a: np.ndarray, b: np.ndarray, lags: np.ndarray, segments) -> np.ndarray:
+    """(segments,) best delay [samples, sub-sample] of ``b`` (n,) behind ``a`` (n,) per ``(lo, hi)``
+    segment, NaN where none. Each segment's delay uses only its own samples of ``a``; ``b`` may run
+    past the segment by the largest lag."""
     n, reach = a.size, int(max(lags.max(), 0))
-    found = []
-    for lo, hi in segments:
+    found = np.full(len(segments), np.nan)
+    for i, (lo, hi) in enumerate(segments):
         lo, hi = max(0, int(lo)), min(n, int(hi))
         sa = np.full(n, np.nan)
         sa[lo:hi] = a[lo:hi]
@@ -465,12 +528,18 @@ def _segment_spread(a: np.ndarray, b: np.ndarray, lags: np.ndarray, segments) ->
         sb[lo:min(n, hi + reach)] = b[lo:min(n, hi + reach)]
         fit = _best_delay(sa, sb, lags, max(10, (hi - lo) // 3))
         if fit is not None:
-            found.append(fit[0])
-    if len(found) < MIN_SEGMENTS:
-        return float("nan"), len(found)
-    d = np.asarray(found)
+            found[i] = fit[0]
+    return found
+
+
+def _spread(delays: np.ndarray) -> tuple[float, int]:
+    """Standard error of the median of the finite ``delays`` (m,), ``1.2533 * 1.4826 * MAD / sqrt(m)``
+    (normal errors; NaN for fewer than :data:`MIN_SEGMENTS`), and m."""
+    d = delays[np.isfinite(delays)]
+    if d.size < MIN_SEGMENTS:
+        return float("nan"), int(d.size)
     mad = float(np.median(np.abs(d - np.median(d))))
-    return 1.2533 * 1.4826 * mad / np.sqrt(d.size), d.size
+    return 1.2533 * 1.4826 * mad / np.sqrt(d.size), int(d.size)
 
 
 def _corr_at(hand: np.ndarray, box: np.ndarray, k: int, min_overlap: int) -> float:

@@ -1,0 +1,82 @@
+"""annotate.lag: the wrist's speed as a hand activity, and cues with their own delay left out of the
+per-cue estimate (estimate_lag_per_cue) but not out of its standard error."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from annotate.lag import OUTLIER_MIN_S, estimate_lag_per_cue, hand_speed, wrist_speed
+
+DT = 1 / 30
+SEG_S = 8.0
+
+
+def test_wrist_speed_sees_the_translation_and_not_a_turn_about_the_wrist():
+    t = np.arange(240) * DT
+    rng = np.random.default_rng(0)
+    rest = rng.normal(0, 0.05, (21, 3))
+    rest[0] = 0.0  # the wrist at the origin
+    ang = 0.8 * np.sin(t)  # the hand turns about the wrist (z axis), 0.8 rad/s at most
+    c, s = np.cos(ang), np.sin(ang)
+    R = np.zeros((t.size, 3, 3))
+    R[:, 0, 0], R[:, 0, 1], R[:, 1, 0], R[:, 1, 1], R[:, 2, 2] = c, -s, s, c, 1.0
+    turned = np.einsum("nij,kj->nki", R, rest)
+    w = wrist_speed(turned, DT)
+    assert np.all(np.isfinite(w)) and np.max(w) < 1e-12
+    assert np.nanmean(hand_speed(turned, DT)) > 0.01  # the other keypoints move
+    moved = turned + (0.02 * t)[:, None, None] * np.array([0.6, 0.0, 0.8])  # plus 2 cm/s translation
+    inner = slice(30, -30)  # away from the ends of the smoothing window
+    np.testing.assert_allclose(wrist_speed(moved, DT)[inner], 0.02, rtol=1e-9)
+    missing = moved.copy()
+    missing[100:140, 0] = np.nan  # the wrist lost for 1.3 s: longer than half the 0.8 s window
+    assert np.isnan(wrist_speed(missing, DT)[120])
+
+
+def _bell(s):
+    return np.where((s > 0) & (s < 1), 30 * s**2 * (1 - s) ** 2 / 1.875, 0.0)
+
+
+def _cues(delay_s: float, odd: dict[int, float], n_seg: int = 16, seed: int = 0):
+    """Box activity ``delay_s`` behind a hand activity over ``n_seg`` cues (a slow bell and a quick
+    return each), except the cues in ``odd`` (index -> extra delay [s]): they run that much later."""
+    rng = np.random.default_rng(seed)
+    m = int(SEG_S / DT)
+    t = np.arange(m) * DT
+    hand, box, segs = [], [], []
+    for i in range(n_seg):
+        shape = lambda u: _bell(u / 5.0) + 3.0 * _bell((u - 5.2) / 1.5)  # noqa: E731
+        g = rng.uniform(0.8, 1.2)
+        hand.append(shape(t) * g)
+        box.append(shape(t - delay_s - odd.get(i, 0.0)) * g)
+        segs.append((i * m, (i + 1) * m))
+    noise = lambda: rng.normal(0, 0.02, n_seg * m)  # noqa: E731
+    return np.concatenate(hand) + noise(), np.concatenate(box) + noise(), segs
+
+
+def test_a_cue_performed_another_way_does_not_pull_the_delay():
+    odd = {3: 0.5, 11: 0.6}  # two of 16 cues, 15 and 18 frames later
+    hand, box, segs = _cues(0.25, odd)
+    fit, _ = estimate_lag_per_cue({"speed": hand}, box, DT, segs)
+    assert fit.n_outliers == 2 and fit.n_segments == 16
+    assert abs(fit.lag_s - 0.25) / DT < 0.2
+    # the same as a recording without those two cues (their samples unseen) ...
+    h, b = hand.copy(), box.copy()
+    for i in odd:
+        h[segs[i][0]:segs[i][1]] = np.nan
+        b[segs[i][0]:segs[i][1]] = np.nan
+    clean, _ = estimate_lag_per_cue({"speed": h}, b, DT, segs)
+    assert clean.n_outliers == 0 and clean.n_segments == 14
+    assert fit.lag_s == clean.lag_s and fit.peak == clean.peak
+    # ... except for the spread, which still counts them
+    assert fit.stderr_s >= clean.stderr_s
+
+
+def test_small_spread_is_no_outlier_and_many_outliers_are_not_dropped():
+    near = {i: OUTLIER_MIN_S * 0.6 for i in (2, 9)}  # two cues 2 frames late: within OUTLIER_MIN_S
+    hand, box, segs = _cues(0.3, near)
+    assert estimate_lag_per_cue({"speed": hand}, box, DT, segs)[0].n_outliers == 0
+    many = {i: 0.6 for i in range(0, 16, 3)}  # 6 of 16 cues disagree: more than MAX_OUTLIER_FRAC
+    hand, box, segs = _cues(0.3, many)
+    fit, _ = estimate_lag_per_cue({"speed": hand}, box, DT, segs)
+    assert fit.n_outliers == 0  # every cue counts, and the disagreement shows in the fit
+    assert fit.lag_s - 0.3 > 3 * DT and fit.peak < 0.9
