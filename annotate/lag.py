@@ -200,10 +200,12 @@ def box_speed(twist: np.ndarray, lin_scale: float = 0.075, ang_scale: float = 0.
 
 
 def _smoothed(x: np.ndarray, dt: float, smooth_s: float) -> np.ndarray:
-    """Keypoints (n, 21, 3) averaged over a centred window of ``smooth_s`` seconds (float64)."""
+    """Keypoints (n, k, 3) averaged over a centred window of about ``smooth_s`` seconds (float64): an
+    odd number of samples, ``2 * round(smooth_s / dt / 2) + 1``, since an even one is centred half a
+    sample early (which shifts the delay by half a frame)."""
     x = np.asarray(x, dtype=float)
     n = x.shape[0]
-    return _moving_average(x.reshape(n, -1), max(1, int(round(smooth_s / dt)))).reshape(x.shape)
+    return _moving_average(x.reshape(n, -1), 2 * int(round(smooth_s / dt / 2)) + 1).reshape(x.shape)
 
 
 def _moving_average(s: np.ndarray, w: int) -> np.ndarray:

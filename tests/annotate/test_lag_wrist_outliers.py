@@ -80,3 +80,19 @@ def test_small_spread_is_no_outlier_and_many_outliers_are_not_dropped():
     fit, _ = estimate_lag_per_cue({"speed": hand}, box, DT, segs)
     assert fit.n_outliers == 0  # every cue counts, and the disagreement shows in the fit
     assert fit.lag_s - 0.3 > 3 * DT and fit.peak < 0.9
+
+
+def test_the_smoothing_window_is_centred_whatever_its_length():
+    """A speed bell centred on a sample stays centred there after smoothing, for window lengths that
+    are an even number of samples too (0.8 s at 30 Hz is 24 samples): an off-centre window would shift
+    every delay by half a frame."""
+    t = np.arange(301) * DT
+    s = np.clip((t - 3.0) / 4.0, 0, 1)  # a minimum-jerk move over [3, 7] s: speed bell centred at 5 s
+    pos = (10 * s**3 - 15 * s**4 + 6 * s**5) * 0.1
+    x = np.zeros((t.size, 21, 3))
+    x[:, :, 0] = pos[:, None]
+    c = 150  # t = 5 s
+    for smooth_s in (0.3, 0.8, 2 / 30):
+        for speed in (wrist_speed(x, DT, smooth_s), hand_speed(x, DT, smooth_s)):
+            assert int(np.nanargmax(speed)) == c
+            np.testing.assert_allclose(speed[c - 40:c], speed[c + 40:c:-1], rtol=1e-9, atol=1e-12)
