@@ -91,7 +91,7 @@ def model_from_doc(doc: dict):
         norm = Normaliser.from_dict(doc["normaliser"])
         rate = float(doc.get("rate_hz", 30.0))
         if name in ("cchp", "ranp"):
-            net = CCHPNet(CCHPConfig(**doc["config"]))
+            net = CCHPNet(CCHPConfig.from_dict(doc["config"]))
             net.load_state_dict(doc["state_dict"])
             return NetTwistModel(name, net, norm, rate, meta)
         if name == "lstm":

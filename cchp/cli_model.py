@@ -36,6 +36,8 @@ def register(tree) -> None:
     p.add_argument("--context-clips", type=int, default=6)
     p.add_argument("--remap-p", type=float, default=0.0,
                    help="probability a user's twist axes are remapped in a batch (cchp, ranp; docs/model.md)")
+    p.add_argument("--ridge-dim", type=int, default=None,
+                   help="width of the context ridge read-out (cchp, ranp; default 64; 0 = off, the paper's wiring)")
     p.add_argument("--val-fraction", type=float, default=0.1, help="train clips held out for early stopping")
     p.add_argument("--patience", type=int, default=8, help="validations without improvement before stopping")
     p.add_argument("--val-every", type=int, default=50, help="steps between validations (and early-stop checks)")
@@ -83,6 +85,12 @@ def _train(args: argparse.Namespace) -> int:
                   p_tf_end=args.p_tf_end, p_tf_decay_steps=args.p_tf_decay, p_match=args.p_match,
                   context_clips=args.context_clips, remap_p=args.remap_p, val_fraction=args.val_fraction,
                   patience=args.patience, val_every=args.val_every, seed=args.seed, threads=args.threads)
+    if args.ridge_dim is not None:
+        if args.model not in ("cchp", "ranp"):
+            raise UsageError("--ridge-dim applies to --model cchp or ranp")
+        if args.ridge_dim < 0:
+            raise UsageError("--ridge-dim must be >= 0 (0 = no ridge read-out)")
+        fields["model_overrides"] = {"ridge_dim": args.ridge_dim or None}
     if args.ablation:
         if args.model != "cchp":
             raise UsageError("--ablation applies to --model cchp")

@@ -18,6 +18,16 @@ statistics, see :class:`cchp.data.Normaliser`).
   form); the default ``key_dim=32`` uses one shared learned projection
   ``W h`` for keys and queries, which keeps a 9000-step context inside the
   CPU cache (the online step budget, see docs/model.md).
+- ridge read-out (not in the paper; ``ridge_dim=None`` turns it off): a
+  causal linear map of the hand features alone, ``phi_t`` (R = 64 of them,
+  plus a 1) of the frames t, t-3, ..., t-24 (0.8 s at 30 Hz), regressed on
+  the context's twists in closed form (ridge, learned lambda) for each
+  context; its prediction ``phi_T W_C`` for the target goes to the heads
+  beside the attention's ``r`` (f_y input 6 + 6 + 128 + 32 = 172). It is
+  a per-user linear model of how this user's hand maps to the box, fitted
+  on the user's own clips, which attention (a kernel smoother over the
+  context steps) does not give when the context lacks the target's motion
+  or the user's map is unlike the training users' (docs/model.md).
 """
 
 from __future__ import annotations
@@ -47,6 +57,11 @@ class CCHPConfig:
     autoregressive: bool = True
     min_std: float = 0.01
     kl_weight: float = 1.0
+    ridge_dim: int | None = 64
+    ridge_in: int = 32
+    ridge_taps: int = 9
+    ridge_stride: int = 3
+    ridge_lambda: float = 1.0
 
     def __post_init__(self) -> None:
         sizes = (self.n_features, self.d_y, self.hidden, self.d_z, *self.f_hand, *self.f_phi, *self.f_y)
@@ -58,6 +73,10 @@ class CCHPConfig:
             raise DataError("key_dim must be None or a positive integer")
         if not (0 < self.min_std < 1) or self.kl_weight < 0:
             raise DataError("min_std must be in (0, 1) and kl_weight >= 0")
+        if self.ridge_dim is not None and (self.ridge_dim < 1 or self.ridge_in < 1 or self.ridge_taps < 1
+                                           or self.ridge_stride < 1 or not self.ridge_lambda > 0):
+            raise DataError("ridge_dim must be None or >= 1, ridge_in, ridge_taps and ridge_stride >= 1, "
+                            "ridge_lambda > 0")
         object.__setattr__(self, "f_hand", tuple(self.f_hand))
         object.__setattr__(self, "f_phi", tuple(self.f_phi))
         object.__setattr__(self, "f_y", tuple(self.f_y))
@@ -65,6 +84,21 @@ class CCHPConfig:
     def to_dict(self) -> dict:
         d = asdict(self)
         return {k: list(v) if isinstance(v, tuple) else v for k, v in d.items()}
+
+    @classmethod
+    def from_dict(cls, d: dict) -> "CCHPConfig":
+        """The inverse of :meth:`to_dict`; a config saved before the ridge read-out existed has none."""
+        return cls(**{"ridge_dim": None, **d})
+
+    @property
+    def n_read(self) -> int:
+        """Width of the context read-outs the heads take: attention's r, plus the ridge's when on."""
+        return self.d_y * (2 if self.ridge_dim else 1)
+
+    @property
+    def ridge_reach(self) -> int:
+        """Frames of history the ridge features see (the current one included)."""
+        return (self.ridge_taps - 1) * self.ridge_stride + 1
 
 
 def mlp(sizes: list[int], last_relu: bool) -> nn.Sequential:
@@ -109,6 +143,7 @@ class Encoded:
     y: torch.Tensor
     mask: torch.Tensor
     prior: tuple[torch.Tensor, torch.Tensor] = field(default=None)  # (mu, std) (B, D_z)
+    ridge_w: torch.Tensor | None = None  # (B, R + 1, D_y): the context's ridge read-out weights
 
 
 class CCHPNet(nn.Module):
@@ -124,7 +159,12 @@ class CCHPNet(nn.Module):
         self.z_mu = nn.Linear(c.f_phi[-1], c.d_z)
         self.z_std = nn.Linear(c.f_phi[-1], c.d_z)
         self.key = nn.Linear(c.hidden, c.key_dim, bias=False) if c.key_dim else None
-        self.f_y = GroupedMLP(c.d_y, [c.d_y + c.hidden + c.d_z, *c.f_y, 2])
+        self.ridge = None
+        if c.ridge_dim:  # no bias on the projection: frames before a clip stay zero through it
+            self.ridge_proj = nn.Linear(c.n_features, c.ridge_in, bias=False)
+            self.ridge = nn.Conv1d(c.ridge_in, c.ridge_dim, c.ridge_taps, dilation=c.ridge_stride)
+            self.ridge_log_lambda = nn.Parameter(torch.tensor(math.log(c.ridge_lambda)))
+        self.f_y = GroupedMLP(c.d_y, [c.n_read + c.hidden + c.d_z, *c.f_y, 2])
 
     # encoder -----------------------------------------------------------------
     def feat_proj(self, feat: torch.Tensor) -> torch.Tensor:
@@ -175,6 +215,42 @@ class CCHPNet(nn.Module):
     def keys_of(self, h: torch.Tensor) -> torch.Tensor:
         return self.key(h) if self.key is not None else h
 
+    # ridge read-out --------------------------------------------------------------
+    def ridge_features(self, feat: torch.Tensor) -> torch.Tensor:
+        """Causal linear features of the hand alone: feat (N, T, F) -> phi (N, T, R + 1), a trailing 1.
+
+        phi_t is one learned linear map of the frames t, t - s, ..., t - (taps - 1) s
+        (s = ``ridge_stride``; frames before the clip count as the train mean, 0):
+        each frame is projected to ``ridge_in`` values, then a causal dilated
+        convolution mixes the taps (4.5x cheaper than one map of all 9 x 198).
+        """
+        pad = self.config.ridge_reach - 1
+        u = self.ridge_proj(feat).transpose(1, 2)
+        phi = self.ridge(nn.functional.pad(u, (pad, 0))).transpose(1, 2)
+        return torch.cat([phi, phi.new_ones(*phi.shape[:2], 1)], dim=-1)
+
+    def ridge_moments(self, feat: torch.Tensor, y: torch.Tensor, mask: torch.Tensor
+                      ) -> tuple[torch.Tensor, torch.Tensor]:
+        """Per clip: feat (N, T, F), y (N, T, D_y), mask (N, T) -> sum phi phi^T (N, R+1, R+1), sum phi y^T
+        (N, R+1, D_y) over the valid steps."""
+        phi = self.ridge_features(feat)
+        pm = (phi * mask[..., None]).transpose(1, 2)
+        return pm @ phi, pm @ y
+
+    def ridge_solve(self, gram: torch.Tensor, cross: torch.Tensor, n: torch.Tensor) -> torch.Tensor:
+        """The context's ridge regression of y on phi: (B, R+1, R+1), (B, R+1, D_y), steps (B,) -> W
+        (B, R+1, D_y) minimising mean |y - phi W|^2 + lambda |W|^2 (lambda learned)."""
+        lam = self.ridge_log_lambda.exp().clamp_min(1e-4)
+        inv_n = 1.0 / n.clamp_min(1.0)[:, None, None]
+        eye = torch.eye(gram.shape[-1], dtype=gram.dtype)
+        return torch.linalg.solve(gram * inv_n + lam * eye, cross * inv_n)
+
+    def ridge_readout(self, feat: torch.Tensor, ctx: Encoded) -> torch.Tensor | None:
+        """The ridge's prediction for a target from its hand alone: feat (B, T, F) -> (B, T, D_y) (None: off)."""
+        if self.ridge is None:
+            return None
+        return torch.bmm(self.ridge_features(feat), ctx.ridge_w)
+
     # decoder -----------------------------------------------------------------
     def attend(self, q: torch.Tensor, ctx: Encoded) -> tuple[torch.Tensor, torch.Tensor]:
         """q (B, Dk) over ctx keys -> (r (B, D_y), weights (B, L))."""
@@ -190,7 +266,8 @@ class CCHPNet(nn.Module):
         return torch.bmm(w, values)[:, 0], w[:, 0]
 
     def head(self, r: torch.Tensor, h: torch.Tensor, z: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        """f_y: r (B, D_y), h (B, H), z (B, D_z) -> mean, std (B, D_y)."""
+        """f_y: read-outs r (B, n_read) (attention's, then the ridge's when on), h (B, H), z (B, D_z)
+        -> mean, std (B, D_y)."""
         out = self.f_y(torch.cat([r, h, z], dim=1))
         return out[..., 0], self.config.min_std + nn.functional.softplus(out[..., 1])
 
@@ -223,6 +300,7 @@ class CCHPNet(nn.Module):
         means, stds, atts, fed = [], [], [], []
         proj = self.feat_proj(feat)
         kt, bias = attention_parts(ctx)
+        rl = self.ridge_readout(feat, ctx)
         forcing = y_true is not None and p_tf > 0
         only_fed = forcing and not torch.is_grad_enabled() and not return_attention
         w_state = self.state_weight()
@@ -235,14 +313,14 @@ class CCHPNet(nn.Module):
                 y_prev = y_true[:, t].clone()
                 if rows.numel() > b // 4:  # gathering the rows' contexts would cost more than all rows
                     r, _ = self._attend(self.keys_of(state[0]), kt, bias, ctx.y)
-                    y_prev[rows] = self.head(r, state[0], z)[0][rows]
+                    y_prev[rows] = self.head(_read(r, rl, t), state[0], z)[0][rows]
                 elif rows.numel():
                     h = state[0][rows]
                     r, _ = self._attend(self.keys_of(h), kt[rows], bias[rows], ctx.y[rows])
-                    y_prev[rows] = self.head(r, h, z[rows])[0]
+                    y_prev[rows] = self.head(_read(r, None if rl is None else rl[rows], t), h, z[rows])[0]
                 continue
             r, w = self._attend(self.keys_of(state[0]), kt, bias, ctx.y)
-            mu, sd = self.head(r, state[0], z)
+            mu, sd = self.head(_read(r, rl, t), state[0], z)
             means.append(mu)
             stds.append(sd)
             if return_attention:
@@ -257,16 +335,20 @@ class CCHPNet(nn.Module):
     def _decode_parallel(self, feat: torch.Tensor, y_prev: torch.Tensor, ctx: Encoded, z: torch.Tensor,
                          return_attention: bool) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor | None]:
         """All steps at once given the twists fed back, y_prev (B, T, D_y) (zeros for RANP)."""
-        return self._heads_parallel(self.encode_prev(feat, y_prev), ctx, z, return_attention)
+        return self._heads_parallel(self.encode_prev(feat, y_prev), ctx, z, return_attention,
+                                    self.ridge_readout(feat, ctx))
 
-    def _heads_parallel(self, h: torch.Tensor, ctx: Encoded, z: torch.Tensor, return_attention: bool
-                        ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor | None]:
-        """Attention and heads for all steps of decoder states h (B, T, H) -> mean, std (B, T, D_y) [, weights]."""
+    def _heads_parallel(self, h: torch.Tensor, ctx: Encoded, z: torch.Tensor, return_attention: bool,
+                        rl: torch.Tensor | None = None) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor | None]:
+        """Attention and heads for all steps of decoder states h (B, T, H) (and the ridge read-out rl
+        (B, T, D_y) when on) -> mean, std (B, T, D_y) [, weights]."""
         b, t_len, _ = h.shape
         q = self.keys_of(h)
         kt, bias = attention_parts(ctx)
         w = torch.softmax(torch.baddbmm(bias, q / math.sqrt(q.shape[-1]), kt), dim=2)
         r = torch.bmm(w, ctx.y)
+        if rl is not None:
+            r = torch.cat([r, rl], dim=-1)
         zz = z[:, None, :].expand(b, t_len, z.shape[-1])
         mu, sd = self.head(r.reshape(b * t_len, -1), h.reshape(b * t_len, -1), zz.reshape(b * t_len, -1))
         shape = (b, t_len, self.config.d_y)
@@ -277,7 +359,14 @@ class CCHPNet(nn.Module):
         """Context clips feat (B, K, Tc, F), y (B, K, Tc, D_y), mask (B, K, Tc) -> :class:`Encoded`."""
         b, k, tc, f = feat.shape
         h = self.encode_sequences(feat.reshape(b * k, tc, f), y.reshape(b * k, tc, -1))
-        return self._pack(h.reshape(b, k * tc, -1), y.reshape(b, k * tc, -1), mask.reshape(b, k * tc))
+        enc = self._pack(h.reshape(b, k * tc, -1), y.reshape(b, k * tc, -1), mask.reshape(b, k * tc))
+        if self.ridge is not None:
+            gram, cross = self.ridge_moments(feat.reshape(b * k, tc, f), y.reshape(b * k, tc, -1),
+                                             mask.reshape(b * k, tc))
+            n = mask.reshape(b, -1).sum(1)
+            enc.ridge_w = self.ridge_solve(gram.reshape(b, k, *gram.shape[1:]).sum(1),
+                                           cross.reshape(b, k, *cross.shape[1:]).sum(1), n)
+        return enc
 
     def _pack(self, h: torch.Tensor, y: torch.Tensor, mask: torch.Tensor) -> Encoded:
         return Encoded(h, self.keys_of(h), y, mask, self.latent(h, y, mask))
@@ -314,7 +403,7 @@ class CCHPNet(nn.Module):
             h_dec = h[n_pool:, :t_len]
         ctx, post = self._context_and_posterior(h[: n_pool + b], batch)
         z = post[0] + post[1] * eps
-        mu, sd, _ = self._heads_parallel(h_dec, ctx, z, False)
+        mu, sd, _ = self._heads_parallel(h_dec, ctx, z, False, self.ridge_readout(tf, ctx))
         nll = (0.5 * ((ty - mu) / sd) ** 2 + torch.log(sd) + 0.5 * math.log(2 * math.pi)).sum(-1)
         steps = tm.sum().clamp_min(1.0)
         nll_step = (nll * tm).sum() / steps
@@ -345,7 +434,12 @@ class CCHPNet(nn.Module):
         c_sum = (clip_sum[safe] * valid[..., None]).sum(1)
         c_n = (pm.sum(1)[safe] * valid).sum(1)
         prior = self.latent_of_mean(c_sum / c_n.clamp_min(1.0)[:, None])
-        return Encoded(None, keys, y_c, m_c, prior), c_sum, c_n
+        enc = Encoded(None, keys, y_c, m_c, prior)
+        if self.ridge is not None:  # per pool clip, then gathered and summed per context
+            gram, cross = self.ridge_moments(batch["pool_feat"][:, :tc], py, pm)
+            v = valid[..., None, None]
+            enc.ridge_w = self.ridge_solve((gram[safe] * v).sum(1), (cross[safe] * v).sum(1), c_n)
+        return enc, c_sum, c_n
 
     def _context_and_posterior(self, h_all: torch.Tensor, batch: dict) -> tuple[Encoded, tuple]:
         """States of [pool clips; targets] (P + B, T, H) -> each target's context and q(z | C, T)."""
@@ -356,6 +450,11 @@ class CCHPNet(nn.Module):
         t_sum = (torch.cat([h_t, ty], dim=-1) * tm[..., None]).sum(1)
         post = self.latent_of_mean((c_sum + t_sum) / (c_n + tm.sum(1)).clamp_min(1.0)[:, None])
         return ctx, post
+
+
+def _read(r: torch.Tensor, rl: torch.Tensor | None, t: int) -> torch.Tensor:
+    """Step t's read-outs: attention's r (N, D_y), then the ridge's rl[:, t] when on -> (N, n_read)."""
+    return r if rl is None else torch.cat([r, rl[:, t]], dim=1)
 
 
 def _shift(y: torch.Tensor) -> torch.Tensor:

@@ -35,7 +35,8 @@ class _Weights:
     (H + 1, G*O0 + Dk + L1 + 4H): all that the new h multiplies, columns
     [head layer 0 | key projection / sqrt(Dk) | next f_hand layer 0 | next
     LSTM recurrence], the last row their biases (b0, 0, f_hand's, both LSTM
-    biases); w_r (D_y, G*O0), w_z (D_z, G*O0): the rest of head layer 0;
+    biases); w_r (n_read, G*O0) (the read-outs: attention's, then the
+    ridge's when on), w_z (D_z, G*O0): the rest of head layer 0;
     mid: the heads' hidden layers, (G, in, out) and (G, 1, out); w_last
     (G*O, G) block-diagonal, b_last (G,): the mean column of the heads' last
     layer, as one product on the flat (G*O,) activations of all heads.
@@ -55,7 +56,7 @@ class _Weights:
     def of(cls, net, key_dim: int) -> "_Weights":
         """Copy a :class:`cchp.model.CCHPNet`'s weights (``key_dim``: width of the attention keys)."""
         c = net.config
-        hs, nf, d_y = c.hidden, c.n_features, c.d_y
+        hs, nf, n_r = c.hidden, c.n_features, c.n_read
         lin = [m for m in net.f_hand if hasattr(m, "weight")]
         w0 = _f32(lin[0].weight).T
         order = np.r_[3 * hs:4 * hs, 0:3 * hs]  # torch's i, f, g, o -> o, i, f, g
@@ -69,14 +70,14 @@ class _Weights:
         w_key = w_key * np.float32(1.0 / np.sqrt(key_dim))
         bias = np.concatenate([_f32(net.f_y.biases[0]).ravel(), np.zeros(key_dim, np.float32), _f32(lin[0].bias),
                                b_gates])
-        w_h = np.vstack([np.hstack([wy0[d_y:d_y + hs], w_key, w0[nf:], w_hh]), bias])
+        w_h = np.vstack([np.hstack([wy0[n_r:n_r + hs], w_key, w0[nf:], w_hh]), bias])
         hand = tuple(np.vstack([_f32(m.weight).T, _f32(m.bias)]) for m in lin[1:])
         mid = tuple((_f32(w), _f32(b)[:, None, :]) for w, b in zip(net.f_y.weights[1:-1], net.f_y.biases[1:-1]))
         w_mean = _f32(net.f_y.weights[-1])[:, :, 0]  # (G, O)
         last = np.zeros((g, w_mean.shape[1], g), np.float32)
         last[np.arange(g), :, np.arange(g)] = w_mean
         c_ = np.ascontiguousarray
-        return cls(c_(w0[:nf]), tuple(map(c_, hand)), c_(w_ih), c_(w_h), c_(wy0[:d_y]), c_(wy0[d_y + hs:]), mid,
+        return cls(c_(w0[:nf]), tuple(map(c_, hand)), c_(w_ih), c_(w_h), c_(wy0[:n_r]), c_(wy0[n_r + hs:]), mid,
                    c_(last.reshape(-1, g)), c_(_f32(net.f_y.biases[-1])[:, 0]))
 
 
@@ -134,6 +135,7 @@ class NetStepper:
         self._kmax2 = float(np.max(np.einsum("ld,ld->l", keys, keys)))
         self._shift_never = _score_bound(self.w.w_h[:-1, n0:n0 + dk], keys) <= _EXP_SAFE
         self.stream = FeatureStream(model.rate_hz)
+        self.ridge = _RidgeStepper.of(model.net, ctx) if model.config.ridge_dim else None
         self._alloc()
         self.reset()
 
@@ -161,7 +163,8 @@ class NetStepper:
         self._ph_hand, self._ph_rec = ph[n0 + dk:n0 + dk + sizes[0]], ph[n0 + dk + sizes[0]:]
         self._head_bias, self._b0 = self._wh[-1, :n0], w.w_h[-1, :n0]
         self._s = z(self.KT.shape[1], f4)
-        self._r1, self._r = z(d_y + 1, f4), z(d_y, f4)
+        self._r1, self._rr = z(d_y + 1, f4), z(c.n_read, f4)
+        self._r, self._rl = self._rr[:d_y], self._rr[d_y:]  # attention's read-out, then the ridge's
         self._r_num, self._r_den = self._r1[:-1], self._r1[-1:]
         g = w.b_last.shape[0]
         self._l0 = z(n0, f4)
@@ -177,6 +180,8 @@ class NetStepper:
         self._c.fill(0.0)
         self._x_in.fill(0.0)
         self.stream.reset()
+        if self.ridge is not None:
+            self.ridge.reset()
         if self.z_mode == "sample":
             eps = self.rng.standard_normal(self.z_mu.shape).astype(np.float32)
             self.z = self.z_mu + self.z_std * eps
@@ -203,6 +208,8 @@ class NetStepper:
         self._lstm()
         np.dot(self._hx, self._wh, out=self._ph)
         self._attend()
+        if self.ridge is not None:
+            self.ridge.step(f, self._rl)
         mean = self._heads()
         self._stepped = True
         np.multiply(mean, nm.y_std, out=self._y)  # = Normaliser.y_out
@@ -245,7 +252,7 @@ class NetStepper:
     def _heads(self) -> np.ndarray:
         """The six f_y heads on ``[r, h, z]`` -> (D_y,) normalised mean (a buffer; y_prev of the next frame)."""
         w, x, zero = self.w, self._l0, self._zero
-        np.dot(self._r, w.w_r, out=x)
+        np.dot(self._rr, w.w_r, out=x)
         x += self._ph_head
         np.maximum(x, zero, out=x)
         x = self._l0g
@@ -257,6 +264,51 @@ class NetStepper:
         np.dot(self._last_in, w.w_last, out=self._mean)
         self._mean += w.b_last
         return self._mean
+
+
+class _RidgeStepper:
+    """The ridge read-out (:meth:`cchp.model.CCHPNet.ridge_features` times the context's weights) one
+    frame at a time.
+
+    The read-out is linear in the last ``reach`` normalised frames, so the
+    context's weights are folded into the features' taps once:
+    ``G`` (taps * D_y, F) gives each new frame's share of the read-outs of the
+    frames it will reach, which wait in a ring of ``reach`` partial sums.
+    """
+
+    def __init__(self, g: np.ndarray, c0: np.ndarray, offsets: np.ndarray, reach: int) -> None:
+        self.g, self.c0, self.offsets, self.reach = g, c0, offsets, reach
+        self._u = np.zeros(g.shape[0], np.float32)
+        self._u2 = self._u.reshape(len(offsets), -1)
+        self._ring = np.zeros((reach, c0.shape[0]), np.float32)
+        self.reset()
+
+    @classmethod
+    def of(cls, net, ctx) -> "_RidgeStepper":
+        c = net.config
+        w_ctx = ctx.ridge_w[0].detach().numpy().astype(np.float64)  # (R + 1, D_y)
+        proj = net.ridge_proj.weight.detach().numpy().astype(np.float64)  # (R_in, F)
+        conv_w = np.einsum("rjk,jf->rfk", net.ridge.weight.detach().numpy().astype(np.float64), proj)  # (R, F, taps)
+        g = np.einsum("rfk,ry->kyf", conv_w, w_ctx[:-1]).reshape(-1, conv_w.shape[1])
+        c0 = net.ridge.bias.detach().numpy().astype(np.float64) @ w_ctx[:-1] + w_ctx[-1]
+        # frame s feeds the read-out of frame s + (reach - 1) - k * stride through tap k
+        offsets = (c.ridge_reach - 1) - np.arange(c.ridge_taps) * c.ridge_stride
+        return cls(np.ascontiguousarray(g, np.float32), c0.astype(np.float32), offsets, c.ridge_reach)
+
+    def reset(self) -> None:
+        """Frames before the first count as zero (the train mean), as in training."""
+        self._ring.fill(0.0)
+        self._k = 0
+
+    def step(self, f: np.ndarray, out: np.ndarray) -> None:
+        """Normalised features f (F,) of this frame -> this frame's read-out, written into out (D_y,)."""
+        np.dot(self.g, f, out=self._u)
+        slots = (self._k + self.offsets) % self.reach
+        self._ring[slots] += self._u2
+        now = self._k % self.reach
+        np.add(self._ring[now], self.c0, out=out)
+        self._ring[now] = 0.0
+        self._k += 1
 
 
 class OnlinePolicy:

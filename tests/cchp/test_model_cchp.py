@@ -36,7 +36,9 @@ def test_default_model_has_paper_sizes():
     assert net.z_mu.out_features == 32 and net.z_std.out_features == 32
     phi = [l for l in net.f_phi if isinstance(l, torch.nn.Linear)]
     assert len(phi) == 4 and all(l.out_features == 128 for l in phi)
-    assert [tuple(w.shape) for w in net.f_y.weights] == [(6, 166, 128), (6, 128, 64), (6, 64, 2)]
+    # f_y reads [r, ridge read-out, h, z] = 6 + 6 + 128 + 32; the paper's literal wiring (no ridge) 166
+    assert [tuple(w.shape) for w in net.f_y.weights] == [(6, 172, 128), (6, 128, 64), (6, 64, 2)]
+    assert tuple(CCHPNet(CCHPConfig(ridge_dim=None)).f_y.weights[0].shape) == (6, 166, 128)
     assert m.name == "cchp" and m.uses_context and RANP().net.cell.input_size == 32
 
 
@@ -75,6 +77,7 @@ def _ctx(net, b):
     bb, k = idx.shape
     tc = pf.shape[1]
     ctx = net._pack(h[idx].reshape(bb, k * tc, -1), py[idx].reshape(bb, k * tc, -1), pm[idx].reshape(bb, k * tc))
+    ctx.ridge_w = net.pooled_context(h, b)[0].ridge_w
     return ctx, ctx.prior[0]
 
 
@@ -138,12 +141,14 @@ def _reference_decode(net, feat, ctx, z, y_true, p_tf, gen):
     b, t_len, _ = feat.shape
     state = (feat.new_zeros(b, net.config.hidden), feat.new_zeros(b, net.config.hidden))
     y_prev, proj, means, stds = feat.new_zeros(b, 6), net.feat_proj(feat), [], []
+    ridge = net.ridge_features(feat) @ ctx.ridge_w if net.ridge is not None else None  # (B, T, 6)
     for t in range(t_len):
         state = net.cell_step(proj[:, t], y_prev, state)
         q = net.keys_of(state[0])
         scores = (ctx.keys * q[:, None, :]).sum(-1) / q.shape[-1] ** 0.5
         w = torch.softmax(scores.masked_fill(ctx.mask <= 0, float("-inf")), dim=1)
-        mu, sd = net.head((w[:, :, None] * ctx.y).sum(1), state[0], z)
+        r = (w[:, :, None] * ctx.y).sum(1)
+        mu, sd = net.head(r if ridge is None else torch.cat([r, ridge[:, t]], 1), state[0], z)
         means.append(mu)
         stds.append(sd)
         use = torch.rand(b, 1, generator=gen) < p_tf
@@ -163,15 +168,16 @@ def test_decoder_has_the_reference_values_and_gradients(p_tf):
     h_c = torch.randn(b, length, TINY["hidden"], requires_grad=True)
     y_c, mask = torch.randn(b, length, 6), torch.ones(b, length)
     mask[1, 9:] = 0.0
+    ridge_w = torch.randn(b, net.config.ridge_dim + 1, 6, requires_grad=True)
 
     def run(decoder):
         net.zero_grad()
-        z.grad = h_c.grad = None
-        ctx = Encoded(h_c, net.keys_of(h_c), y_c, mask)
+        z.grad = h_c.grad = ridge_w.grad = None
+        ctx = Encoded(h_c, net.keys_of(h_c), y_c, mask, ridge_w=ridge_w)
         mu, sd = decoder(feat, ctx, z, y, p_tf, torch.Generator().manual_seed(5))[:2]
         (mu.sin().sum() + sd.log().sum()).backward()
         grads = [torch.zeros_like(p) if p.grad is None else p.grad.clone() for p in net.parameters()]
-        return [mu.detach(), sd.detach(), z.grad.clone(), h_c.grad.clone(), *grads]
+        return [mu.detach(), sd.detach(), z.grad.clone(), h_c.grad.clone(), ridge_w.grad.clone(), *grads]
 
     ref = run(lambda *a: _reference_decode(net, *a))
     for a, r in zip(run(net.decode), ref):
@@ -200,6 +206,13 @@ def test_training_loss_equals_the_plain_composition(data, autoregressive):
         y_c = py[idx.clamp_min(0)].reshape(b, k * tc, -1)
         m_c = (pm[idx.clamp_min(0)] * keep).reshape(b, k * tc)
         ctx = net._pack(h_c, y_c, m_c)
+        # the ridge read-out's weights, written plainly: (Phi^T M Phi / n + lambda I)^-1 Phi^T M Y / n
+        phi = net.ridge_features(pf[idx.clamp_min(0)].reshape(b * k, tc, -1)).reshape(b, k * tc, -1)
+        pm_ = phi * m_c[..., None]
+        n = m_c.sum(1)[:, None, None]
+        eye = torch.eye(phi.shape[-1])
+        ctx.ridge_w = torch.linalg.solve(pm_.transpose(1, 2) @ phi / n + net.ridge_log_lambda.exp() * eye,
+                                         pm_.transpose(1, 2) @ y_c / n)
         post = net.latent(torch.cat([h_c, h_t], 1), torch.cat([y_c, ty], 1), torch.cat([m_c, tm], 1))
         z = post[0] + post[1] * torch.randn(post[0].shape, generator=gen)
         if autoregressive:

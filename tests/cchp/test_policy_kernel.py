@@ -45,11 +45,14 @@ def _torch_steps(m, ctx, x, z=None):
         enc = m.encode(ctx)
         z = enc.prior[0] if z is None else torch.from_numpy(z)[None]
         state = (torch.zeros(1, net.config.hidden), torch.zeros(1, net.config.hidden))
-        y_prev, stream, out, att = torch.zeros(1, 6), FeatureStream(m.rate_hz), [], []
+        y_prev, stream, out, att, seen = torch.zeros(1, 6), FeatureStream(m.rate_hz), [], [], []
         for f in x:
             feat = torch.from_numpy(norm.feat(stream.push(f)))[None]
+            seen.append(feat)
             state = net.cell_step(net.feat_proj(feat), y_prev, state)
             r, w = net.attend(net.keys_of(state[0]), enc)
+            if net.ridge is not None:  # the ridge read-out of all frames so far, the last one's
+                r = torch.cat([r, (net.ridge_features(torch.stack(seen, 1)) @ enc.ridge_w)[:, -1]], 1)
             mu, _ = net.head(r, state[0], z)
             y_prev = mu if net.config.autoregressive else y_prev
             out.append(norm.y_out(mu[0].numpy()))
@@ -67,6 +70,10 @@ def _close(a, b):
     (CCHP, dict(key_dim=None)),
     (CCHP, dict(f_hand=(12,), f_y=(10,))),
     (CCHP, dict(f_hand=(16, 12, 8, 6), f_y=(16, 12, 8))),
+    (CCHP, dict(ridge_dim=None)),
+    (RANP, dict(autoregressive=False, ridge_dim=None)),
+    (CCHP, dict(ridge_dim=3, ridge_taps=4, ridge_stride=5)),  # reach 16 frames
+    (CCHP, dict(ridge_dim=3, ridge_taps=1, ridge_stride=1)),
 ])
 def test_stepper_equals_the_torch_decoder_frame_by_frame(make, over):
     rng = np.random.default_rng(1)

@@ -1,0 +1,97 @@
+"""The context ridge read-out of CCHP / RANP (cchp.model: ridge_features, ridge_solve, the two context paths)."""
+
+from __future__ import annotations
+
+import importlib.util
+import pathlib
+
+import numpy as np
+import pytest
+import torch
+
+from cchp.data import Normaliser, load_split_data, make_batch
+from cchp.errors import DataError
+from cchp.model import CCHPConfig, CCHPNet
+_spec = importlib.util.spec_from_file_location("ridge_toy_clips", pathlib.Path(__file__).with_name("toy_clips.py"))
+toy = importlib.util.module_from_spec(_spec)
+_spec.loader.exec_module(toy)
+
+TINY = dict(hidden=16, d_z=4, f_hand=(16, 8), f_phi=(16,), f_y=(16, 8), key_dim=8, ridge_dim=5, ridge_taps=3,
+            ridge_stride=2)
+
+
+@pytest.fixture(scope="module")
+def data(tmp_path_factory):
+    torch.set_num_threads(1)
+    root, _ = toy.make_dataset(tmp_path_factory.mktemp("toy"), n_users=3, clips_per_user=8, n=20)
+    return load_split_data(root, "toy")
+
+
+def test_ridge_features_are_causal_and_reach_taps_times_stride():
+    torch.manual_seed(0)
+    net = CCHPNet(CCHPConfig(**TINY))
+    feat = torch.randn(2, 30, net.config.n_features)
+    phi = net.ridge_features(feat)
+    assert phi.shape == (2, 30, 6) and torch.all(phi[..., -1] == 1)
+    later = feat.clone()
+    later[:, 20:] += 5.0
+    moved = net.ridge_features(later)
+    assert torch.equal(phi[:, :20], moved[:, :20])  # the future never leaks in
+    early = feat.clone()
+    early[:, 14] += 5.0  # taps t, t - 2, t - 4: frames 14, 16 and 18 see it, no other
+    seen = (net.ridge_features(early) != phi).any(-1).any(0)
+    assert torch.nonzero(seen)[:, 0].tolist() == [14, 16, 18]
+
+
+def test_ridge_solve_equals_numpy_ridge_regression():
+    torch.manual_seed(1)
+    net = CCHPNet(CCHPConfig(**TINY, ridge_lambda=0.3)).double()
+    feat, y = torch.randn(1, 40, net.config.n_features, dtype=torch.float64), torch.randn(1, 40, 6, dtype=torch.float64)
+    mask = torch.ones(1, 40, dtype=torch.float64)
+    mask[0, 35:] = 0.0
+    gram, cross = net.ridge_moments(feat, y, mask)
+    w = net.ridge_solve(gram, cross, mask.sum(1))[0].detach().numpy()
+    phi = net.ridge_features(feat)[0, :35].detach().numpy()
+    yy = y[0, :35].numpy()
+    # min mean |y - phi W|^2 + lambda |W|^2 as a stacked least-squares problem
+    lam = float(net.ridge_log_lambda.detach().exp())  # 0.3 up to its float32 log
+    assert abs(lam - 0.3) < 1e-6
+    a = np.vstack([phi / np.sqrt(35), np.sqrt(lam) * np.eye(phi.shape[1])])
+    b = np.vstack([yy / np.sqrt(35), np.zeros((phi.shape[1], 6))])
+    ref = np.linalg.lstsq(a, b, rcond=None)[0]
+    np.testing.assert_allclose(w, ref, rtol=1e-8, atol=1e-10)
+
+
+def test_pooled_batch_and_encoded_context_give_the_same_ridge_weights(data):
+    torch.manual_seed(2)
+    net = CCHPNet(CCHPConfig(**TINY))
+    norm = Normaliser.fit(data.train)
+    target = data.train[0]
+    ctx = [c for c in data.train if c.user == target.user and c.id != target.id][:3]
+    batch = make_batch([target], [ctx], norm)
+    with torch.no_grad():
+        pooled, _, _ = net.pooled_context(net.encode_sequences(batch["pool_feat"], batch["pool_y"]), batch)
+        from cchp.model import context_batch
+
+        enc = net.encode_context(*context_batch([(c.x, c.y) for c in ctx], norm, data.rate_hz))
+    torch.testing.assert_close(pooled.ridge_w, enc.ridge_w, rtol=1e-4, atol=1e-5)
+
+
+def test_ridge_readout_reaches_the_heads_and_gets_gradients(data):
+    torch.manual_seed(3)
+    net = CCHPNet(CCHPConfig(**TINY))
+    norm = Normaliser.fit(data.train)
+    targets = data.train[:4]
+    ctxs = [[c for c in data.train if c.user == t.user and c.id != t.id][:3] for t in targets]
+    loss, _ = net.loss(make_batch(targets, ctxs, norm), 0.5, torch.Generator().manual_seed(0))
+    loss.backward()
+    assert net.ridge.weight.grad.abs().sum() > 0 and net.ridge_log_lambda.grad.abs() > 0
+
+
+def test_old_configs_have_no_ridge_and_bad_ridge_sizes_are_refused():
+    old = {k: v for k, v in CCHPConfig().to_dict().items() if not k.startswith("ridge")}
+    assert CCHPConfig.from_dict(old).ridge_dim is None and CCHPNet(CCHPConfig.from_dict(old)).ridge is None
+    assert CCHPConfig.from_dict(CCHPConfig().to_dict()) == CCHPConfig()
+    for bad in (dict(ridge_dim=0), dict(ridge_in=0), dict(ridge_taps=0), dict(ridge_stride=0), dict(ridge_lambda=0.0)):
+        with pytest.raises(DataError):
+            CCHPConfig(**bad)
