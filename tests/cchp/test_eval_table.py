@@ -130,6 +130,21 @@ def test_cli_errors_are_one_line(ds, tmp_path, capsys):
     assert "no checkpoint" in capsys.readouterr().err
 
 
+def test_cli_ridge_dim(ds, tmp_path, capsys):
+    from cchp.checkpoint import load_model
+
+    for bad in (["--model", "lstm", "--ridge-dim", "8"], ["--ridge-dim", "-1"]):
+        assert main(["train", str(ds), "--split", "toy", "-o", str(tmp_path / "m.pt"), *bad]) == 2
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and "--ridge-dim" in err[0]
+    for dim, want in (("0", None), ("5", 5)):
+        out = tmp_path / f"r{dim}.pt"
+        assert main(["train", str(ds), "--split", "toy", "--model", "ranp", "--steps", "2", "--val-every", "1",
+                     "--batch-size", "2", "-o", str(out), "--ridge-dim", dim, "--json"]) == 0
+        capsys.readouterr()
+        assert load_model(out).config.ridge_dim == want
+
+
 def test_cli_train_mc(ds, tmp_path, capsys):
     assert main(["train", str(ds), "--split", "toy", "--model", "mc", "-o", str(tmp_path / "mc.pt"), "--json"]) == 0
     assert json.loads(capsys.readouterr().out)["model"] == "mc"
