@@ -77,11 +77,13 @@ swings round to point back (0.5-1 s at the turn's rate limit), stays
 extended while the box returns, and swings back after the box has stopped,
 so the hand speed puts the delay about 0.4 s late, and the finger's
 extension (a plateau against the box's bell) and the hand's shape put it
-2-5 frames early on the returns (bench/bench_lag.py, per-phase delays). The
-wrist alone, which such a hand translates by a fraction of the commanded
-displacement, has the box's timing on the returns (within a frame, median
-of the cues) but little motion, so :func:`wrist_speed` averages it over
-0.8 s; with it the pointing users of seeds 3-7 are within one frame.
+2-5 frames early on the returns (per-cue delays of each feature, seeds 3-7).
+The wrist alone, which such a hand translates by a fraction of the commanded
+displacement, has the box's timing (median per-cue error -0.1 frames on
+translations) but little motion, which keypoint noise and spasmodic jerks
+drown, so :func:`wrist_speed` takes a running median and a 0.8 s average of
+its position first; with it the pointing users of seeds 3-9 are within one
+frame (bench/bench_lag.py).
 
 Cues a user performed another way (an improvised clip) or with a jerk have
 their own delay, several frames off; :func:`estimate_lag_per_cue` leaves
@@ -90,6 +92,7 @@ those out of the delay (``OUTLIER_*``) but not out of ``stderr_s``.
 
 from __future__ import annotations
 
+import warnings
 from dataclasses import dataclass, replace
 
 import numpy as np
@@ -113,18 +116,37 @@ def hand_speed(x: np.ndarray, dt: float, smooth_s: float = 0.3) -> np.ndarray:
         return np.where(count > 0, np.where(ok, speed, 0.0).sum(axis=1) / count, np.nan)
 
 
-def wrist_speed(x: np.ndarray, dt: float, smooth_s: float = 0.8) -> np.ndarray:
+def wrist_speed(x: np.ndarray, dt: float, smooth_s: float = 0.8, median_s: float = 0.6) -> np.ndarray:
     """(n, 21, 3) keypoints [m] on a grid ``dt`` s apart -> (n,) speed of the wrist keypoint [m/s].
 
     The wrist is the one keypoint that a turn of the hand about the wrist does not move, so its speed
     is the hand's translation speed alone: for pointing users, whose wrist drifts along the
     commanded translation (a few cm) while the finger turns and extends, a speed proxy with the
-    box's timing. It moves little, so it is averaged over a longer centred window (``smooth_s``)
-    than :func:`hand_speed`'s; NaN where the wrist is missing.
+    box's timing. It moves little, so a spasmodic jerk (out and back by centimetres in 0.2 s) or
+    keypoint noise would drown it: the position first goes through a centred running median over
+    ``median_s`` (which removes an out-and-back bump shorter than half of it and leaves a monotone
+    move, such as a cue's or a return's, as it is, without delay), then a centred average over
+    ``smooth_s``, longer than :func:`hand_speed`'s. NaN where the wrist is missing.
     """
-    xs = _smoothed(np.asarray(x)[:, :1], dt, smooth_s)[:, 0]
+    p = _running_median(np.asarray(x, dtype=float)[:, 0], 2 * int(round(median_s / dt / 2)) + 1)
+    xs = _smoothed(p[:, None], dt, smooth_s)[:, 0]
     v = np.gradient(xs, dt, axis=0) if xs.shape[0] > 1 else np.zeros_like(xs)
     return np.linalg.norm(v, axis=1)
+
+
+def _running_median(s: np.ndarray, w: int) -> np.ndarray:
+    """Centred running median over ``w`` (odd) samples along axis 0 of (n, d), NaN-aware (NaN where
+    no more than half of a window is finite)."""
+    h = w // 2
+    if h == 0 or s.shape[0] == 0:
+        return s.copy()
+    pad = np.full((h,) + s.shape[1:], np.nan)
+    win = np.lib.stride_tricks.sliding_window_view(np.concatenate([pad, s, pad]), w, axis=0)  # (n, d, w)
+    ok = np.isfinite(win).sum(axis=-1) > h
+    with np.errstate(invalid="ignore"), warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)  # all-NaN windows: NaN, as intended
+        med = np.nanmedian(win, axis=-1)
+    return np.where(ok, med, np.nan)
 
 
 def pose_offset(x: np.ndarray, t_ns: np.ndarray, windows, dt: float, smooth_s: float = 0.3,

@@ -7,9 +7,13 @@ follows the user's intent ``user lag + delay`` late, so the pure delay of the
 box behind the hand is ``delay``), the estimate, the error in frames (30 Hz),
 whether the estimate is marked reliable, its correlation peak and per-cue
 standard error, the hand feature chosen for most cues (and how many cues
-took each, ``annotate.lag.estimate_lag_per_cue``); then a summary: the
-largest error among the reliable users (the acceptance: under one frame)
-and the unreliable count per family.
+took each, ``annotate.lag.estimate_lag_per_cue``), the cues left out as
+outliers, and whether the generator made the user consistent (``C``) or not
+(``I``: an improvised mapping in most clips, whose lag should not be
+trusted); then a summary: the largest error among the reliable users (the
+acceptance: under one frame), how many consistent users are reliable and
+how many inconsistent ones are (should be none), and the unreliable count
+per family.
 
 A second error column compares with the delay of the box's *motion* behind
 the hand's, which is what a tracker can measure. From generator version 2
@@ -51,6 +55,11 @@ FRAME_S = 1 / 30
 def truth_of(path: Path) -> tuple[str, float, float]:
     """(family, handler delay [s], delay of the box's motion behind the hand's [s]) of one
     synthetic recording (see the module docstring for the second)."""
+    return _truth(path)[:3]
+
+
+def _truth(path: Path) -> tuple[str, float, float, bool]:
+    """:func:`truth_of` and whether the user is consistent (``/truth/style``)."""
     import numpy as np
 
     from collect.recording import open_recording
@@ -64,12 +73,13 @@ def truth_of(path: Path) -> tuple[str, float, float]:
         raise SystemExit(f"{path}: no synthetic truth (handler, style, protocol): not a `cchp datasets synth` "
                          "recording")
     family, delay = style.get("family", "?"), float(handler["delay_s"])
+    consistent = bool(style.get("consistent", True))
     if int(rec.metadata.get("synthetic", {}).get("generator_version", "1")) >= 2:
-        return family, delay, delay  # consistent timing conventions: the motion delay is the delay
+        return family, delay, delay, consistent  # consistent timing conventions: the motion delay is the delay
     late = float(style["lag_s"]) + delay
     r0 = np.array([w.return_start_s for w in session_timeline(rec.protocol, rate_hz=1 / FRAME_S).cues]) + late
     rounding = float(np.mean(np.ceil(r0 / FRAME_S - 1e-9) - r0 / FRAME_S))  # returns start on the next frame
-    return family, delay, delay + (_motion_offset(family) + rounding) * FRAME_S
+    return family, delay, delay + (_motion_offset(family) + rounding) * FRAME_S, consistent
 
 
 def _motion_offset(family: str) -> float:
@@ -84,7 +94,7 @@ def run(rec_dir: Path) -> list[dict]:
 
     rows = []
     for path in sorted(rec_dir.glob("*.mcap")):
-        family, delay, motion = truth_of(path)
+        family, delay, motion, consistent = _truth(path)
         c0 = time.process_time()
         d = derive_recording(path)
         lag = d.report["lag"]
@@ -93,13 +103,14 @@ def run(rec_dir: Path) -> list[dict]:
                      "motion_s": motion, "err_motion_frames": (lag["lag_s"] - motion) / FRAME_S,
                      "peak": lag["peak"], "stderr_frames": (lag["stderr_s"] or float("nan")) / FRAME_S,
                      "feature": lag["feature"], "features": lag.get("features", {}),
+                     "consistent": consistent, "outliers": lag.get("n_outliers", 0),
                      "cpu_s": time.process_time() - c0})
         r = rows[-1]
-        print(f"{r['user']} {family:10s} true {delay * 1e3:5.1f} ms (motion {motion * 1e3:5.1f})  "
+        print(f"{r['user']} {family:10s} {'C' if consistent else 'I'} true {delay * 1e3:5.1f} ms (motion {motion * 1e3:5.1f})  "
               f"est {r['est_s'] * 1e3:6.1f} ms  err {r['err_frames']:+6.2f} frames "
               f"(vs motion {r['err_motion_frames']:+6.2f})  reliable {str(r['reliable']):5s}  "
               f"peak {r['peak']:.2f}  se {r['stderr_frames']:5.2f} frames  ({r['feature']} "
-              f"{' '.join(f'{k}:{v}' for k, v in r['features'].items())}, "
+              f"{' '.join(f'{k}:{v}' for k, v in r['features'].items())}; {r['outliers']} outlier cues; "
               f"derive {r['cpu_s']:.1f} s CPU)", flush=True)
     return rows
 
@@ -119,7 +130,11 @@ def summary(rows: list[dict]) -> str:
     for r in ok:
         fam_worst[r["family"]] = max(fam_worst[r["family"]], abs(r["err_frames"]))
     per_worst = ", ".join(f"{f} {e:.2f}" for f, e in sorted(fam_worst.items()))
-    return (f"summary: {len(ok)}/{len(rows)} reliable, max |error| of the reliable {worst:.2f} frames "
+    cons = [r for r in rows if r["consistent"]]
+    n_bad = sum(1 for r in rows if r["reliable"] and not r["consistent"])
+    return (f"summary: {len(ok)}/{len(rows)} reliable (consistent users {sum(r['reliable'] for r in cons)}/"
+            f"{len(cons)}, inconsistent {n_bad}/{len(rows) - len(cons)}), "
+            f"max |error| of the reliable {worst:.2f} frames "
             f"(acceptance < 1: {'met' if worst < 1 else 'NOT met'}; {motion}); max |error| per family "
             f"(reliable): {per_worst}; unreliable per family: {per}")
 

@@ -96,11 +96,11 @@ def test_shape_and_articulation_offsets_ignore_what_they_should():
     assert np.allclose(ar[late], 0.03 / 20)  # the index tip 3 cm further out, over the 20 non-wrist points
 
 
-def test_a_generated_pointing_user_is_no_longer_seconds_off(tmp_path):
+def test_a_generated_pointing_user_is_within_one_frame_and_trusted(tmp_path):
     """Pointing users code translation as a held, rate-limited pose and rotation as a turn of the
-    hand; one feature for the whole recording put the lag 9-13 frames late (bench/bench_lag.py).
-    The per-cue choice gets within a few frames; within one frame it does not reliably get (the
-    docstring of annotate.lag says why), so this checks < 3 frames."""
+    hand; one feature for the whole recording put the lag 9-13 frames late, the per-cue choice without
+    the wrist's speed 1-4 frames off and not trusted (bench/bench_lag.py). With the wrist's speed
+    (annotate.lag.wrist_speed) the acceptance holds: within one frame, and marked reliable."""
     from annotate.derive import derive_recording
     from collect.recording import open_recording
     from collect.synth.generate import generate
@@ -111,5 +111,5 @@ def test_a_generated_pointing_user_is_no_longer_seconds_off(tmp_path):
                    processes=1, progress=False).recordings[0]
     delay = json.loads(open_recording(rec).metadata["synthetic"]["handler"])["delay_s"]
     lag = derive_recording(rec).report["lag"]
-    assert abs(lag["lag_s"] - delay) / DT < 3
-    assert lag["n_segments"] == 12 and lag["features"].get("hand_speed", 0) < 12
+    assert abs(lag["lag_s"] - delay) / DT < 1 and lag["reliable"]
+    assert lag["n_segments"] == 12 and lag["features"].get("wrist_speed", 0) >= 4

@@ -96,3 +96,15 @@ def test_the_smoothing_window_is_centred_whatever_its_length():
         for speed in (wrist_speed(x, DT, smooth_s), hand_speed(x, DT, smooth_s)):
             assert int(np.nanargmax(speed)) == c
             np.testing.assert_allclose(speed[c - 40:c], speed[c + 40:c:-1], rtol=1e-9, atol=1e-12)
+
+
+def test_a_spasmodic_jerk_of_the_wrist_is_no_motion():
+    """An out-and-back jerk (3 cm over 0.18 s, as collect.synth.noise makes them) of a still wrist would
+    read as a quick move after plain smoothing; the running median takes it out."""
+    t = np.arange(300) * DT
+    u = (t - 5.0) / 0.18
+    bump = np.where((u > 0) & (u < 1), np.sin(np.pi * u) ** 2, 0.0) * 0.03
+    x = np.zeros((t.size, 21, 3))
+    x[:, :, 1] = bump[:, None]
+    assert np.nanmax(wrist_speed(x, DT, median_s=DT)) > 0.005  # no median: a 5 mm/s blip or more
+    assert np.nanmax(wrist_speed(x, DT)) < 1e-12
