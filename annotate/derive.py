@@ -169,8 +169,9 @@ def _lag(t_h, xyz, conf, bt: BoxTwist, windows, protocol, config: DeriveConfig) 
     cue (:func:`annotate.lag.estimate_lag_per_cue`) among the hand speed (displacement-coded
     styles, and pointing users' rotations), the wrist's speed (the hand's translation alone: pointing
     users' translations), the offset from the pre-cue pose (rate control), the wrist-relative shape
-    offset and the fingers' articulation; ``feature`` is the one chosen for most cues, ``features``
-    counts them all; cues whose own delay is an outlier are left out of the delay (``n_outliers``)."""
+    offset and the fingers' articulation, or a pair of them (``"a+b"``: a cue that translates and
+    rotates at once); ``feature`` is the one chosen for most cues, ``features`` counts them all;
+    cues whose own delay is an outlier are left out of the delay (``n_outliers``)."""
     step = 1e9 / config.clip.rate_hz
     lo, hi = max(t_h[0], bt.t_ns[0]), min(t_h[-1], bt.t_ns[-1])
     if hi - lo < 5 * step:
@@ -194,7 +195,7 @@ def _lag(t_h, xyz, conf, bt: BoxTwist, windows, protocol, config: DeriveConfig) 
         handler, chosen = estimate_lag_per_cue(candidates, b, dt, segments, config.lag_min_s, config.lag_max_s)
     except DataError:
         raise DataError("cannot estimate the handler's lag: too few frames with both hand and box tracked") from None
-    counts = {k: chosen.count(k) for k in candidates if chosen.count(k)}
+    counts = {k: chosen.count(k) for k in dict.fromkeys(c for c in chosen if c is not None)}  # "a+b": a pair
     feature = max(counts, key=counts.get) if counts else None
     try:
         reaction = estimate_lag(cue_speed(grid, windows), b, dt, 0.0, config.lag_max_s).to_dict()

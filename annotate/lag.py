@@ -39,9 +39,10 @@ wide spread.
 
 Signals (all (n,) on the same uniform grid, ``dt`` seconds apart):
 
-- hand activity, one of these per cue (:func:`estimate_lag_per_cue`: the
-  candidate that follows the box best at the delay common to all cues; the
-  chosen ones, standardised per cue, make one activity):
+- hand activity, one of these per cue, or a positive combination of two
+  for a cue that translates and turns at once (:func:`estimate_lag_per_cue`:
+  the candidate or pair that follows the box best at the delay common to all
+  cues; the chosen ones, standardised per cue, make one activity):
 
   - the mean over the visible keypoints of the keypoint speed [m/s]
     (:func:`hand_speed`), which sees translations and rotations alike and
@@ -367,19 +368,24 @@ def estimate_lag_per_cue(candidates: dict[str, np.ndarray], box: np.ndarray, dt:
                          min_lag_s: float = -0.5, max_lag_s: float = 2.0,
                          min_overlap: int = 60) -> tuple[LagEstimate, list[str | None]]:
     """Pure delay of ``box`` (n,) behind a hand activity chosen per cue among ``candidates``
-    (name -> (n,) activity), and the name chosen for each of ``segments`` (None: no data).
+    (name -> (n,) activity) and their pairs, and the name chosen for each of ``segments``
+    (``"a+b"`` for a pair; None: no data).
 
     A user may code one kind of cue by moving and another by holding a pose
     (pointing users: translation as a held pointing pose, rotation as a turn
-    of the hand), so no single feature fits a whole recording. Per segment
-    each candidate is standardised over the segment and correlated with the
-    box activity at every delay in ``[min_lag_s, max_lag_s]`` (the box may
-    run past the segment by the largest delay, as for ``stderr_s``); the
+    of the hand), so no single feature fits a whole recording, and a cue that
+    asks for a translation and a rotation at once may show in two features
+    (the wrist's speed and the hand's turn), while the box activity adds both.
+    Per segment each candidate is standardised over the segment and
+    correlated with the box activity at every delay in ``[min_lag_s,
+    max_lag_s]`` (the box may run past the segment by the largest delay, as
+    for ``stderr_s``), and so is each pair's least-squares combination with
+    positive weights (:func:`_pair_curve`, its multiple correlation); the
     delay is the one at which the mean over segments of the best
-    candidate's correlation is highest, and each segment takes the candidate
-    that is best at that common delay. Choosing per segment at each segment's
-    own best delay would let a wrong feature win at a wrong delay. The chosen
-    candidates, standardised per segment and scaled to the box activity's
+    combination's correlation is highest, and each segment takes the
+    combination that is best at that common delay. Choosing per segment at each
+    segment's own best delay would let a wrong feature win at a wrong delay. The
+    chosen combinations, standardised per segment and scaled to the box activity's
     spread there, and the box activity less its mean per segment, are then
     joined into one pair of activities for :func:`estimate_lag` (sub-sample
     delay, ``peak``, ``stderr_s``): cues weigh as the box's activity does, as
@@ -410,16 +416,9 @@ def estimate_lag_per_cue(candidates: dict[str, np.ndarray], box: np.ndarray, dt:
         raise DataError("hand and box activities must be (n,) arrays of one length")
     n = box.size
     lags = np.arange(int(np.floor(min_lag_s / dt)), int(np.ceil(max_lag_s / dt)) + 1)
-    reach = int(max(lags.max(), 0))
     segs = [(max(0, int(lo)), min(n, int(hi))) for lo, hi in segments]
-    curves = np.full((len(segs), len(names), lags.size), -np.inf)
-    for i, (lo, hi) in enumerate(segs):
-        if hi - lo < 3:
-            continue
-        for j, h in enumerate(hands):
-            c = _segment_curve(_standardised(h[lo:hi]), box, lo, hi, lags, reach, max(10, (hi - lo) // 3))
-            curves[i, j] = np.where(np.isfinite(c), c, -np.inf)
-    best = curves.max(axis=1)  # (segments, lags): the best candidate's correlation
+    combos, curves, weights = _combination_curves(hands, box, segs, lags)
+    best = curves.max(axis=1)  # (segments, lags): the best combination's correlation
     seen = np.isfinite(best)
     if not seen.any():
         raise DataError("cannot estimate the handler's lag: hand and box activities do not overlap or do not "
@@ -428,22 +427,89 @@ def estimate_lag_per_cue(candidates: dict[str, np.ndarray], box: np.ndarray, dt:
         score = np.where(seen, best, 0.0).sum(axis=0) / seen.sum(axis=0)
     score[seen.sum(axis=0) == 0] = -np.inf
     k = int(np.argmax(score))
+    chosen, hand_c, box_c = _joined(names, hands, box, segs, combos, curves[:, :, k], weights[..., k])
+    used = {c for c in chosen if c is not None}
+    if len(used) == 1 and "+" not in next(iter(used)):  # one feature for every cue: the plain fit, unscaled
+        hand_c, box_c = np.asarray(candidates[used.pop()], dtype=float), box
+    return _fit_without_outliers(hand_c, box_c, dt, lags, segs, min_lag_s, max_lag_s, min_overlap), chosen
+
+
+def _joined(names: list[str], hands: list[np.ndarray], box: np.ndarray, segs, combos, at_k: np.ndarray,
+            weights: np.ndarray) -> tuple[list[str | None], np.ndarray, np.ndarray]:
+    """Per segment the best combination at the common delay (``at_k`` (segments, combos) correlations,
+    ``weights`` (segments, combos, 2) of the pairs) and the joined activities (n,) each: the chosen
+    combination standardised per segment and scaled to the box activity's spread there, and the box
+    activity less its mean per segment (NaN outside the segments)."""
+    n = box.size
     chosen: list[str | None] = []
     hand_c, box_c = np.full(n, np.nan), np.full(n, np.nan)
     for i, (lo, hi) in enumerate(segs):
-        if not np.isfinite(curves[i, :, k]).any():
+        if not np.isfinite(at_k[i]).any():
             chosen.append(None)
             continue
-        j = int(np.argmax(curves[i, :, k]))
-        chosen.append(names[j])
+        c = int(np.argmax(at_k[i]))
+        chosen.append("+".join(names[j] for j in combos[c]))
+        w = weights[i, c] if len(combos[c]) == 2 else np.ones(1)
+        mix = sum(wj * _standardised(hands[j][lo:hi]) for wj, j in zip(w, combos[c]))
         ok = np.isfinite(box[lo:hi])
         scale = float(box[lo:hi][ok].std()) if ok.sum() >= 3 else np.nan
-        hand_c[lo:hi] = _standardised(hands[j][lo:hi]) * scale
+        hand_c[lo:hi] = _standardised(mix) * scale
         box_c[lo:hi] = box[lo:hi] - (box[lo:hi][ok].mean() if ok.any() else np.nan)
-    used = {c for c in chosen if c is not None}
-    if len(used) == 1:  # one feature for every cue: the plain fit, unscaled
-        hand_c, box_c = np.asarray(candidates[used.pop()], dtype=float), box
-    return _fit_without_outliers(hand_c, box_c, dt, lags, segs, min_lag_s, max_lag_s, min_overlap), chosen
+    return chosen, hand_c, box_c
+
+
+#: a pair of candidates more correlated than this over a segment is one feature twice: not combined
+MAX_PAIR_CORR = 0.95
+#: a pair counts only where the smaller weight is at least this share of the larger: both features carry
+#: part of the box's activity (a cue's translation and its rotation), rather than one feature and a
+#: little of another fitted to its noise
+PAIR_MIN_SHARE = 0.25
+
+
+def _combination_curves(hands: list[np.ndarray], box: np.ndarray, segs, lags: np.ndarray):
+    """Per segment the correlation with ``box`` (n,) at each delay in ``lags`` of each candidate in
+    ``hands`` ((n,) each) and of each pair's positive combination. Returns ``combos`` (index tuples),
+    ``curves`` (segments, combos, lags) (-inf where none) and ``weights`` (segments, combos, 2, lags),
+    the pairs' weights on their standardised candidates (NaN for single candidates)."""
+    m = len(hands)
+    combos = [(j,) for j in range(m)] + [(i, j) for i in range(m) for j in range(i + 1, m)]
+    reach = int(max(lags.max(), 0))
+    curves = np.full((len(segs), len(combos), lags.size), -np.inf)
+    weights = np.full((len(segs), len(combos), 2, lags.size), np.nan)
+    for s, (lo, hi) in enumerate(segs):
+        if hi - lo < 3:
+            continue
+        a = [_standardised(h[lo:hi]) for h in hands]
+        r = [_segment_curve(x, box, lo, hi, lags, reach, max(10, (hi - lo) // 3)) for x in a]
+        for c, combo in enumerate(combos):
+            if len(combo) == 1:
+                v = r[combo[0]]
+            else:
+                v, weights[s, c] = _pair_curve(a[combo[0]], a[combo[1]], r[combo[0]], r[combo[1]])
+            curves[s, c] = np.where(np.isfinite(v), v, -np.inf)
+    return combos, curves, weights
+
+
+def _pair_curve(a1: np.ndarray, a2: np.ndarray, r1: np.ndarray, r2: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Multiple correlation (lags,) of the least-squares fit ``w1 a1 + w2 a2`` to the box activity, from
+    the standardised candidates ``a1``, ``a2`` (m,) of one segment and their correlations ``r1``, ``r2``
+    (lags,) with it: ``R^2 = (r1^2 + r2^2 - 2 r1 r2 r12) / (1 - r12^2)``, ``w1 ~ r1 - r2 r12``,
+    ``w2 ~ r2 - r1 r12``; NaN where a weight is not positive (a hand activity that counts against the
+    box's is no model of it) or below ``PAIR_MIN_SHARE`` of the other, or where ``|r12| >
+    MAX_PAIR_CORR``. Also the weights (2, lags)."""
+    ok = np.isfinite(a1) & np.isfinite(a2)
+    nan = np.full((2, r1.size), np.nan)
+    if ok.sum() < 3:
+        return nan[0], nan
+    r12 = float(np.corrcoef(a1[ok], a2[ok])[0, 1])
+    if not abs(r12) <= MAX_PAIR_CORR:
+        return nan[0], nan
+    w = np.stack([r1 - r2 * r12, r2 - r1 * r12])
+    with np.errstate(invalid="ignore"):
+        r2_multi = (r1 * r1 + r2 * r2 - 2.0 * r1 * r2 * r12) / (1.0 - r12 * r12)
+        good = (np.all(w > 0, axis=0) & np.isfinite(r2_multi)
+                & (w.min(axis=0) >= PAIR_MIN_SHARE * w.max(axis=0)))
+    return np.where(good, np.sqrt(np.clip(r2_multi, 0.0, 1.0)), np.nan), np.where(good, w, np.nan)
 
 
 def _fit_without_outliers(hand: np.ndarray, box: np.ndarray, dt: float, lags: np.ndarray, segs,

@@ -106,7 +106,8 @@ def run(rec_dir: Path) -> list[dict]:
                      "consistent": consistent, "outliers": lag.get("n_outliers", 0),
                      "cpu_s": time.process_time() - c0})
         r = rows[-1]
-        print(f"{r['user']} {family:10s} {'C' if consistent else 'I'} true {delay * 1e3:5.1f} ms (motion {motion * 1e3:5.1f})  "
+        print(f"{r['user']} {family:10s} {'C' if consistent else 'I'} true {delay * 1e3:5.1f} ms "
+              f"(motion {motion * 1e3:5.1f})  "
               f"est {r['est_s'] * 1e3:6.1f} ms  err {r['err_frames']:+6.2f} frames "
               f"(vs motion {r['err_motion_frames']:+6.2f})  reliable {str(r['reliable']):5s}  "
               f"peak {r['peak']:.2f}  se {r['stderr_frames']:5.2f} frames  ({r['feature']} "

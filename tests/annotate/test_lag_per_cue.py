@@ -112,4 +112,5 @@ def test_a_generated_pointing_user_is_within_one_frame_and_trusted(tmp_path):
     delay = json.loads(open_recording(rec).metadata["synthetic"]["handler"])["delay_s"]
     lag = derive_recording(rec).report["lag"]
     assert abs(lag["lag_s"] - delay) / DT < 1 and lag["reliable"]
-    assert lag["n_segments"] == 12 and lag["features"].get("wrist_speed", 0) >= 4
+    with_wrist = sum(n for name, n in lag["features"].items() if "wrist_speed" in name.split("+"))
+    assert lag["n_segments"] == 12 and with_wrist >= 4, lag["features"]

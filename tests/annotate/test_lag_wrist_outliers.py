@@ -108,3 +108,29 @@ def test_a_spasmodic_jerk_of_the_wrist_is_no_motion():
     x[:, :, 1] = bump[:, None]
     assert np.nanmax(wrist_speed(x, DT, median_s=DT)) > 0.005  # no median: a 5 mm/s blip or more
     assert np.nanmax(wrist_speed(x, DT)) < 1e-12
+
+
+def test_a_cue_that_translates_and_turns_takes_a_pair_of_features():
+    """The box activity adds a translation part and a rotation part; one hand feature sees each (the
+    wrist's speed, the hand's turn). Where a cue has both, the pair's positive combination fits the
+    box far better than either feature, and is chosen; where a cue has one, that feature alone."""
+    rng = np.random.default_rng(3)
+    m = int(SEG_S / DT)
+    t = np.arange(m) * DT
+    part = lambda u: _bell(u / 5.0) + 3.0 * _bell((u - 5.2) / 1.5)  # noqa: E731
+    kinds, box, trans, turn, segs = [], [], [], [], []
+    for i in range(12):
+        kind = ("t", "r", "tr")[i % 3]
+        g_t, g_r = rng.uniform(0.8, 1.2, 2) * np.array(["t" in kind, "r" in kind])
+        jitter = rng.uniform(-0.6, 0.6)  # the rotation part starts at its own time within the cue
+        lin = lambda u: g_t * part(u)  # noqa: E731
+        ang = lambda u: g_r * part(u - jitter)  # noqa: E731
+        box.append(lin(t - 0.2) + ang(t - 0.2))
+        trans.append(lin(t) + rng.normal(0, 0.02, m))
+        turn.append(ang(t) + rng.normal(0, 0.02, m))
+        segs.append((i * m, (i + 1) * m))
+        kinds.append({"t": "trans", "r": "turn", "tr": "trans+turn"}[kind])
+    box = np.concatenate(box) + rng.normal(0, 0.02, 12 * m)
+    fit, chosen = estimate_lag_per_cue({"trans": np.concatenate(trans), "turn": np.concatenate(turn)}, box, DT, segs)
+    assert chosen == kinds
+    assert abs(fit.lag_s - 0.2) / DT < 0.2 and fit.peak > 0.95
