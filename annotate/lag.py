@@ -34,8 +34,9 @@ Reliability: ``peak`` is the best correlation of the activities themselves
 (does the box follow this hand feature at all?), and, given ``segments``
 (one index range per cue), ``stderr_s`` is the standard error of the median
 of the per-cue delays (do the cues agree?). A user whose hand does not
-follow the box (an improvised style in most clips) shows a low peak or a
-wide spread.
+follow the box (an improvised style in most clips) shows a wide spread; with
+a feature or a pair chosen per cue their peak stays high (0.8-0.96 for the
+inconsistent users of seeds 3-9), so the spread is what tells them.
 
 Signals (all (n,) on the same uniform grid, ``dt`` seconds apart):
 
@@ -89,6 +90,11 @@ frame (bench/bench_lag.py).
 Cues a user performed another way (an improvised clip) or with a jerk have
 their own delay, several frames off; :func:`estimate_lag_per_cue` leaves
 those out of the delay (``OUTLIER_*``) but not out of ``stderr_s``.
+
+Wrist-only users are now the least exact (mostly early, up to 0.7 frames on
+seeds 3-9): their wrist's range saturates (``tanh``), so on a return home
+from a large turn the hand starts slowly and the hand speed's bell comes
+late against the box's; their rotation-only cues read about 3 frames early.
 """
 
 from __future__ import annotations
