@@ -130,12 +130,15 @@ def _torch_step_ms(model, ctx, frames) -> float:
         state = (torch.zeros(1, net.config.hidden), torch.zeros(1, net.config.hidden))
         y_prev = torch.zeros(1, 6)
         stream = FeatureStream(model.rate_hz)
-        ts = []
+        ts, recent = [], []
         for f in frames:
             t = time.perf_counter()
             feat = torch.from_numpy(norm.feat(stream.push(f)))[None]
             state = net.cell_step(net.feat_proj(feat), y_prev, state)
             r, _ = net.attend(net.keys_of(state[0]), enc)
+            if net.ridge is not None:  # the ridge read-out of the frames it reaches
+                recent = (recent + [feat])[-net.config.ridge_reach:]
+                r = torch.cat([r, (net.ridge_features(torch.stack(recent, 1)) @ enc.ridge_w)[:, -1]], 1)
             y_prev, _ = net.head(r, state[0], z)
             ts.append(time.perf_counter() - t)
     return float(np.percentile(np.array(ts) * 1e3, 50))
