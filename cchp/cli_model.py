@@ -34,8 +34,9 @@ def register(tree) -> None:
     p.add_argument("--p-tf-end", type=float, default=0.0, help="p_TF after its linear fall")
     p.add_argument("--p-tf-decay", type=int, default=600, help="steps of the linear fall")
     p.add_argument("--context-clips", type=int, default=6)
-    p.add_argument("--remap-p", type=float, default=0.0,
-                   help="probability a user's twist axes are remapped in a batch (cchp, ranp; docs/model.md)")
+    p.add_argument("--remap-p", type=float, default=0.5,
+                   help="probability a user's twist axes are remapped in a batch (cchp, ranp; default 0.5; "
+                        "0 = the paper's training; docs/model.md)")
     p.add_argument("--ridge-dim", type=int, default=None,
                    help="width of the context ridge read-out (cchp, ranp; default 64; 0 = off, the paper's wiring)")
     p.add_argument("--val-fraction", type=float, default=0.1, help="train clips held out for early stopping")

@@ -37,7 +37,8 @@ class TrainConfig:
     ``p_tf_end`` over ``p_tf_decay_steps`` steps (the paper's main model:
     0.9, 600 steps, then falling); a constant p_TF has ``p_tf_end == p_tf_start``.
     ``remap_p``: probability a user's twists are axis-remapped in a batch
-    (:mod:`cchp.data`; CCHP and RANP only).
+    (:mod:`cchp.data`; CCHP and RANP only; 0.5 by default since the ridge
+    read-out, chosen on a development set, docs/model.md; 0 = the paper).
     """
 
     model: str = "cchp"
@@ -52,7 +53,7 @@ class TrainConfig:
     p_match: float = 0.5
     context_clips: int = 6
     noise_var: float = 1e-6
-    remap_p: float = 0.0
+    remap_p: float = 0.5
     val_fraction: float = 0.1
     val_every: int = 50
     patience: int = 8
