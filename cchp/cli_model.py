@@ -32,13 +32,18 @@ def register(tree) -> None:
     p.add_argument("--p-tf", type=float, default=0.9, help="teacher forcing probability at the start")
     p.add_argument("--p-tf-hold", type=int, default=600, help="steps p_TF stays at its start value")
     p.add_argument("--p-tf-end", type=float, default=0.0, help="p_TF after its linear fall")
-    p.add_argument("--p-tf-decay", type=int, default=600, help="steps of the linear fall")
+    p.add_argument("--p-tf-decay", type=int, default=300, help="steps of the linear fall (default 300)")
     p.add_argument("--context-clips", type=int, default=6)
     p.add_argument("--remap-p", type=float, default=0.5,
                    help="probability a user's twist axes are remapped in a batch (cchp, ranp; default 0.5; "
                         "0 = the paper's training; docs/model.md)")
     p.add_argument("--ridge-dim", type=int, default=None,
                    help="width of the context ridge read-out (cchp, ranp; default 64; 0 = off, the paper's wiring)")
+    p.add_argument("--ridge-prior", type=int, choices=(0, 1), default=None,
+                   help="1 (default): each context's ridge map shrinks towards a learned map; 0: towards zero")
+    p.add_argument("--ridge-residual", type=int, choices=(0, 1), default=None,
+                   help="1 (default): the heads' mean is a correction added to the ridge read-out; 0: the "
+                        "heads read it as an input only")
     p.add_argument("--val-fraction", type=float, default=0.1, help="train clips held out for early stopping")
     p.add_argument("--patience", type=int, default=8, help="validations without improvement before stopping")
     p.add_argument("--val-every", type=int, default=50, help="steps between validations (and early-stop checks)")
@@ -86,12 +91,7 @@ def _train(args: argparse.Namespace) -> int:
                   p_tf_end=args.p_tf_end, p_tf_decay_steps=args.p_tf_decay, p_match=args.p_match,
                   context_clips=args.context_clips, remap_p=args.remap_p, val_fraction=args.val_fraction,
                   patience=args.patience, val_every=args.val_every, seed=args.seed, threads=args.threads)
-    if args.ridge_dim is not None:
-        if args.model not in ("cchp", "ranp"):
-            raise UsageError("--ridge-dim applies to --model cchp or ranp")
-        if args.ridge_dim < 0:
-            raise UsageError("--ridge-dim must be >= 0 (0 = no ridge read-out)")
-        fields["model_overrides"] = {"ridge_dim": args.ridge_dim or None}
+    fields["model_overrides"] = _ridge_overrides(args)
     if args.ablation:
         if args.model != "cchp":
             raise UsageError("--ablation applies to --model cchp")
@@ -106,6 +106,21 @@ def _train(args: argparse.Namespace) -> int:
                                        f"({s['stopped']}), best validation MSE {s['best_val_mse']:.4g} -> "
                                        f"{s['checkpoint']}")
     return 0
+
+
+def _ridge_overrides(args: argparse.Namespace) -> dict:
+    """The CCHPConfig fields the --ridge-* options set (none given: the config's defaults)."""
+    given = {"ridge_dim": args.ridge_dim, "ridge_prior": args.ridge_prior, "ridge_residual": args.ridge_residual}
+    over = {k: v for k, v in given.items() if v is not None}
+    if over and args.model not in ("cchp", "ranp"):
+        raise UsageError("--ridge-dim, --ridge-prior and --ridge-residual apply to --model cchp or ranp")
+    if "ridge_dim" in over:
+        if over["ridge_dim"] < 0:
+            raise UsageError("--ridge-dim must be >= 0 (0 = no ridge read-out)")
+        over["ridge_dim"] = over["ridge_dim"] or None
+    if over.get("ridge_dim", 64) is None and (over.get("ridge_prior") or over.get("ridge_residual")):
+        raise UsageError("--ridge-prior and --ridge-residual need the ridge read-out (--ridge-dim > 0)")
+    return {k: bool(v) if k != "ridge_dim" else v for k, v in over.items()}
 
 
 def _eval_models(args: argparse.Namespace) -> dict[str, Path]:

@@ -28,6 +28,9 @@ statistics, see :class:`cchp.data.Normaliser`).
   on the user's own clips, which attention (a kernel smoother over the
   context steps) does not give when the context lacks the target's motion
   or the user's map is unlike the training users' (docs/model.md).
+  Options: ``ridge_prior`` shrinks each context's map towards a learned
+  ``W0`` instead of zero; ``ridge_residual`` makes the heads' mean a
+  correction added to the read-out (``mu = phi_T W_C + f_y(...)``).
 """
 
 from __future__ import annotations
@@ -62,6 +65,8 @@ class CCHPConfig:
     ridge_taps: int = 9
     ridge_stride: int = 3
     ridge_lambda: float = 1.0
+    ridge_prior: bool = True
+    ridge_residual: bool = True
 
     def __post_init__(self) -> None:
         sizes = (self.n_features, self.d_y, self.hidden, self.d_z, *self.f_hand, *self.f_phi, *self.f_y)
@@ -87,8 +92,9 @@ class CCHPConfig:
 
     @classmethod
     def from_dict(cls, d: dict) -> "CCHPConfig":
-        """The inverse of :meth:`to_dict`; a config saved before the ridge read-out existed has none."""
-        return cls(**{"ridge_dim": None, **d})
+        """The inverse of :meth:`to_dict`; a config saved before the ridge read-out (or one of its
+        options) existed has none (the option off)."""
+        return cls(**{"ridge_dim": None, "ridge_prior": False, "ridge_residual": False, **d})
 
     @property
     def n_read(self) -> int:
@@ -159,11 +165,14 @@ class CCHPNet(nn.Module):
         self.z_mu = nn.Linear(c.f_phi[-1], c.d_z)
         self.z_std = nn.Linear(c.f_phi[-1], c.d_z)
         self.key = nn.Linear(c.hidden, c.key_dim, bias=False) if c.key_dim else None
-        self.ridge = None
+        self.ridge, self.ridge_w0 = None, None
+        self.ridge_residual = bool(c.ridge_dim and c.ridge_residual)  # the heads add a correction to it
         if c.ridge_dim:  # no bias on the projection: frames before a clip stay zero through it
             self.ridge_proj = nn.Linear(c.n_features, c.ridge_in, bias=False)
             self.ridge = nn.Conv1d(c.ridge_in, c.ridge_dim, c.ridge_taps, dilation=c.ridge_stride)
             self.ridge_log_lambda = nn.Parameter(torch.tensor(math.log(c.ridge_lambda)))
+            # the map every context shrinks towards (learned; zeros = the plain ridge)
+            self.ridge_w0 = nn.Parameter(torch.zeros(c.ridge_dim + 1, c.d_y)) if c.ridge_prior else None
         self.f_y = GroupedMLP(c.d_y, [c.n_read + c.hidden + c.d_z, *c.f_y, 2])
 
     # encoder -----------------------------------------------------------------
@@ -239,11 +248,16 @@ class CCHPNet(nn.Module):
 
     def ridge_solve(self, gram: torch.Tensor, cross: torch.Tensor, n: torch.Tensor) -> torch.Tensor:
         """The context's ridge regression of y on phi: (B, R+1, R+1), (B, R+1, D_y), steps (B,) -> W
-        (B, R+1, D_y) minimising mean |y - phi W|^2 + lambda |W|^2 (lambda learned)."""
+        (B, R+1, D_y) minimising mean |y - phi W|^2 + lambda |W - W0|^2 (lambda learned; W0 learned
+        with ``ridge_prior``, else 0)."""
         lam = self.ridge_log_lambda.exp().clamp_min(1e-4)
         inv_n = 1.0 / n.clamp_min(1.0)[:, None, None]
         eye = torch.eye(gram.shape[-1], dtype=gram.dtype)
-        return torch.linalg.solve(gram * inv_n + lam * eye, cross * inv_n)
+        g, c = gram * inv_n, cross * inv_n
+        if self.ridge_w0 is None:
+            return torch.linalg.solve(g + lam * eye, c)
+        w0 = self.ridge_w0.to(gram.dtype)
+        return w0 + torch.linalg.solve(g + lam * eye, c - g @ w0)
 
     def ridge_readout(self, feat: torch.Tensor, ctx: Encoded) -> torch.Tensor | None:
         """The ridge's prediction for a target from its hand alone: feat (B, T, F) -> (B, T, D_y) (None: off)."""
@@ -269,7 +283,8 @@ class CCHPNet(nn.Module):
         """f_y: read-outs r (B, n_read) (attention's, then the ridge's when on), h (B, H), z (B, D_z)
         -> mean, std (B, D_y)."""
         out = self.f_y(torch.cat([r, h, z], dim=1))
-        return out[..., 0], self.config.min_std + nn.functional.softplus(out[..., 1])
+        mean = out[..., 0] + r[:, -self.config.d_y:] if self.ridge_residual else out[..., 0]
+        return mean, self.config.min_std + nn.functional.softplus(out[..., 1])
 
     def decode(self, feat: torch.Tensor, ctx: Encoded, z: torch.Tensor, y_true: torch.Tensor | None = None,
                p_tf: float = 0.0, generator: torch.Generator | None = None, return_attention: bool = False

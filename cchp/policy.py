@@ -136,6 +136,7 @@ class NetStepper:
         self._shift_never = _score_bound(self.w.w_h[:-1, n0:n0 + dk], keys) <= _EXP_SAFE
         self.stream = FeatureStream(model.rate_hz)
         self.ridge = _RidgeStepper.of(model.net, ctx) if model.config.ridge_dim else None
+        self._residual = bool(model.net.ridge_residual)
         self._alloc()
         self.reset()
 
@@ -263,6 +264,8 @@ class NetStepper:
             x = out
         np.dot(self._last_in, w.w_last, out=self._mean)
         self._mean += w.b_last
+        if self._residual:  # the heads correct the ridge read-out (CCHPConfig.ridge_residual)
+            self._mean += self._rl
         return self._mean
 
 

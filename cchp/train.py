@@ -35,7 +35,9 @@ class TrainConfig:
 
     p_TF schedule: ``p_tf_start`` for ``p_tf_hold_steps`` steps, then linear to
     ``p_tf_end`` over ``p_tf_decay_steps`` steps (the paper's main model:
-    0.9, 600 steps, then falling); a constant p_TF has ``p_tf_end == p_tf_start``.
+    0.9, 600 steps, then falling; the paper does not say how fast, 300 steps
+    here, which leaves 600 of the default 1500 free-running, docs/model.md);
+    a constant p_TF has ``p_tf_end == p_tf_start``.
     ``remap_p``: probability a user's twists are axis-remapped in a batch
     (:mod:`cchp.data`; CCHP and RANP only; 0.5 by default since the ridge
     read-out, chosen on a development set, docs/model.md; 0 = the paper).
@@ -49,7 +51,7 @@ class TrainConfig:
     p_tf_start: float = 0.9
     p_tf_hold_steps: int = 600
     p_tf_end: float = 0.0
-    p_tf_decay_steps: int = 600
+    p_tf_decay_steps: int = 300
     p_match: float = 0.5
     context_clips: int = 6
     noise_var: float = 1e-6

@@ -133,16 +133,21 @@ def test_cli_errors_are_one_line(ds, tmp_path, capsys):
 def test_cli_ridge_dim(ds, tmp_path, capsys):
     from cchp.checkpoint import load_model
 
-    for bad in (["--model", "lstm", "--ridge-dim", "8"], ["--ridge-dim", "-1"]):
+    for bad in (["--model", "lstm", "--ridge-dim", "8"], ["--ridge-dim", "-1"], ["--model", "mc", "--ridge-prior", "1"],
+                ["--ridge-dim", "0", "--ridge-residual", "1"]):
         assert main(["train", str(ds), "--split", "toy", "-o", str(tmp_path / "m.pt"), *bad]) == 2
         err = capsys.readouterr().err.strip().splitlines()
-        assert len(err) == 1 and "--ridge-dim" in err[0]
-    for dim, want in (("0", None), ("5", 5)):
-        out = tmp_path / f"r{dim}.pt"
+        assert len(err) == 1 and "--ridge-" in err[0]
+        assert not (tmp_path / "m.pt").exists()
+    for opts, want in ((["--ridge-dim", "0"], (None, True, True)), (["--ridge-dim", "5"], (5, True, True)),
+                       (["--ridge-prior", "1", "--ridge-residual", "1"], (64, True, True)),
+                       (["--ridge-prior", "0", "--ridge-residual", "0"], (64, False, False))):
+        out = tmp_path / f"r{len(opts)}{opts[-1]}.pt"
         assert main(["train", str(ds), "--split", "toy", "--model", "ranp", "--steps", "2", "--val-every", "1",
-                     "--batch-size", "2", "-o", str(out), "--ridge-dim", dim, "--json"]) == 0
+                     "--batch-size", "2", "-o", str(out), *opts, "--json"]) == 0
         capsys.readouterr()
-        assert load_model(out).config.ridge_dim == want
+        c = load_model(out).config
+        assert (c.ridge_dim, c.ridge_prior, c.ridge_residual) == want
 
 
 def test_cli_train_mc(ds, tmp_path, capsys):

@@ -193,6 +193,8 @@ def test_training_loss_equals_the_plain_composition(data, autoregressive):
 
     torch.manual_seed(0)
     net = CCHPNet(CCHPConfig(**TINY, autoregressive=autoregressive))
+    with torch.no_grad():
+        net.ridge_w0.normal_(0.0, 0.3)  # the learned prior map (zeros at init would hide it)
     norm = Normaliser.fit(data.train)
     batch = ContextSampler(data.train, data.train, norm, SamplerConfig(0.5, 2, 6, 0.0), seed=3).batch()
 
@@ -206,13 +208,15 @@ def test_training_loss_equals_the_plain_composition(data, autoregressive):
         y_c = py[idx.clamp_min(0)].reshape(b, k * tc, -1)
         m_c = (pm[idx.clamp_min(0)] * keep).reshape(b, k * tc)
         ctx = net._pack(h_c, y_c, m_c)
-        # the ridge read-out's weights, written plainly: (Phi^T M Phi / n + lambda I)^-1 Phi^T M Y / n
+        # the ridge read-out's weights, written plainly, shrunk towards the prior map W0:
+        # W0 + (Phi^T M Phi / n + lambda I)^-1 (Phi^T M Y / n - Phi^T M Phi / n W0)
         phi = net.ridge_features(pf[idx.clamp_min(0)].reshape(b * k, tc, -1)).reshape(b, k * tc, -1)
         pm_ = phi * m_c[..., None]
         n = m_c.sum(1)[:, None, None]
         eye = torch.eye(phi.shape[-1])
-        ctx.ridge_w = torch.linalg.solve(pm_.transpose(1, 2) @ phi / n + net.ridge_log_lambda.exp() * eye,
-                                         pm_.transpose(1, 2) @ y_c / n)
+        gram = pm_.transpose(1, 2) @ phi / n
+        ctx.ridge_w = net.ridge_w0 + torch.linalg.solve(gram + net.ridge_log_lambda.exp() * eye,
+                                                        pm_.transpose(1, 2) @ y_c / n - gram @ net.ridge_w0)
         post = net.latent(torch.cat([h_c, h_t], 1), torch.cat([y_c, ty], 1), torch.cat([m_c, tm], 1))
         z = post[0] + post[1] * torch.randn(post[0].shape, generator=gen)
         if autoregressive:

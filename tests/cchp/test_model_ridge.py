@@ -45,7 +45,7 @@ def test_ridge_features_are_causal_and_reach_taps_times_stride():
 
 def test_ridge_solve_equals_numpy_ridge_regression():
     torch.manual_seed(1)
-    net = CCHPNet(CCHPConfig(**TINY, ridge_lambda=0.3)).double()
+    net = CCHPNet(CCHPConfig(**TINY, ridge_lambda=0.3, ridge_prior=False)).double()
     feat, y = torch.randn(1, 40, net.config.n_features, dtype=torch.float64), torch.randn(1, 40, 6, dtype=torch.float64)
     mask = torch.ones(1, 40, dtype=torch.float64)
     mask[0, 35:] = 0.0
@@ -60,6 +60,37 @@ def test_ridge_solve_equals_numpy_ridge_regression():
     b = np.vstack([yy / np.sqrt(35), np.zeros((phi.shape[1], 6))])
     ref = np.linalg.lstsq(a, b, rcond=None)[0]
     np.testing.assert_allclose(w, ref, rtol=1e-8, atol=1e-10)
+
+
+def test_ridge_with_a_prior_map_equals_numpy_ridge_towards_it():
+    torch.manual_seed(4)
+    net = CCHPNet(CCHPConfig(**TINY, ridge_lambda=0.7, ridge_prior=True)).double()
+    with torch.no_grad():
+        net.ridge_w0.normal_(0.0, 1.0)
+    feat, y = torch.randn(1, 30, net.config.n_features, dtype=torch.float64), torch.randn(1, 30, 6, dtype=torch.float64)
+    mask = torch.ones(1, 30, dtype=torch.float64)
+    gram, cross = net.ridge_moments(feat, y, mask)
+    w = net.ridge_solve(gram, cross, mask.sum(1))[0].detach().numpy()
+    phi, yy = net.ridge_features(feat)[0].detach().numpy(), y[0].numpy()
+    lam, w0 = float(net.ridge_log_lambda.detach().exp()), net.ridge_w0.detach().numpy()
+    # min mean |y - phi W|^2 + lambda |W - W0|^2: rows sqrt(lambda) I against sqrt(lambda) W0
+    a = np.vstack([phi / np.sqrt(30), np.sqrt(lam) * np.eye(phi.shape[1])])
+    b = np.vstack([yy / np.sqrt(30), np.sqrt(lam) * w0])
+    np.testing.assert_allclose(w, np.linalg.lstsq(a, b, rcond=None)[0], rtol=1e-8, atol=1e-10)
+    huge = net.ridge_solve(gram * 0.0, cross * 0.0, mask.sum(1))[0].detach().numpy()
+    np.testing.assert_allclose(huge, w0, atol=1e-12)  # an empty context gives the prior map
+
+
+def test_residual_heads_add_their_output_to_the_ridge_read_out():
+    torch.manual_seed(5)
+    plain = CCHPNet(CCHPConfig(**TINY, ridge_residual=False))
+    res = CCHPNet(CCHPConfig(**TINY, ridge_residual=True))
+    res.load_state_dict(plain.state_dict())
+    r, h, z = torch.randn(7, 12), torch.randn(7, 16), torch.randn(7, 4)
+    (m0, s0), (m1, s1) = plain.head(r, h, z), res.head(r, h, z)
+    torch.testing.assert_close(m1, m0 + r[:, 6:])  # r = [attention's 6, the ridge's 6]
+    torch.testing.assert_close(s1, s0)
+    assert not CCHPNet(CCHPConfig(**{**TINY, "ridge_dim": None}, ridge_residual=True)).ridge_residual
 
 
 def test_pooled_batch_and_encoded_context_give_the_same_ridge_weights(data):
@@ -91,6 +122,8 @@ def test_ridge_readout_reaches_the_heads_and_gets_gradients(data):
 def test_old_configs_have_no_ridge_and_bad_ridge_sizes_are_refused():
     old = {k: v for k, v in CCHPConfig().to_dict().items() if not k.startswith("ridge")}
     assert CCHPConfig.from_dict(old).ridge_dim is None and CCHPNet(CCHPConfig.from_dict(old)).ridge is None
+    round4 = {k: v for k, v in CCHPConfig().to_dict().items() if k not in ("ridge_prior", "ridge_residual")}
+    assert not CCHPConfig.from_dict(round4).ridge_prior and not CCHPConfig.from_dict(round4).ridge_residual
     assert CCHPConfig.from_dict(CCHPConfig().to_dict()) == CCHPConfig()
     for bad in (dict(ridge_dim=0), dict(ridge_in=0), dict(ridge_taps=0), dict(ridge_stride=0), dict(ridge_lambda=0.0)):
         with pytest.raises(DataError):

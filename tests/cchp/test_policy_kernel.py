@@ -22,6 +22,9 @@ def _one_thread():
 def _model(make, seed=0, **over):
     torch.manual_seed(seed)
     m = make(CCHPConfig(**{**TINY, **over}))
+    if m.net.ridge_w0 is not None:  # a learned prior map (zeros at init would test nothing)
+        with torch.no_grad():
+            m.net.ridge_w0.normal_(0.0, 0.3)
     rng = np.random.default_rng(seed)
     m.norm = Normaliser(rng.normal(0, 0.1, N_FEATURES).astype(np.float32),
                         rng.uniform(0.05, 2.0, N_FEATURES).astype(np.float32),
@@ -74,6 +77,8 @@ def _close(a, b):
     (RANP, dict(autoregressive=False, ridge_dim=None)),
     (CCHP, dict(ridge_dim=3, ridge_taps=4, ridge_stride=5)),  # reach 16 frames
     (CCHP, dict(ridge_dim=3, ridge_taps=1, ridge_stride=1)),
+    (CCHP, dict(ridge_prior=False, ridge_residual=False)),  # the round 4 read-out
+    (RANP, dict(autoregressive=False, ridge_prior=False, ridge_residual=False)),
 ])
 def test_stepper_equals_the_torch_decoder_frame_by_frame(make, over):
     rng = np.random.default_rng(1)

@@ -1,0 +1,111 @@
+"""What a synthetic data set lets any model reach in Table I's translation cells, from the generator's truth.
+
+A consistent synthetic user still improvises now and then: each clip is
+performed with the user's own mapping with probability ``consistency``
+(0.9-1.0 for consistent users, ``collect.synth.users``), otherwise with a
+random signed axis permutation and other gains, while the handler moves
+the box as cued (as in the paper, where the handler knows the cued
+motion). On an improvised clip the hand says nothing about which axes the
+box moves along, so the best prediction there is about zero twist. This
+script re-runs each user's gesture draw (deterministic for the generator
+seed, no sensing) to find the improvised clips, then, for each Table I
+setting with the contexts ``cchp eval`` uses:
+
+- ``improvised``: target clips performed with an improvised mapping;
+- ``floor``: the translational RMSE (cm/s) of a model that is exact on every
+  own-mapping clip and predicts zero on the improvised ones;
+- ``own error for T``: the RMSE a model would need on the own-mapping clips
+  to reach a total of T cm/s (``--target``, default 2.11: half of motion
+  cloning's New-user error on the 15-user set of seed 0, docs/model.md);
+- ``uncovered``: own-mapping targets with a translation axis (tx, ty, tz in
+  the label) that no context clip's label has, so the context cannot show
+  this user's map for it.
+
+    .venv/bin/python bench/bench_floor.py data/synth15 --seed 0   # the data set of `cchp datasets synth --seed 0`
+"""
+
+from __future__ import annotations
+
+import argparse
+import re
+import sys
+
+import numpy as np
+
+from annotate.dataset import ClipDataset
+from cchp.data import load_split_data
+from cchp.evaluate import SETTINGS, EvalConfig, cases
+from collect.synth.generate import GeneratorConfig
+from collect.synth.motions import session_timeline
+from collect.synth.users import SimulatedUser, sample_users
+
+
+def own_mapping_cues(seed: int, n_users: int) -> dict[str, list[bool]]:
+    """Per user, per cue: performed with the user's own mapping (True) or improvised (False)."""
+    cfg = GeneratorConfig(n_users, 72, seed)
+    tl = session_timeline(cfg.protocol(), rate_hz=cfg.sensing.fps)
+    cut = [int(round(w.countdown_s * tl.rate_hz)) for w in tl.cues] + [len(tl.t)]
+    out = {}
+    for spec in sample_users(n_users, seed):
+        hand = SimulatedUser(spec, seed=seed).perform(tl.t, tl.intent, list(zip(cut[:-1], cut[1:])))
+        out[spec.id] = [bool(v.own) for v in hand.variants]
+    return out
+
+
+def _axes(label: str) -> set[str]:
+    return set(re.findall(r"t[xyz]", label))
+
+
+def setting_floor(items: list[tuple], own: dict[str, list[bool]], cue: dict[str, int], target: float) -> dict:
+    """The figures of the module docstring for one setting's (target, x, context) items."""
+    sq_imp, n_steps, n_imp_steps, n_imp, n_unc, sq_all = 0.0, 0, 0, 0, 0, 0.0
+    for t, _, ctx in items:
+        y2 = float((np.asarray(t.y, np.float64)[:, :3] ** 2).sum())
+        n_steps += t.y.shape[0]
+        sq_all += y2
+        if not own[t.user][cue[t.id]]:
+            sq_imp, n_imp, n_imp_steps = sq_imp + y2, n_imp + 1, n_imp_steps + t.y.shape[0]
+        elif not _axes(t.label) <= set().union(*(_axes(c.label) for c in ctx)):
+            n_unc += 1
+    floor = np.sqrt(sq_imp / n_steps)
+    share = 1.0 - n_imp_steps / n_steps
+    need = np.sqrt(max((target / 100) ** 2 - floor ** 2, 0.0) / share) if share > 0 else float("nan")
+    return {"targets": len(items), "improvised": n_imp, "floor_cm_s": 100 * floor,
+            "own_error_needed_cm_s": 100 * need, "uncovered": n_unc, "zero_cm_s": 100 * np.sqrt(sq_all / n_steps)}
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("dataset", help="clip data set derived from `cchp datasets synth` recordings")
+    ap.add_argument("--split", default="paper")
+    ap.add_argument("--seed", type=int, required=True, help="the generator seed the recordings were made with")
+    ap.add_argument("--users", type=int, default=15, help="the generator's --users")
+    ap.add_argument("--context-clips", type=int, default=6)
+    ap.add_argument("--target", type=float, default=2.11, help="total translational RMSE to reach (cm/s)")
+    args = ap.parse_args(argv)
+    data = load_split_data(args.dataset, args.split)
+    own = own_mapping_cues(args.seed, args.users)
+    clips = data.train + data.test_in + data.test_out
+    ds = ClipDataset(args.dataset)
+    cue = {c.id: int(ds.clip(c.id).source["cue_index"]) for c in clips}
+    missing = sorted({c.user for c in clips} - set(own))
+    if missing:
+        print(f"bench_floor: users {missing} are not in the generator's {args.users} users of seed {args.seed}",
+              file=sys.stderr)
+        return 2
+    all_cases = cases(data, EvalConfig(context_clips=args.context_clips))
+    print(f"{'setting':<11} {'targets':>7} {'improvised':>10} {'floor':>6} {'own error for':>14} "
+          f"{'uncovered':>9} {'zero twist':>10}")
+    for s in SETTINGS:
+        if not all_cases[s]:
+            continue
+        f = setting_floor(all_cases[s], own, cue, args.target)
+        print(f"{s:<11} {f['targets']:>7} {f['improvised']:>10} {f['floor_cm_s']:>6.2f} "
+              f"{f['own_error_needed_cm_s']:>8.2f} ({args.target:.2f}) {f['uncovered']:>9} {f['zero_cm_s']:>10.2f}")
+    print("cm/s; floor: exact on own-mapping clips, zero on improvised ones; own error for T: the own-clip "
+          "RMSE that gives a total of T")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
