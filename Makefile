@@ -31,8 +31,13 @@ test: venv
 test-all: venv
 	$(PY) -m pytest -q -m ""
 
+# benchmarks that need a data set (and, for some, trained models) are run by hand: see their docstrings
+BENCH_ON_DATA := bench/bench_train.py bench/bench_loss_step.py bench/bench_table1.py bench/bench_floor.py
+BENCH_SELF := $(filter-out $(BENCH_ON_DATA),$(sort $(wildcard bench/bench_*.py)))
+
 bench: venv
-	for b in bench/bench_*.py; do echo "== $$b"; $(PY) $$b || exit 1; done
+	for b in $(BENCH_SELF); do echo "== $$b"; $(PY) $$b || exit 1; done
+	@echo "not run (they take a data set, see each script's docstring): $(BENCH_ON_DATA)"
 
 clean:
 	rm -rf $(VENV) build *.egg-info .pytest_cache
