@@ -21,7 +21,13 @@ setting with the contexts ``cchp eval`` uses:
   the label) that no context clip's label has, so the context cannot show
   this user's map for it.
 
+With ``--checkpoint`` it also splits a trained model's translational RMSE
+(cm/s, the Table I metric) over those groups: own-mapping targets whose
+axes the context covers, own-mapping targets it does not cover, and the
+improvised ones (zero twist's beside each, in brackets).
+
     .venv/bin/python bench/bench_floor.py data/synth15 --seed 0   # the data set of `cchp datasets synth --seed 0`
+    .venv/bin/python bench/bench_floor.py data/synth15 --seed 0 --checkpoint models/cchp.pt
 """
 
 from __future__ import annotations
@@ -56,6 +62,24 @@ def _axes(label: str) -> set[str]:
     return set(re.findall(r"t[xyz]", label))
 
 
+def _group(t, ctx, own: dict[str, list[bool]], cue: dict[str, int]) -> str:
+    if not own[t.user][cue[t.id]]:
+        return "improvised"
+    return "covered" if _axes(t.label) <= set().union(*(_axes(c.label) for c in ctx)) else "uncovered"
+
+
+def model_errors(model, items: list[tuple], own: dict[str, list[bool]], cue: dict[str, int]) -> dict:
+    """{group: (model RMSE, zero-twist RMSE, targets)} in cm/s for one setting (groups of :func:`_group`)."""
+    from cchp.evaluate import predict_cases
+
+    acc: dict[str, np.ndarray] = {}
+    for (t, _, ctx), p in zip(items, predict_cases(model, items)):
+        y = np.asarray(t.y, np.float64)[:, :3]
+        a = acc.setdefault(_group(t, ctx, own, cue), np.zeros(4))
+        a += [((np.asarray(p, np.float64)[:, :3] - y) ** 2).sum(), (y ** 2).sum(), y.shape[0], 1]
+    return {g: (100 * np.sqrt(a[0] / a[2]), 100 * np.sqrt(a[1] / a[2]), int(a[3])) for g, a in acc.items()}
+
+
 def setting_floor(items: list[tuple], own: dict[str, list[bool]], cue: dict[str, int], target: float) -> dict:
     """The figures of the module docstring for one setting's (target, x, context) items."""
     sq_imp, n_steps, n_imp_steps, n_imp, n_unc, sq_all = 0.0, 0, 0, 0, 0, 0.0
@@ -82,6 +106,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--users", type=int, default=15, help="the generator's --users")
     ap.add_argument("--context-clips", type=int, default=6)
     ap.add_argument("--target", type=float, default=2.11, help="total translational RMSE to reach (cm/s)")
+    ap.add_argument("--checkpoint", help="also split this model's errors over the groups")
+    ap.add_argument("--threads", type=int, default=1)
     args = ap.parse_args(argv)
     data = load_split_data(args.dataset, args.split)
     own = own_mapping_cues(args.seed, args.users)
@@ -104,6 +130,21 @@ def main(argv: list[str] | None = None) -> int:
               f"{f['own_error_needed_cm_s']:>8.2f} ({args.target:.2f}) {f['uncovered']:>9} {f['zero_cm_s']:>10.2f}")
     print("cm/s; floor: exact on own-mapping clips, zero on improvised ones; own error for T: the own-clip "
           "RMSE that gives a total of T")
+    if args.checkpoint:
+        import torch
+
+        from cchp.checkpoint import load_model
+
+        torch.set_num_threads(args.threads)
+        model = load_model(args.checkpoint)
+        print(f"\n{args.checkpoint}: translational RMSE (zero twist) [targets], cm/s")
+        for s in SETTINGS:
+            if not all_cases[s] or (s == "mis_motion" and not model.uses_context):
+                continue
+            e = model_errors(model, all_cases[s], own, cue)
+            cells = [f"{g} {e[g][0]:.2f} ({e[g][1]:.2f}) [{e[g][2]}]" for g in ("covered", "uncovered", "improvised")
+                     if g in e]
+            print(f"{s:<11} " + "  ".join(cells))
     return 0
 
 
