@@ -3,7 +3,12 @@
 Runs :func:`cchp.train.train` with the default :class:`TrainConfig` (Adam 5e-4,
 batch 32, 1500 steps, early stopping) and prints the wall time, steps, seconds
 per step and why it stopped. ``--steps N`` times only N steps and projects the
-full run from the measured rate.
+full run from the measured rate. For CCHP a step costs more the less teacher
+forcing it has (the no-grad pass that makes the fed-back twists runs the
+heads only for the rows fed their own prediction), so ``--steps N`` times N
+steps at the schedule's start (p_TF 0.9) and N more at p_TF = 0, and
+projects the run by summing, over the schedule, the per-step cost
+interpolated linearly in p_TF between the two.
 
     .venv/bin/python bench/bench_train.py DATASET --split paper [--threads 2] [--steps 50] [-o m.pt]
 """
@@ -32,18 +37,32 @@ def main() -> None:
     torch.set_num_threads(args.threads)
     data = load_split_data(args.dataset, args.split)
     full = TrainConfig(model=args.model, threads=args.threads)
-    cfg = TrainConfig(model=args.model, threads=args.threads, max_steps=args.steps or full.max_steps)
-    t0 = time.perf_counter()
-    res = train(data, cfg, args.out)
-    wall = time.perf_counter() - t0
-    per = wall / max(res.steps, 1)
-    print(f"{args.model} on {args.dataset} ({len(data.train)} train clips), {args.threads} threads, "
-          f"load average {os.getloadavg()[0]:.1f}")
-    print(f"{res.steps} steps in {wall / 60:.1f} min ({per:.2f} s/step), stopped: {res.stopped}, "
-          f"best validation MSE {res.best_val:.4g}")
+    print(f"{args.model} on {args.dataset} ({len(data.train)} train clips), {args.threads} threads")
+    per = {}
+    phases = [(full.p_tf_start, {})]
+    if args.steps and args.model == "cchp" and full.p_tf_end != full.p_tf_start:
+        phases.append((full.p_tf_end, {"p_tf_start": full.p_tf_end, "p_tf_end": full.p_tf_end}))
+    for p_tf, over in phases:
+        cfg = TrainConfig(model=args.model, threads=args.threads, max_steps=args.steps or full.max_steps, **over)
+        t0 = time.perf_counter()
+        res = train(data, cfg, args.out)
+        wall = time.perf_counter() - t0
+        per[p_tf] = wall / max(res.steps, 1)
+        print(f"p_TF {p_tf:.2f} at the start: {res.steps} steps in {wall / 60:.1f} min ({per[p_tf]:.2f} s/step), "
+              f"stopped: {res.stopped}, best validation MSE {res.best_val:.4g}, "
+              f"load average {os.getloadavg()[0]:.1f}")
     if args.steps:
-        print(f"projected default run ({full.max_steps} steps, no early stop): {per * full.max_steps / 60:.1f} min "
+        total = sum(_step_cost(per, full.p_tf(k)) for k in range(full.max_steps))
+        print(f"projected default run ({full.max_steps} steps, no early stop): {total / 60:.1f} min "
               f"(target <= 30 min)")
+
+
+def _step_cost(per: dict[float, float], p_tf: float) -> float:
+    """Seconds of a step at teacher forcing ``p_tf``, linear between the two measured rates (or the one)."""
+    if len(per) == 1:
+        return next(iter(per.values()))
+    (p0, c0), (p1, c1) = sorted(per.items())
+    return c0 + (c1 - c0) * (p_tf - p0) / (p1 - p0)
 
 
 if __name__ == "__main__":
