@@ -302,6 +302,14 @@ class ContextSampler:
             out.append(ctx)
         return out
 
+    def match_share(self) -> float:
+        """Share of the targets for which the pool holds another clip of the same user and label: p_M can
+        put the target's motion in the context only for these (0: p_M has no effect on training)."""
+        def has_twin(t: ClipArrays) -> bool:
+            return any(o.label == t.label and o.id != t.id for o in self.pool_by_user.get(t.user, []))
+
+        return sum(map(has_twin, self.targets)) / len(self.targets)
+
     def batch(self, size: int | None = None, noise: bool = True) -> dict:
         c = self.config
         size = size or c.batch_size

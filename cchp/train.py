@@ -206,6 +206,11 @@ def train(data, config: TrainConfig, out: str | Path | None = None, resume: bool
     # twist remapping only teaches models that read a context (an LSTM would just see noise)
     remap = replace(scfg, remap_p=config.remap_p if config.model in ("cchp", "ranp") else 0.0)
     sampler = ContextSampler(fit, data.train, norm, remap, seed=config.seed * 1000 + rank)
+    if config.model in ("cchp", "ranp") and rank == 0 and config.p_match > 0 and sampler.match_share() == 0:
+        from cchp.console import log
+
+        log(f"warning: no train clip shares its label with another train clip of its user, so p_M "
+            f"({config.p_match:g}) cannot put the target's motion in a training context and has no effect")
     val_batch = (ContextSampler(val, fit, norm, scfg, seed=config.seed + 99).batch(max(len(val), 8), noise=False)
                  if val else None)
     opt = torch.optim.Adam(net.parameters(), lr=config.lr)

@@ -143,3 +143,20 @@ def test_remap_trains_context_models_only(data, tmp_path):
     lstm = train(data, _cfg(model="lstm", max_steps=3, remap_p=1.0, model_overrides={"hidden": 8}),
                  tmp_path / "l.pt", show_progress=False)
     assert lstm.steps == 3
+
+
+def test_match_share_tells_when_p_match_cannot_act(data, capsys, tmp_path):
+    from cchp.data import ClipArrays, ContextSampler, Normaliser, SamplerConfig
+
+    norm = Normaliser.fit(data.train)
+    x, y = data.train[0].x, data.train[0].y
+    once = [ClipArrays(f"a{i}", "U1", f"m{i}", x, y) for i in range(4)]
+    twice = once + [ClipArrays("b0", "U1", "m0", x, y)]
+    assert ContextSampler(once, once, norm, SamplerConfig()).match_share() == 0.0
+    assert ContextSampler(twice, twice, norm, SamplerConfig()).match_share() == pytest.approx(2 / 5)
+    labels = {(c.user, c.label) for c in data.train}
+    share = ContextSampler(data.train, data.train, norm, SamplerConfig()).match_share()
+    assert (share == 0.0) == (len(labels) == len(data.train))
+    train(data, _cfg(model="ranp", max_steps=1), None)
+    warned = "p_M" in capsys.readouterr().err
+    assert warned == (share == 0.0)
