@@ -40,6 +40,7 @@ import numpy as np
 
 from annotate.dataset import ClipDataset
 from cchp.data import load_split_data
+from cchp.errors import DataError
 from cchp.evaluate import SETTINGS, EvalConfig, cases
 from collect.synth.generate import GeneratorConfig
 from collect.synth.motions import session_timeline
@@ -87,10 +88,10 @@ def setting_floor(items: list[tuple], own: dict[str, list[bool]], cue: dict[str,
         y2 = float((np.asarray(t.y, np.float64)[:, :3] ** 2).sum())
         n_steps += t.y.shape[0]
         sq_all += y2
-        if not own[t.user][cue[t.id]]:
+        group = _group(t, ctx, own, cue)
+        if group == "improvised":
             sq_imp, n_imp, n_imp_steps = sq_imp + y2, n_imp + 1, n_imp_steps + t.y.shape[0]
-        elif not _axes(t.label) <= set().union(*(_axes(c.label) for c in ctx)):
-            n_unc += 1
+        n_unc += group == "uncovered"
     floor = np.sqrt(sq_imp / n_steps)
     share = 1.0 - n_imp_steps / n_steps
     need = np.sqrt(max((target / 100) ** 2 - floor ** 2, 0.0) / share) if share > 0 else float("nan")
@@ -109,16 +110,21 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--checkpoint", help="also split this model's errors over the groups")
     ap.add_argument("--threads", type=int, default=1)
     args = ap.parse_args(argv)
-    data = load_split_data(args.dataset, args.split)
-    own = own_mapping_cues(args.seed, args.users)
+    try:
+        data = load_split_data(args.dataset, args.split)
+        ds = ClipDataset(args.dataset)
+    except DataError as e:
+        return _fail(str(e))
     clips = data.train + data.test_in + data.test_out
-    ds = ClipDataset(args.dataset)
-    cue = {c.id: int(ds.clip(c.id).source["cue_index"]) for c in clips}
+    if any(ds.users.get(c.user, {}).get("synthetic") != "true" for c in clips):
+        return _fail(f"{args.dataset} holds users that are not synthetic: the floor needs the generator's truth")
+    own = own_mapping_cues(args.seed, args.users)
     missing = sorted({c.user for c in clips} - set(own))
     if missing:
-        print(f"bench_floor: users {missing} are not in the generator's {args.users} users of seed {args.seed}",
-              file=sys.stderr)
-        return 2
+        return _fail(f"users {missing} are not in the generator's {args.users} users of seed {args.seed}")
+    cue = {c.id: int(ds.entries[c.id].get("source", {}).get("cue_index", -1)) for c in clips}
+    if any(not 0 <= cue[c.id] < len(own[c.user]) for c in clips):
+        return _fail("some clips have no cue index within the generator's protocol (not `cchp datasets synth` data?)")
     all_cases = cases(data, EvalConfig(context_clips=args.context_clips))
     print(f"{'setting':<11} {'targets':>7} {'improvised':>10} {'floor':>6} {'own error for':>14} "
           f"{'uncovered':>9} {'zero twist':>10}")
@@ -146,6 +152,11 @@ def main(argv: list[str] | None = None) -> int:
                      if g in e]
             print(f"{s:<11} " + "  ".join(cells))
     return 0
+
+
+def _fail(message: str) -> int:
+    print(f"bench_floor: {message}", file=sys.stderr)
+    return 2
 
 
 if __name__ == "__main__":
