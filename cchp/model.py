@@ -43,6 +43,8 @@ from torch import nn
 
 from cchp.errors import DataError
 from cchp.features import N_FEATURES
+from cchp.recurrence import encoder_recurrence
+from cchp.teacher import fed_twists
 
 
 @dataclass(frozen=True)
@@ -201,15 +203,20 @@ class CCHPNet(nn.Module):
         return self.encode_prev(feat, _shift(y))
 
     def encode_prev(self, feat: torch.Tensor, y_prev: torch.Tensor) -> torch.Tensor:
-        """Run ``f_enc`` given the twist fed back at each step: feat (N, T, F), y_prev (N, T, D_y) -> h (N, T, H)."""
-        n, t_len, _ = feat.shape
-        state = (feat.new_zeros(n, self.config.hidden), feat.new_zeros(n, self.config.hidden))
-        # unbind, not proj[:, t]: the backward of one slice per step would fill a (N, T, L1) zero tensor each
-        hs, w_state = [], self.state_weight()
-        for p_t, y_t in zip(self.feat_proj(feat).unbind(1), y_prev.unbind(1)):
-            state = self.cell_step(p_t, y_t, state, w_state)
-            hs.append(state[0])
-        return torch.stack(hs, dim=1)
+        """Run ``f_enc`` given the twist fed back at each step: feat (N, T, F), y_prev (N, T, D_y) -> h (N, T, H).
+
+        The same function as :meth:`cell_step` over the steps (:mod:`cchp.recurrence`, with the
+        parts that do not depend on h taken for all steps here).
+        """
+        cell, e_dim = self.cell, self.config.f_hand[-1]
+        gates_in = cell.bias_ih + cell.bias_hh
+        if self.config.autoregressive:
+            gates_in = nn.functional.linear(y_prev, cell.weight_ih[:, e_dim:], gates_in)
+        else:
+            gates_in = gates_in.expand(*feat.shape[:2], gates_in.shape[0])
+        hand = [(m.weight, m.bias) for m in self.f_hand[2:] if isinstance(m, nn.Linear)]
+        return encoder_recurrence(self.feat_proj(feat), gates_in, torch.cat([self.state_weight(), cell.weight_hh]),
+                                  cell.weight_ih[:, :e_dim], hand)
 
     def latent(self, h: torch.Tensor, y: torch.Tensor, mask: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """Masked mean of ``[h, y]`` over axis 1 -> ``f_phi`` -> (mu, std), each (B, D_z)."""
@@ -304,9 +311,8 @@ class CCHPNet(nn.Module):
     def _decode_loop(self, feat, ctx: Encoded, z, y_true, p_tf, generator, return_attention):
         """The step-by-step autoregressive decoder; also returns the fed-back twists (B, T, D_y).
 
-        Without grad and with teacher forcing, a step computes attention and
-        heads only for the rows that feed back their own prediction (the others'
-        outputs are then not returned: use this mode only for the fed sequence).
+        (Training makes its fed-back twists with :func:`cchp.teacher.fed_twists`, the same values
+        without grad and faster.)
         """
         b, t_len, _ = feat.shape
         c = self.config
@@ -317,23 +323,11 @@ class CCHPNet(nn.Module):
         kt, bias = attention_parts(ctx)
         rl = self.ridge_readout(feat, ctx)
         forcing = y_true is not None and p_tf > 0
-        only_fed = forcing and not torch.is_grad_enabled() and not return_attention
         w_state = self.state_weight()
         for t, p_t in enumerate(proj.unbind(1)):
             fed.append(y_prev)
             state = self.cell_step(p_t, y_prev, state, w_state)
             use = torch.rand(b, 1, generator=generator) < p_tf if forcing else None
-            if only_fed:
-                rows = torch.nonzero(~use[:, 0])[:, 0]
-                y_prev = y_true[:, t].clone()
-                if rows.numel() > b // 4:  # gathering the rows' contexts would cost more than all rows
-                    r, _ = self._attend(self.keys_of(state[0]), kt, bias, ctx.y)
-                    y_prev[rows] = self.head(_read(r, rl, t), state[0], z)[0][rows]
-                elif rows.numel():
-                    h = state[0][rows]
-                    r, _ = self._attend(self.keys_of(h), kt[rows], bias[rows], ctx.y[rows])
-                    y_prev[rows] = self.head(_read(r, None if rl is None else rl[rows], t), h, z[rows])[0]
-                continue
             r, w = self._attend(self.keys_of(state[0]), kt, bias, ctx.y)
             mu, sd = self.head(_read(r, rl, t), state[0], z)
             means.append(mu)
@@ -341,11 +335,8 @@ class CCHPNet(nn.Module):
             if return_attention:
                 atts.append(w)
             y_prev = mu.detach() if use is None else torch.where(use, y_true[:, t], mu.detach())
-        fed_t = torch.stack(fed, 1)
-        if only_fed:
-            return None, None, None, fed_t
         att = torch.stack(atts, dim=1) if return_attention else None
-        return torch.stack(means, 1), torch.stack(stds, 1), att, fed_t
+        return torch.stack(means, 1), torch.stack(stds, 1), att, torch.stack(fed, 1)
 
     def _decode_parallel(self, feat: torch.Tensor, y_prev: torch.Tensor, ctx: Encoded, z: torch.Tensor,
                          return_attention: bool) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor | None]:
@@ -392,32 +383,26 @@ class CCHPNet(nn.Module):
 
         The same value and gradients as encoding the context and the targets,
         drawing z from the posterior and running :meth:`decode` with teacher
-        forcing, computed in three passes: (1) without grad, the context and
-        target states, z and the twists the decoder feeds back (the draws of
-        :meth:`decode`); (2) with grad, one recurrent pass over the pool clips,
-        the targets with their true twists and the targets with the fed-back
-        twists together; (3) attention and heads for all steps at once.
+        forcing, computed in four passes: (1) one recurrent pass over the pool
+        clips and the targets with their true twists (contexts, posterior, z);
+        (2) without grad, the twists the decoder feeds back (the draws of
+        :meth:`decode`); (3) a recurrent pass over the targets with the
+        fed-back twists; (4) attention and heads for all steps at once.
         """
-        pf, py, pm, idx = batch["pool_feat"], batch["pool_y"], batch["pool_mask"], batch["ctx_index"]
-        tf, ty, tm = batch["feat"], batch["y"], batch["mask"]
-        n_pool, b, t_len = pf.shape[0], tf.shape[0], tf.shape[1]
+        pf, py, tf, ty, tm = batch["pool_feat"], batch["pool_y"], batch["feat"], batch["y"], batch["mask"]
+        n_pool, t_len = pf.shape[0], tf.shape[1]
         length = max(pf.shape[1], t_len)
-        feat_all = torch.cat([_pad_t(pf, length), _pad_t(tf, length)])
-        prev_all = _shift(torch.cat([_pad_t(py, length), _pad_t(ty, length)]))
-        with torch.no_grad():
-            ctx0, post0 = self._context_and_posterior(self.encode_prev(feat_all, prev_all), batch)
-        eps = torch.randn(post0[0].shape, generator=generator)
+        h = self.encode_prev(torch.cat([_pad_t(pf, length), _pad_t(tf, length)]),
+                             _shift(torch.cat([_pad_t(py, length), _pad_t(ty, length)])))
+        ctx, post = self._context_and_posterior(h, batch)
+        eps = torch.randn(post[0].shape, generator=generator)
+        z = post[0] + post[1] * eps
         if self.config.autoregressive:
             with torch.no_grad():
-                z0 = post0[0] + post0[1] * eps
-                fed = self._decode_loop(tf, ctx0, z0, ty, p_tf, generator, False)[3]
-            h = self.encode_prev(torch.cat([feat_all, _pad_t(tf, length)]), torch.cat([prev_all, _pad_t(fed, length)]))
-            h_dec = h[n_pool + b:, :t_len]
+                fed = fed_twists(self, tf, ctx, z, ty, p_tf, generator)
+            h_dec = self.encode_prev(tf, fed)
         else:  # RANP: the cell takes no twist, so the decoder's target states are the encoder's
-            h = self.encode_prev(feat_all, prev_all)
             h_dec = h[n_pool:, :t_len]
-        ctx, post = self._context_and_posterior(h[: n_pool + b], batch)
-        z = post[0] + post[1] * eps
         mu, sd, _ = self._heads_parallel(h_dec, ctx, z, False, self.ridge_readout(tf, ctx))
         nll = (0.5 * ((ty - mu) / sd) ** 2 + torch.log(sd) + 0.5 * math.log(2 * math.pi)).sum(-1)
         steps = tm.sum().clamp_min(1.0)
