@@ -3,14 +3,16 @@
 Runs :func:`cchp.train.train` with the default :class:`TrainConfig` (Adam 5e-4,
 batch 32, 1500 steps, early stopping) and prints the wall time, steps, seconds
 per step and why it stopped. ``--steps N`` times only N steps and projects the
-full run from the measured rate. For CCHP a step may cost more the less
-teacher forcing it has (the no-grad pass that makes the fed-back twists runs
-the heads only for the rows fed their own prediction; in one check it took
-0.35 s at p_TF 0 against 0.27 s at 0.9, of a 1.2 s step), so ``--steps N``
-times N steps at the schedule's start (p_TF 0.9) and N more at p_TF = 0,
-and projects the run by summing, over the schedule, the per-step cost
-interpolated linearly in p_TF between the two. The two phases run one after
-the other, so the host's drift between them enters the projection.
+full run from the measured rate. For CCHP a step may cost a little more or
+less by how much teacher forcing it has (the no-grad pass that makes the
+fed-back twists, :func:`cchp.teacher.fed_twists`, skips the heads at steps
+where every row is fed the truth), so ``--steps N`` times N steps at the
+schedule's start (p_TF 0.9) and N more at p_TF = 0, and projects the run by
+summing, over the schedule, the per-step cost interpolated linearly in p_TF
+between the two. The two phases run one after the other, so the host's
+drift between them enters the projection; the start-up (loading, the
+normalisation fit) is counted in each phase's rate, which overstates short
+runs.
 
     .venv/bin/python bench/bench_train.py DATASET --split paper [--threads 2] [--steps 50] [-o m.pt]
 """

@@ -36,13 +36,20 @@ from cchp.features import FEATURE_VERSION, N_FEATURES, check_feature_version, cl
 
 @dataclass(frozen=True)
 class SamplerConfig:
-    """Context/target sampling: p_M, context clips per target, batch size, input noise (m^2)."""
+    """Context/target sampling: p_M, context clips per target, batch size, input noise (m^2).
+
+    ``match_self``: where the pool holds no other clip of the target's user
+    and label, a p_M draw puts the target clip itself in the context (under
+    its own input-noise draw) instead of nothing (not in the paper; see
+    :meth:`ContextSampler.match_share`).
+    """
 
     p_match: float = 0.5
     context_clips: int = 6
     batch_size: int = 32
     noise_var: float = 1e-6
     remap_p: float = 0.0
+    match_self: bool = False
 
     def __post_init__(self) -> None:
         for name in ("p_match", "remap_p"):
@@ -291,7 +298,7 @@ class ContextSampler:
         for t in targets:
             ctx: list[ClipArrays] = []
             if rng.random() < c.p_match:
-                same = [o for o in own if o.label == t.label and o.id != t.id]
+                same = [o for o in own if o.label == t.label and o.id != t.id] or ([t] if c.match_self else [])
                 if same:
                     ctx.append(same[int(rng.integers(len(same)))])
             ctx += [o for o in shared if o.label != t.label and o.id != t.id][: c.context_clips - len(ctx)]

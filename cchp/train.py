@@ -41,6 +41,8 @@ class TrainConfig:
     ``remap_p``: probability a user's twists are axis-remapped in a batch
     (:mod:`cchp.data`; CCHP and RANP only; 0.5 by default since the ridge
     read-out, chosen on a development set, docs/model.md; 0 = the paper).
+    ``match_self``: :class:`cchp.data.SamplerConfig` (training batches only,
+    never validation).
     """
 
     model: str = "cchp"
@@ -53,6 +55,7 @@ class TrainConfig:
     p_tf_end: float = 0.0
     p_tf_decay_steps: int = 300
     p_match: float = 0.5
+    match_self: bool = False
     context_clips: int = 6
     noise_var: float = 1e-6
     remap_p: float = 0.5
@@ -204,13 +207,16 @@ def train(data, config: TrainConfig, out: str | Path | None = None, resume: bool
     net = model.net
     scfg = SamplerConfig(config.p_match, config.context_clips, config.batch_size, config.noise_var)
     # twist remapping only teaches models that read a context (an LSTM would just see noise)
-    remap = replace(scfg, remap_p=config.remap_p if config.model in ("cchp", "ranp") else 0.0)
+    remap = replace(scfg, remap_p=config.remap_p if config.model in ("cchp", "ranp") else 0.0,
+                    match_self=config.match_self)
     sampler = ContextSampler(fit, data.train, norm, remap, seed=config.seed * 1000 + rank)
-    if config.model in ("cchp", "ranp") and rank == 0 and config.p_match > 0 and sampler.match_share() == 0:
+    if (config.model in ("cchp", "ranp") and rank == 0 and config.p_match > 0 and not config.match_self
+            and sampler.match_share() == 0):
         from cchp.console import log
 
         log(f"warning: no train clip shares its label with another train clip of its user, so p_M "
-            f"({config.p_match:g}) cannot put the target's motion in a training context and has no effect")
+            f"({config.p_match:g}) cannot put the target's motion in a training context and has no effect "
+            f"(--match-self 1 lets the target clip itself be the matching clip)")
     val_batch = (ContextSampler(val, fit, norm, scfg, seed=config.seed + 99).batch(max(len(val), 8), noise=False)
                  if val else None)
     opt = torch.optim.Adam(net.parameters(), lr=config.lr)

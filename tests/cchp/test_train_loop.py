@@ -160,3 +160,34 @@ def test_match_share_tells_when_p_match_cannot_act(data, capsys, tmp_path):
     train(data, _cfg(model="ranp", max_steps=1), None)
     warned = "p_M" in capsys.readouterr().err
     assert warned == (share == 0.0)
+
+
+def test_match_self_puts_the_target_in_its_context_only_when_no_twin_exists(data):
+    from cchp.data import ClipArrays, ContextSampler, Normaliser, SamplerConfig
+
+    norm = Normaliser.fit(data.train)
+    x, y = data.train[0].x, data.train[0].y
+    once = [ClipArrays(f"a{i}", "U1", f"m{i}", x, y) for i in range(8)]
+    twin = ClipArrays("b0", "U1", "m0", x, y)
+
+    def contexts(clips, **cfg):
+        s = ContextSampler(clips, clips, norm, SamplerConfig(context_clips=3, **cfg), seed=1)
+        return list(zip(clips, s._contexts(clips, "U1")))
+
+    for t, ctx in contexts(once, p_match=1.0):  # the paper's sampler: no twin, no match
+        assert all(c.label != t.label for c in ctx)
+    for t, ctx in contexts(once, p_match=1.0, match_self=True):
+        assert ctx[0] is t and all(c.label != t.label for c in ctx[1:]) and len(ctx) == 3
+    for t, ctx in contexts(once, p_match=0.0, match_self=True):
+        assert t not in ctx
+    for t, ctx in contexts(once + [twin], p_match=1.0, match_self=True):
+        if t.label == "m0":  # a real twin exists: it, not the target, is the match
+            assert ctx[0] is not t and ctx[0].label == "m0"
+
+
+def test_match_self_reaches_training_and_silences_the_warning(data, capsys, tmp_path):
+    from cchp import checkpoint
+
+    res = train(data, _cfg(max_steps=1, match_self=True), tmp_path / "m.pt")
+    assert res.steps == 1 and "p_M" not in capsys.readouterr().err
+    assert checkpoint.read(tmp_path / "m.pt")["meta"]["train"]["match_self"] is True
