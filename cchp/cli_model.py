@@ -29,9 +29,9 @@ def register(tree) -> None:
     p.add_argument("--batch-size", type=int, default=32)
     p.add_argument("--lr", type=float, default=5e-4)
     p.add_argument("--p-match", type=float, default=0.5, help="p_M: probability the target motion is in context")
-    p.add_argument("--match-self", type=int, choices=(0, 1), default=0,
-                   help="1: where the user has no other train clip of the target's motion, p_M puts the target "
-                        "clip itself in the context (default 0: the paper; docs/model.md)")
+    p.add_argument("--match-self", type=int, choices=(0, 1), default=1,
+                   help="1 (default): where the user has no other train clip of the target's motion, p_M puts "
+                        "the target clip itself in the context; 0: the paper's sampler (docs/model.md)")
     p.add_argument("--p-tf", type=float, default=0.9, help="teacher forcing probability at the start")
     p.add_argument("--p-tf-hold", type=int, default=600, help="steps p_TF stays at its start value")
     p.add_argument("--p-tf-end", type=float, default=0.0, help="p_TF after its linear fall")

@@ -42,7 +42,8 @@ class TrainConfig:
     (:mod:`cchp.data`; CCHP and RANP only; 0.5 by default since the ridge
     read-out, chosen on a development set, docs/model.md; 0 = the paper).
     ``match_self``: :class:`cchp.data.SamplerConfig` (training batches only,
-    never validation).
+    never validation; on by default since round 6, chosen on a development
+    set, docs/model.md; False = the paper's sampler).
     """
 
     model: str = "cchp"
@@ -55,7 +56,7 @@ class TrainConfig:
     p_tf_end: float = 0.0
     p_tf_decay_steps: int = 300
     p_match: float = 0.5
-    match_self: bool = False
+    match_self: bool = True
     context_clips: int = 6
     noise_var: float = 1e-6
     remap_p: float = 0.5

@@ -157,7 +157,7 @@ def test_match_share_tells_when_p_match_cannot_act(data, capsys, tmp_path):
     labels = {(c.user, c.label) for c in data.train}
     share = ContextSampler(data.train, data.train, norm, SamplerConfig()).match_share()
     assert (share == 0.0) == (len(labels) == len(data.train))
-    train(data, _cfg(model="ranp", max_steps=1), None)
+    train(data, _cfg(model="ranp", max_steps=1, match_self=False), None)
     warned = "p_M" in capsys.readouterr().err
     assert warned == (share == 0.0)
 
