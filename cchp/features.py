@@ -144,7 +144,7 @@ def palm_frames(p: np.ndarray) -> np.ndarray:
     a = p[:, _INDEX_MCP] - p[:, 0]
     b = p[:, _LITTLE_MCP] - p[:, 0]
     ex = a + b
-    ez = np.cross(a, b)
+    ez = _cross(a, b)
     nx = np.linalg.norm(ex, axis=1, keepdims=True)
     nz = np.linalg.norm(ez, axis=1, keepdims=True)
     ok = (nx[:, 0] > 1e-9) & (nz[:, 0] > 1e-12)
@@ -153,10 +153,23 @@ def palm_frames(p: np.ndarray) -> np.ndarray:
     nz = np.linalg.norm(ez, axis=1, keepdims=True)
     ok &= nz[:, 0] > 1e-12
     ez = ez / np.where(nz > 1e-12, nz, 1.0)
-    ey = np.cross(ez, ex)
-    R = np.stack([ex, ey, ez], axis=2)
+    R = np.empty(ex.shape[:-1] + (3, 3), ex.dtype)
+    R[..., 0], R[..., 2] = ex, ez
+    R[..., 1] = _cross(ez, ex)
     R[~ok] = np.eye(3)
     return R
+
+
+def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Row-wise cross product of (n, 3) arrays: the arithmetic of ``np.cross``, without its axis handling
+    (which was most of the time of the palm frames)."""
+    out = np.empty(np.broadcast_shapes(a.shape, b.shape), np.result_type(a, b))
+    a0, a1, a2 = a[..., 0], a[..., 1], a[..., 2]
+    b0, b1, b2 = b[..., 0], b[..., 1], b[..., 2]
+    np.subtract(a1 * b2, a2 * b1, out=out[..., 0])
+    np.subtract(a2 * b0, a0 * b2, out=out[..., 1])
+    np.subtract(a0 * b1, a1 * b0, out=out[..., 2])
+    return out
 
 
 def rotation_log(R: np.ndarray) -> np.ndarray:

@@ -43,7 +43,7 @@ from torch import nn
 
 from cchp.errors import DataError
 from cchp.features import N_FEATURES
-from cchp.recurrence import encoder_recurrence
+from cchp.recurrence import Trace, encoder_recurrence
 from cchp.teacher import fed_twists
 
 
@@ -202,11 +202,12 @@ class CCHPNet(nn.Module):
         """Run ``f_enc`` over sequences with their true twists: feat (N, T, F), y (N, T, D_y) -> h (N, T, H)."""
         return self.encode_prev(feat, _shift(y))
 
-    def encode_prev(self, feat: torch.Tensor, y_prev: torch.Tensor) -> torch.Tensor:
+    def encode_prev(self, feat: torch.Tensor, y_prev: torch.Tensor, trace: Trace | None = None) -> torch.Tensor:
         """Run ``f_enc`` given the twist fed back at each step: feat (N, T, F), y_prev (N, T, D_y) -> h (N, T, H).
 
         The same function as :meth:`cell_step` over the steps (:mod:`cchp.recurrence`, with the
-        parts that do not depend on h taken for all steps here).
+        parts that do not depend on h taken for all steps here). ``trace``: this run's activations
+        when already computed (:func:`cchp.teacher.fed_twists`); only the backward then steps.
         """
         cell, e_dim = self.cell, self.config.f_hand[-1]
         gates_in = cell.bias_ih + cell.bias_hh
@@ -216,7 +217,7 @@ class CCHPNet(nn.Module):
             gates_in = gates_in.expand(*feat.shape[:2], gates_in.shape[0])
         hand = [(m.weight, m.bias) for m in self.f_hand[2:] if isinstance(m, nn.Linear)]
         return encoder_recurrence(self.feat_proj(feat), gates_in, torch.cat([self.state_weight(), cell.weight_hh]),
-                                  cell.weight_ih[:, :e_dim], hand)
+                                  cell.weight_ih[:, :e_dim], hand, trace)
 
     def latent(self, h: torch.Tensor, y: torch.Tensor, mask: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """Masked mean of ``[h, y]`` over axis 1 -> ``f_phi`` -> (mu, std), each (B, D_z)."""
@@ -386,8 +387,10 @@ class CCHPNet(nn.Module):
         forcing, computed in four passes: (1) one recurrent pass over the pool
         clips and the targets with their true twists (contexts, posterior, z);
         (2) without grad, the twists the decoder feeds back (the draws of
-        :meth:`decode`); (3) a recurrent pass over the targets with the
-        fed-back twists; (4) attention and heads for all steps at once.
+        :meth:`decode`), keeping the recurrence's activations under them;
+        (3) the recurrence over the targets with the fed-back twists, its
+        forward taken from (2), so only its backward steps; (4) attention
+        and heads for all steps at once.
         """
         pf, py, tf, ty, tm = batch["pool_feat"], batch["pool_y"], batch["feat"], batch["y"], batch["mask"]
         n_pool, t_len = pf.shape[0], tf.shape[1]
@@ -399,8 +402,8 @@ class CCHPNet(nn.Module):
         z = post[0] + post[1] * eps
         if self.config.autoregressive:
             with torch.no_grad():
-                fed = fed_twists(self, tf, ctx, z, ty, p_tf, generator)
-            h_dec = self.encode_prev(tf, fed)
+                fed, trace = fed_twists(self, tf, ctx, z, ty, p_tf, generator, keep=True)
+            h_dec = self.encode_prev(tf, fed, trace)
         else:  # RANP: the cell takes no twist, so the decoder's target states are the encoder's
             h_dec = h[n_pool:, :t_len]
         mu, sd, _ = self._heads_parallel(h_dec, ctx, z, False, self.ridge_readout(tf, ctx))

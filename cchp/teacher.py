@@ -27,14 +27,18 @@ import math
 import torch
 from torch import nn
 
+from cchp.recurrence import Trace
+
 
 @torch.no_grad()
 def fed_twists(net, feat: torch.Tensor, ctx, z: torch.Tensor, y_true: torch.Tensor, p_tf: float,
-               generator: torch.Generator | None = None) -> torch.Tensor:
+               generator: torch.Generator | None = None, keep: bool = False):
     """Twists fed back at each step (B, T, D_y): zeros at t = 0, then the true y_{t-1} with probability
     ``p_tf`` (one ``torch.rand(B, 1)`` draw per step when p_tf > 0), else the model's own mean at t - 1.
 
     feat (B, T, F), ctx a :class:`cchp.model.Encoded`, z (B, D_z), y_true (B, T, D_y); all normalised.
+    With ``keep``, returns ``(twists, trace)``: the :class:`cchp.recurrence.Trace` of the encoder
+    recurrence under these twists, for :meth:`cchp.model.CCHPNet.encode_prev` to reuse.
     """
     c = net.config
     if not c.autoregressive:
@@ -51,6 +55,7 @@ def fed_twists(net, feat: torch.Tensor, ctx, z: torch.Tensor, y_true: torch.Tens
 
     kt, bias = attention_parts(ctx)
     yt = ctx.y.transpose(1, 2).contiguous()  # (B, D_y, L)
+    tr = Trace.empty(feat, t_len, b, hid, [l1] + [w_t.shape[1] for w_t, _ in w["hand"]])
     state_c = feat.new_zeros(b, hid)
     rec = feat.new_zeros(b, l1 + gates)
     y_prev = feat.new_zeros(b, c.d_y)
@@ -58,13 +63,17 @@ def fed_twists(net, feat: torch.Tensor, ctx, z: torch.Tensor, y_true: torch.Tens
     forcing = p_tf > 0
     for t in range(t_len):
         out[:, t] = y_prev
-        e = torch.relu_(rec[:, :l1] + proj[:, t])
-        for w_t, b_ in w["hand"]:
-            e = torch.relu_(torch.addmm(b_, e, w_t))
+        e = torch.relu_(torch.add(rec[:, :l1], proj[:, t], out=tr.e[0][t]))
+        for k, (w_t, b_) in enumerate(w["hand"]):
+            e = torch.relu_(torch.addmm(b_, e, w_t, out=tr.e[k + 1][t]))
         g = torch.addmm(rec[:, l1:], e, w["ih_e"]).addmm_(y_prev, w["ih_y"]).add_(w["gate_b"])
-        sig_if = torch.sigmoid(g[:, : 2 * hid])
-        state_c = sig_if[:, hid:] * state_c + sig_if[:, :hid] * torch.tanh(g[:, 2 * hid: 3 * hid])
-        h = torch.sigmoid(g[:, 3 * hid:]) * torch.tanh(state_c)
+        act = tr.act[t]
+        torch.sigmoid(g[:, : 2 * hid], out=act[:, : 2 * hid])
+        torch.tanh(g[:, 2 * hid: 3 * hid], out=act[:, 2 * hid: 3 * hid])
+        torch.sigmoid(g[:, 3 * hid:], out=act[:, 3 * hid:])
+        i, f, g_, o = act.split(hid, dim=1)
+        state_c = torch.addcmul(i * g_, f, state_c, out=tr.c[t])
+        h = torch.mul(o, torch.tanh(state_c, out=tr.tc[t]), out=tr.hs[t])
         hw = h @ w["h_all"]  # (B, Dk + G * O0 + L1 + 4H): query, head share, next step's recurrence
         rec = hw[:, w["n_qh"]:]
         own = None
@@ -80,7 +89,7 @@ def fed_twists(net, feat: torch.Tensor, ctx, z: torch.Tensor, y_true: torch.Tens
             y_prev = mean
         else:
             y_prev[own] = mean[own]
-    return out
+    return (out, tr) if keep else out
 
 
 def _head_mean(w: dict, hw, fixed, kt, bias, yt, rl_t):

@@ -68,3 +68,37 @@ def test_no_grad_path_gives_the_same_states_and_float32_stays_close():
     assert a.shape == (4, 9, 16) and not a.requires_grad and b.requires_grad
     torch.testing.assert_close(a, b.detach(), rtol=0, atol=0)
     torch.testing.assert_close(a, ref, rtol=1e-5, atol=1e-6)
+
+
+def test_a_supplied_trace_skips_the_forward_and_gives_the_same_values_and_gradients():
+    from cchp import recurrence
+
+    torch.manual_seed(3)
+    net = CCHPNet(CCHPConfig(**SMALL, f_hand=(16, 8, 4))).double()
+    feat = torch.randn(4, 10, net.config.n_features, dtype=torch.float64, requires_grad=True)
+    y_prev = _shift(torch.randn(4, 10, 6, dtype=torch.float64))
+    weight = torch.randn(4, 10, 16, dtype=torch.float64)
+    ref = _run(net, net.encode_prev, feat, y_prev, weight)
+    with torch.no_grad():
+        trace = recurrence._forward(*_recurrence_args(net, feat, y_prev))
+    calls = []
+    real = recurrence._forward
+    recurrence._forward = lambda *a: calls.append(1) or real(*a)
+    try:
+        new = _run(net, lambda f, y: net.encode_prev(f, y, trace), feat, y_prev, weight)
+    finally:
+        recurrence._forward = real
+    assert calls == []  # the loop did not run again
+    torch.testing.assert_close(new[0], ref[0], rtol=0, atol=0)
+    torch.testing.assert_close(new[1], ref[1], rtol=1e-12, atol=1e-14)
+    for k in ref[2]:
+        torch.testing.assert_close(new[2][k], ref[2][k], rtol=1e-12, atol=1e-14, msg=k)
+
+
+def _recurrence_args(net, feat, y_prev):
+    """The arguments CCHPNet.encode_prev hands to the recurrence."""
+    cell, e_dim = net.cell, net.config.f_hand[-1]
+    gates_in = torch.nn.functional.linear(y_prev, cell.weight_ih[:, e_dim:], cell.bias_ih + cell.bias_hh)
+    hand = [(m.weight, m.bias) for m in net.f_hand[2:] if isinstance(m, torch.nn.Linear)]
+    return (net.feat_proj(feat), gates_in, torch.cat([net.state_weight(), cell.weight_hh]),
+            cell.weight_ih[:, :e_dim], hand)

@@ -55,3 +55,24 @@ def test_fed_twists_refuse_ranp():
     net, feat, y, ctx, z = _case(1, autoregressive=False)
     with pytest.raises(ValueError, match="autoregressive"):
         fed_twists(net, feat, ctx, z, y, 0.5)
+
+
+@pytest.mark.parametrize("p_tf", [0.0, 0.6])
+def test_the_kept_trace_is_the_recurrence_under_the_fed_twists(p_tf):
+    from cchp import recurrence
+
+    net, feat, y, ctx, z = _case(2, f_hand=(16, 8, 4))
+    with torch.no_grad():
+        fed, trace = fed_twists(net, feat, ctx, z, y, p_tf, torch.Generator().manual_seed(5), keep=True)
+        alone = fed_twists(net, feat, ctx, z, y, p_tf, torch.Generator().manual_seed(5))
+        cell, e_dim = net.cell, net.config.f_hand[-1]
+        gates_in = torch.nn.functional.linear(fed, cell.weight_ih[:, e_dim:], cell.bias_ih + cell.bias_hh)
+        hand = [(m.weight, m.bias) for m in net.f_hand[2:] if isinstance(m, torch.nn.Linear)]
+        ref = recurrence._forward(net.feat_proj(feat), gates_in, torch.cat([net.state_weight(), cell.weight_hh]),
+                                  cell.weight_ih[:, :e_dim], hand)
+    assert torch.equal(fed, alone)
+    assert len(trace.e) == len(ref.e) == 3
+    for name in ("hs", "act", "c", "tc"):
+        torch.testing.assert_close(getattr(trace, name), getattr(ref, name), rtol=1e-10, atol=1e-12, msg=name)
+    for a, b in zip(trace.e, ref.e):
+        torch.testing.assert_close(a, b, rtol=1e-10, atol=1e-12)
