@@ -24,7 +24,9 @@ setting with the contexts ``cchp eval`` uses:
 With ``--checkpoint`` it also splits a trained model's translational RMSE
 (cm/s, the Table I metric) over those groups: own-mapping targets whose
 axes the context covers, own-mapping targets it does not cover, and the
-improvised ones (zero twist's beside each, in brackets).
+improvised ones (zero twist's beside each, in brackets); and the error
+the covered targets would need for a total of ``--target``, with the other
+groups left at the model's errors or at zero twist's.
 
     .venv/bin/python bench/bench_floor.py data/synth15 --seed 0   # the data set of `cchp datasets synth --seed 0`
     .venv/bin/python bench/bench_floor.py data/synth15 --seed 0 --checkpoint models/cchp.pt
@@ -70,7 +72,8 @@ def _group(t, ctx, own: dict[str, list[bool]], cue: dict[str, int]) -> str:
 
 
 def model_errors(model, items: list[tuple], own: dict[str, list[bool]], cue: dict[str, int]) -> dict:
-    """{group: (model RMSE, zero-twist RMSE, targets)} in cm/s for one setting (groups of :func:`_group`)."""
+    """{group: (model RMSE, zero-twist RMSE, targets, steps)}, RMSE in cm/s, for one setting (groups of
+    :func:`_group`)."""
     from cchp.evaluate import predict_cases
 
     acc: dict[str, np.ndarray] = {}
@@ -78,7 +81,18 @@ def model_errors(model, items: list[tuple], own: dict[str, list[bool]], cue: dic
         y = np.asarray(t.y, np.float64)[:, :3]
         a = acc.setdefault(_group(t, ctx, own, cue), np.zeros(4))
         a += [((np.asarray(p, np.float64)[:, :3] - y) ** 2).sum(), (y ** 2).sum(), y.shape[0], 1]
-    return {g: (100 * np.sqrt(a[0] / a[2]), 100 * np.sqrt(a[1] / a[2]), int(a[3])) for g, a in acc.items()}
+    return {g: (100 * np.sqrt(a[0] / a[2]), 100 * np.sqrt(a[1] / a[2]), int(a[3]), int(a[2]))
+            for g, a in acc.items()}
+
+
+def covered_needed(errors: dict, target: float, others_at_zero: bool) -> float:
+    """The covered targets' RMSE (cm/s) that gives a total of ``target`` cm/s with the uncovered and
+    improvised targets at the model's errors (or, ``others_at_zero``, at zero twist's); NaN if even a
+    covered error of 0 misses it."""
+    steps = sum(e[3] for e in errors.values())
+    rest = sum((e[1] if others_at_zero else e[0]) ** 2 * e[3] for g, e in errors.items() if g != "covered")
+    left = target ** 2 * steps - rest
+    return float(np.sqrt(left / errors["covered"][3])) if left >= 0 and "covered" in errors else float("nan")
 
 
 def setting_floor(items: list[tuple], own: dict[str, list[bool]], cue: dict[str, int], target: float) -> dict:
@@ -151,6 +165,10 @@ def main(argv: list[str] | None = None) -> int:
             cells = [f"{g} {e[g][0]:.2f} ({e[g][1]:.2f}) [{e[g][2]}]" for g in ("covered", "uncovered", "improvised")
                      if g in e]
             print(f"{s:<11} " + "  ".join(cells))
+            if "covered" in e and len(e) > 1:
+                print(f"{'':<11} covered error for a total of {args.target:.2f}: "
+                      f"{covered_needed(e, args.target, False):.2f} with the others at this model's errors, "
+                      f"{covered_needed(e, args.target, True):.2f} with them at zero twist's")
     return 0
 
 

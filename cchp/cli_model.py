@@ -51,7 +51,9 @@ def register(tree) -> None:
     p.add_argument("--patience", type=int, default=8, help="validations without improvement before stopping")
     p.add_argument("--val-every", type=int, default=50, help="steps between validations (and early-stop checks)")
     p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--threads", type=int, default=None, help="torch CPU threads")
+    p.add_argument("--threads", type=int, default=None,
+                   help="torch CPU threads (default: torch's, all cores; the recurrences' time loops always "
+                        "run on one, the batched products on these; pass 1 when the machine is busy)")
     p.add_argument("--resume", action="store_true", help="continue the run saved in --out")
     p.add_argument("--ablation", choices=sorted(ABLATIONS),
                    help="a Table I ablation of CCHP: pm0.1 / pm1.0 set p_M; tf0.1 / tf0.5 / tf0.9 a constant p_TF")

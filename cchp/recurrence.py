@@ -58,6 +58,25 @@ class Trace:
 
         return cls(new(hid), [new(w) for w in widths], new(4 * hid), new(hid), new(hid))
 
+    def hand(self, t: int, rec_a1: torch.Tensor, proj_t: torch.Tensor, hand_t: list) -> torch.Tensor:
+        """f_hand at step t, stored: ``rec_a1`` (N, L1) h_{t-1}'s share of layer 1, ``proj_t`` (N, L1)
+        the features' share, ``hand_t`` the later layers as (weight (in, out), bias); returns e (N, E)."""
+        e = torch.relu_(torch.add(rec_a1, proj_t, out=self.e[0][t]))
+        for k, (w_t, b) in enumerate(hand_t):
+            e = torch.relu_(torch.addmm(b, e, w_t, out=self.e[k + 1][t]))
+        return e
+
+    def cell(self, t: int, gates: torch.Tensor, c_prev: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """The LSTM update at step t from its pre-activations ``gates`` (N, G), stored; returns (c, h)."""
+        hid = c_prev.shape[1]
+        act = self.act[t]
+        torch.sigmoid(gates[:, : 2 * hid], out=act[:, : 2 * hid])
+        torch.tanh(gates[:, 2 * hid: 3 * hid], out=act[:, 2 * hid: 3 * hid])
+        torch.sigmoid(gates[:, 3 * hid:], out=act[:, 3 * hid:])
+        i, f, g, o = act.split(hid, dim=1)
+        c = torch.addcmul(i * g, f, c_prev, out=self.c[t])
+        return c, torch.mul(o, torch.tanh(c, out=self.tc[t]), out=self.hs[t])
+
 
 def encoder_recurrence(proj: torch.Tensor, gates_in: torch.Tensor, w_rec: torch.Tensor, w_e: torch.Tensor,
                        hand: list[tuple[torch.Tensor, torch.Tensor]], trace: Trace | None = None) -> torch.Tensor:
@@ -96,17 +115,8 @@ def _forward(proj, gates_in, w_rec, w_e, hand) -> Trace:
     with one_thread():
         for t in range(t_len):
             rec = h @ w_rec_t  # (N, L1 + G)
-            e = torch.relu_(torch.add(rec[:, :l1], proj[:, t], out=tr.e[0][t]))
-            for k, (w_t, b) in enumerate(hand_t):
-                e = torch.relu_(torch.addmm(b, e, w_t, out=tr.e[k + 1][t]))
-            gates = torch.addmm(rec[:, l1:], e, w_e_t).add_(gates_in[:, t])
-            act = tr.act[t]
-            torch.sigmoid(gates[:, : 2 * hid], out=act[:, : 2 * hid])
-            torch.tanh(gates[:, 2 * hid: 3 * hid], out=act[:, 2 * hid: 3 * hid])
-            torch.sigmoid(gates[:, 3 * hid:], out=act[:, 3 * hid:])
-            i, f, g, o = act.split(hid, dim=1)
-            c = torch.addcmul(i * g, f, c, out=tr.c[t])
-            h = torch.mul(o, torch.tanh(c, out=tr.tc[t]), out=tr.hs[t])
+            e = tr.hand(t, rec[:, :l1], proj[:, t], hand_t)
+            c, h = tr.cell(t, torch.addmm(rec[:, l1:], e, w_e_t).add_(gates_in[:, t]), c)
     return tr
 
 

@@ -63,17 +63,9 @@ def fed_twists(net, feat: torch.Tensor, ctx, z: torch.Tensor, y_true: torch.Tens
     forcing = p_tf > 0
     for t in range(t_len):
         out[:, t] = y_prev
-        e = torch.relu_(torch.add(rec[:, :l1], proj[:, t], out=tr.e[0][t]))
-        for k, (w_t, b_) in enumerate(w["hand"]):
-            e = torch.relu_(torch.addmm(b_, e, w_t, out=tr.e[k + 1][t]))
+        e = tr.hand(t, rec[:, :l1], proj[:, t], w["hand"])
         g = torch.addmm(rec[:, l1:], e, w["ih_e"]).addmm_(y_prev, w["ih_y"]).add_(w["gate_b"])
-        act = tr.act[t]
-        torch.sigmoid(g[:, : 2 * hid], out=act[:, : 2 * hid])
-        torch.tanh(g[:, 2 * hid: 3 * hid], out=act[:, 2 * hid: 3 * hid])
-        torch.sigmoid(g[:, 3 * hid:], out=act[:, 3 * hid:])
-        i, f, g_, o = act.split(hid, dim=1)
-        state_c = torch.addcmul(i * g_, f, state_c, out=tr.c[t])
-        h = torch.mul(o, torch.tanh(state_c, out=tr.tc[t]), out=tr.hs[t])
+        state_c, h = tr.cell(t, g, state_c)
         hw = h @ w["h_all"]  # (B, Dk + G * O0 + L1 + 4H): query, head share, next step's recurrence
         rec = hw[:, w["n_qh"]:]
         own = None

@@ -1,0 +1,108 @@
+"""Wall time of one whole CCHP training step, this tree against another git revision, at a given thread count.
+
+A step as ``cchp train`` runs it: draw a batch (features of the noisy
+keypoints), loss, backward, gradient clipping, Adam. Unlike
+``bench/bench_loss_step.py`` (process time of loss + backward, one thread,
+the model file alone) this times the wall clock, so it shows what several
+threads buy, and it runs each revision's whole ``cchp`` package: ``--against``
+is checked out into a temporary git worktree. The two run in alternating
+subprocesses (``--rounds`` each, ``--steps`` timed steps after one warm-up
+step), so the host's drift hits both alike; it prints each run, the median
+seconds per step of each and their ratio.
+
+    .venv/bin/python bench/bench_step.py DATASET --against cebe56c [--threads 2] [--p-tf 0.9] [--rounds 3]
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import os
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def worker(tree: str, dataset: str, split: str, threads: int, p_tf: float, steps: int) -> None:
+    """Time ``steps`` training steps of the ``cchp`` package in ``tree``; print {"s_per_step": ...}."""
+    sys.path.insert(0, tree)
+    import torch
+
+    import cchp
+    from cchp.data import ContextSampler, Normaliser, SamplerConfig, load_split_data
+    from cchp.model import CCHPConfig, CCHPNet
+
+    if not Path(cchp.__file__).resolve().is_relative_to(Path(tree).resolve()):
+        raise SystemExit(f"imported {cchp.__file__}, not the tree {tree}")
+    torch.set_num_threads(threads)
+    data = load_split_data(dataset, split)
+    fields = {f.name for f in dataclasses.fields(SamplerConfig)}
+    want = {"p_match": 0.5, "context_clips": 6, "batch_size": 32, "noise_var": 1e-6, "remap_p": 0.5,
+            "match_self": True}
+    sampler = ContextSampler(data.train, data.train, Normaliser.fit(data.train),
+                             SamplerConfig(**{k: v for k, v in want.items() if k in fields}), seed=0)
+    torch.manual_seed(0)
+    net = CCHPNet(CCHPConfig())
+    net.train()
+    opt = torch.optim.Adam(net.parameters(), 5e-4)
+    gen = torch.Generator().manual_seed(1)
+    t0 = 0.0
+    for k in range(steps + 1):
+        if k == 1:
+            t0 = time.perf_counter()
+        loss, _ = net.loss(sampler.batch(), p_tf, gen)
+        opt.zero_grad(set_to_none=True)
+        loss.backward()
+        torch.nn.utils.clip_grad_norm_(net.parameters(), 10.0)  # TrainConfig.grad_clip
+        opt.step()
+    print(json.dumps({"s_per_step": (time.perf_counter() - t0) / steps}))
+
+
+def run_one(tree: str, args) -> float:
+    cmd = [sys.executable, str(Path(__file__).resolve()), args.dataset, "--worker", tree, "--split", args.split,
+           "--threads", str(args.threads), "--p-tf", str(args.p_tf), "--steps", str(args.steps)]
+    env = {**os.environ, "PYTHONPATH": tree}
+    out = subprocess.run(cmd, check=True, capture_output=True, text=True, env=env, cwd=tree).stdout
+    return float(json.loads(out.strip().splitlines()[-1])["s_per_step"])
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("dataset")
+    ap.add_argument("--split", default="paper")
+    ap.add_argument("--against", default="cebe56c", help="git revision to compare with (round 6's code)")
+    ap.add_argument("--threads", type=int, default=2)
+    ap.add_argument("--p-tf", type=float, default=0.9)
+    ap.add_argument("--steps", type=int, default=8, help="timed steps per run")
+    ap.add_argument("--rounds", type=int, default=3, help="runs of each, alternating")
+    ap.add_argument("--worker", help=argparse.SUPPRESS)
+    args = ap.parse_args()
+    if args.worker:
+        return worker(args.worker, str(Path(args.dataset).resolve()), args.split, args.threads, args.p_tf, args.steps)
+    args.dataset = str(Path(args.dataset).resolve())
+    tmp = Path(tempfile.mkdtemp()) / "against"
+    subprocess.run(["git", "-C", str(ROOT), "worktree", "add", "--detach", str(tmp), args.against], check=True,
+                   capture_output=True)
+    try:
+        times: dict[str, list[float]] = {"now": [], args.against: []}
+        print(f"{args.threads} threads, p_TF {args.p_tf}, {args.steps} steps a run; "
+              f"load average {os.getloadavg()[0]:.1f}")
+        for r in range(args.rounds):
+            for name, tree in ((args.against, str(tmp)), ("now", str(ROOT))):
+                times[name].append(run_one(tree, args))
+                print(f"  round {r + 1} {name}: {times[name][-1]:.3f} s a step", flush=True)
+        med = {k: statistics.median(v) for k, v in times.items()}
+        print(f"median: {args.against} {med[args.against]:.3f} s, now {med['now']:.3f} s, "
+              f"ratio {med[args.against] / med['now']:.2f}")
+    finally:
+        subprocess.run(["git", "-C", str(ROOT), "worktree", "remove", "--force", str(tmp)], capture_output=True)
+
+
+if __name__ == "__main__":
+    main()
