@@ -8,6 +8,11 @@ are equal and how far the gradients are apart (largest relative difference
 over the parameters). Same process, same batch: the ratio holds on a noisy
 machine, the absolute times do not (``bench/bench_train.py`` gives those).
 
+Only ``cchp/model.py`` comes from ``--against``: for revisions since round 6,
+whose model imports ``cchp.recurrence`` and ``cchp.teacher``, both sides run
+this tree's versions of those, so the comparison says little; use
+``bench/bench_step.py``, which checks out the whole package, for them.
+
     .venv/bin/python bench/bench_loss_step.py DATASET [--split paper] [--against c2a769f] [--repeats 3]
 """
 
