@@ -37,20 +37,22 @@ def worker(tree: str, dataset: str, split: str, threads: int, p_tf: float, steps
     import cchp
     from cchp.data import ContextSampler, Normaliser, SamplerConfig, load_split_data
     from cchp.model import CCHPConfig, CCHPNet
+    from cchp.train import TrainConfig
 
     if not Path(cchp.__file__).resolve().is_relative_to(Path(tree).resolve()):
         raise SystemExit(f"imported {cchp.__file__}, not the tree {tree}")
     torch.set_num_threads(threads)
     data = load_split_data(dataset, split)
+    cfg = TrainConfig()  # this revision's own defaults
     fields = {f.name for f in dataclasses.fields(SamplerConfig)}
-    want = {"p_match": 0.5, "context_clips": 6, "batch_size": 32, "noise_var": 1e-6, "remap_p": 0.5,
-            "match_self": True}
+    want = {"p_match": cfg.p_match, "context_clips": cfg.context_clips, "batch_size": cfg.batch_size,
+            "noise_var": cfg.noise_var, "remap_p": cfg.remap_p, "match_self": getattr(cfg, "match_self", False)}
     sampler = ContextSampler(data.train, data.train, Normaliser.fit(data.train),
                              SamplerConfig(**{k: v for k, v in want.items() if k in fields}), seed=0)
     torch.manual_seed(0)
     net = CCHPNet(CCHPConfig())
     net.train()
-    opt = torch.optim.Adam(net.parameters(), 5e-4)
+    opt = torch.optim.Adam(net.parameters(), cfg.lr)
     gen = torch.Generator().manual_seed(1)
     t0 = 0.0
     for k in range(steps + 1):
@@ -59,7 +61,7 @@ def worker(tree: str, dataset: str, split: str, threads: int, p_tf: float, steps
         loss, _ = net.loss(sampler.batch(), p_tf, gen)
         opt.zero_grad(set_to_none=True)
         loss.backward()
-        torch.nn.utils.clip_grad_norm_(net.parameters(), 10.0)  # TrainConfig.grad_clip
+        torch.nn.utils.clip_grad_norm_(net.parameters(), cfg.grad_clip)
         opt.step()
     print(json.dumps({"s_per_step": (time.perf_counter() - t0) / steps}))
 
@@ -68,8 +70,11 @@ def run_one(tree: str, args) -> float:
     cmd = [sys.executable, str(Path(__file__).resolve()), args.dataset, "--worker", tree, "--split", args.split,
            "--threads", str(args.threads), "--p-tf", str(args.p_tf), "--steps", str(args.steps)]
     env = {**os.environ, "PYTHONPATH": tree}
-    out = subprocess.run(cmd, check=True, capture_output=True, text=True, env=env, cwd=tree).stdout
-    return float(json.loads(out.strip().splitlines()[-1])["s_per_step"])
+    done = subprocess.run(cmd, capture_output=True, text=True, env=env, cwd=tree)
+    if done.returncode != 0:
+        last = (done.stderr.strip().splitlines() or ["no output"])[-1]
+        raise SystemExit(f"bench_step: the run of {tree} failed: {last}")
+    return float(json.loads(done.stdout.strip().splitlines()[-1])["s_per_step"])
 
 
 def main() -> None:
@@ -87,8 +92,11 @@ def main() -> None:
         return worker(args.worker, str(Path(args.dataset).resolve()), args.split, args.threads, args.p_tf, args.steps)
     args.dataset = str(Path(args.dataset).resolve())
     tmp = Path(tempfile.mkdtemp()) / "against"
-    subprocess.run(["git", "-C", str(ROOT), "worktree", "add", "--detach", str(tmp), args.against], check=True,
-                   capture_output=True)
+    added = subprocess.run(["git", "-C", str(ROOT), "worktree", "add", "--detach", str(tmp), args.against],
+                           capture_output=True, text=True)
+    if added.returncode != 0:
+        raise SystemExit(f"bench_step: cannot check out {args.against!r}: "
+                         f"{(added.stderr.strip().splitlines() or ['git failed'])[-1]}")
     try:
         times: dict[str, list[float]] = {"now": [], args.against: []}
         print(f"{args.threads} threads, p_TF {args.p_tf}, {args.steps} steps a run; "
