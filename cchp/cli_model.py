@@ -44,6 +44,10 @@ def register(tree) -> None:
                    help="width of the context ridge read-out (cchp, ranp; default 64; 0 = off, the paper's wiring)")
     p.add_argument("--ridge-prior", type=int, choices=(0, 1), default=None,
                    help="1 (default): each context's ridge map shrinks towards a learned map; 0: towards zero")
+    p.add_argument("--ridge-ref-steps", type=float, default=None,
+                   help="context steps the ridge's prior is worth (default: the training contexts' typical "
+                        "length, so a longer context leans on its own fit more; 0: the prior weighs the same "
+                        "against any context, as before round 8)")
     p.add_argument("--ridge-residual", type=int, choices=(0, 1), default=None,
                    help="1 (default): the heads' mean is a correction added to the ridge read-out; 0: the "
                         "heads read it as an input only")
@@ -116,17 +120,23 @@ def _train(args: argparse.Namespace) -> int:
 
 def _ridge_overrides(args: argparse.Namespace) -> dict:
     """The CCHPConfig fields the --ridge-* options set (none given: the config's defaults)."""
-    given = {"ridge_dim": args.ridge_dim, "ridge_prior": args.ridge_prior, "ridge_residual": args.ridge_residual}
+    given = {"ridge_dim": args.ridge_dim, "ridge_prior": args.ridge_prior, "ridge_residual": args.ridge_residual,
+             "ridge_ref_steps": args.ridge_ref_steps}
     over = {k: v for k, v in given.items() if v is not None}
     if over and args.model not in ("cchp", "ranp"):
-        raise UsageError("--ridge-dim, --ridge-prior and --ridge-residual apply to --model cchp or ranp")
+        raise UsageError("--ridge-dim, --ridge-prior, --ridge-residual and --ridge-ref-steps apply to --model cchp "
+                         "or ranp")
+    if "ridge_ref_steps" in over:
+        if over["ridge_ref_steps"] < 0:
+            raise UsageError("--ridge-ref-steps must be >= 0 (0 = off)")
+        over["ridge_ref_steps"] = over["ridge_ref_steps"] or None
     if "ridge_dim" in over:
         if over["ridge_dim"] < 0:
             raise UsageError("--ridge-dim must be >= 0 (0 = no ridge read-out)")
         over["ridge_dim"] = over["ridge_dim"] or None
     if over.get("ridge_dim", 64) is None and (over.get("ridge_prior") or over.get("ridge_residual")):
         raise UsageError("--ridge-prior and --ridge-residual need the ridge read-out (--ridge-dim > 0)")
-    return {k: bool(v) if k != "ridge_dim" else v for k, v in over.items()}
+    return {k: bool(v) if k in ("ridge_prior", "ridge_residual") else v for k, v in over.items()}
 
 
 def _eval_models(args: argparse.Namespace) -> dict[str, Path]:

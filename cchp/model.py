@@ -69,6 +69,7 @@ class CCHPConfig:
     ridge_lambda: float = 1.0
     ridge_prior: bool = True
     ridge_residual: bool = True
+    ridge_ref_steps: float | None = None
 
     def __post_init__(self) -> None:
         sizes = (self.n_features, self.d_y, self.hidden, self.d_z, *self.f_hand, *self.f_phi, *self.f_y)
@@ -84,6 +85,8 @@ class CCHPConfig:
                                            or self.ridge_stride < 1 or not self.ridge_lambda > 0):
             raise DataError("ridge_dim must be None or >= 1, ridge_in, ridge_taps and ridge_stride >= 1, "
                             "ridge_lambda > 0")
+        if self.ridge_ref_steps is not None and not self.ridge_ref_steps > 0:
+            raise DataError("ridge_ref_steps must be None or > 0 steps")
         object.__setattr__(self, "f_hand", tuple(self.f_hand))
         object.__setattr__(self, "f_phi", tuple(self.f_phi))
         object.__setattr__(self, "f_y", tuple(self.f_y))
@@ -96,7 +99,8 @@ class CCHPConfig:
     def from_dict(cls, d: dict) -> "CCHPConfig":
         """The inverse of :meth:`to_dict`; a config saved before the ridge read-out (or one of its
         options) existed has none (the option off)."""
-        return cls(**{"ridge_dim": None, "ridge_prior": False, "ridge_residual": False, **d})
+        return cls(**{"ridge_dim": None, "ridge_prior": False, "ridge_residual": False, "ridge_ref_steps": None,
+                      **d})
 
     @property
     def n_read(self) -> int:
@@ -257,8 +261,15 @@ class CCHPNet(nn.Module):
     def ridge_solve(self, gram: torch.Tensor, cross: torch.Tensor, n: torch.Tensor) -> torch.Tensor:
         """The context's ridge regression of y on phi: (B, R+1, R+1), (B, R+1, D_y), steps (B,) -> W
         (B, R+1, D_y) minimising mean |y - phi W|^2 + lambda |W - W0|^2 (lambda learned; W0 learned
-        with ``ridge_prior``, else 0)."""
+        with ``ridge_prior``, else 0).
+
+        With ``ridge_ref_steps`` (n_ref) the penalty is lambda n_ref / n: the prior is worth n_ref
+        steps of data whatever the context's length n, so a longer context (a five-minute new-user
+        session) leans on its own fit more, as a Bayesian ridge would; at n = n_ref it is the plain
+        form above. Without it the prior keeps the same weight against a context of any length."""
         lam = self.ridge_log_lambda.exp().clamp_min(1e-4)
+        if self.config.ridge_ref_steps is not None:
+            lam = lam * (self.config.ridge_ref_steps / n.clamp_min(1.0))[:, None, None]
         inv_n = 1.0 / n.clamp_min(1.0)[:, None, None]
         eye = torch.eye(gram.shape[-1], dtype=gram.dtype)
         g, c = gram * inv_n, cross * inv_n

@@ -117,13 +117,16 @@ class TrainResult:
     stopped: str
 
 
-def build_model(config: TrainConfig, norm, rate_hz: float):
-    """A fresh model of ``config.model`` with the train normalisation."""
+def build_model(config: TrainConfig, norm, rate_hz: float, ref_steps: float | None = None):
+    """A fresh model of ``config.model`` with the train normalisation; ``ref_steps``: the training
+    contexts' typical length in steps, for ``CCHPConfig.ridge_ref_steps`` unless the overrides set it."""
     from cchp.baselines import LSTMConfig, LSTMTwistModel
     from cchp.model import CCHPConfig, NetTwistModel
 
     over = dict(config.model_overrides)
     if config.model in ("cchp", "ranp"):
+        if over.get("ridge_dim", CCHPConfig.ridge_dim) and "ridge_ref_steps" not in over:
+            over["ridge_ref_steps"] = ref_steps
         cfg = CCHPConfig(**{**over, "autoregressive": config.model == "cchp"})
         return NetTwistModel.fresh(config.model, cfg, norm, rate_hz)
     return LSTMTwistModel.fresh(LSTMConfig(**over), norm, rate_hz)
@@ -204,7 +207,9 @@ def train(data, config: TrainConfig, out: str | Path | None = None, resume: bool
     dist = _init_dist(world)
     torch.manual_seed(config.seed)
     norm = Normaliser.fit(data.train)
-    model = build_model(config, norm, data.rate_hz)
+    # a training context's typical length: the prior of the ridge read-out is worth that many steps
+    ref_steps = config.context_clips * float(np.median([c.y.shape[0] for c in fit]))
+    model = build_model(config, norm, data.rate_hz, ref_steps)
     net = model.net
     scfg = SamplerConfig(config.p_match, config.context_clips, config.batch_size, config.noise_var)
     # twist remapping only teaches models that read a context (an LSTM would just see noise)
@@ -316,6 +321,12 @@ def _restore(out: Path, net, opt, sampler, gen, config: TrainConfig) -> dict:
         raise DataError(f"{out} has no training state to resume from")
     if doc["meta"].get("train", {}).get("model") != config.model:
         raise DataError(f"{out} is a {doc['model']} checkpoint; cannot resume it as {config.model}")
+    if config.model in ("cchp", "ranp") and hasattr(net, "config"):
+        from cchp.model import CCHPConfig
+
+        # the run goes on with the prior weight it started with (a run begun before round 8 has none)
+        saved = CCHPConfig.from_dict(doc["config"]).ridge_ref_steps
+        net.config = replace(net.config, ridge_ref_steps=saved)
     net.load_state_dict(ts["current"])
     opt.load_state_dict(ts["optimizer"])
     sampler.rng.bit_generator.state = ts["sampler_rng"]

@@ -134,7 +134,8 @@ def test_cli_ridge_dim(ds, tmp_path, capsys):
     from cchp.checkpoint import load_model
 
     for bad in (["--model", "lstm", "--ridge-dim", "8"], ["--ridge-dim", "-1"], ["--model", "mc", "--ridge-prior", "1"],
-                ["--ridge-dim", "0", "--ridge-residual", "1"]):
+                ["--ridge-dim", "0", "--ridge-residual", "1"], ["--ridge-ref-steps", "-3"],
+                ["--model", "lstm", "--ridge-ref-steps", "100"]):
         assert main(["train", str(ds), "--split", "toy", "-o", str(tmp_path / "m.pt"), *bad]) == 2
         err = capsys.readouterr().err.strip().splitlines()
         assert len(err) == 1 and "--ridge-" in err[0]
@@ -148,6 +149,23 @@ def test_cli_ridge_dim(ds, tmp_path, capsys):
         capsys.readouterr()
         c = load_model(out).config
         assert (c.ridge_dim, c.ridge_prior, c.ridge_residual) == want
+        # the prior is worth a training context's typical steps: context clips x the median train clip
+        assert c.ridge_ref_steps == (None if c.ridge_dim is None else 6 * _median_train_steps(ds))
+    for opts, want in ((["--ridge-ref-steps", "0"], None), (["--ridge-ref-steps", "250"], 250.0)):
+        out = tmp_path / f"ref{opts[-1]}.pt"
+        assert main(["train", str(ds), "--split", "toy", "--model", "cchp", "--steps", "2", "--val-every", "1",
+                     "--batch-size", "2", "-o", str(out), *opts, "--json"]) == 0
+        capsys.readouterr()
+        assert load_model(out).config.ridge_ref_steps == want
+
+
+def _median_train_steps(ds) -> float:
+    from cchp.data import validation_split
+    from cchp.train import TrainConfig
+
+    data = load_split_data(ds, "toy")
+    fit, _ = validation_split(data.train, TrainConfig().val_fraction, TrainConfig().seed)
+    return float(np.median([c.y.shape[0] for c in fit]))
 
 
 def test_cli_train_mc(ds, tmp_path, capsys):

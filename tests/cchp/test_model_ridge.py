@@ -81,6 +81,32 @@ def test_ridge_with_a_prior_map_equals_numpy_ridge_towards_it():
     np.testing.assert_allclose(huge, w0, atol=1e-12)  # an empty context gives the prior map
 
 
+def test_ref_steps_make_the_prior_worth_a_fixed_number_of_steps():
+    torch.manual_seed(6)
+    cfg = dict(**TINY, ridge_lambda=0.7, ridge_prior=True)
+    plain = CCHPNet(CCHPConfig(**cfg)).double()
+    ref = CCHPNet(CCHPConfig(**cfg, ridge_ref_steps=30.0)).double()
+    with torch.no_grad():
+        plain.ridge_w0.normal_(0.0, 1.0)
+    ref.load_state_dict(plain.state_dict())
+    feat, y = torch.randn(2, 60, plain.config.n_features, dtype=torch.float64), torch.randn(2, 60, 6, dtype=torch.float64)
+    mask = torch.ones(2, 60, dtype=torch.float64)
+    mask[0, 30:] = 0.0  # context 0: 30 steps (= ridge_ref_steps), context 1: 60 steps
+    gram, cross = plain.ridge_moments(feat, y, mask)
+    n = mask.sum(1)
+    w_plain, w_ref = plain.ridge_solve(gram, cross, n).detach().numpy(), ref.ridge_solve(gram, cross, n).detach().numpy()
+    np.testing.assert_allclose(w_ref[0], w_plain[0], rtol=1e-10, atol=1e-12)  # at n = n_ref: the plain form
+    # at n = 60: min sum |y - phi W|^2 + lambda n_ref |W - W0|^2 (the penalty does not grow with the context)
+    phi, yy = plain.ridge_features(feat)[1].detach().numpy(), y[1].numpy()
+    lam, w0 = float(plain.ridge_log_lambda.detach().exp()), plain.ridge_w0.detach().numpy()
+    a = np.vstack([phi, np.sqrt(lam * 30.0) * np.eye(phi.shape[1])])
+    b = np.vstack([yy, np.sqrt(lam * 30.0) * w0])
+    np.testing.assert_allclose(w_ref[1], np.linalg.lstsq(a, b, rcond=None)[0], rtol=1e-8, atol=1e-10)
+    assert not np.allclose(w_ref[1], w_plain[1])
+    with pytest.raises(DataError, match="ridge_ref_steps"):
+        CCHPConfig(ridge_ref_steps=0.0)
+
+
 def test_residual_heads_add_their_output_to_the_ridge_read_out():
     torch.manual_seed(5)
     plain = CCHPNet(CCHPConfig(**TINY, ridge_residual=False))
@@ -125,6 +151,8 @@ def test_old_configs_have_no_ridge_and_bad_ridge_sizes_are_refused():
     round4 = {k: v for k, v in CCHPConfig().to_dict().items() if k not in ("ridge_prior", "ridge_residual")}
     assert not CCHPConfig.from_dict(round4).ridge_prior and not CCHPConfig.from_dict(round4).ridge_residual
     assert CCHPConfig.from_dict(CCHPConfig().to_dict()) == CCHPConfig()
+    round7 = {k: v for k, v in CCHPConfig(ridge_ref_steps=906.0).to_dict().items() if k != "ridge_ref_steps"}
+    assert CCHPConfig.from_dict(round7).ridge_ref_steps is None  # saved before round 8: the prior as it was
     for bad in (dict(ridge_dim=0), dict(ridge_in=0), dict(ridge_taps=0), dict(ridge_stride=0), dict(ridge_lambda=0.0)):
         with pytest.raises(DataError):
             CCHPConfig(**bad)

@@ -58,6 +58,18 @@ def test_resume_continues_exactly(data, tmp_path):
     assert [h["val_mse"] for h in a["history"]] == [h["val_mse"] for h in b["history"]]
 
 
+def test_resume_keeps_the_prior_weight_the_run_started_with(data, tmp_path):
+    first = train(data, _cfg(max_steps=3), tmp_path / "m.pt", show_progress=False)
+    assert first.model.config.ridge_ref_steps > 0
+    # a run begun before round 8 saved no ridge_ref_steps: resuming it must not start weighing the prior anew
+    doc = read(tmp_path / "m.pt")
+    doc["config"] = {k: v for k, v in doc["config"].items() if k != "ridge_ref_steps"}
+    torch.save(doc, tmp_path / "m.pt")
+    resumed = train(data, _cfg(max_steps=4), tmp_path / "m.pt", resume=True, show_progress=False)
+    assert resumed.steps == 4 and resumed.model.config.ridge_ref_steps is None
+    assert load_model(tmp_path / "m.pt").config.ridge_ref_steps is None
+
+
 def test_resume_refuses_another_model(data, tmp_path):
     train(data, _cfg(max_steps=3), tmp_path / "m.pt", show_progress=False)
     with pytest.raises(DataError, match="cannot resume"):
