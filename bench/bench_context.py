@@ -38,7 +38,7 @@ from cchp.features import clip_features
 from cchp.model import CCHPConfig
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from bench_floor import own_mapping_cues  # noqa: E402 (a sibling script, not a package)
+from bench_floor import check_generator, own_mapping_cues  # noqa: E402 (a sibling script, not a package)
 
 #: the ridge read-out's taps (frames back) of the default CCHP
 TAPS = tuple(range(0, CCHPConfig().ridge_taps * CCHPConfig().ridge_stride, CCHPConfig().ridge_stride))
@@ -138,6 +138,16 @@ def _sizes(text: str) -> list:
     return out
 
 
+def _lambdas(text: str) -> list:
+    try:
+        out = [float(v) for v in text.split(",")]
+    except ValueError:
+        raise DataError(f"--lambdas takes ridge strengths > 0, comma-separated, got {text!r}") from None
+    if not all(v > 0 for v in out):
+        raise DataError("--lambdas must be > 0")
+    return out
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("dataset", help="clip data set derived from `cchp datasets synth` recordings")
@@ -154,13 +164,14 @@ def main(argv: list[str] | None = None) -> int:
     args = ap.parse_args(argv)
     try:
         sizes = _sizes(args.sizes)
-        lambdas = [float(v) for v in args.lambdas.split(",")]
+        lambdas = _lambdas(args.lambdas)
         data = load_split_data(args.dataset, args.split)
         ds = ClipDataset(args.dataset)
         if not data.test_out:
             raise DataError(f"split {args.split!r} has no out-sample (New-user) clips")
         if any(ds.users.get(c.user, {}).get("synthetic") != "true" for c in data.test_out):
             raise DataError(f"{args.dataset} holds users that are not synthetic: the ridge needs the generator's truth")
+        check_generator(ds.users, args.seed, args.users)
         own = own_mapping_cues(args.seed, args.users)
         cue = {c.id: int(ds.entries[c.id].get("source", {}).get("cue_index", -1)) for c in data.test_out}
         if any(c.user not in own or not 0 <= cue[c.id] < len(own[c.user]) for c in data.test_out):
@@ -175,7 +186,7 @@ def main(argv: list[str] | None = None) -> int:
             model = load_model(args.checkpoint)
             if not model.uses_context:
                 raise DataError(f"{args.checkpoint} reads no context (MC / LSTM): its cell does not depend on k")
-    except (DataError, ValueError) as e:
+    except DataError as e:
         return _fail(str(e))
     users, n_own = {}, {}
     for u in sorted({c.user for c in data.test_out}):

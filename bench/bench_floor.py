@@ -61,6 +61,22 @@ def own_mapping_cues(seed: int, n_users: int) -> dict[str, list[bool]]:
     return out
 
 
+def check_generator(users: dict, seed: int, n_users: int) -> None:
+    """Refuse a ``--seed`` / ``--users`` that did not make this data set's users (``users``: the
+    manifest's user facts). Each handler's reaction delay is drawn from the seed: a data set made
+    straight from the simulation records it (``handler_delay_s``); a derived one has the annotate
+    step's estimate of it (``lag_s``, off by about 0.005 s in the median)."""
+    from collect.synth.handler import sample_handler
+
+    truth = {f"U{i + 1:02d}": sample_handler(np.random.default_rng([seed, 29, i])).delay_s for i in range(n_users)}
+    diffs = [abs(float(f.get("handler_delay_s", f.get("lag_s"))) - truth[u]) for u, f in users.items()
+             if u in truth and f.get("handler_delay_s", f.get("lag_s")) is not None]
+    if diffs and float(np.median(diffs)) > 0.015:  # the right seed: about 0.005 s; others 0.035-0.07
+        raise DataError(f"the users' handler delays do not match the generator's {n_users} users of seed {seed} "
+                        f"(median difference {np.median(diffs):.3f} s): pass the --seed and --users the recordings "
+                        f"were made with")
+
+
 def _axes(label: str) -> set[str]:
     return set(re.findall(r"t[xyz]", label))
 
@@ -132,6 +148,10 @@ def main(argv: list[str] | None = None) -> int:
     clips = data.train + data.test_in + data.test_out
     if any(ds.users.get(c.user, {}).get("synthetic") != "true" for c in clips):
         return _fail(f"{args.dataset} holds users that are not synthetic: the floor needs the generator's truth")
+    try:
+        check_generator(ds.users, args.seed, args.users)
+    except DataError as e:
+        return _fail(str(e))
     own = own_mapping_cues(args.seed, args.users)
     missing = sorted({c.user for c in clips} - set(own))
     if missing:

@@ -43,3 +43,19 @@ def test_bad_sizes_are_one_line_errors():
     with pytest.raises(DataError, match=">= 1"):
         bench_context._sizes("0,all")
     assert bench_context._sizes("6,all") == [6, None]
+
+
+def test_a_wrong_generator_seed_is_refused():
+    from bench_floor import check_generator
+
+    from cchp.errors import DataError
+    from collect.synth.handler import sample_handler
+
+    facts = {f"U{i + 1:02d}": {"handler_delay_s": round(sample_handler(np.random.default_rng([0, 29, i])).delay_s, 4)}
+             for i in range(15)}
+    check_generator(facts, 0, 15)  # the seed that made them
+    estimated = {u: {"lag_s": f["handler_delay_s"] + 0.004} for u, f in facts.items()}  # a derived set's estimates
+    check_generator(estimated, 0, 15)
+    for seed in (1, 2, 3, 4):
+        with pytest.raises(DataError, match=f"seed {seed}"):
+            check_generator(facts, seed, 15)
