@@ -33,15 +33,15 @@ import numpy as np
 from annotate.dataset import ClipDataset
 from cchp.data import load_split_data
 from cchp.errors import DataError
-from cchp.evaluate import EvalConfig, cases, errors, predict_cases
+from cchp.evaluate import EvalConfig, cases, predict_cases, setting_cells
 from cchp.features import clip_features
 from cchp.model import CCHPConfig
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from bench_floor import check_generator, own_mapping_cues  # noqa: E402 (a sibling script, not a package)
+from bench_floor import generator_truth  # noqa: E402 (a sibling script, not a package)
 
 #: the ridge read-out's taps (frames back) of the default CCHP
-TAPS = tuple(range(0, CCHPConfig().ridge_taps * CCHPConfig().ridge_stride, CCHPConfig().ridge_stride))
+TAPS = tuple(range(0, CCHPConfig().ridge_reach, CCHPConfig().ridge_stride))
 
 
 def lagged_features(x: np.ndarray, rate_hz: float) -> np.ndarray:
@@ -121,11 +121,8 @@ def user_ridge_curve(users: dict, sizes: list, lambdas: list, repeats: int, fold
 def model_cell(model, data, k: int) -> tuple[float, float]:
     """The model's New-user cell with k context clips (cm/s, deg/s), as ``cchp eval --context-clips k``."""
     items = cases(data, EvalConfig(context_clips=k))["new_user"]
-    sq = ang = n = 0.0
-    for (t, _, _), p in zip(items, predict_cases(model, items)):
-        a, b, m = errors(p, t.y)
-        sq, ang, n = sq + a, ang + b, n + m
-    return 100 * float(np.sqrt(sq / n)), float(np.rad2deg(ang / n))
+    cell, _ = setting_cells(items, predict_cases(model, items))
+    return cell["trans_rmse_cm_s"], cell["rot_err_deg_s"]
 
 
 def _sizes(text: str) -> list:
@@ -166,16 +163,9 @@ def main(argv: list[str] | None = None) -> int:
         sizes = _sizes(args.sizes)
         lambdas = _lambdas(args.lambdas)
         data = load_split_data(args.dataset, args.split)
-        ds = ClipDataset(args.dataset)
         if not data.test_out:
             raise DataError(f"split {args.split!r} has no out-sample (New-user) clips")
-        if any(ds.users.get(c.user, {}).get("synthetic") != "true" for c in data.test_out):
-            raise DataError(f"{args.dataset} holds users that are not synthetic: the ridge needs the generator's truth")
-        check_generator(ds.users, args.seed, args.users)
-        own = own_mapping_cues(args.seed, args.users)
-        cue = {c.id: int(ds.entries[c.id].get("source", {}).get("cue_index", -1)) for c in data.test_out}
-        if any(c.user not in own or not 0 <= cue[c.id] < len(own[c.user]) for c in data.test_out):
-            raise DataError(f"the New-user clips are not those of the generator's {args.users} users of seed {args.seed}")
+        own, cue = generator_truth(ClipDataset(args.dataset), data.test_out, args.seed, args.users)
         model = None
         if args.checkpoint:
             import torch

@@ -77,6 +77,24 @@ def check_generator(users: dict, seed: int, n_users: int) -> None:
                         f"were made with")
 
 
+def generator_truth(ds: ClipDataset, clips: list, seed: int, n_users: int) -> tuple[dict, dict]:
+    """For ``clips`` of the synthetic data set ``ds``: (own-mapping flags per user and cue, as
+    :func:`own_mapping_cues`; cue index per clip id); DataError, one line, where the clips are not
+    those of the generator's ``n_users`` users of ``seed``."""
+    if any(ds.users.get(c.user, {}).get("synthetic") != "true" for c in clips):
+        raise DataError(f"{ds.root} holds users that are not synthetic: this needs the generator's truth")
+    check_generator(ds.users, seed, n_users)
+    own = own_mapping_cues(seed, n_users)
+    missing = sorted({c.user for c in clips} - set(own))
+    if missing:
+        raise DataError(f"users {missing} are not in the generator's {n_users} users of seed {seed}")
+    cue = {c.id: int(ds.entries[c.id].get("source", {}).get("cue_index", -1)) for c in clips}
+    if any(not 0 <= cue[c.id] < len(own[c.user]) for c in clips):
+        raise DataError("some clips have no cue index within the generator's protocol (not `cchp datasets synth` "
+                        "data?)")
+    return own, cue
+
+
 def _axes(label: str) -> set[str]:
     return set(re.findall(r"t[xyz]", label))
 
@@ -142,23 +160,10 @@ def main(argv: list[str] | None = None) -> int:
     args = ap.parse_args(argv)
     try:
         data = load_split_data(args.dataset, args.split)
-        ds = ClipDataset(args.dataset)
+        own, cue = generator_truth(ClipDataset(args.dataset), data.train + data.test_in + data.test_out,
+                                   args.seed, args.users)
     except DataError as e:
         return _fail(str(e))
-    clips = data.train + data.test_in + data.test_out
-    if any(ds.users.get(c.user, {}).get("synthetic") != "true" for c in clips):
-        return _fail(f"{args.dataset} holds users that are not synthetic: the floor needs the generator's truth")
-    try:
-        check_generator(ds.users, args.seed, args.users)
-    except DataError as e:
-        return _fail(str(e))
-    own = own_mapping_cues(args.seed, args.users)
-    missing = sorted({c.user for c in clips} - set(own))
-    if missing:
-        return _fail(f"users {missing} are not in the generator's {args.users} users of seed {args.seed}")
-    cue = {c.id: int(ds.entries[c.id].get("source", {}).get("cue_index", -1)) for c in clips}
-    if any(not 0 <= cue[c.id] < len(own[c.user]) for c in clips):
-        return _fail("some clips have no cue index within the generator's protocol (not `cchp datasets synth` data?)")
     all_cases = cases(data, EvalConfig(context_clips=args.context_clips))
     print(f"{'setting':<11} {'targets':>7} {'improvised':>10} {'floor':>6} {'own error for':>14} "
           f"{'uncovered':>9} {'zero twist':>10}")

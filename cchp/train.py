@@ -321,7 +321,7 @@ def _restore(out: Path, net, opt, sampler, gen, config: TrainConfig) -> dict:
         raise DataError(f"{out} has no training state to resume from")
     if doc["meta"].get("train", {}).get("model") != config.model:
         raise DataError(f"{out} is a {doc['model']} checkpoint; cannot resume it as {config.model}")
-    if config.model in ("cchp", "ranp") and hasattr(net, "config"):
+    if config.model in ("cchp", "ranp"):
         from cchp.model import CCHPConfig
 
         # the run goes on with the prior weight it started with (a run begun before round 8 has none)
