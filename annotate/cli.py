@@ -8,7 +8,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from cchp.errors import UsageError
+from cchp.core.errors import UsageError
 
 
 def register(tree) -> None:
@@ -48,7 +48,7 @@ def register(tree) -> None:
 def _derive(args: argparse.Namespace) -> int:
     from annotate.clips import ClipConfig
     from annotate.derive import DeriveConfig, derive
-    from cchp.console import emit, progress
+    from cchp.core.console import emit, progress
 
     cfg = DeriveConfig(clip=ClipConfig(margin_before_s=args.margin_before, margin_after_s=args.margin_after,
                                        rate_hz=args.rate, max_gap_s=args.max_gap),
@@ -73,7 +73,7 @@ def _serve(args: argparse.Namespace) -> int:
     if not 0 < args.port < 65536:
         raise UsageError(f"--port must be 1..65535, got {args.port}")
     app = ReviewApp.open(args.source, annotations=args.annotations, host=args.host, port=args.port)
-    from cchp.console import log
+    from cchp.core.console import log
 
     log(f"review app on http://{args.host}:{app.port} (Ctrl-C to stop); edits go to {app.store.path}")
     try:
@@ -85,7 +85,7 @@ def _serve(args: argparse.Namespace) -> int:
 
 def _export(args: argparse.Namespace) -> int:
     from annotate.export_rerun import export_rerun
-    from cchp.console import emit
+    from cchp.core.console import emit
 
     if not args.out.endswith(".rrd"):
         raise UsageError(f"the output must be a .rrd file, got {args.out}")

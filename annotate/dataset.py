@@ -21,15 +21,14 @@ from __future__ import annotations
 
 import io
 import json
-import os
-import tempfile
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
-from cchp.errors import DataError
+from cchp.core.files import atomic_write_bytes, atomic_write_json
+from cchp.core.errors import DataError
 
 FORMAT = "cchp.clips"
 VERSION = 1
@@ -106,25 +105,6 @@ class Split:
             raise DataError(f"split file lacks {missing}")
         extra = {k: v for k, v in d.items() if k not in keys}
         return cls(str(d["name"]), int(d["seed"]), *(tuple(map(str, d[k])) for k in keys[2:]), extra=extra)
-
-
-def atomic_write_bytes(path: Path, data: bytes) -> None:
-    """Write ``data`` to ``path`` through a temporary file in the same folder and ``os.replace``."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "wb") as f:
-            f.write(data)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-
-
-def atomic_write_json(path: Path, obj: object) -> None:
-    atomic_write_bytes(path, (json.dumps(obj, indent=1, allow_nan=False) + "\n").encode())
 
 
 def _write_npz(path: Path, arrays: dict[str, np.ndarray]) -> None:

@@ -35,7 +35,7 @@ from annotate.lag import (articulation_offset, box_speed, cue_speed, estimate_la
                           pose_offset, shape_offset, wrist_speed)
 from annotate.resample import resample_keypoints
 from annotate.twists import BoxTwist, TwistConfig, box_twists
-from cchp.errors import DataError
+from cchp.core.errors import DataError
 
 #: publish times may step back this much between consecutive messages of one topic
 #: (late frames re-ordered by the recorder); more means the clock went backwards.

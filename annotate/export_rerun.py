@@ -20,7 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
-from cchp.errors import DataError
+from cchp.core.errors import DataError
 
 _AXES = ("x", "y", "z")
 

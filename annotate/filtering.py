@@ -29,7 +29,7 @@ from math import factorial
 
 import numpy as np
 
-from cchp.errors import DataError
+from cchp.core.errors import DataError
 
 
 @dataclass(frozen=True, eq=False)

@@ -104,7 +104,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from cchp.errors import DataError
+from cchp.core.errors import DataError
 
 
 def hand_speed(x: np.ndarray, dt: float, smooth_s: float = 0.3) -> np.ndarray:

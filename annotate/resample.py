@@ -18,7 +18,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from cchp.errors import DataError
+from cchp.core.errors import DataError
 
 
 def check_times(t_ns: np.ndarray, what: str) -> np.ndarray:

@@ -4,7 +4,7 @@ Pipeline (:func:`box_twists`):
 
 1. keep the valid poses (``valid`` flag, finite position and quaternion),
    check that time increases, make the quaternion signs continuous
-   (the double cover, :func:`annotate.so3.continuous_sign`);
+   (the double cover, :func:`cchp.core.so3.continuous_sign`);
 2. place them on a uniform grid at the recording's frame rate by gap-aware
    linear interpolation; grid steps in a gap longer than ``bridge_s`` become
    missed measurements;
@@ -26,10 +26,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from annotate import so3
+from cchp.core import so3
 from annotate.filtering import constant_acceleration, rts_smooth_each
 from annotate.resample import check_times, interp_gaps
-from cchp.errors import DataError
+from cchp.core.errors import DataError
 
 
 @dataclass(frozen=True)

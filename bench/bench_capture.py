@@ -23,7 +23,8 @@ import cv2
 import numpy as np
 
 from collect.board import BoardSpec
-from collect.box import default_box, detect_markers, estimate_box_pose, make_detector, rotvec_to_matrix
+from collect.box import default_box, detect_markers, estimate_box_pose, make_detector
+from cchp.core.so3 import exp_map
 from collect.calibrate import calibrate_stereo
 from collect.render import RenderEffects, box_views, charuco_views, stereo_rig, write_videos
 from collect.triangulation import triangulate
@@ -62,7 +63,7 @@ def bench_box(n_frames: int) -> None:
     for lo, hi in ((0.5, 0.8), (0.8, 1.0), (1.0, 1.2)):
         pe, ae, n_valid, t_pose = [], [], 0, 0.0
         for _ in range(n_frames):
-            R = rotvec_to_matrix(rng.normal(size=3))
+            R = exp_map(rng.normal(size=3))
             t = mid + rng.uniform(lo, hi) * fwd + rng.uniform(-0.05, 0.05, 3)
             eff = RenderEffects(blur_px=rng.uniform(0.3, 1.0), noise=rng.uniform(1, 4), gain=rng.uniform(0.7, 1.2),
                                 ramp=rng.uniform(-0.3, 0.3))
@@ -77,7 +78,7 @@ def bench_box(n_frames: int) -> None:
         print(f"box pose {lo:.1f}-{hi:.1f} m: tracked {n_valid}/{n_frames}, median error {1000 * np.median(pe):.2f} mm "
               f"(< 3), {np.median(ae):.3f} deg (< 1); p90 {1000 * np.percentile(pe, 90):.2f} mm; "
               f"fusion {1000 * t_pose / n_frames:.2f} CPU ms/frame")
-    R, t = rotvec_to_matrix([0.4, -0.3, 0.6]), np.array([0.0, 0.0, 0.2])
+    R, t = exp_map([0.4, -0.3, 0.6]), np.array([0.0, 0.0, 0.2])
     blocked = RenderEffects(occluders=((320, 240, 400, 300),))
     one = [detect_markers(det, im, model.marker_ids)
            for im in box_views(calib, model, R, t, rng, [RenderEffects(noise=2), blocked])]
@@ -123,7 +124,7 @@ def bench_throughput(n_frames: int) -> None:
     model = default_box()
     k = np.arange(n_frames) / 30.0
     t_seq = np.stack([0.08 * np.sin(k), 0.05 * np.cos(k), 0.2 + 0 * k], axis=1)
-    R_seq = np.stack([rotvec_to_matrix([0.3, 0.5 * np.sin(v), 0.2]) for v in k])
+    R_seq = np.stack([exp_map([0.3, 0.5 * np.sin(v), 0.2]) for v in k])
     hand = np.array([-0.15, 0.0, 0.25]) + np.random.default_rng(1).uniform(-0.08, 0.08, (n_frames, 21, 3))
     with tempfile.TemporaryDirectory() as d:
         paths = write_videos(calib, model, R_seq, t_seq, Path(d), supersample=1)

@@ -32,7 +32,7 @@ import numpy as np
 
 from annotate.dataset import ClipDataset
 from cchp.data import load_split_data
-from cchp.errors import DataError
+from cchp.core.errors import DataError
 from cchp.evaluate import EvalConfig, cases, predict_cases, setting_cells
 from cchp.features import clip_features
 from cchp.model import CCHPConfig

@@ -42,7 +42,7 @@ import numpy as np
 
 from annotate.dataset import ClipDataset
 from cchp.data import load_split_data
-from cchp.errors import DataError
+from cchp.core.errors import DataError
 from cchp.evaluate import SETTINGS, EvalConfig, cases
 from collect.synth.generate import GeneratorConfig
 from collect.synth.motions import session_timeline

@@ -23,7 +23,7 @@ import time
 import numpy as np
 
 from collect import messages as M
-from collect import topics, viz
+from collect import topics
 from collect.geometry import Calibration, CameraModel
 from collect.protocol import default_protocol
 from collect.recording import RecordingWriter

@@ -20,7 +20,7 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
-from cchp.errors import DataError
+from cchp.core.errors import DataError
 from cchp.features import N_FEATURES, FeatureStream, check_keypoints, clip_features
 
 _WRIST_VEL = slice(60, 63)

@@ -15,11 +15,10 @@ leaves the previous checkpoint intact.
 
 from __future__ import annotations
 
-import os
-import tempfile
 from pathlib import Path
 
-from cchp.errors import DataError
+from cchp.core.errors import DataError
+from cchp.core.files import atomic_open
 
 FORMAT = "cchp.checkpoint"
 VERSION = 1
@@ -43,15 +42,8 @@ def save(path: str | Path, model, meta: dict | None = None, train_state: dict | 
         doc["config"] = model.config.to_dict()
         doc["normaliser"] = model.norm.to_dict()
         doc["state_dict"] = {k: v.detach().clone() for k, v in model.net.state_dict().items()}
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    os.close(fd)
-    try:
-        torch.save(doc, tmp)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+    with atomic_open(path) as f:
+        torch.save(doc, f)
     return path
 
 

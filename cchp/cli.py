@@ -18,9 +18,10 @@ import argparse
 import importlib
 import logging
 import sys
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 
-from cchp.errors import CchpError
+from cchp.core.commands import CommandTree, HelpFormatter
+from cchp.core.errors import CchpError
 
 #: Stage CLI modules, in the order their groups appear in ``cchp --help``.
 _STAGE_MODULES: tuple[str, ...] = (
@@ -43,59 +44,16 @@ _GROUP_HELP = {
     "context": "the five-minute new-user context",
 }
 
-Handler = Callable[[argparse.Namespace], int | None]
-
-
-class _Formatter(argparse.RawDescriptionHelpFormatter):
-    pass
-
-
-class CommandTree:
-    """Builds the argparse tree; stages add their commands through it."""
-
-    def __init__(self, parser: argparse.ArgumentParser) -> None:
-        self._top = parser.add_subparsers(title="commands", metavar="COMMAND")
-        self._groups: dict[str, argparse._SubParsersAction] = {}
-
-    def group(self, name: str) -> argparse._SubParsersAction:
-        """The sub-command action of group ``name`` (``cchp NAME ...``)."""
-        if name not in self._groups:
-            gp = self._top.add_parser(name, help=_GROUP_HELP.get(name, name),
-                                      formatter_class=_Formatter)
-            gp.set_defaults(_group_parser=gp)
-            self._groups[name] = gp.add_subparsers(title="commands", metavar="COMMAND")
-        return self._groups[name]
-
-    def command(self, name: str, handler: Handler, *, help: str, example: str,
-                group: str | None = None, json_output: bool = True,
-                description: str | None = None) -> argparse.ArgumentParser:
-        """Add a leaf command; returns its parser for the command's own arguments.
-
-        ``example`` is one or more command lines shown under ``--help``.
-        ``handler(args)`` returns an exit code (None means 0).
-        """
-        action = self.group(group) if group else self._top
-        epilog = "example:\n" + "\n".join("  " + line for line in example.strip().splitlines())
-        p = action.add_parser(name, help=help, description=description or help,
-                              epilog=epilog, formatter_class=_Formatter)
-        p.add_argument("--debug", action="store_true", default=argparse.SUPPRESS,
-                       help="show a traceback on errors")
-        if json_output:
-            p.add_argument("--json", action="store_true", help="print results as JSON on stdout")
-        p.set_defaults(_handler=handler)
-        return p
-
-
 def build_parser() -> argparse.ArgumentParser:
     """The full `cchp` argument parser with every stage's commands."""
     parser = argparse.ArgumentParser(
-        prog="cchp", formatter_class=_Formatter,
+        prog="cchp", formatter_class=HelpFormatter,
         description="Cobot handling toolkit: record, vet, train and check gesture-commanded "
                     "robot handling policies (CCHP).",
         epilog="example:\n  cchp demo --quick --out demo-out\n  cchp collect info rec.mcap --json")
     parser.add_argument("--debug", action="store_true", help="show a traceback on errors")
     parser.add_argument("--version", action="version", version=f"%(prog)s {_version()}")
-    tree = CommandTree(parser)
+    tree = CommandTree(parser, _GROUP_HELP)
     for module in _STAGE_MODULES:
         importlib.import_module(module).register(tree)
     return parser

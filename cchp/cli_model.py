@@ -6,7 +6,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from cchp.errors import DataError, UsageError
+from cchp.core.errors import DataError, UsageError
 
 
 #: Table I's ablation rows: TrainConfig fields each one changes (row name "cchp_<key>").
@@ -91,7 +91,7 @@ def register(tree) -> None:
 
 
 def _train(args: argparse.Namespace) -> int:
-    from cchp.console import emit
+    from cchp.core.console import emit
     from cchp.data import load_split_data
     from cchp.train import TrainConfig, train
 
@@ -160,7 +160,7 @@ def _eval_models(args: argparse.Namespace) -> dict[str, Path]:
 
 def _eval(args: argparse.Namespace) -> int:
     from cchp.checkpoint import load_model
-    from cchp.console import emit, log, to_json
+    from cchp.core.console import emit, log, to_json
     from cchp.data import load_split_data
     from cchp.evaluate import EvalConfig, run_table, table_markdown, table_text, write_figures
 
@@ -197,7 +197,7 @@ def _context_clips(path: str, user: str | None) -> list[tuple]:
 
 def _run(args: argparse.Namespace) -> int:
     from cchp.checkpoint import load_model
-    from cchp.console import progress, to_json
+    from cchp.core.console import progress, to_json
     from cchp.policy import OnlinePolicy
     from cchp.safety import SafetyConfig
     from collect.streams import read_hand3d

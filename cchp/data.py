@@ -30,7 +30,7 @@ from pathlib import Path
 import numpy as np
 
 from annotate.dataset import Clip, ClipDataset, Split
-from cchp.errors import DataError
+from cchp.core.errors import DataError
 from cchp.features import FEATURE_VERSION, N_FEATURES, check_feature_version, clip_features
 
 

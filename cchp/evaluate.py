@@ -27,7 +27,8 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
-from cchp.errors import DataError
+from cchp.core.errors import DataError
+from cchp.core.so3 import exp_map, integrate_matrix
 
 SETTINGS = ("matching", "mis_motion", "new_user", "noisy")
 ROWS = ("mc", "lstm", "ranp", "cchp", "cchp_pm0.1", "cchp_pm1.0", "cchp_tf0.1", "cchp_tf0.5", "cchp_tf0.9")
@@ -60,22 +61,11 @@ def _rng(seed: int, key: str) -> np.random.Generator:
     return np.random.default_rng([seed, zlib.crc32(key.encode())])
 
 
-def rodrigues(w: np.ndarray) -> np.ndarray:
-    """(n, 3) rotation vectors (rad) -> (n, 3, 3) rotation matrices."""
-    th = np.linalg.norm(w, axis=1)
-    k = w / np.where(th > 1e-12, th, 1.0)[:, None]
-    kx = np.zeros((w.shape[0], 3, 3))
-    kx[:, 0, 1], kx[:, 0, 2], kx[:, 1, 2] = -k[:, 2], k[:, 1], -k[:, 0]
-    kx = kx - np.transpose(kx, (0, 2, 1))
-    s, c = np.sin(th)[:, None, None], np.cos(th)[:, None, None]
-    return np.eye(3) + s * kx + (1 - c) * kx @ kx
-
-
 def hand_noise(x: np.ndarray, sigma_t: float, sigma_r: float, rng: np.random.Generator) -> np.ndarray:
     """Perturb each frame of x (n, 21, 3) m by a random rotation about the wrist and a translation."""
     x = np.asarray(x, np.float64)
     n = x.shape[0]
-    R = rodrigues(rng.normal(0.0, sigma_r, (n, 3)))
+    R = exp_map(rng.normal(0.0, sigma_r, (n, 3)))
     wrist = x[:, :1]
     out = np.einsum("nij,nkj->nki", R, x - wrist) + wrist + rng.normal(0.0, sigma_t, (n, 1, 3))
     return out.astype(np.float32)
@@ -146,7 +136,7 @@ def setting_cells(items: list[tuple], preds: list[np.ndarray]) -> tuple[dict, di
 def evaluate_model(model, case_map: dict[str, list[tuple]]) -> tuple[dict, dict]:
     """One Table I row {setting: {"trans_rmse_cm_s", "rot_err_deg_s", "n_clips", "n_steps", "per_user"} | None}
     and the predictions {setting: [(n_i, 6)]}."""
-    from cchp.console import progress
+    from cchp.core.console import progress
 
     row: dict = {}
     preds: dict = {}
@@ -243,21 +233,11 @@ def _per_user_markdown(result: dict, setting: str = "new_user") -> list[str]:
 
 # figures ---------------------------------------------------------------------
 
-def integrate_rotation(w: np.ndarray, dt: float) -> np.ndarray:
-    """(n, 3) world-frame angular velocities (rad/s) -> (n + 1, 3, 3) orientations from identity."""
-    steps = rodrigues(np.asarray(w, np.float64) * dt)
-    out = np.empty((w.shape[0] + 1, 3, 3))
-    out[0] = np.eye(3)
-    for i in range(w.shape[0]):
-        out[i + 1] = steps[i] @ out[i]
-    return out
-
-
 def cumulative_rotation_error(pred: np.ndarray, y: np.ndarray, rate_hz: float, horizon_s: float = 5.0) -> float:
     """Angle (deg) between the orientations reached by integrating predicted and true w over ``horizon_s``."""
     n = min(pred.shape[0], int(round(horizon_s * rate_hz)))
-    ra = integrate_rotation(pred[:n, 3:], 1.0 / rate_hz)[-1]
-    rb = integrate_rotation(y[:n, 3:], 1.0 / rate_hz)[-1]
+    ra = integrate_matrix(np.eye(3), pred[:n, 3:], 1.0 / rate_hz)[-1]
+    rb = integrate_matrix(np.eye(3), y[:n, 3:], 1.0 / rate_hz)[-1]
     c = np.clip((np.trace(ra.T @ rb) - 1.0) / 2.0, -1.0, 1.0)
     return float(np.rad2deg(np.arccos(c)))
 

@@ -51,7 +51,8 @@ import math
 
 import numpy as np
 
-from cchp.errors import DataError
+from cchp.core.errors import DataError
+from cchp.core.so3 import log_map, log_map_single
 
 FEATURE_VERSION = "hand-v2"
 N_FEATURES = 198
@@ -172,24 +173,6 @@ def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return out
 
 
-def rotation_log(R: np.ndarray) -> np.ndarray:
-    """(n, 3, 3) rotations -> (n, 3) rotation vectors (axis * angle, rad)."""
-    tr = np.clip((np.trace(R, axis1=1, axis2=2) - 1.0) / 2.0, -1.0, 1.0)
-    angle = np.arccos(tr)
-    w = np.stack([R[:, 2, 1] - R[:, 1, 2], R[:, 0, 2] - R[:, 2, 0], R[:, 1, 0] - R[:, 0, 1]], axis=1) / 2.0
-    s = np.sin(angle)
-    small = s < 1e-6
-    scale = np.where(small, 1.0, angle / np.where(small, 1.0, s))
-    out = w * scale[:, None]
-    near_pi = small & (angle > 3.0)
-    for i in np.flatnonzero(near_pi):  # rare: axis from the symmetric part
-        M = (R[i] + np.eye(3)) / 2.0
-        k = int(np.argmax(np.diag(M)))
-        axis = M[:, k] / np.sqrt(max(M[k, k], 1e-12))
-        out[i] = axis / np.linalg.norm(axis) * angle[i]
-    return out
-
-
 def frame_features(p: np.ndarray, p_slow: np.ndarray, missing: np.ndarray, rate_hz: float) -> np.ndarray:
     """Features (n, 198) float32 of one clip's smoothed frames (velocities 0 on the first frame).
 
@@ -200,7 +183,7 @@ def frame_features(p: np.ndarray, p_slow: np.ndarray, missing: np.ndarray, rate_
     rel = p[:, 1:] - p[:, :1]
     vel = np.diff(p, axis=0, prepend=p[:1]) * rate_hz
     R = palm_frames(p)
-    omega = rotation_log(R @ np.transpose(np.concatenate([R[:1], R[:-1]], axis=0), (0, 2, 1))) * rate_hz
+    omega = log_map(R @ np.transpose(np.concatenate([R[:1], R[:-1]], axis=0), (0, 2, 1))) * rate_hz
     omega[0] = 0.0
     Rt = np.transpose(R, (0, 2, 1))
     v_local = np.einsum("nij,nj->ni", Rt, vel[:, 0])
@@ -208,7 +191,7 @@ def frame_features(p: np.ndarray, p_slow: np.ndarray, missing: np.ndarray, rate_
     tip_pos = np.einsum("nij,nkj->nki", Rt, p[:, _TIPS] - p[:, :1])
     tip_vel = np.einsum("nij,nkj->nki", Rt, vel[:, _TIPS])
     offset = np.concatenate([p[:, 0] - p_slow[:, 0],
-                             rotation_log(R @ np.transpose(palm_frames(p_slow), (0, 2, 1)))], axis=1)
+                             log_map(R @ np.transpose(palm_frames(p_slow), (0, 2, 1)))], axis=1)
     out = np.concatenate([rel.reshape(n, -1), vel.reshape(n, -1), R.reshape(n, -1), omega, v_local, w_local,
                           tip_pos.reshape(n, -1), tip_vel.reshape(n, -1), offset, missing.astype(np.float64)],
                          axis=1)
@@ -248,18 +231,6 @@ def _palm_rotation(p: np.ndarray) -> np.ndarray:
     zx, zy, zz = zx / nz, zy / nz, zz / nz
     yx, yy, yz = zy * ez - zz * ey, zz * ex - zx * ez, zx * ey - zy * ex
     return np.array([[ex, yx, zx], [ey, yy, zy], [ez, yz, zz]])
-
-
-def _log1(R: np.ndarray) -> np.ndarray:
-    """Rotation vector (3,) of one rotation (3, 3); scalar fast path of :func:`rotation_log`."""
-    r = R.tolist()
-    tr = min(1.0, max(-1.0, (r[0][0] + r[1][1] + r[2][2] - 1.0) / 2.0))
-    angle = math.acos(tr)
-    s = math.sin(angle)
-    if s < 1e-6 and angle > 3.0:
-        return rotation_log(R[None])[0]
-    k = 0.5 if s < 1e-6 else 0.5 * angle / s
-    return np.array([(r[2][1] - r[1][2]) * k, (r[0][2] - r[2][0]) * k, (r[1][0] - r[0][1]) * k])
 
 
 class FeatureStream:
@@ -322,7 +293,7 @@ class FeatureStream:
         np.subtract(fast[1:], wrist, out=self._rel)
         out[123:132] = R.ravel()
         omega = out[132:135]
-        omega[:] = 0.0 if self._R_last is None else _log1(R @ self._R_last.T) * self.rate_hz
+        omega[:] = 0.0 if self._R_last is None else log_map_single(R @ self._R_last.T) * self.rate_hz
         # palm-frame blocks, out[135:171] in order: wrist velocity, palm rate, tips minus wrist, tip velocities
         loc[0] = vel[0]
         loc[1] = omega
@@ -330,7 +301,7 @@ class FeatureStream:
         loc[7:12] = vel[_TIPS]
         np.dot(loc, R, out=self._local)
         np.subtract(wrist, slow[0], out=out[171:174])
-        out[174:177] = _log1(R @ _palm_rotation(slow).T)
+        out[174:177] = log_map_single(R @ _palm_rotation(slow).T)
         out[177:198] = missing
         self._R_last = R
         return out.astype(np.float32)

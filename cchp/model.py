@@ -41,7 +41,7 @@ from dataclasses import asdict, dataclass, field
 import torch
 from torch import nn
 
-from cchp.errors import DataError
+from cchp.core.errors import DataError
 from cchp.features import N_FEATURES
 from cchp.recurrence import Trace, encoder_recurrence
 from cchp.teacher import fed_twists

@@ -15,7 +15,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from cchp.errors import DataError
+from cchp.core.errors import DataError
 from cchp.features import FeatureStream
 from cchp.safety import SafetyConfig, SafetyFilter
 

@@ -15,7 +15,7 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
-from cchp.errors import SafetyError
+from cchp.core.errors import SafetyError
 
 KINOVA_MAX_LIN_M_S = 0.5
 KINOVA_MAX_ANG_RAD_S = 1.74

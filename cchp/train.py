@@ -24,7 +24,7 @@ from pathlib import Path
 
 import numpy as np
 
-from cchp.errors import DataError, UsageError
+from cchp.core.errors import DataError, UsageError
 
 MODELS = ("cchp", "ranp", "lstm", "mc")
 
@@ -218,7 +218,7 @@ def train(data, config: TrainConfig, out: str | Path | None = None, resume: bool
     sampler = ContextSampler(fit, data.train, norm, remap, seed=config.seed * 1000 + rank)
     if (config.model in ("cchp", "ranp") and rank == 0 and config.p_match > 0 and not config.match_self
             and sampler.match_share() == 0):
-        from cchp.console import log
+        from cchp.core.console import log
 
         log(f"warning: no train clip shares its label with another train clip of its user, so p_M "
             f"({config.p_match:g}) cannot put the target's motion in a training context and has no effect "
@@ -259,7 +259,7 @@ def train(data, config: TrainConfig, out: str | Path | None = None, resume: bool
                 state["history"].append({"step": state["step"], **terms, "val_mse": v,
                                          "seconds": time.monotonic() - t0})
                 if show_progress and rank == 0 and not sys.stderr.isatty():
-                    from cchp.console import log
+                    from cchp.core.console import log
 
                     log(f"step {state['step']}: " + " ".join(f"{k} {v_:.4g}" for k, v_ in terms.items())
                         + f" val_mse {v:.4g}")

@@ -16,7 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
-from cchp.errors import DataError
+from cchp.core.errors import DataError
 
 #: Board frame -> world frame rotation (board face up on the table).
 R_WORLD_BOARD = np.diag([1.0, -1.0, -1.0])

@@ -31,58 +31,10 @@ from pathlib import Path
 
 import numpy as np
 
-from cchp.errors import DataError
-from collect.jsonfile import read_json
+from cchp.core.errors import DataError
+from cchp.core.so3 import exp_map, from_matrix, to_matrix
+from cchp.core.files import read_json
 from collect.geometry import CameraModel
-
-def rotvec_to_matrix(rvec: np.ndarray) -> np.ndarray:
-    """(3,) rotation vector (rad) -> (3, 3) rotation matrix (Rodrigues)."""
-    r = np.asarray(rvec, dtype=float)
-    th = float(np.linalg.norm(r))
-    if th < 1e-12:
-        k = np.array([[0, -r[2], r[1]], [r[2], 0, -r[0]], [-r[1], r[0], 0]])
-        return np.eye(3) + k
-    k = r / th
-    Kx = np.array([[0, -k[2], k[1]], [k[2], 0, -k[0]], [-k[1], k[0], 0]])
-    return np.eye(3) + np.sin(th) * Kx + (1 - np.cos(th)) * (Kx @ Kx)
-
-
-def matrix_to_quat(R: np.ndarray) -> np.ndarray:
-    """(3, 3) rotation -> (4,) unit quaternion (x, y, z, w) with w >= 0."""
-    R = np.asarray(R, dtype=float)
-    m = np.array([1 + R[0, 0] - R[1, 1] - R[2, 2], 1 - R[0, 0] + R[1, 1] - R[2, 2],
-                  1 - R[0, 0] - R[1, 1] + R[2, 2], 1 + np.trace(R)])
-    i = int(np.argmax(m))
-    q = np.empty(4)
-    s = 2 * np.sqrt(max(m[i], 1e-300))
-    if i == 3:
-        q[:] = [(R[2, 1] - R[1, 2]) / s, (R[0, 2] - R[2, 0]) / s, (R[1, 0] - R[0, 1]) / s, s / 4]
-    elif i == 0:
-        q[:] = [s / 4, (R[0, 1] + R[1, 0]) / s, (R[0, 2] + R[2, 0]) / s, (R[2, 1] - R[1, 2]) / s]
-    elif i == 1:
-        q[:] = [(R[0, 1] + R[1, 0]) / s, s / 4, (R[1, 2] + R[2, 1]) / s, (R[0, 2] - R[2, 0]) / s]
-    else:
-        q[:] = [(R[0, 2] + R[2, 0]) / s, (R[1, 2] + R[2, 1]) / s, s / 4, (R[1, 0] - R[0, 1]) / s]
-    q /= np.linalg.norm(q)
-    return -q if q[3] < 0 else q
-
-
-def quat_to_matrix(q: np.ndarray) -> np.ndarray:
-    """(4,) quaternion (x, y, z, w), normalised here -> (3, 3) rotation (NaN in, NaN out)."""
-    x, y, z, w = np.asarray(q, dtype=float) / np.linalg.norm(q)
-    return np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
-                     [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
-                     [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)]])
-
-
-def matrix_to_rotvec(R: np.ndarray) -> np.ndarray:
-    """(3, 3) rotation -> (3,) rotation vector (rad), via the quaternion (stable near 0 and pi)."""
-    q = matrix_to_quat(R)
-    s = np.linalg.norm(q[:3])
-    if s < 1e-12:
-        return 2 * q[:3]
-    return q[:3] / s * 2 * np.arctan2(s, q[3])
-
 
 _DICTIONARIES = ("DICT_4X4_50", "DICT_4X4_100", "DICT_4X4_250", "DICT_5X5_50", "DICT_5X5_100",
                  "DICT_6X6_50", "DICT_6X6_100", "DICT_ARUCO_ORIGINAL", "DICT_APRILTAG_36h11")
@@ -227,7 +179,7 @@ class BoxPose:
     @property
     def R(self) -> np.ndarray:
         """(3, 3) rotation box -> world (NaN when invalid)."""
-        return quat_to_matrix(self.quat_xyzw)
+        return to_matrix(self.quat_xyzw)
 
     @classmethod
     def invalid(cls, *flags: str, n_markers: int = 0) -> "BoxPose":
@@ -326,7 +278,7 @@ def _candidates(corners: _Corners, model: BoxModel, cameras) -> list[tuple[np.nd
         n, rvecs, tvecs, _ = cv2.solvePnPGeneric(local, corners.xn[4 * k:4 * k + 4], np.eye(3), None,
                                                  flags=cv2.SOLVEPNP_IPPE_SQUARE)
         for j in range(n):
-            R_cb = rotvec_to_matrix(np.ravel(rvecs[j])) @ face.R.T  # box -> camera
+            R_cb = exp_map(np.ravel(rvecs[j])) @ face.R.T  # box -> camera
             t_cb = np.ravel(tvecs[j]) - R_cb @ face.t
             out.append((cam.R.T @ R_cb, cam.R.T @ (t_cb - cam.t)))
     return out
@@ -372,7 +324,7 @@ def _refine(corners: _Corners, R: np.ndarray, t: np.ndarray, iterations: int):
         J = np.concatenate([np.einsum("nij,njk->nik", A, skew), A], axis=2).reshape(-1, 6)
         H, g = J.T @ J, J.T @ r
         step = np.linalg.solve(H + lam * np.diag(np.diag(H) + 1e-9), -g)
-        Rn, tn = rotvec_to_matrix(step[:3]) @ R, t + step[3:]
+        Rn, tn = exp_map(step[:3]) @ R, t + step[3:]
         Xwn, Xcn, rn = residual(Rn, tn)
         cn = float(rn @ rn) if np.all(np.isfinite(rn)) and np.all(Xcn[:, 2] > 1e-3) else np.inf
         if cn < cost:
@@ -447,7 +399,7 @@ def estimate_box_pose(cameras: Sequence[CameraModel], detections_per_cam: Sequen
     if prior is not None and n_used == 1 and (np.linalg.norm(t - prior.position) > cfg.max_jump_m
                                               or _angle_deg(R, prior.R) > cfg.max_jump_deg):
         return BoxPose.invalid("jump_rejected", *flags, n_markers=n_used)
-    return BoxPose(np.array(t), matrix_to_quat(R), n_used, rms, True, tuple(flags))
+    return BoxPose(np.array(t), from_matrix(R), n_used, rms, True, tuple(flags))
 
 
 def printable_faces(model: BoxModel, dpi: int = 300) -> np.ndarray:

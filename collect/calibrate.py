@@ -26,7 +26,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from cchp.errors import DataError
+from cchp.core.errors import DataError
 from collect.board import R_WORLD_BOARD, BoardSpec, make_board
 from collect.geometry import Calibration, CameraModel
 

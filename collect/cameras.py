@@ -23,7 +23,7 @@ from pathlib import Path
 
 import numpy as np
 
-from cchp.errors import DataError
+from cchp.core.errors import DataError
 
 _IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff")
 _VIDEO_SUFFIXES = (".mp4", ".avi", ".mkv", ".mov", ".webm", ".m4v")

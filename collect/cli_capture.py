@@ -5,8 +5,8 @@ from __future__ import annotations
 import argparse
 import sys
 
-from cchp.cli import CommandTree
-from cchp.errors import UsageError
+from cchp.core.commands import CommandTree
+from cchp.core.errors import UsageError
 
 
 def _board_spec(args: argparse.Namespace):
@@ -30,7 +30,7 @@ def _board(args: argparse.Namespace) -> int:
     import json
     from pathlib import Path
 
-    from cchp.console import emit
+    from cchp.core.console import emit
     from collect.board import write_printable
 
     spec = _board_spec(args)
@@ -45,13 +45,11 @@ def _board(args: argparse.Namespace) -> int:
 
 
 def _load_board(path: str):
-    import json
-    from pathlib import Path
 
-    from cchp.errors import DataError
+    from cchp.core.errors import DataError
     from collect.board import BoardSpec
 
-    from collect.jsonfile import read_json
+    from cchp.core.files import read_json
 
     d = read_json(path, "board")
     if not isinstance(d, dict) or d.get("format") != "cchp.board":
@@ -62,7 +60,7 @@ def _load_board(path: str):
 def _read_images(spec: str, name: str, every: int, limit: int) -> list:
     import cv2
 
-    from cchp.console import progress
+    from cchp.core.console import progress
     from collect.cameras import DeviceSource, RealSenseSource, open_source
 
     src = open_source(spec, name, start_ns=0)
@@ -79,7 +77,7 @@ def _read_images(spec: str, name: str, every: int, limit: int) -> list:
 
 
 def _calibrate(args: argparse.Namespace) -> int:
-    from cchp.console import emit
+    from cchp.core.console import emit
     from collect.calibrate import CalibrationConfig, calibrate_stereo
 
     spec = _load_board(args.board) if args.board else _board_spec(args)
@@ -115,7 +113,7 @@ def _detector(spec: str, calib, live: bool):
 
 
 def _status_printer():
-    from cchp.console import log
+    from cchp.core.console import log
 
     tty = sys.stderr.isatty()
     state = {"n": 0}
@@ -135,7 +133,7 @@ def _record(args: argparse.Namespace) -> int:
     import threading
     from dataclasses import asdict
 
-    from cchp.console import emit, log
+    from cchp.core.console import emit, log
     from collect.box import BoxModel, default_box
     from collect.cameras import open_source
     from collect.geometry import Calibration
@@ -224,8 +222,8 @@ def _box(args: argparse.Namespace) -> int:
 
     import cv2
 
-    from cchp.console import emit
-    from cchp.errors import DataError
+    from cchp.core.console import emit
+    from cchp.core.errors import DataError
     from collect.box import default_box, printable_faces
 
     model = default_box(args.side_mm / 1000, args.marker_mm / 1000)

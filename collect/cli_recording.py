@@ -4,11 +4,11 @@ from __future__ import annotations
 
 import argparse
 
-from cchp.cli import CommandTree
+from cchp.core.commands import CommandTree
 
 
 def _info(args: argparse.Namespace) -> int:
-    from cchp.console import emit, progress
+    from cchp.core.console import emit, progress
     from collect.info import format_info, recording_info
 
     info = recording_info(args.file, wrap=lambda it, total: progress(it, "reading", total=total, unit="msg"))
@@ -17,7 +17,7 @@ def _info(args: argparse.Namespace) -> int:
 
 
 def _recover(args: argparse.Namespace) -> int:
-    from cchp.console import emit, log
+    from cchp.core.console import emit, log
     from collect.recover import recover
 
     import sys

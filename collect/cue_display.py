@@ -18,7 +18,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from cchp.errors import DataError
+from cchp.core.errors import DataError
 from collect.protocol import CueSpec, Protocol
 
 
@@ -107,7 +107,7 @@ class CueDisplay:
         if self._server is None or ev is None or 0 <= t_ns - self._last_update_ns < self.min_interval_ns:
             return
         self._last_update_ns = t_ns
-        from collect.box import matrix_to_quat, rotvec_to_matrix
+        from cchp.core.so3 import exp_map, from_matrix
 
         dt = (t_ns - ev.t_ns) / 1e9
         if ev.event == "countdown":
@@ -120,6 +120,6 @@ class CueDisplay:
         else:
             self._count.content = "# rest"
             d = np.zeros(6)
-        q = matrix_to_quat(rotvec_to_matrix(d[3:]))
+        q = from_matrix(exp_map(d[3:]))
         self._box.position = tuple(d[:3] + np.array([0.0, 0.0, 0.1]))
         self._box.wxyz = (q[3], q[0], q[1], q[2])

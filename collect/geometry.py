@@ -23,8 +23,8 @@ from pathlib import Path
 
 import numpy as np
 
-from cchp.errors import DataError
-from collect.jsonfile import read_json
+from cchp.core.errors import DataError
+from cchp.core.files import read_json
 
 
 @dataclass(frozen=True, eq=False)

@@ -22,7 +22,7 @@ from typing import Any
 
 import numpy as np
 
-from cchp.errors import DataError
+from cchp.core.errors import DataError
 from collect import topics as T
 from collect.recording import Recording, RecordingError, open_recording
 

@@ -17,7 +17,7 @@ from collections.abc import Iterator
 from dataclasses import dataclass
 from typing import Any
 
-from cchp.errors import DataError
+from cchp.core.errors import DataError
 
 #: the 8 bytes that open and close every MCAP file
 MAGIC = b"\x89MCAP0\r\n"

@@ -16,7 +16,7 @@ from typing import Any
 
 import numpy as np
 
-from cchp.errors import DataError
+from cchp.core.errors import DataError
 from collect.hand_topology import N_KEYPOINTS
 from collect.protocol import CueSpec, Protocol
 

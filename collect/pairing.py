@@ -16,7 +16,7 @@ from collections import deque
 from dataclasses import dataclass, field
 from typing import Any
 
-from cchp.errors import DataError
+from cchp.core.errors import DataError
 
 
 @dataclass(frozen=True)

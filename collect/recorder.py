@@ -30,7 +30,7 @@ from pathlib import Path
 
 import numpy as np
 
-from cchp.errors import DataError
+from cchp.core.errors import DataError
 from collect import messages, topics
 from collect.box import BoxModel, BoxPose, detect_markers, estimate_box_pose, make_detector
 from collect.cameras import FrameSource

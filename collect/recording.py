@@ -31,7 +31,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from cchp.errors import DataError
+from cchp.core.errors import DataError
 from collect import schemas as _schemas
 from collect.geometry import Calibration
 from collect.mcap_parse import (

@@ -24,6 +24,7 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
+from cchp.core.files import atomic_open
 from collect import recording as R
 from collect.recording import RecordingError
 
@@ -318,49 +319,41 @@ def _summary_fallback(view: memoryview, st: _State) -> None:
 def _write(st: _State, rep: RecoveryReport, out: Path, src: Path) -> None:
     from mcap.writer import CompressionType, Writer
 
-    tmp = out.with_name(f".{out.name}.part-{os.getpid()}")
-    try:
-        with open(tmp, "wb") as f:
-            w = Writer(f, chunk_size=1 << 20, compression=CompressionType.ZSTD, enable_crcs=True,
-                       enable_data_crcs=True)
-            w.start(profile=st.profile, library=f"cobot-handling/{R._software_version()} recover")
-            schema_ids = {sid: w.register_schema(s.name, s.encoding, s.data) for sid, s in st.schemas.items()}
-            channel_ids: dict[int, int] = {}
-            for cid, c in st.channels.items():
-                if c.schema_id != 0 and c.schema_id not in schema_ids:
-                    continue
-                channel_ids[cid] = w.register_channel(c.topic, c.message_encoding,
-                                                      schema_ids.get(c.schema_id, 0), dict(c.metadata))
-            lo, hi = None, None
-            for m in st.messages:
-                new = channel_ids.get(m.channel_id)
-                if new is None:
-                    rep.messages_orphaned += 1
-                    continue
-                w.add_message(channel_id=new, log_time=m.log_time, data=m.data, publish_time=m.publish_time,
-                              sequence=m.sequence)
-                rep.messages_recovered += 1
-                topic = st.channels[m.channel_id].topic
-                rep.topics[topic] = rep.topics.get(topic, 0) + 1
-                lo = m.log_time if lo is None else min(lo, m.log_time)
-                hi = m.log_time if hi is None else max(hi, m.log_time)
-            rep.time_range_ns = None if lo is None else (lo, hi)
-            rep.messages_lost_known = sum(max(c.messages, 0) for c in rep.lost_chunks)
-            for name, values in st.metadata:
-                w.add_metadata(name, values)
-            for log_time, create_time, name, media_type, data in st.attachments:
-                w.add_attachment(create_time=create_time, log_time=log_time, name=name, media_type=media_type,
-                                 data=data)
-            rep.attachments_recovered = len(st.attachments)
-            rep.metadata_records = len(st.metadata)
-            w.add_metadata("recovery", _recovery_record(rep, src))
-            w.finish()
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, out)
-    except BaseException:
-        tmp.unlink(missing_ok=True)
-        raise
+    with atomic_open(out) as f:
+        w = Writer(f, chunk_size=1 << 20, compression=CompressionType.ZSTD, enable_crcs=True,
+                   enable_data_crcs=True)
+        w.start(profile=st.profile, library=f"cobot-handling/{R._software_version()} recover")
+        schema_ids = {sid: w.register_schema(s.name, s.encoding, s.data) for sid, s in st.schemas.items()}
+        channel_ids: dict[int, int] = {}
+        for cid, c in st.channels.items():
+            if c.schema_id != 0 and c.schema_id not in schema_ids:
+                continue
+            channel_ids[cid] = w.register_channel(c.topic, c.message_encoding,
+                                                  schema_ids.get(c.schema_id, 0), dict(c.metadata))
+        lo, hi = None, None
+        for m in st.messages:
+            new = channel_ids.get(m.channel_id)
+            if new is None:
+                rep.messages_orphaned += 1
+                continue
+            w.add_message(channel_id=new, log_time=m.log_time, data=m.data, publish_time=m.publish_time,
+                          sequence=m.sequence)
+            rep.messages_recovered += 1
+            topic = st.channels[m.channel_id].topic
+            rep.topics[topic] = rep.topics.get(topic, 0) + 1
+            lo = m.log_time if lo is None else min(lo, m.log_time)
+            hi = m.log_time if hi is None else max(hi, m.log_time)
+        rep.time_range_ns = None if lo is None else (lo, hi)
+        rep.messages_lost_known = sum(max(c.messages, 0) for c in rep.lost_chunks)
+        for name, values in st.metadata:
+            w.add_metadata(name, values)
+        for log_time, create_time, name, media_type, data in st.attachments:
+            w.add_attachment(create_time=create_time, log_time=log_time, name=name, media_type=media_type,
+                             data=data)
+        rep.attachments_recovered = len(st.attachments)
+        rep.metadata_records = len(st.metadata)
+        w.add_metadata("recovery", _recovery_record(rep, src))
+        w.finish()
 
 
 def _recovery_record(rep: RecoveryReport, src: Path) -> dict[str, str]:

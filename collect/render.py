@@ -12,7 +12,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from cchp.errors import DataError
+from cchp.core.errors import DataError
 from collect.geometry import Calibration, CameraModel
 
 
@@ -191,13 +191,13 @@ def render_view(cam: CameraModel, quads: list[TexturedQuad], effects: RenderEffe
 
 def _rotation_between(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """A rotation taking unit vector ``a`` to unit vector ``b``."""
-    from collect.box import rotvec_to_matrix
+    from cchp.core.so3 import exp_map
 
     axis = np.cross(a, b)
     s, c = np.linalg.norm(axis), float(a @ b)
     if s < 1e-9:
-        return np.eye(3) if c > 0 else rotvec_to_matrix(np.pi * np.array([1.0, 0, 0]))
-    return rotvec_to_matrix(axis / s * np.arctan2(s, c))
+        return np.eye(3) if c > 0 else exp_map(np.pi * np.array([1.0, 0, 0]))
+    return exp_map(axis / s * np.arctan2(s, c))
 
 
 def charuco_views(calib: Calibration, spec, n_views: int, rng: np.random.Generator,
@@ -205,7 +205,7 @@ def charuco_views(calib: Calibration, spec, n_views: int, rng: np.random.Generat
                   tilt_deg: float = 35.0, supersample: int = 2) -> tuple[list[np.ndarray], list[np.ndarray]]:
     """Rendered calibration image pairs: view 0 is the board lying on the table (the world frame), the
     others show it held at ``distance_m`` from the rig, tilted up to ``tilt_deg`` (grey uint8 images)."""
-    from collect.box import rotvec_to_matrix
+    from cchp.core.so3 import exp_map
 
     cams = calib.cameras[:2]
     mid = 0.5 * (cams[0].center + cams[1].center)
@@ -221,7 +221,7 @@ def charuco_views(calib: Calibration, spec, n_views: int, rng: np.random.Generat
             d = rng.uniform(*distance_m)
             p = mid + d * fwd + rng.uniform(-0.04, 0.04, 3)
             R_face = _rotation_between(np.array([0, 0, 1.0]), -fwd)
-            R = rotvec_to_matrix(np.radians(tilt_deg) * rng.uniform(-1, 1, 3) * np.array([1, 1, 0.5])) @ R_face
+            R = exp_map(np.radians(tilt_deg) * rng.uniform(-1, 1, 3) * np.array([1, 1, 0.5])) @ R_face
             quad = board_quad(spec, R=R, t=p - R @ center_table)
         views0.append(render_view(cams[0], [quad], effects, rng, supersample=supersample))
         views1.append(render_view(cams[1], [quad], effects, rng, supersample=supersample))

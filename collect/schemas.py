@@ -23,7 +23,7 @@ import json
 from functools import lru_cache
 from typing import Any
 
-from cchp.errors import DataError
+from cchp.core.errors import DataError
 
 #: Message encoding and schema encoding of every channel we write.
 MESSAGE_ENCODING = "json"

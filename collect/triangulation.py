@@ -22,7 +22,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from cchp.errors import DataError
+from cchp.core.errors import DataError
 from collect.geometry import CameraModel
 
 

@@ -14,7 +14,8 @@ from typing import Any
 
 import numpy as np
 
-from cchp.errors import DataError
+from cchp.core.errors import DataError
+from cchp.core.so3 import from_matrix
 from collect import topics
 from collect.geometry import Calibration, CameraModel
 from collect.hand_topology import BONES, N_KEYPOINTS
@@ -36,28 +37,6 @@ def _color(i: int) -> dict[str, float]:
 _KP_COLORS = tuple(_color(i) for i in range(N_KEYPOINTS))
 _BONE_COLOR = {"r": 0.9, "g": 0.9, "b": 0.9, "a": 0.8}
 _SIZE = {"x": KEYPOINT_DIAMETER_M, "y": KEYPOINT_DIAMETER_M, "z": KEYPOINT_DIAMETER_M}
-
-
-def matrix_to_quat_xyzw(R: np.ndarray) -> np.ndarray:
-    """(3, 3) rotation matrix -> (4,) unit quaternion (x, y, z, w) with w >= 0."""
-    m = np.asarray(R, dtype=float)
-    if m.shape != (3, 3):
-        raise DataError(f"rotation matrix must be (3, 3), got {m.shape}")
-    tr = np.trace(m)
-    if tr > 0:
-        s = 2.0 * np.sqrt(1.0 + tr)
-        q = np.array([(m[2, 1] - m[1, 2]) / s, (m[0, 2] - m[2, 0]) / s, (m[1, 0] - m[0, 1]) / s, s / 4])
-    else:
-        i = int(np.argmax(np.diag(m)))
-        j, k = (i + 1) % 3, (i + 2) % 3
-        s = 2.0 * np.sqrt(1.0 + m[i, i] - m[j, j] - m[k, k])
-        q = np.zeros(4)
-        q[i] = s / 4
-        q[j] = (m[j, i] + m[i, j]) / s
-        q[k] = (m[k, i] + m[i, k]) / s
-        q[3] = (m[k, j] - m[j, k]) / s
-    q /= np.linalg.norm(q)
-    return -q if q[3] < 0 else q
 
 
 def _xyz(v: np.ndarray) -> dict[str, float]:
@@ -104,7 +83,7 @@ def box_pose_in_frame(t_ns: int, position: np.ndarray, quat_xyzw: np.ndarray) ->
 
 def camera_transform(t_ns: int, cam: CameraModel) -> dict[str, Any]:
     """foxglove.FrameTransform world -> camera: centre ``-R^T t`` and rotation ``R^T`` (camera axes in world)."""
-    return frame_transform(t_ns, "world", cam.name, cam.center, matrix_to_quat_xyzw(cam.R.T))
+    return frame_transform(t_ns, "world", cam.name, cam.center, from_matrix(cam.R.T))
 
 
 def camera_calibration(t_ns: int, cam: CameraModel) -> dict[str, Any]:

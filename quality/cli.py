@@ -8,8 +8,8 @@ from __future__ import annotations
 import argparse
 import logging
 
-from cchp.cli import CommandTree
-from cchp.errors import UsageError
+from cchp.core.commands import CommandTree
+from cchp.core.errors import UsageError
 
 # literal copies of quality.dtw's constants (no numpy import while building the parser; a test keeps them equal)
 DEFAULT_KEYPOINTS = (0, 4, 8, 12, 16, 20)
@@ -57,7 +57,7 @@ def add_vet_options(p: argparse.ArgumentParser) -> None:
 
 def _vet(args: argparse.Namespace) -> int:
     from annotate.dataset import ClipDataset
-    from cchp.console import emit, log, progress
+    from cchp.core.console import emit, log, progress
     from quality.report import format_table, write_html
     from quality.vetting import vet_dataset, write_vetting
 
@@ -80,7 +80,7 @@ def _vet(args: argparse.Namespace) -> int:
 
 def _split(args: argparse.Namespace) -> int:
     from annotate.dataset import ClipDataset
-    from cchp.console import emit
+    from cchp.core.console import emit
     from quality.splits import SplitConfig, make_split
 
     ds = ClipDataset(args.dataset)
@@ -125,7 +125,7 @@ def _context_source(args: argparse.Namespace, protocol):
 def _new_user(args: argparse.Namespace) -> int:
     import time
 
-    from cchp.console import emit, log, progress
+    from cchp.core.console import emit, log, progress
     from collect.protocol import Protocol
     from quality.context import ContextConfig, new_user_protocol, run_new_user
 

@@ -30,7 +30,7 @@ from typing import Protocol as TypingProtocol
 import numpy as np
 
 from annotate.dataset import Clip, ClipDataset, write_dataset
-from cchp.errors import DataError
+from cchp.core.errors import DataError
 from collect.protocol import CueSpec, Protocol, all_type1, all_type2
 from quality.vet import ClipInput, UserVerdict, VetConfig, vet_user
 from quality.vetting import VettingReport, manifest_hash, write_vetting

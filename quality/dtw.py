@@ -25,7 +25,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from cchp.errors import DataError
+from cchp.core.errors import DataError
 
 NAN_POLICIES = ("interpolate", "drop")
 ORIGINS = ("world", "clip_start", "wrist")

@@ -17,7 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
-from annotate.dataset import atomic_write_bytes
+from cchp.core.files import atomic_write_bytes
 from quality.vet import UserVerdict
 from quality.vetting import VettingReport
 

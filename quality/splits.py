@@ -26,7 +26,7 @@ from collections import defaultdict
 from dataclasses import asdict, dataclass
 
 from annotate.dataset import ClipDataset, Split
-from cchp.errors import DataError
+from cchp.core.errors import DataError
 from quality.vetting import manifest_hash, read_vetting
 
 

@@ -16,7 +16,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from cchp.errors import DataError
+from cchp.core.errors import DataError
 
 ALTERNATIVES = ("two-sided", "less", "greater")
 

@@ -21,7 +21,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from cchp.errors import DataError
+from cchp.core.errors import DataError
 from quality.dtw import NAN_POLICIES, FeatureConfig, clip_features, distance_matrix, used_keypoints
 from quality.stats import ttest_ind_result
 

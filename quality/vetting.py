@@ -22,8 +22,9 @@ from dataclasses import dataclass
 from datetime import datetime, timezone
 from pathlib import Path
 
-from annotate.dataset import ClipDataset, atomic_write_json
-from cchp.errors import DataError
+from annotate.dataset import ClipDataset
+from cchp.core.files import atomic_write_json
+from cchp.core.errors import DataError
 from quality.vet import ClipInput, UserVerdict, VetConfig, vet_user
 
 FORMAT = "cchp.vetting"
@@ -99,7 +100,7 @@ def vet_dataset(ds: ClipDataset, cfg: VetConfig = VetConfig(), users: Iterable[s
 
 def write_vetting(ds: ClipDataset, report: VettingReport) -> Path:
     """Write ``DATASET/vetting.json`` atomically; returns its path."""
-    from cchp.console import to_json
+    from cchp.core.console import to_json
 
     path = ds.root / FILENAME
     atomic_write_json(path, json.loads(to_json(report.to_dict())))

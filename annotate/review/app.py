@@ -20,7 +20,7 @@ import numpy as np
 
 from annotate.review.source import ReviewClip, ReviewSource, load_source
 from annotate.review.store import AnnotationStore, default_path
-from cchp.errors import CchpError
+from cchp.core.errors import CchpError
 from collect.hand_topology import BONES
 
 

@@ -15,9 +15,9 @@ from pathlib import Path
 
 import numpy as np
 
-from annotate import so3
+from cchp.core import so3
 from annotate.lag import hand_speed
-from cchp.errors import DataError
+from cchp.core.errors import DataError
 
 HOME_POS = np.array([0.5, 0.0, 0.1])
 

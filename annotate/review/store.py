@@ -25,8 +25,8 @@ from pathlib import Path
 
 import numpy as np
 
-from annotate.dataset import atomic_write_json
-from cchp.errors import DataError
+from cchp.core.files import atomic_write_json
+from cchp.core.errors import DataError
 from collect.protocol import Motion
 
 FORMAT = "cchp.annotations"

@@ -9,8 +9,8 @@ from pathlib import Path
 
 
 def _demo(args: argparse.Namespace) -> int:
-    from annotate.dataset import atomic_write_bytes
-    from cchp.console import emit, log, to_json
+    from cchp.core.files import atomic_write_bytes
+    from cchp.core.console import emit, log, to_json
     from cchp.demo.config import QUICK, DemoConfig
     from cchp.demo.report import render_html, results
     from cchp.demo.runner import RunContext, run_stages
@@ -19,7 +19,7 @@ def _demo(args: argparse.Namespace) -> int:
     cfg = replace(QUICK if args.quick else DemoConfig(), seed=args.seed)
     out = Path(args.out).resolve()
     if out.exists() and not out.is_dir():
-        from cchp.errors import UsageError
+        from cchp.core.errors import UsageError
 
         raise UsageError(f"--out {out} is a file; give a folder for the demo's outputs")
     if args.restart and out.exists():

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from dataclasses import asdict, dataclass
 
-from cchp.errors import UsageError
+from cchp.core.errors import UsageError
 
 
 @dataclass(frozen=True)

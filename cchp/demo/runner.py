@@ -21,8 +21,8 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from cchp.console import log, to_json
-from cchp.errors import CchpError
+from cchp.core.console import log, to_json
+from cchp.core.errors import CchpError
 
 
 @dataclass(frozen=True)

@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 
 from cchp.demo.runner import RunContext, Stage
-from cchp.errors import DataError
+from cchp.core.errors import DataError
 
 SPLIT = "paper"
 

@@ -16,7 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
-from cchp.errors import CchpError, DataError
+from cchp.core.errors import CchpError, DataError
 from cchp.sim import gen3
 from cchp.sim.urdf import BOX_LINK, BoxSpec, write_gen3_urdf
 

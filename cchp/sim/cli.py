@@ -5,8 +5,8 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from cchp.cli import CommandTree
-from cchp.errors import UsageError
+from cchp.core.commands import CommandTree
+from cchp.core.errors import UsageError
 
 EXAMPLE = """\
 cchp validate data/clips --split default --model mc --out validate-out
@@ -95,8 +95,9 @@ def _text(result: dict) -> str:
 def _validate(args: argparse.Namespace) -> int:
     import json
 
-    from annotate.dataset import ClipDataset, atomic_write_json
-    from cchp.console import emit, progress, to_json
+    from annotate.dataset import ClipDataset
+    from cchp.core.files import atomic_write_json
+    from cchp.core.console import emit, progress, to_json
     from cchp.sim import figures
     from cchp.sim.bullet import Gen3Sim
     from cchp.sim.mcap_out import write_sim_mcap

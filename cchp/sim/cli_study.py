@@ -5,8 +5,8 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from cchp.cli import CommandTree
-from cchp.errors import UsageError
+from cchp.core.commands import CommandTree
+from cchp.core.errors import UsageError
 
 EXAMPLE = """\
 cchp study --checkpoint runs/cchp.pt --users 10 --tasks 4 --out study-out
@@ -70,8 +70,8 @@ def _text(doc: dict) -> str:
 def _study(args: argparse.Namespace) -> int:
     import json
 
-    from annotate.dataset import atomic_write_json
-    from cchp.console import emit, progress, to_json
+    from cchp.core.files import atomic_write_json
+    from cchp.core.console import emit, progress, to_json
     from cchp.sim.study import StudyConfig, run_study, write_population
 
     cfg = StudyConfig(n_users=args.users, n_tasks=args.tasks, seed=args.seed, timeout_s=args.timeout,

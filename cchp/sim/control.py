@@ -26,7 +26,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from cchp.errors import DataError
+from cchp.core.errors import DataError
+from cchp.core.so3 import log_map
 from cchp.sim import gen3
 
 
@@ -268,29 +269,4 @@ def solve_ik(T_target: np.ndarray, q0: np.ndarray | None = None, tool: np.ndarra
 
 def rotation_error(R: np.ndarray, R_target: np.ndarray) -> np.ndarray:
     """(3,) rotation vector (rad, base frame) taking ``R`` to ``R_target``: log(R_target R^T)."""
-    return rotvec(R_target @ R.T)
-
-
-def rotvec(R: np.ndarray) -> np.ndarray:
-    """(3,) axis * angle (rad) of a rotation matrix, robust near 0 and pi."""
-    c = np.clip((np.trace(R) - 1.0) / 2.0, -1.0, 1.0)
-    a = float(np.arccos(c))
-    v = np.array([R[2, 1] - R[1, 2], R[0, 2] - R[2, 0], R[1, 0] - R[0, 1]])
-    if a < 1e-6:
-        return 0.5 * v
-    if np.pi - a < 1e-4:
-        B = (R + np.eye(3)) / 2.0
-        k = int(np.argmax(np.diag(B)))
-        axis = B[:, k] / np.sqrt(max(B[k, k], 1e-12))
-        return axis * a
-    return v * (a / (2.0 * np.sin(a)))
-
-
-def exp_so3(w: np.ndarray) -> np.ndarray:
-    """(3, 3) rotation of rotation vector ``w`` (3,) rad (Rodrigues)."""
-    a = float(np.linalg.norm(w))
-    if a < 1e-12:
-        return np.eye(3)
-    k = w / a
-    K = np.array([[0, -k[2], k[1]], [k[2], 0, -k[0]], [-k[1], k[0], 0]])
-    return np.eye(3) + np.sin(a) * K + (1 - np.cos(a)) * K @ K
+    return log_map(R_target @ R.T)

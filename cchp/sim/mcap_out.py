@@ -31,7 +31,8 @@ from pathlib import Path
 
 import numpy as np
 
-from cchp.errors import DataError
+from cchp.core.errors import DataError
+from cchp.core.so3 import from_matrix
 from cchp.sim import gen3
 from cchp.sim.replay import Replay, integrate_twists, world_twists_to_base
 from collect.messages import joint_state_message
@@ -46,30 +47,19 @@ def _stamp(t_ns: int) -> dict:
     return {"sec": int(t_ns // 1_000_000_000), "nsec": int(t_ns % 1_000_000_000)}
 
 
-def _quat_xyzw(R: np.ndarray) -> dict:
-    """Unit quaternion of a rotation matrix (Shepperd's method), as a Foxglove Quaternion."""
-    tr = np.trace(R)
-    if tr > 0:
-        s = 2.0 * np.sqrt(tr + 1.0)
-        q = [(R[2, 1] - R[1, 2]) / s, (R[0, 2] - R[2, 0]) / s, (R[1, 0] - R[0, 1]) / s, 0.25 * s]
-    else:
-        i = int(np.argmax(np.diag(R)))
-        j, k = (i + 1) % 3, (i + 2) % 3
-        s = 2.0 * np.sqrt(1.0 + R[i, i] - R[j, j] - R[k, k])
-        q = [0.0, 0.0, 0.0, (R[k, j] - R[j, k]) / s]
-        q[i], q[j], q[k] = 0.25 * s, (R[j, i] + R[i, j]) / s, (R[k, i] + R[i, k]) / s
-    q = np.asarray(q) / np.linalg.norm(q)
-    return dict(zip("xyzw", map(float, q)))
+def _quat(R: np.ndarray) -> dict:
+    """A rotation matrix (3, 3) as a Foxglove Quaternion."""
+    return dict(zip("xyzw", map(float, from_matrix(R))))
 
 
 def _tf(t_ns: int, parent: str, child: str, T: np.ndarray) -> dict:
     return {"timestamp": _stamp(t_ns), "parent_frame_id": parent, "child_frame_id": child,
-            "translation": dict(zip("xyz", map(float, T[:3, 3]))), "rotation": _quat_xyzw(T[:3, :3])}
+            "translation": dict(zip("xyz", map(float, T[:3, 3]))), "rotation": _quat(T[:3, :3])}
 
 
 def _pose(t_ns: int, T: np.ndarray) -> dict:
     return {"timestamp": _stamp(t_ns), "frame_id": "base_link",
-            "pose": {"position": dict(zip("xyz", map(float, T[:3, 3]))), "orientation": _quat_xyzw(T[:3, :3])}}
+            "pose": {"position": dict(zip("xyz", map(float, T[:3, 3]))), "orientation": _quat(T[:3, :3])}}
 
 
 class _SimClock:
@@ -100,16 +90,16 @@ def _robot_scene(box) -> dict:
         entities.append({
             "timestamp": _stamp(0), "frame_id": name, "id": name, "lifetime": forever, "frame_locked": True,
             "metadata": [], "arrows": [], "cubes": [], "lines": [], "triangles": [], "texts": [], "models": [],
-            "cylinders": [{"pose": {"position": dict(zip("xyz", map(float, end / 2))), "orientation": _quat_xyzw(R)},
+            "cylinders": [{"pose": {"position": dict(zip("xyz", map(float, end / 2))), "orientation": _quat(R)},
                            "size": {"x": d, "y": d, "z": length}, "bottom_scale": 1.0, "top_scale": 1.0,
                            "color": _color(0.75, 0.75, 0.78)}],
-            "spheres": [{"pose": {"position": {"x": 0.0, "y": 0.0, "z": 0.0}, "orientation": _quat_xyzw(np.eye(3))},
+            "spheres": [{"pose": {"position": {"x": 0.0, "y": 0.0, "z": 0.0}, "orientation": _quat(np.eye(3))},
                          "size": {"x": d, "y": d, "z": d}, "color": _color(0.3, 0.4, 0.8)}]})
     entities.append({
         "timestamp": _stamp(0), "frame_id": "box_link", "id": "box", "lifetime": forever, "frame_locked": True,
         "metadata": [], "arrows": [], "spheres": [], "cylinders": [], "lines": [], "triangles": [], "texts": [],
         "models": [], "cubes": [{"pose": {"position": {"x": 0.0, "y": 0.0, "z": 0.0},
-                                          "orientation": _quat_xyzw(np.eye(3))},
+                                          "orientation": _quat(np.eye(3))},
                                  "size": dict(zip("xyz", map(float, box.size))), "color": _color(0.85, 0.6, 0.3)}]})
     return {"deletions": [], "entities": entities}
 

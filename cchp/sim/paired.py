@@ -11,7 +11,7 @@ import math
 
 import numpy as np
 
-from cchp.errors import DataError
+from cchp.core.errors import DataError
 from quality.stats import t_cdf, t_sf
 
 ALTERNATIVES = ("two-sided", "less", "greater")

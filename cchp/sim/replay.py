@@ -12,10 +12,11 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from cchp.errors import DataError
+from cchp.core.errors import DataError
 from cchp.sim import gen3
 from cchp.sim.bullet import Gen3Sim
-from cchp.sim.control import ControllerConfig, ResolvedRateController, exp_so3, integrate, rotvec, solve_ik
+from cchp.sim.control import ControllerConfig, ResolvedRateController, integrate, solve_ik
+from cchp.core.so3 import exp_map, log_map
 from cchp.sim.urdf import BoxSpec
 
 FLAG_NAMES = ("linear_clipped", "angular_clipped", "nonfinite", "velocity_limited", "position_limited",
@@ -55,7 +56,7 @@ class ReplayConfig:
     @property
     def world_to_base(self) -> np.ndarray:
         """(3, 3) rotation taking world-frame vectors to ``base_link``."""
-        return exp_so3(np.array([0.0, 0.0, np.deg2rad(self.world_yaw_deg)]))
+        return exp_map(np.array([0.0, 0.0, np.deg2rad(self.world_yaw_deg)]))
 
     def start_pose(self) -> np.ndarray:
         """(4, 4) box pose in ``base_link`` at the start."""
@@ -63,7 +64,7 @@ class ReplayConfig:
         if self.start_position is not None:
             T[:3, 3] = self.start_position
         if self.start_rotvec is not None:
-            T[:3, :3] = exp_so3(np.asarray(self.start_rotvec, float))
+            T[:3, :3] = exp_map(np.asarray(self.start_rotvec, float))
         return T
 
     def start_q(self) -> np.ndarray:
@@ -161,7 +162,7 @@ def integrate_twists(T0: np.ndarray, twists: np.ndarray, dt: float) -> np.ndarra
     out[0] = T0
     for k, (v, w) in enumerate(zip(tw[:, :3], tw[:, 3:])):
         out[k + 1] = out[k]
-        out[k + 1, :3, :3] = exp_so3(w * dt) @ out[k, :3, :3]
+        out[k + 1, :3, :3] = exp_map(w * dt) @ out[k, :3, :3]
         out[k + 1, :3, 3] = out[k, :3, 3] + v * dt
     return out
 
@@ -169,7 +170,7 @@ def integrate_twists(T0: np.ndarray, twists: np.ndarray, dt: float) -> np.ndarra
 def pose_errors(A: np.ndarray, B: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Per-time translation (m) and rotation (rad) distance between pose stacks (n, 4, 4)."""
     dp = np.linalg.norm(A[:, :3, 3] - B[:, :3, 3], axis=1)
-    dr = np.array([np.linalg.norm(rotvec(a.T @ b)) for a, b in zip(A[:, :3, :3], B[:, :3, :3])])
+    dr = np.array([np.linalg.norm(log_map(a.T @ b)) for a, b in zip(A[:, :3, :3], B[:, :3, :3])])
     return dp, dr
 
 

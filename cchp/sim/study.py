@@ -27,9 +27,10 @@ import numpy as np
 
 from annotate.dataset import Clip
 from cchp.contract import Context, TwistModel
-from cchp.errors import DataError
+from cchp.core.errors import DataError
 from cchp.sim import gen3
-from cchp.sim.control import ResolvedRateController, exp_so3, integrate, rotation_error, rotvec
+from cchp.sim.control import ResolvedRateController, integrate, rotation_error
+from cchp.core.so3 import exp_map, log_map
 from cchp.sim.paired import mean_ci, ttest_rel
 from cchp.sim.replay import ReplayConfig
 
@@ -139,7 +140,7 @@ def hand_effort(keypoints: np.ndarray) -> tuple[float, float]:
         return 0.0, 0.0
     trans = float(np.sum(np.linalg.norm(np.diff(kp[:, 0], axis=0), axis=1)))
     R = [hand_frame(k) for k in kp]
-    rot = float(sum(np.linalg.norm(rotvec(b @ a.T)) for a, b in zip(R[:-1], R[1:])))
+    rot = float(sum(np.linalg.norm(log_map(b @ a.T)) for a, b in zip(R[:-1], R[1:])))
     return trans, float(np.rad2deg(rot))
 
 
@@ -153,7 +154,7 @@ def run_episode(user, policy: TwistModel, context: Context | None, task: Task, c
     T = gen3.link_poses(q, tool)[9]
     goal = T.copy()
     goal[:3, 3] += task.translation
-    goal[:3, :3] = exp_so3(np.asarray(task.rotvec)) @ T[:3, :3]
+    goal[:3, :3] = exp_map(np.asarray(task.rotvec)) @ T[:3, :3]
     stream = user.stream(cfg.dt)
     stepper = policy.stepper(context)
     stepper.reset()

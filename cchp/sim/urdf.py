@@ -16,7 +16,7 @@ from xml.sax.saxutils import quoteattr
 
 import numpy as np
 
-from cchp.errors import DataError
+from cchp.core.errors import DataError
 from cchp.sim import gen3
 
 #: Capsule radius (m) and mass (kg) per actuator link, base first.

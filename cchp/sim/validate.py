@@ -23,7 +23,7 @@ import numpy as np
 
 from annotate.dataset import Clip, ClipDataset
 from cchp.contract import Context, TwistModel
-from cchp.errors import DataError
+from cchp.core.errors import DataError
 from cchp.sim.bullet import Gen3Sim
 from cchp.sim.replay import FLAG_NAMES, Replay, ReplayConfig, integrate_twists, pose_errors, replay_twists, \
     world_twists_to_base

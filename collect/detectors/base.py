@@ -7,7 +7,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from cchp.errors import DataError
+from cchp.core.errors import DataError
 
 N_KEYPOINTS = 21
 

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from cchp.errors import DataError
+from cchp.core.errors import DataError
 from collect.detectors.base import N_KEYPOINTS, HandDetector, Keypoints2D
 from collect.geometry import Calibration
 

@@ -23,7 +23,7 @@ import numpy as np
 
 from collect.box import BoxModel, BoxPose, BoxPoseConfig, estimate_box_pose, marker_corners_box_frame
 from collect.geometry import CameraModel
-from collect.synth._so3 import exp_so3, quat_from_matrix
+from cchp.core.so3 import exp_map, from_matrix
 from collect.triangulation import undistort_pixels
 
 
@@ -59,7 +59,7 @@ def _pnp_inits(cameras, Pb, uv, seen_c, seen) -> tuple[np.ndarray, np.ndarray, n
             rv[k], tv[k], good[k] = np.ravel(rvec), np.ravel(tvec), True
     Rc = np.stack([c.R for c in cameras])[best]
     tc = np.stack([c.t for c in cameras])[best]
-    R = Rc.transpose(0, 2, 1) @ exp_so3(rv)                                # box -> world
+    R = Rc.transpose(0, 2, 1) @ exp_map(rv)                                # box -> world
     t = np.einsum("nji,nj->ni", Rc, tv - tc)
     idx = np.where(good, np.arange(n), -1)
     idx = np.maximum.accumulate(idx)                                       # last good frame so far
@@ -100,7 +100,7 @@ def _gauss_newton(cameras, Pb, xn, seen, R, t, iterations: int = 3):
         H = Jt @ J
         g = Jt @ r.reshape(n, -1, 1)
         step = -np.linalg.solve(H + 1e-9 * np.eye(6), g)[..., 0]
-        R = exp_so3(step[:, :3]) @ R
+        R = exp_map(step[:, :3]) @ R
         t = t + step[:, 3:]
     _, _, _, r = project(R, t)
     rms = np.sqrt(np.sum(r**2, axis=(1, 2, 3)) / np.maximum(seen.sum(axis=(1, 2)), 1))
@@ -143,7 +143,7 @@ def _finish(cameras, corners_px, seen, model, cfg, R, t, rms, fast, n_markers) -
     reproj = np.full(n, np.nan)
     used = n_markers.copy()
     flags: list = [()] * n
-    q_fast = quat_from_matrix(np.where(fast[:, None, None], R, np.eye(3)))
+    q_fast = from_matrix(np.where(fast[:, None, None], R, np.eye(3)))
     cams_used = (seen.sum(axis=2) > 0).sum(axis=0).tolist()
     t_l, q_l, rms_l, nm_l, fast_l = t.tolist(), q_fast.tolist(), rms.tolist(), n_markers.tolist(), fast.tolist()
     prior: BoxPose | None = None

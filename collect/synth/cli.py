@@ -4,12 +4,12 @@ from __future__ import annotations
 
 import argparse
 
-from cchp.cli import CommandTree
+from cchp.core.commands import CommandTree
 
 
 def _synth(args: argparse.Namespace) -> int:
-    from cchp.console import emit, log
-    from cchp.errors import UsageError
+    from cchp.core.console import emit, log
+    from cchp.core.errors import UsageError
     from collect.synth.generate import generate
 
     if args.processes is not None and args.processes < 1:

@@ -19,7 +19,7 @@ from pathlib import Path
 
 import numpy as np
 
-from cchp.errors import DataError, UsageError
+from cchp.core.errors import DataError, UsageError
 from collect.protocol import Protocol, default_protocol
 from collect.synth.handler import sample_handler
 from collect.synth.rig import default_rig
@@ -105,7 +105,7 @@ def generate(out_dir: str | Path, n_users: int = 15, clips_per_user: int = 72, s
     """Write ``<out_dir>/<user>.mcap`` for ``n_users`` simulated users; with ``clips_out``, also the clip
     data set (``annotate.dataset.write_dataset``) made directly from the simulation."""
     from annotate.dataset import write_dataset
-    from cchp.console import progress as bar
+    from cchp.core.console import progress as bar
 
     cfg = GeneratorConfig(n_users, clips_per_user, seed, sensing or SensingSpec(), n_inconsistent, viewer_topics)
     out = Path(out_dir)

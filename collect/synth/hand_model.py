@@ -15,9 +15,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from cchp.errors import DataError
+from cchp.core.errors import DataError
 from collect.hand_topology import BONES, N_KEYPOINTS
-from collect.synth._so3 import exp_so3
+from cchp.core.so3 import exp_map
 
 #: Reference (scale 1, ~19 cm hand) finger bases in the hand frame, metres: thumb CMC, then index..little MCP.
 _BASES = np.array([[-0.022, 0.022, -0.012], [-0.026, 0.088, 0.0], [-0.006, 0.092, 0.0],
@@ -90,12 +90,12 @@ def hand_keypoints_local(shape: HandShape, angles: np.ndarray) -> np.ndarray:
     out = np.zeros((n, N_KEYPOINTS, 3))
     for f in range(5):
         frame = _FINGER_FRAMES[f]
-        R = exp_so3(a[:, f, 0:1] * frame[:, 2]) @ frame          # (n, 3, 3) after abduction
+        R = exp_map(a[:, f, 0:1] * frame[:, 2]) @ frame          # (n, 3, 3) after abduction
         pos = np.broadcast_to(shape.bases[f], (n, 3)).copy()
         out[:, 1 + 4 * f] = pos
         for j in range(3):
             lat = R[:, :, 0]
-            R = exp_so3(-a[:, f, j + 1:j + 2] * lat) @ R  # flex towards the palm (-normal)
+            R = exp_map(-a[:, f, j + 1:j + 2] * lat) @ R  # flex towards the palm (-normal)
             pos = pos + R[:, :, 1] * shape.phalanges[f, j]
             out[:, 2 + 4 * f + j] = pos
     return out

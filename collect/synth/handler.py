@@ -23,9 +23,9 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
-from cchp.errors import DataError
+from cchp.core.errors import DataError
 from collect.protocol import min_jerk_velocity
-from collect.synth._so3 import integrate_world_twist, log_so3
+from cchp.core.so3 import integrate_matrix, log_map
 from collect.synth.motions import Timeline
 from collect.synth.rig import BOX_HOME
 
@@ -114,7 +114,7 @@ def box_motion(tl: Timeline, spec: HandlerSpec, user_lag_s: float, rng: np.rando
         p, R = _integrate(twist[k_done:k0 + 1], p_done, R_done, dt)
         p_done, R_done, k_done = p[-1], R[-1], k0
         dp = home_position - p_done
-        dth = log_so3(home_R @ R_done.T)
+        dth = log_map(home_R @ R_done.T)
         prof = min_jerk_velocity((tm - r0) / (r1 - r0)) / (r1 - r0)  # exact onset, zero before r0
         prof[:k0] = 0.0
         # the profile's Riemann sum is not exactly 1: rescale so the return lands on home
@@ -127,7 +127,7 @@ def box_motion(tl: Timeline, spec: HandlerSpec, user_lag_s: float, rng: np.rando
 def _integrate(twist: np.ndarray, p0: np.ndarray, R0: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:
     """Poses (n, 3), (n, 3, 3) from a twist (n, 6) held over each step of ``dt`` s."""
     pos = np.concatenate([p0[None], p0 + np.cumsum(twist[:-1, :3] * dt, axis=0)])
-    return pos, integrate_world_twist(R0, twist[:, 3:], np.full(len(twist) - 1, dt))
+    return pos, integrate_matrix(R0, twist[:-1, 3:], dt)
 
 
 def integrate_twist(twist: np.ndarray, p0: np.ndarray, R0: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:

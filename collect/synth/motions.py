@@ -14,7 +14,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from cchp.errors import DataError
+from cchp.core.errors import DataError
 from collect.protocol import CueSpec, Protocol, min_jerk_velocity
 
 RETURN_FRACTION = 0.75

@@ -12,7 +12,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from cchp.errors import DataError
+from cchp.core.errors import DataError
 
 _CHUNK_S = 60.0  # jerk events are drawn per chunk of time, seeded by (seed, chunk)
 

@@ -22,7 +22,7 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
-from cchp.errors import DataError
+from cchp.core.errors import DataError
 from collect.geometry import CameraModel
 
 _TIP = np.zeros(21, dtype=bool)

@@ -29,7 +29,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from collect.synth._so3 import exp_so3, log_so3
+from cchp.core.so3 import exp_map, log_map
 
 FAMILIES: tuple[str, ...] = ("mimic", "mirror", "wrist_only", "pointing", "rate")
 
@@ -143,7 +143,7 @@ def hand_command(family: str, c: np.ndarray, C: np.ndarray, *, gain_lin: float, 
         rot = rate_limit(rot, POINT_TURN_RATE * step, s0[:3])
         share = rate_limit(share[:, None], POINT_EXTEND_RATE * step, s0[3:])[:, 0]
         # the pointing turn first, then the commanded rotation, composed as matrices
-        theta = log_so3(exp_so3(C[:, 3:]) @ exp_so3(rot))
+        theta = log_map(exp_map(C[:, 3:]) @ exp_map(rot))
         idx = CURLED[1] * (1.0 - share[:, None])
         fingers = np.broadcast_to(CURLED, (n, 5, 4)).copy()
         fingers[:, 1, 1:] = idx[:, 1:]

@@ -20,8 +20,8 @@ from dataclasses import asdict, dataclass, field
 
 import numpy as np
 
-from cchp.errors import DataError
-from collect.synth._so3 import exp_so3
+from cchp.core.errors import DataError
+from cchp.core.so3 import exp_map
 from collect.synth.hand_model import HandShape, hand_keypoints
 from collect.synth.noise import Disturbance, DisturbanceSpec
 from collect.synth.rig import HAND_REST
@@ -215,7 +215,7 @@ class SimulatedUser:
         hc = hand_command(sp.family, c, C, gain_lin=sp.gain_lin, rate_k_s=sp.rate_k_s,
                           d0=self.R_rest[:, 1], lateral=self.R_rest[:, 0], dt=dt, state=state)
         dist = self.disturbance.pose(t)
-        R = exp_so3(hc.theta + dist[:, 3:]) @ self.R_rest
+        R = exp_map(hc.theta + dist[:, 3:]) @ self.R_rest
         wrist = self.wrist_rest + hc.dp + dist[:, :3]
         if hc.about_palm:  # turn about the palm centre: the wrist swings around it
             palm = _PALM * sp.hand_scale

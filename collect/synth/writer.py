@@ -28,7 +28,7 @@ from collect import recording as _recording
 from collect import topics
 from collect.cue_display import cue_schedule
 from collect.recording import RecordingWriter
-from collect.synth._so3 import quat_from_matrix
+from cchp.core.so3 import from_matrix
 from collect.synth.session import Session
 
 DETECTOR = "synthetic-openpose"
@@ -73,7 +73,7 @@ class _Frames:
         self.xyz, self.conf3d = np.round(s.hand3d.xyz, 6), np.round(s.hand3d.conf, 4)
         self.reproj = np.round(s.hand3d.reproj_px, 3)
         self.truth, self.twist = np.round(s.hand.keypoints, 6), np.round(s.box.twist, 7)
-        self.q_box = quat_from_matrix(s.box.R)
+        self.q_box = from_matrix(s.box.R)
         self.ids, self.corners = np.asarray(s.box_model.marker_ids), np.round(s.marker_px, 3)
         cap = s.clock.capture_ns
         self.pair_t = (cap[0] + cap[1]) // 2 if len(self.cams) == 2 else cap[0]

@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from annotate import so3
+from cchp.core import so3
 from collect.protocol import CueSpec, Protocol
 
 #: hand keypoints relative to the wrist (m), a flat open hand in the box frame

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from annotate.dataset import Clip, ClipDataset, Split, write_dataset
-from cchp.errors import DataError
+from cchp.core.errors import DataError
 
 
 def _clip(i, user="U01", n=10):

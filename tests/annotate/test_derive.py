@@ -12,7 +12,7 @@ from annotate.dataset import ClipDataset
 from annotate.derive import DeriveConfig, derive, derive_recording
 from annotate.lag import estimate_lag
 from annotate.resample import interp_gaps, resample_keypoints
-from cchp.errors import DataError
+from cchp.core.errors import DataError
 from collect.streams import CueEvent
 
 

@@ -12,7 +12,7 @@ import pytest
 
 from annotate.derive import derive
 from annotate.export_rerun import export_rerun
-from cchp.errors import DataError
+from cchp.core.errors import DataError
 
 
 def _rerun_cli() -> str:

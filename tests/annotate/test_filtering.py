@@ -8,7 +8,7 @@ from filterpy.common import Q_continuous_white_noise
 from filterpy.kalman import KalmanFilter
 
 from annotate.filtering import LinearModel, constant_acceleration, constant_velocity, rts_smooth
-from cchp.errors import DataError
+from cchp.core.errors import DataError
 
 
 def _filterpy(zs, F, H, Q, R, x0, P0, Fs=None, Qs=None):

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from annotate.lag import estimate_lag, first_order_lag, rate_of_change
-from cchp.errors import DataError
+from cchp.core.errors import DataError
 
 DT = 1 / 30
 

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from annotate.lag import articulation_offset, estimate_lag_per_cue, shape_offset
-from cchp.errors import DataError
+from cchp.core.errors import DataError
 
 DT = 1 / 30
 SEG_S = 8.0

@@ -12,7 +12,7 @@ import pytest
 
 from annotate.derive import derive
 from annotate.review.store import AnnotationStore, default_path
-from cchp.errors import DataError
+from cchp.core.errors import DataError
 
 
 def test_store_edits_undo_and_reload(tmp_path):

@@ -1,4 +1,4 @@
-"""annotate.so3 and annotate.twists on inline ground truth."""
+"""cchp.core.so3 and annotate.twists on inline ground truth."""
 
 from __future__ import annotations
 
@@ -8,9 +8,9 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy.spatial.transform import Rotation
 
-from annotate import so3
+from cchp.core import so3
 from annotate.twists import TwistConfig, box_twists
-from cchp.errors import DataError
+from cchp.core.errors import DataError
 from collect.protocol import Motion, cue_twist
 
 rotvecs = st.lists(st.floats(-3.0, 3.0), min_size=3, max_size=3).map(np.array)

@@ -36,7 +36,7 @@ def test_sums_give_the_rows_ridge(lam):
 
 
 def test_bad_sizes_are_one_line_errors():
-    from cchp.errors import DataError
+    from cchp.core.errors import DataError
 
     with pytest.raises(DataError, match="--sizes"):
         bench_context._sizes("6,x")
@@ -48,7 +48,7 @@ def test_bad_sizes_are_one_line_errors():
 def test_a_wrong_generator_seed_is_refused():
     from bench_floor import check_generator
 
-    from cchp.errors import DataError
+    from cchp.core.errors import DataError
     from collect.synth.handler import sample_handler
 
     facts = {f"U{i + 1:02d}": {"handler_delay_s": round(sample_handler(np.random.default_rng([0, 29, i])).delay_s, 4)}

@@ -5,7 +5,7 @@ import json
 import pytest
 
 from cchp.demo.runner import RunContext, Stage, StageFailed, run_stages
-from cchp.errors import DataError
+from cchp.core.errors import DataError
 
 
 def _stages(calls, fail_at=None):

@@ -9,7 +9,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from cchp.baselines import MotionCloning, causal_mean, procrustes
-from cchp.errors import DataError
+from cchp.core.errors import DataError
 
 _spec = importlib.util.spec_from_file_location("h6_toy_clips_b", pathlib.Path(__file__).with_name("toy_clips.py"))
 toy = importlib.util.module_from_spec(_spec)

@@ -9,7 +9,7 @@ import torch
 
 from cchp.checkpoint import load_model, save
 from cchp.data import Normaliser, SamplerConfig, ContextSampler, load_split_data
-from cchp.errors import DataError
+from cchp.core.errors import DataError
 from cchp.model import CCHP, RANP, CCHPConfig, CCHPNet, gaussian_kl
 from cchp.train import TrainConfig, train
 

@@ -5,10 +5,10 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from cchp.errors import DataError
-from cchp.evaluate import rodrigues
-from cchp.features import (N_FEATURES, TAU_FAST_S, TAU_SLOW_S, FeatureStream, clip_features, ema, ema_alpha, palm_frames,
-                           rotation_log)
+from cchp.core.errors import DataError
+from cchp.core.so3 import exp_map
+from cchp.features import N_FEATURES, TAU_FAST_S, TAU_SLOW_S, FeatureStream, clip_features, ema, ema_alpha, palm_frames
+from cchp.core.so3 import log_map
 
 
 def _hand(n=20, seed=0):
@@ -103,7 +103,7 @@ def test_rotation_log_inverts_rodrigues(w):
     w = np.array([w])
     if np.linalg.norm(w) > 3.1:
         w = w / np.linalg.norm(w) * 3.1
-    np.testing.assert_allclose(rotation_log(rodrigues(w)), w, atol=1e-6)
+    np.testing.assert_allclose(log_map(exp_map(w)), w, atol=1e-6)
 
 
 @settings(max_examples=50, deadline=None)

@@ -10,7 +10,7 @@ import pytest
 import torch
 
 from cchp.data import Normaliser, load_split_data, make_batch
-from cchp.errors import DataError
+from cchp.core.errors import DataError
 from cchp.model import CCHPConfig, CCHPNet
 _spec = importlib.util.spec_from_file_location("ridge_toy_clips", pathlib.Path(__file__).with_name("toy_clips.py"))
 toy = importlib.util.module_from_spec(_spec)

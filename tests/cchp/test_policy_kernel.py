@@ -138,7 +138,7 @@ def test_large_scores_take_the_max_shift_and_stay_exact():
 
 
 def test_bad_z_mode_is_a_clear_error():
-    from cchp.errors import DataError
+    from cchp.core.errors import DataError
 
     with pytest.raises(DataError, match="z_mode"):
         NetStepper(_model(CCHP), _context(np.random.default_rng(0)), z_mode="median")

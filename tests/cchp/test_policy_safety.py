@@ -7,7 +7,7 @@ from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
 from cchp.baselines import MotionCloning, MotionCloningParams
-from cchp.errors import DataError, SafetyError
+from cchp.core.errors import DataError, SafetyError
 from cchp.model import CCHP, CCHPConfig
 from cchp.policy import OnlinePolicy
 from cchp.safety import SafetyConfig, SafetyFilter

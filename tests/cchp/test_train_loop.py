@@ -9,7 +9,7 @@ import torch
 
 from cchp.checkpoint import load_model, read
 from cchp.data import load_split_data
-from cchp.errors import DataError, UsageError
+from cchp.core.errors import DataError, UsageError
 from cchp.train import TrainConfig, train
 
 _spec = importlib.util.spec_from_file_location("h6_toy_clips_t", pathlib.Path(__file__).with_name("toy_clips.py"))

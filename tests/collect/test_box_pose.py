@@ -5,9 +5,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from cchp.errors import DataError
+from cchp.core.errors import DataError
 from collect.box import (BoxModel, BoxPose, default_box, estimate_box_pose, marker_corners_box_frame,
-                         matrix_to_quat, quat_to_matrix, rotvec_to_matrix)
+                         from_matrix, to_matrix, exp_map)
 from collect.render import stereo_rig
 
 
@@ -65,10 +65,10 @@ def test_bad_box_files_raise(tmp_path):
 def test_quaternion_helpers_round_trip():
     rng = np.random.default_rng(0)
     for _ in range(50):
-        R = rotvec_to_matrix(rng.normal(size=3))
-        q = matrix_to_quat(R)
+        R = exp_map(rng.normal(size=3))
+        q = from_matrix(R)
         assert q[3] >= 0 and abs(np.linalg.norm(q) - 1) < 1e-12
-        np.testing.assert_allclose(quat_to_matrix(q), R, atol=1e-12)
+        np.testing.assert_allclose(to_matrix(q), R, atol=1e-12)
 
 
 def test_pose_accuracy_on_noisy_corners():
@@ -77,7 +77,7 @@ def test_pose_accuracy_on_noisy_corners():
     m = default_box()
     pe, ae = [], []
     for _ in range(60):
-        R = rotvec_to_matrix(rng.normal(size=3))
+        R = exp_map(rng.normal(size=3))
         t = np.array([rng.uniform(-0.1, 0.1), rng.uniform(-0.3, 0.3), rng.uniform(0.05, 0.3)])
         p = estimate_box_pose(cams, _detections(cams, m, R, t, rng), m)
         assert p.valid and p.n_markers >= 2
@@ -90,7 +90,7 @@ def test_one_camera_occluded_still_tracked():
     rng = np.random.default_rng(2)
     cams = stereo_rig().cameras
     m = default_box()
-    R, t = rotvec_to_matrix([0.3, -0.4, 0.5]), np.array([0.02, 0.0, 0.15])
+    R, t = exp_map([0.3, -0.4, 0.5]), np.array([0.02, 0.0, 0.15])
     dets = _detections(cams, m, R, t, rng)
     p = estimate_box_pose(cams, [dets[0], {}], m)
     assert p.valid and "single_camera" in p.flags
@@ -111,7 +111,7 @@ def test_outlier_marker_rejected():
     rng = np.random.default_rng(3)
     cams = stereo_rig().cameras
     m = default_box()
-    R, t = rotvec_to_matrix([0.5, 0.2, -0.3]), np.array([0.0, 0.05, 0.15])
+    R, t = exp_map([0.5, 0.2, -0.3]), np.array([0.0, 0.05, 0.15])
     dets = _detections(cams, m, R, t, rng, noise=0.1)
     victim = next(iter(dets[0]))
     dets[0][victim] = dets[0][victim] + np.array([25.0, -10.0])  # a misplaced marker
@@ -124,7 +124,7 @@ def test_prior_guards_against_jumps():
     rng = np.random.default_rng(4)
     cams = stereo_rig().cameras
     m = default_box()
-    R, t = rotvec_to_matrix([0.1, 0.2, 0.3]), np.array([0.0, 0.0, 0.15])
+    R, t = exp_map([0.1, 0.2, 0.3]), np.array([0.0, 0.0, 0.15])
     prior = estimate_box_pose(cams, _detections(cams, m, R, t, rng), m)
     far = _detections(cams, m, R, t + np.array([0.3, 0.0, 0.0]), rng)
     one = next(iter(far[0]))
@@ -144,10 +144,10 @@ def test_prior_resolves_single_marker_ambiguity():
     face = m.faces[3]  # -y, facing the cameras
     with_prior, without = [], []
     for _ in range(40):
-        R = rotvec_to_matrix(rng.normal(0, 0.3, 3))
+        R = exp_map(rng.normal(0, 0.3, 3))
         t = np.array([0.0, 0.3, 0.1]) + rng.uniform(-0.03, 0.03, 3)  # about 1.25 m away
         px = cams[0].project(cb[face.marker_id] @ R.T + t) + rng.normal(0, 0.5, (4, 2))
-        prior = BoxPose(t + rng.normal(0, 0.002, 3), matrix_to_quat(R @ rotvec_to_matrix(rng.normal(0, 0.02, 3))),
+        prior = BoxPose(t + rng.normal(0, 0.002, 3), from_matrix(R @ exp_map(rng.normal(0, 0.02, 3))),
                         4, 0.3, True)
         p = estimate_box_pose(cams, [{face.marker_id: px}, {}], m, prior=prior)
         q = estimate_box_pose(cams, [{face.marker_id: px}, {}], m)

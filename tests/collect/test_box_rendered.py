@@ -5,7 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from collect.box import default_box, detect_markers, estimate_box_pose, make_detector, rotvec_to_matrix
+from collect.box import default_box, detect_markers, estimate_box_pose, make_detector
+from cchp.core.so3 import exp_map
 from collect.render import RenderEffects, box_views, stereo_rig
 
 MODEL = default_box()
@@ -21,7 +22,7 @@ def _random_pose(calib, rng, dist_range=(0.5, 1.2)):
     fwd = np.mean([c.R[2] for c in cams], axis=0)
     fwd /= np.linalg.norm(fwd)
     t = mid + rng.uniform(*dist_range) * fwd + rng.uniform(-0.05, 0.05, 3)
-    return rotvec_to_matrix(rng.normal(size=3)), t
+    return exp_map(rng.normal(size=3)), t
 
 
 @pytest.fixture(scope="module")
@@ -49,7 +50,7 @@ def test_rendered_pose_accuracy_over_05_to_12_m(calib):
 def test_one_camera_occluded_still_tracked(calib):
     rng = np.random.default_rng(1)
     det = make_detector(MODEL)
-    R, t = rotvec_to_matrix([0.4, -0.3, 0.6]), np.array([0.0, 0.0, 0.2])
+    R, t = exp_map([0.4, -0.3, 0.6]), np.array([0.0, 0.0, 0.2])
     blocked = RenderEffects(occluders=((320, 240, 400, 300),))
     imgs = box_views(calib, MODEL, R, t, rng, [RenderEffects(noise=2), blocked])
     dets = [detect_markers(det, im, MODEL.marker_ids) for im in imgs]
@@ -62,7 +63,7 @@ def test_one_camera_occluded_still_tracked(calib):
 def test_partial_occlusion_keeps_tracking(calib):
     rng = np.random.default_rng(2)
     det = make_detector(MODEL)
-    R, t = rotvec_to_matrix([0.4, -0.3, 0.6]), np.array([0.0, 0.0, 0.2])
+    R, t = exp_map([0.4, -0.3, 0.6]), np.array([0.0, 0.0, 0.2])
     c = calib.cameras[0].project(t)
     partial = RenderEffects(noise=2, occluders=((c[0] - 30, c[1], 30, 80),))
     imgs = box_views(calib, MODEL, R, t, rng, [partial, RenderEffects(noise=2)])
@@ -73,7 +74,7 @@ def test_partial_occlusion_keeps_tracking(calib):
 def test_all_markers_occluded_gives_nan_and_flag(calib):
     rng = np.random.default_rng(3)
     det = make_detector(MODEL)
-    R, t = rotvec_to_matrix([0.1, 0.2, 0.3]), np.array([0.0, 0.0, 0.2])
+    R, t = exp_map([0.1, 0.2, 0.3]), np.array([0.0, 0.0, 0.2])
     blocked = RenderEffects(occluders=((320, 240, 400, 300),))
     imgs = box_views(calib, MODEL, R, t, rng, blocked)
     prior = estimate_box_pose(calib.cameras, [detect_markers(det, im, MODEL.marker_ids)

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from cchp.errors import DataError
+from cchp.core.errors import DataError
 from collect.board import BoardSpec, corners_board_frame, printable_image
 from collect.calibrate import CalibrationConfig, calibrate_stereo
 from collect.geometry import Calibration

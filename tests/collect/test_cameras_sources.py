@@ -6,7 +6,7 @@ import cv2
 import numpy as np
 import pytest
 
-from cchp.errors import DataError
+from cchp.core.errors import DataError
 from collect.cameras import ImageFolderSource, RealSenseSource, VideoFileSource, open_source
 
 

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from cchp.errors import DataError
+from cchp.core.errors import DataError
 from collect.cue_display import CueDisplay, cue_displacement, cue_schedule
 from collect.protocol import default_protocol
 from collect.synth.motions import session_timeline

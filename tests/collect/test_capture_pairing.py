@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import pytest
 
-from cchp.errors import DataError
+from cchp.core.errors import DataError
 from collect.pairing import FramePairer
 
 P = 1 / 30

@@ -4,7 +4,7 @@ import cv2
 import numpy as np
 import pytest
 
-from cchp.errors import DataError
+from cchp.core.errors import DataError
 from collect.geometry import Calibration, CameraModel
 
 

@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from cchp.errors import DataError
+from cchp.core.errors import DataError
 from collect.protocol import Motion, Protocol, cue_twist, default_protocol, min_jerk_velocity
 
 

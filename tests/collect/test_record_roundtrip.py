@@ -12,8 +12,9 @@ import time
 import numpy as np
 import pytest
 
-from cchp.errors import DataError
-from collect.box import default_box, rotvec_to_matrix
+from cchp.core.errors import DataError
+from collect.box import default_box
+from cchp.core.so3 import exp_map
 from collect.cameras import FrameSource, VideoFileSource
 from collect.detectors import NoHandDetector, OpenPoseJsonDetector, SyntheticDetector
 from collect.protocol import CueSpec, Protocol
@@ -32,7 +33,7 @@ def _motion(n):
     s = np.arange(n) / 30.0
     k = np.minimum(np.arange(n) % 60, 59 - np.arange(n) % 60) / 30.0  # back and forth
     t = np.stack([0.08 * np.sin(2 * k), 0.04 * k, 0.2 + 0 * k], axis=1)
-    R = np.stack([rotvec_to_matrix([0.3, 0.4 * v, 0.2]) for v in k])
+    R = np.stack([exp_map([0.3, 0.4 * v, 0.2]) for v in k])
     return R, t, s
 
 

@@ -10,7 +10,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
-from cchp.errors import DataError
+from cchp.core.errors import DataError
 from collect import RecordingWriter, open_recording, streams, viz
 from collect import messages as M
 from collect import schemas
@@ -305,18 +305,6 @@ def test_camera_calibration_and_transform_match_the_model():
     q = [tf["rotation"][k] for k in "xyzw"]
     np.testing.assert_allclose(Rotation.from_quat(q).as_matrix(), R.T, atol=1e-12)
     np.testing.assert_allclose([tf["translation"][k] for k in "xyz"], cam.center, atol=1e-12)
-
-
-@settings(max_examples=100, deadline=None)
-@given(arrays(np.float64, (4,), elements=st.floats(-1, 1)).filter(lambda q: np.linalg.norm(q) > 0.1))
-def test_matrix_to_quat_matches_scipy(q):
-    from scipy.spatial.transform import Rotation
-
-    R = Rotation.from_quat(q).as_matrix()
-    got = viz.matrix_to_quat_xyzw(R)
-    ref = Rotation.from_matrix(R).as_quat()
-    ref = -ref if ref[3] < 0 else ref
-    np.testing.assert_allclose(got, ref, atol=1e-9)
 
 
 def test_builders_reject_bad_shapes():

@@ -8,7 +8,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from cchp.errors import DataError
+from cchp.core.errors import DataError
 from collect.render import stereo_rig
 from collect.triangulation import TriangulationConfig, triangulate
 

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from cchp.cli import main
-from cchp.errors import DataError
+from cchp.core.errors import DataError
 from collect.protocol import Protocol
 from collect.synth.users import sample_users
 from quality.context import (ContextConfig, RecordedClip, SimulatedSource, load_context, new_user_protocol,

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 from dtaidistance import dtw_ndim
 
-from cchp.errors import DataError
+from cchp.core.errors import DataError
 from quality.dtw import FeatureConfig, clip_features, distance_matrix, fill_nan, used_keypoints
 
 

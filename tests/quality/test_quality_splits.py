@@ -9,7 +9,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from annotate.dataset import ClipDataset
-from cchp.errors import DataError
+from cchp.core.errors import DataError
 from collect.protocol import default_protocol
 from quality.splits import SplitConfig, make_split
 from quality.vetting import vet_dataset, write_vetting

@@ -9,7 +9,7 @@ import scipy.stats as ss
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from cchp.errors import DataError
+from cchp.core.errors import DataError
 from quality.stats import log_betainc, t_cdf, t_sf, ttest_ind, ttest_ind_result
 
 

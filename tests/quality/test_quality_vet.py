@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from annotate.dataset import ClipDataset, write_dataset
-from cchp.errors import DataError
+from cchp.core.errors import DataError
 from quality.vet import ClipInput, VetConfig, vet_user
 from quality.vetting import read_vetting, vet_dataset, write_vetting
 

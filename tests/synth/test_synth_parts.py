@@ -8,11 +8,11 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy.spatial.transform import Rotation
 
-from cchp.errors import DataError
+from cchp.core.errors import DataError
 from collect.box import default_box, estimate_box_pose, marker_corners_box_frame
 from collect.protocol import default_protocol
 from collect.synth import SimulatedUser, UserSpec, default_rig, sample_users
-from collect.synth._so3 import exp_so3, log_so3, matrix_from_quat, quat_from_matrix
+from cchp.core.so3 import exp_map, from_matrix, log_map, to_matrix
 from collect.synth.box_track import track_box
 from collect.synth.hand_model import HandShape, bone_lengths, hand_keypoints
 from collect.synth.motions import session_timeline
@@ -24,13 +24,13 @@ rotvecs = st.lists(st.floats(-3.0, 3.0), min_size=3, max_size=3).map(np.array)
 @settings(max_examples=50, deadline=None)
 @given(rotvecs)
 def test_so3_matches_scipy(rv):
-    R = exp_so3(rv)
+    R = exp_map(rv)
     assert np.allclose(R, Rotation.from_rotvec(rv).as_matrix(), atol=1e-10)
-    q = quat_from_matrix(R)
+    q = from_matrix(R)
     ref = Rotation.from_rotvec(rv).as_quat()
     assert np.allclose(q, ref * np.sign(ref[3] or 1), atol=1e-9)
-    assert np.allclose(matrix_from_quat(q), R, atol=1e-10)
-    assert np.allclose(exp_so3(log_so3(R)), R, atol=1e-9)
+    assert np.allclose(to_matrix(q), R, atol=1e-10)
+    assert np.allclose(exp_map(log_map(R)), R, atol=1e-9)
 
 
 @settings(max_examples=30, deadline=None)
@@ -38,7 +38,7 @@ def test_so3_matches_scipy(rv):
 def test_bones_are_rigid_whatever_the_pose(scale, angles, rv):
     shape = HandShape.scaled(scale)
     a = np.array(angles).reshape(1, 5, 4)
-    kp = hand_keypoints(shape, np.array([[0.1, -0.2, 0.3]]), exp_so3(rv)[None], a)
+    kp = hand_keypoints(shape, np.array([[0.1, -0.2, 0.3]]), exp_map(rv)[None], a)
     assert kp.shape == (1, 21, 3)
     assert np.allclose(bone_lengths(kp)[0], shape.bone_lengths, atol=1e-12)
 
@@ -125,7 +125,7 @@ def test_batched_box_track_equals_estimate_box_pose():
     n = 40
     # a smooth path (the track checks jumps against the last valid pose, as the recorder does)
     pos = np.array([0.17, 0.05, 0.22]) + np.cumsum(rng.normal(0, 0.004, (n, 3)), axis=0)
-    R = exp_so3(np.cumsum(rng.normal(0, 0.03, (n, 3)), axis=0))
+    R = exp_map(np.cumsum(rng.normal(0, 0.03, (n, 3)), axis=0))
     px, seen = sense_markers(rig.cameras, cb, nb, pos, R, SensingSpec(), rng)
     tr = track_box(rig.cameras, px, seen, model)
     checked = 0

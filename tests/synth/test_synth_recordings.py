@@ -133,7 +133,7 @@ def test_same_seed_gives_byte_identical_files_whatever_the_process_count(tmp_pat
 
 
 def test_refuses_to_overwrite_and_bad_arguments(small, tmp_path):
-    from cchp.errors import DataError, UsageError
+    from cchp.core.errors import DataError, UsageError
 
     _, _, res = small
     with pytest.raises(DataError, match="--overwrite"):

@@ -3,10 +3,10 @@
 import numpy as np
 import pytest
 
-from cchp.errors import DataError
+from cchp.core.errors import DataError
 from cchp.sim import gen3
-from cchp.sim.control import (ControllerConfig, ResolvedRateController, clip_twist, exp_so3, integrate,
-                               rotvec, solve_ik)
+from cchp.sim.control import ControllerConfig, ResolvedRateController, clip_twist, integrate, solve_ik
+from cchp.core.so3 import exp_map, log_map
 from cchp.sim.urdf import BoxSpec
 
 DT = 1.0 / 30.0
@@ -108,11 +108,11 @@ def test_ik_reaches_a_pose_in_front():
     tool = BoxSpec().tool()
     T = gen3.link_poses(gen3.HOME, tool)[9].copy()
     T[:3, 3] += [0.05, 0.15, -0.1]
-    T[:3, :3] = exp_so3(np.array([0.0, 0.0, 0.4])) @ T[:3, :3]
+    T[:3, :3] = exp_map(np.array([0.0, 0.0, 0.4])) @ T[:3, :3]
     q = solve_ik(T, tool=tool)
     T2 = gen3.link_poses(q, tool)[9]
     assert np.linalg.norm(T2[:3, 3] - T[:3, 3]) < 1e-4
-    assert np.linalg.norm(rotvec(T2[:3, :3] @ T[:3, :3].T)) < 1e-3
+    assert np.linalg.norm(log_map(T2[:3, :3] @ T[:3, :3].T)) < 1e-3
 
 
 def test_ik_unreachable_raises():
@@ -134,7 +134,7 @@ def test_rotvec_exp_roundtrip():
     for _ in range(50):
         w = rng.normal(size=3)
         w *= rng.uniform(0, np.pi - 1e-3) / np.linalg.norm(w)
-        np.testing.assert_allclose(rotvec(exp_so3(w)), w, atol=1e-7)
+        np.testing.assert_allclose(log_map(exp_map(w)), w, atol=1e-7)
 
 
 def test_a_joint_at_its_limit_is_clamped_and_the_others_keep_tracking():

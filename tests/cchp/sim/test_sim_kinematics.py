@@ -5,10 +5,10 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from cchp.errors import DataError
+from cchp.core.errors import DataError
 from cchp.sim import gen3
 from cchp.sim.bullet import Gen3Sim
-from cchp.sim.control import rotvec
+from cchp.core.so3 import log_map
 from cchp.sim.urdf import BoxSpec, gen3_urdf
 
 # Kinova Gen3 7-DoF classic DH table (user guide): theta offset, d (m), alpha; a = 0.
@@ -40,7 +40,7 @@ joint_vectors = st.lists(st.floats(-2.0, 2.0), min_size=7, max_size=7).map(np.ar
 def test_fk_matches_dh_table_within_1mm_and_0p1deg(q):
     A, B = gen3.forward_kinematics(q), _dh_fk(q)
     assert np.linalg.norm(A[:3, 3] - B[:3, 3]) < 1e-3
-    assert np.rad2deg(np.linalg.norm(rotvec(A[:3, :3].T @ B[:3, :3]))) < 0.1
+    assert np.rad2deg(np.linalg.norm(log_map(A[:3, :3].T @ B[:3, :3]))) < 0.1
 
 
 def test_fk_matches_pybullet_link_state_to_1e6():
@@ -76,7 +76,7 @@ def test_jacobian_matches_finite_differences():
             dq[i] = 1e-6
             T2 = gen3.link_poses(q + dq, tool)[9]
             np.testing.assert_allclose((T2[:3, 3] - T[:3, 3]) / 1e-6, J[:3, i], atol=1e-5)
-            np.testing.assert_allclose(rotvec(T2[:3, :3] @ T[:3, :3].T) / 1e-6, J[3:, i], atol=1e-5)
+            np.testing.assert_allclose(log_map(T2[:3, :3] @ T[:3, :3].T) / 1e-6, J[3:, i], atol=1e-5)
 
 
 def test_manipulability_zero_when_stretched_straight():

@@ -6,7 +6,7 @@ import json
 import numpy as np
 import pytest
 
-from cchp.errors import DataError
+from cchp.core.errors import DataError
 from cchp.sim import gen3
 from cchp.sim.mcap_out import write_sim_mcap
 from cchp.sim.replay import ReplayConfig, replay_twists

@@ -4,8 +4,8 @@ import numpy as np
 import pytest
 import scipy.stats
 
-from cchp.errors import DataError
-from cchp.sim.control import exp_so3
+from cchp.core.errors import DataError
+from cchp.core.so3 import exp_map
 from cchp.sim.paired import mean_ci, t_ppf, ttest_rel
 from cchp.sim.study import (PerUserMotionCloning, StudyConfig, Task, context_clips, hand_effort, run_episode,
                             run_study, sample_tasks, user_intent, write_population)
@@ -66,7 +66,7 @@ def test_user_intent_points_to_goal_and_is_bounded():
     cfg = StudyConfig()
     T, G = np.eye(4), np.eye(4)
     G[:3, 3] = [0.3, 0.0, 0.0]
-    G[:3, :3] = exp_so3(np.array([0.0, 0.0, 1.0]))
+    G[:3, :3] = exp_map(np.array([0.0, 0.0, 1.0]))
     u = user_intent(T, G, cfg)
     np.testing.assert_allclose(u[:3], [cfg.user_speed, 0, 0], atol=1e-12)
     np.testing.assert_allclose(u[3:], [0, 0, cfg.user_rate], atol=1e-12)
@@ -83,7 +83,7 @@ def test_hand_effort_of_a_straight_slide_and_a_turn():
     slide = kp + np.linspace(0, 0.3, 31)[:, None, None] * np.array([1.0, 0, 0])
     trans, rot = hand_effort(slide)
     assert trans == pytest.approx(0.3) and rot == pytest.approx(0.0, abs=1e-9)
-    turn = np.stack([k @ exp_so3(np.array([0, 0, a])).T for k, a in zip(kp, np.linspace(0, np.pi / 2, 31))])
+    turn = np.stack([k @ exp_map(np.array([0, 0, a])).T for k, a in zip(kp, np.linspace(0, np.pi / 2, 31))])
     assert hand_effort(turn)[1] == pytest.approx(90.0, abs=1e-6)
 
 

@@ -4,10 +4,11 @@ import numpy as np
 import pytest
 
 from annotate.dataset import ClipDataset
-from cchp.errors import DataError
+from cchp.core.errors import DataError
 from cchp.sim import gen3
 from cchp.sim.bullet import Gen3Sim
-from cchp.sim.control import ControllerConfig, exp_so3
+from cchp.sim.control import ControllerConfig
+from cchp.core.so3 import exp_map
 from cchp.sim.replay import ReplayConfig, integrate_twists, pose_errors, replay_twists
 from cchp.sim.validate import ValidateConfig, context_picker, split_clips, top_fraction, validate_clips
 
@@ -20,7 +21,7 @@ def test_integrate_twists_constant_rotation_and_translation():
     tw = np.tile([0.1, 0.0, -0.05, 0.0, 0.0, 0.5], (60, 1))
     T = integrate_twists(np.eye(4), tw, 1 / 30)
     np.testing.assert_allclose(T[-1, :3, 3], [0.2, 0.0, -0.1], atol=1e-12)
-    np.testing.assert_allclose(T[-1, :3, :3], exp_so3(np.array([0, 0, 1.0])), atol=1e-12)
+    np.testing.assert_allclose(T[-1, :3, :3], exp_map(np.array([0, 0, 1.0])), atol=1e-12)
 
 
 def test_replay_of_label_twist_follows_true_motion():

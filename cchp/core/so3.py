@@ -1,4 +1,8 @@
-"""Unit quaternions for rotations, ``(x, y, z, w)`` order (the recording's layout).
+"""The toolkit's one SO(3) module: rotation vectors, matrices and unit quaternions.
+
+Quaternions are ``(x, y, z, w)`` (the recording's layout); rotation vectors
+are axis * angle in radians; matrices are (..., 3, 3). Every function takes
+any leading shape.
 
 A quaternion ``q`` rotates box-frame vectors into the world frame. Angular
 velocities here are *spatial* (world frame): ``dq/dt = 1/2 (0, w) * q``, i.e.
@@ -12,9 +16,14 @@ filtered.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
-from cchp.errors import DataError
+from cchp.core.errors import DataError
+
+__all__ = ["angle_between", "conjugate", "continuous_sign", "exp_map", "from_matrix", "from_rotvec", "integrate",
+           "integrate_matrix", "log_map", "log_map_single", "multiply", "normalize", "skew", "to_matrix", "to_rotvec"]
 
 
 def normalize(q: np.ndarray) -> np.ndarray:
@@ -106,4 +115,91 @@ def integrate(q0: np.ndarray, omega: np.ndarray, dt: np.ndarray | float) -> np.n
     out[0] = normalize(q0)
     for k in range(1, n):
         out[k] = multiply(steps[k - 1], out[k - 1])
+    return out
+
+
+def from_matrix(R: np.ndarray) -> np.ndarray:
+    """(..., 3, 3) rotation matrices -> (..., 4) unit quaternions (x, y, z, w) with w >= 0.
+
+    Shepperd's method, batched: each row uses the largest of the four
+    candidate pivots, so it is stable for every rotation.
+    """
+    R = np.asarray(R, dtype=float)
+    tr = R[..., 0, 0] + R[..., 1, 1] + R[..., 2, 2]
+    cand = np.stack([
+        np.stack([1 + 2 * R[..., 0, 0] - tr, R[..., 0, 1] + R[..., 1, 0], R[..., 0, 2] + R[..., 2, 0],
+                  R[..., 2, 1] - R[..., 1, 2]], -1),
+        np.stack([R[..., 0, 1] + R[..., 1, 0], 1 + 2 * R[..., 1, 1] - tr, R[..., 1, 2] + R[..., 2, 1],
+                  R[..., 0, 2] - R[..., 2, 0]], -1),
+        np.stack([R[..., 0, 2] + R[..., 2, 0], R[..., 1, 2] + R[..., 2, 1], 1 + 2 * R[..., 2, 2] - tr,
+                  R[..., 1, 0] - R[..., 0, 1]], -1),
+        np.stack([R[..., 2, 1] - R[..., 1, 2], R[..., 0, 2] - R[..., 2, 0], R[..., 1, 0] - R[..., 0, 1],
+                  1 + tr], -1)], -2)  # (..., 4, 4): row i is 4 q_i q
+    diag = np.stack([R[..., 0, 0], R[..., 1, 1], R[..., 2, 2], tr], -1)
+    best = np.argmax(diag, axis=-1)
+    q = np.take_along_axis(cand, best[..., None, None], axis=-2)[..., 0, :]
+    q = q / np.linalg.norm(q, axis=-1, keepdims=True)
+    return np.where(q[..., 3:4] < 0, -q, q)
+
+
+def skew(v: np.ndarray) -> np.ndarray:
+    """(..., 3) -> (..., 3, 3) cross-product matrices: ``skew(a) @ b == cross(a, b)``."""
+    v = np.asarray(v, dtype=float)
+    z = np.zeros(v.shape[:-1])
+    return np.stack([np.stack([z, -v[..., 2], v[..., 1]], -1),
+                     np.stack([v[..., 2], z, -v[..., 0]], -1),
+                     np.stack([-v[..., 1], v[..., 0], z], -1)], -2)
+
+
+def exp_map(rotvec: np.ndarray) -> np.ndarray:
+    """(..., 3) rotation vectors [rad] -> (..., 3, 3) rotation matrices (Rodrigues, series near 0)."""
+    rv = np.asarray(rotvec, dtype=float)
+    theta = np.linalg.norm(rv, axis=-1)[..., None, None]
+    K = skew(rv)
+    small = theta < 1e-8
+    safe = np.where(small, 1.0, theta)
+    a = np.where(small, 1.0 - theta**2 / 6.0, np.sin(safe) / safe)
+    b = np.where(small, 0.5 - theta**2 / 24.0, (1.0 - np.cos(safe)) / safe**2)
+    return np.eye(3) + a * K + b * (K @ K)
+
+
+def log_map(R: np.ndarray) -> np.ndarray:
+    """(..., 3, 3) rotation matrices -> (..., 3) rotation vectors [rad], angle in [0, pi].
+
+    Through the quaternion, so it is accurate near 0 and near pi alike.
+    """
+    return to_rotvec(from_matrix(R))
+
+
+def log_map_single(R: np.ndarray) -> np.ndarray:
+    """Rotation vector (3,) [rad] of one rotation matrix (3, 3): the scalar fast path of the online features.
+
+    Plain-float arithmetic (a few microseconds, where the batched
+    :func:`log_map` costs tens); within float rounding of :func:`log_map`
+    (near pi it falls back to it).
+    """
+    r = R.tolist()
+    tr = min(1.0, max(-1.0, (r[0][0] + r[1][1] + r[2][2] - 1.0) / 2.0))
+    angle = math.acos(tr)
+    s = math.sin(angle)
+    if s < 1e-6 and angle > 3.0:
+        return log_map(R[None])[0]
+    k = 0.5 if s < 1e-6 else 0.5 * angle / s
+    return np.array([(r[2][1] - r[1][2]) * k, (r[0][2] - r[2][0]) * k, (r[1][0] - r[0][1]) * k])
+
+
+def integrate_matrix(R0: np.ndarray, omega: np.ndarray, dt: np.ndarray | float) -> np.ndarray:
+    """Orientations (n + 1, 3, 3) from ``R0`` (3, 3) under world-frame angular velocities (n, 3) [rad/s].
+
+    ``R[k+1] = exp(omega[k] dt[k]) R[k]``: ``omega[k]`` held over step ``k``
+    of ``dt`` seconds (scalar or (n,)).
+    """
+    omega = np.asarray(omega, dtype=float)
+    n = omega.shape[0]
+    dt = np.broadcast_to(np.asarray(dt, dtype=float), (n,))
+    steps = exp_map(omega * dt[:, None])
+    out = np.empty((n + 1, 3, 3))
+    out[0] = R0
+    for k in range(n):
+        out[k + 1] = steps[k] @ out[k]
     return out

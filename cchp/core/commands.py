@@ -1,0 +1,130 @@
+"""The command tree every stage adds its commands to, and the conventions it enforces.
+
+A stage's CLI module has ``register(tree: CommandTree)``; the top-level
+``cchp.cli`` builds the parser and calls each stage's ``register`` (no
+registration by import side effects). Every leaf command gets ``--help``
+with an example, ``--debug`` (traceback on errors) and, where it prints
+results, ``--json``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from collections.abc import Callable, Mapping
+
+__all__ = ["CommandTree", "Handler", "HelpFormatter", "add_checkpoint", "add_out", "add_speed_limits", "deprecated_alias",
+           "deprecation_notice"]
+
+Handler = Callable[[argparse.Namespace], int | None]
+
+
+class HelpFormatter(argparse.RawDescriptionHelpFormatter):
+    """Keeps the line breaks of descriptions and examples."""
+
+
+class CommandTree:
+    """Builds the argparse tree; stages add their commands through it."""
+
+    def __init__(self, parser: argparse.ArgumentParser, group_help: Mapping[str, str] | None = None) -> None:
+        self._group_help = dict(group_help or {})
+        self._top = parser.add_subparsers(title="commands", metavar="COMMAND")
+        self._groups: dict[str, argparse._SubParsersAction] = {}
+
+    def group(self, name: str) -> argparse._SubParsersAction:
+        """The sub-command action of group ``name`` (``cchp NAME ...``)."""
+        if name not in self._groups:
+            gp = self._top.add_parser(name, help=self._group_help.get(name, name),
+                                      formatter_class=HelpFormatter)
+            gp.set_defaults(_group_parser=gp)
+            self._groups[name] = gp.add_subparsers(title="commands", metavar="COMMAND")
+        return self._groups[name]
+
+    def command(self, name: str, handler: Handler, *, help: str, example: str,
+                group: str | None = None, json_output: bool = True,
+                description: str | None = None) -> argparse.ArgumentParser:
+        """Add a leaf command; returns its parser for the command's own arguments.
+
+        ``example`` is one or more command lines shown under ``--help``.
+        ``handler(args)`` returns an exit code (None means 0).
+        """
+        action = self.group(group) if group else self._top
+        epilog = "example:\n" + "\n".join("  " + line for line in example.strip().splitlines())
+        p = action.add_parser(name, help=help, description=description or help,
+                              epilog=epilog, formatter_class=HelpFormatter)
+        p.add_argument("--debug", action="store_true", default=argparse.SUPPRESS,
+                       help="show a traceback on errors")
+        if json_output:
+            p.add_argument("--json", action="store_true", help="print results as JSON on stdout")
+        p.set_defaults(_handler=handler)
+        return p
+
+
+# shared options: one spelling for one quantity across the whole command tree ------------------
+
+class _DeprecatedOption(argparse.Action):
+    """An old spelling kept for one release: sets the new option's value and prints a one-line notice."""
+
+    def __init__(self, option_strings, dest, new: str, append: bool = False, **kwargs) -> None:
+        self.new, self.append = new, append
+        super().__init__(option_strings, dest, **kwargs)
+
+    def __call__(self, parser, namespace, values, option_string=None) -> None:
+        deprecation_notice(option_string or "", self.new)
+        if self.append:
+            items = list(getattr(namespace, self.dest, None) or [])
+            items.append(values)
+            setattr(namespace, self.dest, items)
+        else:
+            setattr(namespace, self.dest, values)
+
+
+def deprecation_notice(old: str, new: str) -> None:
+    """One line on stderr: ``old`` still works this release; ``new`` is the spelling to use."""
+    print(f"cchp: warning: {old} is deprecated and will be removed in the next release; use {new}",
+          file=sys.stderr)
+
+
+def deprecated_alias(parser: argparse.ArgumentParser, old: str, action: argparse.Action) -> None:
+    """Accept ``old`` (hidden from --help) as a spelling of the option ``action`` (what add_argument returned)."""
+    kwargs: dict = {"type": action.type, "metavar": action.metavar, "choices": action.choices}
+    if action.nargs == 0:  # a flag
+        raise ValueError(f"deprecated_alias supports options that take a value, not the flag {action.dest}")
+    parser.add_argument(old, dest=action.dest, action=_DeprecatedOption, new=action.option_strings[-1],
+                        append=isinstance(action, argparse._AppendAction), help=argparse.SUPPRESS,
+                        default=argparse.SUPPRESS, **kwargs)
+
+
+def add_out(parser: argparse.ArgumentParser, help: str, *, required: bool = True,
+            old: tuple[str, ...] = ()) -> argparse.Action:
+    """``-o/--out PATH``: the file or folder a command writes (old spellings in ``old`` kept for one release)."""
+    action = parser.add_argument("-o", "--out", required=required, metavar="PATH", help=help)
+    for spelling in old:
+        deprecated_alias(parser, spelling, action)
+    return action
+
+
+def add_checkpoint(parser: argparse.ArgumentParser, help: str, *, repeat: bool = False, required: bool = False,
+                   old: tuple[str, ...] = ()) -> argparse.Action:
+    """``--checkpoint M``: a trained model (repeatable where a command takes several, ``NAME=PATH``)."""
+    if repeat:
+        action = parser.add_argument("--checkpoint", action="append", default=None, required=required,
+                                     metavar="[NAME=]PATH", help=help)
+    else:
+        action = parser.add_argument("--checkpoint", required=required, metavar="PATH", help=help)
+    for spelling in old:
+        deprecated_alias(parser, spelling, action)
+    return action
+
+
+def add_speed_limits(parser: argparse.ArgumentParser, max_linear: float, max_angular: float) -> None:
+    """``--max-linear`` (m/s) and ``--max-angular`` (rad/s), the twist limits of the safety filter.
+
+    The short spellings ``--max-lin`` / ``--max-ang`` are kept for one release.
+    """
+    lin = parser.add_argument("--max-linear", type=float, default=max_linear, metavar="M_S",
+                              help=f"largest linear speed commanded, m/s (default {max_linear})")
+    ang = parser.add_argument("--max-angular", type=float, default=max_angular, metavar="RAD_S",
+                              help=f"largest angular speed commanded, rad/s (default {max_angular})")
+    deprecated_alias(parser, "--max-lin", lin)
+    deprecated_alias(parser, "--max-ang", ang)
