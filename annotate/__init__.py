@@ -1,23 +1,26 @@
-"""Annotate: recordings -> box twists, hand keypoints on the clip time base, clips; the clip data set format.
+"""annotate: recordings -> box twists, hand keypoints on the clip time base, clips; the clip data set format.
 
-Public names (everything else in ``annotate`` is private to the stage):
+What other stages may use (everything else in ``annotate`` is private to it):
 
-- the clip data set: :class:`Clip`, :class:`ClipDataset`, :class:`Split`, :func:`write_dataset`;
+- the clip data set (docs/dataset-format.md): :class:`Clip`, :class:`ClipDataset`, :class:`Split`,
+  :func:`write_dataset`; :func:`write_truth_dataset` (the synthetic generator's truth as a data set);
 - :func:`rts_smooth` (filterpy-compatible batched Kalman/RTS), :func:`constant_velocity`,
   :func:`constant_acceleration`;
-- :func:`box_twists` / :class:`TwistConfig`: world-frame box twists from tracked poses;
-- :func:`derive_recording` / :class:`DeriveConfig`: recordings -> clips (``annotate.derive.derive``
-  writes a whole data set);
-- :func:`estimate_lag`; :func:`clip_windows` / :class:`ClipConfig`.
+- :func:`box_twists` / :class:`TwistConfig`: world-frame box twists (m/s, rad/s) from tracked poses;
+- :func:`derive_recording` / :class:`DeriveConfig`: a recording -> clips; :func:`session_user`;
+- :func:`estimate_lag`; :func:`clip_windows` / :class:`ClipConfig`; :func:`resample_keypoints`.
 """
 
-from annotate.clips import ClipConfig, clip_windows
-from annotate.dataset import Clip, ClipDataset, Split, write_dataset
-from annotate.derive import DeriveConfig, derive_recording
-from annotate.filtering import constant_acceleration, constant_velocity, rts_smooth
-from annotate.lag import estimate_lag
-from annotate.twists import TwistConfig, box_twists
+from cchp.core.public import lazy_getattr
 
-__all__ = ["Clip", "ClipConfig", "ClipDataset", "DeriveConfig", "Split", "TwistConfig", "box_twists",
-           "clip_windows", "constant_acceleration", "constant_velocity", "derive_recording",
-           "estimate_lag", "rts_smooth", "write_dataset"]
+_PUBLIC = {
+    "ClipConfig": "annotate.clips", "clip_windows": "annotate.clips",
+    "Clip": "annotate.dataset", "ClipDataset": "annotate.dataset", "Split": "annotate.dataset",
+    "write_dataset": "annotate.dataset", "write_truth_dataset": "annotate.truth",
+    "DeriveConfig": "annotate.derive", "derive_recording": "annotate.derive", "session_user": "annotate.derive",
+    "constant_acceleration": "annotate.filtering", "constant_velocity": "annotate.filtering",
+    "rts_smooth": "annotate.filtering", "estimate_lag": "annotate.lag", "resample_keypoints": "annotate.resample",
+    "TwistConfig": "annotate.twists", "box_twists": "annotate.twists",
+}
+__all__ = sorted(_PUBLIC)
+__getattr__ = lazy_getattr(__name__, _PUBLIC)

@@ -10,7 +10,7 @@ inline truth.
 
 With ``--synthetic DIR --truth DATASET`` (the recordings and the clip data
 set written by the synthetic-user generator, ``collect.synth.generate`` with
-``clips_out``) it derives every ``DIR/*.mcap`` and prints, per user, the
+``keep_truth`` and ``annotate.truth``) it derives every ``DIR/*.mcap`` and prints, per user, the
 issue's acceptance figures: twist RMSE against ``/truth/twist`` [cm/s, deg/s],
 whether the clips match the true clip table (ids, labels, types, start within
 one frame, length within one frame), and the estimated handler lag against

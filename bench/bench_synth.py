@@ -29,6 +29,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--vet", action="store_true", help="vet the generated clips with quality's filter")
     ap.add_argument("--keep", metavar="DIR", default=None, help="write into DIR and keep the files")
     args = ap.parse_args(argv)
+    from annotate.truth import write_truth_dataset
     from collect.synth.generate import generate
 
     with tempfile.TemporaryDirectory(prefix="bench-synth-") as tmp:
@@ -36,8 +37,9 @@ def main(argv: list[str] | None = None) -> int:
         out, clips = base / "rec", base / "clips"
         t0 = time.perf_counter()
         cpu0 = _cpu_s()
-        res = generate(out, args.users, args.clips_per_user, args.seed, clips_out=clips,
+        res = generate(out, args.users, args.clips_per_user, args.seed, keep_truth=True,
                        processes=args.processes, viewer_topics=not args.no_viewer_topics, progress=False)
+        write_truth_dataset(res, clips)
         wall = time.perf_counter() - t0
         cpu = _cpu_s() - cpu0
         size = sum(p.stat().st_size for p in res.recordings)

@@ -27,7 +27,7 @@ from cchp.core.errors import CchpError
 _STAGE_MODULES: tuple[str, ...] = (
     "collect.cli_recording",
     "collect.cli_capture",
-    "collect.synth.cli",
+    "annotate.cli_synth",
     "annotate.cli",
     "quality.cli",
     "cchp.sim.cli",

@@ -1,35 +1,34 @@
-"""collect stage: cameras, calibration, detections, and the MCAP recording format.
+"""collect: cameras, calibration, detections, the box, and the MCAP recording format (the first stage).
 
-Public names other stages may use are re-exported here; everything else in
-``collect`` is private to the stage.
+What other stages may use (everything else in ``collect`` is private to it):
+
+- recordings: :class:`Recording`, :class:`RecordingWriter`, :func:`open_recording`, :class:`Message`,
+  :class:`RecordingError`; the stream readers ``read_*`` (:mod:`collect.streams`); :mod:`topics`;
+  :func:`joint_state_message` (:mod:`collect.messages`);
+- the cue protocol: :class:`Protocol`, :class:`CueSpec`, :class:`Motion`, :func:`default_protocol`,
+  :func:`all_type1`, :func:`all_type2`;
+- geometry: :func:`triangulate` ((C, N, 2) pixels -> (N, 3) metres, world frame); the hand skeleton
+  :data:`BONES`;
+- the synthetic benchmark (:mod:`collect.synth`): :func:`generate`, :class:`GenerateResult`,
+  :data:`GENERATOR_VERSION`, :func:`default_rig`, :class:`SensingSpec`, :func:`sense_hand`,
+  :class:`SimulatedUser`, :func:`sample_users`.
 """
 
-from collect.recording import Message, Recording, RecordingError, RecordingWriter, open_recording
-from collect.streams import (
-    BoxTrackArrays,
-    CueEvent,
-    read_box_track,
-    read_cues,
-    read_hand2d,
-    read_hand3d,
-    read_truth_hand,
-    read_truth_style,
-    read_truth_twist,
-)
+from cchp.core.public import lazy_getattr
 
-__all__ = [
-    "BoxTrackArrays",
-    "CueEvent",
-    "Message",
-    "Recording",
-    "RecordingError",
-    "RecordingWriter",
-    "open_recording",
-    "read_box_track",
-    "read_cues",
-    "read_hand2d",
-    "read_hand3d",
-    "read_truth_hand",
-    "read_truth_style",
-    "read_truth_twist",
-]
+_PUBLIC = {
+    "BONES": "collect.hand_topology",
+    "BoxTrackArrays": "collect.streams", "CueEvent": "collect.streams", "read_box_track": "collect.streams",
+    "read_cues": "collect.streams", "read_hand2d": "collect.streams", "read_hand3d": "collect.streams",
+    "read_truth_hand": "collect.streams", "read_truth_style": "collect.streams", "read_truth_twist": "collect.streams",
+    "CueSpec": "collect.protocol", "Motion": "collect.protocol", "Protocol": "collect.protocol",
+    "all_type1": "collect.protocol", "all_type2": "collect.protocol", "default_protocol": "collect.protocol",
+    "GENERATOR_VERSION": "collect.synth.generate", "GenerateResult": "collect.synth.generate",
+    "generate": "collect.synth.generate", "default_rig": "collect.synth.rig", "SensingSpec": "collect.synth.sensing",
+    "sense_hand": "collect.synth.sensing", "SimulatedUser": "collect.synth.users", "sample_users": "collect.synth.users",
+    "Message": "collect.recording", "Recording": "collect.recording", "RecordingError": "collect.recording",
+    "RecordingWriter": "collect.recording", "open_recording": "collect.recording",
+    "joint_state_message": "collect.messages", "topics": "collect.topics", "triangulate": "collect.triangulation",
+}
+__all__ = sorted(_PUBLIC)
+__getattr__ = lazy_getattr(__name__, _PUBLIC)

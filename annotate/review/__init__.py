@@ -1,5 +1,8 @@
-"""The clip review web app (viser) and its annotations file."""
+"""The clip review web app (viser) and its annotations file (:class:`AnnotationStore`)."""
 
-from annotate.review.store import AnnotationStore, apply_annotations, default_path
+from cchp.core.public import lazy_getattr
 
-__all__ = ["AnnotationStore", "apply_annotations", "default_path"]
+_PUBLIC = {"AnnotationStore": "annotate.review.store", "apply_annotations": "annotate.review.store",
+           "default_path": "annotate.review.store"}
+__all__ = sorted(_PUBLIC)
+__getattr__ = lazy_getattr(__name__, _PUBLIC)

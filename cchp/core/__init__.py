@@ -1,17 +1,26 @@
-"""The toolkit's kernel: what every stage shares, importing nothing else of the toolkit.
+"""The toolkit's kernel: what every stage shares; it imports nothing else of the toolkit.
 
 - :mod:`cchp.core.errors`: the exception family (:class:`CchpError`, :class:`UsageError`,
   :class:`DataError`, :class:`SafetyError`) that the command line turns into one line;
 - :mod:`cchp.core.console`: results on stdout (text or ``--json``), logs and progress bars on stderr;
-- :mod:`cchp.core.commands`: :class:`CommandTree`, the command tree the stages register on;
+- :mod:`cchp.core.commands`: :class:`CommandTree`, the command tree the stages register on, and the
+  shared options (``-o/--out``, ``--checkpoint``, the speed limits);
 - :mod:`cchp.core.files`: :func:`read_json`, :func:`atomic_open`, :func:`atomic_write_bytes`,
   :func:`atomic_write_json`;
-- :mod:`cchp.core.so3`: rotation vectors, matrices and quaternions (one module for the whole toolkit).
+- :mod:`cchp.core.so3`: rotation vectors, matrices and quaternions (one module for the whole toolkit);
+- :mod:`cchp.core.public`: :func:`lazy_getattr`, the one style of every package's ``__init__``.
 
-The layering (core < collect < annotate < quality < cchp < the command line) is checked by
+The layers (core < collect < annotate < quality < the model side < the command line) are checked by
 ``tests/test_layers.py``.
 """
 
-from cchp.core.errors import CchpError, DataError, SafetyError, UsageError
+from cchp.core.public import lazy_getattr
 
-__all__ = ["CchpError", "DataError", "SafetyError", "UsageError"]
+_PUBLIC = {
+    "CchpError": "cchp.core.errors", "DataError": "cchp.core.errors", "SafetyError": "cchp.core.errors",
+    "UsageError": "cchp.core.errors", "CommandTree": "cchp.core.commands", "lazy_getattr": "cchp.core.public",
+    "atomic_open": "cchp.core.files", "atomic_write_bytes": "cchp.core.files", "atomic_write_json": "cchp.core.files",
+    "read_json": "cchp.core.files", "so3": "cchp.core.so3",
+}
+__all__ = sorted(_PUBLIC)
+__getattr__ = lazy_getattr(__name__, _PUBLIC)

@@ -13,6 +13,8 @@ import sys
 from collections.abc import Callable, Iterable, Iterator
 from typing import Any, TypeVar
 
+__all__ = ["emit", "log", "progress", "to_json"]
+
 T = TypeVar("T")
 
 

@@ -8,6 +8,8 @@ what is wrong and, where possible, what to do about it.
 
 from __future__ import annotations
 
+__all__ = ["CchpError", "DataError", "SafetyError", "UsageError"]
+
 
 class CchpError(Exception):
     """Base class: a problem with the user's input or environment."""

@@ -1,14 +1,19 @@
 """2D hand keypoint detector backends behind one interface (:class:`HandDetector`).
 
 - :class:`OpenPoseJsonDetector`: OpenPose's per-frame ``*_keypoints.json``
-  files, from a finished folder or one being written live.
+  files, from a finished folder or one being written live (:func:`parse_openpose_json`).
 - :class:`SyntheticDetector`: projections of known 3D keypoints with noise and
   dropouts (tests, benchmarks, rendered recordings).
+- :class:`NoHandDetector`; :class:`Keypoints2D` (what a detector returns); :class:`DetectorError`.
 """
 
-from collect.detectors.base import DetectorError, HandDetector, Keypoints2D, NoHandDetector
-from collect.detectors.openpose import OpenPoseJsonDetector, parse_openpose_json
-from collect.detectors.synthetic import SyntheticDetector
+from cchp.core.public import lazy_getattr
 
-__all__ = ["DetectorError", "HandDetector", "Keypoints2D", "NoHandDetector", "OpenPoseJsonDetector", "SyntheticDetector",
-           "parse_openpose_json"]
+_PUBLIC = {
+    "DetectorError": "collect.detectors.base", "HandDetector": "collect.detectors.base",
+    "Keypoints2D": "collect.detectors.base", "NoHandDetector": "collect.detectors.base",
+    "OpenPoseJsonDetector": "collect.detectors.openpose", "parse_openpose_json": "collect.detectors.openpose",
+    "SyntheticDetector": "collect.detectors.synthetic",
+}
+__all__ = sorted(_PUBLIC)
+__getattr__ = lazy_getattr(__name__, _PUBLIC)

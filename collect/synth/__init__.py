@@ -1,11 +1,18 @@
 """Synthetic benchmark data: simulated users, a handler, a virtual rig and recordings as the recorder writes them.
 
-Public names: :func:`default_rig`, :class:`UserSpec`, :func:`sample_users`,
-:class:`SimulatedUser` (``.gesture``, ``.stream``), :func:`generate`.
+``collect.synth.generate.generate`` (also ``collect.generate``) writes one MCAP recording per simulated user (and, with ``keep_truth``, hands back
+each cue's :class:`TruthClip`); :func:`sample_users`, :class:`UserSpec`, :class:`SimulatedUser`
+(``.gesture``, ``.stream``), :class:`UserStream` and :func:`default_rig` are its parts.
 """
 
-from collect.synth.generate import GenerateResult, generate
-from collect.synth.rig import default_rig
-from collect.synth.users import SimulatedUser, UserSpec, UserStream, sample_users
+from cchp.core.public import lazy_getattr
 
-__all__ = ["default_rig", "UserSpec", "sample_users", "SimulatedUser", "UserStream", "generate", "GenerateResult"]
+_PUBLIC = {
+    "GENERATOR_VERSION": "collect.synth.generate", "GenerateResult": "collect.synth.generate",
+    "GeneratorConfig": "collect.synth.generate",
+    "TruthClip": "collect.synth.clips", "default_rig": "collect.synth.rig",
+    "SimulatedUser": "collect.synth.users", "UserSpec": "collect.synth.users", "UserStream": "collect.synth.users",
+    "sample_users": "collect.synth.users",
+}
+__all__ = sorted(_PUBLIC)
+__getattr__ = lazy_getattr(__name__, _PUBLIC)

@@ -1,4 +1,4 @@
-"""Generate the synthetic benchmark: one MCAP recording per simulated user, and optionally clips.
+"""Generate the synthetic benchmark: one MCAP recording per simulated user, and optionally its truth clips.
 
 ``generate(out_dir, n_users=15, clips_per_user=72, seed=0)`` follows the
 paper's layout by default (72 clips a user, 24 of type 1 and 48 of type 2,
@@ -68,16 +68,21 @@ class GeneratorConfig:
 
 @dataclass(frozen=True)
 class GenerateResult:
-    """Paths written and the wall time (s)."""
+    """Paths written, the wall time (s), the users' facts and (with ``keep_truth``) the truth clips.
+
+    ``truth`` holds the :class:`~collect.synth.clips.TruthClip` of every user in
+    user then cue order; ``annotate.truth.write_truth_dataset`` writes them as a
+    clip data set (collect does not write data sets: annotate owns that format).
+    """
 
     recordings: tuple[Path, ...]
-    dataset: Path | None
     seconds: float
     users: tuple[dict, ...]
+    config: GeneratorConfig
+    truth: tuple = ()
 
     def to_dict(self) -> dict:
         return {"recordings": [str(p) for p in self.recordings],
-                "dataset": None if self.dataset is None else str(self.dataset),
                 "seconds": round(self.seconds, 3), "users": list(self.users)}
 
 
@@ -87,24 +92,23 @@ def _user_job(args: tuple) -> tuple[str, dict, list]:
     from collect.synth.session import simulate_session
     from collect.synth.writer import write_session
 
-    cfg, index, spec, handler, out_dir, want_clips, overwrite = args
+    cfg, index, spec, handler, out_dir, keep_truth, overwrite = args
     s = simulate_session(spec, handler, cfg.protocol(), default_rig(), cfg.sensing, seed=cfg.seed,
                          t0_ns=_EPOCH_NS + index * 3600 * 1_000_000_000)
     path = Path(out_dir) / f"{spec.id}.mcap"
     write_session(path, s, recording_id=f"synth-s{cfg.seed}-{spec.id}", generator=cfg.params(),
                   viewer_topics=cfg.viewer_topics, overwrite=overwrite)
     digest = "sha256:" + hashlib.sha256(path.read_bytes()).hexdigest()
-    clips = session_clips(s, digest) if want_clips else []
+    clips = session_clips(s, digest) if keep_truth else []
     return str(path), user_facts(s), clips
 
 
 def generate(out_dir: str | Path, n_users: int = 15, clips_per_user: int = 72, seed: int = 0, *,
-             clips_out: str | Path | None = None, processes: int | None = None, viewer_topics: bool = True,
+             keep_truth: bool = False, processes: int | None = None, viewer_topics: bool = True,
              n_inconsistent: int | None = None, sensing: SensingSpec | None = None, overwrite: bool = False,
              progress: bool = True) -> GenerateResult:
-    """Write ``<out_dir>/<user>.mcap`` for ``n_users`` simulated users; with ``clips_out``, also the clip
-    data set (``annotate.dataset.write_dataset``) made directly from the simulation."""
-    from annotate.dataset import write_dataset
+    """Write ``<out_dir>/<user>.mcap`` for ``n_users`` simulated users; with ``keep_truth``, also return
+    each cue's truth clip (``GenerateResult.truth``)."""
     from cchp.core.console import progress as bar
 
     cfg = GeneratorConfig(n_users, clips_per_user, seed, sensing or SensingSpec(), n_inconsistent, viewer_topics)
@@ -116,7 +120,7 @@ def generate(out_dir: str | Path, n_users: int = 15, clips_per_user: int = 72, s
         raise DataError(f"{out} already holds {existing[0]}.mcap (and {len(existing) - 1} more); "
                         "choose an empty folder or pass --overwrite")
     handlers = [sample_handler(np.random.default_rng([seed, 29, i])) for i in range(n_users)]
-    jobs = [(cfg, i, u, handlers[i], str(out), clips_out is not None, overwrite) for i, u in enumerate(users)]
+    jobs = [(cfg, i, u, handlers[i], str(out), keep_truth, overwrite) for i, u in enumerate(users)]
     procs = max(1, min(processes or os.cpu_count() or 1, n_users))
     t0 = time.perf_counter()
     results = []
@@ -129,12 +133,6 @@ def generate(out_dir: str | Path, n_users: int = 15, clips_per_user: int = 72, s
         with mp.get_context("spawn").Pool(procs) as pool:
             it = pool.imap(_user_job, jobs)
             results = list(bar(it, "users", total=len(jobs), unit="user") if progress else it)
-    dataset = None
-    if clips_out is not None:
-        facts = {u.id: f for u, (_, f, _) in zip(users, results)}
-        clips = [c for _, _, cl in results for c in cl]
-        dataset = write_dataset(clips_out, clips, facts, rate_hz=cfg.sensing.fps,
-                                extra={"synthetic": {"generator_version": GENERATOR_VERSION, "seed": seed,
-                                                     "recordings": str(out)}})
-    return GenerateResult(tuple(Path(p) for p, _, _ in results), dataset, time.perf_counter() - t0,
-                          tuple({"user": u.id, **f} for u, (_, f, _) in zip(users, results)))
+    return GenerateResult(tuple(Path(p) for p, _, _ in results), time.perf_counter() - t0,
+                          tuple({"user": u.id, **f} for u, (_, f, _) in zip(users, results)), cfg,
+                          tuple(c for _, _, cl in results for c in cl))

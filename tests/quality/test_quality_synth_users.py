@@ -34,10 +34,12 @@ def test_simulated_users_vetted_as_their_truth(tmp_path):
 @pytest.fixture(scope="module")
 def generated15(tmp_path_factory):
     """The full generator (sensing, triangulation, drops) for the paper's 15 x 72 layout."""
+    from annotate.truth import write_truth_dataset
     from collect.synth.generate import generate
 
     root = tmp_path_factory.mktemp("gen15")
-    return ClipDataset(generate(root / "rec", clips_out=root / "ds", viewer_topics=False, progress=False).dataset)
+    return ClipDataset(write_truth_dataset(generate(root / "rec", keep_truth=True, viewer_topics=False, progress=False),
+                                           root / "ds"))
 
 
 @pytest.mark.slow

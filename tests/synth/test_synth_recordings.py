@@ -13,6 +13,7 @@ from scipy.spatial.transform import Rotation
 from annotate.dataset import ClipDataset
 from collect.recording import open_recording
 from collect.streams import read_box_track, read_cues, read_hand3d, read_truth_style, read_truth_twist
+from annotate.truth import write_truth_dataset
 from collect.synth.generate import generate
 from collect.synth.hand_model import bone_lengths
 
@@ -20,8 +21,9 @@ from collect.synth.hand_model import bone_lengths
 @pytest.fixture(scope="module")
 def small(tmp_path_factory) -> tuple[Path, Path, object]:
     root = tmp_path_factory.mktemp("synth")
-    res = generate(root / "rec", n_users=2, clips_per_user=3, seed=5, clips_out=root / "clips", processes=1,
+    res = generate(root / "rec", n_users=2, clips_per_user=3, seed=5, keep_truth=True, processes=1,
                    progress=False)
+    write_truth_dataset(res, root / "clips")
     return root, root / "clips", res
 
 

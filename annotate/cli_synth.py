@@ -1,4 +1,9 @@
-"""``cchp datasets synth``: the synthetic benchmark recordings (and clips) from simulated users."""
+"""``cchp datasets synth``: the synthetic benchmark recordings (collect.synth) and, optionally, its clip data set.
+
+The command lives in annotate because the clip data set is annotate's format:
+collect's generator hands over its truth clips and :mod:`annotate.truth`
+writes them.
+"""
 
 from __future__ import annotations
 
@@ -10,13 +15,15 @@ from cchp.core.commands import CommandTree
 def _synth(args: argparse.Namespace) -> int:
     from cchp.core.console import emit, log
     from cchp.core.errors import UsageError
+    from annotate.truth import write_truth_dataset
     from collect.synth.generate import generate
 
     if args.processes is not None and args.processes < 1:
         raise UsageError("--processes must be at least 1")
     res = generate(args.out, n_users=args.users, clips_per_user=args.clips_per_user, seed=args.seed,
-                   clips_out=args.clips_out, processes=args.processes, viewer_topics=not args.no_viewer_topics,
-                   n_inconsistent=args.inconsistent, overwrite=args.overwrite)
+                   keep_truth=args.clips_out is not None, processes=args.processes,
+                   viewer_topics=not args.no_viewer_topics, n_inconsistent=args.inconsistent, overwrite=args.overwrite)
+    dataset = None if args.clips_out is None else write_truth_dataset(res, args.clips_out)
     if not args.json:
         log(f"wrote {len(res.recordings)} recordings to {args.out} in {res.seconds:.1f} s")
 
@@ -27,7 +34,7 @@ def _synth(args: argparse.Namespace) -> int:
             lines.append(f"clip data set: {r['dataset']}")
         return "\n".join(lines)
 
-    emit(res.to_dict(), args.json, text)
+    emit({**res.to_dict(), "dataset": None if dataset is None else str(dataset)}, args.json, text)
     return 0
 
 

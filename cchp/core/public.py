@@ -1,0 +1,34 @@
+"""A package's public face, in one style for every package of the toolkit.
+
+Each ``__init__.py`` lists what the package offers, name by name, and loads
+it on first use (so that ``import collect`` or ``import cchp`` stays cheap and
+``cchp --help`` fast)::
+
+    _PUBLIC = {"Recording": "collect.recording", "topics": "collect.topics"}
+    __all__ = sorted(_PUBLIC)
+    __getattr__ = lazy_getattr(__name__, _PUBLIC)
+
+A value names the module that defines the name; an entry whose value is the
+package plus the name itself (``"topics": "collect.topics"``) is that module.
+Other stages import only names listed here (``tests/test_layers.py`` checks).
+"""
+
+from __future__ import annotations
+
+import importlib
+from collections.abc import Callable, Mapping
+from typing import Any
+
+__all__ = ["lazy_getattr"]
+
+
+def lazy_getattr(package: str, public: Mapping[str, str]) -> Callable[[str], Any]:
+    """A module ``__getattr__`` for ``package`` that imports each name of ``public`` on first access."""
+
+    def __getattr__(name: str) -> Any:
+        if name not in public:
+            raise AttributeError(f"module {package!r} has no attribute {name!r}")
+        module = importlib.import_module(public[name])
+        return module if public[name] == f"{package}.{name}" else getattr(module, name)
+
+    return __getattr__

@@ -1,0 +1,266 @@
+"""The layers of the toolkit, read from the source (ast), function-local imports included.
+
+    cchp.core  <  collect  <  annotate  <  quality  <  the model side (cchp.*)  <  cchp.cli, cchp.demo
+
+A module imports only from its own layer or below; the kernel (``cchp.core``)
+imports nothing else of the toolkit; no two modules import each other,
+directly or round a loop; a name imported from another stage is in that
+stage's public face (its ``__init__``'s ``_PUBLIC``, or for the kernel the
+imported module's ``__all__``).
+"""
+
+from __future__ import annotations
+
+import ast
+import textwrap
+from dataclasses import dataclass
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+PACKAGES = ("collect", "annotate", "quality", "cchp")
+LAYERS = {"cchp.core": 0, "collect": 1, "annotate": 2, "quality": 3, "cchp": 4, "top": 5}
+TOP = ("cchp.cli", "cchp.demo")
+
+
+@dataclass(frozen=True)
+class Import:
+    source: str  # importing module
+    target: str  # imported module (a submodule where ``from pkg import sub`` names one)
+    names: tuple[str, ...]  # names taken from ``target`` (empty for ``import x``)
+    line: int
+
+
+def stage(module: str) -> str:
+    """The stage a module belongs to (a key of LAYERS)."""
+    if module == "cchp.core" or module.startswith("cchp.core."):
+        return "cchp.core"
+    if any(module == t or module.startswith(t + ".") for t in TOP):
+        return "top"
+    return module.split(".")[0]
+
+
+def _module_name(root: Path, path: Path) -> str:
+    parts = list(path.relative_to(root).with_suffix("").parts)
+    return ".".join(parts[:-1] if parts[-1] == "__init__" else parts)
+
+
+def _is_module(root: Path, dotted: str) -> bool:
+    base = root.joinpath(*dotted.split("."))
+    return base.with_suffix(".py").is_file() or (base / "__init__.py").is_file()
+
+
+def scan(root: Path) -> tuple[set[str], list[Import]]:
+    """Every module of the toolkit's packages under ``root`` and every import of a toolkit module in them."""
+    modules, imports = set(), []
+    for pkg in PACKAGES:
+        for path in sorted((root / pkg).rglob("*.py")):
+            name = _module_name(root, path)
+            modules.add(name)
+            is_pkg = path.name == "__init__.py"
+            for node in ast.walk(ast.parse(path.read_text(), str(path))):
+                if isinstance(node, ast.Import):
+                    for a in node.names:
+                        if a.name.split(".")[0] in PACKAGES:
+                            imports.append(Import(name, a.name, (), node.lineno))
+                elif isinstance(node, ast.ImportFrom):
+                    if node.level:
+                        base = name.split(".") if is_pkg else name.split(".")[:-1]
+                        base = base[: len(base) - node.level + 1]
+                        target = ".".join(base + ([node.module] if node.module else []))
+                    else:
+                        target = node.module or ""
+                    if target.split(".")[0] not in PACKAGES:
+                        continue
+                    plain = []
+                    for a in node.names:
+                        if _is_module(root, f"{target}.{a.name}"):
+                            imports.append(Import(name, f"{target}.{a.name}", (), node.lineno))
+                        else:
+                            plain.append(a.name)
+                    if plain:
+                        imports.append(Import(name, target, tuple(plain), node.lineno))
+    return modules, imports
+
+
+def _static_public(root: Path, package: str) -> set[str]:
+    """Names of ``package``'s public face, read without importing: ``_PUBLIC`` keys, else ``__all__``."""
+    base = root.joinpath(*package.split("."))
+    path = base / "__init__.py" if (base / "__init__.py").is_file() else base.with_suffix(".py")
+    if not path.is_file():
+        return set()
+    found: dict[str, set[str]] = {}
+    for node in ast.parse(path.read_text()).body:
+        if isinstance(node, (ast.Assign, ast.AnnAssign)):
+            targets = node.targets if isinstance(node, ast.Assign) else [node.target]
+            for t in targets:
+                if isinstance(t, ast.Name) and t.id in ("_PUBLIC", "__all__") and node.value is not None:
+                    try:
+                        value = ast.literal_eval(node.value)
+                    except ValueError:
+                        continue
+                    found[t.id] = set(value)
+    return found.get("_PUBLIC", found.get("__all__", set()))
+
+
+def _public_module(root: Path, package: str, name: str) -> str | None:
+    """The module ``_PUBLIC`` names for ``name`` in ``package``'s ``__init__`` (None if none)."""
+    for node in ast.parse((root.joinpath(*package.split(".")) / "__init__.py").read_text()).body:
+        if isinstance(node, ast.Assign) and any(isinstance(t, ast.Name) and t.id == "_PUBLIC" for t in node.targets):
+            return ast.literal_eval(node.value).get(name)
+    return None
+
+
+def _cycles(modules: set[str], imports: list[Import]) -> list[list[str]]:
+    """Strongly connected components of more than one module (or a module importing itself): Tarjan."""
+    graph: dict[str, set[str]] = {m: set() for m in modules}
+    for imp in imports:
+        if imp.target in modules:
+            graph[imp.source].add(imp.target)
+    index, low, on_stack, stack, out, counter = {}, {}, set(), [], [], [0]
+
+    def visit(v: str) -> None:
+        work = [(v, iter(sorted(graph[v])))]
+        index[v] = low[v] = counter[0]
+        counter[0] += 1
+        stack.append(v)
+        on_stack.add(v)
+        while work:
+            node, it = work[-1]
+            advanced = False
+            for w in it:
+                if w not in index:
+                    index[w] = low[w] = counter[0]
+                    counter[0] += 1
+                    stack.append(w)
+                    on_stack.add(w)
+                    work.append((w, iter(sorted(graph[w]))))
+                    advanced = True
+                    break
+                if w in on_stack:
+                    low[node] = min(low[node], index[w])
+            if advanced:
+                continue
+            work.pop()
+            if work:
+                low[work[-1][0]] = min(low[work[-1][0]], low[node])
+            if low[node] == index[node]:
+                comp = []
+                while True:
+                    w = stack.pop()
+                    on_stack.discard(w)
+                    comp.append(w)
+                    if w == node:
+                        break
+                if len(comp) > 1 or node in graph[node]:
+                    out.append(sorted(comp))
+
+    for m in sorted(modules):
+        if m not in index:
+            visit(m)
+    return out
+
+
+def violations(root: Path) -> list[str]:
+    """Every broken layering rule under ``root``, one line each (empty when the tree is clean)."""
+    modules, imports = scan(root)
+    found = []
+    for imp in imports:
+        src, dst = stage(imp.source), stage(imp.target)
+        where = f"{imp.source}:{imp.line} imports {imp.target}"
+        if src == "cchp.core" and dst != "cchp.core":
+            found.append(f"{where}: the kernel imports nothing else of the toolkit")
+        elif LAYERS[dst] > LAYERS[src]:
+            found.append(f"{where}: {src} may not import from {dst}, a layer above it")
+        if src == dst or dst == "top":
+            continue
+        if dst == "cchp.core":
+            public = _static_public(root, imp.target) | _static_public(root, "cchp.core")
+        else:
+            public = _static_public(root, dst)
+        # ``from x import name`` takes names; ``import x.mod`` / ``from x import mod`` takes the module itself
+        names = imp.names or (imp.target.rsplit(".", 1)[-1],)
+        for name in names:
+            if name not in public:
+                found.append(f"{where} name {name!r}: not in the public face of {dst}")
+    for pkg in sorted(m for m in modules if _is_module(root, m) and (root.joinpath(*m.split(".")) / "__init__.py").is_file()):
+        for name in sorted(_static_public(root, pkg)):
+            if _is_module(root, f"{pkg}.{name}") and _public_module(root, pkg, name) != f"{pkg}.{name}":
+                found.append(f"{pkg}: public name {name!r} is also a submodule's name (importing the submodule hides it)")
+    for comp in _cycles(modules, imports):
+        found.append("import cycle: " + " -> ".join(comp))
+    return found
+
+
+def test_the_toolkit_keeps_its_layers():
+    assert violations(ROOT) == []
+
+
+def test_every_public_name_resolves():
+    import importlib
+
+    for package in ("cchp.core", "collect", "collect.synth", "collect.detectors", "annotate", "annotate.review",
+                    "quality", "cchp", "cchp.sim", "cchp.demo"):
+        mod = importlib.import_module(package)
+        assert list(mod.__all__) == sorted(mod.__all__), package
+        for name in mod.__all__:
+            assert getattr(mod, name) is not None, f"{package}.{name}"
+        with pytest.raises(AttributeError):
+            getattr(mod, "no_such_name")
+
+
+def _tree(tmp_path: Path, files: dict[str, str]) -> Path:
+    for rel, text in files.items():
+        path = tmp_path / rel
+        path.parent.mkdir(parents=True, exist_ok=True)
+        path.write_text(textwrap.dedent(text))
+    for pkg in PACKAGES:
+        (tmp_path / pkg).mkdir(exist_ok=True)
+        (tmp_path / pkg / "__init__.py").touch()
+    return tmp_path
+
+
+CLEAN = {
+    "cchp/core/__init__.py": "",
+    "cchp/core/errors.py": "__all__ = ['DataError']\nclass DataError(Exception): pass\n",
+    "collect/__init__.py": "_PUBLIC = {'read': 'collect.io'}\n",
+    "collect/io.py": "from cchp.core.errors import DataError\ndef read(): pass\ndef _private(): pass\n",
+    "annotate/__init__.py": "_PUBLIC = {}\n",
+    "annotate/derive.py": "from collect.io import read\n",
+}
+
+
+def test_a_clean_scratch_tree_passes(tmp_path):
+    assert violations(_tree(tmp_path, CLEAN)) == []
+
+
+def test_an_import_back_up_fails(tmp_path):
+    root = _tree(tmp_path, {**CLEAN, "collect/io.py": "def read():\n    from annotate.derive import x\n"})
+    assert violations(root) == ["collect.io:2 imports annotate.derive: collect may not import from annotate, "
+                                "a layer above it",
+                                "collect.io:2 imports annotate.derive name 'x': not in the public face of annotate",
+                                "import cycle: annotate.derive -> collect.io"]
+
+
+def test_the_kernel_importing_a_stage_fails(tmp_path):
+    root = _tree(tmp_path, {**CLEAN, "cchp/core/errors.py": "import collect.io\n"})
+    assert any("the kernel imports nothing else" in v for v in violations(root))
+
+
+def test_a_cycle_inside_a_stage_fails_even_through_a_function_local_import(tmp_path):
+    root = _tree(tmp_path, {**CLEAN, "cchp/model.py": "from cchp.train import fit\n",
+                            "cchp/train.py": "def fit():\n    from cchp.model import Net\n"})
+    assert violations(root) == ["import cycle: cchp.model -> cchp.train"]
+
+
+def test_a_public_name_hidden_by_a_submodule_fails(tmp_path):
+    root = _tree(tmp_path, {**CLEAN, "collect/__init__.py": "_PUBLIC = {'read': 'collect.io', 'io': 'collect.other'}\n",
+                            "collect/other.py": "io = 1\n"})
+    assert violations(root) == ["collect: public name 'io' is also a submodule's name (importing the submodule hides it)"]
+
+
+def test_a_private_cross_stage_name_fails(tmp_path):
+    root = _tree(tmp_path, {**CLEAN, "annotate/derive.py": "from collect.io import _private\n"})
+    assert violations(root) == ["annotate.derive:1 imports collect.io name '_private': "
+                                "not in the public face of collect"]
