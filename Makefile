@@ -20,10 +20,10 @@ $(VENV)/.installed: pyproject.toml Makefile
 venv: $(VENV)/.installed
 
 demo: venv
-	$(VENV)/bin/cchp demo --out $(DEMO_OUT)
+	$(VENV)/bin/cchp demo -o $(DEMO_OUT)
 
 demo-quick: venv
-	$(VENV)/bin/cchp demo --quick --out $(DEMO_OUT)-quick
+	$(VENV)/bin/cchp demo --quick -o $(DEMO_OUT)-quick
 
 test: venv
 	$(PY) -m pytest -q

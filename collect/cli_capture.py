@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 import sys
 
-from cchp.core.commands import CommandTree
+from cchp.core.commands import CommandTree, add_out, resolve_out
 from cchp.core.errors import UsageError
 
 
@@ -34,7 +34,7 @@ def _board(args: argparse.Namespace) -> int:
     from collect.board import write_printable
 
     spec = _board_spec(args)
-    out = write_printable(spec, args.out, dpi=args.dpi)
+    out = write_printable(spec, resolve_out(args), dpi=args.dpi)
     spec_path = Path(out).with_suffix(".json")
     spec_path.write_text(json.dumps({"format": "cchp.board", "version": 1, **spec.to_dict()}, indent=2))
     w, h = spec.size_m
@@ -207,7 +207,7 @@ def _add_record(tree: CommandTree) -> None:
     p.add_argument("--seed", type=int, default=0, help="seed of the default protocol's order")
     p.add_argument("--user", required=True, help="user id (metadata)")
     p.add_argument("--handler", required=True, help="handler id (metadata)")
-    p.add_argument("-o", "--out", required=True, help="MCAP file to create (never overwritten)")
+    add_out(p, "MCAP file to create (never overwritten)")
     p.add_argument("--save-images", action="store_true", help="also store JPEG frames (foxglove.CompressedImage)")
     p.add_argument("--jpeg-quality", type=int, default=85, help="JPEG quality 1-100 (default 85)")
     p.add_argument("--max-seconds", type=float, help="stop after this much capture time")
@@ -227,7 +227,7 @@ def _box(args: argparse.Namespace) -> int:
     from collect.box import default_box, printable_faces
 
     model = default_box(args.side_mm / 1000, args.marker_mm / 1000)
-    out = Path(args.out)
+    out = Path(resolve_out(args))
     if out.suffix.lower() != ".json":
         raise UsageError(f"the box model file must end in .json, got {out.name}")
     model.save(out)
@@ -242,15 +242,15 @@ def _box(args: argparse.Namespace) -> int:
 def register(tree: CommandTree) -> None:
     p = tree.command("box", _box, group="collect",
                      help="write a cube box model (one DICT_4X4_50 marker per face) and its printable faces",
-                     example="cchp collect box box.json\ncchp collect box box.json --side-mm 100 --marker-mm 75")
-    p.add_argument("out", metavar="OUT.json", help="box model file; the printable sheet goes next to it (.png)")
+                     example="cchp collect box -o box.json\ncchp collect box -o box.json --side-mm 100 --marker-mm 75")
+    add_out(p, "box model file (.json); the printable sheet goes next to it (.png)", legacy_positional=True)
     p.add_argument("--side-mm", type=float, default=120.0, help="cube edge, mm (default 120)")
     p.add_argument("--marker-mm", type=float, default=90.0, help="printed marker side, mm (default 90)")
     p.add_argument("--dpi", type=int, default=300, help="print resolution (default 300)")
 
     p = tree.command("board", _board, group="collect", help="write a printable ChArUco calibration board",
-                     example="cchp collect board board.png\ncchp collect board board.png --squares 9x6 --square-mm 30")
-    p.add_argument("out", metavar="OUT.png", help="image to write (.png or .tif); the board file goes next to it")
+                     example="cchp collect board -o board.png\ncchp collect board -o board.png --squares 9x6 --square-mm 30")
+    add_out(p, "image to write (.png or .tif); the board file goes next to it", legacy_positional=True)
     p.add_argument("--dpi", type=int, default=300, help="print resolution (default 300)")
     _add_board_args(p)
 
@@ -263,7 +263,7 @@ def register(tree: CommandTree) -> None:
     p.add_argument("--cam1", required=True, help="image folder or video of camera 1 (same moments)")
     p.add_argument("--board", help="board file from `cchp collect board` (else the --squares ... options)")
     _add_board_args(p)
-    p.add_argument("-o", "--out", required=True, help="calibration JSON to write")
+    add_out(p, "calibration JSON to write")
     p.add_argument("--every", type=int, default=1, help="use every N-th frame of a video (default 1)")
     p.add_argument("--max-views", type=int, default=200, help="at most this many views per camera")
     p.add_argument("--world-index", type=int, default=0,

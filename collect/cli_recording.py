@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import argparse
 
-from cchp.core.commands import CommandTree
+from cchp.core.commands import CommandTree, add_out
 
 
 def _info(args: argparse.Namespace) -> int:
@@ -31,7 +31,7 @@ def _recover(args: argparse.Namespace) -> int:
             bar.total = total
             bar.update(pos - bar.n)
 
-        report = recover(args.file, args.output, overwrite=args.force, on_progress=advance)
+        report = recover(args.file, args.out, overwrite=args.force, on_progress=advance)
     emit(report.to_dict(), args.json, _format_report)
     return 0
 
@@ -69,5 +69,5 @@ def register(tree: CommandTree) -> None:
                      example="cchp collect recover crashed.mcap -o fixed.mcap\n"
                              "cchp collect recover crashed.mcap -o fixed.mcap --json")
     p.add_argument("file", metavar="FILE", help="the damaged MCAP file (never modified)")
-    p.add_argument("-o", "--output", required=True, metavar="OUT", help="the new, indexed MCAP file")
-    p.add_argument("--force", action="store_true", help="replace OUT if it exists")
+    add_out(p, "the new, indexed MCAP file", old=("--output",))
+    p.add_argument("--force", action="store_true", help="replace the -o file if it exists")

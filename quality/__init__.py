@@ -1,9 +1,9 @@
-"""Quality: DTW consistency vetting of users and clips, per-user splits, the five-minute new-user context.
+"""quality: DTW consistency vetting of users and clips, per-user splits, the five-minute new-user context.
 
-Public names (loaded on first use, so that ``import quality.cli`` stays light):
+What other stages may use (loaded on first use, so that ``import quality.cli`` stays light):
 
 - :func:`distance_matrix`, :class:`FeatureConfig`, :func:`clip_features` (``quality.dtw``)
-- :func:`ttest_ind`, :func:`ttest_ind_result` (``quality.stats``)
+- :func:`ttest_ind`, :func:`ttest_ind_result`, :func:`t_cdf`, :func:`t_sf` (``quality.stats``)
 - :class:`VetConfig`, :func:`vet_user`, :class:`UserVerdict` (``quality.vet``)
 - :func:`vet_dataset`, :func:`write_vetting`, :func:`read_vetting` (``quality.vetting``)
 - :class:`SplitConfig`, :func:`make_split` (``quality.splits``)
@@ -11,13 +11,11 @@ Public names (loaded on first use, so that ``import quality.cli`` stays light):
   :class:`RecordingSource`, :class:`ContextConfig` (``quality.context``)
 """
 
-from __future__ import annotations
-
-import importlib
+from cchp.core.public import lazy_getattr
 
 _PUBLIC = {
     "distance_matrix": "quality.dtw", "FeatureConfig": "quality.dtw", "clip_features": "quality.dtw",
-    "ttest_ind": "quality.stats", "ttest_ind_result": "quality.stats",
+    "ttest_ind": "quality.stats", "ttest_ind_result": "quality.stats", "t_cdf": "quality.stats", "t_sf": "quality.stats",
     "VetConfig": "quality.vet", "vet_user": "quality.vet", "UserVerdict": "quality.vet",
     "vet_dataset": "quality.vetting", "write_vetting": "quality.vetting", "read_vetting": "quality.vetting",
     "SplitConfig": "quality.splits", "make_split": "quality.splits",
@@ -27,8 +25,4 @@ _PUBLIC = {
 
 __all__ = sorted(_PUBLIC)
 
-
-def __getattr__(name: str):
-    if name in _PUBLIC:
-        return getattr(importlib.import_module(_PUBLIC[name]), name)
-    raise AttributeError(f"module 'quality' has no attribute {name!r}")
+__getattr__ = lazy_getattr(__name__, _PUBLIC)

@@ -8,13 +8,12 @@ from __future__ import annotations
 import argparse
 import logging
 
-from cchp.core.commands import CommandTree
+from cchp.core.commands import CommandTree, add_out, deprecation_notice
 from cchp.core.errors import UsageError
 
-# literal copies of quality.dtw's constants (no numpy import while building the parser; a test keeps them equal)
-DEFAULT_KEYPOINTS = (0, 4, 8, 12, 16, 20)
-ORIGINS = ("world", "clip_start", "wrist")
-NAN_POLICIES = ("interpolate", "drop")
+from quality.config import NAN_POLICIES, ORIGINS, FeatureConfig, VetConfig
+
+_VET, _FEATURES = VetConfig(), FeatureConfig()  # the defaults, declared once in quality.config
 
 
 def _int_list(text: str, what: str) -> tuple[int, ...]:
@@ -25,9 +24,6 @@ def _int_list(text: str, what: str) -> tuple[int, ...]:
 
 
 def _vet_config(args: argparse.Namespace):
-    from quality.dtw import FeatureConfig
-    from quality.vet import VetConfig
-
     feats = FeatureConfig(keypoints=_int_list(args.keypoints, "--keypoints"), origin=args.origin,
                           velocity=args.velocity, frame_step=args.frame_step)
     return VetConfig(alpha=args.alpha, features=feats, window=args.window, nan_policy=args.nan_policy,
@@ -36,24 +32,25 @@ def _vet_config(args: argparse.Namespace):
 
 def add_vet_options(p: argparse.ArgumentParser) -> None:
     """The vetting settings shared by ``quality vet`` and ``context new-user``."""
-    p.add_argument("--alpha", type=float, default=1e-4, help="accept a user at p < ALPHA (default 1e-4)")
-    p.add_argument("--keypoints", default=",".join(map(str, DEFAULT_KEYPOINTS)),
+    p.add_argument("--alpha", type=float, default=_VET.alpha, help=f"accept a user at p < ALPHA (default {_VET.alpha:g})")
+    p.add_argument("--keypoints", default=",".join(map(str, _FEATURES.keypoints)),
                    help="keypoint indices compared by DTW (default wrist + fingertips)")
-    p.add_argument("--origin", choices=ORIGINS, default="clip_start",
+    p.add_argument("--origin", choices=ORIGINS, default=_FEATURES.origin,
                    help="positions relative to: world, the clip's first wrist (default), or each frame's wrist")
-    p.add_argument("--velocity", action="store_true", help="also compare keypoint velocities")
-    p.add_argument("--frame-step", type=int, default=2,
-                   help="compare every N-th frame (default 2: 30 Hz clips at 15 Hz; 1 = every frame)")
-    p.add_argument("--window", type=int, default=None,
+    p.add_argument("--velocity", action="store_true", default=_FEATURES.velocity,
+                   help="also compare keypoint velocities")
+    p.add_argument("--frame-step", type=int, default=_FEATURES.frame_step,
+                   help=f"compare every N-th frame (default {_FEATURES.frame_step}: 30 Hz clips at 15 Hz; "
+                        "1 = every frame)")
+    p.add_argument("--window", type=int, default=_VET.window,
                    help="Sakoe-Chiba band in compared frames (after --frame-step; default: no band)")
-    p.add_argument("--nan-policy", choices=NAN_POLICIES, default="interpolate",
+    p.add_argument("--nan-policy", choices=NAN_POLICIES, default=_VET.nan_policy,
                    help="missing keypoints: interpolate over time (default) or drop the frames")
-    p.add_argument("--max-nan-fraction", type=float, default=0.5,
-                   help="exclude clips with more missing keypoint values than this (default 0.5)")
-    p.add_argument("--redo-ratio", type=float, default=0.75,
+    p.add_argument("--max-nan-fraction", type=float, default=_VET.max_nan_fraction,
+                   help=f"exclude clips with more missing keypoint values than this (default {_VET.max_nan_fraction})")
+    p.add_argument("--redo-ratio", type=float, default=_VET.redo_ratio,
                    help="name a clip for redo when its nearest same-motion clip is this far, relative to the "
-                        "user's median different-motion distance (default 0.75)")
-
+                        f"user's median different-motion distance (default {_VET.redo_ratio})")
 
 def _vet(args: argparse.Namespace) -> int:
     from annotate.dataset import ClipDataset
@@ -132,13 +129,18 @@ def _new_user(args: argparse.Namespace) -> int:
     t0 = time.perf_counter()
     protocol = Protocol.load(args.protocol) if args.protocol else None
     if args.write_protocol:
-        (protocol or new_user_protocol(seed=args.seed)).save(args.write_protocol)
-        emit({"protocol_file": args.write_protocol}, args.json,
+        if isinstance(args.write_protocol, str):  # the old spelling --write-protocol FILE
+            deprecation_notice("--write-protocol FILE", "--write-protocol -o FILE")
+            args.out = args.out or args.write_protocol
+        if not args.out:
+            raise UsageError("--write-protocol needs -o FILE (where the protocol JSON goes)")
+        (protocol or new_user_protocol(seed=args.seed)).save(args.out)
+        emit({"protocol_file": args.out}, args.json,
              lambda r: f"wrote {r['protocol_file']}; record it with `cchp collect record --protocol "
                        f"{r['protocol_file']} --cue-display ...`, then pass the MCAP with --recording")
         return 0
     if not args.out:
-        raise UsageError("--out CONTEXT_DIR is required (where the context data set goes)")
+        raise UsageError("-o/--out CONTEXT_DIR is required (where the context data set goes)")
     if bool(args.recording) == bool(args.simulate):
         raise UsageError("choose the source: --simulate (a simulated user) or --recording FILE.mcap")
     logging.getLogger("be.kuleuven.dtai.distance").setLevel(logging.WARNING)
@@ -168,10 +170,11 @@ def _add_new_user(tree: CommandTree) -> None:
     p = tree.command("new-user", _new_user, group="context",
                      help="five-minute context of a new user: short cued protocol, immediate vetting, redo, "
                           "context data set",
-                     example="cchp context new-user --simulate --out ctx/NEW01\n"
-                             "cchp context new-user --write-protocol new-user.json\n"
-                             "cchp context new-user --recording NEW01.mcap --recording redo.mcap --out ctx/NEW01")
-    p.add_argument("--out", help="context folder to write (a clip data set: manifest.json, clips/, vetting.json)")
+                     example="cchp context new-user --simulate -o ctx/NEW01\n"
+                             "cchp context new-user --write-protocol -o new-user.json\n"
+                             "cchp context new-user --recording NEW01.mcap --recording redo.mcap -o ctx/NEW01")
+    add_out(p, "context folder to write (a clip data set: manifest.json, clips/, vetting.json); with "
+               "--write-protocol, the protocol JSON", required=False)
     p.add_argument("--simulate", action="store_true", help="record a simulated user (collect.synth)")
     p.add_argument("--sim-seed", type=int, default=0, help="seed of the simulated user")
     p.add_argument("--sim-family", help="style family of the simulated user (default: drawn)")
@@ -184,7 +187,8 @@ def _add_new_user(tree: CommandTree) -> None:
     p.add_argument("--user", help="user id (default: the recording's session user, or NEW01)")
     p.add_argument("--protocol", help="protocol JSON (default: the recording's, else the 32-cue new-user one)")
     p.add_argument("--seed", type=int, default=0, help="seed of the default new-user protocol's order")
-    p.add_argument("--write-protocol", metavar="FILE", help="only write the new-user protocol to FILE and exit")
+    p.add_argument("--write-protocol", nargs="?", const=True, default=None, metavar="FILE",
+                   help="only write the new-user protocol to -o FILE and exit")
     p.add_argument("--budget-s", type=float, default=300.0, help="session time budget in s (default 300)")
     p.add_argument("--max-rounds", type=int, default=2, help="redo rounds at most (simulated source)")
     add_vet_options(p)

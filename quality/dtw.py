@@ -21,16 +21,11 @@ naming its index.
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import dataclass
 
 import numpy as np
 
 from cchp.core.errors import DataError
-
-NAN_POLICIES = ("interpolate", "drop")
-ORIGINS = ("world", "clip_start", "wrist")
-#: wrist and the five fingertips
-DEFAULT_KEYPOINTS: tuple[int, ...] = (0, 4, 8, 12, 16, 20)
+from quality.config import DEFAULT_KEYPOINTS, NAN_POLICIES, ORIGINS, FeatureConfig  # noqa: F401 (re-exported)
 
 
 def fill_nan(seq: np.ndarray, policy: str = "interpolate", name: str = "sequence") -> np.ndarray:
@@ -99,43 +94,7 @@ def distance_matrix(seqs: Sequence[np.ndarray], window: int | None = None, nan_p
     return upper + upper.T
 
 
-@dataclass(frozen=True)
-class FeatureConfig:
-    """Which per-frame features of a hand clip the vetting DTW compares.
 
-    keypoints: indices into the 21-keypoint layout (default wrist + fingertips).
-    origin: "world" (raw world-frame positions), "clip_start" (minus the
-    clip's first finite wrist position: the motion, not where the user
-    stands), "wrist" (minus the same frame's wrist: hand shape only).
-    velocity: append finite-difference velocities (m/s) multiplied by
-    ``velocity_scale_s`` (s), so that they weigh like positions (m).
-    frame_step: keep every ``frame_step``-th frame (after NaN filling and
-    velocities). The default 2 compares 30 Hz clips at 15 Hz, which keeps the
-    shape of a 5 s gesture and makes the (exact) DTW four times cheaper; 1
-    compares every frame.
-    """
-
-    keypoints: tuple[int, ...] = DEFAULT_KEYPOINTS
-    origin: str = "clip_start"
-    velocity: bool = False
-    velocity_scale_s: float = 0.2
-    frame_step: int = 2
-
-    def __post_init__(self) -> None:
-        kp = tuple(int(k) for k in self.keypoints)
-        if not kp or len(set(kp)) != len(kp) or not all(0 <= k < 21 for k in kp):
-            raise DataError(f"keypoints must be distinct indices in 0..20, got {self.keypoints}")
-        object.__setattr__(self, "keypoints", kp)
-        if self.origin not in ORIGINS:
-            raise DataError(f"origin must be one of {ORIGINS}, got {self.origin!r}")
-        if not self.velocity_scale_s > 0:
-            raise DataError("velocity_scale_s must be > 0")
-        if int(self.frame_step) != self.frame_step or self.frame_step < 1:
-            raise DataError(f"frame_step must be a positive integer, got {self.frame_step!r}")
-
-    @property
-    def dim(self) -> int:
-        return 3 * len(self.keypoints) * (2 if self.velocity else 1)
 
 
 def used_keypoints(cfg: FeatureConfig) -> tuple[int, ...]:

@@ -22,51 +22,14 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from cchp.core.errors import DataError
-from quality.dtw import NAN_POLICIES, FeatureConfig, clip_features, distance_matrix, used_keypoints
+from quality.config import FeatureConfig, VetConfig  # noqa: F401 (VetConfig re-exported)
+from quality.dtw import clip_features, distance_matrix, used_keypoints
 from quality.stats import ttest_ind_result
 
 STATUSES = ("accepted", "rejected", "error")
 
 
-@dataclass(frozen=True)
-class VetConfig:
-    """Vetting settings.
 
-    alpha: accept a user when the one-sided p-value is below it.
-    features: which keypoint features the DTW compares.
-    window: Sakoe-Chiba band in compared frames, i.e. after ``features.frame_step`` (None = full DTW).
-    nan_policy: how NaN frames are handled before the DTW kernel.
-    max_nan_fraction: clips with a larger fraction of missing keypoint
-    coordinates are excluded. redo_ratio: a clip is named for redo when the
-    distance to its nearest same-label clip is at least ``redo_ratio`` times
-    the user's median distance between clips of different labels.
-    """
-
-    alpha: float = 1e-4
-    features: FeatureConfig = field(default_factory=FeatureConfig)
-    window: int | None = None
-    nan_policy: str = "interpolate"
-    max_nan_fraction: float = 0.5
-    redo_ratio: float = 0.75
-
-    def __post_init__(self) -> None:
-        if not 0 < self.alpha < 1:
-            raise DataError(f"alpha must be in (0, 1), got {self.alpha}")
-        if self.window is not None and (int(self.window) != self.window or self.window < 1):
-            raise DataError(f"window must be a positive number of frames or None, got {self.window}")
-        if self.nan_policy not in NAN_POLICIES:
-            raise DataError(f"nan_policy must be one of {NAN_POLICIES}, got {self.nan_policy!r}")
-        if not 0 <= self.max_nan_fraction < 1:
-            raise DataError("max_nan_fraction must be in [0, 1)")
-        if not self.redo_ratio > 0:
-            raise DataError("redo_ratio must be > 0")
-
-    def to_dict(self) -> dict:
-        f = self.features
-        return {"alpha": self.alpha, "window": self.window, "nan_policy": self.nan_policy,
-                "max_nan_fraction": self.max_nan_fraction, "redo_ratio": self.redo_ratio,
-                "features": {"keypoints": list(f.keypoints), "origin": f.origin, "velocity": f.velocity,
-                             "velocity_scale_s": f.velocity_scale_s, "frame_step": f.frame_step}}
 
 
 @dataclass(frozen=True)

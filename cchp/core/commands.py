@@ -13,8 +13,10 @@ import argparse
 import sys
 from collections.abc import Callable, Mapping
 
+from cchp.core.errors import UsageError
+
 __all__ = ["CommandTree", "Handler", "HelpFormatter", "add_checkpoint", "add_out", "add_speed_limits", "deprecated_alias",
-           "deprecation_notice"]
+           "deprecation_notice", "resolve_out"]
 
 Handler = Callable[[argparse.Namespace], int | None]
 
@@ -65,12 +67,15 @@ class CommandTree:
 class _DeprecatedOption(argparse.Action):
     """An old spelling kept for one release: sets the new option's value and prints a one-line notice."""
 
-    def __init__(self, option_strings, dest, new: str, append: bool = False, **kwargs) -> None:
-        self.new, self.append = new, append
+    def __init__(self, option_strings, dest, new: str, append: bool = False,
+                 transform: Callable[[str], str] | None = None, **kwargs) -> None:
+        self.new, self.append, self.transform = new, append, transform
         super().__init__(option_strings, dest, **kwargs)
 
     def __call__(self, parser, namespace, values, option_string=None) -> None:
         deprecation_notice(option_string or "", self.new)
+        if self.transform is not None:
+            values = self.transform(values)
         if self.append:
             items = list(getattr(namespace, self.dest, None) or [])
             items.append(values)
@@ -85,23 +90,50 @@ def deprecation_notice(old: str, new: str) -> None:
           file=sys.stderr)
 
 
-def deprecated_alias(parser: argparse.ArgumentParser, old: str, action: argparse.Action) -> None:
-    """Accept ``old`` (hidden from --help) as a spelling of the option ``action`` (what add_argument returned)."""
+def deprecated_alias(parser: argparse.ArgumentParser, old: str, action: argparse.Action,
+                     transform: Callable[[str], str] | None = None) -> None:
+    """Accept ``old`` (hidden from --help) as a spelling of the option ``action`` (what add_argument returned).
+
+    ``transform`` maps the old spelling's value to the new one's (e.g. ``P`` -> ``baseline=P``).
+    """
     kwargs: dict = {"type": action.type, "metavar": action.metavar, "choices": action.choices}
     if action.nargs == 0:  # a flag
         raise ValueError(f"deprecated_alias supports options that take a value, not the flag {action.dest}")
     parser.add_argument(old, dest=action.dest, action=_DeprecatedOption, new=action.option_strings[-1],
-                        append=isinstance(action, argparse._AppendAction), help=argparse.SUPPRESS,
+                        append=isinstance(action, argparse._AppendAction), transform=transform,
+                        help=argparse.SUPPRESS,
                         default=argparse.SUPPRESS, **kwargs)
 
 
-def add_out(parser: argparse.ArgumentParser, help: str, *, required: bool = True,
-            old: tuple[str, ...] = ()) -> argparse.Action:
-    """``-o/--out PATH``: the file or folder a command writes (old spellings in ``old`` kept for one release)."""
-    action = parser.add_argument("-o", "--out", required=required, metavar="PATH", help=help)
+def add_out(parser: argparse.ArgumentParser, help: str, *, required: bool = True, old: tuple[str, ...] = (),
+            default: str | None = None, legacy_positional: bool = False) -> argparse.Action:
+    """``-o/--out PATH``: the file or folder a command writes (old spellings in ``old`` kept for one release).
+
+    With ``legacy_positional`` the command also takes its output as a
+    positional argument, as before, with a deprecation notice; its handler
+    then calls :func:`resolve_out` to get the path.
+    """
+    if legacy_positional:
+        parser.add_argument("legacy_out", nargs="?", default=None, help=argparse.SUPPRESS)
+        parser.set_defaults(_out_required=required)
+        required = False
+    action = parser.add_argument("-o", "--out", required=required, default=default, metavar="PATH", help=help)
     for spelling in old:
         deprecated_alias(parser, spelling, action)
     return action
+
+
+def resolve_out(args: argparse.Namespace) -> str | None:
+    """``-o/--out``, or the deprecated positional output (with a notice); UsageError when a required one is missing."""
+    legacy = getattr(args, "legacy_out", None)
+    if legacy is not None:
+        if args.out is not None:
+            raise UsageError(f"give the output once: -o {args.out} (the positional {legacy} is its old spelling)")
+        deprecation_notice(f"the positional output {legacy}", f"-o {legacy}")
+        return legacy
+    if args.out is None and getattr(args, "_out_required", False):
+        raise UsageError("-o/--out PATH is required (where the output goes)")
+    return args.out
 
 
 def add_checkpoint(parser: argparse.ArgumentParser, help: str, *, repeat: bool = False, required: bool = False,

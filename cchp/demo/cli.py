@@ -21,7 +21,7 @@ def _demo(args: argparse.Namespace) -> int:
     if out.exists() and not out.is_dir():
         from cchp.core.errors import UsageError
 
-        raise UsageError(f"--out {out} is a file; give a folder for the demo's outputs")
+        raise UsageError(f"-o {out} is a file; give a folder for the demo's outputs")
     if args.restart and out.exists():
         import shutil
 
@@ -53,14 +53,16 @@ def _demo(args: argparse.Namespace) -> int:
 
 
 def register(tree) -> None:
+    from cchp.core.commands import add_out
+
     p = tree.command("demo", _demo, help="run the whole pipeline on simulated users and write a report",
-                     example="cchp demo --out demo-out\ncchp demo --quick --out /tmp/demo-quick --json",
+                     example="cchp demo -o demo-out\ncchp demo --quick -o /tmp/demo-quick --json",
                      description="Simulated users -> MCAP recordings -> annotate derive -> quality vet -> "
                                  "datasets split -> train (MC, LSTM, RANP, CCHP, ablations) -> eval (Table I) -> "
                                  "validate on the simulated Gen3 + user study -> new-user context -> online run "
                                  "-> rerun export; writes OUT/report.html and OUT/results.json. A killed demo "
                                  "resumes at the first unfinished stage when run again with the same options.")
-    p.add_argument("--out", default="demo-out", help="output folder (default demo-out)")
+    add_out(p, "output folder (default demo-out)", required=False, default="demo-out")
     p.add_argument("--quick", action="store_true", help="tiny sizes: the same pipeline in about 2 minutes")
     p.add_argument("--seed", type=int, default=0, help="seed of the whole run (default 0)")
-    p.add_argument("--restart", action="store_true", help="delete OUT first instead of resuming")
+    p.add_argument("--restart", action="store_true", help="delete the -o folder first instead of resuming")

@@ -125,9 +125,9 @@ def validate(ctx: RunContext, work: Path) -> dict:
     models = ctx.out / ctx.summary("train")["models"]
     out = {}
     for row in ("cchp", "mc"):
-        cli("validate", dataset_dir(ctx), "--split", SPLIT, "--set", "test_in_sample", "--checkpoint",
+        cli("validate", dataset_dir(ctx), "--split", SPLIT, "--subset", "test_in_sample", "--checkpoint",
             models / f"{row}.pt", "--limit", c["validate_clips"], "--context-clips", c["context_clips"],
-            "--out", work / row)
+            "-o", work / row)
         report = json.loads((work / row / "report.json").read_text())
         out[row] = {"summary": report.get("summary", {}),
                     "figures": sorted(_final(ctx, work, p) for p in (work / row).glob("*.png")),
@@ -138,9 +138,9 @@ def validate(ctx: RunContext, work: Path) -> dict:
 def study(ctx: RunContext, work: Path) -> dict:
     c = ctx.config
     models = ctx.out / ctx.summary("train")["models"]
-    cli("study", "--checkpoint", models / "cchp.pt", "--baseline-checkpoint", models / "mc.pt",
+    cli("study", "--checkpoint", models / "cchp.pt", "--checkpoint", f"baseline={models / 'mc.pt'}",
         "--users", c["study_users"], "--tasks", c["study_tasks"], "--timeout", c["study_timeout_s"],
-        "--seed", c["seed"], "--context-clips", c["context_clips"], "--out", work)
+        "--seed", c["seed"], "--context-clips", c["context_clips"], "-o", work)
     return json.loads((work / "study.json").read_text())
 
 
@@ -148,7 +148,7 @@ def context(ctx: RunContext, work: Path) -> dict:
     c = ctx.config
     t0 = time.perf_counter()
     cli("context", "new-user", "--simulate", "--sim-seed", c["seed"] + 101, "--user", "NEW01",
-        "--out", work / "context")
+        "-o", work / "context")
     wall = time.perf_counter() - t0
     vet_doc = json.loads((work / "context" / "vetting.json").read_text())
     from annotate.dataset import ClipDataset

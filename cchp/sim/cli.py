@@ -5,26 +5,31 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from cchp.core.commands import CommandTree
+from cchp.core.commands import CommandTree, add_checkpoint, add_out, add_speed_limits, deprecated_alias
 from cchp.core.errors import UsageError
 
 EXAMPLE = """\
-cchp validate data/clips --split default --model mc --out validate-out
-cchp validate data/clips --split default --checkpoint runs/cchp.pt --set test_out_sample --limit 20 --json
-cchp validate data/clips --split default --model mc --start 0.5 0.0 0.35 --max-linear 0.25 --gui"""
+cchp validate data/clips --split paper --checkpoint mc -o validate-out
+cchp validate data/clips --split paper --checkpoint models/cchp.pt --subset test_out_sample --limit 20 --json
+cchp validate data/clips --split paper --checkpoint mc --start 0.5 0.0 0.35 --max-linear 0.25 --gui"""
+
+#: ``--checkpoint mc`` (when no file of that name exists): motion cloning fitted here on the split's train clips
+FIT_HERE = "mc"
 
 
 def register(tree: CommandTree) -> None:
+    from cchp.sim import gen3
+
     p = tree.command("validate", _validate, help="replay a model's twists on a simulated Kinova Gen3 and report "
                      "safety and pose errors", example=EXAMPLE)
     p.add_argument("dataset", help="clip data set folder (manifest.json)")
     p.add_argument("--split", required=True, help="split name in DATASET/splits (or a split .json path)")
-    p.add_argument("--set", dest="which", default="test_in_sample",
-                   choices=("test_in_sample", "test_out_sample", "train"), help="which clips of the split")
-    src = p.add_mutually_exclusive_group(required=True)
-    src.add_argument("--checkpoint", help="trained model checkpoint (cchp train)")
-    src.add_argument("--model", choices=("mc",), help="a model built here: mc = motion cloning fitted on the "
-                     "split's train clips")
+    which = p.add_argument("--subset", dest="which", default="test_in_sample",
+                           choices=("test_in_sample", "test_out_sample", "train"), help="which clips of the split")
+    deprecated_alias(p, "--set", which)
+    ckpt = add_checkpoint(p, "trained model checkpoint (cchp train), or 'mc': motion cloning fitted here on the "
+                             "split's train clips")
+    deprecated_alias(p, "--model", ckpt)
     p.add_argument("--limit", type=int, help="validate at most this many clips")
     p.add_argument("--context-clips", type=int, default=24, help="context clips per user for context models "
                    "(the user's train clips, else the user's other clips)")
@@ -33,10 +38,10 @@ def register(tree: CommandTree) -> None:
     p.add_argument("--start-rotvec", type=float, nargs=3, metavar=("RX", "RY", "RZ"),
                    help="box start orientation as a rotation vector in base_link (rad)")
     p.add_argument("--world-yaw", type=float, default=0.0, help="robot base yaw against the data's world frame (deg)")
-    p.add_argument("--max-linear", type=float, default=0.5, help="linear twist limit (m/s, <= Kinova's 0.5)")
-    p.add_argument("--max-angular", type=float, default=1.74, help="angular twist limit (rad/s, <= Kinova's 1.74)")
+    add_speed_limits(p, gen3.MAX_LINEAR_SPEED, gen3.MAX_ANGULAR_SPEED)  # the arm controller's (Kinova's own)
     p.add_argument("--window", type=float, default=5.0, help="pose-error window (s), the paper's 5 s")
-    p.add_argument("--out", default="validate-out", help="output folder: report.json, figures, sim.mcap")
+    add_out(p, "output folder: report.json, figures, sim.mcap (default validate-out)", required=False,
+            default="validate-out")
     p.add_argument("--no-mcap", action="store_true", help="do not write sim.mcap")
     p.add_argument("--no-figures", action="store_true", help="do not draw the PNG figures")
     p.add_argument("--no-collisions", action="store_true", help="skip self-collision checks (faster)")
@@ -63,8 +68,15 @@ def _configs(args: argparse.Namespace):
     return ValidateConfig(replay=rep, window_s=args.window)
 
 
+def _fits_here(args: argparse.Namespace) -> bool:
+    """``--checkpoint mc`` with no file of that name: motion cloning is fitted on the split's train clips."""
+    return args.checkpoint == FIT_HERE and not Path(FIT_HERE).exists()
+
+
 def _model(args: argparse.Namespace, ds, split):
-    if args.checkpoint:
+    if not args.checkpoint:
+        raise UsageError("--checkpoint is required: a checkpoint file, or 'mc' (motion cloning fitted here)")
+    if not _fits_here(args):
         from cchp.checkpoint import load_model
 
         return load_model(args.checkpoint)
@@ -115,7 +127,8 @@ def _validate(args: argparse.Namespace) -> int:
         res = validate_clips(model, clips, pick, cfg, ds.rate_hz, sim, progress=progress, keep=keep,
                              online=args.online)
     doc = res.to_dict() | {"dataset": str(ds.root), "split": split.name, "set": args.which,
-                           "model": getattr(model, "name", "?"), "checkpoint": args.checkpoint,
+                           "model": getattr(model, "name", "?"),
+                           "checkpoint": None if _fits_here(args) else args.checkpoint,
                            "online": args.online}
     outputs = {"report": str(out / "report.json")}
     if not args.no_figures:

@@ -5,33 +5,55 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from cchp.core.commands import CommandTree
+from cchp.core.commands import CommandTree, add_checkpoint, add_out, deprecated_alias, deprecation_notice
 from cchp.core.errors import UsageError
 
 EXAMPLE = """\
-cchp study --checkpoint runs/cchp.pt --users 10 --tasks 4 --out study-out
-cchp study --policy mc-context --users 4 --tasks 2 --timeout 20 --json
-cchp study --write-population pop-data   # then: cchp train pop-data --split population -o cchp.pt"""
+cchp study --checkpoint models/cchp.pt --users 10 --tasks 4 -o study-out
+cchp study --checkpoint models/cchp.pt --checkpoint baseline=models/mc.pt -o study-out
+cchp study --checkpoint mc-context --users 4 --tasks 2 --timeout 20 --json
+cchp study --write-population -o pop-data   # then: cchp train pop-data --split population -o cchp.pt"""
+
+#: ``--checkpoint mc-context`` (when no file of that name exists): motion cloning fitted on each user's own context
+PER_USER_MC = "mc-context"
 
 
 def register(tree: CommandTree) -> None:
     p = tree.command("study", _study, help="simulated user study: effort with a context policy vs motion cloning "
                      "(paired t-tests)", example=EXAMPLE)
-    a = p.add_mutually_exclusive_group(required=True)
-    a.add_argument("--write-population", metavar="DIR", help="only write the simulated population (the users "
-                   "MC is fitted on) as a clip data set with split 'population', to train CCHP on, and exit")
-    a.add_argument("--checkpoint", help="the context policy under test (a CCHP/RANP checkpoint)")
-    a.add_argument("--policy", choices=("mc-context",), help="mc-context: motion cloning fitted on each user's "
-                   "own context (no network)")
-    p.add_argument("--baseline-checkpoint", help="the context-free baseline checkpoint (default: motion cloning "
-                   "fitted on other simulated users' cued clips)")
+    p.add_argument("--write-population", nargs="?", const=True, default=None, metavar="DIR",
+                   help="only write the simulated population (the users MC is fitted on) to -o DIR as a clip data "
+                        "set with split 'population', to train CCHP on, and exit")
+    ckpt = add_checkpoint(p, "PATH: the context policy under test (a CCHP/RANP checkpoint, or 'mc-context': motion "
+                             "cloning fitted on each user's own context); baseline=PATH: the context-free baseline "
+                             "(default: motion cloning fitted on other simulated users' cued clips)", repeat=True)
+    deprecated_alias(p, "--policy", ckpt)
+    deprecated_alias(p, "--baseline-checkpoint", ckpt, transform=lambda v: f"baseline={v}")
     p.add_argument("--users", type=int, default=10, help="simulated users (>= 2)")
     p.add_argument("--tasks", type=int, default=4, help="target poses per user")
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--seed", type=int, default=0, help="seed of the users, their tasks and their contexts")
     p.add_argument("--timeout", type=float, default=40.0, help="episode timeout (s)")
     p.add_argument("--context-clips", type=int, default=24, help="cued context clips per user")
     p.add_argument("--population-users", type=int, default=12, help="users in the population (72 cued clips each)")
-    p.add_argument("--out", default="study-out", help="output folder for study.json")
+    add_out(p, "output folder for study.json (default study-out); with --write-population, the data set folder",
+            required=False, default="study-out")
+
+
+def _checkpoints(args) -> tuple[str, str | None]:
+    """(the policy under test, the baseline or None) from the ``--checkpoint`` entries."""
+    test, baseline = [], []
+    for entry in args.checkpoint or []:
+        name, sep, path = entry.partition("=")
+        if sep and name == "baseline":
+            baseline.append(path)
+        elif sep and name not in ("test",):
+            raise UsageError(f"--checkpoint {entry}: the study takes PATH (the policy under test) or baseline=PATH")
+        else:
+            test.append(path if sep else entry)
+    if len(test) != 1 or len(baseline) > 1:
+        raise UsageError("the study takes one --checkpoint under test (a file or 'mc-context') and at most one "
+                         "--checkpoint baseline=PATH")
+    return test[0], (baseline[0] if baseline else None)
 
 
 def _policies(args, cfg):
@@ -39,14 +61,15 @@ def _policies(args, cfg):
     from cchp.checkpoint import load_model
     from cchp.sim.study import PerUserMotionCloning, population_clips
 
-    if args.checkpoint:
-        a = load_model(args.checkpoint)
+    test, baseline = _checkpoints(args)
+    if test != PER_USER_MC or Path(test).exists():
+        a = load_model(test)
         if not getattr(a, "uses_context", False):
-            raise UsageError(f"{args.checkpoint} holds {a.name!r}, which uses no context; the study's policy under "
+            raise UsageError(f"{test} holds {a.name!r}, which uses no context; the study's policy under "
                              "test is a context model (cchp or ranp)")
     else:
         a = PerUserMotionCloning(cfg.rate_hz)
-    b = load_model(args.baseline_checkpoint) if args.baseline_checkpoint else \
+    b = load_model(baseline) if baseline else \
         MotionCloning.fit(population_clips(cfg, args.population_users), rate_hz=cfg.rate_hz)
     return {f"{a.name} (context)": (a, True), b.name: (b, False)}
 
@@ -79,7 +102,11 @@ def _study(args: argparse.Namespace) -> int:
     if args.population_users < 1:
         raise UsageError("--population-users must be >= 1")
     if args.write_population:
-        path = write_population(args.write_population, cfg, args.population_users)
+        target = args.out
+        if isinstance(args.write_population, str):  # the old spelling --write-population DIR
+            deprecation_notice("--write-population DIR", "--write-population -o DIR")
+            target = args.write_population
+        path = write_population(target, cfg, args.population_users)
         emit({"dataset": str(path), "split": "population"}, args.json,
              lambda d: f"wrote {d['dataset']} (split '{d['split']}'); train with: cchp train {d['dataset']} "
                        "--split population --model cchp -o cchp.pt")

@@ -22,7 +22,7 @@ def _run(*args):
 
 
 def test_board_command_writes_detectable_board_and_spec(tmp_path):
-    code, out, err = _run("collect", "board", str(tmp_path / "b.png"), "--dpi", "100", "--squares", "6x4", "--json")
+    code, out, err = _run("collect", "board", "-o", str(tmp_path / "b.png"), "--dpi", "100", "--squares", "6x4", "--json")
     assert code == 0, err
     r = json.loads(out)
     assert r["width_mm"] == 240 and r["height_mm"] == 160
@@ -35,17 +35,27 @@ def test_board_command_writes_detectable_board_and_spec(tmp_path):
 
 
 def test_box_command_writes_model_and_printable_faces(tmp_path):
-    code, out, err = _run("collect", "box", str(tmp_path / "box.json"), "--dpi", "100")
+    code, out, err = _run("collect", "box", "-o", str(tmp_path / "box.json"), "--dpi", "100")
     assert code == 0, err
     model = BoxModel.load(tmp_path / "box.json")
     sheet = cv2.imread(str(tmp_path / "box.png"), cv2.IMREAD_GRAYSCALE)
     assert sorted(detect_markers(make_detector(model), sheet)) == [0, 1, 2, 3, 4, 5]
 
 
+def test_the_old_positional_output_still_works_with_a_notice(tmp_path):
+    code, out, err = _run("collect", "box", str(tmp_path / "box.json"), "--dpi", "100")
+    assert code == 0 and (tmp_path / "box.json").exists()
+    assert err.count("\n") == 1 and "deprecated" in err and f"-o {tmp_path / 'box.json'}" in err
+    code, _, err = _run("collect", "box", str(tmp_path / "a.json"), "-o", str(tmp_path / "b.json"))
+    assert code == 2 and "give the output once" in err and not (tmp_path / "a.json").exists()
+    code, _, err = _run("collect", "board")
+    assert code == 2 and "-o/--out PATH is required" in err
+
+
 def test_bad_arguments_give_one_line(tmp_path):
-    code, _, err = _run("collect", "board", str(tmp_path / "b.png"), "--squares", "seven")
+    code, _, err = _run("collect", "board", "-o", str(tmp_path / "b.png"), "--squares", "seven")
     assert code == 2 and err.count("\n") == 1 and "7x5" in err
-    code, _, err = _run("collect", "board", str(tmp_path / "b.jpg"))
+    code, _, err = _run("collect", "board", "-o", str(tmp_path / "b.jpg"))
     assert code == 1 and ".png" in err
     code, _, err = _run("collect", "calibrate", "--cam0", str(tmp_path / "none0"), "--cam1", str(tmp_path / "none1"),
                         "-o", str(tmp_path / "c.json"))

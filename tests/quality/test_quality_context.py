@@ -118,9 +118,14 @@ def test_cli_new_user_simulated(tmp_path, capsys):
     r = json.loads(capsys.readouterr().out)
     assert r["n_clips"] == 24 and r["status"] in ("accepted", "rejected") and r["wall_s"] > 0
     assert (out / "manifest.json").exists()
-    assert main(["context", "new-user", "--write-protocol", str(tmp_path / "p.json")]) == 0
+    capsys.readouterr()
+    assert main(["context", "new-user", "--write-protocol", "-o", str(tmp_path / "p.json")]) == 0
     assert len(Protocol.load(tmp_path / "p.json").cues) == 32
-    assert main(["context", "new-user", "--out", str(out)]) == 2
+    assert "deprecated" not in capsys.readouterr().err
+    assert main(["context", "new-user", "--write-protocol", str(tmp_path / "old.json")]) == 0  # old spelling
+    assert len(Protocol.load(tmp_path / "old.json").cues) == 32
+    assert "--write-protocol FILE is deprecated" in capsys.readouterr().err
+    assert main(["context", "new-user", "-o", str(out)]) == 2
 
 
 @pytest.fixture(scope="module")

@@ -120,12 +120,21 @@ def test_frame_step_keeps_every_nth_frame():
         FeatureConfig(frame_step=0)
 
 
-def test_cli_copies_of_constants_match():
+def test_cli_defaults_are_the_config_defaults():
     import quality.cli as qcli
-    from quality import dtw
+    from cchp.cli import build_parser
+    from quality.vet import VetConfig
 
-    assert qcli.DEFAULT_KEYPOINTS == dtw.DEFAULT_KEYPOINTS
-    assert qcli.ORIGINS == dtw.ORIGINS and qcli.NAN_POLICIES == dtw.NAN_POLICIES
+    for argv in (["quality", "vet", "DS"], ["context", "new-user", "--simulate", "-o", "ctx"]):
+        args = build_parser().parse_args(argv)
+        assert qcli._vet_config(args) == VetConfig()
+    # quality.config, which the command line reads, imports no numpy
+    import ast
+    from pathlib import Path
+
+    import quality.config
+    tree = ast.parse(Path(quality.config.__file__).read_text())
+    assert not any(isinstance(n, (ast.Import, ast.ImportFrom)) and "numpy" in ast.dump(n) for n in ast.walk(tree))
 
 
 def test_keypoints_outside_the_feature_set_may_be_missing_throughout():

@@ -10,7 +10,7 @@ from collect.recording import open_recording
 
 def test_validate_mc_writes_report_figures_and_mcap(tiny_dataset, tmp_path, capsys):
     out = tmp_path / "out"
-    code = main(["validate", str(tiny_dataset), "--split", "s0", "--model", "mc", "--out", str(out), "--json"])
+    code = main(["validate", str(tiny_dataset), "--split", "s0", "--checkpoint", "mc", "-o", str(out), "--json"])
     assert code == 0
     doc = json.loads(capsys.readouterr().out)
     assert doc["summary"]["n_clips"] == 2 and doc["model"] == "mc"
@@ -40,33 +40,60 @@ def test_validate_mc_writes_report_figures_and_mcap(tiny_dataset, tmp_path, caps
 
 def test_validate_text_output_and_no_extras(tiny_dataset, tmp_path, capsys):
     out = tmp_path / "o2"
+    assert main(["validate", str(tiny_dataset), "--split", "s0", "--checkpoint", "mc", "--subset", "test_out_sample",
+                 "--limit", "1", "--no-mcap", "--no-figures", "--no-collisions", "-o", str(out)]) == 0
+    captured = capsys.readouterr()
+    assert "validated 1 clips" in captured.out and "cumulative rotation error" in captured.out
+    assert not (out / "sim.mcap").exists() and "deprecated" not in captured.err
+
+
+def test_validate_old_spellings_still_work_with_a_notice(tiny_dataset, tmp_path, capsys):
+    out = tmp_path / "o3"
     assert main(["validate", str(tiny_dataset), "--split", "s0", "--model", "mc", "--set", "test_out_sample",
-                 "--limit", "1", "--no-mcap", "--no-figures", "--no-collisions", "--out", str(out)]) == 0
-    text = capsys.readouterr().out
-    assert "validated 1 clips" in text and "cumulative rotation error" in text
-    assert not (out / "sim.mcap").exists()
+                 "--limit", "1", "--no-mcap", "--no-figures", "--no-collisions", "--out", str(out), "--json"]) == 0
+    captured = capsys.readouterr()
+    doc = json.loads(captured.out)
+    assert doc["model"] == "mc" and doc["checkpoint"] is None and doc["set"] == "test_out_sample"
+    notices = captured.err.strip().splitlines()
+    assert len(notices) == 2 and all("deprecated" in line for line in notices)
+    assert "--model is deprecated" in captured.err and "--set is deprecated" in captured.err
 
 
 def test_validate_bad_inputs_one_line(tiny_dataset, tmp_path, capsys):
-    assert main(["validate", str(tmp_path / "missing"), "--split", "s0", "--model", "mc"]) == 1
+    assert main(["validate", str(tmp_path / "missing"), "--split", "s0", "--checkpoint", "mc"]) == 1
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "manifest" in err[0]
-    assert main(["validate", str(tiny_dataset), "--split", "nosuch", "--model", "mc"]) == 1
+    assert main(["validate", str(tiny_dataset), "--split", "nosuch", "--checkpoint", "mc"]) == 1
     assert "no split" in capsys.readouterr().err
-    assert main(["validate", str(tiny_dataset), "--split", "s0", "--model", "mc", "--max-linear", "0.9",
-                 "--out", str(tmp_path / "x")]) == 1
+    assert main(["validate", str(tiny_dataset), "--split", "s0", "--checkpoint", "mc", "--max-linear", "0.9",
+                 "-o", str(tmp_path / "x")]) == 1
     assert "Kinova" in capsys.readouterr().err
-    assert main(["validate", str(tiny_dataset), "--split", "s0", "--model", "mc", "--start", "3", "0", "0",
-                 "--out", str(tmp_path / "y")]) == 1
+    assert main(["validate", str(tiny_dataset), "--split", "s0", "--checkpoint", "mc", "--start", "3", "0", "0",
+                 "-o", str(tmp_path / "y")]) == 1
     assert "reach" in capsys.readouterr().err
+    assert main(["validate", str(tiny_dataset), "--split", "s0"]) == 2
+    assert "--checkpoint is required" in capsys.readouterr().err
 
 
 def test_study_command_writes_json(tmp_path, capsys):
     out = tmp_path / "st"
-    code = main(["study", "--policy", "mc-context", "--users", "2", "--tasks", "1", "--timeout", "1",
-                 "--context-clips", "2", "--out", str(out), "--json"])
+    code = main(["study", "--checkpoint", "mc-context", "--users", "2", "--tasks", "1", "--timeout", "1",
+                 "--context-clips", "2", "-o", str(out), "--json"])
     assert code == 0
-    doc = json.loads(capsys.readouterr().out)
-    assert set(doc["summary"]["policies"]) == {"mc-context (context)", "mc"}
+    captured = capsys.readouterr()
+    doc = json.loads(captured.out)
+    assert set(doc["summary"]["policies"]) == {"mc-context (context)", "mc"} and "deprecated" not in captured.err
     assert json.loads((out / "study.json").read_text())["summary"]["paired_tests"]["time_s"]["df"] == 1
 
+
+def test_study_old_spellings_still_work_and_bad_checkpoints_are_refused(tmp_path, capsys):
+    out = tmp_path / "st-old"
+    assert main(["study", "--policy", "mc-context", "--users", "2", "--tasks", "1", "--timeout", "1",
+                 "--context-clips", "2", "--out", str(out), "--json"]) == 0
+    captured = capsys.readouterr()
+    assert set(json.loads(captured.out)["summary"]["policies"]) == {"mc-context (context)", "mc"}
+    assert "--policy is deprecated" in captured.err
+    assert main(["study", "--users", "2"]) == 2
+    assert "one --checkpoint under test" in capsys.readouterr().err
+    assert main(["study", "--checkpoint", "mc-context", "--checkpoint", "other=x.pt"]) == 2
+    assert "baseline=PATH" in capsys.readouterr().err
