@@ -8,7 +8,7 @@ TORCH_SPEC ?= torch==2.13.0
 PIP_TORCH_ARGS ?=
 DEMO_OUT ?= demo-out
 
-.PHONY: demo demo-quick test test-all bench venv clean
+.PHONY: demo demo-quick test test-all bench venv clean docs
 
 $(VENV)/.installed: pyproject.toml Makefile
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
@@ -41,3 +41,7 @@ bench: venv
 
 clean:
 	rm -rf $(VENV) build *.egg-info .pytest_cache
+
+# docs/commands.md is generated from the command tree (a test checks it is current)
+docs: venv
+	$(PY) -c "from cchp.cli import command_reference; print(command_reference(), end='')" > docs/commands.md

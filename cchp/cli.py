@@ -59,6 +59,39 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def command_reference() -> str:
+    """docs/commands.md: every command's ``--help``, generated from the parser (``make docs`` writes it)."""
+    import os
+
+    old = os.environ.get("COLUMNS")
+    os.environ["COLUMNS"] = "100"  # argparse wraps at the terminal width: a fixed width for a stable file
+    try:
+        return _reference(build_parser())
+    finally:
+        if old is None:
+            del os.environ["COLUMNS"]
+        else:
+            os.environ["COLUMNS"] = old
+
+
+def _reference(parser: argparse.ArgumentParser) -> str:
+    parts = ["# Command reference", "",
+             "Generated from the command tree by `make docs` (`cchp.cli.command_reference`); do not edit by hand.",
+             "Every command also takes `--debug` (a traceback on errors) and, where it prints results, `--json`.",
+             "", "```", parser.format_help().rstrip(), "```"]
+
+    def walk(p: argparse.ArgumentParser, path: tuple[str, ...]) -> None:
+        subs = [a for a in p._actions if isinstance(a, argparse._SubParsersAction)]
+        for sub in subs:
+            for name, child in sub.choices.items():
+                walk(child, path + (name,))
+        if not subs:
+            parts.extend(["", f"## cchp {' '.join(path)}", "", "```", p.format_help().rstrip(), "```"])
+
+    walk(parser, ())
+    return "\n".join(parts) + "\n"
+
+
 def _version() -> str:
     from importlib.metadata import PackageNotFoundError, version
 

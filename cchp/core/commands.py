@@ -22,7 +22,15 @@ Handler = Callable[[argparse.Namespace], int | None]
 
 
 class HelpFormatter(argparse.RawDescriptionHelpFormatter):
-    """Keeps the line breaks of descriptions and examples."""
+    """Keeps the line breaks of descriptions and examples; hides deprecated spellings (:func:`deprecated_alias`)."""
+
+    def _format_action_invocation(self, action: argparse.Action) -> str:
+        old = getattr(action, "old_spellings", None)
+        if not old:
+            return super()._format_action_invocation(action)
+        shown = argparse.Action([s for s in action.option_strings if s not in old], action.dest, nargs=action.nargs,
+                                metavar=action.metavar, help=action.help)
+        return super()._format_action_invocation(shown)
 
 
 class CommandTree:
@@ -64,24 +72,23 @@ class CommandTree:
 
 # shared options: one spelling for one quantity across the whole command tree ------------------
 
-class _DeprecatedOption(argparse.Action):
-    """An old spelling kept for one release: sets the new option's value and prints a one-line notice."""
+_DEPRECATING: dict[type, type] = {}
 
-    def __init__(self, option_strings, dest, new: str, append: bool = False,
-                 transform: Callable[[str], str] | None = None, **kwargs) -> None:
-        self.new, self.append, self.transform = new, append, transform
-        super().__init__(option_strings, dest, **kwargs)
 
-    def __call__(self, parser, namespace, values, option_string=None) -> None:
-        deprecation_notice(option_string or "", self.new)
-        if self.transform is not None:
-            values = self.transform(values)
-        if self.append:
-            items = list(getattr(namespace, self.dest, None) or [])
-            items.append(values)
-            setattr(namespace, self.dest, items)
-        else:
-            setattr(namespace, self.dest, values)
+def _deprecating(cls: type) -> type:
+    """A subclass of the argparse action class ``cls`` that prints a notice when used by an old spelling."""
+    if cls not in _DEPRECATING:
+        def __call__(self, parser, namespace, values, option_string=None):
+            old = getattr(self, "old_spellings", {})
+            if option_string in old:
+                deprecation_notice(option_string, self.option_strings[-1 - len(old)])
+                transform = old[option_string]
+                if transform is not None:
+                    values = transform(values)
+            cls.__call__(self, parser, namespace, values, option_string)
+
+        _DEPRECATING[cls] = type(f"Deprecating{cls.__name__}", (cls,), {"__call__": __call__})
+    return _DEPRECATING[cls]
 
 
 def deprecation_notice(old: str, new: str) -> None:
@@ -92,17 +99,21 @@ def deprecation_notice(old: str, new: str) -> None:
 
 def deprecated_alias(parser: argparse.ArgumentParser, old: str, action: argparse.Action,
                      transform: Callable[[str], str] | None = None) -> None:
-    """Accept ``old`` (hidden from --help) as a spelling of the option ``action`` (what add_argument returned).
+    """Accept ``old`` as a spelling of the option ``action`` (what add_argument returned), for one release.
 
-    ``transform`` maps the old spelling's value to the new one's (e.g. ``P`` -> ``baseline=P``).
+    The old spelling is the same argparse action (so a required option given
+    by its old spelling counts as given), hidden from ``--help``, and prints a
+    one-line notice when used. ``transform`` maps the old spelling's value to
+    the new one's (e.g. ``P`` -> ``baseline=P``).
     """
-    kwargs: dict = {"type": action.type, "metavar": action.metavar, "choices": action.choices}
-    if action.nargs == 0:  # a flag
-        raise ValueError(f"deprecated_alias supports options that take a value, not the flag {action.dest}")
-    parser.add_argument(old, dest=action.dest, action=_DeprecatedOption, new=action.option_strings[-1],
-                        append=isinstance(action, argparse._AppendAction), transform=transform,
-                        help=argparse.SUPPRESS,
-                        default=argparse.SUPPRESS, **kwargs)
+    if old in parser._option_string_actions:
+        raise ValueError(f"{old} is already an option of {parser.prog}")
+    if not isinstance(action, tuple(_DEPRECATING.values())):
+        action.__class__ = _deprecating(type(action))
+        action.old_spellings = {}
+    action.old_spellings[old] = transform
+    action.option_strings.append(old)
+    parser._option_string_actions[old] = action
 
 
 def add_out(parser: argparse.ArgumentParser, help: str, *, required: bool = True, old: tuple[str, ...] = (),
