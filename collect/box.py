@@ -33,7 +33,7 @@ import numpy as np
 
 from cchp.core.errors import DataError
 from cchp.core.so3 import exp_map, from_matrix, to_matrix
-from cchp.core.files import read_json
+from cchp.core.files import atomic_write_bytes, read_json
 from collect.geometry import CameraModel
 
 _DICTIONARIES = ("DICT_4X4_50", "DICT_4X4_100", "DICT_4X4_250", "DICT_5X5_50", "DICT_5X5_100",
@@ -103,7 +103,7 @@ class BoxModel:
             raise DataError(f"malformed box model: {e}") from e
 
     def save(self, path: str | Path) -> None:
-        Path(path).write_text(json.dumps(self.to_dict(), indent=2))
+        atomic_write_bytes(path, json.dumps(self.to_dict(), indent=2).encode())
 
     @classmethod
     def load(cls, path: str | Path) -> "BoxModel":

@@ -31,12 +31,13 @@ def _board(args: argparse.Namespace) -> int:
     from pathlib import Path
 
     from cchp.core.console import emit
+    from cchp.core.files import atomic_write_bytes
     from collect.board import write_printable
 
     spec = _board_spec(args)
     out = write_printable(spec, resolve_out(args), dpi=args.dpi)
     spec_path = Path(out).with_suffix(".json")
-    spec_path.write_text(json.dumps({"format": "cchp.board", "version": 1, **spec.to_dict()}, indent=2))
+    atomic_write_bytes(spec_path, json.dumps({"format": "cchp.board", "version": 1, **spec.to_dict()}, indent=2).encode())
     w, h = spec.size_m
     emit({"image": str(out), "board": str(spec_path), "dpi": args.dpi, "width_mm": w * 1000, "height_mm": h * 1000},
          args.json, lambda r: f"wrote {r['image']} ({r['width_mm']:.0f} x {r['height_mm']:.0f} mm at {r['dpi']} dpi, "

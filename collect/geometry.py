@@ -24,7 +24,7 @@ from pathlib import Path
 import numpy as np
 
 from cchp.core.errors import DataError
-from cchp.core.files import read_json
+from cchp.core.files import atomic_write_bytes, read_json
 
 
 @dataclass(frozen=True, eq=False)
@@ -156,4 +156,4 @@ class Calibration:
         return cls.from_dict(read_json(path, "calibration"))
 
     def save(self, path: str | Path) -> None:
-        Path(path).write_text(self.to_json())
+        atomic_write_bytes(path, self.to_json().encode())

@@ -20,7 +20,7 @@ from pathlib import Path
 import numpy as np
 
 from cchp.core.errors import DataError
-from cchp.core.files import read_json
+from cchp.core.files import atomic_write_bytes, read_json
 
 AXES: tuple[str, ...] = ("tx", "ty", "tz", "rx", "ry", "rz")
 
@@ -151,7 +151,7 @@ class Protocol:
             raise DataError(f"malformed protocol: {e}") from e
 
     def save(self, path: str | Path) -> None:
-        Path(path).write_text(json.dumps(self.to_dict(), indent=2))
+        atomic_write_bytes(path, json.dumps(self.to_dict(), indent=2).encode())
 
     @classmethod
     def load(cls, path: str | Path) -> "Protocol":

@@ -16,7 +16,7 @@ from cchp.core.errors import DataError
 from cchp.sim import gen3
 from cchp.sim.bullet import Gen3Sim
 from cchp.sim.control import ControllerConfig, ResolvedRateController, integrate, solve_ik
-from cchp.core.so3 import exp_map, log_map
+from cchp.core.so3 import exp_map, integrate_matrix, log_map
 from cchp.sim.urdf import BoxSpec
 
 FLAG_NAMES = ("linear_clipped", "angular_clipped", "nonfinite", "velocity_limited", "position_limited",
@@ -158,12 +158,9 @@ def integrate_twists(T0: np.ndarray, twists: np.ndarray, dt: float) -> np.ndarra
     ``R_{k+1} = exp(w_k dt) R_k`` and ``p_{k+1} = p_k + v_k dt``.
     """
     tw = np.asarray(twists, dtype=np.float64)
-    out = np.empty((tw.shape[0] + 1, 4, 4))
-    out[0] = T0
-    for k, (v, w) in enumerate(zip(tw[:, :3], tw[:, 3:])):
-        out[k + 1] = out[k]
-        out[k + 1, :3, :3] = exp_map(w * dt) @ out[k, :3, :3]
-        out[k + 1, :3, 3] = out[k, :3, 3] + v * dt
+    out = np.repeat(np.asarray(T0, np.float64)[None], tw.shape[0] + 1, axis=0)
+    out[:, :3, :3] = integrate_matrix(out[0, :3, :3], tw[:, 3:], dt)
+    out[:, :3, 3] = np.cumsum(np.concatenate([out[:1, :3, 3], tw[:, :3] * dt]), axis=0)
     return out
 
 

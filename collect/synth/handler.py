@@ -128,9 +128,3 @@ def _integrate(twist: np.ndarray, p0: np.ndarray, R0: np.ndarray, dt: float) -> 
     """Poses (n, 3), (n, 3, 3) from a twist (n, 6) held over each step of ``dt`` s."""
     pos = np.concatenate([p0[None], p0 + np.cumsum(twist[:-1, :3] * dt, axis=0)])
     return pos, integrate_matrix(R0, twist[:-1, 3:], dt)
-
-
-def integrate_twist(twist: np.ndarray, p0: np.ndarray, R0: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:
-    """Public form of the integration rule in the module docstring (for tests and checks)."""
-    return _integrate(np.asarray(twist, float), np.asarray(p0, float), np.asarray(R0, float), float(dt))
-

@@ -123,7 +123,6 @@ def sense_markers(cameras: tuple[CameraModel, ...], corners_box: np.ndarray, nor
     (n, 3, 3) box->world. Returns ``corners`` (C, n, M, 4, 2) distorted pixels
     and ``seen`` (C, n, M) bool.
     """
-    n = position.shape[0]
     Xw = np.einsum("nij,mkj->nmki", R_box, corners_box) + position[:, None, None, :]
     Nw = np.einsum("nij,mj->nmi", R_box, normals_box)
     centre = Xw.mean(axis=2)
