@@ -1,4 +1,4 @@
-"""The clip data set: a folder that plain numpy and json can read (DESIGN.md).
+"""The clip data set: a folder that plain numpy and json can read (docs/dataset-format.md).
 
 ::
 

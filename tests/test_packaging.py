@@ -1,4 +1,4 @@
-"""SciPy (and so filterpy) must stay out of the runtime dependency tree (DESIGN.md)."""
+"""SciPy (and so filterpy) must stay out of the runtime dependency tree (docs/architecture.md)."""
 
 from importlib.metadata import PackageNotFoundError, distribution
 

@@ -5,7 +5,7 @@ forward), the seven actuator links, and ``end_effector_link`` (the tool
 flange, z pointing out of the bracelet). Every joint turns about its own
 local z axis after its fixed origin transform. Units: metres, radians.
 
-Public API (DESIGN.md): :func:`forward_kinematics`. The rest
+Public API (docs/architecture.md): :func:`forward_kinematics`. The rest
 (:func:`link_poses`, :func:`jacobian`, the joint table) serves the
 controller and the validator.
 """
