@@ -8,6 +8,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from cchp.core.commands import add_out
 from cchp.core.errors import UsageError
 
 
@@ -18,7 +19,7 @@ def register(tree) -> None:
                      example="cchp annotate derive rec/U01.mcap rec/U02.mcap -o data/clips\n"
                              "cchp annotate derive rec/*.mcap -o data/clips --compensate-lag --json")
     p.add_argument("recordings", nargs="+", metavar="REC", help="MCAP recordings")
-    p.add_argument("-o", "--out", required=True, help="data set folder to write")
+    add_out(p, "data set folder to write")
     p.add_argument("--rate", type=float, default=30.0, help="clip rate in Hz (default 30)")
     p.add_argument("--margin-before", type=float, default=0.0, help="seconds kept before each cue start (0)")
     p.add_argument("--margin-after", type=float, default=0.0, help="seconds kept after each cue end (0)")
@@ -36,12 +37,19 @@ def register(tree) -> None:
     p.add_argument("--annotations", default=None,
                    help="annotations file (default: annotations.json beside the data)")
 
+    p = tree.command("info", _info, group="datasets",
+                     help="what a clip data set holds, and what its review edits changed",
+                     example="cchp datasets info data/clips\ncchp datasets info data/clips --json")
+    p.add_argument("dataset", metavar="DATASET", help="clip data set folder (with manifest.json)")
+    p.add_argument("--quick", action="store_true", help="read the manifest only (default: also load and check "
+                   "every clip's arrays)")
+
     p = tree.command("export-rerun", _export, group="annotate",
                      help="write a rerun .rrd of hand points, box pose, twists and cue labels",
                      example="cchp annotate export-rerun rec/U01.mcap -o U01.rrd\n"
                              "cchp annotate export-rerun data/clips -o clips.rrd --user U01")
     p.add_argument("source", metavar="REC_OR_DATASET", help="MCAP recording or clip data set folder")
-    p.add_argument("-o", "--out", required=True, help=".rrd file to write")
+    add_out(p, ".rrd file to write")
     p.add_argument("--user", default=None, help="data set: only this user's clips")
 
 
@@ -67,6 +75,39 @@ def _derive_text(r: dict) -> str:
     return "\n".join(lines)
 
 
+def _info(args: argparse.Namespace) -> int:
+    from annotate.dataset import ClipDataset
+    from annotate.edits import summarise_edits
+    from cchp.core.console import emit, progress
+
+    raw = ClipDataset(args.dataset, reviewed=False)
+    ds = ClipDataset(args.dataset)
+    if not args.quick:
+        for cid in progress(ds.ids, "checking clips", unit="clip"):
+            ds.clip(cid)  # every array read and checked (shapes, n, finite values, physical range)
+    per_user = {u: {"clips": len(raw.ids_of(u)), "kept": len(ds.ids_of(u))} for u in raw.user_ids()}
+    doc = {"dataset": str(ds.root), "rate_hz": ds.rate_hz, "clips": len(raw), "kept": len(ds), "users": per_user,
+           "splits": sorted(p.stem for p in (ds.root / "splits").glob("*.json")),
+           "vetted": (ds.root / "vetting.json").exists(), "annotations": (ds.root / "annotations.json").exists(),
+           "edits": summarise_edits(ds.edits, raw.ids), "checked": not args.quick}
+
+    def text(d: dict) -> str:
+        e = d["edits"]
+        lines = [f"{d['dataset']}: {d['clips']} clips of {len(d['users'])} users at {d['rate_hz']:g} Hz; "
+                 f"{d['kept']} after review",
+                 f"review: {len(e['rejected'])} rejected, {len(e['trimmed'])} trimmed, {len(e['relabelled'])} "
+                 f"relabelled, {len(e['accepted'])} accepted" + ("" if d["annotations"] else " (no annotations.json)")]
+        lines += [f"  {u}: {v['kept']} of {v['clips']} clips kept" for u, v in d["users"].items() if v["kept"] != v["clips"]]
+        if e["unknown"]:
+            lines.append(f"  {len(e['unknown'])} edits name clips not in the data set, e.g. {e['unknown'][:3]}")
+        lines.append(f"splits: {', '.join(d['splits']) or 'none'}; vetted: {'yes' if d['vetted'] else 'no'}; "
+                     + ("every clip read and checked" if d["checked"] else "clips not checked (--quick)"))
+        return "\n".join(lines)
+
+    emit(doc, args.json, text)
+    return 0
+
+
 def _serve(args: argparse.Namespace) -> int:
     from annotate.review.app import ReviewApp
 
@@ -75,7 +116,10 @@ def _serve(args: argparse.Namespace) -> int:
     app = ReviewApp.open(args.source, annotations=args.annotations, host=args.host, port=args.port)
     from cchp.core.console import log
 
-    log(f"review app on http://{args.host}:{app.port} (Ctrl-C to stop); edits go to {app.store.path}")
+    if app.port != args.port:
+        log(f"port {args.port} is in use (another review session?); serving on port {app.port} instead")
+    log(f"review app on http://{args.host}:{app.port} (Ctrl-C to stop); edits go to {app.store.path} "
+        "(other sessions on the same file keep their edits too)")
     try:
         app.run_forever()
     finally:

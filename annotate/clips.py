@@ -19,6 +19,10 @@ from cchp.core.errors import DataError
 from collect.protocol import Motion
 
 
+#: the most a clip may reach beyond its cue on either side [s]
+MAX_MARGIN_S = 10.0
+
+
 @dataclass(frozen=True)
 class ClipConfig:
     """margin_before_s / margin_after_s: seconds kept before the cue start and after its end
@@ -33,12 +37,15 @@ class ClipConfig:
     max_missing_frac: float = 0.1
 
     def __post_init__(self) -> None:
-        if self.margin_before_s < 0 or self.margin_after_s < 0:
-            raise DataError("clip margins must be >= 0 s")
+        for name, v in (("--margin-before", self.margin_before_s), ("--margin-after", self.margin_after_s)):
+            if not 0 <= v <= MAX_MARGIN_S:
+                raise DataError(f"{name} must be within 0..{MAX_MARGIN_S:g} s (a cue lasts seconds), got {v:g}")
         if not 1.0 <= self.rate_hz <= 1000.0:
             raise DataError(f"clip rate must be within 1..1000 Hz, got {self.rate_hz}")
         if not self.max_gap_s > 0 or not 0 <= self.max_missing_frac <= 1:
             raise DataError("need max_gap_s > 0 and 0 <= max_missing_frac <= 1")
+        if self.max_gap_s > MAX_MARGIN_S:
+            raise DataError(f"--max-gap must be at most {MAX_MARGIN_S:g} s, got {self.max_gap_s:g}")
 
 
 @dataclass(frozen=True)

@@ -12,27 +12,42 @@
       splits/<name>.json {"name", "seed", "in_sample_users", "out_sample_users",
                           "train", "test_in_sample", "test_out_sample"}
       vetting.json       per-user verdicts (written by quality)
+      annotations.json   review edits (annotate.edits), applied by every reader
 
 Writes are atomic per file (temporary name, then ``os.replace``) so that a
 killed writer never leaves a half-written file that a reader trusts.
+
+:class:`ClipDataset` is the one loader every stage uses. By default it is the
+*reviewed* data set: clips rejected in ``cchp annotate serve`` are gone (from
+``ids``, ``clips()`` and every split), trims and relabels are applied. Every
+clip is checked as it loads: arrays of the documented shapes, ``n`` as in the
+manifest, ``t`` finite and increasing, ``y`` finite, keypoints finite or NaN
+and within :data:`MAX_ABS_COORD_M` of the world origin (the same limit the
+online policy applies to live frames).
 """
 
 from __future__ import annotations
 
 import io
 import json
+import zipfile
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
-from cchp.core.files import atomic_write_bytes, atomic_write_json
+from annotate.edits import apply_edits, read_edits
 from cchp.core.errors import DataError
+from cchp.core.files import atomic_write_bytes, atomic_write_json
+from collect.protocol import Motion
 
 FORMAT = "cchp.clips"
 VERSION = 1
 N_KP = 21
+#: keypoints farther than this from the world origin [m] are not a hand at a table: a clip holding
+#: one is refused at load, and the online policy treats such a frame as malformed input
+MAX_ABS_COORD_M = 5.0
 
 
 @dataclass(eq=False)
@@ -67,10 +82,25 @@ class Clip:
                 raise DataError(f"clip {self.id}: {name} has shape {arr.shape}, expected {shape}")
         if n < 1:
             raise DataError(f"clip {self.id}: empty clip")
+        self._check_values()
+
+    def _check_values(self) -> None:
+        """Refuse values no sensor gives: non-finite ``t``/``y``, infinite or far keypoints, bad ``conf``."""
+        if not np.all(np.isfinite(self.t)) or (self.t.size > 1 and not np.all(np.diff(self.t) > 0)):
+            raise DataError(f"clip {self.id}: times must be finite and increase strictly")
         if not np.all(np.isfinite(self.y)):
-            raise DataError(f"clip {self.id}: y (twist label) must be finite")
-        if n > 1 and not np.all(np.diff(self.t) > 0):
-            raise DataError(f"clip {self.id}: times must increase strictly")
+            raise DataError(f"clip {self.id}: y (the twist) has {int(np.sum(~np.isfinite(self.y)))} "
+                            "non-finite values")
+        if np.any(np.isinf(self.x)):
+            raise DataError(f"clip {self.id}: x has infinite keypoints (missing ones must be NaN)")
+        far = np.nanmax(np.abs(self.x), axis=(1, 2), initial=0.0) > MAX_ABS_COORD_M
+        if far.any():
+            raise DataError(f"clip {self.id}: keypoints up to {np.nanmax(np.abs(self.x)):.3g} m from the origin "
+                            f"in {int(far.sum())} frames (beyond {MAX_ABS_COORD_M:g} m: a triangulation glitch?); "
+                            "reject or trim the clip in `cchp annotate serve`, or re-derive it")
+        c = self.conf[np.isfinite(self.conf)]
+        if c.size and (c.min() < 0 or c.max() > 1):
+            raise DataError(f"clip {self.id}: conf must lie in [0, 1]")
 
     @property
     def n(self) -> int:
@@ -146,9 +176,15 @@ def write_dataset(root: str | Path, clips: Iterable[Clip], users: Mapping[str, d
 
 
 class ClipDataset:
-    """A data set folder opened for reading; arrays load lazily, one user file at a time."""
+    """A data set folder opened for reading; arrays load lazily, one user file at a time.
 
-    def __init__(self, root: str | Path) -> None:
+    ``reviewed`` (default): the data set as its review left it (``annotations.json``
+    applied: rejected clips left out everywhere, trims and relabels applied);
+    ``reviewed=False``: every clip as derived (what the review app shows).
+    ``self.edits`` holds the applied annotations, ``self.rejected`` the ids left out.
+    """
+
+    def __init__(self, root: str | Path, reviewed: bool = True) -> None:
         self.root = Path(root)
         path = self.root / "manifest.json"
         try:
@@ -168,8 +204,18 @@ class ClipDataset:
         for e in m.get("clips", []):
             if not {"id", "user", "label", "type", "file"} <= set(e):
                 raise DataError(f"{path}: clip entry lacks id/user/label/type/file: {str(e)[:80]}")
+            if str(e["id"]) in self.entries:
+                raise DataError(f"{path}: clip id {e['id']!r} appears twice")
             self.entries[str(e["id"])] = e
         self._cache: dict[str, dict[str, np.ndarray]] = {}
+        self._manifest_users = {str(e["user"]) for e in self.entries.values()} | set(self.users)
+        self.edits: dict[str, dict] = read_edits(self.root / "annotations.json") if reviewed else {}
+        self.rejected: list[str] = [i for i, ed in self.edits.items() if ed["status"] == "rejected" and i in self.entries]
+        for cid in self.rejected:
+            del self.entries[cid]
+        for cid, ed in self.edits.items():  # a relabel changes the label (and type) the splits see
+            if cid in self.entries and ed["label"] is not None:
+                self.entries[cid] = {**self.entries[cid], "label": ed["label"], "type": Motion.parse(ed["label"]).type}
 
     def __len__(self) -> int:
         return len(self.entries)
@@ -193,8 +239,9 @@ class ClipDataset:
                     self._cache[rel] = {k: z[k] for k in z.files}
             except FileNotFoundError as e:
                 raise DataError(f"data set file missing: {path}") from e
-            except (OSError, ValueError) as e:
-                raise DataError(f"cannot read {path}: {e}") from e
+            except (OSError, ValueError, EOFError, zipfile.BadZipFile, KeyError) as e:
+                raise DataError(f"cannot read {path} (truncated or not an .npz file?): "
+                                f"{type(e).__name__}: {str(e)[:80]}") from e
         return self._cache[rel]
 
     def clip(self, clip_id: str) -> Clip:
@@ -207,9 +254,12 @@ class ClipDataset:
             x, conf, y, t = (arr[f"{clip_id}.{k}"] for k in ("x", "conf", "y", "t"))
         except KeyError as err:
             raise DataError(f"{e['file']} lacks array {err} of clip {clip_id}") from err
+        if "n" in e and int(e["n"]) != len(t):
+            raise DataError(f"clip {clip_id}: the manifest says n = {e['n']} but its arrays have {len(t)} frames")
         known = {"id", "user", "label", "type", "n", "file", "source"}
-        return Clip(clip_id, e["user"], e["label"], int(e["type"]), x, conf, y, t,
+        clip = Clip(clip_id, e["user"], e["label"], int(e["type"]), x, conf, y, t,
                     source=dict(e.get("source", {})), extra={k: v for k, v in e.items() if k not in known})
+        return apply_edits([clip], self.edits)[0] if clip_id in self.edits else clip
 
     def clips(self, ids: Iterable[str] | None = None) -> list[Clip]:
         return [self.clip(i) for i in (self.ids if ids is None else ids)]
@@ -229,10 +279,35 @@ class ClipDataset:
                             f"`cchp datasets split {self.root}`)") from e
         except (OSError, json.JSONDecodeError) as e:
             raise DataError(f"cannot read split {path}: {e}") from e
-        unknown = [i for i in split.train + split.test_in_sample + split.test_out_sample if i not in self.entries]
+        return self._checked_split(name, split)
+
+    def _checked_split(self, name: str, split: Split) -> Split:
+        """``split`` without the clips review rejected; DataError on unknown or overlapping users or clips."""
+        gone = set(self.rejected)
+        lists = {k: [i for i in getattr(split, k) if i not in gone] for k in ("train", "test_in_sample", "test_out_sample")}
+        every = [i for ids in lists.values() for i in ids]
+        unknown = [i for i in every if i not in self.entries]
         if unknown:
             raise DataError(f"split {name!r} names {len(unknown)} clips not in the data set, e.g. {unknown[:3]}")
-        return split
+        if len(set(every)) != len(every):
+            twice = sorted({i for i in every if every.count(i) > 1})
+            raise DataError(f"split {name!r} puts {len(twice)} clips in two of train/test, e.g. {twice[:3]}: "
+                            "make the split again with `cchp datasets split`")
+        users = self._manifest_users
+        ins, outs = set(split.in_sample_users), set(split.out_sample_users)
+        for what, names in (("in-sample", ins), ("out-sample", outs)):
+            if names - users:
+                raise DataError(f"split {name!r} names {what} users not in the data set: {sorted(names - users)}")
+        if ins & outs:
+            raise DataError(f"split {name!r} has users both in-sample and out-sample: {sorted(ins & outs)}")
+        for key, allowed in (("train", ins), ("test_in_sample", ins), ("test_out_sample", outs)):
+            wrong = [i for i in lists[key] if self.entries[i]["user"] not in allowed]
+            if wrong:
+                raise DataError(f"split {name!r}: {key} holds clips of users outside its user list, e.g. {wrong[:3]}")
+        dropped = len(split.train) + len(split.test_in_sample) + len(split.test_out_sample) - len(every)
+        extra = {**split.extra, **({"dropped_by_review": dropped} if dropped else {})}
+        return Split(split.name, split.seed, split.in_sample_users, split.out_sample_users,
+                     tuple(lists["train"]), tuple(lists["test_in_sample"]), tuple(lists["test_out_sample"]), extra=extra)
 
     def save_split(self, split: Split) -> Path:
         path = self.split_path(split.name)

@@ -157,6 +157,7 @@ def derive_recording(path: str | os.PathLike, config: DeriveConfig = DeriveConfi
     facts = {k: session[k] for k in ("handler_id", "protocol", "synthetic") if k in session}
     facts["lag_s"] = lag["lag_s"]
     report = {"recording": str(rec.path), "hash": source["recording"], "user": user, "clips": len(clips),
+              "recording_id": session.get("recording_id"),
               "flagged": sum(1 for c in clips if c.extra["flags"]), "lag": lag,
               "lag_compensated": compensate, "box_noise": bt.noise,
               "duplicates_dropped": {"box": n_dup_box, "hand": n_dup_hand}}
@@ -252,8 +253,14 @@ def derive(paths: Iterable[str | os.PathLike], out: str | os.PathLike, config: D
     users: dict[str, dict] = {}
     reports = []
     loop = progress(paths, "derive", len(paths)) if progress else paths
+    seen: dict[str, Path] = {}
     for p in loop:
         d = derive_recording(p, config, offsets)
+        for key in (d.report["hash"], d.report.get("recording_id")):
+            if key and key in seen:
+                raise DataError(f"{p} and {seen[key]} are the same recording ({key[:23]}): derive each "
+                                "recording once (duplicate clips would leak across a split)")
+        seen.update({k: p for k in (d.report["hash"], d.report.get("recording_id")) if k})
         offsets[d.user] = max(offsets.get(d.user, 0), max(c.source["cue_index"] for c in d.clips)
                               + offsets.get(d.user, 0) + 1)
         clips += d.clips

@@ -15,6 +15,7 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
+from annotate.dataset import MAX_ABS_COORD_M
 from cchp.core.errors import SafetyError
 
 KINOVA_MAX_LIN_M_S = 0.5
@@ -30,7 +31,7 @@ class SafetyConfig:
     max_lin_acc: float = 1.0
     max_ang_acc: float = 4.0
     hand_timeout_s: float = 0.25
-    max_abs_coord_m: float = 5.0
+    max_abs_coord_m: float = MAX_ABS_COORD_M  # one definition with the clip data set's range
     rate_hz: float = 30.0
 
     def __post_init__(self) -> None:

@@ -9,7 +9,7 @@ import argparse
 import logging
 
 from cchp.core.commands import CommandTree, add_out, deprecation_notice
-from cchp.core.errors import UsageError
+from cchp.core.errors import DataError, UsageError
 
 from quality.config import NAN_POLICIES, ORIGINS, FeatureConfig, VetConfig
 
@@ -63,6 +63,10 @@ def _vet(args: argparse.Namespace) -> int:
     ds = ClipDataset(args.dataset)
     users = [u for u in args.users.split(",") if u] if args.users else None
     report = vet_dataset(ds, cfg, users=users, wrap=lambda it: progress(it, "vetting", unit="user"))
+    if report.verdicts and len(report.users_with("error")) == len(report.verdicts):
+        first = next(iter(report.verdicts.values()))
+        raise DataError(f"no user of {ds.root} could be vetted ({len(report.verdicts)} errors; {first.user}: "
+                        f"{'; '.join(first.messages)[:160] or 'no message'}); nothing written")
     result = report.to_dict()
     if not args.dry_run:
         result["vetting_file"] = str(write_vetting(ds, report))

@@ -98,7 +98,11 @@ class ReviewApp:
 
     def _undo(self) -> None:
         with self._lock:
-            cid = self.store.undo()
+            try:
+                cid = self.store.undo()
+            except CchpError as e:
+                self._message(f"**not undone**: {e}")
+                return
             if cid is None:
                 self._message("nothing to undo")
                 return
@@ -115,6 +119,7 @@ class ReviewApp:
     def _show_clip(self, clip_id: str) -> None:
         with self._lock:
             self.clip = self.source.clip(clip_id)
+            self.store.refresh()  # another session may have edited since
             c, e = self.clip, self.store.entry(clip_id)
             self.g_frame.max = c.t.size - 1
             self.g_start.value = float(c.t[0] if e["start_s"] is None else e["start_s"])

@@ -74,7 +74,7 @@ def load_source(path: str | Path) -> ReviewSource:
     if path.is_dir():
         from annotate.dataset import ClipDataset
 
-        ds = ClipDataset(path)
+        ds = ClipDataset(path, reviewed=False)  # the reviewer sees every clip, rejected ones too
         clips = []
         for c in ds.clips():
             pos, quat = _integrated_pose(c.t, c.y.astype(float))

@@ -8,7 +8,8 @@
 - :mod:`cchp.core.files`: :func:`read_json`, :func:`atomic_open`, :func:`atomic_write_bytes`,
   :func:`atomic_write_json`;
 - :mod:`cchp.core.so3`: rotation vectors, matrices and quaternions (one module for the whole toolkit);
-- :mod:`cchp.core.public`: :func:`lazy_getattr`, the one style of every package's ``__init__``.
+- :mod:`cchp.core.public`: :func:`lazy_getattr`, the one style of every package's ``__init__``;
+- :mod:`cchp.core.workers`: :func:`die_with_parent`, so that worker processes end with their parent.
 
 The layers (core < collect < annotate < quality < the model side < the command line) are checked by
 ``tests/test_layers.py``.
@@ -20,7 +21,7 @@ _PUBLIC = {
     "CchpError": "cchp.core.errors", "DataError": "cchp.core.errors", "SafetyError": "cchp.core.errors",
     "UsageError": "cchp.core.errors", "CommandTree": "cchp.core.commands", "lazy_getattr": "cchp.core.public",
     "atomic_open": "cchp.core.files", "atomic_write_bytes": "cchp.core.files", "atomic_write_json": "cchp.core.files",
-    "read_json": "cchp.core.files", "so3": "cchp.core.so3",
+    "read_json": "cchp.core.files", "so3": "cchp.core.so3", "die_with_parent": "cchp.core.workers",
 }
 __all__ = sorted(_PUBLIC)
 __getattr__ = lazy_getattr(__name__, _PUBLIC)

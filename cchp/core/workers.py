@@ -1,0 +1,41 @@
+"""Worker processes that end with their parent.
+
+A command that spawns workers (``cchp datasets synth``) passes
+:func:`die_with_parent` as the pool's initializer: when the parent dies --
+Ctrl-C, ``kill``, even ``kill -9`` -- each worker stops at once instead of
+finishing the user it was on. On Linux the kernel delivers SIGKILL to the
+worker (``prctl(PR_SET_PDEATHSIG)``); elsewhere, and as a second guard, a
+daemon thread polls the parent's pid every 0.2 s.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import os
+import signal
+import sys
+import threading
+import time
+
+__all__ = ["die_with_parent"]
+
+_PR_SET_PDEATHSIG = 1
+
+
+def die_with_parent() -> None:
+    """Make the calling (worker) process end when its parent process ends."""
+    parent = os.getppid()
+    if sys.platform.startswith("linux"):
+        try:
+            ctypes.CDLL(None, use_errno=True).prctl(_PR_SET_PDEATHSIG, signal.SIGKILL)
+        except (OSError, AttributeError):
+            pass
+    if os.getppid() != parent:  # the parent died before prctl took effect
+        os._exit(1)
+
+    def watch() -> None:
+        while os.getppid() == parent:
+            time.sleep(0.2)
+        os._exit(1)
+
+    threading.Thread(target=watch, name="die-with-parent", daemon=True).start()

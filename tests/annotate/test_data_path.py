@@ -1,0 +1,200 @@
+"""Review edits reach every reader of a data set, and bad data sets are refused in one line.
+
+Each command is run as a user runs it (a subprocess): exit code, one line on stderr, inputs unchanged.
+"""
+
+from __future__ import annotations
+
+import json
+import zipfile
+
+import numpy as np
+import pytest
+
+from annotate.dataset import MAX_ABS_COORD_M, Clip, ClipDataset, Split, write_dataset
+from annotate.review.store import AnnotationStore
+from cchp.core.errors import DataError
+
+LABELS = ("tx+", "tx-", "ry+", "ry-", "tz+rx-", "ty-rz+")
+
+
+def _clip(user: str, i: int, n: int = 40) -> Clip:
+    rng = np.random.default_rng([ord(user[-1]), i])
+    x = (rng.normal(0.0, 0.02, (n, 21, 3)) + np.array([0.4, 0.0, 0.3])).astype(np.float32)
+    y = rng.normal(0.0, 0.05, (n, 6)).astype(np.float32)
+    label = LABELS[i % len(LABELS)]
+    return Clip(f"{user}-{i:03d}", user, label, 2 if len(label) > 3 else 1, x, np.ones((n, 21)), y,
+                np.arange(n) / 30.0, source={"recording": f"sha256:{user}", "t0_ns": 0})
+
+
+@pytest.fixture
+def dataset(tmp_path):
+    """4 users x 12 clips (each label twice), a data set folder."""
+    root = tmp_path / "ds"
+    write_dataset(root, [_clip(u, i) for u in ("U01", "U02", "U03", "U04") for i in range(12)])
+    return root
+
+
+def _reject_user(root, user: str) -> None:
+    store = AnnotationStore(root / "annotations.json", {"kind": "dataset", "name": root.name, "hash": None})
+    for cid in ClipDataset(root).ids_of(user):
+        store.edit(cid, status="rejected")
+
+
+def test_rejected_clips_never_reach_a_reader(dataset):
+    _reject_user(dataset, "U02")
+    store = AnnotationStore(dataset / "annotations.json", {"kind": "dataset"})
+    store.edit("U01-000", start_s=0.2, end_s=0.9)
+    store.edit("U01-001", label="tz-")
+    ds = ClipDataset(dataset)
+    assert "U02" not in ds.user_ids() and len(ds) == 36 and len(ds.rejected) == 12
+    trimmed = ds.clip("U01-000")
+    assert trimmed.n == 22 and trimmed.t[0] == 0.0 and trimmed.source["trim_s"] == pytest.approx([0.2, 0.9])
+    assert ds.clip("U01-001").label == "tz-" and ds.entries["U01-001"]["label"] == "tz-"
+    raw = ClipDataset(dataset, reviewed=False)
+    assert len(raw) == 48 and raw.clip("U01-000").n == 40 and raw.clip("U01-001").label == "tx-"
+
+
+def test_split_vet_and_info_see_the_review(dataset, cli, digest):
+    _reject_user(dataset, "U02")
+    before = digest(dataset)
+    r = cli("datasets", "split", dataset, "--in-sample", "2", "--out-sample", "1", "--include-rejected", "--json")
+    assert r.code == 0, r.err
+    split = json.loads((dataset / "splits" / "paper.json").read_text())
+    every = split["train"] + split["test_in_sample"] + split["test_out_sample"]
+    assert "U02" not in split["in_sample_users"] + split["out_sample_users"]
+    assert not any(c.startswith("U02") for c in every)
+    r = cli("quality", "vet", dataset, "--dry-run", "--no-html", "--json")
+    assert r.code == 0, r.err and "U02" not in json.loads(r.out)["users"]
+    assert set(json.loads(r.out)["users"]) == {"U01", "U03", "U04"}
+    r = cli("datasets", "info", dataset, "--json")
+    info = json.loads(r.out)
+    assert r.code == 0 and info["kept"] == 36 and len(info["edits"]["rejected"]) == 12
+    assert info["users"]["U02"] == {"clips": 12, "kept": 0}
+    after = digest(dataset)
+    assert {k: v for k, v in after.items() if k in before} == before  # nothing the data set held changed
+
+
+def test_a_split_made_before_a_rejection_drops_the_rejected_clips(dataset):
+    ds = ClipDataset(dataset)
+    ds.save_split(Split("old", 0, ("U01", "U02"), ("U03",), tuple(ds.ids_of("U01")[:6] + ds.ids_of("U02")[:6]),
+                        tuple(ds.ids_of("U01")[6:]), tuple(ds.ids_of("U03"))))
+    _reject_user(dataset, "U02")
+    split = ClipDataset(dataset).load_split("old")
+    assert len(split.train) == 6 and split.extra["dropped_by_review"] == 6
+
+
+@pytest.mark.parametrize("change, message", [
+    (lambda d: d.update(in_sample_users=d["in_sample_users"] + ["U09"]), "users not in the data set"),
+    (lambda d: d.update(out_sample_users=d["in_sample_users"][:1]), "both in-sample and out-sample"),
+    (lambda d: d.update(train=d["train"] + d["test_in_sample"][:1]), "in two of train/test"),
+    (lambda d: d.update(train=d["train"] + ["U07-001"]), "not in the data set"),
+    (lambda d: d.update(test_out_sample=d["test_out_sample"] + d["train"][:1], train=d["train"][1:]),
+     "outside its user list"),
+])
+def test_bad_splits_are_refused(dataset, cli, digest, change, message):
+    assert cli("datasets", "split", dataset, "--in-sample", "3", "--out-sample", "1", "--include-rejected").code == 0
+    path = dataset / "splits" / "paper.json"
+    doc = json.loads(path.read_text())
+    change(doc)
+    path.write_text(json.dumps(doc))
+    before = digest(dataset)
+    r = cli("validate", dataset, "--split", "paper", "--checkpoint", "mc", "-o", dataset.parent / "v")
+    assert r.code == 1 and len(r.err_lines) == 1 and message in r.err and "Traceback" not in r.err
+    assert digest(dataset) == before
+
+
+def _corrupt(root, how: str) -> None:
+    npz = root / "clips" / "U03.npz"
+    if how == "truncated":
+        npz.write_bytes(npz.read_bytes()[:500])
+    elif how == "empty":
+        npz.write_bytes(b"")
+    elif how == "glitch":  # a 3-frame 50 m keypoint glitch in one clip
+        with np.load(npz) as z:
+            arrays = {k: z[k] for k in z.files}
+        arrays["U03-004.x"][10:13, 8] = 50.0
+        np.savez_compressed(npz, **arrays)
+    elif how == "inf":
+        with np.load(npz) as z:
+            arrays = {k: z[k] for k in z.files}
+        arrays["U03-004.x"][3, 0] = np.inf
+        np.savez_compressed(npz, **arrays)
+    elif how == "n":
+        m = json.loads((root / "manifest.json").read_text())
+        m["clips"][30]["n"] = 41
+        (root / "manifest.json").write_text(json.dumps(m))
+
+
+@pytest.mark.parametrize("how, message", [("truncated", "truncated or not an .npz"), ("empty", "truncated or not"),
+                                          ("glitch", "50 m from the origin in 3 frames"), ("inf", "infinite"),
+                                          ("n", "the manifest says n = 41")])
+def test_damaged_data_sets_give_one_line(dataset, cli, digest, how, message):
+    _corrupt(dataset, how)
+    before = digest(dataset)
+    r = cli("datasets", "info", dataset)
+    assert r.code == 1 and len(r.err_lines) == 1 and message in r.err, r.err
+    assert digest(dataset) == before
+    r = cli("quality", "vet", dataset, "--no-html", "--dry-run", "--json")  # vet names what it could not use
+    u03 = json.loads(r.out)["users"]["U03"]
+    assert r.code == 0 and (u03["status"] == "error" or any(message in m for m in u03["messages"])), u03
+
+
+def test_keypoint_range_is_one_definition():
+    from cchp.safety import SafetyConfig
+
+    assert SafetyConfig().max_abs_coord_m == MAX_ABS_COORD_M
+    far = _clip("U01", 0)
+    with pytest.raises(DataError, match="beyond 5 m"):
+        Clip(far.id, far.user, far.label, far.type, far.x + 6.0, far.conf, far.y, far.t)
+
+
+def test_vet_fails_when_no_user_can_be_vetted(tmp_path, cli):
+    root = tmp_path / "one"
+    write_dataset(root, [_clip("U01", 0), _clip("U02", 1)])  # one clip a user: nothing to compare
+    r = cli("quality", "vet", root, "--no-html")
+    assert r.code == 1 and len(r.err_lines) == 1 and "no user of" in r.err and "could be vetted" in r.err
+    assert not (root / "vetting.json").exists()
+
+
+def test_derive_refuses_a_recording_given_twice(small_recording, tmp_path, cli):
+    r = cli("annotate", "derive", small_recording.path, small_recording.path, "-o", tmp_path / "d")
+    assert r.code == 1 and len(r.err_lines) == 1 and "same recording" in r.err
+    assert not (tmp_path / "d" / "manifest.json").exists()
+
+
+@pytest.mark.parametrize("option, value", [("--margin-before", "1e9"), ("--margin-after", "-1"), ("--max-gap", "1e6")])
+def test_derive_refuses_margins_out_of_range(small_recording, tmp_path, cli, option, value):
+    r = cli("annotate", "derive", small_recording.path, "-o", tmp_path / "d", option, value)
+    assert r.code == 1 and len(r.err_lines) == 1 and option in r.err and "must be" in r.err
+
+
+def test_a_duplicate_clip_id_in_a_manifest_is_refused(dataset):
+    m = json.loads((dataset / "manifest.json").read_text())
+    m["clips"].append(dict(m["clips"][0]))
+    (dataset / "manifest.json").write_text(json.dumps(m))
+    with pytest.raises(DataError, match="appears twice"):
+        ClipDataset(dataset)
+
+
+def test_npz_read_errors_are_data_errors(dataset):
+    (dataset / "clips" / "U01.npz").write_bytes(b"PK\x03\x04 not really a zip")
+    with pytest.raises(DataError, match="truncated or not an .npz"):
+        ClipDataset(dataset).clip("U01-000")
+    assert zipfile.is_zipfile(dataset / "clips" / "U02.npz")
+
+
+def test_files_written_atomically_are_readable_by_colleagues(dataset, cli):
+    import os
+    import stat
+
+    old = os.umask(0o022)
+    try:
+        assert cli("datasets", "split", dataset, "--in-sample", "2", "--out-sample", "1", "--include-rejected").code == 0
+        assert cli("quality", "vet", dataset).code == 0
+        AnnotationStore(dataset / "annotations.json", {"kind": "dataset"}).edit("U01-000", status="accepted")
+    finally:
+        os.umask(old)
+    for rel in ("manifest.json", "clips/U01.npz", "splits/paper.json", "vetting.json", "vetting.html",
+                "annotations.json"):
+        assert stat.S_IMODE(os.stat(dataset / rel).st_mode) == 0o644, rel
