@@ -40,15 +40,23 @@ def _format_report(d: dict) -> str:
     lines = [f"wrote {d['output']}: {d['messages_recovered']} messages from {d['chunks_recovered']} intact chunks"
              + (f" (+{d['messages_unverified']} unverified from the cut last chunk)" if d["messages_unverified"]
                 else "")]
+    for c in d["repaired_chunks"]:
+        lines.append(f"chunk at byte {c['offset']} had a damaged header ({', '.join(c['fields'])}); its "
+                     f"{c['messages']} messages passed the chunk's CRC check and were kept")
     if d["lossless"]:
-        lines.append("nothing lost: the input was complete")
+        lines.append("nothing lost: the input was complete" if not d["repaired_chunks"] else "nothing lost")
         return "\n".join(lines)
     if not d["had_footer"]:
         lines.append("input had no footer (cut, or left by a killed recorder): the chunk being filled is lost")
     for c in d["lost_chunks"]:
-        n = f"{c['messages']} messages" if c["messages"] > 0 else "an unknown number of messages"
-        lines.append(f"lost chunk at byte {c['offset']} ({n}, log time {c['start_ns']}..{c['end_ns']} ns): "
-                     f"{c['reason']}")
+        lines.append(f"lost chunk at byte {c['offset']} ({_lost_numbers(c)}): {c['reason']}")
+    if d["lost_chunks"]:
+        known = sum(c["messages"] >= 0 for c in d["lost_chunks"])
+        lines.append(f"lost {len(d['lost_chunks'])} chunks, {d['messages_lost_known']} messages"
+                     + ("" if known == len(d["lost_chunks"]) else " and an unknown number more")
+                     + f", {d['lost_seconds']:.2f} s of log time"
+                     + (f"; the input's summary lists {d['messages_expected']} messages" if d["index_used"]
+                        and d["messages_expected"] is not None else ""))
     if d["cut_chunk_offset"] is not None:
         lines.append(f"chunk at byte {d['cut_chunk_offset']} was cut by the end of the file")
     if d["messages_orphaned"]:
@@ -57,6 +65,13 @@ def _format_report(d: dict) -> str:
         lines.append(f"{d['attachments_lost']} attachments failed their CRC check and were dropped")
     lines.append(f"{d['bytes_unread']} bytes of the input could not be read")
     return "\n".join(lines)
+
+
+def _lost_numbers(c: dict) -> str:
+    n = f"{c['messages']} messages" if c["messages"] >= 0 else "an unknown number of messages"
+    if c["seconds"] is None:
+        return f"{n}, log time unknown"
+    return f"{n}, log time {c['start_ns']}..{c['end_ns']} ns, {c['seconds']:.2f} s, from the {c['span_from']}"
 
 
 def register(tree: CommandTree) -> None:

@@ -1,12 +1,18 @@
-"""Salvage a cut, killed or corrupt MCAP file into a valid, indexed one.
+"""Salvage a cut, killed or corrupt MCAP file into a valid, indexed one, and say exactly what was lost.
 
 Works on any chunked (or unchunked) MCAP file, not only the toolkit's: the
-input is walked record by record from the start. Every chunk whose framing
-is intact, that decompresses and passes its CRC is kept whole; a chunk that
-fails is reported (with the message count its message indexes announce)
-and skipped; where the framing itself is broken the scan resynchronises on
-the next plausible chunk record. A chunk cut by the end of the file gives
-the messages its readable prefix decompresses to (reported as
+input is walked record by record from the start. Every chunk that
+decompresses and passes its CRC is kept whole, also when a damaged header
+field (opcode, record length, times, sizes, compression) had to be repaired
+to read it (:mod:`collect.recover_chunk`; the repair is proven by the CRC
+and reported). A chunk that cannot be kept is reported with its offset,
+reason, messages (from the message index records that follow it) and
+log-time span; where the framing itself is broken the scan resynchronises on
+the next valid chunk record. When the file's summary is intact (CRC
+checked), it is the reference (:mod:`collect.recover_index`): every chunk it
+lists that was not kept is reported lost, with its message count and time
+span, even one the scan never found. A chunk cut by the end of the file
+gives the messages its readable prefix decompresses to (reported as
 unverified: no CRC can cover them). Schemas, channels, metadata and
 (CRC-checked) attachments are carried over; a ``recovery`` metadata record
 names the source file and what was lost. The output is written to a
@@ -18,15 +24,16 @@ from __future__ import annotations
 import mmap
 import os
 import struct
-import zlib
-from dataclasses import asdict, dataclass, field
 from collections.abc import Callable
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
 from cchp.core.files import atomic_open
 from collect import recording as R
 from collect.recording import RecordingError
+from collect.recover_chunk import chunk_records, looks_like_chunk, read_chunk
+from collect.recover_index import FileIndex, read_index
 
 _VALID_OPS = set(range(0x01, 0x10))
 
@@ -34,18 +41,30 @@ _VALID_OPS = set(range(0x01, 0x10))
 @dataclass
 class LostChunk:
     """A chunk that could not be used: ``offset`` in the input, log-time range (ns), messages it held
-    (from its message indexes, -1 if unknown) and why."""
+    (-1 if unknown), why, and where the numbers come from (``span_from``: chunk index, chunk header,
+    message index or unknown)."""
 
     offset: int
     start_ns: int
     end_ns: int
     messages: int
     reason: str
+    span_from: str = "chunk header"
+
+    @property
+    def seconds(self) -> float | None:
+        """Log-time span of the lost messages, seconds (None when unknown)."""
+        return None if self.span_from == "unknown" else (self.end_ns - self.start_ns) / 1e9
 
 
 @dataclass
 class RecoveryReport:
-    """What ``recover`` kept and what it lost (JSON-able with :meth:`to_dict`)."""
+    """What ``recover`` kept and what it lost (JSON-able with :meth:`to_dict`).
+
+    ``repaired_chunks``: chunks kept after a damaged header field was repaired (``offset``, ``fields``,
+    ``messages``); ``messages_expected``: the input summary's message count (None without an intact
+    summary); ``index_used``: whether that summary was the reference for the lost chunks.
+    """
 
     input: str
     output: str
@@ -56,10 +75,13 @@ class RecoveryReport:
     messages_unverified: int = 0
     messages_lost_known: int = 0
     messages_orphaned: int = 0
+    messages_expected: int | None = None
     lost_chunks: list[LostChunk] = field(default_factory=list)
+    repaired_chunks: list[dict[str, Any]] = field(default_factory=list)
     cut_chunk_offset: int | None = None
     bytes_unread: int = 0
     resyncs: int = 0
+    index_used: bool = False
     attachments_recovered: int = 0
     attachments_lost: int = 0
     metadata_records: int = 0
@@ -68,13 +90,21 @@ class RecoveryReport:
 
     @property
     def lossless(self) -> bool:
-        """True when the input was complete and nothing was dropped."""
+        """True when the input was complete and nothing was dropped (repaired headers lose nothing)."""
         return (self.had_footer and not self.lost_chunks and self.cut_chunk_offset is None
                 and self.messages_orphaned == 0 and self.attachments_lost == 0 and self.bytes_unread == 0)
 
+    @property
+    def lost_seconds(self) -> float:
+        """Summed log-time span of the lost chunks whose span is known, seconds."""
+        return sum(c.seconds or 0.0 for c in self.lost_chunks)
+
     def to_dict(self) -> dict[str, Any]:
         d = asdict(self)
+        for c, lc in zip(d["lost_chunks"], self.lost_chunks):
+            c["seconds"] = lc.seconds
         d["lossless"] = self.lossless
+        d["lost_seconds"] = self.lost_seconds
         return d
 
 
@@ -87,6 +117,7 @@ class _State:
     attachments: list[tuple[int, int, str, str, bytes]] = field(default_factory=list)
     profile: str = ""
     pending_index: LostChunk | None = None
+    kept: set[int] = field(default_factory=set)
 
 
 def recover(src: str | os.PathLike, out: str | os.PathLike, *, overwrite: bool = False,
@@ -115,10 +146,22 @@ def recover(src: str | os.PathLike, out: str | os.PathLike, *, overwrite: bool =
                 _scan(view, state, report, on_progress)
                 if report.had_footer:
                     _summary_fallback(view, state)
+                _account(read_index(view), state, report)
             finally:
                 view.release()
     _write(state, report, out_p, src_p)
     return report
+
+
+def _placed(op: int, length: int, pos: int, n: int) -> bool:
+    """Records that may only stand in one place, with one size, stand there (else the byte is damaged)."""
+    if op == R.OP_HEADER:
+        return pos == 8
+    if op == R.OP_FOOTER:
+        return length == 20 and pos == n - 8 - R.FOOTER_LEN
+    if op == R.OP_DATA_END:
+        return length == 4
+    return True
 
 
 def _scan(view: memoryview, st: _State, rep: RecoveryReport,
@@ -131,107 +174,126 @@ def _scan(view: memoryview, st: _State, rep: RecoveryReport,
             rep.bytes_unread += n - pos
             return
         op, length = struct.unpack_from("<BQ", view, pos)
+        if op == R.OP_CHUNK or looks_like_chunk(view, pos):
+            nxt = _chunk(view, pos, st, rep)
+            if nxt is None:
+                return
+            pos = nxt
+            continue
         end = pos + 9 + length
-        if op not in _VALID_OPS:
+        if op not in _VALID_OPS or end > n or not _placed(op, length, pos, n):
             pos = _resync(view, pos, rep)
             continue
-        if end > n:
-            if op == R._OP_CHUNK and _cut_chunk_header_ok(view[pos + 9:], length):
-                _salvage_cut_chunk(view[pos + 9:], pos, st, rep)
-                rep.bytes_unread += n - pos
-                return
-            pos = _resync(view, pos, rep)  # a corrupt length field, or a cut small record
-            continue
-        body = view[pos + 9:end]
         try:
-            stop = _handle(op, body, pos, st, rep)
-        except Exception:  # broken framing, or a corrupt small record (struct, unicode, mcap errors)
+            stop = _handle(op, view[pos + 9:end], st, rep)
+        except Exception:  # a corrupt small record (struct, unicode, mcap errors)
             pos = _resync(view, pos, rep)
             continue
         if stop:
-            rep.had_footer = op == R._OP_FOOTER or _has_footer(view)
+            rep.had_footer = op == R.OP_FOOTER or _has_footer(view)
             return
         pos = end
 
 
-class _Framing(Exception):
-    """The record's own framing is inconsistent: its length cannot be trusted."""
-
-
-def _handle(op: int, body: memoryview, pos: int, st: _State, rep: RecoveryReport) -> bool:
-    """Process one top-level record; True when the data section ends here."""
-    if op != R._OP_MESSAGE_INDEX:
+def _handle(op: int, body: memoryview, st: _State, rep: RecoveryReport) -> bool:
+    """Process one top-level record other than a chunk; True when the data section ends here."""
+    if op != R.OP_MESSAGE_INDEX:
         st.pending_index = None
-    if op == R._OP_CHUNK:
-        _chunk(body, pos, st, rep)
-    elif op == R._OP_MESSAGE_INDEX:
-        if st.pending_index is not None and len(body) >= 6:
-            (nbytes,) = struct.unpack_from("<I", body, 2)
-            st.pending_index.messages += nbytes // 16
-    elif op == R._OP_SCHEMA:
+    if op == R.OP_MESSAGE_INDEX:
+        _message_index(body, st.pending_index)
+    elif op == R.OP_SCHEMA:
         s = R.parse_schema(body)
         st.schemas.setdefault(s.id, s)
-    elif op == R._OP_CHANNEL:
+    elif op == R.OP_CHANNEL:
         c = R.parse_channel(body)
         st.channels.setdefault(c.id, c)
-    elif op == R._OP_MESSAGE:
+    elif op == R.OP_MESSAGE:
         st.messages.append(R.parse_message(body))
-    elif op == R._OP_METADATA:
+    elif op == R.OP_METADATA:
         from mcap.records import Metadata
 
-        m = R._read_record(Metadata, body)
+        m = R.read_record(Metadata, body)
         st.metadata.append((m.name, dict(m.metadata)))
-    elif op == R._OP_ATTACHMENT:
+    elif op == R.OP_ATTACHMENT:
         try:
             name, media_type, data = R.attachment_from_body(body)
             log_time, create_time = struct.unpack_from("<QQ", body, 0)
             st.attachments.append((log_time, create_time, name, media_type, data))
         except ValueError:
             rep.attachments_lost += 1
-    elif op == R._OP_HEADER:
+    elif op == R.OP_HEADER:
         (plen,) = struct.unpack_from("<I", body, 0)
         st.profile = bytes(body[4:4 + plen]).decode("utf-8", "replace")
-    elif op in (R._OP_DATA_END, R._OP_FOOTER):
+    elif op in (R.OP_DATA_END, R.OP_FOOTER):
         return True
     return False
 
 
-def _chunk(body: memoryview, pos: int, st: _State, rep: RecoveryReport) -> None:
-    try:
-        head = R.parse_chunk_header(body)
-    except (ValueError, UnicodeDecodeError, struct.error) as e:
-        raise _Framing() from e
-    if head.records_offset + head.records_length != len(body) or head.start_time > head.end_time:
-        raise _Framing()
-    try:
-        data = R.decompress_chunk(head, body[head.records_offset:])
-        if head.uncompressed_crc and zlib.crc32(data) != head.uncompressed_crc:
-            raise ValueError("CRC mismatch")
-        found = _chunk_records(data)
-    except Exception as e:  # any decompression or parse failure means the chunk is corrupt
-        lost = LostChunk(pos, head.start_time, head.end_time, 0, f"{type(e).__name__}: {e}"[:200])
-        rep.lost_chunks.append(lost)
-        st.pending_index = lost
+def _message_index(body: memoryview, lost: LostChunk | None) -> None:
+    """A message index record after a lost chunk: count its messages, and take their log times when the
+    chunk's header gave none."""
+    if lost is None or len(body) < 6:
         return
-    schemas, channels, messages = found
-    for s in schemas:
-        st.schemas.setdefault(s.id, s)
-    for c in channels:
-        st.channels.setdefault(c.id, c)
-    st.messages.extend(messages)
-    rep.chunks_recovered += 1
+    (nbytes,) = struct.unpack_from("<I", body, 2)
+    k = min(nbytes, len(body) - 6) // 16
+    lost.messages = max(lost.messages, 0) + k
+    if k:
+        logs = struct.unpack_from(f"<{2 * k}Q", body, 6)[::2]
+        if lost.span_from in ("unknown", "message index"):
+            lo = min(logs) if lost.span_from == "unknown" else min(lost.start_ns, min(logs))
+            hi = max(logs) if lost.span_from == "unknown" else max(lost.end_ns, max(logs))
+            lost.start_ns, lost.end_ns, lost.span_from = lo, hi, "message index"
 
 
-def _chunk_records(data: bytes, strict: bool = True) -> tuple[list, list, list]:
-    schemas, channels, messages = [], [], []
-    for op, rb in R.split_records(data, strict=strict):
-        if op == R._OP_MESSAGE:
-            messages.append(R.parse_message(rb))
-        elif op == R._OP_SCHEMA:
-            schemas.append(R.parse_schema(rb))
-        elif op == R._OP_CHANNEL:
-            channels.append(R.parse_channel(rb))
-    return schemas, channels, messages
+def _chunk(view: memoryview, pos: int, st: _State, rep: RecoveryReport) -> int | None:
+    """The chunk at ``pos``: kept (header repaired where the CRC proves it), salvaged when cut by the end of
+    the file (then None: the data ends), or reported lost; returns where the scan goes on."""
+    st.pending_index = None
+    got = read_chunk(view, pos)
+    if got.ok:
+        schemas, channels, messages = got.records
+        for s in schemas:
+            st.schemas.setdefault(s.id, s)
+        for c in channels:
+            st.channels.setdefault(c.id, c)
+        st.messages.extend(messages)
+        st.kept.add(pos)
+        rep.chunks_recovered += 1
+        if got.repaired:
+            rep.repaired_chunks.append({"offset": pos, "fields": got.repaired, "messages": len(messages)})
+        return got.end
+    (length,) = struct.unpack_from("<Q", view, pos + 1)
+    n = len(view)
+    if view[pos] == R.OP_CHUNK and pos + 9 + length > n and _cut_chunk_header_ok(view[pos + 9:], length):
+        _salvage_cut_chunk(view[pos + 9:], pos, st, rep)
+        rep.bytes_unread += n - pos
+        return None
+    lost = LostChunk(pos, got.start_ns, got.end_ns, -1, got.reason, "chunk header" if got.consistent else "unknown")
+    rep.lost_chunks.append(lost)
+    if got.end is not None:
+        st.pending_index = lost
+        return got.end
+    return _resync(view, pos, rep)
+
+
+def _account(index: FileIndex | None, st: _State, rep: RecoveryReport) -> None:
+    """With an intact summary: every chunk it lists that was not kept is lost, with the index's numbers."""
+    if index is None:
+        return
+    rep.index_used = True
+    rep.messages_expected = index.message_count
+    by_offset = {c.offset: c for c in rep.lost_chunks}
+    for ic in index.chunks:
+        if ic.offset in st.kept:
+            continue
+        lost = by_offset.get(ic.offset)
+        if lost is None:
+            lost = LostChunk(ic.offset, 0, 0, -1, "not readable where the index puts it (damaged framing)")
+            rep.lost_chunks.append(lost)
+        lost.start_ns, lost.end_ns, lost.span_from = ic.start_ns, ic.end_ns, "chunk index"
+        if ic.messages >= 0:
+            lost.messages = ic.messages
+    rep.lost_chunks.sort(key=lambda c: c.offset)
 
 
 def _cut_chunk_header_ok(body: memoryview, length: int) -> bool:
@@ -250,7 +312,7 @@ def _salvage_cut_chunk(body: memoryview, pos: int, st: _State, rep: RecoveryRepo
         head = R.parse_chunk_header(body)
         payload = body[head.records_offset:head.records_offset + head.records_length]
         data = R.decompress_chunk(head, payload, partial=True)
-        schemas, channels, messages = _chunk_records(data, strict=False)
+        schemas, channels, messages = chunk_records(data, strict=False)
     except Exception:  # a cut or corrupt prefix simply yields nothing
         return
     for s in schemas:
@@ -294,22 +356,22 @@ def _resync(view: memoryview, pos: int, rep: RecoveryReport) -> int:
 
 def _has_footer(view: memoryview) -> bool:
     n = len(view)
-    return n >= 8 + R._FOOTER_LEN + 8 and bytes(view[n - 8:]) == R.MAGIC and view[n - 8 - R._FOOTER_LEN] == R._OP_FOOTER
+    return n >= 8 + R.FOOTER_LEN + 8 and bytes(view[n - 8:]) == R.MAGIC and view[n - 8 - R.FOOTER_LEN] == R.OP_FOOTER
 
 
 def _summary_fallback(view: memoryview, st: _State) -> None:
     """Take schemas and channels repeated in an intact summary (they may have lived in a lost chunk)."""
     n = len(view)
-    fpos = n - 8 - R._FOOTER_LEN
+    fpos = n - 8 - R.FOOTER_LEN
     (summary_start,) = struct.unpack_from("<Q", view, fpos + 9)
     if not 8 < summary_start <= fpos:
         return
     try:
         for op, body in R.split_records(view[summary_start:fpos]):
-            if op == R._OP_SCHEMA:
+            if op == R.OP_SCHEMA:
                 s = R.parse_schema(body)
                 st.schemas.setdefault(s.id, s)
-            elif op == R._OP_CHANNEL:
+            elif op == R.OP_CHANNEL:
                 c = R.parse_channel(body)
                 st.channels.setdefault(c.id, c)
     except Exception:  # a corrupt summary adds nothing
@@ -360,4 +422,6 @@ def _recovery_record(rep: RecoveryReport, src: Path) -> dict[str, str]:
     return {"source": src.name, "source_bytes": str(rep.input_bytes), "had_footer": str(rep.had_footer).lower(),
             "messages_recovered": str(rep.messages_recovered), "messages_unverified": str(rep.messages_unverified),
             "messages_lost_known": str(rep.messages_lost_known), "chunks_lost": str(len(rep.lost_chunks)),
+            "messages_expected": "" if rep.messages_expected is None else str(rep.messages_expected),
+            "lost_seconds": f"{rep.lost_seconds:.3f}", "chunks_repaired": str(len(rep.repaired_chunks)),
             "bytes_unread": str(rep.bytes_unread), "recovered_utc": R._utc_now()}

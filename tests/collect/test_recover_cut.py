@@ -103,7 +103,7 @@ def test_bit_flip_in_a_chunk_loses_that_chunk_only(tmp_path):
     assert not rep.lossless
 
 
-def test_broken_framing_resynchronises_on_next_chunk(tmp_path):
+def test_an_absurd_chunk_length_is_repaired_from_the_compressed_size(tmp_path):
     src = _recording(tmp_path / "a.mcap")
     rec = open_recording(src)
     victim = rec.chunks[2]
@@ -112,9 +112,26 @@ def test_broken_framing_resynchronises_on_next_chunk(tmp_path):
     p = tmp_path / "frame.mcap"
     p.write_bytes(bytes(data))
     rep = recover(p, tmp_path / "fix.mcap")
+    assert rep.repaired_chunks == [{"offset": victim.offset, "fields": ["record length"],
+                                    "messages": sum(1 for _ in rec.raw_messages(start_ns=victim.start_time,
+                                                                                 end_ns=victim.end_time + 1))}]
+    assert rep.messages_recovered == 400 and rep.lossless and _messages(tmp_path / "fix.mcap") == _messages(src)
+
+
+def test_broken_framing_resynchronises_on_next_chunk(tmp_path):
+    src = _recording(tmp_path / "a.mcap")
+    rec = open_recording(src)
+    victim = rec.chunks[2]
+    data = bytearray(src.read_bytes())
+    data[victim.offset + 1:victim.offset + 9] = (2**40).to_bytes(8, "little")  # absurd chunk length
+    data[victim.offset + 45:victim.offset + 53] = (2**39).to_bytes(8, "little")  # and compressed size
+    p = tmp_path / "frame.mcap"
+    p.write_bytes(bytes(data))
+    rep = recover(p, tmp_path / "fix.mcap")
     assert rep.resyncs >= 1
     n_victim = sum(1 for _ in rec.raw_messages(start_ns=victim.start_time, end_ns=victim.end_time + 1))
     assert rep.messages_recovered == 400 - n_victim
+    assert [(c.offset, c.messages) for c in rep.lost_chunks] == [(victim.offset, n_victim)]
 
 
 def test_foreign_mcap_files(tmp_path):
