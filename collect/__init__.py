@@ -8,7 +8,7 @@ What other stages may use (everything else in ``collect`` is private to it):
 - the cue protocol: :class:`Protocol`, :class:`CueSpec`, :class:`Motion`, :func:`default_protocol`,
   :func:`all_type1`, :func:`all_type2`;
 - geometry: :func:`triangulate` ((C, N, 2) pixels -> (N, 3) metres, world frame); the hand skeleton
-  :data:`BONES`;
+  :data:`BONES`; :func:`frame_view` (points a viser page's camera at what it shows);
 - the synthetic benchmark (:mod:`collect.synth`): :func:`generate`, :class:`GenerateResult`,
   :data:`GENERATOR_VERSION`, :func:`default_rig`, :class:`SensingSpec`, :func:`sense_hand`,
   :class:`SimulatedUser`, :func:`sample_users`.
@@ -29,6 +29,7 @@ _PUBLIC = {
     "Message": "collect.recording", "Recording": "collect.recording", "RecordingError": "collect.recording",
     "RecordingWriter": "collect.recording", "open_recording": "collect.recording",
     "joint_state_message": "collect.messages", "topics": "collect.topics", "triangulate": "collect.triangulation",
+    "frame_view": "collect.viewer",
 }
 __all__ = sorted(_PUBLIC)
 __getattr__ = lazy_getattr(__name__, _PUBLIC)

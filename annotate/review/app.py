@@ -22,6 +22,7 @@ from annotate.review.source import ReviewClip, ReviewSource, load_source
 from annotate.review.store import AnnotationStore, default_path
 from cchp.core.errors import CchpError
 from collect.hand_topology import BONES
+from collect.viewer import frame_view
 
 
 class ReviewApp:
@@ -133,6 +134,7 @@ class ReviewApp:
                 colors=(170, 170, 200), thickness=1.0, thickness_units="screen")
             self.g_frame.value = 0
             self._show_frame(0)
+            frame_view(self.server, np.concatenate([c.x.reshape(-1, 3), c.box_pos]))  # the hand and the box fill the view
 
     def _refresh_info(self) -> None:
         c, e = self.clip, self.store.entry(self.clip.id)
