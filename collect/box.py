@@ -1,135 +1,35 @@
-"""The ArUco-marked box: its model file, marker detection and the fused box pose.
+"""The ArUco-marked box: marker detection, the fused box pose and the printable faces.
 
-Frames: the box frame has its origin at the box centre; each face carries one
-square marker whose own frame (OpenCV ArUco convention) has its origin at the
-marker centre, x to the right, y up and z out of the face. A marker's corners
-in its own frame are, in detection order, top-left, top-right, bottom-right,
-bottom-left: ``(-s/2, s/2, 0), (s/2, s/2, 0), (s/2, -s/2, 0), (-s/2, -s/2, 0)``
-for marker side ``s`` (metres). A pose ``(position, quat_xyzw)`` maps box
-coordinates to world coordinates: ``X_w = R(q) X_b + position``.
-
-Box model JSON (``format: cchp.box``, version 1)::
-
-    {"format": "cchp.box", "version": 1, "dictionary": "DICT_4X4_50",
-     "marker_size_m": 0.07, "size_m": [0.1, 0.1, 0.1],
-     "faces": [{"name": "+x", "marker_id": 0,
-                "R": [[...3x3 marker->box...]], "t": [0.05, 0, 0]}, ...]}
+The model itself (faces, marker ids, the ``cchp.box`` file and its checks) is
+:mod:`collect.box_model`; its names are re-exported here. A pose
+``(position, quat_xyzw)`` maps box coordinates to world coordinates:
+``X_w = R(q) X_b + position`` (metres).
 
 Pose estimation (:func:`estimate_box_pose`): every detected marker of every
 camera gives up to two candidate poses (``SOLVEPNP_IPPE_SQUARE``); the
 candidate (or the prior) that explains the most markers wins, markers it
 does not explain are rejected as outliers, and the pose is refined by
 Levenberg-Marquardt over all corners of the remaining markers in all views.
+How many markers were rejected is part of the result (``n_rejected``): a
+model whose face layout does not match the cube rejects markers in most
+frames (:mod:`collect.box_fit`).
 """
 
 from __future__ import annotations
 
-import json
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
-from pathlib import Path
 
 import numpy as np
 
 from cchp.core.errors import DataError
 from cchp.core.so3 import exp_map, from_matrix, to_matrix
-from cchp.core.files import atomic_write_bytes, read_json
+from collect.box_model import BoxFace, BoxModel, cube_box, default_box, face_turn_deg
 from collect.geometry import CameraModel
 
-_DICTIONARIES = ("DICT_4X4_50", "DICT_4X4_100", "DICT_4X4_250", "DICT_5X5_50", "DICT_5X5_100",
-                 "DICT_6X6_50", "DICT_6X6_100", "DICT_ARUCO_ORIGINAL", "DICT_APRILTAG_36h11")
-
-
-@dataclass(frozen=True, eq=False)
-class BoxFace:
-    """One face: marker ``marker_id`` with pose ``R`` (3, 3), ``t`` (3,) metres, marker frame -> box frame."""
-
-    name: str
-    marker_id: int
-    R: np.ndarray
-    t: np.ndarray
-
-    def __post_init__(self) -> None:
-        R = np.asarray(self.R, dtype=float)
-        t = np.asarray(self.t, dtype=float)
-        if R.shape != (3, 3) or t.shape != (3,) or not np.all(np.isfinite(R)) or not np.all(np.isfinite(t)):
-            raise DataError(f"box face {self.name}: R must be (3, 3) and t (3,), finite")
-        if not np.allclose(R @ R.T, np.eye(3), atol=1e-6) or np.linalg.det(R) < 0:
-            raise DataError(f"box face {self.name}: R is not a rotation matrix")
-        object.__setattr__(self, "R", R)
-        object.__setattr__(self, "t", t)
-
-
-@dataclass(frozen=True, eq=False)
-class BoxModel:
-    """Marker dictionary name, marker side (m), box size (m, x y z) and the faces."""
-
-    dictionary: str
-    marker_size_m: float
-    size_m: tuple[float, float, float]
-    faces: tuple[BoxFace, ...]
-
-    def __post_init__(self) -> None:
-        if self.dictionary not in _DICTIONARIES:
-            raise DataError(f"unknown marker dictionary {self.dictionary!r}; use one of {', '.join(_DICTIONARIES)}")
-        if not 0 < self.marker_size_m < 1:
-            raise DataError("marker_size_m must be in (0, 1) metres")
-        ids = [f.marker_id for f in self.faces]
-        if not ids or len(set(ids)) != len(ids):
-            raise DataError(f"box faces need distinct marker ids, got {ids}")
-        object.__setattr__(self, "size_m", tuple(float(s) for s in self.size_m))
-
-    @property
-    def marker_ids(self) -> tuple[int, ...]:
-        return tuple(f.marker_id for f in self.faces)
-
-    def to_dict(self) -> dict:
-        return {"format": "cchp.box", "version": 1, "dictionary": self.dictionary,
-                "marker_size_m": self.marker_size_m, "size_m": list(self.size_m),
-                "faces": [{"name": f.name, "marker_id": f.marker_id, "R": f.R.tolist(), "t": f.t.tolist()}
-                          for f in self.faces]}
-
-    @classmethod
-    def from_dict(cls, d: Mapping) -> "BoxModel":
-        if not isinstance(d, Mapping) or d.get("format") != "cchp.box":
-            raise DataError("not a box model file (format must be 'cchp.box')")
-        if d.get("version") != 1:
-            raise DataError(f"unsupported box model version {d.get('version')!r} (this toolkit reads 1)")
-        try:
-            faces = tuple(BoxFace(str(f["name"]), int(f["marker_id"]), np.array(f["R"], float),
-                                  np.array(f["t"], float)) for f in d["faces"])
-            return cls(str(d["dictionary"]), float(d["marker_size_m"]), tuple(d["size_m"]), faces)
-        except (KeyError, TypeError, ValueError) as e:
-            raise DataError(f"malformed box model: {e}") from e
-
-    def save(self, path: str | Path) -> None:
-        atomic_write_bytes(path, json.dumps(self.to_dict(), indent=2).encode())
-
-    @classmethod
-    def load(cls, path: str | Path) -> "BoxModel":
-        return cls.from_dict(read_json(path, "box model"))
-
-
-def _face_rotation(normal: np.ndarray, x_axis: np.ndarray) -> np.ndarray:
-    z = normal / np.linalg.norm(normal)
-    x = x_axis / np.linalg.norm(x_axis)
-    return np.stack([x, np.cross(z, x), z], axis=1)  # columns: marker axes in the box frame
-
-
-def default_box(side_m: float = 0.12, marker_size_m: float = 0.09) -> BoxModel:
-    """A cube of side ``side_m`` with one DICT_4X4_50 marker per face, ids 0..5 on +x -x +y -y +z -z.
-
-    Marker "up" (its y axis) is box +z on the four side faces, +y on the top and -y on the bottom
-    (the layout the synthetic users' box uses, ``collect.synth.box_markers``).
-    """
-    if not 0 < marker_size_m < side_m:
-        raise DataError("the marker must be smaller than the cube face")
-    e = np.eye(3)
-    spec = [("+x", e[0], e[2]), ("-x", -e[0], e[2]), ("+y", e[1], e[2]),
-            ("-y", -e[1], e[2]), ("+z", e[2], e[1]), ("-z", -e[2], -e[1])]
-    faces = tuple(BoxFace(name, i, _face_rotation(n, np.cross(up, n)), n * side_m / 2)
-                  for i, (name, n, up) in enumerate(spec))
-    return BoxModel("DICT_4X4_50", marker_size_m, (side_m, side_m, side_m), faces)
+__all__ = ["BoxFace", "BoxModel", "BoxPose", "BoxPoseConfig", "cube_box", "default_box", "detect_markers",
+           "estimate_box_pose", "make_detector", "marker_corners_box_frame", "marker_corners_marker_frame",
+           "printable_faces"]
 
 
 def marker_corners_marker_frame(marker_size_m: float) -> np.ndarray:
@@ -166,7 +66,9 @@ class BoxPose:
     """Box pose in the world frame: ``position`` (3,) m, ``quat_xyzw`` (4,) unit (box -> world).
 
     NaN position/quaternion with ``valid=False`` and a reason in ``flags`` when no usable marker was seen.
-    ``n_markers`` counts inlier marker observations over all cameras; ``reproj_px`` is the RMS corner error.
+    ``n_markers`` counts inlier marker observations over all cameras, ``n_rejected`` the observations
+    rejected as outliers (their corners more than ``outlier_px`` from where the pose puts them);
+    ``reproj_px`` is the RMS corner error of the inliers, undistorted pixels.
     """
 
     position: np.ndarray
@@ -175,6 +77,7 @@ class BoxPose:
     reproj_px: float
     valid: bool
     flags: tuple[str, ...] = field(default_factory=tuple)
+    n_rejected: int = 0
 
     @property
     def R(self) -> np.ndarray:
@@ -182,8 +85,9 @@ class BoxPose:
         return to_matrix(self.quat_xyzw)
 
     @classmethod
-    def invalid(cls, *flags: str, n_markers: int = 0) -> "BoxPose":
-        return cls(np.full(3, np.nan), np.full(4, np.nan), n_markers, float("nan"), False, tuple(flags))
+    def invalid(cls, *flags: str, n_markers: int = 0, n_rejected: int = 0,
+                reproj_px: float = float("nan")) -> "BoxPose":
+        return cls(np.full(3, np.nan), np.full(4, np.nan), n_markers, reproj_px, False, tuple(flags), n_rejected)
 
 
 def make_detector(model: BoxModel):
@@ -379,7 +283,7 @@ def estimate_box_pose(cameras: Sequence[CameraModel], detections_per_cam: Sequen
         cands.append((prior.R, np.asarray(prior.position, float)))
     R, t, inl = _best_candidate(corners, cands, prior, cfg)
     if not inl.any():
-        return BoxPose.invalid("no_consistent_markers")
+        return BoxPose.invalid("no_consistent_markers", n_rejected=len(inl))
     for _ in range(2):
         R, t, rms = _refine(corners.subset(inl), R, t, cfg.lm_iterations)
         new_inl = _marker_errors(corners, R, t) < cfg.outlier_px
@@ -392,19 +296,25 @@ def estimate_box_pose(cameras: Sequence[CameraModel], detections_per_cam: Sequen
     if len(cameras) > 1 and len({o[0] for o, k in zip(corners.obs, inl) if k}) == 1:
         flags.append("single_camera")
     n_used = int(inl.sum())
+    n_out = len(inl) - n_used
     if n_used == 1:
         flags.append("single_marker")
     if not rms <= cfg.max_reproj_px:
-        return BoxPose.invalid("high_reprojection", *flags, n_markers=n_used)
+        return BoxPose.invalid("high_reprojection", *flags, n_markers=n_used, n_rejected=n_out, reproj_px=rms)
     if prior is not None and n_used == 1 and (np.linalg.norm(t - prior.position) > cfg.max_jump_m
                                               or _angle_deg(R, prior.R) > cfg.max_jump_deg):
-        return BoxPose.invalid("jump_rejected", *flags, n_markers=n_used)
-    return BoxPose(np.array(t), from_matrix(R), n_used, rms, True, tuple(flags))
+        return BoxPose.invalid("jump_rejected", *flags, n_markers=n_used, n_rejected=n_out)
+    return BoxPose(np.array(t), from_matrix(R), n_used, rms, True, tuple(flags), n_out)
 
 
 def printable_faces(model: BoxModel, dpi: int = 300) -> np.ndarray:
     """(H, W) uint8 sheet with every face of ``model`` at true scale (marker centred on its face square,
-    a thin cut line around each face, the id and face name underneath)."""
+    a thin cut line around each face, the id and face name underneath).
+
+    The top of each square is the edge a cube face's upright marker points to (box +z on the side faces,
+    +y on the top face, -y on the bottom face); a turned marker (:func:`collect.box_model.face_turn_deg`, a
+    multiple of 90 degrees) is printed turned inside its square, so gluing every square upright puts every
+    marker where the model says."""
     import cv2
 
     if not 72 <= dpi <= 1200:
@@ -421,8 +331,11 @@ def printable_faces(model: BoxModel, dpi: int = 300) -> np.ndarray:
     for k, f in enumerate(model.faces):
         y, x = gap + (k // cols) * (face_px + 3 * gap), gap + (k % cols) * (face_px + gap)
         cv2.rectangle(sheet, (x - 1, y - 1), (x + face_px, y + face_px), 180, 1)
-        sheet[y + off:y + off + marker_px, x + off:x + off + marker_px] = cv2.aruco.generateImageMarker(
-            dictionary, f.marker_id, marker_px, borderBits=1)
-        cv2.putText(sheet, f"id {f.marker_id} face {f.name}", (x, y + face_px + 2 * gap), cv2.FONT_HERSHEY_SIMPLEX,
+        turn = face_turn_deg(f) or 0.0
+        quarter = int(round(turn / 90.0)) % 4 if abs(turn / 90.0 - round(turn / 90.0)) < 1e-6 else 0
+        marker = cv2.aruco.generateImageMarker(dictionary, f.marker_id, marker_px, borderBits=1)
+        sheet[y + off:y + off + marker_px, x + off:x + off + marker_px] = np.rot90(marker, quarter)
+        label = f"id {f.marker_id} face {f.name}" + (f" turned {turn:.0f}" if turn else "")
+        cv2.putText(sheet, label, (x, y + face_px + 2 * gap), cv2.FONT_HERSHEY_SIMPLEX,
                     gap / 40, 0, max(1, gap // 30), cv2.LINE_AA)
     return sheet

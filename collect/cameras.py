@@ -74,6 +74,10 @@ class FrameSource(ABC):
             self._opened = False
             self._close()
 
+    def frame_name(self, index: int) -> str:
+        """A name for people of frame ``index`` (a file name for image folders)."""
+        return f"{self.name} frame {index}"
+
     def read(self) -> Frame | None:
         """The next frame, or None when the source ended (see ``end_reason``)."""
         if not self._opened:
@@ -173,6 +177,9 @@ class VideoFileSource(FrameSource):
             self._cap.release()
             self._cap = None
 
+    def frame_name(self, index: int) -> str:
+        return f"{self.path.name} frame {index}"
+
 
 def _number_key(p: Path) -> tuple:
     return tuple(int(x) if x.isdigit() else x for x in re.split(r"(\d+)", p.name))
@@ -208,6 +215,9 @@ class ImageFolderSource(FrameSource):
             self.end_reason = f"unreadable image {p.name}"
             return None
         return img, self.start_ns + int(round(self._index * 1e9 / self.fps))
+
+    def frame_name(self, index: int) -> str:
+        return self._files[index].name if 0 <= index < len(self._files) else super().frame_name(index)
 
 
 class DeviceSource(FrameSource):

@@ -1,101 +1,19 @@
-"""`cchp collect board | calibrate | record`: the capture commands (heavy imports inside the handlers)."""
+"""`cchp collect box | board | calibrate | record`: the capture commands (heavy imports inside the handlers).
+
+``box`` lives in :mod:`collect.cli_box`, ``board`` in :mod:`collect.cli_board`, ``calibrate`` in
+:mod:`collect.cli_calibrate`; this module registers them and holds ``record``.
+"""
 
 from __future__ import annotations
 
 import argparse
 import sys
 
-from cchp.core.commands import CommandTree, add_out, resolve_out
+from cchp.core.commands import CommandTree, add_out
 from cchp.core.errors import UsageError
-
-
-def _board_spec(args: argparse.Namespace):
-    from collect.board import BoardSpec
-
-    try:
-        sx, sy = (int(v) for v in args.squares.lower().split("x"))
-    except ValueError as e:
-        raise UsageError(f"--squares must look like 7x5, got {args.squares!r}") from e
-    return BoardSpec(sx, sy, args.square_mm / 1000, args.marker_mm / 1000, args.dictionary)
-
-
-def _add_board_args(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--squares", default="7x5", help="squares across x down (default 7x5)")
-    p.add_argument("--square-mm", type=float, default=40.0, help="printed square side, mm (default 40)")
-    p.add_argument("--marker-mm", type=float, default=30.0, help="printed marker side, mm (default 30)")
-    p.add_argument("--dictionary", default="DICT_5X5_100", help="ArUco dictionary (default DICT_5X5_100)")
-
-
-def _board(args: argparse.Namespace) -> int:
-    import json
-    from pathlib import Path
-
-    from cchp.core.console import emit
-    from cchp.core.files import atomic_write_bytes
-    from collect.board import write_printable
-
-    spec = _board_spec(args)
-    out = write_printable(spec, resolve_out(args), dpi=args.dpi)
-    spec_path = Path(out).with_suffix(".json")
-    atomic_write_bytes(spec_path, json.dumps({"format": "cchp.board", "version": 1, **spec.to_dict()}, indent=2).encode())
-    w, h = spec.size_m
-    emit({"image": str(out), "board": str(spec_path), "dpi": args.dpi, "width_mm": w * 1000, "height_mm": h * 1000},
-         args.json, lambda r: f"wrote {r['image']} ({r['width_mm']:.0f} x {r['height_mm']:.0f} mm at {r['dpi']} dpi, "
-                              f"print at 100% scale) and {r['board']}")
-    return 0
-
-
-def _load_board(path: str):
-
-    from cchp.core.errors import DataError
-    from collect.board import BoardSpec
-
-    from cchp.core.files import read_json
-
-    d = read_json(path, "board")
-    if not isinstance(d, dict) or d.get("format") != "cchp.board":
-        raise DataError(f"{path} is not a board file (write one with `cchp collect board`)")
-    return BoardSpec.from_dict(d)
-
-
-def _read_images(spec: str, name: str, every: int, limit: int) -> list:
-    import cv2
-
-    from cchp.core.console import progress
-    from collect.cameras import DeviceSource, RealSenseSource, open_source
-
-    src = open_source(spec, name, start_ns=0)
-    if isinstance(src, (DeviceSource, RealSenseSource)):
-        raise UsageError("calibrate reads image folders or video files; record the board views first")
-    out = []
-    with src:
-        for i in progress(iter(src.read, None), f"reading {name}", unit="frame"):
-            if i.index % every == 0:
-                out.append(cv2.cvtColor(i.image, cv2.COLOR_BGR2GRAY))
-            if len(out) >= limit:
-                break
-    return out
-
-
-def _calibrate(args: argparse.Namespace) -> int:
-    from cchp.core.console import emit
-    from collect.calibrate import CalibrationConfig, calibrate_stereo
-
-    spec = _load_board(args.board) if args.board else _board_spec(args)
-    if args.every < 1:
-        raise UsageError("--every must be >= 1")
-    imgs0 = _read_images(args.cam0, "cam0", args.every, args.max_views)
-    imgs1 = _read_images(args.cam1, "cam1", args.every, args.max_views)
-    cfg = CalibrationConfig(max_rms_px=args.max_rms, max_epipolar_px=args.max_epipolar, world_index=args.world_index)
-    cal = calibrate_stereo(imgs0, imgs1, spec, cfg, serials=(args.serial0, args.serial1))
-    cal.save(args.out)
-    m = cal.metrics
-    emit({"output": args.out, **m}, args.json,
-         lambda r: (f"wrote {r['output']}: RMS cam0 {m['rms_px']['cam0']:.3f} px, cam1 {m['rms_px']['cam1']:.3f} px, "
-                    f"stereo {m['stereo_rms_px']:.3f} px, epipolar {m['epipolar_px']:.3f} px, "
-                    f"baseline {m['baseline_m'] * 1000:.1f} mm; views used {m['views_used']}, "
-                    f"rejected {m['views_rejected']}"))
-    return 0
+from collect.cli_board import add_board_command
+from collect.cli_box import add_box_command
+from collect.cli_calibrate import add_calibrate_command
 
 
 def _detector(spec: str, calib, live: bool):
@@ -184,11 +102,18 @@ def _record(args: argparse.Namespace) -> int:
         signal.signal(signal.SIGTERM, old[1])
     if sys.stderr.isatty():
         sys.stderr.write("\n")
-    emit(asdict(summary), args.json,
-         lambda r: (f"wrote {r['path']}: {r['pairs']} frame pairs, {r['duration_s']:.1f} s, stopped: "
-                    f"{r['stop_reason']}; box tracked {100 * r['box_valid_fraction']:.0f}%, hand seen "
-                    f"{100 * r['hand_seen_fraction']:.0f}%, health {r['health'] or 'clean'}"))
+    emit(asdict(summary), args.json, _record_summary)
     return 0
+
+
+def _record_summary(r: dict) -> str:
+    """The recorder's summary; a box model that does not fit the markers seen gets its own line."""
+    health = ", ".join(f"{k} {v}" for k, v in sorted(r["health"].items())) or "clean"
+    head = (f"wrote {r['path']}: {r['pairs']} frame pairs, {r['duration_s']:.1f} s, stopped: {r['stop_reason']}; "
+            f"box tracked {100 * r['box_valid_fraction']:.0f}%, hand seen {100 * r['hand_seen_fraction']:.0f}%, "
+            f"health {health}")
+    fit = r.get("box_fit") or {}
+    return head if fit.get("fits") is not False else f"{head}\nwarning: {fit['verdict']}"
 
 
 def _add_record(tree: CommandTree) -> None:
@@ -218,59 +143,8 @@ def _add_record(tree: CommandTree) -> None:
     p.add_argument("--port", type=int, default=8090, help="cue display port (default 8090)")
 
 
-def _box(args: argparse.Namespace) -> int:
-    from pathlib import Path
-
-    import cv2
-
-    from cchp.core.console import emit
-    from cchp.core.errors import DataError
-    from collect.box import default_box, printable_faces
-
-    model = default_box(args.side_mm / 1000, args.marker_mm / 1000)
-    out = Path(resolve_out(args))
-    if out.suffix.lower() != ".json":
-        raise UsageError(f"the box model file must end in .json, got {out.name}")
-    model.save(out)
-    sheet = out.with_suffix(".png")
-    if not cv2.imwrite(str(sheet), printable_faces(model, args.dpi)):
-        raise DataError(f"cannot write {sheet}")
-    emit({"model": str(out), "sheet": str(sheet), "side_mm": args.side_mm, "marker_mm": args.marker_mm},
-         args.json, lambda r: f"wrote {r['model']} and the printable faces {r['sheet']} (print at 100% scale)")
-    return 0
-
-
 def register(tree: CommandTree) -> None:
-    p = tree.command("box", _box, group="collect",
-                     help="write a cube box model (one DICT_4X4_50 marker per face) and its printable faces",
-                     example="cchp collect box -o box.json\ncchp collect box -o box.json --side-mm 100 --marker-mm 75")
-    add_out(p, "box model file (.json); the printable sheet goes next to it (.png)", legacy_positional=True)
-    p.add_argument("--side-mm", type=float, default=120.0, help="cube edge, mm (default 120)")
-    p.add_argument("--marker-mm", type=float, default=90.0, help="printed marker side, mm (default 90)")
-    p.add_argument("--dpi", type=int, default=300, help="print resolution (default 300)")
-
-    p = tree.command("board", _board, group="collect", help="write a printable ChArUco calibration board",
-                     example="cchp collect board -o board.png\ncchp collect board -o board.png --squares 9x6 --square-mm 30")
-    add_out(p, "image to write (.png or .tif); the board file goes next to it", legacy_positional=True)
-    p.add_argument("--dpi", type=int, default=300, help="print resolution (default 300)")
-    _add_board_args(p)
-
-    p = tree.command("calibrate", _calibrate, group="collect",
-                     help="stereo calibration from ChArUco views (world frame = board on the table, view 0)",
-                     example="cchp collect calibrate --cam0 views/cam0 --cam1 views/cam1 --board board.json "
-                             "-o calib.json\ncchp collect calibrate --cam0 c0.mp4 --cam1 c1.mp4 --every 10 "
-                             "-o calib.json --json")
-    p.add_argument("--cam0", required=True, help="image folder or video of camera 0")
-    p.add_argument("--cam1", required=True, help="image folder or video of camera 1 (same moments)")
-    p.add_argument("--board", help="board file from `cchp collect board` (else the --squares ... options)")
-    _add_board_args(p)
-    add_out(p, "calibration JSON to write")
-    p.add_argument("--every", type=int, default=1, help="use every N-th frame of a video (default 1)")
-    p.add_argument("--max-views", type=int, default=200, help="at most this many views per camera")
-    p.add_argument("--world-index", type=int, default=0,
-                   help="index of the view pair with the board lying on the table (default 0)")
-    p.add_argument("--max-rms", type=float, default=1.0, help="refuse above this RMS error, px (default 1.0)")
-    p.add_argument("--max-epipolar", type=float, default=1.5, help="refuse above this epipolar error, px")
-    p.add_argument("--serial0", default="", help="serial number of camera 0 (stored in the calibration)")
-    p.add_argument("--serial1", default="", help="serial number of camera 1")
+    add_box_command(tree)
+    add_board_command(tree)
+    add_calibrate_command(tree)
     _add_record(tree)

@@ -13,6 +13,11 @@ Calibration JSON (``format: cchp.calibration``, version 1)::
                   "dist": [k1, k2, p1, p2, k3],
                   "R": [[...3x3 world->camera...]], "t": [tx, ty, tz]}, ...],
      "metrics": {...reprojection errors, baseline...}}
+
+Every camera is checked when it is built or loaded (:mod:`collect.calib_check`:
+finite ``K`` with positive focal lengths and the principal point inside the
+image, sane distortion, ``R`` a rotation, finite ``t``) and so is the pair (a
+baseline); :meth:`Calibration.load` names the file in its one DataError.
 """
 
 from __future__ import annotations
@@ -25,6 +30,7 @@ import numpy as np
 
 from cchp.core.errors import DataError
 from cchp.core.files import atomic_write_bytes, read_json
+from collect.calib_check import check_camera, check_pair
 
 
 @dataclass(frozen=True, eq=False)
@@ -44,18 +50,15 @@ class CameraModel:
         for name, shape in (("K", (3, 3)), ("R", (3, 3)), ("t", (3,))):
             arr = np.asarray(getattr(self, name), dtype=float)
             if arr.shape != shape or not np.all(np.isfinite(arr)):
-                raise DataError(f"camera {self.name}: {name} must be a finite {shape} array, got {arr.shape}")
+                raise DataError(f"camera {self.name} {name}: must be a finite {shape} array, got shape {arr.shape}")
             object.__setattr__(self, name, arr)
         dist = np.zeros(5)
         d = np.asarray(self.dist, dtype=float).ravel()
         if d.size > 5 or not np.all(np.isfinite(d)):
-            raise DataError(f"camera {self.name}: dist must hold at most 5 finite coefficients")
+            raise DataError(f"camera {self.name} dist: must hold at most 5 finite coefficients [k1, k2, p1, p2, k3]")
         dist[: d.size] = d
         object.__setattr__(self, "dist", dist)
-        if not np.allclose(self.R @ self.R.T, np.eye(3), atol=1e-6) or np.linalg.det(self.R) < 0:
-            raise DataError(f"camera {self.name}: R is not a rotation matrix")
-        if self.width <= 0 or self.height <= 0:
-            raise DataError(f"camera {self.name}: image size must be positive")
+        check_camera(self.name, self.width, self.height, self.K, self.dist, self.R, self.t)
 
     @property
     def center(self) -> np.ndarray:
@@ -102,7 +105,9 @@ class CameraModel:
                        K=np.array(d["K"], dtype=float), dist=np.array(d.get("dist", [0] * 5), dtype=float),
                        R=np.array(d["R"], dtype=float), t=np.array(d["t"], dtype=float),
                        serial=str(d.get("serial", "")))
-        except (KeyError, TypeError, ValueError) as e:
+        except KeyError as e:
+            raise DataError(f"malformed camera entry: field {e} is missing") from e
+        except (TypeError, ValueError) as e:
             raise DataError(f"malformed camera entry: {e}") from e
 
 
@@ -119,6 +124,8 @@ class Calibration:
         names = [c.name for c in self.cameras]
         if len(set(names)) != len(names):
             raise DataError(f"camera names must be unique, got {names}")
+        if len(self.cameras) >= 2:
+            check_pair((self.cameras[0].name, self.cameras[1].name), (self.cameras[0].center, self.cameras[1].center))
 
     def camera(self, name: str) -> CameraModel:
         for c in self.cameras:
@@ -153,7 +160,12 @@ class Calibration:
 
     @classmethod
     def load(cls, path: str | Path) -> "Calibration":
-        return cls.from_dict(read_json(path, "calibration"))
+        """Read and check a calibration file (:mod:`collect.calib_check`); one DataError naming ``path``."""
+        d = read_json(path, "calibration")
+        try:
+            return cls.from_dict(d)
+        except DataError as e:
+            raise DataError(f"calibration {path}: {e}") from e
 
     def save(self, path: str | Path) -> None:
         atomic_write_bytes(path, self.to_json().encode())

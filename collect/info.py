@@ -9,7 +9,9 @@ than ``gap_factor`` times the topic's median interval; the frames a gap is
 estimated to have lost are ``round(gap / median) - 1``. Sequence jumps are
 messages missing from the writer's per-channel counter (written but lost
 later, e.g. by ``recover``). Latency is ``log_time - publish_time`` (median and
-maximum, seconds): how long the recorder took to receive a frame.
+maximum, seconds): how long the recorder took to receive a frame. ``box``
+says how well the box model fitted the markers seen (:mod:`collect.box_fit`,
+from ``/box/track``; None without that topic).
 """
 
 from __future__ import annotations
@@ -24,6 +26,7 @@ import numpy as np
 
 from cchp.core.errors import DataError
 from collect import topics as T
+from collect.box_fit import BoxFit
 from collect.recording import Recording, RecordingError, open_recording
 
 #: topics written once (or at irregular times): no rate or gap statistics for them
@@ -87,6 +90,7 @@ def recording_info(path: str | os.PathLike, config: InfoConfig = InfoConfig(),
     logs: dict[str, list[int]] = {}
     seqs: dict[str, list[int]] = {}
     health: dict[str, int] = {}
+    box = BoxFit()
     total = sum(rec.counts.values())
     it: Iterable = rec.raw_messages()
     if wrap is not None:
@@ -103,7 +107,22 @@ def recording_info(path: str | os.PathLike, config: InfoConfig = InfoConfig(),
                 health[d["kind"]] = health.get(d["kind"], 0) + int(d["count"])
             except (ValueError, KeyError, TypeError) as e:
                 raise RecordingError(f"{rec.path}: malformed /health message ({e})") from e
-    return _assemble(rec, times, logs, seqs, health, config)
+        elif schema_name == "cchp.BoxTrack":
+            _add_box(box, m.data, rec.path)
+    out = _assemble(rec, times, logs, seqs, health, config)
+    out["box"] = box.summary() if box.frames else None
+    return out
+
+
+def _add_box(box: BoxFit, data: bytes, path) -> None:
+    import json
+
+    try:
+        d = json.loads(data)
+        box.add(bool(d["valid"]), int(d["n_markers"]), d.get("n_markers_rejected"), d.get("flags", ()),
+                d["reprojection_error_px"])
+    except (ValueError, KeyError, TypeError) as e:
+        raise RecordingError(f"{path}: malformed /box/track message ({e})") from e
 
 
 def _assemble(rec: Recording, times: dict, logs: dict, seqs: dict, health: dict,
@@ -149,6 +168,9 @@ def format_info(info: dict[str, Any]) -> str:
                      f" {lat:>7}")
     if info["health"]:
         lines += ["", "health      " + ", ".join(f"{k}: {v}" for k, v in sorted(info["health"].items()))]
+    if info.get("box"):
+        b = info["box"]
+        lines += ["", f"box         tracked in {b['tracked']} of {b['frames']} frame pairs; {b['verdict']}"]
     lines.append("")
     for name, values in info["metadata"].items():
         lines.append(f"metadata    {name}: " + ", ".join(f"{k}={v}" for k, v in values.items()))

@@ -20,6 +20,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from cchp.core.errors import DataError
 from collect.geometry import Calibration
 from collect.mcap_parse import (
     FOOTER_LEN,
@@ -96,6 +97,10 @@ class Recording:
             return None
         try:
             return Calibration.from_dict(json.loads(raw))
+        except RecordingError:
+            raise
+        except DataError as e:
+            raise RecordingError(f"{self.path}: calibration.json attachment: {e}") from e
         except (ValueError, UnicodeDecodeError) as e:
             raise RecordingError(f"{self.path}: calibration.json attachment is not valid JSON: {e}") from e
 

@@ -116,9 +116,14 @@ def aruco_message(t_ns: int, cam: str, ids: Sequence[int], corners: np.ndarray) 
 
 
 def box_track_message(t_ns: int, position: np.ndarray | None, quat_xyzw: np.ndarray | None, n_markers: int,
-                      reproj_px: float | None, flags: Sequence[str] = ()) -> dict[str, Any]:
+                      reproj_px: float | None, flags: Sequence[str] = (),
+                      n_rejected: int | None = None) -> dict[str, Any]:
     """cchp.BoxTrack: box pose in the world frame, ``position`` (3,) metres, ``quat_xyzw`` (4,) unit
-    quaternion; either None (or non-finite) means the box was not tracked (``valid`` false)."""
+    quaternion; either None (or non-finite) means the box was not tracked (``valid`` false).
+
+    ``n_markers`` counts the marker observations (all cameras) the pose rests on, ``n_rejected`` (optional
+    field ``n_markers_rejected``; None leaves it out, as older recordings do) those rejected as outliers,
+    ``reproj_px`` the RMS corner error of the inliers, pixels."""
     p = None if position is None else _floats(position)
     q = None if quat_xyzw is None else _floats(quat_xyzw)
     valid = p is not None and q is not None
@@ -131,7 +136,15 @@ def box_track_message(t_ns: int, position: np.ndarray | None, quat_xyzw: np.ndar
         quat = _vec([v / norm for v in q], "xyzw", "quat_xyzw")
     return {"timestamp": stamp(t_ns), "frame_id": "world", "valid": valid, "position": pos,
             "orientation": quat, "n_markers": int(n_markers), "reprojection_error_px": _number_or_null(reproj_px),
-            "flags": [str(f) for f in flags], "version": VERSION}
+            "flags": [str(f) for f in flags], "version": VERSION} | _rejected(n_rejected)
+
+
+def _rejected(n: int | None) -> dict[str, int]:
+    if n is None:
+        return {}
+    if int(n) < 0:
+        raise DataError(f"n_rejected counts rejected marker observations (>= 0), got {n}")
+    return {"n_markers_rejected": int(n)}
 
 
 def cue_message(t_ns: int, event: str, cue: CueSpec, protocol: Protocol) -> dict[str, Any]:

@@ -12,6 +12,11 @@ message's ``publish_time`` is the capture time (of the frame, or the pair's
 mean); its ``log_time`` is the wall-clock time the recorder received the
 frame or produced the result.
 
+The returned summary says how well the box model fitted the markers seen
+(``box_fit``, :mod:`collect.box_fit`): a model whose face ids or marker turns
+differ from the cube rejects markers in most frames, and the command line
+prints "box model does not fit the markers seen" with the numbers.
+
 The file is finished cleanly on the end of a source, a stalled camera,
 ``stop`` being set, the end of the protocol, ``max_seconds`` or Ctrl-C; a
 crash or SIGKILL leaves a file whose closed chunks (one a second at most)
@@ -20,7 +25,6 @@ crash or SIGKILL leaves a file whose closed chunks (one a second at most)
 
 from __future__ import annotations
 
-import base64
 import threading
 import time
 import uuid
@@ -31,8 +35,9 @@ from pathlib import Path
 import numpy as np
 
 from cchp.core.errors import DataError
-from collect import messages, topics
+from collect import messages, topics, viz
 from collect.box import BoxModel, BoxPose, detect_markers, estimate_box_pose, make_detector
+from collect.box_fit import BoxFit
 from collect.cameras import FrameSource
 from collect.cue_display import ScheduledCue, cue_schedule
 from collect.detectors.base import DetectorError, HandDetector, Keypoints2D
@@ -96,7 +101,7 @@ class RecordStatus:
 
 @dataclass
 class RecordingSummary:
-    """What a recording run produced (JSON-able via ``vars``)."""
+    """What a recording run produced (JSON-able via ``vars``); ``box_fit``: :meth:`collect.box_fit.BoxFit.summary`."""
 
     path: str
     recording_id: str
@@ -108,6 +113,7 @@ class RecordingSummary:
     box_valid_fraction: float
     hand_seen_fraction: float
     cues_written: int
+    box_fit: dict = field(default_factory=dict)
 
 
 def check_sources(calibration: Calibration, sources: tuple[FrameSource, FrameSource]) -> None:
@@ -118,13 +124,13 @@ def check_sources(calibration: Calibration, sources: tuple[FrameSource, FrameSou
         raise DataError("the two sources must be different cameras")
 
 
-def _jpeg(image: np.ndarray, quality: int) -> str:
+def _jpeg(image: np.ndarray, quality: int) -> bytes:
     import cv2
 
     ok, buf = cv2.imencode(".jpg", image, [cv2.IMWRITE_JPEG_QUALITY, quality])
     if not ok:
         raise DataError("JPEG encoding failed")
-    return base64.b64encode(buf.tobytes()).decode("ascii")
+    return buf.tobytes()
 
 
 def session_metadata(cfg: RecorderConfig, protocol: Protocol | None, sources, recording_id: str) -> dict:
@@ -153,6 +159,7 @@ class _Session:
         self.health: dict[str, int] = {}
         self.status = RecordStatus(fps={s.name: 0.0 for s in sources}, frames={s.name: 0 for s in sources})
         self.n_box_valid = self.n_hand = self.cues_written = 0
+        self.box_fit = BoxFit()
         self.last_pair_t = 0
         self._fps_window: dict[str, list[float]] = {s.name: [] for s in sources}
 
@@ -184,8 +191,8 @@ class _Session:
                      frame.t_ns, recv)
         if self.cfg.save_images:
             self.w.write(topics.per_camera(topics.IMAGE, cam_name), "foxglove.CompressedImage",
-                         {"timestamp": messages.stamp(frame.t_ns), "frame_id": cam_name,
-                          "data": _jpeg(frame.image, self.cfg.jpeg_quality), "format": "jpeg"}, frame.t_ns, recv)
+                         viz.compressed_image(frame.t_ns, cam_name, _jpeg(frame.image, self.cfg.jpeg_quality)),
+                         frame.t_ns, recv)
         self.status.frames[cam_name] += 1
         win = self._fps_window[cam_name]
         win.append(frame.t_ns / 1e9)
@@ -212,7 +219,8 @@ class _Session:
         pose = estimate_box_pose(self.cams, [d0, d1], self.model, prior=prior)
         now = time.time_ns()
         self.w.write_box(t_ns, pose.position, pose.quat_xyzw, pose.n_markers, pose.reproj_px, pose.flags,
-                         log_time_ns=now)
+                         log_time_ns=now, n_rejected=pose.n_rejected)
+        self.box_fit.add(pose.valid, pose.n_markers, pose.n_rejected, pose.flags, pose.reproj_px)
         if pose.valid:
             self.prior, self.prior_t = pose, t_ns
             self.n_box_valid += 1
@@ -296,7 +304,7 @@ def record(path: str | Path, sources: tuple[FrameSource, FrameSource], calibrati
     n = max(sess.status.pairs, 1)
     return RecordingSummary(str(path), rec_id, reason, sess.status.pairs, dict(sess.status.frames),
                             sess.status.elapsed_s, dict(sess.health), sess.n_box_valid / n, sess.n_hand / n,
-                            sess.cues_written)
+                            sess.cues_written, sess.box_fit.summary())
 
 
 def _run(sess: _Session, sources, firsts, cfg: RecorderConfig, status, stop) -> str:

@@ -245,12 +245,14 @@ class RecordingWriter:
                       pub, log)
 
     def write_box(self, t_ns: int, position: Any, quat_xyzw: Any, n_markers: int, reproj_px: float | None,
-                  flags: Any = (), *, log_time_ns: int | None = None, viz_topics: bool = True) -> None:
+                  flags: Any = (), *, log_time_ns: int | None = None, viz_topics: bool = True,
+                  n_rejected: int | None = None) -> None:
         """One box track on ``/box/track``; for a valid pose, with ``viz_topics``, also ``/box/pose``
-        (PoseInFrame) and the world -> box ``/tf``. ``position`` (3,) m, ``quat_xyzw`` (4,), world frame."""
+        (PoseInFrame) and the world -> box ``/tf``. ``position`` (3,) m, ``quat_xyzw`` (4,), world frame;
+        ``n_rejected``: marker observations rejected as outliers (None: not recorded)."""
         from collect import messages, topics, viz
 
-        msg = messages.box_track_message(t_ns, position, quat_xyzw, n_markers, reproj_px, flags)
+        msg = messages.box_track_message(t_ns, position, quat_xyzw, n_markers, reproj_px, flags, n_rejected)
         self.write(topics.BOX_TRACK, "cchp.BoxTrack", msg, t_ns, log_time_ns)
         if viz_topics and msg["valid"]:
             self.write(topics.BOX_POSE, "foxglove.PoseInFrame", viz.box_pose_in_frame(t_ns, position, quat_xyzw),

@@ -2,14 +2,17 @@
 
 Two families, both written into each MCAP file with encoding ``jsonschema``:
 
-- Foxglove well-known schemas under their exact names and field layouts
-  (``foxglove.CompressedImage``, ``foxglove.CameraCalibration``,
+- Foxglove well-known schemas under their exact names, field layouts and
+  required fields (``foxglove.CompressedImage``, ``foxglove.CameraCalibration``,
   ``foxglove.FrameTransform``, ``foxglove.PoseInFrame``,
   ``foxglove.SceneUpdate``, ``foxglove.ImageAnnotations``), so that a
-  recording opens in Foxglove without conversion. As in Foxglove, their
-  fields are optional.
-- Project schemas ``cchp.<Name>``: every field required, no extra fields,
-  ``"version": 1``. A change of meaning bumps the version.
+  recording opens in Foxglove without conversion. They are the JSON schemas
+  Foxglove publishes (``@foxglove/schemas``, checked against a vendored copy
+  in the tests) less their descriptions: a field Foxglove requires is
+  required here (a SceneEntity carries every primitive array, empty or not).
+- Project schemas ``cchp.<Name>``: every field required unless listed in
+  :data:`OPTIONAL` (fields added later; older files lack them), no extra
+  fields, ``"version": 1``. A change of meaning bumps the version.
 
 Missing numbers are JSON ``null`` (JSON has no NaN); readers turn them into
 NaN. Times are ``{"sec": int, "nsec": int}`` (nanoseconds split, Foxglove
@@ -36,14 +39,24 @@ _STR = {"type": "string"}
 _BOOL = {"type": "boolean"}
 
 
-def _obj(props: dict, title: str | None = None, strict: bool = False) -> dict:
+def _obj(props: dict, title: str | None = None, strict: bool = False, required: bool | tuple = False) -> dict:
+    """An object schema; ``strict``: every field required and no other allowed; ``required``: every field
+    required (True) or the fields named; ``additionalProperties`` is left open unless ``strict``."""
     out: dict[str, Any] = {"type": "object", "properties": props}
     if title:
         out["title"] = title
-    if strict:
+    if strict or required is True:
         out["required"] = list(props)
+    elif required:
+        out["required"] = list(required)
+    if strict:
         out["additionalProperties"] = False
     return out
+
+
+def _fox(props: dict, title: str | None = None, optional: tuple[str, ...] = ()) -> dict:
+    """A Foxglove object: every field required except ``optional`` (Foxglove's later additions)."""
+    return _obj(props, title, required=tuple(k for k in props if k not in optional))
 
 
 def _arr(items: dict, n: int | None = None) -> dict:
@@ -57,12 +70,13 @@ def _arr(items: dict, n: int | None = None) -> dict:
 TIME = _obj({"sec": {"type": "integer", "minimum": 0},
              "nsec": {"type": "integer", "minimum": 0, "maximum": 999_999_999}}, "time")
 DURATION = _obj({"sec": _INT, "nsec": {"type": "integer", "minimum": 0, "maximum": 999_999_999}}, "duration")
-VECTOR3 = _obj({"x": _NUM, "y": _NUM, "z": _NUM}, "foxglove.Vector3")
-POINT3 = _obj({"x": _NUM, "y": _NUM, "z": _NUM}, "foxglove.Point3")
-POINT2 = _obj({"x": _NUM, "y": _NUM}, "foxglove.Point2")
-QUATERNION = _obj({"x": _NUM, "y": _NUM, "z": _NUM, "w": _NUM}, "foxglove.Quaternion")
-POSE = _obj({"position": VECTOR3, "orientation": QUATERNION}, "foxglove.Pose")
-COLOR = _obj({"r": _NUM, "g": _NUM, "b": _NUM, "a": _NUM}, "foxglove.Color")
+VECTOR3 = _fox({"x": _NUM, "y": _NUM, "z": _NUM}, "foxglove.Vector3")
+POINT3 = _fox({"x": _NUM, "y": _NUM, "z": _NUM}, "foxglove.Point3")
+POINT2 = _fox({"x": _NUM, "y": _NUM}, "foxglove.Point2")
+QUATERNION = _fox({"x": _NUM, "y": _NUM, "z": _NUM, "w": _NUM}, "foxglove.Quaternion")
+POSE = _fox({"position": VECTOR3, "orientation": QUATERNION}, "foxglove.Pose")
+COLOR = _fox({"r": _NUM, "g": _NUM, "b": _NUM, "a": _NUM}, "foxglove.Color")
+KEY_VALUE = _fox({"key": _STR, "value": _STR}, "foxglove.KeyValuePair")
 _BYTES = {"type": "string", "contentEncoding": "base64"}
 
 
@@ -70,58 +84,66 @@ def _enum(title: str, values: dict[str, int]) -> dict:
     return {"title": title, "oneOf": [{"title": k, "const": v} for k, v in values.items()]}
 
 
+def _primitives() -> dict[str, dict]:
+    """The SceneEntity primitive arrays' item schemas, by field name."""
+    idx = _arr({"type": "integer", "minimum": 0})
+    return {
+        "arrows": _fox({"pose": POSE, "shaft_length": _NUM, "shaft_diameter": _NUM, "head_length": _NUM,
+                        "head_diameter": _NUM, "color": COLOR}, "foxglove.ArrowPrimitive"),
+        "cubes": _fox({"pose": POSE, "size": VECTOR3, "color": COLOR}, "foxglove.CubePrimitive"),
+        "spheres": _fox({"pose": POSE, "size": VECTOR3, "color": COLOR}, "foxglove.SpherePrimitive"),
+        "cylinders": _fox({"pose": POSE, "size": VECTOR3, "bottom_scale": _NUM, "top_scale": _NUM, "color": COLOR},
+                          "foxglove.CylinderPrimitive"),
+        "lines": _fox({"type": _enum("foxglove.LineType", {"LINE_STRIP": 0, "LINE_LOOP": 1, "LINE_LIST": 2}),
+                       "pose": POSE, "thickness": _NUM, "scale_invariant": _BOOL, "points": _arr(POINT3),
+                       "color": COLOR, "colors": _arr(COLOR), "indices": idx}, "foxglove.LinePrimitive"),
+        "triangles": _fox({"pose": POSE, "points": _arr(POINT3), "color": COLOR, "colors": _arr(COLOR),
+                           "indices": idx}, "foxglove.TriangleListPrimitive"),
+        "texts": _fox({"pose": POSE, "billboard": _BOOL, "font_size": _NUM, "scale_invariant": _BOOL,
+                       "color": COLOR, "text": _STR}, "foxglove.TextPrimitive"),
+        "models": _fox({"pose": POSE, "scale": VECTOR3, "color": COLOR, "override_color": _BOOL, "url": _STR,
+                        "media_type": _STR, "data": _BYTES}, "foxglove.ModelPrimitive"),
+    }
+
+
 def _scene_update() -> dict:
-    arrow = _obj({"pose": POSE, "shaft_length": _NUM, "shaft_diameter": _NUM, "head_length": _NUM,
-                  "head_diameter": _NUM, "color": COLOR}, "foxglove.ArrowPrimitive")
-    cube = _obj({"pose": POSE, "size": VECTOR3, "color": COLOR}, "foxglove.CubePrimitive")
-    sphere = _obj({"pose": POSE, "size": VECTOR3, "color": COLOR}, "foxglove.SpherePrimitive")
-    cylinder = _obj({"pose": POSE, "size": VECTOR3, "bottom_scale": _NUM, "top_scale": _NUM, "color": COLOR},
-                    "foxglove.CylinderPrimitive")
-    line = _obj({"type": _enum("foxglove.LineType", {"LINE_STRIP": 0, "LINE_LOOP": 1, "LINE_LIST": 2}),
-                 "pose": POSE, "thickness": _NUM, "scale_invariant": _BOOL, "points": _arr(POINT3),
-                 "color": COLOR, "colors": _arr(COLOR), "indices": _arr({"type": "integer", "minimum": 0})},
-                "foxglove.LinePrimitive")
-    triangles = _obj({"pose": POSE, "points": _arr(POINT3), "color": COLOR, "colors": _arr(COLOR),
-                      "indices": _arr({"type": "integer", "minimum": 0})}, "foxglove.TriangleListPrimitive")
-    text = _obj({"pose": POSE, "billboard": _BOOL, "font_size": _NUM, "scale_invariant": _BOOL,
-                 "color": COLOR, "text": _STR}, "foxglove.TextPrimitive")
-    model = _obj({"pose": POSE, "scale": VECTOR3, "color": COLOR, "override_color": _BOOL, "url": _STR,
-                  "media_type": _STR, "data": _BYTES}, "foxglove.ModelPrimitive")
-    kv = _obj({"key": _STR, "value": _STR}, "foxglove.KeyValuePair")
-    entity = _obj({"timestamp": TIME, "frame_id": _STR, "id": _STR, "lifetime": DURATION,
-                   "frame_locked": _BOOL, "metadata": _arr(kv), "arrows": _arr(arrow), "cubes": _arr(cube),
-                   "spheres": _arr(sphere), "cylinders": _arr(cylinder), "lines": _arr(line),
-                   "triangles": _arr(triangles), "texts": _arr(text), "models": _arr(model)},
+    entity = _fox({"timestamp": TIME, "frame_id": _STR, "id": _STR, "lifetime": DURATION, "frame_locked": _BOOL,
+                   "metadata": _arr(KEY_VALUE), **{k: _arr(v) for k, v in _primitives().items()}},
                   "foxglove.SceneEntity")
-    deletion = _obj({"timestamp": TIME, "type": _enum("foxglove.SceneEntityDeletionType",
+    deletion = _fox({"timestamp": TIME, "type": _enum("foxglove.SceneEntityDeletionType",
                                                       {"MATCHING_ID": 0, "ALL": 1}), "id": _STR},
                     "foxglove.SceneEntityDeletion")
-    return _obj({"deletions": _arr(deletion), "entities": _arr(entity)})
+    return _fox({"deletions": _arr(deletion), "entities": _arr(entity)})
 
 
 def _image_annotations() -> dict:
-    circle = _obj({"timestamp": TIME, "position": POINT2, "diameter": _NUM, "thickness": _NUM,
-                   "fill_color": COLOR, "outline_color": COLOR}, "foxglove.CircleAnnotation")
-    points = _obj({"timestamp": TIME,
+    meta = _arr(KEY_VALUE)
+    circle = _fox({"timestamp": TIME, "position": POINT2, "diameter": _NUM, "thickness": _NUM,
+                   "fill_color": COLOR, "outline_color": COLOR, "metadata": meta}, "foxglove.CircleAnnotation",
+                  optional=("metadata",))
+    points = _fox({"timestamp": TIME,
                    "type": _enum("foxglove.PointsAnnotationType",
                                  {"UNKNOWN": 0, "POINTS": 1, "LINE_LOOP": 2, "LINE_STRIP": 3, "LINE_LIST": 4}),
                    "points": _arr(POINT2), "outline_color": COLOR, "outline_colors": _arr(COLOR),
-                   "fill_color": COLOR, "thickness": _NUM}, "foxglove.PointsAnnotation")
-    text = _obj({"timestamp": TIME, "position": POINT2, "text": _STR, "font_size": _NUM,
-                 "text_color": COLOR, "background_color": COLOR}, "foxglove.TextAnnotation")
-    return _obj({"circles": _arr(circle), "points": _arr(points), "texts": _arr(text)})
+                   "fill_color": COLOR, "thickness": _NUM, "metadata": meta}, "foxglove.PointsAnnotation",
+                  optional=("metadata",))
+    text = _fox({"timestamp": TIME, "position": POINT2, "text": _STR, "font_size": _NUM,
+                 "text_color": COLOR, "background_color": COLOR, "metadata": meta}, "foxglove.TextAnnotation",
+                optional=("metadata",))
+    return _fox({"timestamp": TIME, "circles": _arr(circle), "points": _arr(points), "texts": _arr(text),
+                 "metadata": meta}, optional=("timestamp", "metadata"))
 
 
 def _foxglove() -> dict[str, dict]:
     return {
-        "foxglove.CompressedImage": _obj({"timestamp": TIME, "frame_id": _STR, "data": _BYTES, "format": _STR}),
-        "foxglove.CameraCalibration": _obj({
+        "foxglove.CompressedImage": _fox({"timestamp": TIME, "frame_id": _STR, "data": _BYTES, "format": _STR}),
+        "foxglove.CameraCalibration": _fox({
             "timestamp": TIME, "frame_id": _STR, "width": {"type": "integer", "minimum": 0},
             "height": {"type": "integer", "minimum": 0}, "distortion_model": _STR, "D": _arr(_NUM),
             "K": _arr(_NUM, 9), "R": _arr(_NUM, 9), "P": _arr(_NUM, 12)}),
-        "foxglove.FrameTransform": _obj({"timestamp": TIME, "parent_frame_id": _STR, "child_frame_id": _STR,
+        "foxglove.FrameTransform": _fox({"timestamp": TIME, "parent_frame_id": _STR, "child_frame_id": _STR,
                                          "translation": VECTOR3, "rotation": QUATERNION}),
-        "foxglove.PoseInFrame": _obj({"timestamp": TIME, "frame_id": _STR, "pose": POSE}),
+        "foxglove.PoseInFrame": _fox({"timestamp": TIME, "frame_id": _STR, "pose": POSE}),
         "foxglove.SceneUpdate": _scene_update(),
         "foxglove.ImageAnnotations": _image_annotations(),
     }
@@ -157,7 +179,8 @@ def _project() -> dict[str, dict]:
                           "position": {"oneOf": [_XYZ, {"type": "null"}]},
                           "orientation": {"oneOf": [_XYZW, {"type": "null"}]},
                           "n_markers": {"type": "integer", "minimum": 0},
-                          "reprojection_error_px": _NUM_OR_NULL, "flags": _arr(_STR), "version": _VERSION},
+                          "reprojection_error_px": _NUM_OR_NULL, "flags": _arr(_STR), "version": _VERSION,
+                          "n_markers_rejected": {"type": "integer", "minimum": 0}},
         "cchp.Cue": {"timestamp": _STIME, "event": {"enum": ["countdown", "start", "end"]},
                      "index": {"type": "integer", "minimum": 0}, "label": {"type": "string", "minLength": 3},
                      "type": {"enum": [1, 2]}, "duration_s": _NUM, "protocol": _STR,
@@ -173,6 +196,9 @@ def _project() -> dict[str, dict]:
                             "version": _VERSION},
     }
 
+
+#: project fields a message may leave out (added after version 1 was first written; readers default them)
+OPTIONAL = {"cchp.BoxTrack": ("n_markers_rejected",)}
 
 _DESCRIPTIONS = {
     "cchp.HandKeypoints2D": "21 hand keypoints in one camera image, pixels (null = not detected)",
@@ -194,8 +220,10 @@ def _registry() -> dict[str, dict]:
     for name, sch in _foxglove().items():
         reg[name] = {"$schema": "https://json-schema.org/draft/2020-12/schema", "title": name, **sch}
     for name, props in _project().items():
+        sch = _obj(props, strict=True)
+        sch["required"] = [k for k in props if k not in OPTIONAL.get(name, ())]
         reg[name] = {"$schema": "https://json-schema.org/draft/2020-12/schema", "title": name,
-                     "description": _DESCRIPTIONS[name], **_obj(props, strict=True)}
+                     "description": _DESCRIPTIONS[name], **sch}
     return reg
 
 

@@ -69,7 +69,8 @@ def read_hand2d(rec: Recording | str | os.PathLike, cam: str) -> tuple[np.ndarra
 class BoxTrackArrays:
     """``/box/track`` as arrays: ``t_ns`` (n,) int64; ``position`` (n, 3) m world frame and
     ``quat_xyzw`` (n, 4), NaN where ``valid`` (n,) bool is false; ``n_markers`` (n,) int64;
-    ``reproj_px`` (n,) float64 (NaN = unknown); ``flags`` one tuple of strings per frame."""
+    ``reproj_px`` (n,) float64 (NaN = unknown); ``flags`` one tuple of strings per frame;
+    ``n_rejected`` (n,) int64 marker observations rejected as outliers (-1 = not recorded: older files)."""
 
     t_ns: np.ndarray
     position: np.ndarray
@@ -78,12 +79,13 @@ class BoxTrackArrays:
     n_markers: np.ndarray
     reproj_px: np.ndarray
     flags: tuple[tuple[str, ...], ...] = ()
+    n_rejected: np.ndarray | None = None
 
 
 def read_box_track(rec: Recording | str | os.PathLike) -> BoxTrackArrays:
     """All box tracks of the recording, sorted by capture time (see :class:`BoxTrackArrays`)."""
     r = _rec(rec)
-    t, pos, quat, valid, nm, rep, flags = [], [], [], [], [], [], []
+    t, pos, quat, valid, nm, rep, flags, rej = [], [], [], [], [], [], [], []
     for m in r.messages([topics.BOX_TRACK]):
         d = m.data
         p, q = d.get("position"), d.get("orientation")
@@ -95,12 +97,14 @@ def read_box_track(rec: Recording | str | os.PathLike) -> BoxTrackArrays:
         nm.append(int(d["n_markers"]))
         rep.append(d["reprojection_error_px"])
         flags.append(tuple(d.get("flags", ())))
+        rej.append(int(d.get("n_markers_rejected", -1)))
     n = len(t)
     arrays = (np.array(pos, dtype=np.float64).reshape(n, 3), np.array(quat, dtype=np.float64).reshape(n, 4),
               np.array(valid, dtype=bool), np.array(nm, dtype=np.int64), np.array(rep, dtype=np.float64))
     tt = np.asarray(t, dtype=np.int64)
     order = np.argsort(tt, kind="stable")
-    return BoxTrackArrays(tt[order], *(a[order] for a in arrays), tuple(flags[i] for i in order))
+    return BoxTrackArrays(tt[order], *(a[order] for a in arrays), tuple(flags[i] for i in order),
+                          np.array(rej, dtype=np.int64)[order])
 
 
 @dataclass(frozen=True)

@@ -108,7 +108,8 @@ def hand_scene_update(t_ns: int, xyz: np.ndarray) -> dict[str, Any]:
     """foxglove.SceneUpdate of one hand frame: a sphere per keypoint and a line per bone.
 
     ``xyz`` (21, 3) metres, world frame, NaN = missing (its sphere and bones are left out).
-    The entity ``hand`` replaces the previous frame's.
+    The entity ``hand`` replaces the previous frame's; it carries every primitive array Foxglove's
+    schema requires (the unused ones empty).
     """
     a = np.asarray(xyz, dtype=float)
     if a.shape != (N_KEYPOINTS, 3):
@@ -124,11 +125,12 @@ def hand_scene_update(t_ns: int, xyz: np.ndarray) -> dict[str, Any]:
             line_pts.append({"x": pi[0], "y": pi[1], "z": pi[2]})
             line_pts.append({"x": pj[0], "y": pj[1], "z": pj[2]})
     ts = stamp(t_ns)
+    lines = [{"type": 2, "pose": {"position": {"x": 0.0, "y": 0.0, "z": 0.0}, "orientation": _IDENTITY},
+              "thickness": BONE_THICKNESS_M, "scale_invariant": False, "points": line_pts,
+              "color": _BONE_COLOR, "colors": [], "indices": []}] if line_pts else []
     entity = {"timestamp": ts, "frame_id": "world", "id": "hand", "lifetime": {"sec": 0, "nsec": 0},
-              "frame_locked": False, "metadata": [], "spheres": spheres,
-              "lines": [{"type": 2, "pose": {"position": {"x": 0.0, "y": 0.0, "z": 0.0}, "orientation": _IDENTITY},
-                         "thickness": BONE_THICKNESS_M, "scale_invariant": False, "points": line_pts,
-                         "color": _BONE_COLOR, "colors": [], "indices": []}] if line_pts else []}
+              "frame_locked": False, "metadata": [], "arrows": [], "cubes": [], "spheres": spheres, "cylinders": [],
+              "lines": lines, "triangles": [], "texts": [], "models": []}
     return {"deletions": [], "entities": [entity]}
 
 
@@ -193,5 +195,6 @@ def hand_scene_update_json(t_ns: int, xyz: np.ndarray,
     lines = _LINE_HEAD + bones + _LINE_TAIL if bones else ""
     ts = stamp(t_ns)
     return ('{"deletions":[],"entities":[{"timestamp":{"sec":%d,"nsec":%d},"frame_id":"world","id":"hand",'
-            '"lifetime":{"sec":0,"nsec":0},"frame_locked":false,"metadata":[],"spheres":[%s],"lines":[%s]}]}'
+            '"lifetime":{"sec":0,"nsec":0},"frame_locked":false,"metadata":[],"arrows":[],"cubes":[],'
+            '"spheres":[%s],"cylinders":[],"lines":[%s],"triangles":[],"texts":[],"models":[]}]}'
             % (ts["sec"], ts["nsec"], spheres, lines)).encode()

@@ -57,8 +57,10 @@ def test_bad_arguments_give_one_line(tmp_path):
     assert code == 2 and err.count("\n") == 1 and "7x5" in err
     code, _, err = _run("collect", "board", "-o", str(tmp_path / "b.jpg"))
     assert code == 1 and ".png" in err
+    board = tmp_path / "board.json"
+    board.write_text(json.dumps({"format": "cchp.board", "version": 1, **BoardSpec().to_dict()}))
     code, _, err = _run("collect", "calibrate", "--cam0", str(tmp_path / "none0"), "--cam1", str(tmp_path / "none1"),
-                        "-o", str(tmp_path / "c.json"))
+                        "--board", str(board), "-o", str(tmp_path / "c.json"))
     assert code == 1 and err.count("\n") == 1 and "not a device index" in err
     (tmp_path / "v0").mkdir()
     (tmp_path / "v1").mkdir()
@@ -66,5 +68,5 @@ def test_bad_arguments_give_one_line(tmp_path):
         for i in range(3):
             cv2.imwrite(str(tmp_path / d / f"{i}.png"), np.full((48, 64), 128, np.uint8))
     code, _, err = _run("collect", "calibrate", "--cam0", str(tmp_path / "v0"), "--cam1", str(tmp_path / "v1"),
-                        "-o", str(tmp_path / "c.json"))
+                        "-o", str(tmp_path / "c.json"))  # finds board.json beside the view folders
     assert code == 1 and "usable board views" in err and not (tmp_path / "c.json").exists()

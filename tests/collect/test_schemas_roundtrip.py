@@ -81,7 +81,7 @@ def test_foxglove_field_layouts():
                                                 "rotation"}
     assert props["foxglove.PoseInFrame"] == {"timestamp", "frame_id", "pose"}
     assert props["foxglove.SceneUpdate"] == {"deletions", "entities"}
-    assert props["foxglove.ImageAnnotations"] == {"circles", "points", "texts"}
+    assert props["foxglove.ImageAnnotations"] == {"timestamp", "circles", "points", "texts", "metadata"}
     entity = schemas.schema("foxglove.SceneUpdate")["properties"]["entities"]["items"]["properties"]
     assert {"timestamp", "frame_id", "id", "lifetime", "frame_locked", "metadata", "arrows", "cubes", "spheres",
             "cylinders", "lines", "triangles", "texts", "models"} == set(entity)
