@@ -20,6 +20,7 @@ import numpy as np
 
 from cchp.core.errors import DataError
 from collect.protocol import CueSpec, Protocol
+from collect.viewer import frame_view
 
 
 @dataclass(frozen=True)
@@ -80,7 +81,13 @@ class CueDisplay:
         self._label = s.gui.add_markdown("**waiting for the first cue**")
         self._count = s.gui.add_markdown("")
         self._progress = s.gui.add_progress_bar(0.0)
+        self._frame()
         return self
+
+    def _frame(self) -> None:
+        """Point the page's camera at the box and the reach of its cued motion (on load and at every cue)."""
+        reach = 0.06 + float(self.protocol.lin_amplitude_m)
+        frame_view(self._server, np.array([[-reach, -reach, -reach], [reach, reach, reach]]))
 
     def __exit__(self, *exc) -> None:
         if self._server is not None:
@@ -100,6 +107,8 @@ class CueDisplay:
         title = {"countdown": "next", "start": "NOW", "end": "rest"}[ev.event]
         self._label.content = f"## {title}: `{ev.cue.label}`  (type {ev.cue.motion.type}, {ev.cue.duration_s:.0f} s)"
         self._progress.value = 100.0 * (ev.cue.index + (ev.event == "end")) / n
+        if ev.event == "countdown":
+            self._frame()
 
     def update(self, t_ns: int) -> None:
         """Animate the box and the countdown for capture time ``t_ns``."""

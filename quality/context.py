@@ -375,6 +375,10 @@ def write_context(out: str | Path, clips: dict[int, Clip], protocol: Protocol, v
     return root
 
 
+#: a context clip must see at least this share of its keypoints (an all-NaN clip tells the policy nothing)
+MIN_SEEN_FRACTION = 0.25
+
+
 def load_context(path: str | Path, user: str | None = None, accepted_only: bool = False) -> list[tuple]:
     """A context data set -> list of ``(x (n, 21, 3) float32 m, y (n, 6) float32)`` clips for ``OnlinePolicy``.
 
@@ -397,4 +401,9 @@ def load_context(path: str | Path, user: str | None = None, accepted_only: bool 
         status = vet.get("users", {}).get(user, {}).get("status")
         if status != "accepted":
             raise DataError(f"the context of {user} was not accepted by vetting (status {status}); record it again")
-    return [(c.x, c.y) for c in ds.clips(ids)]
+    clips = ds.clips(ids)  # each clip checked on load: finite, within the physical range (annotate.dataset)
+    blind = [c.id for c in clips if np.mean(np.all(np.isfinite(c.x), axis=2)) < MIN_SEEN_FRACTION]
+    if blind:
+        raise DataError(f"{path}: {len(blind)} context clips hardly see the hand (under {MIN_SEEN_FRACTION:.0%} of "
+                        f"keypoints), e.g. {blind[:3]}; record them again or reject them in `cchp annotate serve`")
+    return [(c.x, c.y) for c in clips]

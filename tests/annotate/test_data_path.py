@@ -198,3 +198,16 @@ def test_files_written_atomically_are_readable_by_colleagues(dataset, cli):
     for rel in ("manifest.json", "clips/U01.npz", "splits/paper.json", "vetting.json", "vetting.html",
                 "annotations.json"):
         assert stat.S_IMODE(os.stat(dataset / rel).st_mode) == 0o644, rel
+
+
+def test_a_context_that_does_not_see_the_hand_is_refused(tmp_path):
+    from quality.context import load_context
+
+    root = tmp_path / "ctx"
+    blind = _clip("N01", 1)
+    blind.x[:] = np.nan
+    write_dataset(root, [_clip("N01", 0), blind])
+    with pytest.raises(DataError, match="hardly see the hand"):
+        load_context(root)
+    write_dataset(root, [_clip("N01", 0), _clip("N01", 2)])
+    assert len(load_context(root)) == 2
