@@ -308,7 +308,15 @@ def record(path: str | Path, sources: tuple[FrameSource, FrameSource], calibrati
 
 
 def _run(sess: _Session, sources, firsts, cfg: RecorderConfig, status, stop) -> str:
-    """The capture loop; returns why it stopped."""
+    """The capture loop; returns why it stopped.
+
+    Cameras (and files replayed in real time) are read by one thread each
+    (:class:`collect.live.CameraThreads`), so a slow camera does not delay the
+    other; files read as fast as possible (or a file beside a camera) are read
+    in turn, every frame kept.
+    """
+    if all(getattr(s, "live", False) or getattr(s, "realtime", False) for s in sources):
+        return _run_threaded(sess, sources, firsts, cfg, status, stop)
     pending = list(firsts)
     last_status = time.monotonic()
     try:
@@ -330,5 +338,40 @@ def _run(sess: _Session, sources, firsts, cfg: RecorderConfig, status, stop) -> 
             if status is not None and time.monotonic() - last_status >= cfg.status_interval_s:
                 status(sess.status)
                 last_status = time.monotonic()
+    except KeyboardInterrupt:
+        return "interrupted (Ctrl-C)"
+
+
+def _run_threaded(sess: _Session, sources, firsts, cfg: RecorderConfig, status, stop) -> str:
+    """The capture loop over one reader thread per camera; returns why it stopped."""
+    from collect.live import CameraThreads
+
+    last_status, reported = time.monotonic(), [0] * len(sources)
+    try:
+        with CameraThreads(sources, firsts) as threads:
+            while True:
+                got = threads.next(timeout_s=0.5)
+                if got is not None and got.frame is None:
+                    src = sources[got.cam]
+                    if src.end_reason in ("end of file", "end of folder"):
+                        return f"{src.name}: {src.end_reason}"
+                    return f"camera {src.name}: {src.end_reason}"
+                if got is not None:
+                    sess.frame(got.cam, got.frame)
+                for c, src in enumerate(sources):  # frames a full queue dropped, as health events
+                    if threads.drops[c] > reported[c]:
+                        t = sess.last_pair_t or firsts[c].t_ns
+                        sess.health_event(HealthEvent(t, src.name, "drop", threads.drops[c] - reported[c],
+                                                      "reader queue full: the recorder fell behind this camera"))
+                        reported[c] = threads.drops[c]
+                if stop is not None and stop.is_set():
+                    return "stopped"
+                if sess.protocol_done():
+                    return "protocol finished"
+                if cfg.max_seconds is not None and sess.status.elapsed_s >= cfg.max_seconds:
+                    return "max_seconds reached"
+                if status is not None and time.monotonic() - last_status >= cfg.status_interval_s:
+                    status(sess.status)
+                    last_status = time.monotonic()
     except KeyboardInterrupt:
         return "interrupted (Ctrl-C)"

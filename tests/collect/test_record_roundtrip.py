@@ -153,7 +153,7 @@ def test_sigkill_loses_at_most_the_last_second(videos, tmp_path):
 
 
 class _Stalling(FrameSource):
-    """A live camera that stops after ``n`` frames."""
+    """A live camera that stops after ``n`` frames (paced at its fps, as a camera is)."""
 
     live = True
 
@@ -168,6 +168,7 @@ class _Stalling(FrameSource):
         if self._index >= self.n:
             self.end_reason = "camera stopped delivering (no frame for 2.0 s)"
             return None
+        time.sleep(1.0 / self.fps)
         f = self.inner.read()
         return f.image, f.t_ns
 
@@ -264,3 +265,26 @@ def test_stops_at_max_seconds_and_at_the_end_of_the_protocol(videos, tmp_path):
     s = record(tmp_path / "b.mcap", srcs(), CALIB, MODEL, NoHandDetector(), tiny,
                RecorderConfig("U", "H", lead_in_s=0.1, tail_s=0.1))
     assert s.stop_reason == "protocol finished" and s.cues_written == 3 and s.pairs < N
+
+
+class _Slowed(VideoFileSource):
+    """A file replayed in real time whose every frame takes 70 ms more to arrive (a slow camera)."""
+
+    def _read(self):
+        time.sleep(0.07)
+        return super()._read()
+
+
+def test_two_cameras_one_slowed_the_other_keeps_its_rate_and_pairing_reports_the_drops(videos, tmp_path):
+    d, paths, _, _ = videos
+    srcs = (VideoFileSource(paths[0], "cam0", start_ns=START, realtime=True),
+            _Slowed(paths[1], "cam1", start_ns=START, realtime=True))
+    t0 = time.monotonic()
+    summary = record(tmp_path / "slow.mcap", srcs, CALIB, MODEL, NoHandDetector(), None, RecorderConfig("U", "H"))
+    wall = time.monotonic() - t0
+    assert summary.frames["cam0"] == N  # every frame of the fast camera, at its own rate
+    assert wall < N * 0.07 + 1.0  # not paced by the slow one alone ...
+    assert summary.stop_reason == "cam0: end of file"
+    assert summary.frames["cam1"] < N and sum(v for k, v in summary.health.items() if k.endswith(".drop")) > 0
+    kinds = [m.data["kind"] for m in open_recording(tmp_path / "slow.mcap").messages(["/health"])]
+    assert "drop" in kinds
