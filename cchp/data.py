@@ -1,23 +1,19 @@
-"""Training data for the twist models: a data set + split, the normalisation, the (context, target) sampler.
+"""The twist models' data: a data set + split as arrays, the normalisation, contexts and batches.
 
-Following the paper (section V-A, appendix B): a target clip's context comes
-from the same user; with probability ``p_match`` (the paper's p_M, default
-0.5) the context holds a clip with the target's motion label, otherwise none
-with that label. During training the keypoints get Gaussian noise of
-variance ``noise_var`` (1e-6 m^2) before the features are computed. The
-normalisation statistics come from the train clips only.
+- :func:`load_split_data`: a clip data set and one of its splits -> :class:`SplitData`
+  (clips as :class:`ClipArrays`: x (n, 21, 3) m world, y (n, 6) m/s rad/s world).
+- :class:`Normaliser`: per-dimension statistics of the train clips only; models
+  see features and twists divided by them.
+- :func:`draw_context`: a target's context from the same user (with or
+  without a clip of the target's motion; the paper's section V-A).
+- :func:`make_batch`: targets and their contexts as one normalised torch
+  batch, each context clip stored once in a pool: ``feat`` (B, T, F), ``y``
+  (B, T, 6), ``mask`` (B, T) for the targets, ``pool_*`` and ``ctx_index``
+  for the contexts.
+- :func:`random_remap`: a signed permutation of the twist axes (training's
+  remapping, :class:`cchp.training.ContextSampler`).
 
-Axis remapping (``remap_p``, a departure from the paper, docs/model.md): with
-probability ``remap_p`` a user's twists in one batch (targets and context
-alike) go through a random signed permutation of the linear axes and another
-of the angular axes. Each remap is a plausible other user (one who mirrors,
-or turns the wrist about other axes) who gestures like this one, so the
-model must read the mapping from the context instead of memorising the
-training users' own.
-
-A batch (:meth:`ContextSampler.batch`) is a dict of float32 tensors, all
-normalised: ``feat`` (B, T, F), ``y`` (B, T, 6), ``mask`` (B, T) for the
-targets and a pool of context clips with ``ctx_index`` (see :func:`make_batch`).
+The training sampler itself is :class:`cchp.training.ContextSampler`.
 """
 
 from __future__ import annotations
@@ -31,34 +27,7 @@ import numpy as np
 
 from annotate.dataset import Clip, ClipDataset, Split
 from cchp.core.errors import DataError
-from cchp.features import FEATURE_VERSION, N_FEATURES, check_feature_version, clip_features
-
-
-@dataclass(frozen=True)
-class SamplerConfig:
-    """Context/target sampling: p_M, context clips per target, batch size, input noise (m^2).
-
-    ``match_self``: where the pool holds no other clip of the target's user
-    and label, a p_M draw puts the target clip itself in the context (under
-    its own input-noise draw) instead of nothing (not in the paper; see
-    :meth:`ContextSampler.match_share`).
-    """
-
-    p_match: float = 0.5
-    context_clips: int = 6
-    batch_size: int = 32
-    noise_var: float = 1e-6
-    remap_p: float = 0.0
-    match_self: bool = False
-
-    def __post_init__(self) -> None:
-        for name in ("p_match", "remap_p"):
-            if not 0.0 <= getattr(self, name) <= 1.0:
-                raise DataError(f"{name} must be in [0, 1], got {getattr(self, name)}")
-        if self.context_clips < 1 or self.batch_size < 1:
-            raise DataError("context_clips and batch_size must be >= 1")
-        if self.noise_var < 0:
-            raise DataError("noise_var must be >= 0")
+from cchp.features import N_FEATURES, clip_features
 
 
 @dataclass(eq=False)
@@ -100,10 +69,12 @@ class Normaliser:
 
     @classmethod
     def identity(cls, n_features: int = N_FEATURES) -> "Normaliser":
+        """No scaling: zero means, unit standard deviations (an untrained model's)."""
         return cls(np.zeros(n_features, np.float32), np.ones(n_features, np.float32), np.ones(6, np.float32))
 
     @classmethod
     def fit(cls, clips: Sequence[ClipArrays]) -> "Normaliser":
+        """Statistics of the train clips' features (mean, std per feature) and twists (RMS per dimension)."""
         if not clips:
             raise DataError("no train clips to compute the normalisation from")
         f = np.concatenate([c.features for c in clips]).astype(np.float64)
@@ -113,21 +84,25 @@ class Normaliser:
                    np.maximum(np.sqrt((y**2).mean(0)), 1e-6).astype(np.float32))
 
     def feat(self, f: np.ndarray) -> np.ndarray:
+        """Features (..., F) -> normalised float32, clipped to +-``clip`` standard deviations."""
         return np.clip((f - self.feat_mean) / self.feat_std, -self.clip, self.clip).astype(np.float32)
 
     def y_in(self, y: np.ndarray) -> np.ndarray:
+        """Twists (..., 6) m/s rad/s -> normalised float32 (divided by the train RMS)."""
         return (np.asarray(y) / self.y_std).astype(np.float32)
 
     def y_out(self, y: np.ndarray) -> np.ndarray:
+        """Normalised twists (..., 6) -> m/s rad/s float32."""
         return (np.asarray(y) * self.y_std).astype(np.float32)
 
     def to_dict(self) -> dict:
+        """Plain lists (a checkpoint's ``normaliser``; the checkpoint names the feature set)."""
         return {"feat_mean": self.feat_mean.tolist(), "feat_std": self.feat_std.tolist(),
-                "y_std": self.y_std.tolist(), "clip": self.clip, "feature_version": FEATURE_VERSION}
+                "y_std": self.y_std.tolist(), "clip": self.clip}
 
     @classmethod
     def from_dict(cls, d: dict) -> "Normaliser":
-        check_feature_version(d.get("feature_version"))
+        """The inverse of :meth:`to_dict`."""
         return cls(np.asarray(d["feat_mean"], np.float32), np.asarray(d["feat_std"], np.float32),
                    np.asarray(d["y_std"], np.float32), float(d.get("clip", 10.0)))
 
@@ -263,76 +238,6 @@ def make_batch(targets: Sequence[ClipArrays], contexts: Sequence[Sequence[ClipAr
     t = torch.from_numpy
     return {"feat": t(f), "y": t(y), "mask": t(m), "pool_feat": t(pf), "pool_y": t(py), "pool_mask": t(pm),
             "ctx_index": t(index)}
-
-
-class ContextSampler:
-    """Draws training batches of (context, target) pairs from a target set and a context pool.
-
-    A batch holds ``users_per_batch`` users with an equal share of targets;
-    the targets of one user draw their contexts from one shared random set of
-    that user's clips (plus, with probability p_M, a clip with the target's
-    label), so each context clip is encoded once per batch. With
-    ``config.remap_p`` > 0 some users' twists are remapped (module docstring).
-    """
-
-    def __init__(self, targets: Sequence[ClipArrays], pool: Sequence[ClipArrays], norm: Normaliser,
-                 config: SamplerConfig, seed: int = 0, users_per_batch: int = 4) -> None:
-        if not targets:
-            raise DataError("no target clips to sample from")
-        self.targets, self.pool, self.norm, self.config = list(targets), list(pool), norm, config
-        self.rng = np.random.default_rng(seed)
-        self.by_user: dict[str, list[ClipArrays]] = {}
-        for c in self.targets:
-            self.by_user.setdefault(c.user, []).append(c)
-        self.pool_by_user: dict[str, list[ClipArrays]] = {}
-        for c in self.pool:
-            self.pool_by_user.setdefault(c.user, []).append(c)
-        self.users_per_batch = max(1, min(users_per_batch, len(self.by_user)))
-
-    def _contexts(self, targets: list[ClipArrays], user: str) -> list[list[ClipArrays]]:
-        c, rng = self.config, self.rng
-        own = self.pool_by_user.get(user, [])
-        shared_n = min(len(own), c.context_clips + 2)
-        shared = [own[i] for i in rng.choice(len(own), size=shared_n, replace=False)] if shared_n else []
-        out = []
-        for t in targets:
-            ctx: list[ClipArrays] = []
-            if rng.random() < c.p_match:
-                same = [o for o in own if o.label == t.label and o.id != t.id] or ([t] if c.match_self else [])
-                if same:
-                    ctx.append(same[int(rng.integers(len(same)))])
-            ctx += [o for o in shared if o.label != t.label and o.id != t.id][: c.context_clips - len(ctx)]
-            if not ctx:
-                ctx = draw_context(t, own, c.context_clips, False, rng) if len(own) > 1 else []
-            if not ctx:
-                raise DataError(f"user {user} has no other clip to use as context for {t.id}")
-            out.append(ctx)
-        return out
-
-    def match_share(self) -> float:
-        """Share of the targets for which the pool holds another clip of the same user and label: p_M can
-        put the target's motion in the context only for these (0: p_M has no effect on training)."""
-        def has_twin(t: ClipArrays) -> bool:
-            return any(o.label == t.label and o.id != t.id for o in self.pool_by_user.get(t.user, []))
-
-        return sum(map(has_twin, self.targets)) / len(self.targets)
-
-    def batch(self, size: int | None = None, noise: bool = True) -> dict:
-        c = self.config
-        size = size or c.batch_size
-        users = list(self.by_user)
-        chosen = [users[i] for i in self.rng.choice(len(users), size=self.users_per_batch, replace=False)]
-        targets, contexts, remaps = [], [], {}
-        for j, u in enumerate(chosen):
-            n = size // len(chosen) + (1 if j < size % len(chosen) else 0)
-            own = self.by_user[u]
-            tg = [own[i] for i in self.rng.choice(len(own), size=n, replace=len(own) < n)]
-            targets += tg
-            contexts += self._contexts(tg, u)
-        if c.remap_p > 0:  # drawn after the clips: the same seed draws the same clips whatever remap_p is
-            remaps = {u: random_remap(self.rng) for u in chosen if self.rng.random() < c.remap_p}
-        std = float(np.sqrt(c.noise_var)) if noise else 0.0
-        return make_batch(targets, contexts, self.norm, std, self.rng, remaps)
 
 
 def validation_split(train: Sequence[ClipArrays], fraction: float, seed: int) -> tuple[list, list]:

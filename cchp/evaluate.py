@@ -27,25 +27,27 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
+from cchp.contract import CONTEXT_CLIPS
 from cchp.core.errors import DataError
 from cchp.core.so3 import exp_map, integrate_matrix
+from cchp.data import draw_context
+from cchp.model.registry import MAIN_MODEL, REGISTRY, ROWS, row_label
+from cchp.model.settings import setting
 
 SETTINGS = ("matching", "mis_motion", "new_user", "noisy")
-ROWS = ("mc", "lstm", "ranp", "cchp", "cchp_pm0.1", "cchp_pm1.0", "cchp_tf0.1", "cchp_tf0.5", "cchp_tf0.9")
-ROW_LABELS = {"mc": "Motion cloning", "lstm": "LSTM", "ranp": "RANP", "cchp": "CCHP",
-              "cchp_pm0.1": "CCHP p_M=0.1", "cchp_pm1.0": "CCHP p_M=1.0", "cchp_tf0.1": "CCHP p_TF=0.1",
-              "cchp_tf0.5": "CCHP p_TF=0.5", "cchp_tf0.9": "CCHP p_TF=0.9"}
 
 
 @dataclass(frozen=True)
 class EvalConfig:
     """Context size (clips), noise of the ``noisy`` column (m, rad), seed, optional cap on targets per setting."""
 
-    context_clips: int = 6
-    sigma_t_m: float = 0.005
-    sigma_r_rad: float = 0.025
-    seed: int = 0
-    max_targets: int | None = None
+    context_clips: int = setting(CONTEXT_CLIPS, "clips in each target's context (the paper's Table I protocol)",
+                                 flag="--context-clips")
+    sigma_t_m: float = setting(0.005, "noisy setting: translation noise per axis and frame (m)")
+    sigma_r_rad: float = setting(0.025, "noisy setting: rotation noise about the wrist per axis and frame (rad)")
+    seed: int = setting(0, "seed of the contexts and the noise", flag="--seed")
+    max_targets: int | None = setting(None, "cap target clips per setting (a quick look; null: all)",
+                                      flag="--max-targets")
 
     def __post_init__(self) -> None:
         if self.context_clips < 1 or self.sigma_t_m < 0 or self.sigma_r_rad < 0:
@@ -54,6 +56,7 @@ class EvalConfig:
             raise DataError("max_targets must be >= 1")
 
     def to_dict(self) -> dict:
+        """Every field (the ``config`` of ``table.json``)."""
         return asdict(self)
 
 
@@ -80,9 +83,7 @@ def random_context(target, pool, k: int, rng: np.random.Generator) -> list:
 
 
 def cases(data, config: EvalConfig) -> dict[str, list[tuple]]:
-    """For each setting, the list of (target ClipArrays, target x, context ClipArrays list)."""
-    from cchp.data import draw_context
-
+    """For each setting, the list of (target ClipArrays, target x (n, 21, 3) m, context ClipArrays list)."""
     k = config.context_clips
     match = [c for c in data.test_in if c.id in data.matching]
     mis = [c for c in data.test_in if c.id not in data.matching]
@@ -107,14 +108,11 @@ def errors(pred: np.ndarray, y: np.ndarray) -> tuple[float, float, int]:
 
 
 def predict_cases(model, items: list[tuple]) -> list[np.ndarray]:
-    """Mean predictions (n_i, 6) for (target, x, context) items; batched for CCHP / RANP."""
+    """Mean predictions (n_i, 6) m/s rad/s for (target, x, context) items (``model.predict_many``: batched for
+    CCHP / RANP, clip by clip for the context-free models)."""
     if not items:
         return []
-    if hasattr(model, "net") and hasattr(model, "encode"):
-        from cchp.model import predict_many
-
-        return predict_many(model, [x for _, x, _ in items], [ctx for _, _, ctx in items])
-    return [model.predict(x, [(c.x, c.y) for c in ctx] if model.uses_context else None) for _, x, ctx in items]
+    return model.predict_many([x for _, x, _ in items], [ctx for _, _, ctx in items])
 
 
 def _metrics(sq: float, ang: float, n: float) -> dict:
@@ -162,7 +160,8 @@ def zero_twist_row(case_map: dict[str, list[tuple]]) -> dict:
 
 
 def run_table(models: dict, data, config: EvalConfig, dataset: str, split: str) -> tuple[dict, dict, dict]:
-    """Table I: ``models`` maps a row name (:data:`ROWS` or any) to a loaded model.
+    """Table I: ``models`` maps a row name (:data:`ROWS` or any) to a loaded model (a registry model: it has
+    ``predict_many``); ``data`` a :class:`cchp.data.SplitData`.
 
     Returns (result in the DESIGN.md JSON layout, the cases, predictions {row: {setting: [...]}}).
     """
@@ -184,11 +183,6 @@ def run_table(models: dict, data, config: EvalConfig, dataset: str, split: str) 
     return result, case_map, preds
 
 
-def evaluate(models: dict, data, config: EvalConfig, dataset: str, split: str) -> dict:
-    """Table I only (see :func:`run_table`)."""
-    return run_table(models, data, config, dataset, split)[0]
-
-
 def _cell(cell) -> str:
     return "NA" if cell is None else f"({cell['trans_rmse_cm_s']:.1f}, {cell['rot_err_deg_s']:.3f})"
 
@@ -196,7 +190,7 @@ def _cell(cell) -> str:
 def table_text(result: dict) -> str:
     """Plain-text Table I (cells: translational RMSE cm/s, mean rotational error deg/s)."""
     head = ["Model", "Matching", "Mis-motion", "New user", "Noisy"]
-    lines = [[ROW_LABELS.get(r, r)] + [_cell(row[s]) for s in SETTINGS] for r, row in result["rows"].items()]
+    lines = [[row_label(r)] + [_cell(row[s]) for s in SETTINGS] for r, row in result["rows"].items()]
     widths = [max(len(x[i]) for x in [head, *lines]) for i in range(5)]
     fmt = lambda cols: "  ".join(c.ljust(w) for c, w in zip(cols, widths))  # noqa: E731
     out = [f"Table I on {result['dataset']} (split {result['split']}): (trans RMSE cm/s, rot error deg/s)",
@@ -210,7 +204,7 @@ def table_markdown(result: dict) -> str:
            "mean rotational error deg/s), lower is better.", "",
            "| Model | Matching | Mis-motion | New user | Noisy |", "|---|---|---|---|---|"]
     for r, row in result["rows"].items():
-        out.append("| " + " | ".join([ROW_LABELS.get(r, r)] + [_cell(row[s]) for s in SETTINGS]) + " |")
+        out.append("| " + " | ".join([row_label(r)] + [_cell(row[s]) for s in SETTINGS]) + " |")
     zero = result.get("zero_twist") or {}
     if zero:
         out.append("| Zero twist (reference) | " + " | ".join(_cell(zero.get(s)) for s in SETTINGS) + " |")
@@ -227,7 +221,7 @@ def _per_user_markdown(result: dict, setting: str = "new_user") -> list[str]:
     lines = ["", f"Per user, {setting.replace('_', ' ')}:", "", "| Model | " + " | ".join(users) + " |",
              "|---" * (len(users) + 1) + "|"]
     for r, cells in [*per.items(), *([("Zero twist", zero)] if zero else [])]:
-        lines.append("| " + " | ".join([ROW_LABELS.get(r, r)] + [_cell(cells.get(u)) for u in users]) + " |")
+        lines.append("| " + " | ".join([row_label(r)] + [_cell(cells.get(u)) for u in users]) + " |")
     return lines
 
 
@@ -259,7 +253,7 @@ def plot_cumulative_errors(tops: dict[str, np.ndarray], path) -> None:
     hi = max(float(v.max()) for v in tops.values()) if tops else 1.0
     bins = np.linspace(0.0, max(hi, 1e-3) * 1.05, 20)
     for name, v in tops.items():
-        ax.hist(v, bins=bins, alpha=0.5, label=ROW_LABELS.get(name, name))
+        ax.hist(v, bins=bins, alpha=0.5, label=row_label(name))
     ax.set_xlabel("cumulative rotation error over a 5 s interaction (deg)")
     ax.set_ylabel("clips (top 10 %)")
     ax.set_title("Top-10 % cumulative rotation errors, Matching setting")
@@ -313,7 +307,10 @@ def write_figures(models: dict, case_map: dict, preds: dict, rate_hz: float, out
                 if "matching" in p}
         plot_cumulative_errors(tops, out / "cumulative_rotation_error.png")
         written.append(out / "cumulative_rotation_error.png")
-        net_model = models.get("cchp") or next((m for m in models.values() if hasattr(m, "predict_full")), None)
+        # the attention figure: the main model's row if evaluated, else the first registry context model's
+        attending = [name for name, m in models.items() if getattr(REGISTRY.get(m.name), "uses_context", False)]
+        pick_row = MAIN_MODEL if MAIN_MODEL in attending else next(iter(attending), None)
+        net_model = models[pick_row] if pick_row else None
         if net_model is not None:
             pick = max(items, key=lambda c: float(np.abs(c[0].y[:, 4]).max()))
             plot_attention(net_model, pick, out / "attention.png")

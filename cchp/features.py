@@ -255,6 +255,7 @@ class FeatureStream:
         self.reset()
 
     def reset(self) -> None:
+        """Start a new stream: the filters restart at the next frame, nothing is held."""
         self._last: np.ndarray | None = None  # held raw frame
         self._R_last: np.ndarray | None = None
 

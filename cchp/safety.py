@@ -46,6 +46,7 @@ class SafetyConfig:
                 raise SafetyError(f"{name} must be a positive number, got {v}")
 
     def to_dict(self) -> dict:
+        """Every field (m/s, rad/s, m/s^2, rad/s^2, s, m, Hz)."""
         return asdict(self)
 
 
@@ -72,9 +73,11 @@ class SafetyFilter:
 
     @property
     def last(self) -> np.ndarray:
+        """The latest output twist (6,) float64 (m/s, rad/s, world)."""
         return np.array(self._last)
 
     def reset(self) -> None:
+        """Forget the last output (the next one starts from rest)."""
         self._last = (0.0,) * 6
 
     def stop(self) -> np.ndarray:

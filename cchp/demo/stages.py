@@ -96,13 +96,13 @@ def train(ctx: RunContext, work: Path) -> dict:
     models.mkdir()
     runs = [("mc", ["--model", "mc"], 0), ("lstm", ["--model", "lstm"], c["train_steps"]),
             ("ranp", ["--model", "ranp"], c["train_steps"]), ("cchp", ["--model", "cchp"], c["train_steps"])]
-    runs += [(f"cchp_{a}", ["--model", "cchp", "--ablation", a], c["ablation_steps"]) for a in c["ablations"]]
+    runs += [(f"cchp_{a}", ["--model", "cchp", "--recipe", a], c["ablation_steps"]) for a in c["ablations"]]
     walls = {}
     for row, extra, steps in runs:
         t0 = time.perf_counter()
         # the paper's p_TF schedule (hold, then linear fall) scaled to the demo's step budget
         sizes = ["--steps", steps, "--batch-size", c["batch_size"], "--context-clips", c["context_clips"],
-                 "--val-every", c["val_every"], "--p-tf-hold", steps // 3, "--p-tf-decay", steps // 3] if steps else []
+                 "--val-every", c["val_every"], "--p-tf-hold", steps // 3, "--set", f"p_tf_decay_steps={steps // 3}"] if steps else []
         cli("train", data, "--split", SPLIT, *extra, "-o", models / f"{row}.pt", "--seed", c["seed"],
             "--threads", c["threads"], *sizes)
         walls[row] = round(time.perf_counter() - t0, 2)
@@ -113,7 +113,7 @@ def evaluate(ctx: RunContext, work: Path) -> dict:
     c = ctx.config
     models = ctx.out / ctx.summary("train")["models"]
     extra = ["--max-targets", c["eval_max_targets"]] if c["eval_max_targets"] else []
-    cli("eval", dataset_dir(ctx), "--split", SPLIT, "--models-dir", models, "--out", work, "--seed", c["seed"],
+    cli("eval", dataset_dir(ctx), "--split", SPLIT, "--checkpoint", models, "--out", work, "--seed", c["seed"],
         "--context-clips", c["context_clips"], "--threads", c["threads"], *extra)
     table = json.loads((work / "table.json").read_text())
     figures = sorted(_final(ctx, work, p) for p in work.glob("*.png"))

@@ -80,7 +80,7 @@ def _model(args: argparse.Namespace, ds, split):
         from cchp.checkpoint import load_model
 
         return load_model(args.checkpoint)
-    from cchp.baselines import MotionCloning
+    from cchp.model import MotionCloning
 
     return MotionCloning.fit(ds.clips(split.train), rate_hz=ds.rate_hz)
 

@@ -57,7 +57,7 @@ def _checkpoints(args) -> tuple[str, str | None]:
 
 
 def _policies(args, cfg):
-    from cchp.baselines import MotionCloning
+    from cchp.model import MotionCloning
     from cchp.checkpoint import load_model
     from cchp.sim.study import PerUserMotionCloning, population_clips
 

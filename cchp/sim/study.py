@@ -292,7 +292,7 @@ class PerUserMotionCloning:
         self.rate_hz = float(rate_hz)
 
     def _fit(self, context: Context | None):
-        from cchp.baselines import MotionCloning
+        from cchp.model import MotionCloning
 
         if not context:
             raise DataError("mc-context needs the user's context clips")

@@ -8,13 +8,12 @@ import numpy as np
 import pytest
 import torch
 
-from cchp.baselines import MotionCloning
 from cchp.checkpoint import save
 from cchp.cli import main
 from cchp.data import load_split_data
 from cchp.evaluate import (EvalConfig, cases, cumulative_rotation_error, errors, hand_noise, predict_cases,
                            run_table, table_markdown, write_figures)
-from cchp.model import CCHP, CCHPConfig
+from cchp.model import CCHP, CCHPConfig, MotionCloning
 
 _spec = importlib.util.spec_from_file_location("h6_toy_clips_e", pathlib.Path(__file__).with_name("toy_clips.py"))
 toy = importlib.util.module_from_spec(_spec)
@@ -104,64 +103,123 @@ def test_table_layout_and_na_cells(data, tmp_path):
 
 def test_cli_eval_writes_table_and_json(ds, data, tmp_path, capsys):
     save(tmp_path / "mc.pt", MotionCloning.fit(data.train))
-    code = main(["eval", str(ds), "--split", "toy", "--models-dir", str(tmp_path), "--out", str(tmp_path / "rep"),
+    code = main(["eval", str(ds), "--split", "toy", "--checkpoint", str(tmp_path), "-o", str(tmp_path / "rep"),
                  "--context-clips", "2", "--max-targets", "3", "--threads", "1", "--json"])
     assert code == 0 and torch.get_num_threads() == 1
-    out = json.loads(capsys.readouterr().out)
+    captured = capsys.readouterr()
+    out = json.loads(captured.out)
     assert out["rows"]["mc"]["new_user"]["trans_rmse_cm_s"] > 0
     assert json.loads((tmp_path / "rep" / "table.json").read_text())["rows"] == out["rows"]
-    assert (tmp_path / "rep" / "table.md").exists()
+    assert (tmp_path / "rep" / "table.md").exists() and "deprecated" not in captured.err
+
+
+def test_cli_eval_names_checkpoints_by_row_path_and_folder(ds, data, tmp_path, capsys):
+    """--checkpoint ROW=PATH, a plain PATH (its row from the checkpoint) and a folder; the old spellings
+    (--ckpt, --models-dir) give the same table with one notice each."""
+    models = tmp_path / "models"
+    models.mkdir()
+    mc = MotionCloning.fit(data.train)
+    save(models / "mc.pt", mc)
+    save(tmp_path / "other.pt", mc, row="cchp_tf0.5")  # recorded as another row
+    base = ["eval", str(ds), "--split", "toy", "--context-clips", "2", "--max-targets", "2", "--json"]
+
+    def rows(*opts):
+        assert main([*base, *opts]) == 0
+        captured = capsys.readouterr()
+        return json.loads(captured.out)["rows"], captured.err
+
+    new, err = rows("--checkpoint", str(models), "--checkpoint", f"mine={tmp_path / 'other.pt'}",
+                    "--checkpoint", str(tmp_path / "other.pt"))
+    assert list(new) == ["mc", "mine", "cchp_tf0.5"] and new["mine"] == new["mc"] and err == ""
+    old, err = rows("--ckpt", f"mine={tmp_path / 'other.pt'}", "--models-dir", str(models))
+    assert list(old) == ["mc", "mine"] and old["mc"] == new["mc"]
+    assert err.count("deprecated") == 2 and "use --checkpoint" in err
+    assert main([*base, "--checkpoint", str(tmp_path / "other.pt"), "--checkpoint", str(tmp_path / "other.pt")]) == 2
+    assert "name them ROW=PATH" in capsys.readouterr().err
 
 
 def test_cli_errors_are_one_line(ds, tmp_path, capsys):
     assert main(["eval", str(ds), "--split", "toy"]) == 2
     err = capsys.readouterr().err.strip().splitlines()
-    assert len(err) == 1 and "--ckpt" in err[0]
-    assert main(["eval", str(ds), "--split", "toy", "--models-dir", str(tmp_path), "--threads", "0"]) == 2
+    assert len(err) == 1 and "--checkpoint" in err[0]
+    assert main(["eval", str(ds), "--split", "toy", "--checkpoint", str(tmp_path), "--threads", "0"]) == 2
     assert "--threads" in capsys.readouterr().err
     assert main(["train", str(ds), "--split", "toy", "-o", str(tmp_path / "m.pt"), "--threads", "0"]) == 2
     assert "--threads" in capsys.readouterr().err
     assert main(["train", str(ds), "--split", "nosuch", "-o", str(tmp_path / "m.pt")]) == 1
     assert "no split" in capsys.readouterr().err
     assert main(["train", str(ds), "--split", "toy", "--model", "gpt", "-o", str(tmp_path / "m.pt")]) == 2
-    assert main(["train", str(ds), "--split", "toy", "--model", "lstm", "--ablation", "tf0.5",
+    assert main(["train", str(ds), "--split", "toy", "--model", "lstm", "--recipe", "tf0.5",
                  "-o", str(tmp_path / "m.pt")]) == 2
-    assert main(["run", str(tmp_path / "none.pt"), "x.mcap"]) == 1
+    assert "applies to --model cchp" in capsys.readouterr().err
+    assert main(["train", str(ds), "--split", "toy", "--model", "cchp_tf0.5", "--recipe", "pm0.1",
+                 "-o", str(tmp_path / "m.pt")]) == 2
+    assert main(["train", str(ds), "--split", "toy", "--set", "no_such=1", "-o", str(tmp_path / "m.pt")]) == 2
+    assert "no such setting" in capsys.readouterr().err
+    assert main(["run", "--checkpoint", str(tmp_path / "none.pt"), "x.mcap"]) == 1
     assert "no checkpoint" in capsys.readouterr().err
 
 
-def test_cli_ridge_dim(ds, tmp_path, capsys):
+def _train(ds, out, *opts):
+    return main(["train", str(ds), "--split", "toy", "--steps", "2", "--val-every", "1", "--batch-size", "2",
+                 "-o", str(out), *opts, "--json"])
+
+
+def test_cli_model_settings(ds, tmp_path, capsys):
     from cchp.checkpoint import load_model
 
-    for bad in (["--model", "lstm", "--ridge-dim", "8"], ["--ridge-dim", "-1"], ["--model", "mc", "--ridge-prior", "1"],
-                ["--ridge-dim", "0", "--ridge-residual", "1"], ["--ridge-ref-steps", "-3"],
-                ["--model", "lstm", "--ridge-ref-steps", "100"]):
+    for bad in (["--model", "lstm", "--set", "model.ridge_dim=8"], ["--set", "ridge_dim=-1"],
+                ["--model", "mc", "--set", "ridge_prior=1"], ["--set", "model.ridge_ref_steps=-3"],
+                ["--model", "lstm", "--set", "ridge_ref_steps=100"], ["--set", "model.hidden=[1,2]"]):
         assert main(["train", str(ds), "--split", "toy", "-o", str(tmp_path / "m.pt"), *bad]) == 2
         err = capsys.readouterr().err.strip().splitlines()
-        assert len(err) == 1 and "--ridge-" in err[0]
+        assert len(err) == 1 and ("ridge_" in err[0] or "hidden" in err[0])
         assert not (tmp_path / "m.pt").exists()
-    for opts, want in ((["--ridge-dim", "0"], (None, True, True)), (["--ridge-dim", "5"], (5, True, True)),
-                       (["--ridge-prior", "1", "--ridge-residual", "1"], (64, True, True)),
-                       (["--ridge-prior", "0", "--ridge-residual", "0"], (64, False, False))):
+    for opts, want in ((["--set", "model.ridge_dim=null"], (None, True, True)), (["--set", "ridge_dim=5"], (5, True, True)),
+                       (["--set", "ridge_prior=1", "--set", "model.ridge_residual=true"], (64, True, True)),
+                       (["--set", "ridge_prior=0", "--set", "ridge_residual=false"], (64, False, False)),
+                       (["--recipe", "paper"], (None, True, True))):
         out = tmp_path / f"r{len(opts)}{opts[-1]}.pt"
-        assert main(["train", str(ds), "--split", "toy", "--model", "ranp", "--steps", "2", "--val-every", "1",
-                     "--batch-size", "2", "-o", str(out), *opts, "--json"]) == 0
+        assert _train(ds, out, "--model", "ranp", *opts) == 0
         capsys.readouterr()
         c = load_model(out).config
         assert (c.ridge_dim, c.ridge_prior, c.ridge_residual) == want
         # the prior is worth a training context's typical steps: context clips x the median train clip
         assert c.ridge_ref_steps == (None if c.ridge_dim is None else 6 * _median_train_steps(ds))
-    for opts, want in ((["--ridge-ref-steps", "0"], None), (["--ridge-ref-steps", "250"], 250.0)):
+    for opts, want in ((["--set", "ridge_ref_steps=null"], None), (["--set", "model.ridge_ref_steps=250"], 250.0)):
         out = tmp_path / f"ref{opts[-1]}.pt"
-        assert main(["train", str(ds), "--split", "toy", "--model", "cchp", "--steps", "2", "--val-every", "1",
-                     "--batch-size", "2", "-o", str(out), *opts, "--json"]) == 0
+        assert _train(ds, out, "--model", "cchp", *opts) == 0
         capsys.readouterr()
         assert load_model(out).config.ridge_ref_steps == want
 
 
+def test_cli_history_flags_are_spellings_of_set_with_a_notice(ds, tmp_path, capsys):
+    from cchp.checkpoint import read
+
+    pairs = ((["--ridge-dim", "0"], ["--set", "model.ridge_dim=null"]), (["--ridge-dim", "5"], ["--set", "ridge_dim=5"]),
+             (["--ridge-prior", "0", "--ridge-residual", "0"], ["--set", "ridge_prior=0", "--set", "ridge_residual=0"]),
+             (["--ridge-ref-steps", "0"], ["--set", "ridge_ref_steps=null"]),
+             (["--match-self", "0", "--remap-p", "0.25", "--p-tf-decay", "600"],
+              ["--set", "sampler.match_self=false", "--set", "remap_p=0.25", "--set", "p_tf_decay_steps=600"]))
+    for old, new in pairs:
+        assert _train(ds, tmp_path / "old.pt", *old) == 0
+        captured = capsys.readouterr()
+        notices = [ln for ln in captured.err.splitlines() if "deprecated" in ln]
+        assert len(notices) == len(old) // 2 and all("use --set" in ln for ln in notices)
+        assert _train(ds, tmp_path / "new.pt", *new) == 0
+        captured = capsys.readouterr()
+        assert "deprecated" not in captured.err
+        a, b = read(tmp_path / "old.pt"), read(tmp_path / "new.pt")
+        assert a["config"] == b["config"] and a["meta"]["train"] == b["meta"]["train"]
+    assert _train(ds, tmp_path / "abl.pt", "--ablation", "tf0.5") == 0
+    captured = capsys.readouterr()
+    assert "--ablation is deprecated" in captured.err and "use --recipe" in captured.err
+    assert json.loads(captured.out)["row"] == "cchp_tf0.5" and read(tmp_path / "abl.pt")["row"] == "cchp_tf0.5"
+
+
 def _median_train_steps(ds) -> float:
     from cchp.data import validation_split
-    from cchp.train import TrainConfig
+    from cchp.training import TrainConfig
 
     data = load_split_data(ds, "toy")
     fit, _ = validation_split(data.train, TrainConfig().val_fraction, TrainConfig().seed)

@@ -8,7 +8,8 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from cchp.baselines import MotionCloning, causal_mean, procrustes
+from cchp.model import MotionCloning
+from cchp.model.motion_cloning import causal_mean, procrustes
 from cchp.core.errors import DataError
 
 _spec = importlib.util.spec_from_file_location("h6_toy_clips_b", pathlib.Path(__file__).with_name("toy_clips.py"))

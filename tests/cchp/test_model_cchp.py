@@ -8,10 +8,10 @@ import pytest
 import torch
 
 from cchp.checkpoint import load_model, save
-from cchp.data import Normaliser, SamplerConfig, ContextSampler, load_split_data
 from cchp.core.errors import DataError
-from cchp.model import CCHP, RANP, CCHPConfig, CCHPNet, gaussian_kl
-from cchp.train import TrainConfig, train
+from cchp.data import Normaliser, load_split_data
+from cchp.model import CCHP, RANP, CCHPConfig, CCHPNet, Encoded, gaussian_kl, step
+from cchp.training import ContextSampler, SamplerConfig, TrainConfig, train
 
 _spec = importlib.util.spec_from_file_location("h6_toy_clips", pathlib.Path(__file__).with_name("toy_clips.py"))
 toy = importlib.util.module_from_spec(_spec)
@@ -62,31 +62,29 @@ def test_ranp_output_does_not_depend_on_previous_outputs(data):
     net = CCHPNet(CCHPConfig(**TINY, autoregressive=False))
     b = ContextSampler(data.train, data.train, Normaliser.fit(data.train), SamplerConfig(batch_size=2,
                        context_clips=2)).batch(noise=False)
-    from cchp.train import predict_batch
     with torch.no_grad():
-        mu1 = predict_batch(net, b)
+        mu1 = net.predict_batch(b)
         b2 = dict(b, y=b["y"] * 0 + 5)
         mu2, _, _ = net.decode(b2["feat"], *_ctx(net, b))
     torch.testing.assert_close(mu1, mu2)
 
 
 def _ctx(net, b):
-    from cchp.train import predict_batch  # noqa: F401
     pf, py, pm, idx = b["pool_feat"], b["pool_y"], b["pool_mask"], b["ctx_index"]
     h = net.encode_sequences(pf, py)
     bb, k = idx.shape
     tc = pf.shape[1]
-    ctx = net._pack(h[idx].reshape(bb, k * tc, -1), py[idx].reshape(bb, k * tc, -1), pm[idx].reshape(bb, k * tc))
+    ctx = net.pack(h[idx].reshape(bb, k * tc, -1), py[idx].reshape(bb, k * tc, -1), pm[idx].reshape(bb, k * tc))
     ctx.ridge_w = net.pooled_context(h, b)[0].ridge_w
     return ctx, ctx.prior[0]
 
 
 def test_training_lowers_loss_and_reloads_identically(data, tmp_path):
-    cfg = TrainConfig(model="cchp", max_steps=25, batch_size=6, context_clips=2, val_every=25, lr=3e-3,
-                      p_tf_hold_steps=10, p_tf_decay_steps=20, model_overrides=TINY)
+    cfg = TrainConfig(model="cchp", max_steps=25, val_every=25, lr=3e-3, p_tf_hold_steps=10, p_tf_decay_steps=20,
+                      sampler=SamplerConfig(batch_size=6, context_clips=2), model_overrides=TINY)
     norm = Normaliser.fit(data.train)
-    batch = ContextSampler(data.train, data.train, norm, SamplerConfig(batch_size=6, context_clips=2),
-                           seed=5).batch(noise=False)
+    batch = ContextSampler(data.train, data.train, norm, SamplerConfig(batch_size=6, context_clips=2, remap_p=0.0,
+                                                                       match_self=False), seed=5).batch(noise=False)
     torch.manual_seed(0)
     before = CCHPNet(CCHPConfig(**TINY)).loss(batch, 1.0, torch.Generator().manual_seed(1))[0].item()
     res = train(data, cfg, tmp_path / "m.pt", show_progress=False)
@@ -142,13 +140,14 @@ def _reference_decode(net, feat, ctx, z, y_true, p_tf, gen):
     state = (feat.new_zeros(b, net.config.hidden), feat.new_zeros(b, net.config.hidden))
     y_prev, proj, means, stds = feat.new_zeros(b, 6), net.feat_proj(feat), [], []
     ridge = net.ridge_features(feat) @ ctx.ridge_w if net.ridge is not None else None  # (B, T, 6)
+    w_step = net.step_weights()
     for t in range(t_len):
-        state = net.cell_step(proj[:, t], y_prev, state)
+        state = step.cell(w_step, proj[:, t], y_prev, state)[:2]
         q = net.keys_of(state[0])
         scores = (ctx.keys * q[:, None, :]).sum(-1) / q.shape[-1] ** 0.5
         w = torch.softmax(scores.masked_fill(ctx.mask <= 0, float("-inf")), dim=1)
         r = (w[:, :, None] * ctx.y).sum(1)
-        mu, sd = net.head(r if ridge is None else torch.cat([r, ridge[:, t]], 1), state[0], z)
+        mu, sd = step.heads(w_step, r if ridge is None else torch.cat([r, ridge[:, t]], 1), state[0], z)
         means.append(mu)
         stds.append(sd)
         use = torch.rand(b, 1, generator=gen) < p_tf
@@ -158,8 +157,6 @@ def _reference_decode(net, feat, ctx, z, y_true, p_tf, gen):
 
 @pytest.mark.parametrize("p_tf", [0.0, 0.6, 1.0])
 def test_decoder_has_the_reference_values_and_gradients(p_tf):
-    from cchp.model import Encoded
-
     torch.manual_seed(0)
     net = CCHPNet(CCHPConfig(**TINY))
     b, t_len, length = 3, 12, 17
@@ -189,14 +186,12 @@ def test_training_loss_equals_the_plain_composition(data, autoregressive):
     """net.loss (three passes, per-clip sums) == encode, gather, posterior, step-by-step decoder, ELBO."""
     import math
 
-    from cchp.model import gaussian_kl
-
     torch.manual_seed(0)
     net = CCHPNet(CCHPConfig(**TINY, autoregressive=autoregressive))
     with torch.no_grad():
         net.ridge_w0.normal_(0.0, 0.3)  # the learned prior map (zeros at init would hide it)
     norm = Normaliser.fit(data.train)
-    batch = ContextSampler(data.train, data.train, norm, SamplerConfig(0.5, 2, 6, 0.0), seed=3).batch()
+    batch = ContextSampler(data.train, data.train, norm, SamplerConfig(0.5, 2, 6, 0.0, 0.0, False), seed=3).batch()
 
     def reference(gen):
         pf, py, pm, idx = batch["pool_feat"], batch["pool_y"], batch["pool_mask"], batch["ctx_index"]
@@ -207,7 +202,7 @@ def test_training_loss_equals_the_plain_composition(data, autoregressive):
         h_c = h_pool[idx.clamp_min(0)].reshape(b, k * tc, -1)
         y_c = py[idx.clamp_min(0)].reshape(b, k * tc, -1)
         m_c = (pm[idx.clamp_min(0)] * keep).reshape(b, k * tc)
-        ctx = net._pack(h_c, y_c, m_c)
+        ctx = net.pack(h_c, y_c, m_c)
         # the ridge read-out's weights, written plainly, shrunk towards the prior map W0:
         # W0 + (Phi^T M Phi / n + lambda I)^-1 (Phi^T M Y / n - Phi^T M Phi / n W0)
         phi = net.ridge_features(pf[idx.clamp_min(0)].reshape(b * k, tc, -1)).reshape(b, k * tc, -1)
@@ -222,7 +217,7 @@ def test_training_loss_equals_the_plain_composition(data, autoregressive):
         if autoregressive:
             mu, sd = _reference_decode(net, tf, ctx, z, ty, 0.5, gen)
         else:
-            mu, sd, _ = net._decode_parallel(tf, torch.zeros_like(ty), ctx, z, False)
+            mu, sd, _ = net.decode(tf, ctx, z)
         nll = (0.5 * ((ty - mu) / sd) ** 2 + torch.log(sd) + 0.5 * math.log(2 * math.pi)).sum(-1)
         steps = tm.sum()
         return (nll * tm).sum() / steps + gaussian_kl(post, ctx.prior).sum() / steps

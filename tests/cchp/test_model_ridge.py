@@ -9,9 +9,9 @@ import numpy as np
 import pytest
 import torch
 
+from cchp.core.errors import DataError, UsageError
 from cchp.data import Normaliser, load_split_data, make_batch
-from cchp.core.errors import DataError
-from cchp.model import CCHPConfig, CCHPNet
+from cchp.model import CCHPConfig, CCHPNet, context_batch, step
 _spec = importlib.util.spec_from_file_location("ridge_toy_clips", pathlib.Path(__file__).with_name("toy_clips.py"))
 toy = importlib.util.module_from_spec(_spec)
 _spec.loader.exec_module(toy)
@@ -113,7 +113,7 @@ def test_residual_heads_add_their_output_to_the_ridge_read_out():
     res = CCHPNet(CCHPConfig(**TINY, ridge_residual=True))
     res.load_state_dict(plain.state_dict())
     r, h, z = torch.randn(7, 12), torch.randn(7, 16), torch.randn(7, 4)
-    (m0, s0), (m1, s1) = plain.head(r, h, z), res.head(r, h, z)
+    (m0, s0), (m1, s1) = step.heads(plain.step_weights(), r, h, z), step.heads(res.step_weights(), r, h, z)
     torch.testing.assert_close(m1, m0 + r[:, 6:])  # r = [attention's 6, the ridge's 6]
     torch.testing.assert_close(s1, s0)
     assert not CCHPNet(CCHPConfig(**{**TINY, "ridge_dim": None}, ridge_residual=True)).ridge_residual
@@ -128,8 +128,6 @@ def test_pooled_batch_and_encoded_context_give_the_same_ridge_weights(data):
     batch = make_batch([target], [ctx], norm)
     with torch.no_grad():
         pooled, _, _ = net.pooled_context(net.encode_sequences(batch["pool_feat"], batch["pool_y"]), batch)
-        from cchp.model import context_batch
-
         enc = net.encode_context(*context_batch([(c.x, c.y) for c in ctx], norm, data.rate_hz))
     torch.testing.assert_close(pooled.ridge_w, enc.ridge_w, rtol=1e-4, atol=1e-5)
 
@@ -145,14 +143,14 @@ def test_ridge_readout_reaches_the_heads_and_gets_gradients(data):
     assert net.ridge.weight.grad.abs().sum() > 0 and net.ridge_log_lambda.grad.abs() > 0
 
 
-def test_old_configs_have_no_ridge_and_bad_ridge_sizes_are_refused():
-    old = {k: v for k, v in CCHPConfig().to_dict().items() if not k.startswith("ridge")}
-    assert CCHPConfig.from_dict(old).ridge_dim is None and CCHPNet(CCHPConfig.from_dict(old)).ridge is None
-    round4 = {k: v for k, v in CCHPConfig().to_dict().items() if k not in ("ridge_prior", "ridge_residual")}
-    assert not CCHPConfig.from_dict(round4).ridge_prior and not CCHPConfig.from_dict(round4).ridge_residual
+def test_configs_round_trip_strictly_and_bad_ridge_sizes_are_refused():
     assert CCHPConfig.from_dict(CCHPConfig().to_dict()) == CCHPConfig()
-    round7 = {k: v for k, v in CCHPConfig(ridge_ref_steps=906.0).to_dict().items() if k != "ridge_ref_steps"}
-    assert CCHPConfig.from_dict(round7).ridge_ref_steps is None  # saved before round 8: the prior as it was
+    assert CCHPConfig.from_dict(CCHPConfig(f_hand=(8, 4), ridge_dim=None).to_dict()).f_hand == (8, 4)
+    # a field missing (a checkpoint written before it existed) is the migration's to fill, not a silent default
+    with pytest.raises(UsageError, match="missing field.*ridge_ref_steps"):
+        CCHPConfig.from_dict({k: v for k, v in CCHPConfig().to_dict().items() if k != "ridge_ref_steps"})
+    with pytest.raises(UsageError, match="unknown field"):
+        CCHPConfig.from_dict({**CCHPConfig().to_dict(), "depth": 3})
     for bad in (dict(ridge_dim=0), dict(ridge_in=0), dict(ridge_taps=0), dict(ridge_stride=0), dict(ridge_lambda=0.0)):
         with pytest.raises(DataError):
             CCHPConfig(**bad)

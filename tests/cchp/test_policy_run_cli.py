@@ -6,9 +6,9 @@ import pathlib
 
 import numpy as np
 
-from cchp.baselines import MotionCloning, MotionCloningParams
 from cchp.checkpoint import save
 from cchp.cli import main
+from cchp.model import CCHP, CCHPConfig, MotionCloning, MotionCloningParams
 from collect.messages import hand3d_message
 from collect.recording import RecordingWriter
 
@@ -32,31 +32,38 @@ def test_run_prints_safe_twists_as_json_lines(tmp_path, capsys):
     x[10:20] = np.nan  # the hand is lost for a third of a second
     rec = _recording(tmp_path / "r.mcap", x)
     save(tmp_path / "mc.pt", MotionCloning(MotionCloningParams(EYE, 20.0, EYE, 20.0)))
-    assert main(["run", str(tmp_path / "mc.pt"), str(rec), "--json", "--max-lin", "0.1"]) == 0
-    lines = [json.loads(s) for s in capsys.readouterr().out.strip().splitlines()]
+    assert main(["run", "--checkpoint", str(tmp_path / "mc.pt"), str(rec), "--json", "--max-linear", "0.1"]) == 0
+    captured = capsys.readouterr()
+    assert "deprecated" not in captured.err
+    lines = [json.loads(s) for s in captured.out.strip().splitlines()]
     assert len(lines) == 30
     tw = np.array([ln["twist"] for ln in lines])
     assert np.all(np.isfinite(tw)) and np.all(np.linalg.norm(tw[:, :3], axis=1) <= 0.1)
     assert lines[19]["status"] == "hand-lost" and np.all(tw[19] == 0)
     assert lines[5]["status"] == "ok"
+    # the old spellings: the positional checkpoint and --max-lin, one notice each, the same twists
+    assert main(["run", str(tmp_path / "mc.pt"), str(rec), "--json", "--max-lin", "0.1"]) == 0
+    captured = capsys.readouterr()
+    assert [json.loads(s) for s in captured.out.strip().splitlines()] == lines
+    assert captured.err.count("deprecated") == 2 and "cchp run --checkpoint CHECKPOINT RECORDING" in captured.err
+    assert main(["run", "--checkpoint", str(tmp_path / "mc.pt"), str(tmp_path / "mc.pt"), str(rec)]) == 2
+    assert main(["run", str(rec)]) == 2
+    assert "--checkpoint" in capsys.readouterr().err
 
 
 def test_run_context_model_needs_context(tmp_path, capsys):
-    from cchp.model import CCHP, CCHPConfig
-
     save(tmp_path / "c.pt", CCHP(CCHPConfig(hidden=8, d_z=4, f_hand=(8,), f_phi=(8,), f_y=(8,), key_dim=4)))
-    assert main(["run", str(tmp_path / "c.pt"), str(tmp_path / "none.mcap")]) == 2
+    assert main(["run", "--checkpoint", str(tmp_path / "c.pt"), str(tmp_path / "none.mcap")]) == 2
     assert "--context" in capsys.readouterr().err
 
 
 def test_run_cchp_with_a_context_data_set(tmp_path, capsys):
-    from cchp.model import CCHP, CCHPConfig
-
     root, _ = toy.make_dataset(tmp_path / "ctx", n_users=2, clips_per_user=4, n=12, out_users=1)
     save(tmp_path / "c.pt", CCHP(CCHPConfig(hidden=8, d_z=4, f_hand=(8,), f_phi=(8,), f_y=(8,), key_dim=4)))
     rec = _recording(tmp_path / "r.mcap", toy.make_clips(n_users=1, clips_per_user=2, n=20)[0].x)
-    assert main(["run", str(tmp_path / "c.pt"), str(rec), "--context", str(root), "--user", "U00", "--z", "sample",
-                 "--json"]) == 0
+    assert main(["run", "--checkpoint", str(tmp_path / "c.pt"), str(rec), "--context", str(root), "--user", "U00",
+                 "--z", "sample", "--json"]) == 0
     tw = np.array([json.loads(s)["twist"] for s in capsys.readouterr().out.strip().splitlines()])
     assert tw.shape == (20, 6) and np.all(np.isfinite(tw)) and np.all(np.linalg.norm(tw[:, :3], axis=1) <= 0.25)
-    assert main(["run", str(tmp_path / "c.pt"), str(rec), "--context", str(root), "--user", "NOBODY"]) == 1
+    assert main(["run", "--checkpoint", str(tmp_path / "c.pt"), str(rec), "--context", str(root), "--user",
+                 "NOBODY"]) == 1

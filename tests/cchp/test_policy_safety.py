@@ -6,7 +6,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
-from cchp.baselines import MotionCloning, MotionCloningParams
+from cchp.model import MotionCloning, MotionCloningParams
 from cchp.core.errors import DataError, SafetyError
 from cchp.model import CCHP, CCHPConfig
 from cchp.policy import OnlinePolicy

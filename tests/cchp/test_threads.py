@@ -1,9 +1,9 @@
-"""cchp.threads.one_thread: one intra-op thread inside, the caller's count restored after, even on error."""
+"""cchp.model.threads.one_thread: one intra-op thread inside, the caller's count restored after, even on error."""
 
 import pytest
 import torch
 
-from cchp.threads import one_thread
+from cchp.model.threads import one_thread
 
 
 def test_one_thread_inside_and_the_count_restored_after():

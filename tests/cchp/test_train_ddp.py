@@ -25,7 +25,8 @@ def _port() -> int:
 
 
 def _batch(root, rank):
-    from cchp.data import ContextSampler, Normaliser, SamplerConfig, load_split_data
+    from cchp.data import Normaliser, load_split_data
+    from cchp.training import ContextSampler, SamplerConfig
 
     d = load_split_data(root, "toy")
     return ContextSampler(d.train, d.train, Normaliser.fit(d.train), SamplerConfig(batch_size=4, context_clips=2),
@@ -34,11 +35,11 @@ def _batch(root, rank):
 
 def _grads(rank, root, ddp):
     from cchp.model import CCHPConfig, CCHPNet
-    from cchp.train import _LossModule
+    from cchp.training import LossModule
 
     torch.manual_seed(0)
     net = CCHPNet(CCHPConfig(**TINY))
-    mod = _LossModule.wrap(net)
+    mod = LossModule(net)
     if ddp:
         from torch.nn.parallel import DistributedDataParallel
         mod = DistributedDataParallel(mod)
@@ -55,10 +56,10 @@ def _worker(rank, world, port, root, out):
     dist.init_process_group("gloo", rank=rank, world_size=world)
     torch.save(_grads(rank, root, ddp=True), f"{out}/grads{rank}.pt")
     from cchp.data import load_split_data
-    from cchp.train import TrainConfig, train
+    from cchp.training import SamplerConfig, TrainConfig, train
 
-    res = train(load_split_data(root, "toy"), TrainConfig(model="cchp", max_steps=3, batch_size=4, context_clips=2,
-                                                         val_every=3, model_overrides=TINY),
+    res = train(load_split_data(root, "toy"), TrainConfig(model="cchp", max_steps=3, val_every=3, model_overrides=TINY,
+                                                         sampler=SamplerConfig(batch_size=4, context_clips=2)),
                 f"{out}/m.pt", show_progress=False)
     torch.save(res.model.net.state_dict(), f"{out}/final{rank}.pt")
     dist.destroy_process_group()

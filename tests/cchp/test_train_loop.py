@@ -8,9 +8,9 @@ import pytest
 import torch
 
 from cchp.checkpoint import load_model, read
-from cchp.data import load_split_data
 from cchp.core.errors import DataError, UsageError
-from cchp.train import TrainConfig, train
+from cchp.data import load_split_data
+from cchp.training import ContextSampler, SamplerConfig, TrainConfig, train
 
 _spec = importlib.util.spec_from_file_location("h6_toy_clips_t", pathlib.Path(__file__).with_name("toy_clips.py"))
 toy = importlib.util.module_from_spec(_spec)
@@ -38,13 +38,25 @@ def test_bad_config_is_a_usage_error():
     with pytest.raises(UsageError, match="--model"):
         TrainConfig(model="gpt")
     with pytest.raises(UsageError):
-        TrainConfig(p_match=1.5)
+        SamplerConfig(p_match=1.5)
+    with pytest.raises(UsageError, match="model.ridge_dim is not a setting of lstm"):
+        TrainConfig(model="lstm", model_overrides={"ridge_dim": 4})
+    with pytest.raises(UsageError, match="ridge_dim must be None or >= 1"):
+        TrainConfig(model_overrides={"ridge_dim": -1})
+    with pytest.raises(UsageError, match="fixed by the model"):
+        TrainConfig(model="ranp", model_overrides={"autoregressive": True})
+
+
+_SAMPLER = {"batch_size", "context_clips", "p_match", "match_self", "remap_p", "noise_var"}
 
 
 def _cfg(**kw):
+    """A small run: sampler fields among ``kw`` go to its SamplerConfig."""
     base = dict(model="cchp", batch_size=4, context_clips=2, val_every=3, checkpoint_every=3, patience=50,
                 model_overrides=TINY)
-    return TrainConfig(**{**base, **kw})
+    kw = {**base, **kw}
+    sampler = SamplerConfig(**{k: kw.pop(k) for k in list(kw) if k in _SAMPLER})
+    return TrainConfig(**kw, sampler=sampler)
 
 
 def test_resume_continues_exactly(data, tmp_path):
@@ -61,8 +73,9 @@ def test_resume_continues_exactly(data, tmp_path):
 def test_resume_keeps_the_prior_weight_the_run_started_with(data, tmp_path):
     first = train(data, _cfg(max_steps=3), tmp_path / "m.pt", show_progress=False)
     assert first.model.config.ridge_ref_steps > 0
-    # a run begun before round 8 saved no ridge_ref_steps: resuming it must not start weighing the prior anew
-    doc = read(tmp_path / "m.pt")
+    # a run begun before round 8 saved no ridge_ref_steps (a version 1 file): resuming it must not start
+    # weighing the prior anew
+    doc = toy.as_v1(read(tmp_path / "m.pt"))
     doc["config"] = {k: v for k, v in doc["config"].items() if k != "ridge_ref_steps"}
     torch.save(doc, tmp_path / "m.pt")
     resumed = train(data, _cfg(max_steps=4), tmp_path / "m.pt", resume=True, show_progress=False)
@@ -75,6 +88,9 @@ def test_resume_refuses_another_model(data, tmp_path):
     with pytest.raises(DataError, match="cannot resume"):
         train(data, TrainConfig(model="lstm", max_steps=3, model_overrides=dict(hidden=8, head=(4,))),
               tmp_path / "m.pt", resume=True, show_progress=False)
+    with pytest.raises(DataError, match="same settings"):
+        train(data, _cfg(max_steps=4, model_overrides={**TINY, "d_z": 3}), tmp_path / "m.pt", resume=True,
+              show_progress=False)
 
 
 def test_early_stopping_keeps_the_best(data, tmp_path):
@@ -93,8 +109,8 @@ def test_no_early_stop_while_teacher_forcing_falls(data, tmp_path):
 
 
 def test_lstm_and_mc_train_and_reload(data, tmp_path):
-    r = train(data, TrainConfig(model="lstm", max_steps=4, batch_size=4, val_every=2,
-                                model_overrides=dict(hidden=8, head=(4,))), tmp_path / "l.pt", show_progress=False)
+    r = train(data, _cfg(model="lstm", max_steps=4, val_every=2, model_overrides=dict(hidden=8, head=(4,))),
+              tmp_path / "l.pt", show_progress=False)
     x = data.test_out[0].x
     np.testing.assert_array_equal(r.model.predict(x), load_model(tmp_path / "l.pt").predict(x))
     st = r.model.stepper()
@@ -116,7 +132,7 @@ def test_remap_is_one_signed_permutation_per_user_and_block():
 
 
 def test_remapped_batch_maps_targets_and_context_alike(data):
-    from cchp.data import ContextSampler, Normaliser, SamplerConfig, make_batch, random_remap
+    from cchp.data import Normaliser, make_batch, random_remap
 
     norm = Normaliser.fit(data.train)
     users = sorted({c.user for c in data.train})
@@ -135,7 +151,8 @@ def test_remapped_batch_maps_targets_and_context_alike(data):
         if p >= 0:
             torch.testing.assert_close(a["pool_y"][p], b["pool_y"][p])
     # the sampler draws the same clips whatever remap_p is, and remaps keep each block's speed
-    plain = ContextSampler(data.train, data.train, norm, SamplerConfig(batch_size=6, context_clips=2), seed=4)
+    plain = ContextSampler(data.train, data.train, norm, SamplerConfig(batch_size=6, context_clips=2, remap_p=0.0),
+                           seed=4)
     mapped = ContextSampler(data.train, data.train, norm, SamplerConfig(batch_size=6, context_clips=2, remap_p=1.0),
                             seed=4)
     a, b = plain.batch(noise=False), mapped.batch(noise=False)
@@ -143,22 +160,22 @@ def test_remapped_batch_maps_targets_and_context_alike(data):
     assert not torch.allclose(a["y"], b["y"])
     for blk in (slice(0, 3), slice(3, 6)):
         torch.testing.assert_close(a["y"][..., blk].norm(dim=-1), b["y"][..., blk].norm(dim=-1))
-    with pytest.raises(DataError, match="remap_p"):
+    with pytest.raises(UsageError, match="remap_p"):
         SamplerConfig(remap_p=1.5)
     with pytest.raises(UsageError, match="remap_p"):
-        TrainConfig(remap_p=-0.1)
+        _cfg(remap_p=-0.1)
 
 
 def test_remap_trains_context_models_only(data, tmp_path):
     res = train(data, _cfg(max_steps=3, remap_p=1.0), tmp_path / "c.pt", show_progress=False)
-    assert read(tmp_path / "c.pt")["meta"]["train"]["remap_p"] == 1.0 and res.steps == 3
+    assert read(tmp_path / "c.pt")["meta"]["train"]["sampler"]["remap_p"] == 1.0 and res.steps == 3
     lstm = train(data, _cfg(model="lstm", max_steps=3, remap_p=1.0, model_overrides={"hidden": 8}),
                  tmp_path / "l.pt", show_progress=False)
     assert lstm.steps == 3
 
 
 def test_match_share_tells_when_p_match_cannot_act(data, capsys, tmp_path):
-    from cchp.data import ClipArrays, ContextSampler, Normaliser, SamplerConfig
+    from cchp.data import ClipArrays, Normaliser
 
     norm = Normaliser.fit(data.train)
     x, y = data.train[0].x, data.train[0].y
@@ -175,7 +192,7 @@ def test_match_share_tells_when_p_match_cannot_act(data, capsys, tmp_path):
 
 
 def test_match_self_puts_the_target_in_its_context_only_when_no_twin_exists(data):
-    from cchp.data import ClipArrays, ContextSampler, Normaliser, SamplerConfig
+    from cchp.data import ClipArrays, Normaliser
 
     norm = Normaliser.fit(data.train)
     x, y = data.train[0].x, data.train[0].y
@@ -183,7 +200,7 @@ def test_match_self_puts_the_target_in_its_context_only_when_no_twin_exists(data
     twin = ClipArrays("b0", "U1", "m0", x, y)
 
     def contexts(clips, **cfg):
-        s = ContextSampler(clips, clips, norm, SamplerConfig(context_clips=3, **cfg), seed=1)
+        s = ContextSampler(clips, clips, norm, SamplerConfig(context_clips=3, **{"match_self": False, **cfg}), seed=1)
         return list(zip(clips, s._contexts(clips, "U1")))
 
     for t, ctx in contexts(once, p_match=1.0):  # the paper's sampler: no twin, no match
@@ -202,4 +219,4 @@ def test_match_self_reaches_training_and_silences_the_warning(data, capsys, tmp_
 
     res = train(data, _cfg(max_steps=1, match_self=True), tmp_path / "m.pt")
     assert res.steps == 1 and "p_M" not in capsys.readouterr().err
-    assert checkpoint.read(tmp_path / "m.pt")["meta"]["train"]["match_self"] is True
+    assert checkpoint.read(tmp_path / "m.pt")["meta"]["train"]["sampler"]["match_self"] is True

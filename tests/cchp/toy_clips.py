@@ -87,3 +87,61 @@ def make_dataset(root, n_users: int = 4, clips_per_user: int = 12, seed: int = 0
     split = Split("toy", seed, tuple(ins), tuple(outs), tuple(train), tuple(test_in), tuple(test_out))
     ClipDataset(root).save_split(split)
     return root, split
+
+
+# tiny networks with random weights and a random normaliser (the step-kernel tests) ------------------
+
+TINY_NET = dict(hidden=16, d_z=4, f_hand=(16, 8), f_phi=(16,), f_y=(16, 8), key_dim=8)
+
+
+def random_net_model(make, seed: int = 0, **over):
+    """``make`` (cchp.model.CCHP or RANP) of TINY_NET sizes (``over`` on top), a non-zero ridge prior map and a
+    random normaliser, so that every term of the step matters."""
+    import torch
+
+    from cchp.data import Normaliser
+    from cchp.features import N_FEATURES
+    from cchp.model import CCHPConfig
+
+    torch.manual_seed(seed)
+    m = make(CCHPConfig(**{**TINY_NET, **over}))
+    if m.net.ridge_w0 is not None:  # a learned prior map (zeros at init would test nothing)
+        with torch.no_grad():
+            m.net.ridge_w0.normal_(0.0, 0.3)
+    rng = np.random.default_rng(seed)
+    m.norm = Normaliser(rng.normal(0, 0.1, N_FEATURES).astype(np.float32),
+                        rng.uniform(0.05, 2.0, N_FEATURES).astype(np.float32),
+                        rng.uniform(0.05, 0.3, 6).astype(np.float32), clip=3.0)
+    return m
+
+
+def walk(rng: np.random.Generator, n: int) -> np.ndarray:
+    """A hand (n, 21, 3) m drifting by a random walk."""
+    base = rng.normal([0.3, 0.0, 0.2], 0.05, (1, 21, 3))
+    return (base + np.cumsum(rng.normal(0, 0.01, (n, 1, 3)), 0)).astype(np.float32)
+
+
+def random_context(rng: np.random.Generator, k: int = 3, n: int = 20) -> list:
+    """k (x (n, 21, 3), y (n, 6)) clips of random walks and twists."""
+    return [(walk(rng, n), rng.normal(0, 0.1, (n, 6)).astype(np.float32)) for _ in range(k)]
+
+
+# version 1 checkpoints (cchp.checkpoint.migrations documents the layout) -----------------------------
+
+def as_v1(doc: dict) -> dict:
+    """A current checkpoint dict (``cchp.checkpoint.read``) written back in the version 1 layout, as the code
+    before the model registry wrote it: the fixture of the migration tests."""
+    v1 = {"format": doc["format"], "version": 1, "model": doc["model"], "rate_hz": doc["rate_hz"],
+          "train_state": doc["train_state"], "meta": {k: v for k, v in doc["meta"].items() if k != "recipe"}}
+    train = v1["meta"].get("train")
+    if isinstance(train, dict) and "sampler" in train:  # the flat TrainConfig of version 1
+        model = dict(train.get("model") or {})
+        name = model.pop("name", doc["model"])
+        v1["meta"]["train"] = {"model": name, **train["train"], **train["sampler"], "model_overrides": model}
+    if doc["model"] == "mc":
+        v1.update(mc=doc["config"], config=None, normaliser=None, state_dict=None,
+                  feature_version=doc["feature_version"])
+    else:
+        v1.update(mc=None, config=doc["config"], state_dict=doc["weights"],
+                  normaliser={**doc["normaliser"], "feature_version": doc["feature_version"]})
+    return v1

@@ -118,7 +118,7 @@ def test_top_fraction_and_bad_inputs(tiny_dataset):
 
 
 def test_online_replay_goes_through_the_live_policy(tiny_dataset):
-    from cchp.baselines import MotionCloning
+    from cchp.model import MotionCloning
 
     ds = ClipDataset(tiny_dataset)
     clips, split = split_clips(ds, "s0", "train", limit=1)

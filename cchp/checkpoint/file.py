@@ -1,0 +1,96 @@
+"""Model checkpoints: one file that carries everything needed to run or resume a model.
+
+A checkpoint is a ``torch.save`` dict of plain types and tensors (loaded with
+``weights_only=True``, so opening one never runs code), version 2::
+
+    {"format": "cchp.checkpoint", "version": 2,
+     "model": "cchp"|"ranp"|"lstm"|"mc",        # the architecture (cchp.model.REGISTRY)
+     "row": "cchp_tf0.5" | "cchp" | ... | None,  # the registry name it was trained as (None: not recorded)
+     "config": {...},                            # every field of the model's config class
+                                                 # (CCHPConfig, LSTMConfig; MC: its fitted map)
+     "weights": {name: tensor} | None,           # the state dict (None for MC)
+     "normaliser": {"feat_mean", "feat_std", "y_std", "clip"} | None,   # None for MC
+     "feature_version": "hand-v2",               # the feature set the model reads (cchp.features)
+     "rate_hz": 30.0,
+     "meta": {"dataset": {"manifest", "split", "split_name"} (sha256 of the files),
+              "train": {"train": {...}, "sampler": {...}, "model": {"name", ...}}, "recipe": "default"},
+     "train_state": {"step", "best", "bad", "history", "current", "optimizer", "finished",
+                     "sampler_rng", "torch_gen"} | None}
+
+Older versions are read through :mod:`cchp.checkpoint.migrations` (version 1,
+the layout before the model registry, is documented there). Writes are
+atomic (temporary file, then ``os.replace``): an interrupted save leaves the
+previous checkpoint intact.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from cchp.checkpoint.migrations import migrate
+from cchp.core.errors import CchpError, DataError
+from cchp.core.files import atomic_open
+from cchp.data import Normaliser
+from cchp.features import FEATURE_VERSION, check_feature_version
+from cchp.model.registry import ARCHITECTURES, ModelSpec, model_spec
+
+FORMAT = "cchp.checkpoint"
+VERSION = 2
+
+
+def save(path: str | Path, model, meta: dict | None = None, train_state: dict | None = None,
+         row: str | None = None) -> Path:
+    """Write ``model`` (any model of :data:`cchp.model.REGISTRY`) to ``path``; ``row``: the registry
+    name it was trained as (default: its architecture)."""
+    import torch
+
+    path = Path(path)
+    config, weights = ModelSpec.dump(model)
+    norm = getattr(model, "norm", None)
+    doc = {"format": FORMAT, "version": VERSION, "model": model.name, "row": row or model.name,
+           "config": config, "weights": weights, "normaliser": None if norm is None else norm.to_dict(),
+           "feature_version": FEATURE_VERSION, "rate_hz": float(model.rate_hz),
+           "meta": {**model.meta, **(meta or {})}, "train_state": train_state}
+    with atomic_open(path) as f:
+        torch.save(doc, f)
+    return path
+
+
+def read(path: str | Path) -> dict:
+    """The checkpoint dict in the current layout (older versions migrated); DataError when missing,
+    corrupt or of another format or an unknown version."""
+    import torch
+
+    path = Path(path)
+    try:
+        doc = torch.load(path, map_location="cpu", weights_only=True)
+    except FileNotFoundError as e:
+        raise DataError(f"no checkpoint at {path} (train one with `cchp train`)") from e
+    except Exception as e:  # torch raises many types for a bad file
+        raise DataError(f"cannot read checkpoint {path}: {type(e).__name__}: {str(e)[:120]}") from e
+    if not isinstance(doc, dict) or doc.get("format") != FORMAT:
+        raise DataError(f"{path} is not a cchp checkpoint")
+    try:
+        return migrate(doc, VERSION)
+    except DataError as e:
+        raise DataError(f"{path}: {e}") from e
+
+
+def model_from_doc(doc: dict):
+    """Build the model a (current-layout) checkpoint dict describes: weights loaded, eval mode."""
+    name = doc.get("model")
+    if name not in ARCHITECTURES:
+        raise DataError(f"checkpoint names an unknown model {name!r} (known: {', '.join(ARCHITECTURES)})")
+    check_feature_version(doc.get("feature_version"))
+    try:
+        norm = None if doc["normaliser"] is None else Normaliser.from_dict(doc["normaliser"])
+        return model_spec(name).load(doc["config"], doc["weights"], norm, float(doc["rate_hz"]),
+                                     dict(doc.get("meta") or {}))
+    except (KeyError, TypeError, RuntimeError, CchpError) as e:
+        raise DataError(f"checkpoint of model {name!r} is inconsistent: {str(e)[:160]}") from e
+
+
+def load_model(path: str | Path):
+    """Load a trained model (a :class:`cchp.contract.TwistModel`; keypoints (n, 21, 3) m in, twists (n, 6)
+    m/s rad/s out, world frame) from a checkpoint file of any version."""
+    return model_from_doc(read(path))
