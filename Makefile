@@ -32,7 +32,7 @@ test-all: venv
 	$(PY) -m pytest -q -m ""
 
 # benchmarks that need a data set (and, for some, trained models) are run by hand: see their docstrings
-BENCH_ON_DATA := bench/bench_train.py bench/bench_loss_step.py bench/bench_step.py bench/bench_table1.py bench/bench_floor.py bench/bench_context.py
+BENCH_ON_DATA := bench/bench_train.py bench/bench_step.py bench/bench_table1.py bench/bench_floor.py bench/bench_context.py
 BENCH_SELF := $(filter-out $(BENCH_ON_DATA),$(sort $(wildcard bench/bench_*.py)))
 
 bench: venv

@@ -38,7 +38,7 @@ from cchp.features import clip_features
 from cchp.model import CCHPConfig
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from bench_floor import generator_truth  # noqa: E402 (a sibling script, not a package)
+from bench_floor import fail, generator_truth  # noqa: E402 (a sibling script, not a package)
 
 #: the ridge read-out's taps (frames back) of the default CCHP
 TAPS = tuple(range(0, CCHPConfig().ridge_reach, CCHPConfig().ridge_stride))
@@ -177,7 +177,7 @@ def main(argv: list[str] | None = None) -> int:
             if not model.uses_context:
                 raise DataError(f"{args.checkpoint} reads no context (MC / LSTM): its cell does not depend on k")
     except DataError as e:
-        return _fail(str(e))
+        return fail("bench_context", str(e))
     users, n_own = {}, {}
     for u in sorted({c.user for c in data.test_out}):
         clips = [c for c in data.test_out if c.user == u]
@@ -189,7 +189,7 @@ def main(argv: list[str] | None = None) -> int:
         n_own[u] = len(mine)
     biggest = min(n_own.values()) - 1
     if any(s is not None and s > biggest for s in sizes):
-        return _fail(f"--sizes up to {biggest} here (a user's own clips minus one to predict)")
+        return fail("bench_context", f"--sizes up to {biggest} here (a user's own clips minus one to predict)")
     curve = user_ridge_curve(users, sizes, lambdas, args.repeats, args.folds)
     print(f"New user on {args.dataset} (split {args.split}), target {args.target:.2f} cm/s")
     print(f"{'context clips':>13}  {'model (cm/s, deg/s)':>20}  {'user ridge cm/s':>15}  {'lambda':>6}  per user (ridge)")
@@ -199,11 +199,6 @@ def main(argv: list[str] | None = None) -> int:
         label = f"all - 1/{args.folds}" if size is None else str(size)
         print(f"{label:>13}  {cell:>20}  {total:>15.2f}  {lam:>6g}  " + " ".join(f"{u} {e:.2f}" for u, e in per.items()))
     return 0
-
-
-def _fail(message: str) -> int:
-    print(f"bench_context: {message}", file=sys.stderr)
-    return 2
 
 
 if __name__ == "__main__":

@@ -163,7 +163,7 @@ def main(argv: list[str] | None = None) -> int:
         own, cue = generator_truth(ClipDataset(args.dataset), data.train + data.test_in + data.test_out,
                                    args.seed, args.users)
     except DataError as e:
-        return _fail(str(e))
+        return fail("bench_floor", str(e))
     all_cases = cases(data, EvalConfig(context_clips=args.context_clips))
     print(f"{'setting':<11} {'targets':>7} {'improvised':>10} {'floor':>6} {'own error for':>14} "
           f"{'uncovered':>9} {'zero twist':>10}")
@@ -197,8 +197,9 @@ def main(argv: list[str] | None = None) -> int:
     return 0
 
 
-def _fail(message: str) -> int:
-    print(f"bench_floor: {message}", file=sys.stderr)
+def fail(script: str, message: str) -> int:
+    """One line on stderr for a bad data set or argument; the exit status 2."""
+    print(f"{script}: {message}", file=sys.stderr)
     return 2
 
 

@@ -55,7 +55,7 @@ def main() -> None:
     enc = time.perf_counter() - t0
     print(f"context: {n_clips} clips x {args.clip_len} = {n_clips * args.clip_len} steps; "
           f"encoding {enc:.3f} s (target <= 0.5 s)")
-    if getattr(model, "uses_context", False) and hasattr(model, "encode"):
+    if model.uses_context:
         t0 = time.perf_counter()
         model.encode(ctx)
         print(f"    of which model.encode (features + torch encoder) {time.perf_counter() - t0:.3f} s when run alone")
@@ -64,7 +64,7 @@ def main() -> None:
         policy.step(f)
     best = min((_round(k, policy, frames[100:], model.rate_hz) for k in range(args.rounds)), key=lambda r: r[0])
     print(f"best round: p50 {best[0]:.3f} ms, p99 {best[1]:.3f} ms (targets 0.35 / 0.8 ms)")
-    ref = _torch_step_ms(model, ctx, frames[:300]) if hasattr(model, "net") and model.uses_context else None
+    ref = _torch_step_ms(model, ctx, frames[:300]) if model.uses_context else None
     if ref is not None:
         p50 = np.percentile(_wall_ms(policy, frames[100:]), 50)
         print(f"reference, the same step through torch modules: p50 {ref:.3f} ms "
@@ -120,12 +120,15 @@ class _Push:
 
 
 def _torch_step_ms(model, ctx, frames) -> float:
-    """p50 of a decoder step through the torch modules (the path ``predict`` uses), for comparison."""
+    """p50 of a decoder step through the one torch definition (cchp.model.step, the path ``predict`` uses)."""
     from cchp.features import FeatureStream
+    from cchp.model import step
 
     net, norm = model.net, model.norm
     with torch.no_grad():
         enc = model.encode(ctx)
+        w = net.step_weights()
+        kt, bias = step.attention_parts(enc)
         z = enc.prior[0]
         state = (torch.zeros(1, net.config.hidden), torch.zeros(1, net.config.hidden))
         y_prev = torch.zeros(1, 6)
@@ -134,12 +137,12 @@ def _torch_step_ms(model, ctx, frames) -> float:
         for f in frames:
             t = time.perf_counter()
             feat = torch.from_numpy(norm.feat(stream.push(f)))[None]
-            state = net.cell_step(net.feat_proj(feat), y_prev, state)
-            r, _ = net.attend(net.keys_of(state[0]), enc)
+            state = step.cell(w, net.feat_proj(feat), y_prev, state)[:2]
+            r = step.attend(step.keys(w.key, state[0])[:, None, :], kt, bias, enc.y)[0][:, 0]
             if net.ridge is not None:  # the ridge read-out of the frames it reaches
                 recent = (recent + [feat])[-net.config.ridge_reach:]
                 r = torch.cat([r, (net.ridge_features(torch.stack(recent, 1)) @ enc.ridge_w)[:, -1]], 1)
-            y_prev, _ = net.head(r, state[0], z)
+            y_prev, _ = step.heads(w, r, state[0], z)
             ts.append(time.perf_counter() - t)
     return float(np.percentile(np.array(ts) * 1e3, 50))
 

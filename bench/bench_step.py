@@ -1,16 +1,19 @@
 """Wall time of one whole CCHP training step, this tree against another git revision, at a given thread count.
 
 A step as ``cchp train`` runs it: draw a batch (features of the noisy
-keypoints), loss, backward, gradient clipping, Adam. Unlike
-``bench/bench_loss_step.py`` (process time of loss + backward, one thread,
-the model file alone) this times the wall clock, so it shows what several
-threads buy, and it runs each revision's whole ``cchp`` package: ``--against``
-is checked out into a temporary git worktree. The two run in alternating
-subprocesses (``--rounds`` each, ``--steps`` timed steps after one warm-up
-step), so the host's drift hits both alike; it prints each run, the median
-seconds per step of each and their ratio.
+keypoints), loss, backward, gradient clipping, Adam. It times the wall
+clock, so it shows what several threads buy, and it runs each revision's
+whole ``cchp`` package: ``--against`` is checked out into a temporary git
+worktree. The two run in alternating subprocesses (``--rounds`` each,
+``--steps`` timed steps after one warm-up step), so the host's drift hits
+both alike; it prints each run, the median seconds per step of each and
+their ratio, in wall time and in process CPU time (with one thread on a
+shared host the CPU time is the steadier: preemption does not enter it).
+The worker reads either layout of the package: the model
+registry's (``cchp.training``, since the redesign) or the one before it
+(``cchp.train`` and ``cchp.data``).
 
-    .venv/bin/python bench/bench_step.py DATASET --against cebe56c [--threads 2] [--p-tf 0.9] [--rounds 3]
+    .venv/bin/python bench/bench_step.py DATASET --against 0526f0f [--threads 2] [--p-tf 0.9] [--rounds 3]
 """
 
 from __future__ import annotations
@@ -35,38 +38,47 @@ def worker(tree: str, dataset: str, split: str, threads: int, p_tf: float, steps
     import torch
 
     import cchp
-    from cchp.data import ContextSampler, Normaliser, SamplerConfig, load_split_data
+    from cchp.data import Normaliser, load_split_data
     from cchp.model import CCHPConfig, CCHPNet
-    from cchp.train import TrainConfig
 
     if not Path(cchp.__file__).resolve().is_relative_to(Path(tree).resolve()):
         raise SystemExit(f"imported {cchp.__file__}, not the tree {tree}")
+    try:  # the registry's layout: the sampler's config is part of the run's
+        from cchp.training import ContextSampler, TrainConfig
+
+        cfg = TrainConfig()  # this revision's own defaults
+        scfg = cfg.sampler
+    except ImportError:  # before it: the sampler's fields were TrainConfig's own
+        from cchp.data import ContextSampler, SamplerConfig
+        from cchp.train import TrainConfig
+
+        cfg = TrainConfig()
+        fields = {f.name for f in dataclasses.fields(SamplerConfig)}
+        want = {"p_match": cfg.p_match, "context_clips": cfg.context_clips, "batch_size": cfg.batch_size,
+                "noise_var": cfg.noise_var, "remap_p": cfg.remap_p, "match_self": getattr(cfg, "match_self", False)}
+        scfg = SamplerConfig(**{k: v for k, v in want.items() if k in fields})
     torch.set_num_threads(threads)
     data = load_split_data(dataset, split)
-    cfg = TrainConfig()  # this revision's own defaults
-    fields = {f.name for f in dataclasses.fields(SamplerConfig)}
-    want = {"p_match": cfg.p_match, "context_clips": cfg.context_clips, "batch_size": cfg.batch_size,
-            "noise_var": cfg.noise_var, "remap_p": cfg.remap_p, "match_self": getattr(cfg, "match_self", False)}
-    sampler = ContextSampler(data.train, data.train, Normaliser.fit(data.train),
-                             SamplerConfig(**{k: v for k, v in want.items() if k in fields}), seed=0)
+    sampler = ContextSampler(data.train, data.train, Normaliser.fit(data.train), scfg, seed=0)
     torch.manual_seed(0)
     net = CCHPNet(CCHPConfig())
     net.train()
     opt = torch.optim.Adam(net.parameters(), cfg.lr)
     gen = torch.Generator().manual_seed(1)
-    t0 = 0.0
+    t0 = c0 = 0.0
     for k in range(steps + 1):
         if k == 1:
-            t0 = time.perf_counter()
+            t0, c0 = time.perf_counter(), time.process_time()
         loss, _ = net.loss(sampler.batch(), p_tf, gen)
         opt.zero_grad(set_to_none=True)
         loss.backward()
         torch.nn.utils.clip_grad_norm_(net.parameters(), cfg.grad_clip)
         opt.step()
-    print(json.dumps({"s_per_step": (time.perf_counter() - t0) / steps}))
+    print(json.dumps({"s_per_step": (time.perf_counter() - t0) / steps,
+                      "cpu_s_per_step": (time.process_time() - c0) / steps}))
 
 
-def run_one(tree: str, args) -> float:
+def run_one(tree: str, args) -> tuple[float, float]:
     cmd = [sys.executable, str(Path(__file__).resolve()), args.dataset, "--worker", tree, "--split", args.split,
            "--threads", str(args.threads), "--p-tf", str(args.p_tf), "--steps", str(args.steps)]
     env = {**os.environ, "PYTHONPATH": tree}
@@ -74,14 +86,16 @@ def run_one(tree: str, args) -> float:
     if done.returncode != 0:
         last = (done.stderr.strip().splitlines() or ["no output"])[-1]
         raise SystemExit(f"bench_step: the run of {tree} failed: {last}")
-    return float(json.loads(done.stdout.strip().splitlines()[-1])["s_per_step"])
+    out = json.loads(done.stdout.strip().splitlines()[-1])
+    return float(out["s_per_step"]), float(out["cpu_s_per_step"])
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("dataset")
     ap.add_argument("--split", default="paper")
-    ap.add_argument("--against", default="cebe56c", help="git revision to compare with (round 6's code)")
+    ap.add_argument("--against", default="0526f0f", help="git revision to compare with (the model code before "
+                                                         "the registry)")
     ap.add_argument("--threads", type=int, default=2)
     ap.add_argument("--p-tf", type=float, default=0.9)
     ap.add_argument("--steps", type=int, default=8, help="timed steps per run")
@@ -98,16 +112,19 @@ def main() -> None:
         raise SystemExit(f"bench_step: cannot check out {args.against!r}: "
                          f"{(added.stderr.strip().splitlines() or ['git failed'])[-1]}")
     try:
-        times: dict[str, list[float]] = {"now": [], args.against: []}
+        times: dict[str, list[tuple[float, float]]] = {"now": [], args.against: []}
         print(f"{args.threads} threads, p_TF {args.p_tf}, {args.steps} steps a run; "
               f"load average {os.getloadavg()[0]:.1f}")
         for r in range(args.rounds):
             for name, tree in ((args.against, str(tmp)), ("now", str(ROOT))):
                 times[name].append(run_one(tree, args))
-                print(f"  round {r + 1} {name}: {times[name][-1]:.3f} s a step", flush=True)
-        med = {k: statistics.median(v) for k, v in times.items()}
-        print(f"median: {args.against} {med[args.against]:.3f} s, now {med['now']:.3f} s, "
-              f"ratio {med[args.against] / med['now']:.2f}")
+                wall, cpu = times[name][-1]
+                print(f"  round {r + 1} {name}: {wall:.3f} s a step (CPU {cpu:.3f} s; load average "
+                      f"{os.getloadavg()[0]:.1f})", flush=True)
+        for i, what in ((0, "wall"), (1, "CPU")):  # CPU time: what a busy host's preemption leaves out
+            med = {k: statistics.median(t[i] for t in v) for k, v in times.items()}
+            print(f"median {what}: {args.against} {med[args.against]:.3f} s, now {med['now']:.3f} s, "
+                  f"ratio {med[args.against] / med['now']:.2f}")
     finally:
         subprocess.run(["git", "-C", str(ROOT), "worktree", "remove", "--force", str(tmp)], capture_output=True)
 

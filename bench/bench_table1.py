@@ -21,18 +21,14 @@ import os
 import time
 from pathlib import Path
 
-ROWS = ("mc", "lstm", "ranp", "cchp", "cchp_pm0.1", "cchp_pm1.0", "cchp_tf0.1", "cchp_tf0.5", "cchp_tf0.9")
+from cchp.model import REGISTRY, ROWS
 
 
 def train_args(row: str, dataset: str, split: str, ckpt: Path, threads: int, ablation_steps: int | None) -> list[str]:
-    """The `cchp train` command line of a Table I row."""
-    args = ["train", dataset, "--split", split, "-o", str(ckpt), "--threads", str(threads)]
-    if row.startswith("cchp_"):
-        args += ["--model", "cchp", "--ablation", row.split("_", 1)[1]]
-        if ablation_steps:
-            args += ["--steps", str(ablation_steps)]
-    else:
-        args += ["--model", row]
+    """The `cchp train` command line of a Table I row (a registry name: an ablation brings its recipe)."""
+    args = ["train", dataset, "--split", split, "--model", row, "-o", str(ckpt), "--threads", str(threads)]
+    if REGISTRY[row].recipe != "default" and ablation_steps:
+        args += ["--steps", str(ablation_steps)]
     return args
 
 
@@ -44,7 +40,7 @@ def finished(ckpt: Path) -> dict | None:
 
     doc = read(ckpt)
     state = doc.get("train_state") or {}
-    if doc["model"] == "mc":
+    if not REGISTRY[doc["model"]].trains:
         return {"steps": 0, "stopped": "fitted"}
     return {"steps": state.get("step"), "stopped": "finished"} if state.get("finished") else None
 
@@ -79,7 +75,7 @@ def main() -> None:
     out = Path(args.out or models / "eval")
     t0 = time.perf_counter()
     code = cchp(["eval", args.dataset, "--split", args.split, "--out", str(out), "--threads", str(args.threads)]
-                + [f"--ckpt={row}={models / f'{row}.pt'}" for row in args.rows])
+                + [f"--checkpoint={row}={models / f'{row}.pt'}" for row in args.rows])
     if code != 0:
         raise SystemExit(f"cchp eval exited {code}")
     print(f"eval: {time.perf_counter() - t0:.0f} s")

@@ -1,11 +1,11 @@
 """Training time of the default CCHP config on a clip data set (issue #7: <= 30 min on 2 cores).
 
-Runs :func:`cchp.train.train` with the default :class:`TrainConfig` (Adam 5e-4,
+Runs :func:`cchp.training.train` with the default :class:`TrainConfig` (Adam 5e-4,
 batch 32, 1500 steps, early stopping) and prints the wall time, steps, seconds
 per step and why it stopped. ``--steps N`` times only N steps and projects the
 full run from the measured rate. For CCHP a step may cost a little more or
 less by how much teacher forcing it has (the no-grad pass that makes the
-fed-back twists, :func:`cchp.teacher.fed_twists`, skips the heads at steps
+fed-back twists, :func:`cchp.model.step.fed_twists`, skips the heads at steps
 where every row is fed the truth), so ``--steps N`` times N steps at the
 schedule's start (p_TF 0.9) and N more at p_TF = 0, and projects the run by
 summing, over the schedule, the per-step cost interpolated linearly in p_TF
@@ -36,7 +36,7 @@ def main() -> None:
     import torch
 
     from cchp.data import load_split_data
-    from cchp.train import TrainConfig, train
+    from cchp.training import TrainConfig, train
 
     torch.set_num_threads(args.threads)
     data = load_split_data(args.dataset, args.split)
