@@ -33,6 +33,7 @@ _STAGE_MODULES: tuple[str, ...] = (
     "cchp.sim.cli",
     "cchp.sim.cli_study",
     "cchp.cli_model",
+    "cchp.robot.cli",
     "cchp.demo.cli",
 )
 
@@ -42,6 +43,7 @@ _GROUP_HELP = {
     "quality": "consistency vetting of users and clips (DTW + t-test)",
     "datasets": "synthetic users, per-user splits",
     "context": "the five-minute new-user context",
+    "robot": "the robot link: the twist datagram's reference receiver",
 }
 
 def build_parser() -> argparse.ArgumentParser:
