@@ -178,7 +178,7 @@ def test_cli_model_settings(ds, tmp_path, capsys):
     for opts, want in ((["--set", "model.ridge_dim=null"], (None, True, True)), (["--set", "ridge_dim=5"], (5, True, True)),
                        (["--set", "ridge_prior=1", "--set", "model.ridge_residual=true"], (64, True, True)),
                        (["--set", "ridge_prior=0", "--set", "ridge_residual=false"], (64, False, False)),
-                       (["--recipe", "paper"], (None, True, True))):
+                       (["--recipe", "paper"], (None, False, False))):
         out = tmp_path / f"r{len(opts)}{opts[-1]}.pt"
         assert _train(ds, out, "--model", "ranp", *opts) == 0
         capsys.readouterr()

@@ -51,9 +51,11 @@ def test_the_recipes_are_the_old_flags():
         assert (row, name) == (f"cchp_{recipe}", recipe)
         assert _flat(cfg) == {**default, **change}
         assert _flat(resolve_config(f"cchp_{recipe}")[0]) == _flat(cfg)
-    # the paper: --ridge-dim 0 --remap-p 0 --match-self 0
+    # the paper: the seven history flags --ridge-dim 0 --ridge-prior 0 --ridge-residual 0 --ridge-ref-steps 0
+    # --match-self 0 --remap-p 0 --p-tf-decay 600
     paper = _flat(resolve_config("cchp", "paper")[0])
-    assert paper == {**default, "remap_p": 0.0, "match_self": False, "model.ridge_dim": None}
+    assert paper == {**default, "p_tf_decay_steps": 600, "remap_p": 0.0, "match_self": False, "model.ridge_dim": None,
+                     "model.ridge_prior": False, "model.ridge_residual": False, "model.ridge_ref_steps": None}
     with pytest.raises(UsageError, match="applies to --model cchp"):
         resolve_config("ranp", "tf0.5")
     with pytest.raises(UsageError, match="no recipe"):
