@@ -113,7 +113,10 @@ def _readme_commands() -> list[str]:
     found = re.findall(r"`(cchp [^`]+)`", text)
     for block in re.findall(r"```\n(.*?)```", text, re.S):
         found += [ln.strip() for ln in block.splitlines() if ln.strip().startswith("cchp ")]
-    return [c for c in found if "..." not in c]
+    def is_mention(c: str) -> bool:  # "run `cchp annotate derive` first": a command's name, not a command line
+        return c.split(maxsplit=1)[1].strip() in LEAVES
+
+    return [c for c in found if "..." not in c and not is_mention(c)]
 
 
 def test_readme_commands_parse_without_old_spellings():

@@ -18,6 +18,7 @@ FIT_HERE = "mc"
 
 
 def register(tree: CommandTree) -> None:
+    from cchp.contract import CONTEXT_CLIPS
     from cchp.sim import gen3
 
     p = tree.command("validate", _validate, help="replay a model's twists on a simulated Kinova Gen3 and report "
@@ -31,7 +32,8 @@ def register(tree: CommandTree) -> None:
                              "split's train clips")
     deprecated_alias(p, "--model", ckpt)
     p.add_argument("--limit", type=int, help="validate at most this many clips")
-    p.add_argument("--context-clips", type=int, default=24, help="context clips per user for context models "
+    p.add_argument("--context-clips", type=int, default=CONTEXT_CLIPS, help=f"context clips per user for context "
+                   f"models (default {CONTEXT_CLIPS}, as everywhere; a five-minute context has 32) "
                    "(the user's train clips, else the user's other clips)")
     p.add_argument("--start", type=float, nargs=3, metavar=("X", "Y", "Z"),
                    help="box start position in base_link (m); default: where Kinova's home pose holds it")

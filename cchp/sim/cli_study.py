@@ -19,6 +19,8 @@ PER_USER_MC = "mc-context"
 
 
 def register(tree: CommandTree) -> None:
+    from cchp.contract import CONTEXT_CLIPS
+
     p = tree.command("study", _study, help="simulated user study: effort with a context policy vs motion cloning "
                      "(paired t-tests)", example=EXAMPLE)
     p.add_argument("--write-population", nargs="?", const=True, default=None, metavar="DIR",
@@ -33,7 +35,9 @@ def register(tree: CommandTree) -> None:
     p.add_argument("--tasks", type=int, default=4, help="target poses per user")
     p.add_argument("--seed", type=int, default=0, help="seed of the users, their tasks and their contexts")
     p.add_argument("--timeout", type=float, default=40.0, help="episode timeout (s)")
-    p.add_argument("--context-clips", type=int, default=24, help="cued context clips per user")
+    p.add_argument("--context-clips", type=int, default=CONTEXT_CLIPS,
+                   help=f"cued context clips per user (default {CONTEXT_CLIPS}, as everywhere; a five-minute "
+                        "context has 32)")
     p.add_argument("--population-users", type=int, default=12, help="users in the population (72 cued clips each)")
     add_out(p, "output folder for study.json (default study-out); with --write-population, the data set folder",
             required=False, default="study-out")
