@@ -15,7 +15,13 @@ A checkpoint is a ``torch.save`` dict of plain types and tensors (loaded with
      "meta": {"dataset": {"manifest", "split", "split_name"} (sha256 of the files),
               "train": {"train": {...}, "sampler": {...}, "model": {"name", ...}}, "recipe": "default"},
      "train_state": {"step", "best", "bad", "history", "current", "optimizer", "finished",
-                     "sampler_rng", "torch_gen"} | None}
+                     "sampler_rng", "torch_gen"} | None,
+     "content_sha256": "sha256:..."}             # of model, row, config, weights, normaliser, features, rate
+
+The content hash is checked on every load: a file whose weights or settings
+changed after it was written (a flipped byte on a disk or in a copy) is
+refused with one line. Checkpoints written before the hash existed (version 1,
+and version 2 before December 2026) load without the check.
 
 Older versions are read through :mod:`cchp.checkpoint.migrations` (version 1,
 the layout before the model registry, is documented there). Writes are
@@ -51,6 +57,7 @@ def save(path: str | Path, model, meta: dict | None = None, train_state: dict | 
            "config": config, "weights": weights, "normaliser": None if norm is None else norm.to_dict(),
            "feature_version": FEATURE_VERSION, "rate_hz": float(model.rate_hz),
            "meta": {**model.meta, **(meta or {})}, "train_state": train_state}
+    doc["content_sha256"] = content_hash(doc)
     with atomic_open(path) as f:
         torch.save(doc, f)
     return path
@@ -70,10 +77,32 @@ def read(path: str | Path) -> dict:
         raise DataError(f"cannot read checkpoint {path}: {type(e).__name__}: {str(e)[:120]}") from e
     if not isinstance(doc, dict) or doc.get("format") != FORMAT:
         raise DataError(f"{path} is not a cchp checkpoint")
+    if "content_sha256" in doc and doc["content_sha256"] != content_hash(doc):
+        raise DataError(f"{path} is damaged: its weights or settings do not match the content hash written "
+                        "with them (a changed byte on disk or in a copy); copy it again or retrain")
     try:
         return migrate(doc, VERSION)
     except DataError as e:
         raise DataError(f"{path}: {e}") from e
+
+
+_HASHED = ("model", "row", "config", "normaliser", "feature_version", "rate_hz")
+
+
+def content_hash(doc: dict) -> str:
+    """``sha256:`` of what makes a checkpoint's model: the fields in ``_HASHED`` (canonical JSON) and every
+    weight tensor (name, dtype, shape, bytes); the training state and metadata are not part of it."""
+    import hashlib
+    import json
+
+    import torch
+
+    h = hashlib.sha256(json.dumps({k: doc.get(k) for k in _HASHED}, sort_keys=True, default=repr).encode())
+    for name, t in sorted((doc.get("weights") or {}).items()):
+        t = t.detach().cpu().contiguous()
+        h.update(f"|{name}|{t.dtype}|{tuple(t.shape)}|".encode())
+        h.update(t.reshape(-1).view(torch.uint8).numpy().tobytes())
+    return "sha256:" + h.hexdigest()
 
 
 def model_from_doc(doc: dict):
