@@ -273,13 +273,10 @@ def _register_run(tree) -> None:
 
 
 def _context_clips(path: str, user: str | None) -> list[tuple]:
-    from annotate import ClipDataset
+    """The user's context clips, each checked (finite, within the physical range, the hand seen)."""
+    from quality import load_context
 
-    ds = ClipDataset(path)
-    ids = ds.ids_of(user) if user else ds.ids
-    if not ids:
-        raise DataError(f"context data set {path} has no clips" + (f" of user {user}" if user else ""))
-    return [(c.x, c.y) for c in ds.clips(ids)]
+    return load_context(path, user)
 
 
 def _run(args: argparse.Namespace) -> int:

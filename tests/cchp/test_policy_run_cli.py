@@ -67,3 +67,39 @@ def test_run_cchp_with_a_context_data_set(tmp_path, capsys):
     assert tw.shape == (20, 6) and np.all(np.isfinite(tw)) and np.all(np.linalg.norm(tw[:, :3], axis=1) <= 0.25)
     assert main(["run", "--checkpoint", str(tmp_path / "c.pt"), str(rec), "--context", str(root), "--user",
                  "NOBODY"]) == 1
+
+
+def _bad_context(root, how: str) -> None:
+    npz = root / "clips" / "U00.npz"
+    with np.load(npz) as z:
+        arrays = {k: z[k] for k in z.files}
+    key = sorted(k for k in arrays if k.endswith(".x"))[0]
+    arrays[key][:] = np.nan if how == "nan" else 1e30
+    np.savez_compressed(npz, **arrays)
+
+
+def test_run_refuses_a_context_that_is_all_nan_or_absurd(tmp_path, cli, digest):
+    save(tmp_path / "c.pt", CCHP(CCHPConfig(hidden=8, d_z=4, f_hand=(8,), f_phi=(8,), f_y=(8,), key_dim=4)))
+    rec = _recording(tmp_path / "r.mcap", toy.make_clips(n_users=1, clips_per_user=2, n=20)[0].x)
+    for how, message in (("nan", "hardly see the hand"), ("far", "from the origin")):
+        root, _ = toy.make_dataset(tmp_path / f"ctx-{how}", n_users=2, clips_per_user=4, n=12, out_users=1)
+        _bad_context(root, how)
+        before = digest(root)
+        r = cli("run", "--checkpoint", tmp_path / "c.pt", rec, "--context", root, "--user", "U00")
+        assert r.code == 1 and len(r.err_lines) == 1 and message in r.err and not r.out, r.err
+        assert digest(root) == before
+
+
+def test_train_refuses_a_keypoint_glitch_in_one_users_clips(tmp_path, cli, digest):
+    root, _ = toy.make_dataset(tmp_path / "ds", n_users=3, clips_per_user=4, n=12, out_users=1)
+    npz = root / "clips" / "U01.npz"
+    with np.load(npz) as z:
+        arrays = {k: z[k] for k in z.files}
+    key = sorted(k for k in arrays if k.endswith(".x"))[1]
+    arrays[key][3:6, 8] = 50.0  # a 3-frame 50 m glitch
+    np.savez_compressed(npz, **arrays)
+    before = digest(root)
+    split = next((root / "splits").glob("*.json")).stem
+    r = cli("train", root, "--split", split, "--model", "mc", "-o", tmp_path / "mc.pt")
+    assert r.code == 1 and len(r.err_lines) == 1 and "50 m from the origin in 3 frames" in r.err, r.err
+    assert not (tmp_path / "mc.pt").exists() and digest(root) == before
