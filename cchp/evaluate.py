@@ -163,7 +163,7 @@ def run_table(models: dict, data, config: EvalConfig, dataset: str, split: str) 
     """Table I: ``models`` maps a row name (:data:`ROWS` or any) to a loaded model (a registry model: it has
     ``predict_many``); ``data`` a :class:`cchp.data.SplitData`.
 
-    Returns (result in the DESIGN.md JSON layout, the cases, predictions {row: {setting: [...]}}).
+    Returns (result in the layout of docs/dataset-format.md, the cases, predictions {row: {setting: [...]}}).
     """
     if not models:
         raise DataError("no models to evaluate")
@@ -176,7 +176,7 @@ def run_table(models: dict, data, config: EvalConfig, dataset: str, split: str) 
               "rows": {name: {s: (None if cell is None else {k: cell[k] for k in keep})
                               for s, cell in row.items()} for name, row in rows.items()},
               "counts": {s: len(v) for s, v in case_map.items()},
-              # additions to the DESIGN.md layout: per-user cells, and the zero-twist reference
+              # additions to the documented layout: per-user cells, and the zero-twist reference
               "per_user": {name: {s: cell["per_user"] for s, cell in row.items() if cell is not None}
                            for name, row in rows.items()},
               "zero_twist": zero_twist_row(case_map)}

@@ -20,7 +20,7 @@ _PALM_FLAT = np.array([3 * k + i for k in (0, 5, 17) for i in range(3)])
 
 
 class OnlinePolicy:
-    """A model plus the safety filter, one frame at a time (DESIGN.md).
+    """A model plus the safety filter, one frame at a time (docs/architecture.md, public API).
 
     model: any :class:`cchp.contract.TwistModel`; context: list of ``(x, y)``
     clips of the user (None for context-free models); ``z_mode`` as in
