@@ -318,26 +318,19 @@ def _run(sess: _Session, sources, firsts, cfg: RecorderConfig, status, stop) -> 
     if all(getattr(s, "live", False) or getattr(s, "realtime", False) for s in sources):
         return _run_threaded(sess, sources, firsts, cfg, status, stop)
     pending = list(firsts)
-    last_status = time.monotonic()
+    clock = _StatusClock(status, cfg.status_interval_s)
     try:
         while True:
             for c, src in enumerate(sources):
                 f = pending[c] if pending[c] is not None else src.read()
                 pending[c] = None
                 if f is None:
-                    if src.end_reason in ("end of file", "end of folder"):
-                        return f"{src.name}: {src.end_reason}"
-                    return f"camera {src.name}: {src.end_reason}"
+                    return _end_reason(src)
                 sess.frame(c, f)
-            if stop is not None and stop.is_set():
-                return "stopped"
-            if sess.protocol_done():
-                return "protocol finished"
-            if cfg.max_seconds is not None and sess.status.elapsed_s >= cfg.max_seconds:
-                return "max_seconds reached"
-            if status is not None and time.monotonic() - last_status >= cfg.status_interval_s:
-                status(sess.status)
-                last_status = time.monotonic()
+            reason = _stop_reason(sess, cfg, stop)
+            if reason:
+                return reason
+            clock.tick(sess.status)
     except KeyboardInterrupt:
         return "interrupted (Ctrl-C)"
 
@@ -346,16 +339,13 @@ def _run_threaded(sess: _Session, sources, firsts, cfg: RecorderConfig, status, 
     """The capture loop over one reader thread per camera; returns why it stopped."""
     from collect.live import CameraThreads
 
-    last_status, reported = time.monotonic(), [0] * len(sources)
+    clock, reported = _StatusClock(status, cfg.status_interval_s), [0] * len(sources)
     try:
         with CameraThreads(sources, firsts) as threads:
             while True:
                 got = threads.next(timeout_s=0.5)
                 if got is not None and got.frame is None:
-                    src = sources[got.cam]
-                    if src.end_reason in ("end of file", "end of folder"):
-                        return f"{src.name}: {src.end_reason}"
-                    return f"camera {src.name}: {src.end_reason}"
+                    return _end_reason(sources[got.cam])
                 if got is not None:
                     sess.frame(got.cam, got.frame)
                 for c, src in enumerate(sources):  # frames a full queue dropped, as health events
@@ -364,14 +354,39 @@ def _run_threaded(sess: _Session, sources, firsts, cfg: RecorderConfig, status, 
                         sess.health_event(HealthEvent(t, src.name, "drop", threads.drops[c] - reported[c],
                                                       "reader queue full: the recorder fell behind this camera"))
                         reported[c] = threads.drops[c]
-                if stop is not None and stop.is_set():
-                    return "stopped"
-                if sess.protocol_done():
-                    return "protocol finished"
-                if cfg.max_seconds is not None and sess.status.elapsed_s >= cfg.max_seconds:
-                    return "max_seconds reached"
-                if status is not None and time.monotonic() - last_status >= cfg.status_interval_s:
-                    status(sess.status)
-                    last_status = time.monotonic()
+                reason = _stop_reason(sess, cfg, stop)
+                if reason:
+                    return reason
+                clock.tick(sess.status)
     except KeyboardInterrupt:
         return "interrupted (Ctrl-C)"
+
+
+def _end_reason(src) -> str:
+    """Why the capture stopped when ``src`` delivered no more frames."""
+    if src.end_reason in ("end of file", "end of folder"):
+        return f"{src.name}: {src.end_reason}"
+    return f"camera {src.name}: {src.end_reason}"
+
+
+def _stop_reason(sess: _Session, cfg: RecorderConfig, stop) -> str:
+    """Why the capture should stop now ("" to go on): asked to, protocol finished, time limit."""
+    if stop is not None and stop.is_set():
+        return "stopped"
+    if sess.protocol_done():
+        return "protocol finished"
+    if cfg.max_seconds is not None and sess.status.elapsed_s >= cfg.max_seconds:
+        return "max_seconds reached"
+    return ""
+
+
+class _StatusClock:
+    """Calls ``status(RecordStatus)`` at most every ``interval_s`` of wall time."""
+
+    def __init__(self, status, interval_s: float) -> None:
+        self.status, self.interval_s, self.last = status, interval_s, time.monotonic()
+
+    def tick(self, current) -> None:
+        if self.status is not None and time.monotonic() - self.last >= self.interval_s:
+            self.status(current)
+            self.last = time.monotonic()

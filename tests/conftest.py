@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import hashlib
+import importlib.util
 import subprocess
 import sys
 from pathlib import Path
@@ -44,3 +45,21 @@ def digest():
                 for p in files}
 
     return of
+
+
+def _browser_module():
+    spec = importlib.util.spec_from_file_location("cchp_tests_browser", Path(__file__).with_name("browser.py"))
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+@pytest.fixture(scope="session")
+def browser():
+    """``tests/browser.py``: headless Chromium (``browser.Page``), installed when missing; skips without one."""
+    mod = _browser_module()
+    path = mod.chromium()
+    if path is None:
+        pytest.skip("no Chromium and it could not be installed (Debian's chromium package, as root)")
+    mod.PATH = path
+    return mod

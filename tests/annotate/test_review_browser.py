@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import importlib.util
-import socket
 from pathlib import Path
 
 import cv2
@@ -11,29 +9,13 @@ import numpy as np
 import pytest
 
 ROOT = Path(__file__).resolve().parents[2]
-_spec = importlib.util.spec_from_file_location("cchp_tests_browser", ROOT / "tests" / "browser.py")
-browser = importlib.util.module_from_spec(_spec)
-_spec.loader.exec_module(browser)
-
-@pytest.fixture(scope="module")
-def chromium():
-    path = browser.chromium()
-    if path is None:
-        pytest.skip("no Chromium and it could not be installed (Debian's chromium package, as root)")
-    return path
-
-
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 @pytest.fixture
-def app():
+def app(browser):
     from annotate.review.app import ReviewApp
 
-    a = ReviewApp.open(ROOT / "datasets" / "sample" / "clips", port=_free_port())
+    a = ReviewApp.open(ROOT / "datasets" / "sample" / "clips", port=browser.free_port())
     yield a
     a.stop()
 
@@ -48,19 +30,19 @@ def _scene_pixels(png: Path, hue: str) -> np.ndarray:
     return np.stack([xs + 60, ys + 170], axis=1)
 
 
-def test_the_panel_is_complete(app, chromium):
-    with browser.Page(chromium) as page:
+def test_the_panel_is_complete(app, browser):
+    with browser.Page(browser.PATH) as page:
         text = page.open(f"http://127.0.0.1:{app.port}", until="undo")
     for control in ("accept", "reject", "apply start/end", "relabel", "save note", "undo", "step forward",
                     "status pending", app.clip.id):
         assert control in text, control
 
 
-def test_the_view_opens_on_the_hand_and_the_box_for_every_clip(app, chromium, tmp_path):
+def test_the_view_opens_on_the_hand_and_the_box_for_every_clip(app, browser, tmp_path):
     seen = [c.id for c in app.source.clips if np.isfinite(c.x[0]).all(axis=1).sum() >= 15]  # hand seen at frame 0
     for clip_id in (seen[0], seen[-1]):
         app.g_clip.value = clip_id  # as the reviewer picks it from the dropdown
-        with browser.Page(chromium) as page:
+        with browser.Page(browser.PATH) as page:
             page.open(f"http://127.0.0.1:{app.port}", until=f"{clip_id} user")
             png = page.screenshot(tmp_path / f"{clip_id}.png")
         hand, box = _scene_pixels(png, "orange"), _scene_pixels(png, "blue")

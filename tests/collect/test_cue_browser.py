@@ -2,43 +2,18 @@
 
 from __future__ import annotations
 
-import importlib.util
-import socket
-from pathlib import Path
-
 import cv2
 import numpy as np
-import pytest
 
 from collect.cue_display import CueDisplay, cue_schedule
 from collect.protocol import default_protocol
 
-ROOT = Path(__file__).resolve().parents[2]
-_spec = importlib.util.spec_from_file_location("cchp_tests_browser_cue", ROOT / "tests" / "browser.py")
-browser = importlib.util.module_from_spec(_spec)
-_spec.loader.exec_module(browser)
-
-
-@pytest.fixture(scope="module")
-def chromium():
-    path = browser.chromium()
-    if path is None:
-        pytest.skip("no Chromium and it could not be installed (Debian's chromium package, as root)")
-    return path
-
-
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
-def test_the_cue_page_shows_the_cue_and_the_box(chromium, tmp_path):
+def test_the_cue_page_shows_the_cue_and_the_box(browser, tmp_path):
     proto = default_protocol(seed=0)
-    with CueDisplay(proto, port=_free_port()) as disp:
+    with CueDisplay(proto, port=browser.free_port()) as disp:
         first = cue_schedule(proto, 0)[0]
         disp.on_event(first)
-        with browser.Page(chromium) as page:
+        with browser.Page(browser.PATH) as page:
             text = page.open(disp.url, until=first.cue.label)
             png = page.screenshot(tmp_path / "cue.png")
     assert "next" in text and f"type {first.cue.motion.type}" in text
