@@ -65,8 +65,9 @@ def _vet(args: argparse.Namespace) -> int:
     report = vet_dataset(ds, cfg, users=users, wrap=lambda it: progress(it, "vetting", unit="user"))
     if report.verdicts and len(report.users_with("error")) == len(report.verdicts):
         first = next(iter(report.verdicts.values()))
-        raise DataError(f"no user of {ds.root} could be vetted ({len(report.verdicts)} errors; {first.user}: "
-                        f"{'; '.join(first.messages)[:160] or 'no message'}); nothing written")
+        why = first.messages[-1] if first.messages else "no message"
+        why = why if len(why) <= 200 else why[:197] + "..."
+        raise DataError(f"no user of {ds.root} could be vetted ({first.user}: {why}); nothing written")
     result = report.to_dict()
     if not args.dry_run:
         result["vetting_file"] = str(write_vetting(ds, report))
