@@ -211,3 +211,26 @@ def test_a_context_that_does_not_see_the_hand_is_refused(tmp_path):
         load_context(root)
     write_dataset(root, [_clip("N01", 0), _clip("N01", 2)])
     assert len(load_context(root)) == 2
+
+
+def test_training_and_its_checkpoint_see_the_review(dataset, cli, tmp_path):
+    import os
+    import stat
+
+    from cchp.data import load_split_data
+
+    assert cli("datasets", "split", dataset, "--in-sample", "3", "--out-sample", "1", "--include-rejected").code == 0
+    split = ClipDataset(dataset).load_split("paper")
+    user = ClipDataset(dataset).entries[split.train[0]]["user"]
+    _reject_user(dataset, user)
+    AnnotationStore(dataset / "annotations.json", {"kind": "dataset"}).edit(split.train[-1], start_s=0.0, end_s=0.5)
+    data = load_split_data(dataset, "paper")
+    assert not any(c.id.startswith(user) for c in data.train)
+    assert len(data.train) == len(split.train) - sum(1 for i in split.train if i.startswith(user))
+    old = os.umask(0o022)
+    try:
+        r = cli("train", dataset, "--split", "paper", "--model", "mc", "-o", tmp_path / "mc.pt")
+    finally:
+        os.umask(old)
+    assert r.code == 0, r.err
+    assert stat.S_IMODE(os.stat(tmp_path / "mc.pt").st_mode) == 0o644
