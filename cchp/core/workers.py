@@ -1,7 +1,8 @@
 """Worker processes that end with their parent.
 
 A command that spawns workers (``cchp datasets synth``) passes
-:func:`die_with_parent` as the pool's initializer: when the parent dies --
+:func:`die_with_parent` as the pool's initializer, with the parent's pid
+(``initializer=die_with_parent, initargs=(os.getpid(),)``): when the parent dies --
 Ctrl-C, ``kill``, even ``kill -9`` -- each worker stops at once instead of
 finishing the user it was on. On Linux the kernel delivers SIGKILL to the
 worker (``prctl(PR_SET_PDEATHSIG)``); elsewhere, and as a second guard, a
@@ -22,9 +23,13 @@ __all__ = ["die_with_parent"]
 _PR_SET_PDEATHSIG = 1
 
 
-def die_with_parent() -> None:
-    """Make the calling (worker) process end when its parent process ends."""
-    parent = os.getppid()
+def die_with_parent(parent: int) -> None:
+    """Make the calling (worker) process end when the process ``parent`` (its parent's pid) ends.
+
+    The pid is passed in, not read here: a worker still starting when its
+    parent was killed would otherwise take its new parent (init) for the
+    one to watch.
+    """
     if sys.platform.startswith("linux"):
         try:
             ctypes.CDLL(None, use_errno=True).prctl(_PR_SET_PDEATHSIG, signal.SIGKILL)

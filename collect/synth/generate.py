@@ -132,7 +132,7 @@ def generate(out_dir: str | Path, n_users: int = 15, clips_per_user: int = 72, s
 
         from cchp.core.workers import die_with_parent
 
-        with mp.get_context("spawn").Pool(procs, initializer=die_with_parent) as pool:
+        with mp.get_context("spawn").Pool(procs, initializer=die_with_parent, initargs=(os.getpid(),)) as pool:
             it = pool.imap(_user_job, jobs)
             results = list(bar(it, "users", total=len(jobs), unit="user") if progress else it)
     return GenerateResult(tuple(Path(p) for p, _, _ in results), time.perf_counter() - t0,

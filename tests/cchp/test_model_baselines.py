@@ -61,8 +61,11 @@ def test_mc_checkpoint_reloads_and_refuses_other_features(tmp_path):
     mc = MotionCloning.fit(clips)
     save(tmp_path / "mc.pt", mc)
     np.testing.assert_array_equal(load_model(tmp_path / "mc.pt").predict(clips[0].x), mc.predict(clips[0].x))
+    from cchp.checkpoint.file import content_hash
+
     doc = read(tmp_path / "mc.pt")
-    doc["feature_version"] = "hand-v1"
+    doc["feature_version"] = "hand-v1"  # as a checkpoint trained on the older feature set would say
+    doc["content_sha256"] = content_hash(doc)
     torch.save(doc, tmp_path / "old.pt")
     with pytest.raises(DataError, match="hand-v1.*retrain"):
         load_model(tmp_path / "old.pt")
