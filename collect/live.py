@@ -47,7 +47,8 @@ class CameraThreads:
         self.queue_len = queue_len
         self.drops, self.received = [0] * n, [0] * n
         self._queues: list[collections.deque] = [collections.deque() for _ in range(n)]
-        self._ended = [False] * n
+        self._ended = [False] * n  # the source delivered its last frame
+        self._reported = [False] * n  # ... and next() has said so
         self._cond = threading.Condition()
         self._stop = threading.Event()
         self._lossy = [bool(getattr(s, "live", False) or getattr(s, "realtime", False)) for s in self.sources]
@@ -109,12 +110,11 @@ class CameraThreads:
         with self._cond:
             while True:
                 for c, q in enumerate(self._queues):
-                    if not q and self._ended[c]:
-                        self._ended[c] = False  # report the end once
-                        self._queues[c] = _Closed()
+                    if not q and self._ended[c] and not self._reported[c]:
+                        self._reported[c] = True
                         return Arrival(c, None, time.monotonic_ns())
-                heads = [(q[0].frame.t_ns, c) for c, q in enumerate(self._queues) if q and not isinstance(q, _Closed)]
-                waiting_lossless = any(not q and not self._lossy[c] and not isinstance(q, _Closed)
+                heads = [(q[0].frame.t_ns, c) for c, q in enumerate(self._queues) if q]
+                waiting_lossless = any(not q and not self._lossy[c] and not self._ended[c]
                                        for c, q in enumerate(self._queues))
                 if heads and not waiting_lossless:
                     _, c = min(heads)
@@ -125,7 +125,3 @@ class CameraThreads:
                 if left <= 0:
                     return None
                 self._cond.wait(left)
-
-
-class _Closed(collections.deque):
-    """The queue of a source that ended and was reported (always empty)."""

@@ -35,10 +35,6 @@ def chromium() -> str | None:
 
 def free_port() -> int:
     """A TCP port on 127.0.0.1 nobody listens on now."""
-    return _free_port()
-
-
-def _free_port() -> int:
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
         return s.getsockname()[1]
@@ -49,7 +45,7 @@ class Page:
 
     def __init__(self, browser: str) -> None:
         self._profile = tempfile.TemporaryDirectory(prefix="cchp-chromium-", ignore_cleanup_errors=True)
-        port = _free_port()
+        port = free_port()
         self._proc = subprocess.Popen(
             [browser, "--headless", "--no-sandbox", "--use-angle=swiftshader", "--enable-unsafe-swiftshader",
              "--window-size=1280,800", "--hide-scrollbars", f"--remote-debugging-port={port}",

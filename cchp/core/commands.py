@@ -81,7 +81,7 @@ def _deprecating(cls: type) -> type:
         def __call__(self, parser, namespace, values, option_string=None):
             old = getattr(self, "old_spellings", {})
             if option_string in old:
-                deprecation_notice(option_string, self.option_strings[-1 - len(old)])
+                deprecation_notice(option_string, [s for s in self.option_strings if s not in old][-1])
                 transform = old[option_string]
                 if transform is not None:
                     values = transform(values)
