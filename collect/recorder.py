@@ -31,6 +31,7 @@ import uuid
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -45,6 +46,9 @@ from collect.geometry import Calibration
 from collect.pairing import FramePairer, HealthEvent
 from collect.protocol import Protocol
 from collect.triangulation import TriangulationConfig, triangulate
+
+if TYPE_CHECKING:
+    from collect.recording import RecordingWriter
 
 
 @dataclass(frozen=True)
@@ -99,6 +103,23 @@ class RecordStatus:
                 f"hand {'yes' if self.hand_seen else 'no '}  {self.cue}")
 
 
+@dataclass(frozen=True, eq=False)
+class PairResult:
+    """What one frame pair gave, as passed to ``record(on_pair=...)``.
+
+    ``t_ns``: the pair's capture time (ns, the recording's clock); ``arrival_ns``: when the later of its
+    two frames reached the recorder (``time.monotonic_ns``; a latency measured from here covers pairing,
+    triangulation and box tracking); ``xyz`` (21, 3) m world frame, NaN where not triangulated;
+    ``conf`` (21,) in [0, 1]; ``box``: the fused box pose (``box.valid`` False when not tracked).
+    """
+
+    t_ns: int
+    arrival_ns: int
+    xyz: np.ndarray
+    conf: np.ndarray
+    box: BoxPose
+
+
 @dataclass
 class RecordingSummary:
     """What a recording run produced (JSON-able via ``vars``); ``box_fit``: :meth:`collect.box_fit.BoxFit.summary`."""
@@ -146,9 +167,12 @@ def session_metadata(cfg: RecorderConfig, protocol: Protocol | None, sources, re
 class _Session:
     """State of one running recording (used by :func:`record`)."""
 
-    def __init__(self, writer, calibration, sources, box_model, detector, protocol, cfg, cue_sink, clock):
+    def __init__(self, writer, calibration, sources, box_model, detector, protocol, cfg, cue_sink, clock,
+                 on_pair=None):
         self.w, self.calib, self.sources, self.model = writer, calibration, sources, box_model
         self.detector, self.protocol, self.cfg, self.cue_sink, self.clock = detector, protocol, cfg, cue_sink, clock
+        self.on_pair = on_pair
+        self.arrival_ns = 0
         self.cams = [calibration.camera(s.name) for s in sources]
         self.aruco = make_detector(box_model)
         self.pairer = FramePairer((sources[0].name, sources[1].name), 1.0 / min(s.fps for s in sources))
@@ -172,8 +196,11 @@ class _Session:
         if ev.kind == "drop":
             self.status.drops += ev.count
 
-    def frame(self, c: int, frame) -> None:
-        """Markers, hand keypoints (and JPEG) of one camera frame; then pairing."""
+    def frame(self, c: int, frame, arrival_ns: int | None = None) -> None:
+        """Markers, hand keypoints (and JPEG) of one camera frame; then pairing.
+
+        ``arrival_ns``: when the frame reached the recorder (monotonic ns; None: now)."""
+        self.arrival_ns = time.monotonic_ns() if arrival_ns is None else int(arrival_ns)
         cam_name = self.sources[c].name
         recv = time.time_ns()
         dets = detect_markers(self.aruco, frame.image, self.model.marker_ids)
@@ -236,6 +263,8 @@ class _Session:
         s = self.status
         s.pairs, s.markers, s.box_valid, s.hand_seen = s.pairs + 1, pose.n_markers, pose.valid, seen
         s.elapsed_s = (t_ns - self.t0_ns) / 1e9
+        if self.on_pair is not None:
+            self.on_pair(PairResult(t_ns, self.arrival_ns, tri.xyz[0], tri.conf[0], pose), self.w)
 
     def cues_until(self, t_ns: int) -> None:
         while self.schedule and self.schedule[0].t_ns <= t_ns:
@@ -274,12 +303,18 @@ def record(path: str | Path, sources: tuple[FrameSource, FrameSource], calibrati
            status: Callable[[RecordStatus], None] | None = None,
            cue_sink: Callable[[ScheduledCue], None] | None = None,
            stop: threading.Event | None = None,
-           clock: Callable[[int], None] | None = None) -> RecordingSummary:
+           clock: Callable[[int], None] | None = None,
+           on_pair: Callable[[PairResult, "RecordingWriter"], None] | None = None,
+           tap: Callable[[str, str, bytes, int], None] | None = None) -> RecordingSummary:
     """Record one session into the new MCAP file ``path`` (see the module docstring); returns its summary.
 
     ``sources`` are named after calibrated cameras (``cam0``, ``cam1``); ``status`` is called about every
     ``config.status_interval_s`` of wall time; ``cue_sink`` receives each cue event as it is written and
-    ``clock`` every frame pair's capture time (ns; the cue display animates with it).
+    ``clock`` every frame pair's capture time (ns; the cue display animates with it). ``on_pair`` gets each
+    frame pair's :class:`PairResult` once it is written, and the open writer (a live policy runs here, and
+    what it writes with the writer goes into the same file, in capture-time order with the pair).
+    ``tap`` sees every message written (:class:`collect.recording.RecordingWriter`).
+    An exception raised by ``on_pair`` or ``tap`` ends the recording; the file is finished cleanly first.
     """
     from collect.recording import RecordingWriter
 
@@ -289,8 +324,9 @@ def record(path: str | Path, sources: tuple[FrameSource, FrameSource], calibrati
         firsts = _first_frames(sources, calibration)
         meta = session_metadata(config, protocol, sources, rec_id)
         with RecordingWriter(path, metadata=meta, calibration=calibration, protocol=protocol,
-                             chunk_seconds=config.chunk_seconds) as writer:
-            sess = _Session(writer, calibration, sources, box_model, detector, protocol, config, cue_sink, clock)
+                             chunk_seconds=config.chunk_seconds, tap=tap) as writer:
+            sess = _Session(writer, calibration, sources, box_model, detector, protocol, config, cue_sink, clock,
+                            on_pair)
             reason = _run(sess, sources, firsts, config, status, stop)
             sess.pairer.finish()
             for ev in sess.pairer.pop_events():
@@ -347,7 +383,7 @@ def _run_threaded(sess: _Session, sources, firsts, cfg: RecorderConfig, status, 
                 if got is not None and got.frame is None:
                     return _end_reason(sources[got.cam])
                 if got is not None:
-                    sess.frame(got.cam, got.frame)
+                    sess.frame(got.cam, got.frame, got.arrival_ns)
                 for c, src in enumerate(sources):  # frames a full queue dropped, as health events
                     if threads.drops[c] > reported[c]:
                         t = sess.last_pair_t or firsts[c].t_ns

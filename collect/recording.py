@@ -120,14 +120,20 @@ class RecordingWriter:
     viewers need. Refuses to overwrite an existing file (raw recordings are
     never rewritten) unless ``overwrite`` is set. ``clock_ns`` (default: the
     system clock) gives the attachment times and the ``end`` record's time, so
-    that a generator can write byte-identical files.
+    that a generator can write byte-identical files. ``tap``, if given, is called
+    with ``(topic, schema_name, data, publish_time_ns)`` for every message
+    written (``data``: the JSON bytes as stored), after it is in the file: a
+    live view (Foxglove, a web page) sees exactly what is recorded. An
+    exception from the tap propagates (the file is still finished cleanly).
     """
 
     def __init__(self, path: str | os.PathLike, *, metadata: Mapping[str, Mapping[str, str]] | None = None,
                  calibration: Calibration | None = None, protocol: Protocol | None = None,
                  chunk_size: int = 1 << 20, chunk_seconds: float = 1.0, overwrite: bool = False,
-                 clock_ns: Callable[[], int] | None = None) -> None:
+                 clock_ns: Callable[[], int] | None = None,
+                 tap: Callable[[str, str, bytes, int], None] | None = None) -> None:
         self.config = WriterConfig(chunk_size, chunk_seconds)
+        self._tap = tap
         self._clock_ns = clock_ns
         self.path = Path(path)
         self.calibration = calibration
@@ -229,6 +235,8 @@ class RecordingWriter:
         self._chunk_bytes += len(data) + MSG_OVERHEAD
         if self._chunk_bytes >= self.config.chunk_size:
             self._close_chunk()
+        if self._tap is not None:
+            self._tap(topic, schema_name, data, pub)
 
     def write_hand3d(self, t_ns: int, xyz: Any, conf: Any, reproj: Any = None, *,
                      log_time_ns: int | None = None, scene: bool = True) -> None:

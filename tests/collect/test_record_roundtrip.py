@@ -18,6 +18,7 @@ from cchp.core.so3 import exp_map
 from collect.cameras import FrameSource, VideoFileSource
 from collect.detectors import NoHandDetector, OpenPoseJsonDetector, SyntheticDetector
 from collect.protocol import CueSpec, Protocol
+from collect.messages import health_message
 from collect.recorder import RecorderConfig, record
 from collect.recording import open_recording
 from collect.render import stereo_rig, write_videos
@@ -75,6 +76,33 @@ def test_record_writes_every_stream(videos, tmp_path):
     assert np.nanmedian(np.linalg.norm(xyz - hand, axis=-1)) < 0.005
     events = [(c.event, c.label) for c in read_cues(rec)]
     assert events[:3] == [("countdown", "tx+"), ("start", "tx+"), ("end", "tx+")]
+
+
+def test_on_pair_sees_each_pair_and_writes_into_the_same_file_and_tap_sees_every_message(videos, tmp_path):
+    d, paths, R, t = videos
+    hand = np.array([-0.15, 0.0, 0.25]) + np.random.default_rng(1).uniform(-0.08, 0.08, (N, 21, 3))
+    srcs = (VideoFileSource(paths[0], "cam0", start_ns=START), VideoFileSource(paths[1], "cam1", start_ns=START))
+    pairs, tapped = [], []
+
+    def on_pair(p, writer):
+        pairs.append(p)
+        writer.write("/policy/probe", "cchp.Health", health_message(p.t_ns, "probe", "drop", 1, ""), p.t_ns)
+
+    out = tmp_path / "hooks.mcap"
+    summary = record(out, srcs, CALIB, MODEL, SyntheticDetector(CALIB, hand, noise_px=1.0), None,
+                     RecorderConfig("U", "H"), on_pair=on_pair,
+                     tap=lambda topic, schema, data, pub: tapped.append((topic, schema, json.loads(data), pub)))
+    assert len(pairs) == summary.pairs == N
+    assert all(p.xyz.shape == (21, 3) and p.conf.shape == (21,) for p in pairs)
+    assert [p.t_ns for p in pairs] == sorted(p.t_ns for p in pairs)
+    assert all(p.arrival_ns > 0 for p in pairs) and sum(p.box.valid for p in pairs) == N
+    assert np.nanmedian(np.linalg.norm(np.stack([p.xyz for p in pairs]) - hand, axis=-1)) < 0.005
+    rec = open_recording(out)
+    assert rec.topics()["/policy/probe"][1] == N
+    counts = {}
+    for topic, *_ in tapped:
+        counts[topic] = counts.get(topic, 0) + 1
+    assert {k: v[1] for k, v in rec.topics().items()} == counts  # the tap saw exactly what was stored
 
 
 def _cli(*args):
