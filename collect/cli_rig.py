@@ -1,0 +1,115 @@
+"""The camera rig options shared by every live command (``collect record``, ``context new-user --live``,
+``live``): two sources, the calibration, the box model and the hand detector; plus the terminal status
+line and the Ctrl-C handling they share. Heavy imports happen inside the functions.
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import signal
+import sys
+import threading
+import time
+from collections.abc import Callable, Iterator
+from dataclasses import dataclass
+
+from cchp.core.errors import UsageError
+
+
+def add_rig_options(p: argparse.ArgumentParser, cameras_required: bool = True) -> None:
+    """--cam0/--cam1, --calibration, --box, --detector and --realtime (the forms of ``cchp collect record``)."""
+    p.add_argument("--cam0", required=cameras_required,
+                   help="device index, realsense[:SERIAL], video file or image folder")
+    p.add_argument("--cam1", required=cameras_required, help="the second camera, same forms")
+    p.add_argument("--calibration", required=cameras_required, help="calibration JSON from `cchp collect calibrate`")
+    p.add_argument("--box", help="box model JSON (default: the 12 cm cube, DICT_4X4_50 ids 0-5)")
+    p.add_argument("--detector", default="none", help="'openpose:DIR0,DIR1' (OpenPose JSON folders) or 'none'")
+    p.add_argument("--realtime", action="store_true", help="replay video files at their frame rate")
+
+
+@dataclass
+class Rig:
+    """What the rig options open: the calibration, the box model, two (unopened) sources and the detector."""
+
+    calibration: object
+    box_model: object
+    sources: tuple
+    detector: object
+
+
+def detector_from_spec(spec: str, calib, live: bool):
+    """'none' or 'openpose:DIR0,DIR1' (one OpenPose --write_json folder per calibrated camera)."""
+    from collect.detectors import NoHandDetector, OpenPoseJsonDetector
+
+    if spec == "none":
+        return NoHandDetector()
+    kind, _, rest = spec.partition(":")
+    if kind == "openpose":
+        dirs = rest.split(",")
+        if len(dirs) != 2 or not all(dirs):
+            raise UsageError("--detector openpose:DIR0,DIR1 (one OpenPose --write_json folder per camera)")
+        names = [c.name for c in calib.cameras[:2]]
+        return OpenPoseJsonDetector(dict(zip(names, dirs)), live=live)
+    raise UsageError(f"unknown --detector {spec!r}: use 'openpose:DIR0,DIR1' or 'none'")
+
+
+def open_rig(args: argparse.Namespace) -> Rig:
+    """The :class:`Rig` the options name; file sources share one time base (pairing never depends on the
+    order or speed of opening)."""
+    from collect.box import BoxModel, default_box
+    from collect.cameras import open_source
+    from collect.geometry import Calibration
+
+    calib = Calibration.load(args.calibration)
+    if len(calib.cameras) < 2:
+        raise UsageError(f"{args.calibration} holds {len(calib.cameras)} camera(s); recording needs two")
+    model = BoxModel.load(args.box) if args.box else default_box()
+    names = [c.name for c in calib.cameras[:2]]
+    t0_ns = time.time_ns()
+    sources = tuple(open_source(s, n, start_ns=t0_ns, realtime=args.realtime)
+                    for s, n in zip((args.cam0, args.cam1), names))
+    for s, c in zip(sources, calib.cameras[:2]):
+        s.serial = s.serial or c.serial
+    detector = detector_from_spec(args.detector, calib, live=any(s.live for s in sources) or args.realtime)
+    return Rig(calib, model, sources, detector)
+
+
+def status_printer(line: Callable[[object], str] = lambda st: st.line()) -> Callable[[object], None]:
+    """A status callback: one rewritten line on a terminal, every tenth status as a log line otherwise."""
+    from cchp.core.console import log
+
+    tty = sys.stderr.isatty()
+    state = {"n": 0}
+
+    def show(st) -> None:
+        state["n"] += 1
+        if tty:
+            sys.stderr.write("\r" + line(st)[:160].ljust(160))
+            sys.stderr.flush()
+        elif state["n"] % 10 == 1:
+            log(line(st))
+    return show
+
+
+@contextlib.contextmanager
+def stop_on_signals(what: str = "the recording") -> Iterator[threading.Event]:
+    """An event set by the first Ctrl-C or SIGTERM (the command finishes cleanly); a second Ctrl-C aborts."""
+    from cchp.core.console import log
+
+    stop = threading.Event()
+
+    def on_signal(signum, frame):
+        if stop.is_set():
+            raise KeyboardInterrupt
+        stop.set()
+        log(f"\nstopping: finishing {what} (Ctrl-C again to abort at once)")
+
+    old = signal.signal(signal.SIGINT, on_signal), signal.signal(signal.SIGTERM, on_signal)
+    try:
+        yield stop
+    finally:
+        signal.signal(signal.SIGINT, old[0])
+        signal.signal(signal.SIGTERM, old[1])
+        if sys.stderr.isatty():
+            sys.stderr.write("\n")
