@@ -63,6 +63,19 @@ def emit(result: Any, as_json: bool, text: Callable[[Any], str] | None = None) -
         print(text(result))
 
 
+def json_event(event: str, fields: Any = None) -> None:
+    """One JSON Lines event on stdout: ``{"event": event, "wall_ns": <time.time_ns()>, **fields}``.
+
+    The live commands (``collect record``, ``context new-user --live``, ``live``) print these with
+    ``--json``: one line per status tick, cue, verdict or fault, and last one ``"summary"`` line, so a
+    script reads stdout line by line.
+    """
+    import time
+
+    doc = {"event": str(event), "wall_ns": time.time_ns(), **(dict(fields) if fields else {})}
+    print(to_json(doc, indent=None), flush=True)
+
+
 def log(message: str) -> None:
     """A log line on stderr."""
     print(message, file=sys.stderr, flush=True)
