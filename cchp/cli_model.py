@@ -196,16 +196,17 @@ def _register_eval(tree) -> None:
 
 
 def eval_checkpoints(entries: list[str]) -> dict[str, Path]:
-    """``--checkpoint`` entries -> {row: path}: folders first (every ``<row>.pt`` of :data:`ROWS` found, in
+    """``--checkpoint`` entries -> {row: path}: folders (``released``: the models shipped with the package) first (every ``<row>.pt`` of :data:`ROWS` found, in
     Table I's order), then ``ROW=PATH`` and plain paths (a plain path's row from its checkpoint), in order."""
     from cchp.checkpoint.file import read
+    from cchp.checkpoint.release import resolve
 
-    folders = [Path(e) for e in entries if Path(e).is_dir()]
+    folders = [resolve(e) for e in entries if resolve(e).is_dir()]  # a folder, or `released`
     paths: dict[str, Path] = {}
     for d in folders:
         paths.update({r: d / f"{r}.pt" for r in ROWS if (d / f"{r}.pt").exists()})
     for item in entries:
-        if Path(item).is_dir():
+        if resolve(item).is_dir():
             continue
         row, sep, path = item.partition("=")
         if sep and not Path(item).exists():

@@ -65,14 +65,20 @@ def save(path: str | Path, model, meta: dict | None = None, train_state: dict | 
 
 def read(path: str | Path) -> dict:
     """The checkpoint dict in the current layout (older versions migrated); DataError when missing,
-    corrupt or of another format or an unknown version."""
+    corrupt or of another format or an unknown version. ``path`` may name a released model
+    (:func:`cchp.checkpoint.release.resolve`: ``default``, ``ranp-default``, ...)."""
     import torch
 
-    path = Path(path)
+    from cchp.checkpoint.release import resolve
+
+    path = resolve(path)
+    if path.is_dir():
+        raise DataError(f"{path} is a folder; name one checkpoint file in it")
     try:
         doc = torch.load(path, map_location="cpu", weights_only=True)
     except FileNotFoundError as e:
-        raise DataError(f"no checkpoint at {path} (train one with `cchp train`)") from e
+        raise DataError(f"no checkpoint at {path} (train one with `cchp train`, or name a released model: "
+                        "default, cchp-default, ranp-default, lstm-default, mc-default)") from e
     except Exception as e:  # torch raises many types for a bad file
         raise DataError(f"cannot read checkpoint {path}: {type(e).__name__}: {str(e)[:120]}") from e
     if not isinstance(doc, dict) or doc.get("format") != FORMAT:
