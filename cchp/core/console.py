@@ -13,7 +13,7 @@ import sys
 from collections.abc import Callable, Iterable, Iterator
 from typing import Any, TypeVar
 
-__all__ = ["emit", "log", "progress", "to_json"]
+__all__ = ["emit", "json_event", "log", "progress", "to_json"]
 
 T = TypeVar("T")
 
