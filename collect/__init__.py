@@ -5,6 +5,10 @@ What other stages may use (everything else in ``collect`` is private to it):
 - recordings: :class:`Recording`, :class:`RecordingWriter`, :func:`open_recording`, :class:`Message`,
   :class:`RecordingError`; the stream readers ``read_*`` (:mod:`collect.streams`); :mod:`topics`;
   :func:`joint_state_message` (:mod:`collect.messages`);
+- the capture loop for live consumers: :func:`record`, :class:`RecorderConfig`, :class:`PairResult`
+  (:mod:`collect.recorder`), and the rig options every live command shares: :func:`add_rig_options`,
+  :func:`open_rig`, :func:`status_printer`, :func:`stop_on_signals` (:mod:`collect.cli_rig`);
+  :func:`health_message`;
 - the cue protocol: :class:`Protocol`, :class:`CueSpec`, :class:`Motion`, :func:`default_protocol`,
   :func:`all_type1`, :func:`all_type2`;
 - geometry: :func:`triangulate` ((C, N, 2) pixels -> (N, 3) metres, world frame); the hand skeleton
@@ -30,6 +34,9 @@ _PUBLIC = {
     "RecordingWriter": "collect.recording", "open_recording": "collect.recording",
     "joint_state_message": "collect.messages", "topics": "collect.topics", "triangulate": "collect.triangulation",
     "frame_view": "collect.viewer",
+    "PairResult": "collect.recorder", "RecorderConfig": "collect.recorder", "record": "collect.recorder",
+    "add_rig_options": "collect.cli_rig", "open_rig": "collect.cli_rig", "status_printer": "collect.cli_rig",
+    "stop_on_signals": "collect.cli_rig", "health_message": "collect.messages",
 }
 __all__ = sorted(_PUBLIC)
 __getattr__ = lazy_getattr(__name__, _PUBLIC)
