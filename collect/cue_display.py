@@ -5,7 +5,9 @@ sessions of :mod:`collect.synth.motions`): after ``lead_in_s``, each cue has
 a ``countdown`` event, its ``start`` ``countdown_s`` later, its ``end``
 ``duration_s`` after the start, then ``rest_s`` of rest before the next
 countdown. The recorder writes each event as a ``cchp.Cue`` message when the
-capture clock passes it and hands it to the display.
+capture clock passes it and hands it to the display. A :class:`CueScheduler`
+holds these events while a recording runs; cues appended to it are cued
+after the last one (the redo cues of ``cchp context new-user --live``).
 
 The display shows a box that performs the cued motion (the protocol's
 minimum-jerk profile) during the countdown as a preview and then live, the
@@ -14,6 +16,7 @@ label, the countdown and the progress through the protocol.
 
 from __future__ import annotations
 
+import threading
 from dataclasses import dataclass
 
 import numpy as np
@@ -45,6 +48,96 @@ def cue_schedule(protocol: Protocol, t0_ns: int, lead_in_s: float = 1.0) -> list
             out.append(ScheduledCue(int(t0_ns + round(t * 1e9)), ev, cue))
         clock = end + cue.rest_s
     return out
+
+
+class CueScheduler:
+    """The cue events of one running recording (thread-safe): the protocol's from the first frame pair on,
+    then the cues :meth:`append`-ed while it runs, each after the rest of the one before.
+
+    The recorder calls :meth:`start` at its first pair, :meth:`due` at every pair and :meth:`finished` to
+    know whether the session is over; another thread may :meth:`append` cues and :meth:`hold` the end
+    (a cue still being judged may need a redo). Times are capture-clock nanoseconds.
+    """
+
+    def __init__(self, protocol: Protocol, lead_in_s: float = 1.0) -> None:
+        if lead_in_s < 0:
+            raise DataError("lead_in_s must be >= 0")
+        self.protocol, self.lead_in_s = protocol, float(lead_in_s)
+        self._lock = threading.Lock()
+        self._events: list[ScheduledCue] = []
+        self._appended: list[CueSpec] = []
+        self._t0_ns: int | None = None
+        self._end_ns = 0
+        self._now_ns = 0
+        self._holds = 0
+
+    @property
+    def t0_ns(self) -> int | None:
+        """The session start (the first pair's capture time), None before it."""
+        return self._t0_ns
+
+    @property
+    def n_cues(self) -> int:
+        """Cues of the session so far: the protocol's and the appended ones."""
+        return len(self.protocol.cues) + len(self._appended)
+
+    @property
+    def end_ns(self) -> int | None:
+        """When the rest of the last scheduled cue ends (None before :meth:`start`)."""
+        return None if self._t0_ns is None else self._end_ns
+
+    def start(self, t0_ns: int) -> None:
+        """Schedule the protocol from ``t0_ns`` (the first call counts; later calls do nothing)."""
+        with self._lock:
+            if self._t0_ns is not None:
+                return
+            self._t0_ns = self._now_ns = int(t0_ns)
+            self._events = cue_schedule(self.protocol, self._t0_ns, self.lead_in_s)
+            self._end_ns = self._t0_ns + int(round((self.lead_in_s + self.protocol.total_s) * 1e9))
+
+    def append(self, cue: CueSpec, deadline_ns: int | None = None) -> ScheduledCue | None:
+        """Cue ``cue`` after the last scheduled one (or at once when the schedule has run out); returns its
+        countdown event, or None (nothing scheduled) when its rest would end after ``deadline_ns``."""
+        with self._lock:
+            if self._t0_ns is None:
+                raise DataError("the session has not started: cues are appended once the first frame pair came")
+            clock = max(self._end_ns, self._now_ns)
+            start = clock + int(round(self.protocol.countdown_s * 1e9))
+            end = start + int(round(cue.duration_s * 1e9))
+            stop = end + int(round(cue.rest_s * 1e9))
+            if deadline_ns is not None and stop > deadline_ns:
+                return None
+            evs = [ScheduledCue(clock, "countdown", cue), ScheduledCue(start, "start", cue), ScheduledCue(end, "end", cue)]
+            self._events.extend(evs)
+            self._appended.append(cue)
+            self._end_ns = stop
+            return evs[0]
+
+    def due(self, t_ns: int) -> list[ScheduledCue]:
+        """The events at or before ``t_ns`` not handed out yet, in time order."""
+        with self._lock:
+            self._now_ns = max(self._now_ns, int(t_ns))
+            k = 0
+            while k < len(self._events) and self._events[k].t_ns <= t_ns:
+                k += 1
+            out, self._events = self._events[:k], self._events[k:]
+            return out
+
+    def hold(self) -> None:
+        """Keep the session open (until as many :meth:`release` calls) even when no cue is left."""
+        with self._lock:
+            self._holds += 1
+
+    def release(self) -> None:
+        with self._lock:
+            self._holds = max(0, self._holds - 1)
+
+    def finished(self, t_ns: int, tail_s: float = 0.0) -> bool:
+        """True once every event is out, nothing holds the session and ``t_ns`` is ``tail_s`` past the end."""
+        with self._lock:
+            if self._t0_ns is None or self._events or self._holds:
+                return False
+            return t_ns - self._end_ns >= tail_s * 1e9
 
 
 def cue_displacement(protocol: Protocol, cue: CueSpec, t_s: float) -> np.ndarray:

@@ -40,7 +40,7 @@ from collect import messages, topics, viz
 from collect.box import BoxModel, BoxPose, detect_markers, estimate_box_pose, make_detector
 from collect.box_fit import BoxFit
 from collect.cameras import FrameSource
-from collect.cue_display import ScheduledCue, cue_schedule
+from collect.cue_display import CueScheduler, ScheduledCue
 from collect.detectors.base import DetectorError, HandDetector, Keypoints2D
 from collect.geometry import Calibration
 from collect.pairing import FramePairer, HealthEvent
@@ -168,7 +168,7 @@ class _Session:
     """State of one running recording (used by :func:`record`)."""
 
     def __init__(self, writer, calibration, sources, box_model, detector, protocol, cfg, cue_sink, clock,
-                 on_pair=None):
+                 on_pair=None, schedule=None):
         self.w, self.calib, self.sources, self.model = writer, calibration, sources, box_model
         self.detector, self.protocol, self.cfg, self.cue_sink, self.clock = detector, protocol, cfg, cue_sink, clock
         self.on_pair = on_pair
@@ -176,7 +176,7 @@ class _Session:
         self.cams = [calibration.camera(s.name) for s in sources]
         self.aruco = make_detector(box_model)
         self.pairer = FramePairer((sources[0].name, sources[1].name), 1.0 / min(s.fps for s in sources))
-        self.schedule: list[ScheduledCue] = []
+        self.schedule = schedule or (CueScheduler(protocol, cfg.lead_in_s) if protocol is not None else None)
         self.t0_ns: int | None = None
         self.prior: BoxPose | None = None
         self.prior_t = 0
@@ -236,8 +236,8 @@ class _Session:
         """Box pose and triangulated hand of one frame pair."""
         if self.t0_ns is None:
             self.t0_ns = t_ns
-            if self.protocol is not None:
-                self.schedule = cue_schedule(self.protocol, t_ns, self.cfg.lead_in_s)
+            if self.schedule is not None:
+                self.schedule.start(t_ns)
         self.cues_until(t_ns)
         if self.clock is not None:
             self.clock(t_ns)
@@ -267,19 +267,16 @@ class _Session:
             self.on_pair(PairResult(t_ns, self.arrival_ns, tri.xyz[0], tri.conf[0], pose), self.w)
 
     def cues_until(self, t_ns: int) -> None:
-        while self.schedule and self.schedule[0].t_ns <= t_ns:
-            ev = self.schedule.pop(0)
+        for ev in (self.schedule.due(t_ns) if self.schedule is not None else ()):
             self.w.write(topics.CUE, "cchp.Cue", messages.cue_message(ev.t_ns, ev.event, ev.cue, self.protocol),
                          ev.t_ns, time.time_ns())
             self.cues_written += 1
-            self.status.cue = f"cue {ev.cue.index + 1}/{len(self.protocol.cues)} {ev.cue.label} {ev.event}"
+            self.status.cue = f"cue {ev.cue.index + 1}/{self.schedule.n_cues} {ev.cue.label} {ev.event}"
             if self.cue_sink is not None:
                 self.cue_sink(ev)
 
     def protocol_done(self) -> bool:
-        if self.protocol is None or self.t0_ns is None or self.schedule:
-            return False
-        return self.last_pair_t - self.t0_ns >= (self.cfg.lead_in_s + self.protocol.total_s + self.cfg.tail_s) * 1e9
+        return self.schedule is not None and self.schedule.finished(self.last_pair_t, self.cfg.tail_s)
 
 
 def _first_frames(sources, calibration):
@@ -305,7 +302,8 @@ def record(path: str | Path, sources: tuple[FrameSource, FrameSource], calibrati
            stop: threading.Event | None = None,
            clock: Callable[[int], None] | None = None,
            on_pair: Callable[[PairResult, "RecordingWriter"], None] | None = None,
-           tap: Callable[[str, str, bytes, int], None] | None = None) -> RecordingSummary:
+           tap: Callable[[str, str, bytes, int], None] | None = None,
+           schedule: CueScheduler | None = None) -> RecordingSummary:
     """Record one session into the new MCAP file ``path`` (see the module docstring); returns its summary.
 
     ``sources`` are named after calibrated cameras (``cam0``, ``cam1``); ``status`` is called about every
@@ -313,12 +311,16 @@ def record(path: str | Path, sources: tuple[FrameSource, FrameSource], calibrati
     ``clock`` every frame pair's capture time (ns; the cue display animates with it). ``on_pair`` gets each
     frame pair's :class:`PairResult` once it is written, and the open writer (a live policy runs here, and
     what it writes with the writer goes into the same file, in capture-time order with the pair).
-    ``tap`` sees every message written (:class:`collect.recording.RecordingWriter`).
+    ``tap`` sees every message written (:class:`collect.recording.RecordingWriter`). ``schedule``: a
+    :class:`collect.cue_display.CueScheduler` of ``protocol`` that the caller holds, to append cues to the
+    running session (redo cues) and hold its end; default: the protocol's cues only.
     An exception raised by ``on_pair`` or ``tap`` ends the recording; the file is finished cleanly first.
     """
     from collect.recording import RecordingWriter
 
     check_sources(calibration, sources)
+    if schedule is not None and schedule.protocol is not protocol:
+        raise DataError("the cue schedule given to record() must be built from the protocol given to it")
     rec_id = uuid.uuid4().hex
     with sources[0], sources[1]:
         firsts = _first_frames(sources, calibration)
@@ -326,7 +328,7 @@ def record(path: str | Path, sources: tuple[FrameSource, FrameSource], calibrati
         with RecordingWriter(path, metadata=meta, calibration=calibration, protocol=protocol,
                              chunk_seconds=config.chunk_seconds, tap=tap) as writer:
             sess = _Session(writer, calibration, sources, box_model, detector, protocol, config, cue_sink, clock,
-                            on_pair)
+                            on_pair, schedule)
             reason = _run(sess, sources, firsts, config, status, stop)
             sess.pairer.finish()
             for ev in sess.pairer.pop_events():

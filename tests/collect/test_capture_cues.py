@@ -49,3 +49,53 @@ def test_display_serves_on_localhost_and_animates():
         disp.update(sched[1].t_ns + int(proto.cues[0].duration_s * 1e9))
         d = cue_displacement(proto, proto.cues[0], proto.cues[0].duration_s)
         np.testing.assert_allclose(np.asarray(disp._box.position), d[:3] + np.array([0, 0, 0.1]), atol=1e-6)
+
+
+def _tiny():
+    from collect.protocol import CueSpec, Protocol
+
+    return Protocol("tiny", (CueSpec(0, "tx+", 1.0, 0.5), CueSpec(1, "ry-", 1.0, 0.5)), countdown_s=0.5)
+
+
+def test_scheduler_gives_the_protocol_events_then_appended_cues_after_the_last_rest():
+    from collect.cue_display import CueScheduler
+    from collect.protocol import CueSpec
+
+    proto = _tiny()
+    s = CueScheduler(proto, lead_in_s=1.0)
+    with pytest.raises(DataError):
+        s.append(CueSpec(2, "tx+", 1.0, 0.5))  # before the session started
+    t0 = 10**9
+    s.start(t0)
+    s.start(t0 + 5)  # a later start does nothing
+    assert s.end_ns == t0 + int(1e9 * (1.0 + proto.total_s)) and s.n_cues == 2
+    out = s.due(t0 + int(1.6e9))  # countdown (1.0) and start (1.5) of cue 0
+    assert [(e.event, e.cue.index) for e in out] == [("countdown", 0), ("start", 0)]
+    assert s.due(t0 + int(1.6e9)) == []
+    ev = s.append(CueSpec(2, "tx+", 1.0, 0.5))
+    assert ev.t_ns == t0 + int(1e9 * (1.0 + proto.total_s)) and s.n_cues == 3
+    rest = s.due(t0 + 10**11)
+    assert [(e.event, e.cue.index) for e in rest][-3:] == [("countdown", 2), ("start", 2), ("end", 2)]
+    assert [e.t_ns for e in rest] == sorted(e.t_ns for e in rest)
+    assert s.end_ns == ev.t_ns + int(1e9 * (0.5 + 1.0 + 0.5))
+
+
+def test_scheduler_holds_the_end_and_cues_at_once_when_run_out():
+    from collect.cue_display import CueScheduler
+    from collect.protocol import CueSpec
+
+    s = CueScheduler(_tiny(), lead_in_s=0.0)
+    s.start(0)
+    late = 20 * 10**9
+    s.due(late)
+    assert s.finished(late, tail_s=1.0)
+    s.hold()
+    assert not s.finished(late, tail_s=1.0)
+    ev = s.append(CueSpec(2, "rz+", 1.0, 0.5))
+    s.release()
+    assert ev.t_ns == late  # the schedule had run out: countdown now
+    assert not s.finished(late + 10**9, tail_s=1.0)  # its events are not out yet
+    s.due(late + 3 * 10**9)
+    assert not s.finished(late + 2 * 10**9, tail_s=1.0) and s.finished(late + 3 * 10**9, tail_s=1.0)
+    assert s.append(CueSpec(3, "rz+", 1.0, 0.5), deadline_ns=late + 4 * 10**9) is None  # would end too late
+    assert s.n_cues == 3
