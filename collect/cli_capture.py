@@ -14,12 +14,14 @@ from collect.cli_board import add_board_command
 from collect.cli_box import add_box_command
 from collect.cli_calibrate import add_calibrate_command
 from collect.cli_rig import add_rig_options, open_rig, status_printer, stop_on_signals
+from collect.foxglove_live import add_foxglove_options, foxglove_from_args
 
 
 def _record(args: argparse.Namespace) -> int:
+    """Record one session; with ``--json`` stdout is JSON Lines: status and health events, a last summary."""
     from dataclasses import asdict
 
-    from cchp.core.console import emit, log
+    from cchp.core.console import emit, json_event, log
     from collect.protocol import Protocol, default_protocol
     from collect.recorder import RecorderConfig, record
 
@@ -29,17 +31,21 @@ def _record(args: argparse.Namespace) -> int:
     cfg = RecorderConfig(args.user, args.handler, save_images=args.save_images, jpeg_quality=args.jpeg_quality,
                          max_seconds=args.max_seconds)
     run = (rig.calibration, rig.box_model, rig.detector, protocol, cfg)
-    with stop_on_signals() as stop:
+    status = status_printer(json_events=args.json)
+    with stop_on_signals() as stop, foxglove_from_args(args) as tap:
         if args.cue_display and protocol is not None:
             from collect.cue_display import CueDisplay
 
             with CueDisplay(protocol, args.host, args.port) as display:
                 log(f"cue display: {display.url}")
-                summary = record(args.out, rig.sources, *run, status=status_printer(),
-                                 cue_sink=display.on_event, stop=stop, clock=display.update)
+                summary = record(args.out, rig.sources, *run, status=status, cue_sink=display.on_event, stop=stop,
+                                 clock=display.update, tap=tap)
         else:
-            summary = record(args.out, rig.sources, *run, status=status_printer(), stop=stop)
-    emit(asdict(summary), args.json, _record_summary)
+            summary = record(args.out, rig.sources, *run, status=status, stop=stop, tap=tap)
+    if args.json:
+        json_event("summary", asdict(summary))
+    else:
+        emit(asdict(summary), False, _record_summary)
     return 0
 
 
@@ -57,7 +63,7 @@ def _add_record(tree: CommandTree) -> None:
     p = tree.command("record", _record, group="collect",
                      help="record a session: two cameras -> box track + 3D hand + cues -> one MCAP file",
                      example="cchp collect record --cam0 0 --cam1 1 --calibration calib.json --user U01 "
-                             "--handler H01 --detector openpose:op/cam0,op/cam1 --cue-display -o U01.mcap\n"
+                             "--handler H01 --detector openpose:op/cam0,op/cam1 --cue-display --foxglove -o U01.mcap\n"
                              "cchp collect record --cam0 c0.avi --cam1 c1.avi --calibration calib.json "
                              "--user U01 --handler H01 -o rec.mcap --json")
     add_rig_options(p)
@@ -73,6 +79,7 @@ def _add_record(tree: CommandTree) -> None:
     p.add_argument("--cue-display", action="store_true", help="serve the cue display web page")
     p.add_argument("--host", default="127.0.0.1", help="cue display address (default 127.0.0.1)")
     p.add_argument("--port", type=int, default=8090, help="cue display port (default 8090)")
+    add_foxglove_options(p)
 
 
 def register(tree: CommandTree) -> None:

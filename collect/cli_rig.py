@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import dataclasses
 import signal
 import sys
 import threading
@@ -75,12 +76,20 @@ def open_rig(args: argparse.Namespace) -> Rig:
     return Rig(calib, model, sources, detector)
 
 
-def status_printer(line: Callable[[object], str] = lambda st: st.line()) -> Callable[[object], None]:
-    """A status callback: one rewritten line on a terminal, every tenth status as a log line otherwise."""
-    from cchp.core.console import log
+def status_printer(line: Callable[[object], str] = lambda st: st.line(),
+                   json_events: bool = False) -> Callable[[object], None]:
+    """A status callback: one rewritten line on a terminal, every tenth status as a log line otherwise.
+
+    With ``json_events`` (a command's ``--json``) it also prints JSON Lines on stdout
+    (:func:`cchp.core.console.json_event`): a ``"status"`` event per call (the status dataclass's fields)
+    and, before it, a ``"health"`` event for each key of the status's ``health`` totals (``source.kind``)
+    the first time it appears (fields ``key``, ``source``, ``kind``, ``count`` so far).
+    """
+    from cchp.core.console import json_event, log
 
     tty = sys.stderr.isatty()
     state = {"n": 0}
+    health_seen: set[str] = set()
 
     def show(st) -> None:
         state["n"] += 1
@@ -89,6 +98,13 @@ def status_printer(line: Callable[[object], str] = lambda st: st.line()) -> Call
             sys.stderr.flush()
         elif state["n"] % 10 == 1:
             log(line(st))
+        if json_events:
+            for key, count in sorted((getattr(st, "health", None) or {}).items()):
+                if key not in health_seen:
+                    health_seen.add(key)
+                    source, _, kind = key.rpartition(".")
+                    json_event("health", {"key": key, "source": source, "kind": kind, "count": count})
+            json_event("status", dataclasses.asdict(st) if dataclasses.is_dataclass(st) else vars(st))
     return show
 
 

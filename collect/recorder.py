@@ -45,6 +45,7 @@ from collect.detectors.base import DetectorError, HandDetector, Keypoints2D
 from collect.geometry import Calibration
 from collect.pairing import FramePairer, HealthEvent
 from collect.protocol import Protocol
+from collect.recent_pairs import RecentPairs
 from collect.triangulation import TriangulationConfig, triangulate
 
 if TYPE_CHECKING:
@@ -84,7 +85,11 @@ class RecorderConfig:
 
 @dataclass
 class RecordStatus:
-    """Live status: elapsed capture time (s), fps per camera, health totals, last marker count, hand seen."""
+    """Live status: elapsed capture time (s), fps per camera, frames per camera, pairs, dropped frames, the
+    last pair's marker count, box and hand; over the recent pairs (:class:`collect.recent_pairs.RecentPairs`)
+    the box and hand tracking rates (fractions in [0, 1]) and the latency from a pair's later frame arriving
+    to its box and hand being written (ms, median and max); ``time_left_s``: capture time left until the
+    protocol ends or ``max_seconds`` (the sooner; None: no limit); ``health``: totals by ``source.kind``."""
 
     elapsed_s: float = 0.0
     fps: dict = field(default_factory=dict)
@@ -95,12 +100,27 @@ class RecordStatus:
     box_valid: bool = False
     hand_seen: bool = False
     cue: str = ""
+    box_rate: float = 0.0
+    hand_rate: float = 0.0
+    latency_ms_p50: float = 0.0
+    latency_ms_max: float = 0.0
+    time_left_s: float | None = None
+    health: dict = field(default_factory=dict)
 
     def line(self) -> str:
         fps = " ".join(f"{k} {v:4.1f}fps" for k, v in self.fps.items())
-        box = f"box {'ok' if self.box_valid else '--'} ({self.markers} markers)"
-        return (f"{self.elapsed_s:7.1f}s  {fps}  pairs {self.pairs}  drops {self.drops}  {box}  "
-                f"hand {'yes' if self.hand_seen else 'no '}  {self.cue}")
+        box = f"box {'ok' if self.box_valid else '--'} {100 * self.box_rate:3.0f}% ({self.markers} markers)"
+        hand = f"hand {'yes' if self.hand_seen else 'no '} {100 * self.hand_rate:3.0f}%"
+        lat = f"lat {self.latency_ms_p50:.0f}/{self.latency_ms_max:.0f}ms"
+        left = "" if self.time_left_s is None else f"  left {_clock(self.time_left_s)}"
+        return (f"{self.elapsed_s:7.1f}s  {fps}  pairs {self.pairs}  drops {self.drops}  {box}  {hand}  {lat}"
+                f"{left}  {self.cue}")
+
+
+def _clock(seconds: float) -> str:
+    """``m:ss`` of a non-negative duration in seconds."""
+    s = max(int(round(seconds)), 0)
+    return f"{s // 60}:{s % 60:02d}"
 
 
 @dataclass(frozen=True, eq=False)
@@ -181,7 +201,9 @@ class _Session:
         self.prior: BoxPose | None = None
         self.prior_t = 0
         self.health: dict[str, int] = {}
-        self.status = RecordStatus(fps={s.name: 0.0 for s in sources}, frames={s.name: 0 for s in sources})
+        self.status = RecordStatus(fps={s.name: 0.0 for s in sources}, frames={s.name: 0 for s in sources},
+                                   health=self.health, time_left_s=self.time_left_s())
+        self.recent = RecentPairs()
         self.n_box_valid = self.n_hand = self.cues_written = 0
         self.box_fit = BoxFit()
         self.last_pair_t = 0
@@ -258,11 +280,14 @@ class _Session:
         tri = triangulate(self.cams, uv, conf, self.cfg.triangulation)
         self.w.write_hand3d(t_ns, tri.xyz[0], tri.conf[0], tri.reproj_px[0], log_time_ns=now)
         seen = bool(np.any(tri.conf[0] > 0))
+        self.recent.add(pose.valid, seen, time.monotonic_ns() - self.arrival_ns)
         self.n_hand += seen
         self.last_pair_t = t_ns
         s = self.status
         s.pairs, s.markers, s.box_valid, s.hand_seen = s.pairs + 1, pose.n_markers, pose.valid, seen
         s.elapsed_s = (t_ns - self.t0_ns) / 1e9
+        s.box_rate, s.hand_rate, s.latency_ms_p50, s.latency_ms_max = self.recent.figures()
+        s.time_left_s = self.time_left_s()
         if self.on_pair is not None:
             self.on_pair(PairResult(t_ns, self.arrival_ns, tri.xyz[0], tri.conf[0], pose), self.w)
 
@@ -274,6 +299,15 @@ class _Session:
             self.status.cue = f"cue {ev.cue.index + 1}/{self.schedule.n_cues} {ev.cue.label} {ev.event}"
             if self.cue_sink is not None:
                 self.cue_sink(ev)
+
+    def time_left_s(self) -> float | None:
+        """Capture time (s) left until the protocol's end (lead-in + cues + tail) or ``max_seconds``, the
+        sooner; None when neither limits the recording."""
+        elapsed = 0.0 if self.t0_ns is None else (self.last_pair_t - self.t0_ns) / 1e9
+        limits = [] if self.cfg.max_seconds is None else [self.cfg.max_seconds]
+        if self.protocol is not None:
+            limits.append(self.cfg.lead_in_s + self.protocol.total_s + self.cfg.tail_s)
+        return max(min(limits) - elapsed, 0.0) if limits else None
 
     def protocol_done(self) -> bool:
         return self.schedule is not None and self.schedule.finished(self.last_pair_t, self.cfg.tail_s)

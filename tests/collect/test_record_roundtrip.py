@@ -124,7 +124,7 @@ def test_cli_record_info_recover_round_trip(videos, tmp_path):
     r = _cli("collect", "record", "--cam0", str(paths[0]), "--cam1", str(paths[1]), "--calibration",
              str(d / "calib.json"), "--user", "U02", "--handler", "H01", "--protocol", "none", "-o", str(out), "--json")
     assert r.returncode == 0, r.stderr
-    assert json.loads(r.stdout)["pairs"] == N
+    assert json.loads(r.stdout.splitlines()[-1])["pairs"] == N  # JSON Lines: the summary comes last
     r = _cli("collect", "info", str(out), "--json")
     assert r.returncode == 0, r.stderr
     assert "/box/track" in r.stdout
@@ -275,7 +275,8 @@ def test_ctrl_c_finishes_the_file_cleanly(videos, tmp_path):
     proc.send_signal(signal.SIGINT)
     stdout, stderr = proc.communicate(timeout=30)
     assert proc.returncode == 0, stderr
-    assert json.loads(stdout)["stop_reason"] == "stopped"
+    summary = json.loads(stdout.splitlines()[-1])
+    assert summary["event"] == "summary" and summary["stop_reason"] == "stopped"
     rec = open_recording(out)  # complete: readable without recover
     assert rec.metadata["end"]["status"] == "ok" and rec.topics()["/box/track"][1] > 0
 
