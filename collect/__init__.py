@@ -11,6 +11,8 @@ What other stages may use (everything else in ``collect`` is private to it):
   :func:`health_message`;
 - the cue protocol: :class:`Protocol`, :class:`CueSpec`, :class:`Motion`, :func:`default_protocol`,
   :func:`all_type1`, :func:`all_type2`;
+- the live view in Foxglove (:mod:`collect.foxglove_live`): :func:`add_foxglove_options`,
+  :func:`foxglove_from_args`, :func:`foxglove_server`, :class:`FoxgloveTap` (a ``tap`` for the writer);
 - geometry: :func:`triangulate` ((C, N, 2) pixels -> (N, 3) metres, world frame); the hand skeleton
   :data:`BONES`; :func:`frame_view` (points a viser page's camera at what it shows);
 - the synthetic benchmark (:mod:`collect.synth`): :func:`generate`, :class:`GenerateResult`,
@@ -37,6 +39,8 @@ _PUBLIC = {
     "PairResult": "collect.recorder", "RecorderConfig": "collect.recorder", "record": "collect.recorder",
     "add_rig_options": "collect.cli_rig", "open_rig": "collect.cli_rig", "status_printer": "collect.cli_rig",
     "stop_on_signals": "collect.cli_rig", "health_message": "collect.messages",
+    "FoxgloveTap": "collect.foxglove_live", "add_foxglove_options": "collect.foxglove_live",
+    "foxglove_from_args": "collect.foxglove_live", "foxglove_server": "collect.foxglove_live",
 }
 __all__ = sorted(_PUBLIC)
 __getattr__ = lazy_getattr(__name__, _PUBLIC)

@@ -176,8 +176,12 @@ def foxglove_from_args(args: argparse.Namespace) -> Iterator[FoxgloveTap | None]
     if not getattr(args, "foxglove", False):
         yield None
         return
+    import logging
+
     from cchp.core.console import log
 
+    if not getattr(args, "debug", False):  # the SDK's own info lines (server started, shutting down) repeat ours
+        logging.getLogger("foxglove").setLevel(logging.WARNING)
     with foxglove_server(args.foxglove_host, args.foxglove_port) as tap:
         log(f"foxglove: watch live at {tap.url} (Foxglove app: Open connection > Foxglove WebSocket)")
         yield tap
