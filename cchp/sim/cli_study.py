@@ -22,7 +22,7 @@ def register(tree: CommandTree) -> None:
     from cchp.contract import CONTEXT_CLIPS
 
     p = tree.command("study", _study, help="simulated user study: effort with a context policy vs motion cloning "
-                     "(paired t-tests)", example=EXAMPLE)
+                     "(effort ratios with bootstrap CIs, paired t and Wilcoxon tests)", example=EXAMPLE)
     p.add_argument("--write-population", nargs="?", const=True, default=None, metavar="DIR",
                    help="only write the simulated population (the users MC is fitted on) to -o DIR as a clip data "
                         "set with split 'population', to train CCHP on, and exit")
@@ -31,7 +31,7 @@ def register(tree: CommandTree) -> None:
                              "(default: motion cloning fitted on other simulated users' cued clips)", repeat=True)
     deprecated_alias(p, "--policy", ckpt)
     deprecated_alias(p, "--baseline-checkpoint", ckpt, transform=lambda v: f"baseline={v}")
-    p.add_argument("--users", type=int, default=10, help="simulated users (>= 2)")
+    p.add_argument("--users", type=int, default=10, help="simulated users (>= 2; the paper's claim needs >= 8)")
     p.add_argument("--tasks", type=int, default=4, help="target poses per user")
     p.add_argument("--seed", type=int, default=0, help="seed of the users, their tasks and their contexts")
     p.add_argument("--timeout", type=float, default=40.0, help="episode timeout (s)")
@@ -90,8 +90,31 @@ def _text(doc: dict) -> str:
         lines.append(f"  {name:>16}: " + ", ".join(parts) + f", success {100 * m['success_rate']:.0f}%")
     for k, t in s["paired_tests"].items():
         lines.append(f"  paired t-test {k}: t({t['df']:.0f}) = {t['statistic']:.2f}, p = {t['pvalue']:.3g}")
+    lines += _ratio_lines(s)
     lines.append(f"  written: {doc['outputs']['study']}")
     return "\n".join(lines)
+
+
+def _num(v, spec: str = ".2f") -> str:
+    return "n/a" if v is None else format(v, spec)
+
+
+def _ratio_lines(s: dict) -> list[str]:
+    """The effort ratios of the policy under test to the baseline, one line a metric (see docs/study.md)."""
+    ratios = s.get("effort_ratios", {})
+    if not ratios:
+        return []
+    first = next(iter(ratios.values()))
+    lines = [f"  effort ratio {first['a']} / {first['b']} (ratio of means [95% CI, bootstrap over users]; "
+             f"geometric mean of the pair ratios; paired tests over users), {s['pairs_both_succeeded']} of "
+             f"{s['pairs']} pairs both succeeded:"]
+    for k, r in ratios.items():
+        t, w = r["ttest"], r["wilcoxon"]
+        lo, hi = r["ci"]
+        lines.append(f"    {k:>18}: {_num(r['ratio'])} [{_num(lo)}, {_num(hi)}], geometric mean {_num(r['geomean'])}; "
+                     f"t({t['df']:.0f}) = {_num(t['statistic'])}, p = {_num(t['pvalue'], '.3g')}; "
+                     f"Wilcoxon W = {_num(w['statistic'], '.1f')}, p = {_num(w['pvalue'], '.3g')}")
+    return lines
 
 
 def _study(args: argparse.Namespace) -> int:
@@ -116,6 +139,9 @@ def _study(args: argparse.Namespace) -> int:
                        "--split population --model cchp -o cchp.pt")
         return 0
     doc = run_study(_policies(args, cfg), cfg, progress=progress)
+    test, baseline = _checkpoints(args)
+    doc["checkpoints"] = {"test": test, "baseline": baseline or f"motion cloning fitted on {args.population_users} "
+                                                                  "population users' cued clips"}
     out = Path(args.out)
     doc["outputs"] = {"study": str(out / "study.json")}
     atomic_write_json(out / "study.json", json.loads(to_json(doc)))

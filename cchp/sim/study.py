@@ -12,7 +12,9 @@ of the target or at the timeout.
 Effort, as the paper measures it: total hand translation (path length of
 the wrist, m), total hand rotation (sum of the hand frame's rotation
 increments, deg) and time (s). Both policies meet the same users and tasks;
-the comparison is paired (:func:`cchp.sim.paired.ttest_rel`).
+the comparison is paired: per metric the CCHP/MC effort ratio with a
+cluster-bootstrap CI over the (user, task) pairs and paired tests over the
+users' means (:func:`effort_ratios`, docs/study.md).
 
 Frames: the world frame of the users is ``base_link`` turned by the replay
 config's ``world_yaw_deg`` (0: the same axes).
@@ -31,10 +33,14 @@ from cchp.core.errors import DataError
 from cchp.sim import gen3
 from cchp.sim.control import ResolvedRateController, integrate, rotation_error
 from cchp.core.so3 import exp_map, log_map
-from cchp.sim.paired import mean_ci, ttest_rel
+from cchp.sim.paired import bootstrap_ratio, mean_ci, ttest_rel, wilcoxon
 from cchp.sim.replay import ReplayConfig
 
 METRICS = ("hand_translation_m", "hand_rotation_deg", "time_s")
+#: the metrics :func:`effort_ratios` compares: the efforts and the success rate (1 / 0 per episode)
+RATIO_METRICS = METRICS + ("success",)
+#: bootstrap draws of the effort-ratio CIs
+N_BOOT = 10_000
 
 
 @dataclass(frozen=True)
@@ -195,14 +201,50 @@ def context_clips(user, cfg: StudyConfig, n_clips: int | None = None) -> list[Cl
     return out
 
 
+def _per_user(episodes: list[dict], metrics: Sequence[str]) -> dict[str, dict[str, float]]:
+    """``{user: {metric: mean over the user's tasks}}`` (success counts 1 / 0)."""
+    by_user: dict[str, list[dict]] = {}
+    for e in episodes:
+        by_user.setdefault(e["user"], []).append(e)
+    return {u: {m: float(np.mean([float(e[m]) for e in es])) for m in metrics} for u, es in by_user.items()}
+
+
+def effort_ratios(episodes: dict[str, list[dict]], names: Sequence[str], seed: int = 0,
+                  n_boot: int = N_BOOT) -> dict:
+    """Per metric of :data:`RATIO_METRICS`, policy ``names[0]`` against ``names[1]`` on the same episodes.
+
+    ``ratio``: mean over all (user, task) pairs of the first over that of the
+    second (< 1: the first needs less); ``geomean``: the geometric mean of the
+    per-pair ratios (None if a value is 0, e.g. success); ``ci``/``geomean_ci``:
+    95 % percentile intervals of a seeded cluster bootstrap that draws users
+    with replacement, each with all its tasks (:func:`cchp.sim.paired.bootstrap_ratio`);
+    ``ttest`` and ``wilcoxon``: paired tests, two-sided, over the users' means
+    (the paper's unit, t(n_users - 1)). Pairs are matched by (user, task).
+    """
+    a, b = names
+    key = {n: {(e["user"], e["task"]): e for e in episodes[n]} for n in names}
+    pairs = sorted(k for k in key[a] if k in key[b])
+    if not pairs:
+        raise DataError("the two policies share no (user, task) episode")
+    users = [u for u, _ in pairs]
+    ua, ub = _per_user([key[a][k] for k in pairs], RATIO_METRICS), _per_user([key[b][k] for k in pairs], RATIO_METRICS)
+    out = {}
+    for m in RATIO_METRICS:
+        xa = np.array([float(key[a][k][m]) for k in pairs])
+        xb = np.array([float(key[b][k][m]) for k in pairs])
+        pa, pb = [ua[u][m] for u in ua], [ub[u][m] for u in ua]
+        t, p_t, df = ttest_rel(pa, pb)
+        w, p_w = wilcoxon(pa, pb)
+        out[m] = {**bootstrap_ratio(xa, xb, groups=users, n_boot=n_boot, seed=seed),
+                  "mean_a": float(xa.mean()), "mean_b": float(xb.mean()),
+                  "ttest": {"statistic": t, "pvalue": p_t, "df": df},
+                  "wilcoxon": {"statistic": w, "pvalue": p_w, "n": len(pa)}, "a": a, "b": b}
+    return out
+
+
 def _summaries(episodes: dict[str, list[dict]], names: Sequence[str], cfg: StudyConfig) -> dict:
     a, b = names
-    per_user = {}
-    for name in names:
-        by_user: dict[str, list[dict]] = {}
-        for e in episodes[name]:
-            by_user.setdefault(e["user"], []).append(e)
-        per_user[name] = {u: {m: float(np.mean([e[m] for e in es])) for m in METRICS} for u, es in by_user.items()}
+    per_user = {name: _per_user(episodes[name], METRICS) for name in names}
     users = list(per_user[a])
     out = {"policies": {}, "paired_tests": {}, "unit": "per user, mean over tasks"}
     for name in names:
@@ -213,6 +255,10 @@ def _summaries(episodes: dict[str, list[dict]], names: Sequence[str], cfg: Study
     for m in METRICS:
         stat, p, df = ttest_rel([per_user[a][u][m] for u in users], [per_user[b][u][m] for u in users])
         out["paired_tests"][m] = {"statistic": stat, "pvalue": p, "df": df, "a": a, "b": b}
+    out["effort_ratios"] = effort_ratios(episodes, names, seed=cfg.seed)
+    both = [x["success"] and y["success"] for x, y in zip(episodes[a], episodes[b])]
+    out["pairs_both_succeeded"] = int(sum(both))
+    out["pairs"] = len(both)
     return out
 
 
@@ -223,7 +269,8 @@ def run_study(policies: dict[str, tuple[TwistModel, bool]], cfg: StudyConfig,
     Exactly two policies; the paired tests compare the first against the
     second (statistic < 0: the first needs less effort). Returns a
     JSON-ready dict: config, per-episode rows, per-policy means with 95 %
-    CIs over users, paired t-tests (df = n_users - 1).
+    CIs over users, paired t-tests (df = n_users - 1) and the effort ratios
+    of the first policy to the second (:func:`effort_ratios`).
     """
     from collect.synth.users import SimulatedUser, sample_users
 
