@@ -1,39 +1,50 @@
-"""What a new user's context buys: Table I's New-user translation against the number of context clips.
+"""What a new user's context buys, on any clip data set: trained models' New-user cells against a per-user
+ridge, per context size and per style family.
 
-Two figures per context size k (the New-user setting of ``cchp eval``: k random clips of the target's
-own user, never the target itself):
+For each context size k (``--sizes``, default 6, 12, 24, 32 and ``all``) and each group of the split's
+out-sample users (``all``, and one group per style family where the generator's truth names one), both
+Table I metrics (translational RMSE cm/s, mean rotational error deg/s):
 
-- ``model``: a trained model's New-user cell (translational RMSE cm/s, mean rotational error deg/s),
-  exactly what ``cchp eval --context-clips k`` prints in that column (``--checkpoint``);
-- ``user ridge``: no training users at all. For each new user, a ridge regression fitted on k of that
-  user's own-mapping clips, predicting the user's other own-mapping clips; features: the models'
-  own causal features (``cchp.features``, 198 per frame) at the ridge read-out's taps (t, t - 3, ...,
-  t - 24 frames), standardised on the fitted clips. It is given two advantages no model has: the
-  generator's truth leaves the improvised clips out of the fit and scores them at zero twist (their
-  best answer, see ``bench_floor.py``), and each k reports the best ridge strength of ``--lambdas``
-  chosen on these very clips. ``all`` fits on all own clips but one fold (``--folds``).
+- ``model``: each ``--checkpoint``'s New-user cell (ROW=PATH, PATH or a folder of <row>.pt files, as
+  ``cchp eval``), exactly what ``cchp eval --context-clips k`` puts in that column, restricted to the
+  group's users: k random clips of the target's own user as context, never the target (a user with fewer
+  other clips gets all of them; ``all``: every other clip);
+- ``ridge``: no training users at all. For each new user, a ridge regression of the twist (6 outputs)
+  fitted on k of that user's own clips, predicting the user's other clips; features: the models' own
+  causal features (``cchp.features``, 198 per frame) at the ridge read-out's taps (t, t - 3, ...,
+  t - 24 frames), standardised on the fitted clips, plus an unpenalised intercept. ``--repeats`` random
+  draws of the k fitted clips per user and size, each user's scored steps weighed once whatever the
+  repeats; ``all`` fits on all clips but one fold of ``--folds``. A user with k or fewer clips is fitted
+  on all but one (the notes name them). It is given an advantage no model has: for each size and metric,
+  the best ridge strength of ``--lambdas`` chosen on these very clips (over all users; the families are
+  shown at that strength).
 
-The ridge's curve says how many of a new user's own clips a linear read-out of these features needs
-for a given New-user error (``--target``, default 2.11 cm/s: half of motion cloning's on the 15-user
-set of seed 0, docs/model.md); the model's curve says what its transfer from the training users is
-worth at each size. ``cchp context new-user`` records 32 clips in its five minutes.
+The generator's truth is used only where it exists: a data set written by ``cchp datasets synth-truth``
+carries each clip's own-or-improvised flag (``synthetic_own_style``) and each user's ``family``; for a
+data set derived from ``cchp datasets synth`` recordings, ``--seed`` (and ``--users``) re-run the
+generator to find them. With the truth, the improvised clips (performed with a random mapping, see
+``bench_floor.py``) are left out of the ridge's fit and scored at zero twist, their best answer (a second
+advantage). Without it (a lab's own data, or no ``--seed``), every clip is fitted and scored alike and
+there is one group, ``all``.
 
     .venv/bin/python bench/bench_context.py data/synth15 --seed 0 --checkpoint models/cchp.pt
-    .venv/bin/python bench/bench_context.py data/synth15 --seed 0 --sizes 6,12,32   # the ridge alone
+    .venv/bin/python bench/bench_context.py data/lab --split all_new --checkpoint models --sizes 6,32
+    .venv/bin/python bench/bench_context.py data/synth15 --seed 0 --sizes 6,12,32 --json   # the ridge alone
 """
 
 from __future__ import annotations
 
 import argparse
 import sys
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
 from annotate.dataset import ClipDataset
+from cchp.core.errors import DataError, UsageError
 from cchp.data import load_split_data
-from cchp.core.errors import DataError
-from cchp.evaluate import EvalConfig, cases, predict_cases, setting_cells
+from cchp.evaluate import EvalConfig, cases, errors, predict_cases
 from cchp.features import clip_features
 from cchp.model import CCHPConfig
 
@@ -52,10 +63,24 @@ def lagged_features(x: np.ndarray, rate_hz: float) -> np.ndarray:
     return np.concatenate([f[np.clip(idx - k, 0, None)] for k in TAPS], axis=1)
 
 
+@dataclass(frozen=True)
+class Ridge:
+    """A fitted ridge: features standardised by ``mu`` (D,) and ``d`` (D,) (1 / std), weights ``w`` (D, 6),
+    intercept ``b`` (6,); twists in m/s, rad/s."""
+
+    mu: np.ndarray
+    d: np.ndarray
+    w: np.ndarray
+    b: np.ndarray
+
+    def predict(self, f: np.ndarray) -> np.ndarray:
+        """Features (n, D) -> twists (n, 6)."""
+        return ((f - self.mu) * self.d) @ self.w + self.b
+
+
 class ClipSums:
-    """One user's clips as sufficient statistics, so that any subset is fitted and scored without
-    revisiting its rows: per clip, n, sum f, sum f f^T, sum f y^T, sum y, sum |y|^2 (f the features,
-    y the translation twist in m/s)."""
+    """One user's clips as sufficient statistics, so that any subset is fitted without revisiting its rows:
+    per clip, n, sum f, sum f f^T, sum f y^T, sum y (f the features, y the twist (6) in m/s, rad/s)."""
 
     def __init__(self, feats: list, ys: list) -> None:
         self.n = np.array([len(f) for f in feats], float)
@@ -63,66 +88,179 @@ class ClipSums:
         self.S = np.stack([f.T @ f for f in feats])
         self.C = np.stack([f.T @ y for f, y in zip(feats, ys)])
         self.sy = np.stack([y.sum(0) for y in ys])
-        self.yy = np.array([(y ** 2).sum() for y in ys])
 
     def __len__(self) -> int:
         return len(self.n)
 
-    def _sum(self, idx) -> tuple:
-        return self.n[idx].sum(), self.s[idx].sum(0), self.S[idx].sum(0), self.C[idx].sum(0), \
-            self.sy[idx].sum(0), self.yy[idx].sum()
-
-    def sq_error(self, fit, test, lam: float) -> tuple[float, float]:
-        """Ridge of y on the features standardised on the ``fit`` clips (plus an unpenalised intercept),
-        scored on the ``test`` clips: (summed squared error (m/s)^2, steps)."""
-        n, s, S, C, sy, _ = self._sum(fit)
+    def fit(self, idx, lambdas: list, feats: list | None = None, ys: list | None = None) -> list[Ridge]:
+        """The ridge of y on the features standardised on the clips ``idx`` (plus an unpenalised intercept)
+        for each strength of ``lambdas``: argmin mean |y - b - z w|^2 + lam |w|^2. Given the clips' rows
+        (``feats``, ``ys``, as at construction) and fewer fitted rows than features, it solves the same
+        problem in its dual form (rows x rows instead of features x features)."""
+        n, s, S, C, sy = self.n[idx].sum(), self.s[idx].sum(0), self.S[idx].sum(0), self.C[idx].sum(0), \
+            self.sy[idx].sum(0)
         mu = s / n
         d = 1.0 / np.sqrt(np.clip(np.diag(S) / n - mu ** 2, 0, None) + 1e-12)
-        G = d[:, None] * (S - n * np.outer(mu, mu)) * d[None, :]
         b = sy / n
-        w = np.linalg.solve(G / n + lam * np.eye(len(G)), d[:, None] * (C - np.outer(mu, sy)) / n)
-        nt, st, St, Ct, syt, yyt = self._sum(test)
-        # test sums in the fit's standardisation: z = d (f - mu); r = y - b
-        zz = d[:, None] * (St - np.outer(mu, st) - np.outer(st, mu) + nt * np.outer(mu, mu)) * d[None, :]
-        zr = d[:, None] * (Ct - np.outer(mu, syt) - np.outer(st - nt * mu, b))
-        rr = yyt - 2 * b @ syt + nt * b @ b
-        return float(rr - 2 * np.sum(w * zr) + np.sum(w * (zz @ w))), float(nt)
+        if feats is not None and ys is not None and n < len(mu):
+            z = np.concatenate([(feats[i] - mu) * d for i in idx])
+            r = np.concatenate([ys[i] for i in idx]) - b
+            k, eye = z @ z.T / n, np.eye(len(z))
+            return [Ridge(mu, d, z.T @ np.linalg.solve(k + lam * eye, r / n), b) for lam in lambdas]
+        G = d[:, None] * (S - n * np.outer(mu, mu)) * d[None, :] / n
+        rhs = d[:, None] * (C - np.outer(mu, sy)) / n
+        eye = np.eye(len(G))
+        return [Ridge(mu, d, np.linalg.solve(G + lam * eye, rhs), b) for lam in lambdas]
 
 
-def user_ridge_curve(users: dict, sizes: list, lambdas: list, repeats: int, folds: int, seed: int = 0) -> dict:
-    """{size: (total RMSE cm/s, best lambda, {user: own-clip RMSE cm/s})} for ``users`` = {user: (a
-    function returning the ClipSums of the user's own-mapping clips, improvised sum of squares, improvised
-    steps)}; size None = all clips but one of ``folds``. One user's sums are held at a time (about 25 MB
-    a clip)."""
-    acc: dict = {}  # (size, lam) -> [sum sq, steps, {user: rmse}]
-    for u, (make_sums, imp_sq, imp_n) in users.items():
-        sums = make_sums()
-        m = len(sums)
-        for size in sizes:
-            rng = np.random.default_rng([seed, m])
-            if size is None:
-                splits = [(np.setdiff1d(np.arange(m), f), f) for f in np.array_split(rng.permutation(m), folds)]
-            else:
-                splits = [(p[:size], p[size:]) for p in (rng.permutation(m) for _ in range(repeats))]
-            for lam in lambdas:
-                sq, n = np.sum([sums.sq_error(fit, test, lam) for fit, test in splits], axis=0)
-                a = acc.setdefault((size, lam), [0.0, 0.0, {}])
-                a[0] += sq / n * sums.n.sum() + imp_sq  # each own step weighs once, whatever the repeats
-                a[1] += sums.n.sum() + imp_n
-                a[2][u] = 100 * np.sqrt(sq / n)
-        del sums
-    out = {}
-    for size in sizes:
-        best = min((100 * np.sqrt(acc[size, lam][0] / acc[size, lam][1]), lam) for lam in lambdas)
-        out[size] = (best[0], best[1], acc[size, best[1]][2])
+@dataclass
+class UserClips:
+    """One new user's clips for the ridge: ``feats`` (n_i, D) and ``ys`` (n_i, 6) of the clips it fits and
+    scores, and the summed zero-twist errors of the improvised clips (scored at zero): squared
+    translation (m/s)^2, rotation norms (rad/s), steps."""
+
+    feats: list
+    ys: list
+    zero: np.ndarray
+
+
+def _score(ridges: list[Ridge], feats: list, ys: list) -> np.ndarray:
+    """(len(ridges), 3): summed squared translation error, summed rotation error norm, steps, over clips."""
+    out = np.zeros((len(ridges), 3))
+    for f, y in zip(feats, ys):
+        for j, r in enumerate(ridges):
+            out[j] += errors(r.predict(f), y)
     return out
 
 
-def model_cell(model, data, k: int) -> tuple[float, float]:
-    """The model's New-user cell with k context clips (cm/s, deg/s), as ``cchp eval --context-clips k``."""
-    items = cases(data, EvalConfig(context_clips=k))["new_user"]
-    cell, _ = setting_cells(items, predict_cases(model, items))
-    return cell["trans_rmse_cm_s"], cell["rot_err_deg_s"]
+def user_ridge(user: UserClips, sizes: list, lambdas: list, repeats: int, folds: int, seed: int = 0
+               ) -> tuple[dict, dict]:
+    """({size: (len(lambdas), 3) error sums}, {size: clips fitted}) of one user: the summed errors (as
+    :func:`_score`) with each scored step of the user weighed once whatever the repeats, the improvised clips
+    added at zero twist; size None = all clips but one of ``folds``. A size of at least the user's clips is
+    fitted on all but one."""
+    sums = ClipSums(user.feats, user.ys)
+    m = len(sums)
+    steps = float(sums.n.sum())
+    out, fitted = {}, {}
+    for size in sizes:
+        rng = np.random.default_rng([seed, m])
+        if size is None:
+            splits = [(np.setdiff1d(np.arange(m), f), f) for f in np.array_split(rng.permutation(m), min(folds, m))]
+        else:
+            k = min(size, m - 1)
+            splits = [(p[:k], p[k:]) for p in (rng.permutation(m) for _ in range(repeats))]
+        acc = np.zeros((len(lambdas), 3))
+        for fit, test in splits:
+            acc += _score(sums.fit(fit, lambdas, user.feats, user.ys), [user.feats[i] for i in test],
+                          [user.ys[i] for i in test])
+        acc[:, :2] *= steps / acc[:, 2:3]
+        acc[:, 2] = steps
+        out[size] = acc + user.zero
+        fitted[size] = len(splits[0][0])
+    return out, fitted
+
+
+def cell(e: np.ndarray) -> dict:
+    """Summed errors (squared translation, rotation norms, steps) -> a Table I cell (cm/s, deg/s)."""
+    return {"trans_rmse_cm_s": float(100 * np.sqrt(e[0] / e[2])), "rot_err_deg_s": float(np.rad2deg(e[1] / e[2])),
+            "n_steps": int(e[2])}
+
+
+def model_sums(model, data, k: int) -> dict[str, np.ndarray]:
+    """{user: summed errors (as :func:`_score`)} of the model's New-user targets with k context clips, as
+    ``cchp eval --context-clips k``."""
+    items = cases(data, EvalConfig(context_clips=k, long_context_clips=None))["new_user"]
+    out: dict[str, np.ndarray] = {}
+    for (t, _, _), p in zip(items, predict_cases(model, items)):
+        out[t.user] = out.get(t.user, np.zeros(3)) + errors(p, t.y)
+    return out
+
+
+def style_truth(ds: ClipDataset, clips: list, seed: int | None, n_users: int) -> tuple[dict | None, dict, str]:
+    """The generator's truth where it exists: ({clip id: performed with the user's own mapping} or None,
+    {user: family} (empty without), where it came from)."""
+    entries = [ds.entries[c.id] for c in clips]
+    users = sorted({c.user for c in clips})
+    if all("synthetic_own_style" in e for e in entries):
+        own = {c.id: bool(e["synthetic_own_style"]) for c, e in zip(clips, entries)}
+        fams = {u: str(ds.users[u]["family"]) for u in users if "family" in ds.users.get(u, {})}
+        return own, (fams if len(fams) == len(users) else {}), "the data set's own flags"
+    if seed is None:
+        return None, {}, "none (every clip fitted and scored alike)"
+    from collect.synth.users import sample_users
+
+    flags, cue = generator_truth(ds, clips, seed, n_users)
+    fams = {s.id: s.family for s in sample_users(n_users, seed)}
+    return {c.id: flags[c.user][cue[c.id]] for c in clips}, {u: fams[u] for u in users}, \
+        f"the generator re-run (seed {seed}, {n_users} users)"
+
+
+def user_clips(clips: list, own: dict | None, rate_hz: float) -> UserClips:
+    """One user's clips: the own-mapping ones (all without truth) as features and twists, the rest as the
+    zero-twist sums."""
+    mine = [c for c in clips if own is None or own[c.id]]
+    zero = np.sum([errors(np.zeros_like(c.y), c.y) for c in clips if own is not None and not own[c.id]] or
+                  [np.zeros(3)], axis=0)
+    return UserClips([lagged_features(c.x, rate_hz) for c in mine], [np.asarray(c.y, np.float64) for c in mine],
+                     np.asarray(zero, float))
+
+
+def measure(data, ds: ClipDataset, models: dict, sizes: list, lambdas: list, repeats: int, folds: int,
+            seed: int | None, n_users: int) -> dict:
+    """The comparison as a JSON-able dict (see :func:`report`)."""
+    if not data.test_out:
+        raise DataError(f"split {data.split.name!r} has no out-sample (New-user) clips")
+    own, family, source = style_truth(ds, data.test_out, seed, n_users)
+    by_user = {u: [c for c in data.test_out if c.user == u] for u in sorted({c.user for c in data.test_out})}
+    ridge, fitted = {}, {}
+    for u, clips in by_user.items():  # one user's sums at a time (about 25 MB a clip)
+        uc = user_clips(clips, own, data.rate_hz)
+        if len(uc.feats) < 2:
+            raise DataError(f"user {u} has {len(uc.feats)} clips to fit and score (needs 2 or more)")
+        ridge[u], fitted[u] = user_ridge(uc, sizes, lambdas, repeats, folds)
+    biggest = max(len(c) for c in by_user.values())
+    msums = {name: {s: model_sums(m, data, biggest if s is None else s) for s in
+                    (sizes if m.uses_context else sizes[:1])} for name, m in models.items()}
+    groups = {"all": list(by_user), **{f: [u for u in by_user if family[u] == f] for f in sorted(set(family.values()))}}
+    label = {s: f"all - 1/{folds}" if s is None else str(s) for s in sizes}
+    out = {"truth": source, "families": family, "lambdas": {}, "groups": {}, "fewer_fitted": {},
+           "per_user_ridge": {u: {} for u in by_user}}
+    for s in sizes:
+        total = np.sum([ridge[u][s] for u in by_user], axis=0)
+        bt, br = int(np.argmin(total[:, 0] / total[:, 2])), int(np.argmin(total[:, 1] / total[:, 2]))
+        best = lambda e: cell(np.array([e[bt, 0], e[br, 1], e[0, 2]]))  # noqa: E731 (each metric at its best)
+        out["lambdas"][label[s]] = {"trans": lambdas[bt], "rot": lambdas[br]}
+        for u in by_user:
+            out["per_user_ridge"][u][label[s]] = best(ridge[u][s])
+        if s is not None:
+            out["fewer_fitted"][label[s]] = {u: fitted[u][s] for u in by_user if fitted[u][s] < s}
+        for g, users in groups.items():
+            row = {"users": users, "ridge": best(np.sum([ridge[u][s] for u in users], axis=0)),
+                   "models": {name: cell(np.sum([per[s if s in per else sizes[0]][u] for u in users], axis=0))
+                              for name, per in msums.items()}}
+            out["groups"].setdefault(g, {})[label[s]] = row
+    return out
+
+
+def report(res: dict, dataset: str, split: str) -> str:
+    """The comparison as a plain-text table: one line per (group, context size)."""
+    names = list(next(iter(next(iter(res["groups"].values())).values()))["models"])
+    head = ["group", "users", "context clips", *names, "user ridge", "lambda (T, R)"]
+    lines = []
+    for g, by_size in res["groups"].items():
+        for lab, row in by_size.items():
+            c = lambda x: f"({x['trans_rmse_cm_s']:.2f}, {x['rot_err_deg_s']:.3f})"  # noqa: E731
+            lam = res["lambdas"][lab]
+            lines.append([g, str(len(row["users"])), lab, *(c(row["models"][n]) for n in names), c(row["ridge"]),
+                          f"({lam['trans']:g}, {lam['rot']:g})"])
+    widths = [max(len(x[i]) for x in [head, *lines]) for i in range(len(head))]
+    fmt = lambda cols: "  ".join(v.rjust(w) for v, w in zip(cols, widths))  # noqa: E731
+    notes = [f"generator truth: {res['truth']}; cells (translational RMSE cm/s, mean rotational error deg/s)"]
+    notes += [f"ridge at {lab}: fitted on all but one of " + ", ".join(f"{u} ({n + 1} clips)" for u, n in few.items())
+              for lab, few in res["fewer_fitted"].items() if few]
+    return "\n".join([f"New user on {dataset} (split {split}): models against the user's own ridge",
+                      fmt(head), *(fmt(x) for x in lines), *notes])
 
 
 def _sizes(text: str) -> list:
@@ -145,59 +283,51 @@ def _lambdas(text: str) -> list:
     return out
 
 
+def _models(entries: list[str], threads: int) -> dict:
+    if not entries:
+        return {}
+    import torch
+
+    from cchp.checkpoint import load_model
+    from cchp.cli_model import eval_checkpoints
+
+    torch.set_num_threads(threads)
+    return {row: load_model(p) for row, p in eval_checkpoints(entries).items()}
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("dataset", help="clip data set derived from `cchp datasets synth` recordings")
-    ap.add_argument("--split", default="paper")
-    ap.add_argument("--seed", type=int, required=True, help="the generator seed the recordings were made with")
-    ap.add_argument("--users", type=int, default=15, help="the generator's --users")
-    ap.add_argument("--checkpoint", help="a CCHP / RANP checkpoint for the model's figures")
-    ap.add_argument("--sizes", default="6,12,24,32,all", help="context clip counts ('all': all own clips but a fold)")
+    ap.add_argument("dataset", help="any clip data set")
+    ap.add_argument("--split", default="paper", help="its split (the out-sample users are the new users)")
+    ap.add_argument("--checkpoint", action="append", default=[],
+                    help="a model (repeatable): ROW=PATH, PATH or a folder of <row>.pt files, as cchp eval")
+    ap.add_argument("--seed", type=int, default=None,
+                    help="the generator seed of `cchp datasets synth` recordings, to re-run the generator's truth "
+                         "(not needed for a data set that carries it, nor possible for recorded data)")
+    ap.add_argument("--users", type=int, default=15, help="the generator's --users (with --seed)")
+    ap.add_argument("--sizes", default="6,12,24,32,all", help="context clip counts ('all': all clips but a fold)")
     ap.add_argument("--lambdas", default="0.3,1,3,10,30,100", help="ridge strengths to try (the best one is shown)")
     ap.add_argument("--repeats", type=int, default=6, help="random draws of the fitted clips per size and user")
     ap.add_argument("--folds", type=int, default=6)
-    ap.add_argument("--target", type=float, default=2.11, help="New-user translational RMSE to reach (cm/s)")
     ap.add_argument("--threads", type=int, default=1)
+    ap.add_argument("--json", action="store_true", help="print the result as JSON")
     args = ap.parse_args(argv)
     try:
-        sizes = _sizes(args.sizes)
-        lambdas = _lambdas(args.lambdas)
-        data = load_split_data(args.dataset, args.split)
-        if not data.test_out:
-            raise DataError(f"split {args.split!r} has no out-sample (New-user) clips")
-        own, cue = generator_truth(ClipDataset(args.dataset), data.test_out, args.seed, args.users)
-        model = None
-        if args.checkpoint:
-            import torch
-
-            from cchp.checkpoint import load_model
-
-            torch.set_num_threads(args.threads)
-            model = load_model(args.checkpoint)
-            if not model.uses_context:
-                raise DataError(f"{args.checkpoint} reads no context (MC / LSTM): its cell does not depend on k")
-    except DataError as e:
+        if args.repeats < 1 or args.folds < 2:
+            raise DataError("--repeats must be >= 1 and --folds >= 2")
+        sizes, lambdas = _sizes(args.sizes), _lambdas(args.lambdas)
+        data = load_split_data(args.dataset, args.split, need_train=False)
+        models = _models(args.checkpoint, args.threads)
+        res = measure(data, ClipDataset(args.dataset), models, sizes, lambdas, args.repeats, args.folds,
+                      args.seed, args.users)
+    except (DataError, UsageError) as e:
         return fail("bench_context", str(e))
-    users, n_own = {}, {}
-    for u in sorted({c.user for c in data.test_out}):
-        clips = [c for c in data.test_out if c.user == u]
-        mine = [c for c in clips if own[u][cue[c.id]]]
-        imp = [np.asarray(c.y, np.float64)[:, :3] for c in clips if not own[u][cue[c.id]]]
-        users[u] = (lambda mine=mine: ClipSums([lagged_features(c.x, data.rate_hz) for c in mine],
-                                               [np.asarray(c.y, np.float64)[:, :3] for c in mine]),
-                    float(sum((y ** 2).sum() for y in imp)), int(sum(len(y) for y in imp)))
-        n_own[u] = len(mine)
-    biggest = min(n_own.values()) - 1
-    if any(s is not None and s > biggest for s in sizes):
-        return fail("bench_context", f"--sizes up to {biggest} here (a user's own clips minus one to predict)")
-    curve = user_ridge_curve(users, sizes, lambdas, args.repeats, args.folds)
-    print(f"New user on {args.dataset} (split {args.split}), target {args.target:.2f} cm/s")
-    print(f"{'context clips':>13}  {'model (cm/s, deg/s)':>20}  {'user ridge cm/s':>15}  {'lambda':>6}  per user (ridge)")
-    for size in sizes:
-        total, lam, per = curve[size]
-        cell = "" if model is None or size is None else "({:.2f}, {:.3f})".format(*model_cell(model, data, size))
-        label = f"all - 1/{args.folds}" if size is None else str(size)
-        print(f"{label:>13}  {cell:>20}  {total:>15.2f}  {lam:>6g}  " + " ".join(f"{u} {e:.2f}" for u, e in per.items()))
+    if args.json:
+        from cchp.core.console import to_json
+
+        print(to_json({"dataset": args.dataset, "split": args.split, **res}))
+    else:
+        print(report(res, args.dataset, args.split))
     return 0
 
 

@@ -30,7 +30,8 @@ torchrun --nproc-per-node 2 -m cchp.cli train data/synth15 --split paper -o m.pt
 
 EVAL_EXAMPLE = """\
 cchp eval data/synth15 --split paper --checkpoint models --out report
-cchp eval data/synth15 --split paper --checkpoint cchp=models/cchp.pt --checkpoint mc=models/mc.pt --json"""
+cchp eval data/synth15 --split paper --checkpoint cchp=models/cchp.pt --checkpoint mc=models/mc.pt --json
+cchp eval data/lab --split all_new --checkpoint models --long-context-clips 24 --out report_lab"""
 
 RUN_EXAMPLE = """\
 cchp run --checkpoint models/cchp.pt session.mcap --context ctx_dataset --json
@@ -234,8 +235,9 @@ def checkpoint_row(doc: dict) -> str:
 def _eval(args: argparse.Namespace) -> int:
     from cchp.checkpoint.file import load_model
     from cchp.core.console import emit, log, to_json
+    from cchp.core.files import atomic_write_bytes
     from cchp.data import load_split_data
-    from cchp.evaluate import run_table, table_markdown, table_text, write_figures
+    from cchp.evaluate import plot_new_user_contexts, run_table, table_markdown, table_text, write_figures
 
     if args.threads is not None:
         if args.threads < 1:
@@ -244,15 +246,18 @@ def _eval(args: argparse.Namespace) -> int:
 
         torch.set_num_threads(args.threads)
     models = {row: load_model(p) for row, p in eval_checkpoints(args.checkpoint or []).items()}
-    data = load_split_data(args.dataset, args.split)
+    data = load_split_data(args.dataset, args.split, need_train=False)  # a split of new users only is fine
     cfg = EvalConfig(**{name: getattr(args, f"eval.{name}") for name, s in settings_of(EvalConfig).items() if s.flag})
     result, case_map, preds = run_table(models, data, cfg, str(args.dataset), data.split.name)
     if args.out:
         out = Path(args.out)
         out.mkdir(parents=True, exist_ok=True)
-        (out / "table.json").write_text(to_json(result) + "\n")
-        (out / "table.md").write_text(table_markdown(result))
-        for f in write_figures(models, case_map, preds, data.rate_hz, out):
+        atomic_write_bytes(out / "table.json", (to_json(result) + "\n").encode())
+        atomic_write_bytes(out / "table.md", table_markdown(result).encode())
+        figures = write_figures(models, case_map, preds, data.rate_hz, out)
+        if plot_new_user_contexts(result, out / "new_user_contexts.png"):
+            figures.append(out / "new_user_contexts.png")
+        for f in figures:
             log(f"wrote {f}")
     emit(result, args.json, table_text)
     return 0

@@ -8,7 +8,7 @@ frame, NaN where missing; ``y`` is (n, 6) float32 box twist
 (vx, vy, vz [m/s], wx, wy, wz [rad/s]) in the world frame. A context is a
 sequence of ``(x, y)`` clips of one user.
 
-No torch and no numpy at import: the command line reads :data:`CONTEXT_CLIPS`.
+No torch and no numpy at import: the command line reads :data:`CONTEXT_CLIPS` and :data:`FIVE_MINUTE_CLIPS`.
 """
 
 from __future__ import annotations
@@ -22,6 +22,10 @@ if TYPE_CHECKING:
 #: clips in a user's context: the paper's Table I protocol (training contexts, every Table I setting,
 #: and the default of every command that draws a context)
 CONTEXT_CLIPS = 6
+
+#: clips a new user records in the five-minute context session (``cchp context new-user``): Table I's
+#: second New-user column (``cchp eval --long-context-clips``)
+FIVE_MINUTE_CLIPS = 32
 
 Context = Sequence[tuple["np.ndarray", "np.ndarray"]]
 

@@ -124,11 +124,16 @@ def file_hash(path: Path) -> str:
     return "sha256:" + hashlib.sha256(Path(path).read_bytes()).hexdigest()
 
 
-def load_split_data(root: str | Path, split_name: str) -> SplitData:
-    """Load data set ``root`` and its split ``split_name`` (a name under splits/ or a .json path)."""
+def load_split_data(root: str | Path, split_name: str, need_train: bool = True) -> SplitData:
+    """Load data set ``root`` and its split ``split_name`` (a name under splits/ or a .json path).
+
+    ``need_train`` (training): DataError when the split has no train clips. Evaluation passes False: a
+    model trained elsewhere brings its own normalisation, and a split whose users are all out-sample has
+    no train clips.
+    """
     ds = ClipDataset(root)
     split = ds.load_split(split_name)
-    if not split.train:
+    if need_train and not split.train:
         raise DataError(f"split {split.name!r} has no train clips")
     rate = ds.rate_hz
 

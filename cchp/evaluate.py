@@ -1,4 +1,4 @@
-"""Table I of the paper for the data set at hand, and its two figures.
+"""Table I of the paper for the data set at hand, and its figures.
 
 Settings (columns), all on the split's test clips, never on train:
 
@@ -9,15 +9,24 @@ Settings (columns), all on the split's test clips, never on train:
   from the user's train clips (none can match).
 - ``new_user``: out-sample users; context = ``context_clips`` random other
   clips of the same user (never the target).
+- ``new_user_long`` (:data:`LONG`): ``new_user`` with ``long_context_clips``
+  (default 32, the five-minute context of ``cchp context new-user``). A user
+  with fewer other clips than a context size gets all of them (``context_fewer``
+  of the result names them).
 - ``noisy``: ``matching`` with Gaussian noise on the target's hand: per frame
   a translation (sigma_T = 0.005 m per axis) and a rotation about the wrist
   (axis-angle, sigma_R = 0.025 rad per axis).
 
 Cells: translational RMSE ``sqrt(mean_t |v_pred - v|^2)`` in cm/s and mean
 rotational error ``mean_t |w_pred - w|`` in deg/s over all target time
-steps of the setting. Context-free models get ``None`` under mis_motion.
-Contexts and noise are drawn from generators seeded by ``seed`` and the
-clip id, so every model sees the same contexts.
+steps of the setting. Context-free models get ``None`` under mis_motion; a
+setting without targets is ``None`` for every model (a split whose users
+are all new, e.g. a lab's own users for a model trained elsewhere, has only
+the two New-user columns). Contexts and noise are drawn from generators
+seeded by ``seed`` and the clip id, so every model sees the same contexts
+(and ``new_user_long`` at ``context_clips`` clips is ``new_user`` exactly).
+Models bring their own normalisation (the checkpoint's), so no train clip
+is needed.
 """
 
 from __future__ import annotations
@@ -27,14 +36,19 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
-from cchp.contract import CONTEXT_CLIPS
+from cchp.contract import CONTEXT_CLIPS, FIVE_MINUTE_CLIPS
 from cchp.core.errors import DataError
 from cchp.core.so3 import exp_map, integrate_matrix
 from cchp.data import draw_context
 from cchp.model.registry import MAIN_MODEL, REGISTRY, ROWS, row_label
 from cchp.model.settings import setting
 
+#: Table I's settings, the keys of each row of ``rows``
 SETTINGS = ("matching", "mis_motion", "new_user", "noisy")
+#: the New-user setting at the second (five-minute) context size; its cells live under ``new_user_long``
+LONG = "new_user_long"
+#: every setting a case map holds, in the order of the table's columns
+COLUMNS = ("matching", "mis_motion", "new_user", LONG, "noisy")
 
 
 @dataclass(frozen=True)
@@ -45,6 +59,9 @@ class EvalConfig:
                                  flag="--context-clips")
     sigma_t_m: float = setting(0.005, "noisy setting: translation noise per axis and frame (m)")
     sigma_r_rad: float = setting(0.025, "noisy setting: rotation noise about the wrist per axis and frame (rad)")
+    long_context_clips: int | None = setting(FIVE_MINUTE_CLIPS, "clips in each New-user context of the second "
+                                             "New-user column (the five-minute context; null: no second column)",
+                                             flag="--long-context-clips")
     seed: int = setting(0, "seed of the contexts and the noise", flag="--seed")
     max_targets: int | None = setting(None, "cap target clips per setting (a quick look; null: all)",
                                       flag="--max-targets")
@@ -54,6 +71,8 @@ class EvalConfig:
             raise DataError("context_clips must be >= 1 and the noise sigmas >= 0")
         if self.max_targets is not None and self.max_targets < 1:
             raise DataError("max_targets must be >= 1")
+        if self.long_context_clips is not None and self.long_context_clips < 1:
+            raise DataError("long_context_clips must be >= 1 (or null: no second New-user column)")
 
     def to_dict(self) -> dict:
         """Every field (the ``config`` of ``table.json``)."""
@@ -83,12 +102,17 @@ def random_context(target, pool, k: int, rng: np.random.Generator) -> list:
 
 
 def cases(data, config: EvalConfig) -> dict[str, list[tuple]]:
-    """For each setting, the list of (target ClipArrays, target x (n, 21, 3) m, context ClipArrays list)."""
+    """For each setting of :data:`COLUMNS`, the list of (target ClipArrays, target x (n, 21, 3) m, context
+    ClipArrays list); ``new_user_long`` only when ``config.long_context_clips`` is set."""
     k = config.context_clips
+    orphans = sorted({c.user for c in data.test_in} - {c.user for c in data.train})
+    if orphans:
+        raise DataError(f"in-sample users {orphans} have test clips but no train clips, so Matching and Mis-motion "
+                        "have no context for them: list them as out-sample users in the split")
     match = [c for c in data.test_in if c.id in data.matching]
     mis = [c for c in data.test_in if c.id not in data.matching]
     cap = (lambda a: a[: config.max_targets]) if config.max_targets else (lambda a: a)
-    out: dict[str, list[tuple]] = {s: [] for s in SETTINGS}
+    out: dict[str, list[tuple]] = {s: [] for s in COLUMNS if s != LONG or config.long_context_clips}
     for c in cap(match):
         ctx = draw_context(c, data.train, k, True, _rng(config.seed, "m" + c.id))
         out["matching"].append((c, c.x, ctx))
@@ -98,7 +122,20 @@ def cases(data, config: EvalConfig) -> dict[str, list[tuple]]:
         out["mis_motion"].append((c, c.x, draw_context(c, data.train, k, False, _rng(config.seed, "x" + c.id))))
     for c in cap(data.test_out):
         out["new_user"].append((c, c.x, random_context(c, data.test_out, k, _rng(config.seed, "u" + c.id))))
+        if LONG in out:  # the same generator: at k clips the long context is the short one
+            ctx = random_context(c, data.test_out, config.long_context_clips, _rng(config.seed, "u" + c.id))
+            out[LONG].append((c, c.x, ctx))
     return out
+
+
+def context_fewer(items: list[tuple], k: int) -> dict[str, int]:
+    """{user: clips} of the users whose contexts among ``items`` hold fewer than ``k`` clips (all the user's
+    other clips), sorted by user."""
+    short: dict[str, int] = {}
+    for target, _, ctx in items:
+        if len(ctx) < k:
+            short[target.user] = max(short.get(target.user, 0), len(ctx))
+    return dict(sorted(short.items()))
 
 
 def errors(pred: np.ndarray, y: np.ndarray) -> tuple[float, float, int]:
@@ -132,18 +169,21 @@ def setting_cells(items: list[tuple], preds: list[np.ndarray]) -> tuple[dict, di
 
 
 def evaluate_model(model, case_map: dict[str, list[tuple]]) -> tuple[dict, dict]:
-    """One Table I row {setting: {"trans_rmse_cm_s", "rot_err_deg_s", "n_clips", "n_steps", "per_user"} | None}
-    and the predictions {setting: [(n_i, 6)]}."""
+    """One model's cells {setting: {"trans_rmse_cm_s", "rot_err_deg_s", "n_clips", "n_steps", "per_user"} |
+    None} for every setting of ``case_map``, and the predictions {setting: [(n_i, 6)]}. A context-free
+    model's ``new_user_long`` is its ``new_user`` (the same targets, the context unread)."""
     from cchp.core.console import progress
 
     row: dict = {}
     preds: dict = {}
-    for setting in progress(SETTINGS, f"eval {model.name}", total=len(SETTINGS), unit="setting"):
-        items = case_map.get(setting, [])
+    settings = list(case_map)
+    for setting in progress(settings, f"eval {model.name}", total=len(settings), unit="setting"):
+        items = case_map[setting]
         if not items or (setting == "mis_motion" and not model.uses_context):
             row[setting] = None
             continue
-        preds[setting] = predict_cases(model, items)
+        reuse = setting == LONG and not model.uses_context and "new_user" in preds
+        preds[setting] = preds["new_user"] if reuse else predict_cases(model, items)
         cell, per_user = setting_cells(items, preds[setting])
         row[setting] = {**cell, "n_clips": len(items), "per_user": per_user}
     return row, preds
@@ -159,27 +199,49 @@ def zero_twist_row(case_map: dict[str, list[tuple]]) -> dict:
     return row
 
 
+def check_models(models: dict, rate_hz: float) -> None:
+    """DataError, one line, for a model whose frame rate is not the data set's (its features would differ)."""
+    for name, m in models.items():
+        rate = getattr(m, "rate_hz", None)
+        if rate is not None and abs(float(rate) - float(rate_hz)) > 1e-6:
+            raise DataError(f"model {name} was trained on {float(rate):g} Hz frames but the data set's clips "
+                            f"are at {float(rate_hz):g} Hz")
+
+
 def run_table(models: dict, data, config: EvalConfig, dataset: str, split: str) -> tuple[dict, dict, dict]:
     """Table I: ``models`` maps a row name (:data:`ROWS` or any) to a loaded model (a registry model: it has
-    ``predict_many``); ``data`` a :class:`cchp.data.SplitData`.
+    ``predict_many``); ``data`` a :class:`cchp.data.SplitData` (train clips may be none: every user new).
 
     Returns (result in the layout of docs/dataset-format.md, the cases, predictions {row: {setting: [...]}}).
     """
     if not models:
         raise DataError("no models to evaluate")
+    if not data.test_in and not data.test_out:
+        raise DataError(f"split {split!r} has no test clips (test_in_sample and test_out_sample are empty): "
+                        "nothing to evaluate")
+    check_models(models, data.rate_hz)
     case_map = cases(data, config)
     rows, preds = {}, {}
     for name, m in models.items():
         rows[name], preds[name] = evaluate_model(m, case_map)
     keep = ("trans_rmse_cm_s", "rot_err_deg_s")
+    plain = lambda cell: None if cell is None else {k: cell[k] for k in keep}  # noqa: E731
     result = {"dataset": dataset, "split": split, "config": config.to_dict(),
-              "rows": {name: {s: (None if cell is None else {k: cell[k] for k in keep})
-                              for s, cell in row.items()} for name, row in rows.items()},
-              "counts": {s: len(v) for s, v in case_map.items()},
-              # additions to the documented layout: per-user cells, and the zero-twist reference
-              "per_user": {name: {s: cell["per_user"] for s, cell in row.items() if cell is not None}
+              "rows": {name: {s: plain(row[s]) for s in SETTINGS} for name, row in rows.items()},
+              "counts": {s: len(case_map[s]) for s in SETTINGS},
+              # additions to the documented layout: the second New-user column (its targets are New user's,
+              # so its zero twist is New user's), the users whose New-user contexts are short, per-user
+              # cells, and the zero-twist reference
+              "new_user_long": None if LONG not in case_map else {
+                  "context_clips": config.long_context_clips,
+                  "rows": {name: plain(row[LONG]) for name, row in rows.items()},
+                  "per_user": {name: row[LONG]["per_user"] for name, row in rows.items() if row[LONG]}},
+              "context_fewer": {s: context_fewer(case_map[s], k) for s, k in
+                                (("new_user", config.context_clips), (LONG, config.long_context_clips))
+                                if s in case_map},
+              "per_user": {name: {s: row[s]["per_user"] for s in SETTINGS if row[s] is not None}
                            for name, row in rows.items()},
-              "zero_twist": zero_twist_row(case_map)}
+              "zero_twist": zero_twist_row({s: case_map[s] for s in SETTINGS})}
     return result, case_map, preds
 
 
@@ -187,38 +249,75 @@ def _cell(cell) -> str:
     return "NA" if cell is None else f"({cell['trans_rmse_cm_s']:.1f}, {cell['rot_err_deg_s']:.3f})"
 
 
+def table_columns(result: dict) -> list[tuple[str, str]]:
+    """(setting, header) of Table I's columns: New user at the result's one or two context sizes."""
+    k = (result.get("config") or {}).get("context_clips", CONTEXT_CLIPS)
+    long = result.get("new_user_long")
+    heads = {"matching": "Matching", "mis_motion": "Mis-motion", "new_user": f"New user ({k})", "noisy": "Noisy"}
+    if long:
+        heads[LONG] = f"New user ({long['context_clips']})"
+    return [(s, heads[s]) for s in COLUMNS if s in heads]
+
+
+def table_cells(result: dict, name: str) -> dict:
+    """Row ``name``'s cells by setting of :func:`table_columns` (the long New-user cell merged in)."""
+    long = result.get("new_user_long") or {}
+    return {**result["rows"][name], **({LONG: long["rows"].get(name)} if long else {})}
+
+
+def table_notes(result: dict) -> list[str]:
+    """One line per New-user column whose users got fewer context clips than asked (all their other clips)."""
+    heads = dict(table_columns(result))
+    return [f"{heads[s]}: " + ", ".join(f"{u} has {n} other clips" for u, n in fewer.items())
+            + ", all of them its context" for s, fewer in (result.get("context_fewer") or {}).items()
+            if fewer and s in heads]
+
+
 def table_text(result: dict) -> str:
     """Plain-text Table I (cells: translational RMSE cm/s, mean rotational error deg/s)."""
-    head = ["Model", "Matching", "Mis-motion", "New user", "Noisy"]
-    lines = [[row_label(r)] + [_cell(row[s]) for s in SETTINGS] for r, row in result["rows"].items()]
-    widths = [max(len(x[i]) for x in [head, *lines]) for i in range(5)]
+    cols = table_columns(result)
+    head = ["Model"] + [h for _, h in cols]
+    lines = [[row_label(r)] + [_cell(table_cells(result, r)[s]) for s, _ in cols] for r in result["rows"]]
+    widths = [max(len(x[i]) for x in [head, *lines]) for i in range(len(head))]
     fmt = lambda cols: "  ".join(c.ljust(w) for c, w in zip(cols, widths))  # noqa: E731
     out = [f"Table I on {result['dataset']} (split {result['split']}): (trans RMSE cm/s, rot error deg/s)",
            fmt(head), fmt(["-" * w for w in widths])]
-    return "\n".join(out + [fmt(x) for x in lines])
+    return "\n".join(out + [fmt(x) for x in lines] + table_notes(result))
 
 
 def table_markdown(result: dict) -> str:
-    """Markdown Table I."""
+    """Markdown Table I, a note on short contexts, and per-user New-user tables."""
+    cols = table_columns(result)
     out = [f"Table I on `{result['dataset']}` (split `{result['split']}`); cells are (translational RMSE cm/s, "
-           "mean rotational error deg/s), lower is better.", "",
-           "| Model | Matching | Mis-motion | New user | Noisy |", "|---|---|---|---|---|"]
-    for r, row in result["rows"].items():
-        out.append("| " + " | ".join([row_label(r)] + [_cell(row[s]) for s in SETTINGS]) + " |")
+           "mean rotational error deg/s), lower is better; New user (k): k random other clips of the user as "
+           "context.", "",
+           "| Model | " + " | ".join(h for _, h in cols) + " |", "|---" * (len(cols) + 1) + "|"]
+    for r in result["rows"]:
+        cells = table_cells(result, r)
+        out.append("| " + " | ".join([row_label(r)] + [_cell(cells[s]) for s, _ in cols]) + " |")
     zero = result.get("zero_twist") or {}
-    if zero:
-        out.append("| Zero twist (reference) | " + " | ".join(_cell(zero.get(s)) for s in SETTINGS) + " |")
-    return "\n".join(out + _per_user_markdown(result)) + "\n"
+    if zero:  # the long column's targets are New user's
+        out.append("| Zero twist (reference) | " + " | ".join(_cell(zero.get("new_user" if s == LONG else s))
+                                                             for s, _ in cols) + " |")
+    notes = table_notes(result)
+    sizes = {"new_user": (result.get("config") or {}).get("context_clips"),
+             LONG: (result.get("new_user_long") or {}).get("context_clips")}
+    per_user = [ln for s, _ in cols if s in sizes
+                for ln in _per_user_markdown(result, s, f"new user: {sizes[s]} context clips")]
+    return "\n".join(out + (["", *notes] if notes else []) + per_user) + "\n"
 
 
-def _per_user_markdown(result: dict, setting: str = "new_user") -> list[str]:
+def _per_user_markdown(result: dict, setting: str, head: str) -> list[str]:
     """Lines of a per-user table of one setting (rows: models, then zero twist)."""
-    per = {r: v[setting] for r, v in (result.get("per_user") or {}).items() if setting in v}
-    zero = ((result.get("zero_twist") or {}).get(setting) or {}).get("per_user")
+    if setting == LONG:
+        per = dict((result.get("new_user_long") or {}).get("per_user") or {})
+    else:
+        per = {r: v[setting] for r, v in (result.get("per_user") or {}).items() if setting in v}
+    zero = ((result.get("zero_twist") or {}).get("new_user" if setting == LONG else setting) or {}).get("per_user")
     if not per:
         return []
     users = sorted({u for cells in per.values() for u in cells})
-    lines = ["", f"Per user, {setting.replace('_', ' ')}:", "", "| Model | " + " | ".join(users) + " |",
+    lines = ["", f"Per user, {head}:", "", "| Model | " + " | ".join(users) + " |",
              "|---" * (len(users) + 1) + "|"]
     for r, cells in [*per.items(), *([("Zero twist", zero)] if zero else [])]:
         lines.append("| " + " | ".join([row_label(r)] + [_cell(cells.get(u)) for u in users]) + " |")
@@ -316,3 +415,38 @@ def write_figures(models: dict, case_map: dict, preds: dict, rate_hz: float, out
             plot_attention(net_model, pick, out / "attention.png")
             written.append(out / "attention.png")
     return written
+
+
+def plot_new_user_contexts(result: dict, path) -> bool:
+    """Both New-user columns of ``result`` (``run_table``'s) as grouped bars per model, translation and rotation
+    side by side, zero twist dashed (PNG); False (nothing written) without a second column or New-user cells."""
+    long = result.get("new_user_long")
+    if not long:
+        return False
+    cols = [(s, h) for s, h in table_columns(result) if s in ("new_user", LONG)]
+    names = [r for r in result["rows"] if any(table_cells(result, r)[s] for s, _ in cols)]
+    if not names:
+        return False
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, 2, figsize=(10, 3.8))
+    at = np.arange(len(names))
+    for ax, key, unit in zip(axes, ("trans_rmse_cm_s", "rot_err_deg_s"), ("translational RMSE (cm/s)",
+                                                                           "mean rotational error (deg/s)")):
+        for j, (s, head) in enumerate(cols):
+            vals = [(table_cells(result, r)[s] or {}).get(key, np.nan) for r in names]
+            ax.bar(at + (j - 0.5) * 0.4, vals, width=0.4, label=head)
+        zero = (result.get("zero_twist") or {}).get("new_user")
+        if zero:
+            ax.axhline(zero[key], color="k", ls="--", lw=1, label="zero twist")
+        ax.set_xticks(at, [row_label(r) for r in names], rotation=30, ha="right", fontsize=8)
+        ax.set_ylabel(unit)
+    axes[0].legend(fontsize=8)
+    fig.suptitle("New user, " + " and ".join(h.removeprefix("New user ") for _, h in cols) + " context clips")
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return True

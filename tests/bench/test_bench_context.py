@@ -1,5 +1,8 @@
-"""bench/bench_context.py: the ridge from sufficient statistics equals the ridge fitted on the rows."""
+"""bench/bench_context.py: the ridge from sufficient statistics equals the ridge fitted on the rows; the
+comparison runs on any data set (no generator truth), per family where the truth names them."""
 
+import importlib.util
+import json
 import sys
 from pathlib import Path
 
@@ -10,29 +13,33 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "bench"))
 import bench_context  # noqa: E402 (a script folder, not a package)
 
 
-def _direct(fit_f, fit_y, test_f, test_y, lam):
+def _direct(fit_f, fit_y, test_f, lam):
     a = np.concatenate(fit_f)
     mu, sd = a.mean(0), a.std(0)
     z = (a - mu) / sd
     y = np.concatenate(fit_y)
     b = y.mean(0)
     w = np.linalg.solve(z.T @ z / len(z) + lam * np.eye(z.shape[1]), z.T @ (y - b) / len(z))
-    zt = (np.concatenate(test_f) - mu) / sd
-    return float(((zt @ w + b - np.concatenate(test_y)) ** 2).sum())
+    return (np.concatenate(test_f) - mu) / sd @ w + b
 
 
+@pytest.mark.parametrize("dual", [False, True])
 @pytest.mark.parametrize("lam", [0.01, 1.0, 30.0])
-def test_sums_give_the_rows_ridge(lam):
+def test_sums_give_the_rows_ridge(lam, dual):
+    """The ridge from the clips' sums (primal), or from their rows where they are fewer than the features
+    (dual), is the ridge fitted on the rows."""
     rng = np.random.default_rng(3)
-    feats = [rng.normal(2.0, 3.0, (n, 5)) for n in (20, 31, 17, 25, 40)]
-    w_true = rng.normal(size=(5, 3))
-    ys = [f @ w_true + 0.5 + rng.normal(0, 0.3, (len(f), 3)) for f in feats]
+    dim = 90 if dual else 5  # 48 fitted rows
+    feats = [rng.normal(2.0, 3.0, (n, dim)) for n in (20, 31, 17, 11, 40)]
+    w_true = rng.normal(size=(dim, 6))
+    ys = [f @ w_true + 0.5 + rng.normal(0, 0.3, (len(f), 6)) for f in feats]
     sums = bench_context.ClipSums(feats, ys)
     fit, test = np.array([0, 2, 3]), np.array([1, 4])
-    sq, n = sums.sq_error(fit, test, lam)
-    assert n == 31 + 40
-    ref = _direct([feats[i] for i in fit], [ys[i] for i in fit], [feats[i] for i in test], [ys[i] for i in test], lam)
-    assert sq == pytest.approx(ref, rel=1e-9)
+    [ridge, other] = sums.fit(fit, [lam, 10 * lam], feats, ys)
+    pred = np.concatenate([ridge.predict(feats[i]) for i in test])
+    ref = _direct([feats[i] for i in fit], [ys[i] for i in fit], [feats[i] for i in test], lam)
+    np.testing.assert_allclose(pred, ref, rtol=1e-9, atol=1e-9)
+    assert not np.allclose(other.predict(feats[1]), ridge.predict(feats[1]))
 
 
 def test_bad_sizes_are_one_line_errors():
@@ -59,3 +66,98 @@ def test_a_wrong_generator_seed_is_refused():
     for seed in (1, 2, 3, 4):
         with pytest.raises(DataError, match=f"seed {seed}"):
             check_generator(facts, seed, 15)
+
+
+def _toy():
+    spec = importlib.util.spec_from_file_location("bench_ctx_toy_clips", Path(__file__).resolve().parents[1] / "cchp"
+                                                  / "toy_clips.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+@pytest.fixture(scope="module")
+def plain_set(tmp_path_factory):
+    """A data set written by annotate.dataset.write_dataset from plain arrays (no generator truth): 3 users
+    of 6 clips, 2 of them new, and a motion-cloning checkpoint."""
+    from cchp.checkpoint import save
+    from cchp.data import load_split_data
+    from cchp.model import MotionCloning
+
+    root = tmp_path_factory.mktemp("plain")
+    toy = _toy()
+    toy.make_dataset(root, n_users=3, clips_per_user=6, n=12, out_users=2)
+    save(root / "mc.pt", MotionCloning.fit(load_split_data(root, "toy").train))
+    return root
+
+
+def test_runs_on_a_data_set_without_generator_truth(plain_set, capsys):
+    from cchp.model import CCHP, CCHPConfig
+    from cchp.checkpoint import save
+
+    save(plain_set / "cchp.pt", CCHP(CCHPConfig(hidden=8, d_z=4, f_hand=(8, 8), f_phi=(8,), f_y=(8,), key_dim=4)))
+    args = [str(plain_set), "--split", "toy", "--checkpoint", str(plain_set / "mc.pt"), "--checkpoint",
+            f"cchp={plain_set / 'cchp.pt'}", "--sizes", "2,32,all", "--lambdas", "1,100", "--repeats", "2",
+            "--folds", "2", "--json"]
+    assert bench_context.main(args) == 0
+    res = json.loads(capsys.readouterr().out)
+    assert res["truth"].startswith("none") and list(res["groups"]) == ["all"]
+    by_size = res["groups"]["all"]
+    assert list(by_size) == ["2", "32", "all - 1/2"] and by_size["2"]["users"] == ["U01", "U02"]
+    for row in by_size.values():
+        for c in (row["ridge"], *row["models"].values()):
+            assert c["trans_rmse_cm_s"] > 0 and c["rot_err_deg_s"] >= 0 and c["n_steps"] == 2 * 6 * 12
+        assert set(row["models"]) == {"mc", "cchp"}
+    assert by_size["2"]["models"]["mc"] == by_size["32"]["models"]["mc"]  # context-free: k does not matter
+    assert by_size["2"]["models"]["cchp"] != by_size["32"]["models"]["cchp"]
+    # every new user has 6 clips: at 32 the ridge fits 5 and the model's context holds the 5 others
+    assert res["fewer_fitted"] == {"2": {}, "32": {"U01": 5, "U02": 5}}
+    assert by_size["32"]["ridge"] != by_size["2"]["ridge"]
+    assert bench_context.main(args[:-1]) == 0
+    text = capsys.readouterr().out
+    assert "user ridge" in text and "generator truth: none" in text and "U01 (6 clips)" in text
+
+
+def test_families_and_improvised_clips_come_from_the_data_sets_truth(plain_set, tmp_path, capsys):
+    """Where the manifest carries the truth (family per user, own-or-improvised per clip), the groups are the
+    families and the improvised clips are scored at zero twist, outside the ridge's fit."""
+    from annotate.dataset import ClipDataset, write_dataset
+
+    ds = ClipDataset(plain_set)
+    clips = ds.clips()
+    for i, c in enumerate(clips):
+        c.extra["synthetic_own_style"] = i % 6 != 5  # the last clip of each user improvised
+    fam = {"U00": "mimic", "U01": "mimic", "U02": "mirror"}
+    write_dataset(tmp_path, clips, {u: {"family": f, "synthetic": True} for u, f in fam.items()}, rate_hz=ds.rate_hz)
+    (tmp_path / "splits").mkdir()
+    (tmp_path / "splits" / "toy.json").write_text((plain_set / "splits" / "toy.json").read_text())
+    assert bench_context.main([str(tmp_path), "--split", "toy", "--sizes", "2", "--lambdas", "1", "--repeats", "1",
+                               "--json"]) == 0
+    res = json.loads(capsys.readouterr().out)
+    assert res["truth"] == "the data set's own flags" and res["families"] == {"U01": "mimic", "U02": "mirror"}
+    assert {g: r["2"]["users"] for g, r in res["groups"].items()} == {"all": ["U01", "U02"], "mimic": ["U01"],
+                                                                     "mirror": ["U02"]}
+    mine = [c for c in clips if c.user == "U02"]
+    uc = bench_context.user_clips(mine, {c.id: c.extra["synthetic_own_style"] for c in mine}, ds.rate_hz)
+    y = np.asarray(mine[5].y, np.float64)
+    assert len(uc.feats) == 5 and uc.zero == pytest.approx([(y[:, :3] ** 2).sum(), np.linalg.norm(y[:, 3:], axis=1).sum(),
+                                                            12])
+    per = res["per_user_ridge"]
+    a = res["groups"]["all"]["2"]["ridge"]
+    assert a["n_steps"] == 2 * 6 * 12  # improvised steps scored (at zero), each step once
+    n = sum(per[u]["2"]["n_steps"] for u in per)
+    assert a["trans_rmse_cm_s"] == pytest.approx(np.sqrt(sum(per[u]["2"]["n_steps"] * per[u]["2"]["trans_rmse_cm_s"] ** 2
+                                                           for u in per) / n), rel=1e-9)
+
+
+def test_a_split_without_new_users_is_one_line(plain_set, tmp_path, capsys):
+    from annotate.dataset import ClipDataset, Split
+
+    ds = ClipDataset(plain_set)
+    s = ds.load_split("toy")
+    json_path = tmp_path / "in_only.json"
+    json_path.write_text(json.dumps(Split("in_only", 0, s.in_sample_users, (), s.train, s.test_in_sample,
+                                          ()).to_dict()))
+    assert bench_context.main([str(plain_set), "--split", str(json_path)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "no out-sample" in err[0]
