@@ -34,6 +34,7 @@ _STAGE_MODULES: tuple[str, ...] = (
     "cchp.sim.cli_study",
     "cchp.cli_model",
     "cchp.robot.cli",
+    "cchp.live.cli",
     "cchp.demo.cli",
 )
 

@@ -194,6 +194,10 @@ def _project() -> dict[str, dict]:
         "cchp.JointState": {"timestamp": _STIME, "frame_id": _STR, "clip": _STR,
                             "name": {**_arr(_STR), "minItems": 1}, "position": _arr(_NUM), "velocity": _arr(_NUM),
                             "version": _VERSION},
+        "cchp.Twist": {"timestamp": _STIME, "frame_id": _STR, "linear": _XYZ, "angular": _XYZ, "version": _VERSION},
+        "cchp.LiveStep": {"timestamp": _STIME, "seq": {"type": "integer", "minimum": 0},
+                          "policy_status": _STR, "flags": _arr(_STR),
+                          "latency_ns": {"type": ["integer", "null"], "minimum": 0}, "version": _VERSION},
     }
 
 
@@ -211,6 +215,8 @@ _DESCRIPTIONS = {
     "cchp.TruthTwist": "true box twist [m/s, rad/s] and pose, world frame (synthetic only)",
     "cchp.TruthStyle": "the synthetic user's style parameters (synthetic only)",
     "cchp.JointState": "joint angles [rad] and rates [rad/s] of the (simulated) arm, ROS JointState layout",
+    "cchp.Twist": "a commanded twist: linear [m/s] and angular [rad/s] velocity in frame_id",
+    "cchp.LiveStep": "one step of cchp live: policy status, the datagram flags sent, frame arrival -> sent [ns]",
 }
 
 

@@ -1,0 +1,24 @@
+"""``cchp live``: camera frames -> 3D hand -> online policy -> safety filter -> robot, in one process at the
+camera rate, everything recorded (docs/live.md).
+
+- :func:`run_live`, :class:`LiveConfig`, :class:`LiveSummary` (:mod:`cchp.live.session`): one session;
+- :class:`LiveLoop` (:mod:`cchp.live.loop`): the per-pair step; :class:`RobotLink` (:mod:`cchp.live.link`)
+  and :class:`Watchdog` (:mod:`cchp.live.watchdog`): every twist through one gate, stopped on any fault;
+- the robots (:mod:`cchp.live.backends`): :class:`RobotBackend`, :class:`SimRobot`, :class:`UdpRobot`,
+  :class:`RobotError`; the page of the simulated one, :class:`LiveView` (:mod:`cchp.live.view`);
+- the faults (:mod:`cchp.live.faults`): :data:`FAULTS`, :class:`Fault`, :class:`LiveFault`;
+- the status line and ``--json`` events: :class:`LiveStatus` (:mod:`cchp.live.status`).
+"""
+
+from cchp.core.public import lazy_getattr
+
+_PUBLIC = {
+    "LiveConfig": "cchp.live.session", "LiveSummary": "cchp.live.session", "run_live": "cchp.live.session",
+    "LiveLoop": "cchp.live.loop", "RobotLink": "cchp.live.link", "Watchdog": "cchp.live.watchdog",
+    "RobotBackend": "cchp.live.backends", "RobotError": "cchp.live.backends", "SimRobot": "cchp.live.backends",
+    "UdpRobot": "cchp.live.backends", "LiveView": "cchp.live.view",
+    "FAULTS": "cchp.live.faults", "Fault": "cchp.live.faults", "LiveFault": "cchp.live.faults",
+    "LiveStatus": "cchp.live.status",
+}
+__all__ = sorted(_PUBLIC)
+__getattr__ = lazy_getattr(__name__, _PUBLIC)

@@ -1,0 +1,162 @@
+"""``cchp live``: drive a robot (simulated, or an arm behind the UDP link) from a trained policy and two
+cameras, recording everything (docs/live.md). Heavy imports happen inside the command."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+from cchp.core.commands import CommandTree, add_checkpoint, add_out, add_speed_limits
+from cchp.core.errors import DataError, UsageError
+from collect import add_rig_options
+
+EXAMPLE = """\
+cchp live --checkpoint models/cchp.pt --context ctx --cam0 0 --cam1 1 --calibration calib.json \
+--detector openpose:op/cam0,op/cam1 -o live.mcap
+cchp live --checkpoint models/mc.pt --cam0 c0.avi --cam1 c1.avi --calibration calib.json --realtime \
+--robot udp://127.0.0.1:9870 -o live.mcap --json"""
+
+
+def register(tree: CommandTree) -> None:
+    from cchp.live.session import MAX_STALL_S
+    from cchp.safety import SafetyConfig
+
+    p = tree.command("live", _live, example=EXAMPLE,
+                     help="drive a robot from two cameras and a trained policy (safety filter, stop on any fault), "
+                          "recording everything")
+    add_rig_options(p)
+    add_checkpoint(p, "the trained model (cchp train)")
+    p.add_argument("--context", help="context clip data set of the user (cchp context new-user); needed by cchp/ranp")
+    p.add_argument("--user", help="the context's user, when it holds several (also the recording's user id)")
+    p.add_argument("--robot", default="sim", metavar="sim|udp://HOST:PORT",
+                   help="'sim': the simulated Gen3 with a live page (default); udp://HOST:PORT: one twist datagram "
+                        "per frame to a receiver (docs/robot-link.md)")
+    add_speed_limits(p, SafetyConfig.max_lin, SafetyConfig.max_ang)
+    add_out(p, "MCAP file to create (never overwritten): everything the loop saw and sent")
+    p.add_argument("--max-seconds", type=float, help="stop after this much capture time (default: until the "
+                                                     "sources end or Ctrl-C)")
+    p.add_argument("--world-yaw", type=float, default=0.0,
+                   help="robot base yaw against the calibration's world frame (deg, about z; default 0)")
+    p.add_argument("--stall-timeout", type=float, default=0.1,
+                   help=f"longest gap between two twists before the robot is stopped, s (default 0.1, at most "
+                        f"{MAX_STALL_S}); also the receiver's deadman")
+    p.add_argument("--no-view", action="store_true", help="--robot sim: do not serve the live page")
+    p.add_argument("--view-port", type=int, default=8092, help="--robot sim: port of the live page on 127.0.0.1 "
+                                                               "(default 8092)")
+
+
+def robot_address(spec: str) -> tuple[str, int] | None:
+    """``--robot``: None for 'sim', (host, port) for ``udp://HOST:PORT``; UsageError otherwise."""
+    if spec == "sim":
+        return None
+    from cchp.robot.udp import parse_udp_url
+
+    try:
+        return parse_udp_url(spec)
+    except ValueError as e:
+        raise UsageError(f"--robot: {e} (or 'sim')") from e
+
+
+def _policy(args: argparse.Namespace):
+    """The online policy (model, the user's context, the speed limits) and the recording's user id."""
+    from annotate import ClipDataset
+    from cchp.checkpoint import load_model
+    from cchp.policy import OnlinePolicy
+    from cchp.safety import SafetyConfig
+    from quality import load_context
+
+    model = load_model(args.checkpoint)
+    if model.uses_context and not args.context:
+        raise UsageError(f"model {model.name} needs --context (a clip data set of the user, cchp context new-user)")
+    ctx, user = None, args.user
+    if model.uses_context:
+        ds = ClipDataset(args.context)
+        if abs(ds.rate_hz - model.rate_hz) > 1e-6:
+            raise DataError(f"{args.context} holds clips at {ds.rate_hz:g} Hz but the model reads {model.rate_hz:g} Hz "
+                            "frames: record the context at the model's rate")
+        ctx = load_context(args.context, args.user)
+        user = user or ds.user_ids()[0]
+    safety = SafetyConfig(max_lin=args.max_linear, max_ang=args.max_angular, rate_hz=model.rate_hz)
+    return OnlinePolicy(model, ctx, safety), user or "unknown"
+
+
+def _config(args: argparse.Namespace, user: str):
+    from cchp.live.session import LiveConfig
+
+    try:
+        return LiveConfig(user_id=user, handler_id="cchp live", stall_timeout_s=args.stall_timeout,
+                          world_yaw_deg=args.world_yaw, max_seconds=args.max_seconds)
+    except DataError as e:
+        raise UsageError(str(e)) from e
+
+
+def _robot(address, args: argparse.Namespace, cfg, rate_hz: float):
+    from cchp.live.backends import SimRobot, UdpRobot
+
+    if address is not None:
+        try:
+            return UdpRobot(*address, max_age_s=cfg.stall_timeout_s)
+        except OSError as e:
+            raise UsageError(f"--robot {args.robot}: {e.strerror}") from e
+    from cchp.sim.control import ControllerConfig
+    from cchp.sim.replay import ReplayConfig
+
+    ctl = ControllerConfig(dt=1.0 / rate_hz, max_linear_speed=args.max_linear, max_angular_speed=args.max_angular)
+    return SimRobot(ReplayConfig(controller=ctl, world_yaw_deg=args.world_yaw))
+
+
+def _live(args: argparse.Namespace) -> int:
+    import contextlib
+
+    from cchp.core.console import emit, json_event, log
+    from cchp.live.faults import LiveFault
+    from cchp.live.session import run_live
+    from collect import open_rig, status_printer, stop_on_signals
+
+    address = robot_address(args.robot)
+    if not args.checkpoint:
+        raise UsageError("cchp live needs --checkpoint CKPT (a model trained with cchp train)")
+    if Path(args.out).exists():
+        raise DataError(f"{args.out} exists; every session is kept, choose another name")
+    policy, user = _policy(args)
+    cfg = _config(args, user)
+    rig = open_rig(args)
+    show = status_printer(lambda st: st.line())
+
+    def status(st) -> None:
+        show(st)
+        if args.json:
+            json_event("status", st.event())
+
+    def on_fault(fault) -> None:
+        if args.json:
+            json_event("fault", fault.to_dict())
+
+    with contextlib.ExitStack() as stack:
+        robot = stack.enter_context(_robot(address, args, cfg, policy.model.rate_hz))
+        views = []
+        if address is None and not args.no_view:
+            from cchp.live.view import LiveView
+
+            view = stack.enter_context(LiveView(robot, rig.box_model.size_m, cfg.world_to_base, port=args.view_port))
+            log(f"live page: {view.url}")
+            views.append(view)
+        stop = stack.enter_context(stop_on_signals("the live session (the robot is stopped first)"))
+        summary = run_live(args.out, rig, policy, robot, cfg, status=status, on_fault=on_fault, stop=stop,
+                           views=views)
+    if args.json:
+        json_event("summary", summary.to_dict())
+    else:
+        emit(summary.to_dict(), False, _summary_text)
+    if summary.fault is not None:
+        raise LiveFault(summary.fault)
+    return 0
+
+
+def _summary_text(s: dict) -> str:
+    lat = s["latency_ms"]
+    figure = "no twist sent" if not lat["n"] else (f"frame arrival -> sent p50 {lat['p50']:.1f} ms, "
+                                                   f"p99 {lat['p99']:.1f} ms")
+    return (f"wrote {s['path']}: {s['pairs']} frame pairs, {s['sent']} twists to {s['robot']} in "
+            f"{s['duration_s']:.1f} s ({figure}); hand seen {100 * s['hand_seen_fraction']:.0f}%, box tracked "
+            f"{100 * s['box_valid_fraction']:.0f}%; stopped: {s['stop_reason']}")

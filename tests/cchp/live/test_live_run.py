@@ -1,0 +1,98 @@
+"""`run_live` on rendered 30 Hz video files replayed as cameras: what reaches the robot, what is recorded."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from cchp.checkpoint import load_model
+from cchp.live import LiveConfig, SimRobot, UdpRobot, run_live
+from cchp.policy import OnlinePolicy
+from cchp.robot.udp import TwistReceiver
+from collect import open_recording, schemas
+
+LIVE_TOPICS = ("/live/twist", "/live/twist_base", "/live/step")
+# a loaded test machine may stall a 30 Hz loop for 0.1 s; the stall tests use the default
+CALM = dict(stall_timeout_s=0.2)
+
+
+def _policy(path):
+    return OnlinePolicy(load_model(path))
+
+
+def _messages(rec, topic):
+    return [m.data for m in rec.messages(topics=[topic])]
+
+
+def test_a_sim_run_records_hand_box_twists_and_the_arm_readable_by_open_recording(make_rig, mc_checkpoint, tmp_path):
+    out = tmp_path / "live.mcap"
+    cfg = LiveConfig(world_yaw_deg=90.0, **CALM)
+    with SimRobot() as robot:
+        q0 = robot.q.copy()
+        s = run_live(out, make_rig(), _policy(mc_checkpoint), robot, cfg, keep_steps=True)
+        moved = np.abs(robot.q - q0).max()
+        assert not robot.commanded.any()  # the end of the file left the arm stopped
+    assert s.fault is None and s.stop_reason.endswith("end of file") and s.sent == s.pairs > 40
+    assert moved > 1e-3 and s.latency_ms["n"] == s.sent and s.latency_ms["p50"] > 0
+    rec = open_recording(out)
+    topics = rec.topics()
+    for topic in ("/hand/keypoints", "/box/track", *LIVE_TOPICS, "/sim/joint_states", "/sim/box/pose"):
+        assert topics[topic][1] == s.pairs, topic
+    assert "/health" not in topics or not any(m["source"] == "live" for m in _messages(rec, "/health"))
+    for topic in (*LIVE_TOPICS, "/sim/joint_states"):
+        for m in _messages(rec, topic):
+            schemas.validate(topics[topic][0], m)
+    world = np.array([[m["linear"][k] for k in "xyz"] for m in _messages(rec, "/live/twist")])
+    base = np.array([[m["linear"][k] for k in "xyz"] for m in _messages(rec, "/live/twist_base")])
+    assert np.abs(world).max() > 0.02  # the hand moved the box
+    np.testing.assert_allclose(base, np.stack([-world[:, 1], world[:, 0], world[:, 2]], axis=1), atol=1e-9)
+    steps = _messages(rec, "/live/step")
+    assert [m["seq"] for m in steps] == list(range(s.pairs))
+    assert all(m["latency_ns"] > 0 and m["policy_status"] == "ok" for m in steps[1:])
+    assert rec.metadata["session"]["handler_id"] == "live"
+
+
+def test_a_udp_run_sends_one_datagram_per_pair_and_a_stop_at_the_end(make_rig, mc_checkpoint, arm, tmp_path):
+    seen = []
+
+    def command(twist, datagram):
+        arm(twist, datagram)
+        seen.append(datagram)
+
+    with TwistReceiver(command) as rx, UdpRobot("127.0.0.1", rx.port, max_age_s=0.2) as robot:
+        s = run_live(tmp_path / "udp.mcap", make_rig(), _policy(mc_checkpoint), robot, LiveConfig(**CALM),
+                     keep_steps=True)
+        for _ in range(50):
+            if rx.stats.received >= s.sent + 3:
+                break
+            import time
+
+            time.sleep(0.01)
+    got = [d for d in seen if d is not None]
+    assert s.fault is None and rx.stats.malformed == 0 and len(got) == s.sent + 3  # + the three stops
+    assert [d.seq for d in got] == list(range(len(got)))
+    assert [d.capture_ns for d in got[:-3]] == [st.t_ns for st in s.loop.steps]
+    assert all(d.flags == {"stop"} and not any(d.twist) for d in got[-3:])
+    assert all(d.max_age_s == 0.2 for d in got)
+    sent = np.array([d.twist for d in got[:-3]])
+    np.testing.assert_allclose(sent, np.stack([st.twist for st in s.loop.steps]), atol=1e-6)  # yaw 0: base = world
+    assert np.abs(sent).max() > 0.02 and arm.last() == (0.0,) * 6
+
+
+def test_until_the_hand_is_seen_the_loop_sends_zero_twists_flagged_hand_lost(make_rig, mc_checkpoint, tmp_path):
+    from collect.detectors import NoHandDetector
+
+    with SimRobot() as robot:
+        s = run_live(tmp_path / "nohand.mcap", make_rig(NoHandDetector()), _policy(mc_checkpoint), robot,
+                     LiveConfig(**CALM), keep_steps=True)
+        assert all(not tw.any() for _, tw in robot.log)
+    assert s.fault is None and s.sent == s.pairs > 40 and s.hand_seen_fraction == 0
+    assert all(st.flags == {"hand_lost"} and not st.twist.any() for st in s.loop.steps)
+
+
+def test_the_config_refuses_a_stall_timeout_the_quarter_second_cannot_hold():
+    from cchp.core.errors import DataError
+
+    for bad in (0.0, 0.25, float("nan")):
+        with pytest.raises(DataError, match="stall timeout"):
+            LiveConfig(stall_timeout_s=bad)
