@@ -35,14 +35,19 @@ def _img(path: str, caption: str) -> str:
 
 
 def table_one(table: dict) -> str:
+    """Table I of ``cchp eval``'s table.json: New user at Table I's context size and, where the eval has it,
+    at the second (five-minute) size of ``new_user_long`` (docs/dataset-format.md)."""
+    long = table.get("new_user_long") or {}
+    heads = {"matching": "Matching", "mis_motion": "Mis-motion",
+             "new_user": f"New user ({(table.get('config') or {}).get('context_clips', '?')})",
+             **({"new_user_long": f"New user ({long.get('context_clips')})"} if long else {}), "noisy": "Noisy"}
     rows = []
     for model, cells in table.get("rows", {}).items():
-        r = [html.escape(model)]
-        for s in SETTINGS:
-            c = cells.get(s)
-            r.append("n/a" if not c else f"({_fmt(c.get('trans_rmse_cm_s'), 2)}, {_fmt(c.get('rot_err_deg_s'), 3)})")
-        rows.append(r)
-    return _table(["Model", "Matching", "Mis-motion", "New user", "Noisy"], rows)
+        cells = {**cells, "new_user_long": (long.get("rows") or {}).get(model)}
+        rows.append([html.escape(model)] + ["n/a" if not cells.get(s) else
+                                            f"({_fmt(cells[s].get('trans_rmse_cm_s'), 2)}, "
+                                            f"{_fmt(cells[s].get('rot_err_deg_s'), 3)})" for s in heads])
+    return _table(["Model", *heads.values()], rows)
 
 
 def vetting_table(vet: dict, truth: dict) -> str:

@@ -65,6 +65,14 @@ def test_both_new_user_sizes_are_in_the_table(ds, tmp_path):
     off, _, _ = run_table(models, data, EvalConfig(context_clips=2, long_context_clips=None), "toy", "toy")
     assert off["new_user_long"] is None and "New user (32)" not in table_markdown(off)
     assert not plot_new_user_contexts(off, tmp_path / "none.png")
+    # the demo report's Table I shows both columns (and one where the eval had one)
+    from cchp.demo.report import table_one
+
+    page = table_one(json.loads(json.dumps(five)))
+    assert "<th>New user (2)</th><th>New user (32)</th><th>Noisy</th>" in page
+    cchp_long = five["new_user_long"]["rows"]["cchp"]
+    assert f"<td>({cchp_long['trans_rmse_cm_s']:.2f}, {cchp_long['rot_err_deg_s']:.3f})</td>" in page
+    assert "New user (32)" not in table_one(off) and "<th>New user (2)</th><th>Noisy</th>" in table_one(off)
 
 
 def _train_elsewhere(home, out, *opts):
