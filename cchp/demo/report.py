@@ -70,7 +70,30 @@ def study_table(study: dict) -> str:
     tests = [[m, html.escape(f"{t.get('a')} vs {t.get('b')}"), _fmt(t.get("statistic"), 3), _fmt(t.get("pvalue"), 3)]
              for m, t in summ.get("paired_tests", {}).items()]
     return (_table(["Policy", "Effort", "Mean", "95 % CI", "n"], rows)
-            + "<p>Paired t-tests (per user):</p>" + _table(["Effort", "Pair", "t", "p"], tests))
+            + "<p>Paired t-tests (per user):</p>" + _table(["Effort", "Pair", "t", "p"], tests)
+            + ratio_table(summ))
+
+
+def ratio_table(summ: dict) -> str:
+    """The study's effort ratios (policy under test / baseline): ratio of means with its bootstrap CI,
+    the geometric mean of the pair ratios, the paired t-test and Wilcoxon test over users."""
+    ratios = summ.get("effort_ratios") or {}
+    if not ratios:
+        return ""
+    rows = []
+    for m, r in ratios.items():
+        lo, hi = r.get("ci") or (None, None)
+        t, w = r.get("ttest", {}), r.get("wilcoxon", {})
+        rows.append([m, _fmt(r.get("ratio"), 2), f"[{_fmt(lo, 2)}, {_fmt(hi, 2)}]", _fmt(r.get("geomean"), 2),
+                     f"t({_fmt(t.get('df'), 0)}) = {_fmt(t.get('statistic'), 2)}, p = {_fmt(t.get('pvalue'), 3)}",
+                     f"W = {_fmt(w.get('statistic'), 1)}, p = {_fmt(w.get('pvalue'), 3)}"])
+    first = next(iter(ratios.values()))
+    head = (f"<p>Effort ratios {html.escape(str(first.get('a')))} / {html.escape(str(first.get('b')))} over "
+            f"{summ.get('pairs', 'n/a')} (user, task) pairs, {summ.get('pairs_both_succeeded', 'n/a')} of them "
+            "finished by both (a timed-out episode counts its effort up to the timeout); 95 % CI: bootstrap "
+            "over users (docs/study.md):</p>")
+    return head + _table(["Effort", "Ratio of means", "95 % CI", "Geometric mean of pair ratios",
+                          "Paired t-test (users)", "Wilcoxon signed-rank (users)"], rows)
 
 
 def validate_table(val: dict) -> str:
@@ -88,7 +111,10 @@ def validate_table(val: dict) -> str:
                    "Limit hits (steps)", "Self-collisions", "Workspace exits", "Min manipulability"], rows)
 
 
-def provenance(ctx: RunContext, wall_total_s: float) -> dict:
+def provenance(ctx: RunContext, wall_this_run_s: float) -> dict:
+    """Versions, config and times: ``wall_total_s`` is the whole pipeline's, the sum of every stage's recorded
+    wall time (a stage kept from an earlier run counts the time it took then); ``wall_this_run_s`` is this
+    invocation's, kept stages costing nothing."""
     from importlib.metadata import PackageNotFoundError, version
 
     vers = {}
@@ -98,21 +124,37 @@ def provenance(ctx: RunContext, wall_total_s: float) -> dict:
             vers[pkg] = version(pkg)
         except PackageNotFoundError:
             vers[pkg] = None
-    from cchp.demo.runner import code_fingerprint
+    from cchp.demo.runner import code_fingerprint, pipeline_wall_s
 
     return {"python": platform.python_version(), "platform": platform.platform(), "versions": vers,
             "code_fingerprint": code_fingerprint(), "config": ctx.config, "stage_wall_s": {n: r["wall_s"] for n, r in ctx.done.items()},
             "stages_kept_from_earlier_run": [n for n, r in ctx.done.items() if r.get("skipped")],
-            "wall_total_s": round(wall_total_s, 2)}
+            "wall_total_s": round(pipeline_wall_s(ctx.done), 2), "wall_this_run_s": round(wall_this_run_s, 2)}
 
 
-def results(ctx: RunContext, wall_total_s: float) -> dict:
-    """``results.json``: Table I in the eval layout plus everything else the report shows."""
+def claim_rows(ctx: RunContext) -> dict:
+    """The paper's claims beside this run's figures (:func:`cchp.demo.claims.claims`), with what the demo's
+    own trainings are when the claims read them."""
+    from cchp.demo.claims import claims
+
     s = {n: r["summary"] for n, r in ctx.done.items()}
-    return {"format": "cchp.demo-results", "version": 1, "table1": s["eval"]["table"],
+    about = {"eval": f"the short trainings of this run ({ctx.config.get('train_steps')} optimiser steps each, "
+                     f"{s.get('train', {}).get('models', 'train/models')})"}
+    release = (s.get("eval_release") or {}).get("release") or {}
+    if release.get("models"):
+        about["eval_release"] = "the released models: " + ", ".join(
+            f"{row} ({m.get('steps')} steps)" if m.get("steps") else row for row, m in release["models"].items())
+    return claims(s, about)
+
+
+def results(ctx: RunContext, wall_this_run_s: float) -> dict:
+    """``results.json``: the claims, Table I in the eval layout plus everything else the report shows."""
+    s = {n: r["summary"] for n, r in ctx.done.items()}
+    return {"format": "cchp.demo-results", "version": 1, "claims": claim_rows(ctx), "table1": s["eval"]["table"],
+            "table1_release": (s.get("eval_release") or {}).get("table"),
             "vetting": s["vet"], "split": s["split"], "validate": s["validate"], "study": s["study"].get("summary"),
             "context": s["context"], "online_step_ms": s["run"]["step_ms"], "artifacts": artifacts(ctx),
-            "provenance": provenance(ctx, wall_total_s)}
+            "provenance": provenance(ctx, wall_this_run_s)}
 
 
 def artifacts(ctx: RunContext) -> dict:
@@ -124,30 +166,74 @@ def artifacts(ctx: RunContext) -> dict:
 
 _CSS = """body{font-family:system-ui,sans-serif;max-width:1100px;margin:2em auto;padding:0 1em;color:#222}
 table{border-collapse:collapse;margin:1em 0}td,th{border:1px solid #ccc;padding:4px 8px;text-align:right}
-th{background:#f0f0f0}td:first-child{text-align:left}figure{display:inline-block;margin:1em}
-img{max-width:520px;border:1px solid #ddd}code{background:#f4f4f4;padding:1px 4px}"""
+th{background:#f0f0f0}td:first-child{text-align:left}figure{display:block;margin:1.5em 0}
+img{display:block;max-width:100%;height:auto;border:1px solid #ddd}figcaption{font-size:0.95em;color:#444}
+code{background:#f4f4f4;padding:1px 4px}table.claims td,table.claims th{text-align:left}
+td.met,td.not-met,td.no-figure{white-space:nowrap}td.met{background:#dcf2dc;color:#0a5a0a;font-weight:600}td.not-met{background:#f8dede;color:#8a1010;font-weight:600}
+td.no-figure{color:#777}"""
+
+VERDICTS = {True: ("met", "met"), False: ("not-met", "not met"), None: ("no-figure", "no figure in this run")}
+
+
+def claims_section(res: dict) -> str:
+    """The report's first section: each claim of the paper, the paper's figure, this run's, met or not."""
+    doc = res["claims"]
+    body = ""
+    for c in doc["claims"]:
+        cls, word = VERDICTS[c["met"]]
+        cells = "".join(f"<td>{html.escape(c[k])}</td>" for k in ("claim", "paper", "run", "criterion"))
+        body += f"<tr>{cells}<td class='{cls}'>{word}</td></tr>"
+    head = "".join(f"<th>{h}</th>" for h in ("Claim", "Paper", "This run", "Met when", "Verdict"))
+    about = "".join(f"<li>{html.escape(kind)} from stage <code>{html.escape(src)}</code>: "
+                    f"{html.escape(doc['about'].get(src) or 'models not named')}</li>"
+                    for kind, src in (("Table I", doc["sources"].get("table")),
+                                      ("User-study effort", doc["sources"].get("study"))) if src)
+    n_met = sum(c["met"] is True for c in doc["claims"])
+    return ("<h2 id='claims'>Claims of the paper, beside this run</h2>"
+            f"<p>{n_met} of {len(doc['claims'])} claims met. Table I cells are (translational RMSE cm/s, "
+            "rotational error deg/s), the lower the better; effort ratios are CCHP / MC with a 95 % bootstrap "
+            "CI.</p>"
+            f"<ul>{about}</ul><table class='claims'><thead><tr>{head}</tr></thead><tbody>{body}</tbody></table>")
+
+
+def _header(ctx: RunContext, prov: dict) -> str:
+    kept = prov["stages_kept_from_earlier_run"]
+    resumed = (f" ({len(kept)} of {len(prov['stage_wall_s'])} stages kept from an earlier run; this invocation "
+               f"{_fmt(prov['wall_this_run_s'], 1)} s)") if kept else ""
+    return (f"<p>Seed {ctx.config['seed']}, {ctx.config['users']} simulated users x {ctx.config['clips_per_user']} "
+            f"clips; total wall time {_fmt(prov['wall_total_s'], 1)} s, the sum of the stages' recorded times"
+            f"{resumed}. All numbers below were computed by this pipeline.</p>")
+
+
+def _figures(paths: list[str], label: str = "") -> str:
+    return "".join(_img(p, f"{label}{Path(p).stem.replace('_', ' ')}") for p in paths)
+
+
+def table_sections(ctx: RunContext, s: dict) -> list[str]:
+    """Table I of the released models (when the run evaluated them) and of this run's short trainings."""
+    out = []
+    if s.get("eval_release"):
+        out += ["<h2>Table I, released models: test errors (translational RMSE cm/s, rotational error deg/s)</h2>",
+                table_one(s["eval_release"]["table"]), _figures(s["eval_release"].get("figures", []))]
+    out += ["<h2>Table I" + (", short trainings of this run" if s.get("eval_release") else "")
+            + ": test errors (translational RMSE cm/s, rotational error deg/s)</h2>",
+            f"<p>Trained in this run: LSTM, RANP and CCHP {ctx.config['train_steps']} optimiser steps each, the "
+            f"ablations {ctx.config['ablation_steps']} each, motion cloning fitted (the demo's time budget; the "
+            f"default training is 1500 steps, see docs/model.md).</p>",
+            table_one(s["eval"]["table"]), _figures(s["eval"]["figures"])]
+    return out
 
 
 def render_html(ctx: RunContext, res: dict) -> str:
     s = {n: r["summary"] for n, r in ctx.done.items()}
-    figs = "".join(_img(p, Path(p).stem.replace("_", " ")) for p in s["eval"]["figures"])
-    vfigs = "".join(_img(p, f"{m}: {Path(p).stem.replace('_', ' ')}") for m, v in s["validate"].items()
-                    for p in v["figures"])
+    vfigs = "".join(_figures(v["figures"], f"{m}: ") for m, v in s["validate"].items())
     lat = s["run"]["step_ms"]
     prov = res["provenance"]
     stage_rows = [[html.escape(n), _fmt(w, 1)] for n, w in prov["stage_wall_s"].items()]
     art = res["artifacts"]
     ctx_users = s["context"].get("users", {})
     parts = [
-        "<h1>CCHP toolkit demo report</h1>",
-        f"<p>Seed {ctx.config['seed']}, {ctx.config['users']} simulated users x {ctx.config['clips_per_user']} clips; "
-        f"total wall time {_fmt(prov['wall_total_s'], 1)} s. All numbers below were computed in this run.</p>",
-        "<h2>Table I: test errors (translational RMSE cm/s, rotational error deg/s)</h2>",
-        f"<p>Trained in this run: LSTM, RANP and CCHP {ctx.config['train_steps']} optimiser steps each, the "
-        f"ablations {ctx.config['ablation_steps']} each, motion cloning fitted (the demo's time budget; the "
-        f"default training is 1500 steps, see docs/model.md).</p>",
-        table_one(s["eval"]["table"]),
-        figs,
+        "<h1>CCHP toolkit demo report</h1>", _header(ctx, prov), claims_section(res), *table_sections(ctx, s),
         "<h2>Per-user consistency (DTW + one-sided Welch t-test)</h2>", vetting_table(s["vet"], s["synth"]["truth"]),
         f"<p>Split: in-sample {', '.join(s['split']['in_sample_users'])}; out-sample "
         f"{', '.join(s['split']['out_sample_users'])}; {s['split']['n_train']} train clips.</p>",
@@ -162,7 +248,7 @@ def render_html(ctx: RunContext, res: dict) -> str:
         f"<p>{s['run']['frames']} frames of {html.escape(s['run']['recording'])}: step latency p50 {_fmt(lat['p50'], 3)} ms, "
         f"p99 {_fmt(lat['p99'], 3)} ms, max {_fmt(lat['max'], 3)} ms.</p>",
         "<h2>Artifacts</h2>", _table(["What", "Path"], [[k, f"<code>{html.escape(v)}</code>"] for k, v in art.items()]),
-        "<h2>Provenance</h2>", _table(["Stage", "Wall time (s)"], stage_rows),
+        "<h2>Provenance</h2>", _table(["Stage", "Wall time (s)"], stage_rows + [["all stages", _fmt(prov["wall_total_s"], 1)]]),
         _table(["Package", "Version"], [[k, html.escape(str(v))] for k, v in prov["versions"].items()]
                + [["toolkit source (sha256, 16 digits)", f"<code>{html.escape(prov['code_fingerprint'])}</code>"]]),
     ]

@@ -3,7 +3,7 @@
 Each stage writes into ``OUT/.<name>.partial/`` and, when it has finished,
 the folder is renamed to ``OUT/<name>/`` with a ``stage.json`` that records
 the stage's key (its configuration and its inputs' keys), its summary and its
-wall time. A later run skips a stage whose ``stage.json`` carries the same
+wall time (:func:`pipeline_wall_s` sums them, kept stages included). A later run skips a stage whose ``stage.json`` carries the same
 key, and deletes any ``.partial`` folder left by a killed run, so no stage
 ever reads a half-written output. The key includes a fingerprint of the
 toolkit's own source (:func:`code_fingerprint`), so outputs made by other
@@ -110,6 +110,16 @@ def run_stages(stages: list[Stage], ctx: RunContext) -> dict[str, dict]:
         ctx.done[stage.name] = record | {"skipped": False}
         log(f"    {stage.title}: {wall:.1f} s")
     return ctx.done
+
+
+def pipeline_wall_s(done: dict[str, dict]) -> float:
+    """The whole pipeline's wall time (s): the sum of the stages' recorded ``wall_s``.
+
+    A stage kept from an earlier run keeps the wall time it recorded then, so
+    a resumed run reports what the pipeline cost, not only what this
+    invocation ran (which, with every stage kept, is seconds).
+    """
+    return float(sum(float(r.get("wall_s") or 0.0) for r in done.values()))
 
 
 def _load_record(folder: Path) -> dict | None:

@@ -24,7 +24,7 @@ def error_distribution(res: ValidationResult, path: Path) -> Path:
     plt = _plt()
     arm = np.array([r["cum_rot_err_deg"] for r in res.clips])
     model = np.array([r["model_cum_rot_err_deg"] for r in res.clips])
-    fig, ax = plt.subplots(figsize=(6.4, 3.6), dpi=120)
+    fig, ax = plt.subplots(figsize=(7.5, 4.2), dpi=120)  # 900 px wide: readable at its natural size
     bins = np.linspace(0, max(1.0, float(max(arm.max(), model.max()))) * 1.05, 30)
     ax.hist(model, bins=bins, alpha=0.6, label="model twists integrated")
     ax.hist(arm, bins=bins, alpha=0.6, label="achieved by the simulated Gen3")
@@ -34,7 +34,7 @@ def error_distribution(res: ValidationResult, path: Path) -> Path:
         ax.axvline(thr, color="k", ls="--", lw=1, label=f"top {top:.0f}% from {thr:.1f} deg")
     ax.set_xlabel(f"cumulative rotation error after {res.summary['window_s']:.0f} s (deg)")
     ax.set_ylabel("clips")
-    ax.legend(fontsize=8)
+    ax.legend(fontsize=9)
     fig.tight_layout()
     fig.savefig(path)
     plt.close(fig)
@@ -49,7 +49,7 @@ def worst_clip(res: ValidationResult, path: Path) -> Path | None:
     i = int(np.argmax([r["cum_rot_err_deg"] for r in res.clips]))
     rep, rpt = res.replays[i], res.clips[i]
     t = np.arange(rep.n) * rep.dt
-    fig, axes = plt.subplots(3, 1, figsize=(7, 6.4), dpi=120, sharex=True)
+    fig, axes = plt.subplots(3, 1, figsize=(8, 7.2), dpi=120, sharex=True)  # 960 px wide
     names = ("x", "y", "z")
     for j in range(3):
         axes[0].plot(t, rep.commanded[:, j] * 100, lw=1, label=f"cmd v{names[j]}")
@@ -62,9 +62,9 @@ def worst_clip(res: ValidationResult, path: Path) -> Path | None:
     axes[2].set_ylabel("manipulability")
     axes[2].set_xlabel("time (s)")
     for ax in axes[:2]:
-        ax.legend(fontsize=6, ncol=6)
+        ax.legend(fontsize=8, ncol=6, loc="upper right")
     fig.suptitle(f"{rpt['id']} ({rpt['label']}): cumulative rotation error {rpt['cum_rot_err_deg']:.1f} deg",
-                 fontsize=9)
+                 fontsize=10)
     fig.tight_layout()
     fig.savefig(path)
     plt.close(fig)
