@@ -9,7 +9,8 @@ The model side's public face (loaded on first use: ``import cchp`` imports no to
 - the models: :func:`CCHP`, :func:`RANP`, :class:`CCHPConfig`, :class:`MotionCloning`, :class:`LSTMTwistModel`,
   and the registry of every model name: :data:`REGISTRY`, :data:`ROWS`, :func:`model_spec` (``cchp.model``);
 - training: :class:`TrainConfig`, :func:`train`, :func:`resolve_config` (``cchp.training``);
-- checkpoints: :func:`load_model`, :func:`save`, :func:`read` (``cchp.checkpoint``);
+- checkpoints: :func:`load_model`, :func:`save`, :func:`read` (``cchp.checkpoint``), and the models
+  shipped with the package: :func:`release_index`, :func:`resolve_checkpoint` (``cchp.checkpoint.release``);
 - Table I: :class:`EvalConfig`, :func:`run_table` (``cchp.evaluate``);
 - the online policy: :class:`OnlinePolicy` (``cchp.policy``) and its filter :class:`SafetyConfig`,
   :class:`SafetyFilter` (``cchp.safety``);
@@ -29,6 +30,7 @@ _PUBLIC = {
     "REGISTRY": "cchp.model.registry", "ROWS": "cchp.model.registry", "model_spec": "cchp.model.registry",
     "TrainConfig": "cchp.training.config", "train": "cchp.training.loop", "resolve_config": "cchp.training.recipe",
     "load_model": "cchp.checkpoint.file", "save": "cchp.checkpoint.file", "read": "cchp.checkpoint.file",
+    "release_index": "cchp.checkpoint.release", "resolve_checkpoint": "cchp.checkpoint.release",
     "EvalConfig": "cchp.evaluate", "run_table": "cchp.evaluate",
     "OnlinePolicy": "cchp.policy", "SafetyConfig": "cchp.safety", "SafetyFilter": "cchp.safety",
     "load_split_data": "cchp.data", "Normaliser": "cchp.data",

@@ -36,7 +36,7 @@ def release_names() -> tuple[str, ...]:
     return (FOLDER_NAME, *ALIASES)
 
 
-def index(folder: Path = RELEASE_DIR) -> dict:
+def release_index(folder: Path = RELEASE_DIR) -> dict:
     """The release record (``release.json``); DataError when the release is missing."""
     path = folder / INDEX
     try:
@@ -57,7 +57,7 @@ def file_sha256(path: Path) -> str:
 
 def released_file(row: str, folder: Path = RELEASE_DIR, check: bool = True) -> Path:
     """The released checkpoint of ``row`` (mc, lstm, ranp, cchp), its file hash checked against the record."""
-    doc = index(folder)
+    doc = release_index(folder)
     entry = doc.get("models", {}).get(row)
     if entry is None:
         raise DataError(f"the release has no {row!r} model (it has: {', '.join(doc.get('models', {}))})")
@@ -78,8 +78,11 @@ def resolve(spec: str | Path) -> Path:
         return path
     name = str(spec)
     if name == FOLDER_NAME:
-        index(RELEASE_DIR)
+        release_index(RELEASE_DIR)
         return RELEASE_DIR
     if name in ALIASES:
         return released_file(ALIASES[name])
     return path
+
+
+resolve_checkpoint = resolve
