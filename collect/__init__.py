@@ -10,7 +10,11 @@ What other stages may use (everything else in ``collect`` is private to it):
   :func:`open_rig`, :func:`status_printer`, :func:`stop_on_signals` (:mod:`collect.cli_rig`);
   :func:`health_message`;
 - the cue protocol: :class:`Protocol`, :class:`CueSpec`, :class:`Motion`, :func:`default_protocol`,
-  :func:`all_type1`, :func:`all_type2`;
+  :func:`all_type1`, :func:`all_type2`; the running schedule :class:`CueScheduler` (``record(schedule=...)``,
+  cues appended to a running session), :class:`ScheduledCue` and the cue page :class:`CueDisplay`
+  (:mod:`collect.cue_display`);
+- the simulated live rig (:mod:`collect.synth.live_rig`): :func:`simulated_rig`, :class:`SimulatedRig`,
+  :class:`LiveUser` (a simulated user reacting to the cue events);
 - the live view in Foxglove (:mod:`collect.foxglove_live`): :func:`add_foxglove_options`,
   :func:`foxglove_from_args`, :func:`foxglove_server`, :class:`FoxgloveTap` (a ``tap`` for the writer);
 - geometry: :func:`triangulate` ((C, N, 2) pixels -> (N, 3) metres, world frame); the hand skeleton
@@ -36,6 +40,9 @@ _PUBLIC = {
     "RecordingWriter": "collect.recording", "open_recording": "collect.recording",
     "joint_state_message": "collect.messages", "topics": "collect.topics", "triangulate": "collect.triangulation",
     "frame_view": "collect.viewer",
+    "CueScheduler": "collect.cue_display", "ScheduledCue": "collect.cue_display", "CueDisplay": "collect.cue_display",
+    "simulated_rig": "collect.synth.live_rig", "SimulatedRig": "collect.synth.live_rig",
+    "LiveUser": "collect.synth.live_rig",
     "PairResult": "collect.recorder", "RecorderConfig": "collect.recorder", "record": "collect.recorder",
     "add_rig_options": "collect.cli_rig", "open_rig": "collect.cli_rig", "status_printer": "collect.cli_rig",
     "stop_on_signals": "collect.cli_rig", "health_message": "collect.messages",

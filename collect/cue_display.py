@@ -196,12 +196,19 @@ class CueDisplay:
         self._last_update_ns = -(10**18)
         if self._server is None:
             return
-        n = len(self.protocol.cues)
-        title = {"countdown": "next", "start": "NOW", "end": "rest"}[ev.event]
-        self._label.content = f"## {title}: `{ev.cue.label}`  (type {ev.cue.motion.type}, {ev.cue.duration_s:.0f} s)"
-        self._progress.value = 100.0 * (ev.cue.index + (ev.event == "end")) / n
+        self._label.content = self.cue_text(ev)
+        self._progress.value = 100.0 * self.done_fraction(ev)
         if ev.event == "countdown":
             self._frame()
+
+    def cue_text(self, ev: ScheduledCue) -> str:
+        """The page's heading (markdown) for cue event ``ev``."""
+        title = {"countdown": "next", "start": "NOW", "end": "rest"}[ev.event]
+        return f"## {title}: `{ev.cue.label}`  (type {ev.cue.motion.type}, {ev.cue.duration_s:.0f} s)"
+
+    def done_fraction(self, ev: ScheduledCue) -> float:
+        """Share of the protocol's cues done at event ``ev``, in [0, 1] (the progress bar)."""
+        return min((ev.cue.index + (ev.event == "end")) / len(self.protocol.cues), 1.0)
 
     def update(self, t_ns: int) -> None:
         """Animate the box and the countdown for capture time ``t_ns``."""

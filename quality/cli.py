@@ -9,6 +9,7 @@ import argparse
 import logging
 
 from cchp.core.commands import CommandTree, add_out, deprecation_notice
+from collect.cli_rig import add_rig_options
 from cchp.core.errors import DataError, UsageError
 
 from quality.config import NAN_POLICIES, ORIGINS, FeatureConfig, VetConfig
@@ -131,7 +132,7 @@ def _new_user(args: argparse.Namespace) -> int:
     from collect.protocol import Protocol
     from quality.context import ContextConfig, new_user_protocol, run_new_user
 
-    t0 = time.perf_counter()
+    t0, started = time.perf_counter(), time.monotonic()
     protocol = Protocol.load(args.protocol) if args.protocol else None
     if args.write_protocol:
         if isinstance(args.write_protocol, str):  # the old spelling --write-protocol FILE
@@ -146,6 +147,10 @@ def _new_user(args: argparse.Namespace) -> int:
         return 0
     if not args.out:
         raise UsageError("-o/--out CONTEXT_DIR is required (where the context data set goes)")
+    if args.live:
+        return _new_user_live(args, protocol, started)
+    if args.speed != 1.0 or args.recording_out:
+        raise UsageError("--speed and --recording-out go with --live")
     if bool(args.recording) == bool(args.simulate):
         raise UsageError("choose the source: --simulate (a simulated user) or --recording FILE.mcap")
     logging.getLogger("be.kuleuven.dtai.distance").setLevel(logging.WARNING)
@@ -171,11 +176,107 @@ def _new_user(args: argparse.Namespace) -> int:
     return 0
 
 
+def _live_rig(args: argparse.Namespace, protocol):
+    """The cameras the rig options name, or the simulated rig (a simulated user before two cameras)."""
+    if not args.simulate:
+        if args.speed != 1.0:
+            raise UsageError("--speed runs the simulated cameras' clock faster: it goes with --simulate")
+        missing = [o for o, v in (("--cam0", args.cam0), ("--cam1", args.cam1), ("--calibration", args.calibration))
+                   if not v]
+        if missing:
+            raise UsageError(f"--live needs {', '.join(missing)} (the two cameras and their calibration), "
+                             f"or --simulate for a simulated user")
+        from collect import open_rig
+
+        return open_rig(args), 1.0
+    if args.cam0 or args.cam1 or args.calibration:
+        raise UsageError("--simulate uses the simulated rig: drop --cam0/--cam1/--calibration")
+    if not 0 < args.speed <= 20:
+        raise UsageError(f"--speed must be in (0, 20], got {args.speed:g}")
+    from dataclasses import replace
+
+    from collect import sample_users, simulated_rig
+
+    spec = sample_users(1, seed=args.sim_seed, n_inconsistent=1 if args.sim_inconsistent else 0)[0]
+    spec = replace(spec, id=args.user or "NEW01", **({"family": args.sim_family} if args.sim_family else {}))
+    improvise = _int_list(args.sim_improvise, "--sim-improvise") if args.sim_improvise else ()
+    return simulated_rig(spec, protocol, speed=args.speed, seed=args.sim_seed, improvise=improvise), args.speed
+
+
+def _new_user_live(args: argparse.Namespace, protocol, started: float) -> int:
+    """``--live``: one sitting on the cameras (or the simulated rig): cue page, clips vetted as they come,
+    redo cues in the same session, one raw MCAP, the context written at the end."""
+    import threading
+    from pathlib import Path
+
+    from cchp.core.console import emit, json_event, log
+    from collect import RecorderConfig, status_printer, stop_on_signals
+    from quality.context import new_user_protocol
+    from quality.live_run import SESSION_MCAP, check_live_out, no_context, run_live, status_fields, status_text
+    from quality.live_session import LiveConfig
+
+    if args.recording:
+        raise UsageError("--live records the session itself: drop --recording (or drop --live to read one)")
+    if args.max_attempts < 1:
+        raise UsageError("--max-attempts must be >= 1")
+    out = Path(args.out)
+    recording = Path(args.recording_out) if args.recording_out else out / SESSION_MCAP
+    check_live_out(out, recording)
+    protocol = protocol or new_user_protocol(seed=args.seed)
+    rig, speed = _live_rig(args, protocol)
+    user = args.user or ("NEW01" if args.simulate else None)
+    if not user:
+        raise UsageError("--live needs --user ID (the new user's id, written into the recording and the context)")
+    logging.getLogger("be.kuleuven.dtai.distance").setLevel(logging.WARNING)
+    lock = threading.Lock()
+
+    def event(name: str, fields: dict) -> None:
+        if args.json:
+            with lock:
+                json_event(name, fields)
+
+    printer = status_printer(lambda pair: status_text(*pair)) if not args.json else None
+
+    def status(pair) -> None:
+        if args.json:
+            event("status", status_fields(*pair))
+        else:
+            printer(pair)
+
+    cfg = LiveConfig(budget_s=args.budget_s, max_attempts=args.max_attempts, vet=_vet_config(args))
+    rec_cfg = RecorderConfig(user, args.handler, synthetic=bool(args.simulate))
+    with stop_on_signals("the session (the context is written from the clips that passed)") as stop:
+        result = run_live(rig, protocol, user, out, recording, rec_cfg, cfg, event, status, stop,
+                          None if args.no_page else (args.host, args.port), started, speed,
+                          log=log if not args.json else (lambda s: None))
+    if args.json:
+        json_event("summary", result)
+    else:
+        emit(result, False, _live_text)
+    no_context(result, out)
+    return 0
+
+
+def _live_text(r: dict) -> str:
+    lines = [f"{r['user']}: {r['clips_kept']} clips kept, {r['clips_redone']} redone, {r['clips_rejected']} rejected"
+             + (f", {r['clips_waiting']} waiting for a second clip" if r["clips_waiting"] else "")
+             + (f", {r['clips_not_performed']} not performed" if r["clips_not_performed"] else "")
+             + f"; {r['total_s']:.0f} s in all ({r['stop_reason']})",
+             f"context -> {r['context']} (vetting {r['status']}, p = {r['p_value']:.3g})" if r["context"]
+             else "no context written", f"session recording -> {r['recording']}"]
+    if r["cut_short"]:
+        lines.append(f"cut short (not kept): {', '.join(str(c['session_cue']) for c in r['cut_short'])}")
+    return "\n".join(lines)
+
+
 def _add_new_user(tree: CommandTree) -> None:
     p = tree.command("new-user", _new_user, group="context",
                      help="five-minute context of a new user: short cued protocol, immediate vetting, redo, "
                           "context data set",
-                     example="cchp context new-user --simulate -o ctx/NEW01\n"
+                     example="cchp context new-user --live --cam0 0 --cam1 1 --calibration calib.json "
+                             "--user NEW01 -o ctx/NEW01\n"
+                             "cchp context new-user --live --simulate --speed 4 -o ctx/SIM01\n"
+                             "cchp context new-user --simulate -o ctx/NEW01\n"
                              "cchp context new-user --write-protocol -o new-user.json\n"
                              "cchp context new-user --recording NEW01.mcap --recording redo.mcap -o ctx/NEW01")
     add_out(p, "context folder to write (a clip data set: manifest.json, clips/, vetting.json); with "
@@ -196,6 +297,24 @@ def _add_new_user(tree: CommandTree) -> None:
                    help="only write the new-user protocol to -o FILE and exit")
     p.add_argument("--budget-s", type=float, default=300.0, help="session time budget in s (default 300)")
     p.add_argument("--max-rounds", type=int, default=2, help="redo rounds at most (simulated source)")
+    g = p.add_argument_group("live session (--live)")
+    g.add_argument("--live", action="store_true",
+                   help="one sitting on two cameras (or --simulate): cue page, clips vetted as each cue ends, "
+                        "redo cues in the same session, the raw session MCAP kept beside the context")
+    add_rig_options(g, cameras_required=False)
+    g.add_argument("--handler", default="none", help="handler id for the recording's metadata (default none)")
+    g.add_argument("--recording-out", help=f"the raw session MCAP (default OUT/session.mcap; never overwritten)")
+    g.add_argument("--max-attempts", type=int, default=3,
+                   help="performances of one cue at most, the first included (default 3)")
+    g.add_argument("--host", default="127.0.0.1", help="cue page address (default 127.0.0.1)")
+    g.add_argument("--port", type=int, default=8090, help="cue page port (default 8090)")
+    g.add_argument("--no-page", action="store_true", help="no cue page (the status line and --json events only)")
+    g.add_argument("--speed", type=float, default=1.0,
+                   help="with --simulate: the simulated cameras' clock against real time (default 1; e.g. 2 "
+                        "runs the sitting in half the time, cues and budget included)")
+    g.add_argument("--sim-improvise", metavar="CUES",
+                   help="with --simulate: comma-separated cue indices the simulated user performs with an "
+                        "improvised mapping (inconsistent clips, to see redos)")
     add_vet_options(p)
 
 
