@@ -68,7 +68,10 @@ class UdpRobot:
         self._tx.send(twist_base, capture_ns, flags)
 
     def stop(self, flags: frozenset[str]) -> None:
-        self._tx.stop(time.time_ns())
+        """Three zero-twist datagrams flagged ``stop`` and why (``flags``; a datagram may be lost)."""
+        now = time.time_ns()
+        for _ in range(3):
+            self._tx.send(ZERO, now, frozenset(flags) | {"stop"})
 
     def state_messages(self, t_ns: int) -> list[tuple[str, str, dict]]:
         return []

@@ -37,17 +37,20 @@ def _hand(n: int) -> np.ndarray:
 
 @dataclass
 class Scene:
-    """The rendered scene: video paths (cam0, cam1), the saved calibration, the hand (N, 21, 3) m world, and
-    OpenPose folders: ``openpose`` the hand in every frame, ``openpose_lost`` the hand until ``LOST_AT``."""
+    """The rendered scene: video paths (cam0, cam1), the saved calibration (and ``calib``, the object), the
+    hand (N, 21, 3) m world, and OpenPose folders: ``openpose`` the hand in every frame, ``openpose_lost`` the
+    hand until frame ``lost_at``."""
 
     videos: tuple[Path, Path]
     calibration: Path
     hand: np.ndarray
     openpose: tuple[Path, Path]
     openpose_lost: tuple[Path, Path]
+    calib: object = CALIB
+    lost_at: int = 36
 
 
-LOST_AT = 36  # the hand leaves the cameras' view at this frame (openpose_lost)
+LOST_AT = Scene.lost_at  # the hand leaves the cameras' view at this frame (openpose_lost)
 
 
 def _write_openpose(folder: Path, hand: np.ndarray, until: int) -> tuple[Path, Path]:
