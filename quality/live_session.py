@@ -187,7 +187,7 @@ class LiveNewUser:
         elif ev.event == "end":
             self.schedule.hold()  # released once this clip is judged
             self._to_cut.append((i, self._starts.get(i, ev.t_ns - int(ev.cue.duration_s * 1e9)), ev.t_ns))
-        self.events("cue", {"event": ev.event, "cue": i, "label": ev.cue.label, "redo_of": self.redo_of.get(i),
+        self.events("cue", {"phase": ev.event, "cue": i, "label": ev.cue.label, "redo_of": self.redo_of.get(i),
                             "t_s": self.session_s(ev.t_ns)})
         if self.page is not None:
             self.page.on_event(ev)
@@ -227,6 +227,7 @@ class LiveNewUser:
         while True:
             job = self._jobs.get()
             if job is None:
+                self._jobs.task_done()
                 return
             try:
                 self._judge(*job)
@@ -234,6 +235,11 @@ class LiveNewUser:
                 self.error = self.error or e
             finally:
                 self.schedule.release()
+                self._jobs.task_done()
+
+    def wait_judged(self) -> None:
+        """Wait until every clip cut so far has its verdict (and its redo cue, if any, is scheduled)."""
+        self._jobs.join()
 
     def _judge(self, i: int, rc: RecordedClip) -> None:
         """Take session cue ``i``'s clip, vet the user's clips so far, give verdicts, cue redos."""
