@@ -19,10 +19,10 @@ Table I metrics (translational RMSE cm/s, mean rotational error deg/s):
   the best ridge strength of ``--lambdas`` chosen on these very clips (over all users; the families are
   shown at that strength).
 
-The generator's truth is used only where it exists: a data set written by ``cchp datasets synth-truth``
-carries each clip's own-or-improvised flag (``synthetic_own_style``) and each user's ``family``; for a
-data set derived from ``cchp datasets synth`` recordings, ``--seed`` (and ``--users``) re-run the
-generator to find them. With the truth, the improvised clips (performed with a random mapping, see
+The generator's truth is used only where it exists: a data set written straight from the simulation
+(``cchp datasets synth --clips-out``) carries each clip's own-or-improvised flag (``synthetic_own_style``)
+and each user's ``family``; for a data set derived from ``cchp datasets synth`` recordings, ``--seed``
+(and ``--users``) re-run the generator to find them. With the truth, the improvised clips (performed with a random mapping, see
 ``bench_floor.py``) are left out of the ridge's fit and scored at zero twist, their best answer (a second
 advantage). Without it (a lab's own data, or no ``--seed``), every clip is fitted and scored alike and
 there is one group, ``all``.
@@ -187,7 +187,9 @@ def style_truth(ds: ClipDataset, clips: list, seed: int | None, n_users: int) ->
         fams = {u: str(ds.users[u]["family"]) for u in users if "family" in ds.users.get(u, {})}
         return own, (fams if len(fams) == len(users) else {}), "the data set's own flags"
     if seed is None:
-        return None, {}, "none (every clip fitted and scored alike)"
+        hint = "; the users are synthetic: --seed re-runs the generator" if any(
+            str(ds.users.get(u, {}).get("synthetic")).lower() == "true" for u in users) else ""
+        return None, {}, f"none (every clip fitted and scored alike{hint})"
     from collect.synth.users import sample_users
 
     flags, cue = generator_truth(ds, clips, seed, n_users)
@@ -257,8 +259,8 @@ def report(res: dict, dataset: str, split: str) -> str:
     widths = [max(len(x[i]) for x in [head, *lines]) for i in range(len(head))]
     fmt = lambda cols: "  ".join(v.rjust(w) for v, w in zip(cols, widths))  # noqa: E731
     notes = [f"generator truth: {res['truth']}; cells (translational RMSE cm/s, mean rotational error deg/s)"]
-    notes += [f"ridge at {lab}: fitted on all but one of " + ", ".join(f"{u} ({n + 1} clips)" for u, n in few.items())
-              for lab, few in res["fewer_fitted"].items() if few]
+    notes += [f"ridge at {lab}: fitted on all but one of its clips for "
+              + ", ".join(f"{u} ({n + 1})" for u, n in few.items()) for lab, few in res["fewer_fitted"].items() if few]
     return "\n".join([f"New user on {dataset} (split {split}): models against the user's own ridge",
                       fmt(head), *(fmt(x) for x in lines), *notes])
 

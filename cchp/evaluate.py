@@ -268,9 +268,9 @@ def table_cells(result: dict, name: str) -> dict:
 def table_notes(result: dict) -> list[str]:
     """One line per New-user column whose users got fewer context clips than asked (all their other clips)."""
     heads = dict(table_columns(result))
-    return [f"{heads[s]}: " + ", ".join(f"{u} has {n} other clips" for u, n in fewer.items())
-            + ", all of them its context" for s, fewer in (result.get("context_fewer") or {}).items()
-            if fewer and s in heads]
+    return [f"{heads[s]}: users with fewer other clips have all of them as context: "
+            + ", ".join(f"{u} {n}" for u, n in fewer.items())
+            for s, fewer in (result.get("context_fewer") or {}).items() if fewer and s in heads]
 
 
 def table_text(result: dict) -> str:
@@ -445,7 +445,8 @@ def plot_new_user_contexts(result: dict, path) -> bool:
         ax.set_xticks(at, [row_label(r) for r in names], rotation=30, ha="right", fontsize=8)
         ax.set_ylabel(unit)
     axes[0].legend(fontsize=8)
-    fig.suptitle("New user, " + " and ".join(h.removeprefix("New user ") for _, h in cols) + " context clips")
+    sizes = [result["config"]["context_clips"], long["context_clips"]]
+    fig.suptitle(f"New user with {sizes[0]} and with {sizes[1]} context clips")
     fig.tight_layout()
     fig.savefig(path, dpi=120)
     plt.close(fig)

@@ -115,7 +115,7 @@ def test_runs_on_a_data_set_without_generator_truth(plain_set, capsys):
     assert by_size["32"]["ridge"] != by_size["2"]["ridge"]
     assert bench_context.main(args[:-1]) == 0
     text = capsys.readouterr().out
-    assert "user ridge" in text and "generator truth: none" in text and "U01 (6 clips)" in text
+    assert "user ridge" in text and "generator truth: none" in text and "U01 (6)" in text
 
 
 def test_families_and_improvised_clips_come_from_the_data_sets_truth(plain_set, tmp_path, capsys):
@@ -140,14 +140,14 @@ def test_families_and_improvised_clips_come_from_the_data_sets_truth(plain_set, 
     mine = [c for c in clips if c.user == "U02"]
     uc = bench_context.user_clips(mine, {c.id: c.extra["synthetic_own_style"] for c in mine}, ds.rate_hz)
     y = np.asarray(mine[5].y, np.float64)
-    assert len(uc.feats) == 5 and uc.zero == pytest.approx([(y[:, :3] ** 2).sum(), np.linalg.norm(y[:, 3:], axis=1).sum(),
-                                                            12])
+    zero = [(y[:, :3] ** 2).sum(), np.linalg.norm(y[:, 3:], axis=1).sum(), 12]
+    assert len(uc.feats) == 5 and uc.zero == pytest.approx(zero)
     per = res["per_user_ridge"]
     a = res["groups"]["all"]["2"]["ridge"]
     assert a["n_steps"] == 2 * 6 * 12  # improvised steps scored (at zero), each step once
     n = sum(per[u]["2"]["n_steps"] for u in per)
-    assert a["trans_rmse_cm_s"] == pytest.approx(np.sqrt(sum(per[u]["2"]["n_steps"] * per[u]["2"]["trans_rmse_cm_s"] ** 2
-                                                           for u in per) / n), rel=1e-9)
+    sq = sum(per[u]["2"]["n_steps"] * per[u]["2"]["trans_rmse_cm_s"] ** 2 for u in per)
+    assert a["trans_rmse_cm_s"] == pytest.approx(np.sqrt(sq / n), rel=1e-9)
 
 
 def test_a_split_without_new_users_is_one_line(plain_set, tmp_path, capsys):

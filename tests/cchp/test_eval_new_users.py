@@ -61,7 +61,7 @@ def test_both_new_user_sizes_are_in_the_table(ds, tmp_path):
     new = data.test_out[0].user
     assert five["new_user_long"]["context_clips"] == 32 and five["context_fewer"]["new_user_long"] == {new: 7}
     assert all(len(ctx) == 7 for _, _, ctx in case_map["new_user_long"])
-    assert f"New user (32): {new} has 7 other clips, all of them its context" in table_text(five)
+    assert f"New user (32): users with fewer other clips have all of them as context: {new} 7" in table_text(five)
     off, _, _ = run_table(models, data, EvalConfig(context_clips=2, long_context_clips=None), "toy", "toy")
     assert off["new_user_long"] is None and "New user (32)" not in table_markdown(off)
     assert not plot_new_user_contexts(off, tmp_path / "none.png")
