@@ -162,10 +162,14 @@ class CueDisplay:
         self.min_interval_ns = 40_000_000  # animate at 25 Hz at most
 
     def __enter__(self) -> "CueDisplay":
+        import contextlib
+        import sys
+
         import viser
 
         try:
-            self._server = viser.ViserServer(host=self.host, port=self.port, verbose=False)
+            with contextlib.redirect_stdout(sys.stderr):  # viser's banner: stdout is for results (--json lines)
+                self._server = viser.ViserServer(host=self.host, port=self.port, verbose=False)
         except OSError as e:
             raise DataError(f"cannot start the cue display on {self.host}:{self.port}: {e.strerror}") from e
         s = self._server

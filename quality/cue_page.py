@@ -73,7 +73,7 @@ class NewUserPage(CueDisplay):
         """The verdict table (``rows``: dicts with cue, label, attempts, verdict, reason) and the counts."""
         if self._server is None:
             return
-        self._counts.content = "  ·  ".join(f"**{k}** {v}" for k, v in counts.items())
+        self._counts.content = "  ·  ".join(f"**{k.replace('_', ' ')}** {v}" for k, v in counts.items())
         self._table.content = self.table_html(rows)
 
     def show_end(self, text: str) -> None:

@@ -46,7 +46,7 @@ def status_text(st, flow: LiveNewUser) -> str:
     left = flow.time_left(flow.pairs.t[-1]) if flow.pairs.t else None
     return (f"{st.elapsed_s:6.1f}s {fps} drops {st.drops} box {100 * f['box_rate']:3.0f}% "
             f"hand {100 * f['hand_rate']:3.0f}% lat {f['latency_ms']:3.0f}ms | {st.cue} | kept {c['kept']} "
-            f"redo {c['to redo']} waiting {c['waiting']} | left {clock_text(left) if left is not None else '-'}")
+            f"redo {c['to_redo']} waiting {c['waiting']} | left {clock_text(left) if left is not None else '-'}")
 
 
 def status_fields(st, flow: LiveNewUser) -> dict:

@@ -307,8 +307,8 @@ class LiveNewUser:
         n = {v: 0 for v in VERDICTS}
         for s in self.slots.values():
             n[s.verdict] += 1
-        return {"kept": n["kept"], "to redo": n["redo"], "waiting": n["waiting"], "to come": n["pending"],
-                "redone": len(self.redo_of)}
+        return {"kept": n["kept"], "to_redo": n["redo"], "waiting": n["waiting"], "to_come": n["pending"],
+                "redone": sum(p["session_cue"] in self.redo_of for p in self.performances)}
 
     # --- the end -------------------------------------------------------------------------------
     def finish(self, timeout_s: float = 30.0) -> None:
@@ -357,7 +357,7 @@ class LiveNewUser:
                 "stop_reason": stop_reason, "complete": complete,
                 "clips_kept": c["kept"], "clips_redone": c["redone"],
                 "clips_rejected": sum(s.verdict == "rejected" for s in self.slots.values()),
-                "clips_waiting": c["waiting"], "clips_not_performed": c["to come"],
+                "clips_waiting": c["waiting"], "clips_not_performed": c["to_come"],
                 "session_s": total, "total_s": total + time.monotonic() - self._last_pair_wall,
                 "startup_s": self.startup_s, "budget_s": self.cfg.budget_s,
                 "status": None if verdict is None else verdict.status,
