@@ -301,12 +301,14 @@ class _Session:
                 self.cue_sink(ev)
 
     def time_left_s(self) -> float | None:
-        """Capture time (s) left until the protocol's end (lead-in + cues + tail) or ``max_seconds``, the
-        sooner; None when neither limits the recording."""
+        """Capture time (s) left until the protocol's end (lead-in + cues, appended ones included, + tail) or
+        ``max_seconds``, the sooner; None when neither limits the recording."""
         elapsed = 0.0 if self.t0_ns is None else (self.last_pair_t - self.t0_ns) / 1e9
         limits = [] if self.cfg.max_seconds is None else [self.cfg.max_seconds]
-        if self.protocol is not None:
-            limits.append(self.cfg.lead_in_s + self.protocol.total_s + self.cfg.tail_s)
+        if self.schedule is not None:
+            end = self.schedule.end_ns
+            cues_s = self.cfg.lead_in_s + self.protocol.total_s if end is None else (end - self.t0_ns) / 1e9
+            limits.append(cues_s + self.cfg.tail_s)
         return max(min(limits) - elapsed, 0.0) if limits else None
 
     def protocol_done(self) -> bool:

@@ -85,10 +85,13 @@ def test_record_with_the_simulated_rig_and_a_cue_appended_while_it_runs(tmp_path
         if ev.event == "end" and ev.cue.index == 0:
             sched.append(CueSpec(2, "tz+", 0.6, 0.2))
 
+    ends = []  # capture time at which the recording will end, as the status line counts down to it
     s = record(tmp_path / "s.mcap", rig.sources, rig.calibration, rig.box_model, rig.detector, p,
-               RecorderConfig("NEW01", "none", synthetic=True, lead_in_s=0.2, tail_s=0.2), cue_sink=sink,
-               schedule=sched)
+               RecorderConfig("NEW01", "none", synthetic=True, lead_in_s=0.2, tail_s=0.2, status_interval_s=0.02),
+               cue_sink=sink, schedule=sched, status=lambda st: ends.append(st.elapsed_s + st.time_left_s))
     assert s.stop_reason == "protocol finished" and s.cues_written == 9
+    assert ends[0] == pytest.approx(0.2 + 2 * 1.0 + 0.2, abs=0.01)
+    assert any(e == pytest.approx(0.2 + 3 * 1.0 + 0.2, abs=0.01) for e in ends)  # the appended cue counted
     rec = open_recording(s.path)
     cues = [(c.index, c.event) for c in read_cues(rec)]
     assert cues[-3:] == [(2, "countdown"), (2, "start"), (2, "end")]
