@@ -206,6 +206,13 @@ class RecordingWriter:
         pub, log = self._times(publish_time_ns, log_time_ns)
         self._add(topic, schema_name, encode_message(message), pub, log)
 
+    def write_encoded(self, topic: str, schema_name: str, data: bytes, publish_time_ns: int,
+                      log_time_ns: int | None = None) -> None:
+        """:meth:`write` of a message already encoded (``data``: the bytes :func:`encode_message` gives for
+        it, or a fast path's same bytes), for writers that encode many messages at once."""
+        pub, log = self._times(publish_time_ns, log_time_ns)
+        self._add(topic, schema_name, data, pub, log)
+
     def _times(self, publish_time_ns: int, log_time_ns: int | None) -> tuple[int, int]:
         """Checked (publish, log) times; also brings the camera topics before the first message."""
         if self._closed:

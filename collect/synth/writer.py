@@ -19,8 +19,12 @@ and end record times) is the session's clock, not the wall clock.
 
 from __future__ import annotations
 
+import gc
 import json
+from collections.abc import Iterator
+from contextlib import contextmanager
 from pathlib import Path
+
 import numpy as np
 
 from collect import messages as msg
@@ -29,6 +33,7 @@ from collect import topics
 from collect.cue_display import cue_schedule
 from collect.recording import RecordingWriter
 from cchp.core.so3 import from_matrix
+from collect.synth import encode as enc
 from collect.synth.session import Session
 
 DETECTOR = "synthetic-openpose"
@@ -62,6 +67,19 @@ def session_metadata(s: Session, recording_id: str, generator: dict[str, str]) -
     return {"session": session, "synthetic": synthetic}
 
 
+@contextmanager
+def _gc_paused() -> Iterator[None]:
+    """The cyclic garbage collector off for a while: the bulk encoders build millions of small lists that
+    stay alive (none is garbage), and the collector would walk them again and again."""
+    was = gc.isenabled()
+    gc.disable()
+    try:
+        yield
+    finally:
+        if was:
+            gc.enable()
+
+
 class _Frames:
     """The session's arrays rounded once, in bulk, to what a detector reports (micrometres, millipixels,
     1e-4 confidences), and the per-frame writing of camera frames, frame pairs and ground truth."""
@@ -84,25 +102,47 @@ class _Frames:
         self.lost = [0] * len(self.cams)
         self.last_t = [0] * len(self.cams)
         self.box_was_valid = False
+        with _gc_paused():
+            self._encode_all()
+
+    def _encode_all(self) -> None:
+        """Every per-frame message's bytes, for all frames at once (:mod:`collect.synth.encode`)."""
+        s, cap = self.s, self.s.clock.capture_ns
+        self.topic_aruco = [topics.per_camera(topics.ARUCO, cam) for cam in self.cams]
+        self.topic_hand2d = [topics.per_camera(topics.HAND_2D, cam) for cam in self.cams]
+        self.aruco = [enc.aruco_json(cap[c], cam, self.ids, self.corners[c], s.marker_seen[c])
+                      for c, cam in enumerate(self.cams)]
+        self.hand2d = [enc.hand2d_json(cap[c], cam, self.uv[c], self.conf2d[c], DETECTOR)
+                       for c, cam in enumerate(self.cams)]
+        self.dropped = s.clock.dropped.tolist()
+        self.cap, self.recv = cap.tolist(), s.clock.receive_ns.tolist()
+        tr, k = s.track, np.flatnonzero(s.pairs)
+        self.pair_row = np.cumsum(s.pairs) - 1                   # frame -> its row among the pairs
+        self.box, self.box_pose, self.box_tf = enc.box_json(
+            self.pair_t[k], tr.position[k], tr.quat_xyzw[k], tr.valid[k], tr.n_markers[k], tr.reproj_px[k],
+            [tr.flags[i] for i in k.tolist()], self.viewer)
+        self.hand3d, self.scene = enc.hand3d_json(self.pair_t[k], self.xyz[k], self.conf3d[k], self.reproj[k],
+                                                  self.viewer)
+        t = s.clock.exposure_ns
+        self.truth_twist = enc.truth_twist_json(t, self.twist, s.box.position, self.q_box)
+        self.truth_hand = enc.truth_hand_json(t, self.truth)
+        self.exposure = t.tolist()
 
     def camera_frame(self, c: int, k: int) -> None:
         """ArUco corners and 2D hand of camera ``c`` at frame ``k`` (or nothing, when it dropped the frame)."""
-        s, w, cam = self.s, self.w, self.cams[c]
-        if s.clock.dropped[c, k]:
+        w, cam = self.w, self.cams[c]
+        if self.dropped[c][k]:
             self.lost[c] += 1
             return
-        t_c, t_r = int(s.clock.capture_ns[c, k]), int(s.clock.receive_ns[c, k])
+        t_c, t_r = self.cap[c][k], self.recv[c][k]
         if self.lost[c]:  # the recorder notices a drop at the camera's next delivered frame
             gap_ms = (t_c - self.last_t[c]) / 1e6
             w.write(topics.HEALTH, "cchp.Health",
                     msg.health_message(t_c, cam, "drop", self.lost[c], f"{gap_ms:.1f} ms gap"), t_c)
             self.lost[c] = 0
         self.last_t[c] = t_c
-        m = np.flatnonzero(s.marker_seen[c, k])
-        w.write(topics.per_camera(topics.ARUCO, cam), "cchp.ArucoDetections",
-                msg.aruco_message(t_c, cam, self.ids[m].tolist(), self.corners[c, k, m]), t_c, t_r)
-        w.write(topics.per_camera(topics.HAND_2D, cam), "cchp.HandKeypoints2D",
-                msg.hand2d_message(t_c, cam, self.uv[c, k], self.conf2d[c, k], DETECTOR), t_c, t_r)
+        w.write_encoded(self.topic_aruco[c], "cchp.ArucoDetections", self.aruco[c][k], t_c, t_r)
+        w.write_encoded(self.topic_hand2d[c], "cchp.HandKeypoints2D", self.hand2d[c][k], t_c, t_r)
 
     def cues_until(self, t_ns: int | None) -> None:
         """Cue events up to ``t_ns`` (all remaining ones for None)."""
@@ -113,27 +153,29 @@ class _Frames:
             self.next_cue += 1
 
     def pair(self, k: int) -> None:
-        """Box track and triangulated hand of frame pair ``k`` at its mean capture time."""
-        w, tr = self.w, self.s.track
+        """Box track and triangulated hand of frame pair ``k`` at its mean capture time
+        (``RecordingWriter.write_box`` and ``write_hand3d``)."""
+        w, tr, i = self.w, self.s.track, int(self.pair_row[k])
         t_p = int(self.pair_t[k])
         self.cues_until(t_p)
         ok = bool(tr.valid[k])
-        rp = None if not np.isfinite(tr.reproj_px[k]) else round(float(tr.reproj_px[k]), 4)
-        w.write_box(t_p, tr.position[k] if ok else None, tr.quat_xyzw[k] if ok else None, int(tr.n_markers[k]),
-                    rp, tr.flags[k], viz_topics=self.viewer)
+        w.write_encoded(topics.BOX_TRACK, "cchp.BoxTrack", self.box[i], t_p)
+        if self.box_pose[i] is not None:
+            w.write_encoded(topics.BOX_POSE, "foxglove.PoseInFrame", self.box_pose[i], t_p)
+            w.write_encoded(topics.TF, "foxglove.FrameTransform", self.box_tf[i], t_p)
         if self.box_was_valid and not ok:
             w.write(topics.HEALTH, "cchp.Health",
                     msg.health_message(t_p, "box", "tracking_lost", 1, ",".join(tr.flags[k])), t_p)
         self.box_was_valid = ok
-        w.write_hand3d(t_p, self.xyz[k], self.conf3d[k], self.reproj[k], scene=self.viewer)
+        w.write_encoded(topics.HAND_3D, "cchp.HandKeypoints3D", self.hand3d[i], t_p)
+        if self.viewer:
+            w.write_encoded(topics.HAND_SCENE, "foxglove.SceneUpdate", self.scene[i], t_p)
 
     def truth_frame(self, k: int) -> None:
         """True box twist and pose, and the true hand, at the exposure time of frame ``k``."""
-        s, w = self.s, self.w
-        t = int(s.clock.exposure_ns[k])
-        w.write(topics.TRUTH_TWIST, "cchp.TruthTwist",
-                msg.truth_twist_message(t, self.twist[k], s.box.position[k], self.q_box[k]), t)
-        w.write(topics.TRUTH_HAND, "cchp.TruthHand", msg.truth_hand_message(t, self.truth[k]), t)
+        t = self.exposure[k]
+        self.w.write_encoded(topics.TRUTH_TWIST, "cchp.TruthTwist", self.truth_twist[k], t)
+        self.w.write_encoded(topics.TRUTH_HAND, "cchp.TruthHand", self.truth_hand[k], t)
 
 
 def write_session(path: str | Path, s: Session, *, recording_id: str, generator: dict[str, str],
