@@ -142,8 +142,9 @@ def _live(args: argparse.Namespace) -> int:
             log(f"live page: {view.url}")
             views.append(view)
         stop = stack.enter_context(stop_on_signals("the live session (the robot is stopped first)"))
+        meta = {"checkpoint": str(args.checkpoint), "context": str(args.context or ""), "user": user}
         summary = run_live(args.out, rig, policy, robot, cfg, status=status, on_fault=on_fault, stop=stop,
-                           views=views)
+                           views=views, metadata=meta)
     if args.json:
         json_event("summary", summary.to_dict())
     else:

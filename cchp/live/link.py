@@ -71,6 +71,11 @@ class RobotLink:
                                        time.monotonic_ns())
             self._finished = True
 
+    @property
+    def finished(self) -> bool:
+        """True once :meth:`finish` ran (the run ended; nothing more is sent)."""
+        return self._finished
+
     def idle_ns(self, since_ns: int) -> int:
         """ns since the last send (or since ``since_ns`` before the first)."""
         last = self.last_sent_ns

@@ -61,15 +61,20 @@ class LiveLoop:
     ``world_to_base`` (3, 3) rotation; ``stop``: set to end the recording on a fault; ``on_fault(fault)``
     is told once; ``views``: ``view(pair, twist_world (6,), status)`` after each step; ``camera_rate``:
     the cameras' frame rate (Hz), checked against the model's at the first pair; ``keep_steps``: keep a
-    :class:`StepRecord` per step in ``steps`` (tests, the bench).
+    :class:`StepRecord` per step in ``steps`` (tests, the bench); ``metadata``: the recording's ``"live"``
+    metadata record (the model, the robot, the limits), written at the first pair; ``max_seconds``: the
+    pair this much capture time after the first is the last (the robot is stopped right after its twist).
     """
 
     def __init__(self, policy, link: RobotLink, world_to_base: np.ndarray, stop: threading.Event,
                  watchdog=None, on_fault: Callable[[Fault], None] | None = None, views: Sequence = (),
-                 camera_rate: Callable[[], float] | None = None, keep_steps: bool = False) -> None:
+                 camera_rate: Callable[[], float] | None = None, keep_steps: bool = False,
+                 metadata: dict[str, str] | None = None, max_seconds: float | None = None) -> None:
         self.policy, self.link, self.R = policy, link, np.asarray(world_to_base, dtype=np.float64)
         self.stop, self.watchdog, self.on_fault, self.views = stop, watchdog, on_fault, list(views)
-        self.camera_rate, self.keep_steps = camera_rate, keep_steps
+        self.camera_rate, self.keep_steps, self.metadata = camera_rate, keep_steps, dict(metadata or {})
+        self.max_ns = None if max_seconds is None else int(max_seconds * 1e9)
+        self.first_t_ns: int | None = None
         lim = policy.config
         self._lin, self._ang = lim.max_lin * _AT_LIMIT, lim.max_ang * _AT_LIMIT
         self.writer = None
@@ -86,6 +91,8 @@ class LiveLoop:
         entry_ns = time.monotonic_ns()
         if self.writer is None:
             self._check_rate()
+            writer.add_metadata("live", self.metadata)
+            self.first_t_ns = pair.t_ns
         self.writer = writer
         if self.watchdog is not None:
             self.watchdog.last_t_ns = pair.t_ns
@@ -95,6 +102,8 @@ class LiveLoop:
         self.n_hand += seen
         latency = self._step(pair, writer, entry_ns) if self.link.fault is None else None
         self.recent.append((bool(pair.box.valid), seen, latency))
+        if self.max_ns is not None and pair.t_ns - self.first_t_ns >= self.max_ns:
+            self.link.finish()  # the recorder ends after this pair: stop now, not after the file is finished
         self.take_up_fault()
 
     def _step(self, pair, writer, entry_ns: int) -> int | None:
@@ -107,6 +116,8 @@ class LiveLoop:
             sent = self.link.stop(fault)
         if self.link.fault is not None:  # this step stopped the robot (or a fault elsewhere came first)
             twist, base, flags = ZERO, ZERO, self.link.fault.flags
+        elif sent is None:  # the session ended (the link is finished): the robot is stopped
+            twist, base, flags = ZERO, ZERO, frozenset({"stop"})
         latency = None if sent is None else sent - pair.arrival_ns
         self.status, self.twist = status, twist
         now, seq = time.time_ns(), self.seq

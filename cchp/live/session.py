@@ -28,6 +28,8 @@ from cchp.live.watchdog import Watchdog
 
 #: the largest stall timeout: with it, the robot side is at zero within 0.25 s of the last twist
 MAX_STALL_S = 0.2
+#: a source's ``end_reason`` at a normal end (a replayed file or folder), not a fault
+SOURCE_ENDS = ("end of file", "end of folder")
 
 
 @dataclass(frozen=True)
@@ -99,13 +101,15 @@ def latency_figures(latencies_ns: Sequence[int]) -> dict:
 
 def run_live(out: str | Path, rig, policy, robot, config: LiveConfig, *,
              status: Callable[[LiveStatus], None] | None = None, on_fault: Callable[[Fault], None] | None = None,
-             stop: threading.Event | None = None, views: Sequence = (), keep_steps: bool = False) -> LiveSummary:
+             stop: threading.Event | None = None, views: Sequence = (), keep_steps: bool = False,
+             metadata: dict[str, str] | None = None) -> LiveSummary:
     """Run one session into the new MCAP file ``out`` (see the module docstring).
 
     ``rig``: what :func:`collect.open_rig` returns (calibration, box model, two unopened sources,
     detector); ``policy``: an :class:`cchp.policy.OnlinePolicy`; ``robot``: an open
     :class:`cchp.live.backends.RobotBackend`. ``status`` gets a :class:`LiveStatus` about every
     ``config.status_interval_s``; ``on_fault`` the first fault, once; setting ``stop`` ends the session.
+    The recording's ``"live"`` metadata record holds ``metadata`` (strings), the robot and the settings.
     """
     from collect import RecorderConfig, record
 
@@ -113,9 +117,17 @@ def run_live(out: str | Path, rig, policy, robot, config: LiveConfig, *,
     link = RobotLink(robot, config.stall_timeout_s)
     rec_cfg = RecorderConfig(config.user_id, config.handler_id, max_seconds=config.max_seconds,
                              status_interval_s=config.status_interval_s)
-    with Watchdog(link, config.stall_timeout_s, config.start_timeout_s) as dog:
+    def ending() -> bool:
+        return stop.is_set() or any(s.end_reason in SOURCE_ENDS for s in rig.sources)
+
+    with Watchdog(link, config.stall_timeout_s, config.start_timeout_s, ending) as dog:
+        meta = {"robot": robot.name, "model": str(getattr(policy.model, "name", "?")),
+                "max_linear_m_s": repr(policy.config.max_lin), "max_angular_rad_s": repr(policy.config.max_ang),
+                "world_yaw_deg": repr(config.world_yaw_deg), "stall_timeout_s": repr(config.stall_timeout_s),
+                **(metadata or {})}
         loop = LiveLoop(policy, link, config.world_to_base, stop, dog, on_fault, views,
-                        camera_rate=lambda: min(s.fps for s in rig.sources), keep_steps=keep_steps)
+                        camera_rate=lambda: min(s.fps for s in rig.sources), keep_steps=keep_steps, metadata=meta,
+                        max_seconds=config.max_seconds)
 
         def tick(rec_status) -> None:
             loop.take_up_fault()

@@ -50,6 +50,23 @@ def test_a_sim_run_records_hand_box_twists_and_the_arm_readable_by_open_recordin
     assert [m["seq"] for m in steps] == list(range(s.pairs))
     assert all(m["latency_ns"] > 0 and m["policy_status"] == "ok" for m in steps[1:])
     assert rec.metadata["session"]["handler_id"] == "live"
+    live = rec.metadata["live"]
+    assert live["robot"] == "sim" and live["model"] == "mc" and float(live["world_yaw_deg"]) == 90.0
+
+
+def test_a_live_recording_replays_through_cchp_run_to_the_twists_it_sent(make_rig, mc_checkpoint, tmp_path, capsys):
+    import json
+
+    from cchp.cli import main
+
+    out = tmp_path / "replay.mcap"
+    with SimRobot() as robot:
+        s = run_live(out, make_rig(), _policy(mc_checkpoint), robot, LiveConfig(**CALM), keep_steps=True)
+    assert s.fault is None
+    assert main(["run", "--checkpoint", str(mc_checkpoint), str(out), "--json"]) == 0
+    again = [json.loads(line) for line in capsys.readouterr().out.strip().splitlines()]
+    assert [r["t_ns"] for r in again] == [st.t_ns for st in s.loop.steps]
+    np.testing.assert_allclose([r["twist"] for r in again], np.stack([st.twist for st in s.loop.steps]), atol=1e-12)
 
 
 def test_a_udp_run_sends_one_datagram_per_pair_and_a_stop_at_the_end(make_rig, mc_checkpoint, arm, tmp_path):
@@ -59,9 +76,11 @@ def test_a_udp_run_sends_one_datagram_per_pair_and_a_stop_at_the_end(make_rig, m
         arm(twist, datagram)
         seen.append(datagram)
 
+    from cchp.safety import SafetyConfig
+
+    policy = OnlinePolicy(load_model(mc_checkpoint), safety=SafetyConfig(max_lin=0.05))
     with TwistReceiver(command) as rx, UdpRobot("127.0.0.1", rx.port, max_age_s=0.2) as robot:
-        s = run_live(tmp_path / "udp.mcap", make_rig(), _policy(mc_checkpoint), robot, LiveConfig(**CALM),
-                     keep_steps=True)
+        s = run_live(tmp_path / "udp.mcap", make_rig(), policy, robot, LiveConfig(**CALM), keep_steps=True)
         for _ in range(50):
             if rx.stats.received >= s.sent + 3:
                 break
@@ -77,6 +96,10 @@ def test_a_udp_run_sends_one_datagram_per_pair_and_a_stop_at_the_end(make_rig, m
     sent = np.array([d.twist for d in got[:-3]])
     np.testing.assert_allclose(sent, np.stack([st.twist for st in s.loop.steps]), atol=1e-6)  # yaw 0: base = world
     assert np.abs(sent).max() > 0.02 and arm.last() == (0.0,) * 6
+    speed = np.linalg.norm(sent[:, :3], axis=1)
+    assert speed.max() <= 0.05 + 1e-6  # float32 on the wire
+    limited = [d for d in got[:-3] if d.flags == {"limited"}]
+    assert limited and all(np.linalg.norm(d.twist[:3]) > 0.0499 for d in limited)
 
 
 def test_until_the_hand_is_seen_the_loop_sends_zero_twists_flagged_hand_lost(make_rig, mc_checkpoint, tmp_path):

@@ -42,6 +42,10 @@ def test_a_lost_hand_brakes_to_zero_within_a_quarter_second_and_ends_the_run(sce
     zero = arm.first_zero_after(gone.arrival_ns)
     assert zero is not None and zero - gone.arrival_ns <= QUARTER_S and arm.last() == (0.0,) * 6
     assert s.loop.steps[-1].flags == {"stop", "hand_lost"} and rx.stats.last.flags == {"stop", "hand_lost"}
+    braking = [st for st in s.loop.steps if gone.t_ns <= st.t_ns < s.loop.steps[-1].t_ns]
+    assert braking and all(st.flags == {"braking"} for st in braking)  # braked, then stopped
+    speeds = [np.linalg.norm(st.twist[:3]) for st in braking]
+    assert all(b <= a + 1e-12 for a, b in zip(speeds, speeds[1:]))
     assert s.pairs < 50  # ended at the fault, not at the end of the file (60 frames)
     (h,) = _live_faults(tmp_path / "lost.mcap")
     assert h["kind"] == "tracking_lost" and "hand_lost" in h["detail"]

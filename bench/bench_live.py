@@ -1,0 +1,141 @@
+"""The live loop's latency on a replay in real time: frame arrival -> twist sent (issue #12, goal p99 <= 10 ms).
+
+Renders the box moving before two 640x480 cameras (30 Hz video files), replays them as cameras
+(``realtime``: one reader thread each, frames no faster than 30 Hz), and runs ``cchp live``'s loop
+(:func:`cchp.live.run_live`) on them with a known moving hand (the synthetic detector projects it: the
+hand detector is excluded) and an untrained paper-sized CCHP with a six-clip context (or motion cloning),
+once to the UDP link (a reference receiver in this process) and once to the simulated Gen3.
+
+Timestamps are the loop's own (``time.monotonic_ns``): arrival of a pair's later frame (the camera reader
+thread), the loop being called by the recorder, and right after the send. Prints the load average, then
+per robot the p50 / p99 / max of arrival -> sent, and its two parts: the recorder's (ArUco markers of the
+later frame, pairing, box pose, triangulation, writing) and the loop's (policy, safety filter, send).
+
+    .venv/bin/python bench/bench_live.py [--seconds 6] [--model cchp|mc] [--robot udp sim]
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import tempfile
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+os.environ.setdefault("OMP_NUM_THREADS", "1")
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+
+import numpy as np  # noqa: E402
+
+RATE = 30.0
+
+
+@dataclass
+class Rig:
+    calibration: object
+    box_model: object
+    sources: tuple
+    detector: object
+
+
+def render(folder: Path, n: int):
+    """Video files of the box over n frames, the calibration, and a moving hand (n, 21, 3) m world."""
+    from cchp.core.so3 import exp_map
+    from collect.box import default_box
+    from collect.render import stereo_rig, write_videos
+
+    calib = stereo_rig(baseline_m=0.36, distance_m=0.8, height_m=0.4, target=(0.0, 0.0, 0.2))
+    box = default_box()
+    s = np.arange(n) / RATE
+    t = np.stack([0.05 * np.sin(s), 0.03 * np.sin(0.7 * s), 0.2 + 0 * s], axis=1)
+    R = np.stack([exp_map([0.3, 0.3 * np.sin(v), 0.2]) for v in s])
+    paths = write_videos(calib, box, R, t, folder, fps=RATE, supersample=1)
+    rng = np.random.default_rng(0)
+    base = rng.normal([-0.15, 0.0, 0.25], 0.04, (21, 3))
+    hand = base[None] + np.stack([0.05 * np.sin(np.pi * s), 0.02 * np.sin(2 * s), 0.03 * np.cos(np.pi * s)], 1)[:, None]
+    return calib, box, paths, hand
+
+
+def policy(kind: str):
+    """An untrained paper-sized CCHP with a context of six 5 s random-walk clips, or motion cloning."""
+    import torch
+
+    from cchp.contract import CONTEXT_CLIPS
+    from cchp.model import CCHP, MotionCloning, MotionCloningParams
+    from cchp.policy import OnlinePolicy
+
+    torch.set_num_threads(1)
+    if kind == "mc":
+        eye = tuple(map(tuple, np.eye(3)))
+        return OnlinePolicy(MotionCloning(MotionCloningParams(eye, 1.0, eye, 1.0)))
+    rng = np.random.default_rng(1)
+    walk = lambda n: (rng.normal([-0.15, 0, 0.25], 0.04, (1, 21, 3)) + np.cumsum(rng.normal(0, 0.002, (n, 1, 3)), 0))  # noqa: E731
+    ctx = [(walk(150).astype(np.float32), rng.normal(0, 0.1, (150, 6)).astype(np.float32)) for _ in range(CONTEXT_CLIPS)]
+    return OnlinePolicy(CCHP(), ctx)
+
+
+def run(robot_kind: str, scene, pol, out: Path, seconds: float):
+    from cchp.live import LiveConfig, SimRobot, UdpRobot, run_live
+    from cchp.robot.udp import TwistReceiver
+    from collect.cameras import VideoFileSource
+    from collect.detectors import SyntheticDetector
+
+    calib, box, paths, hand = scene
+    start = time.time_ns()
+    rig = Rig(calib, box, tuple(VideoFileSource(p, f"cam{i}", start_ns=start, realtime=True)
+                                for i, p in enumerate(paths)), SyntheticDetector(calib, hand, noise_px=0.5))
+    cfg = LiveConfig(stall_timeout_s=0.2, max_seconds=seconds)
+    pol.reset()
+    cpu0 = time.process_time()
+    if robot_kind == "udp":
+        with TwistReceiver(lambda twist, d: None) as rx, UdpRobot("127.0.0.1", rx.port, max_age_s=0.2) as robot:
+            s = run_live(out, rig, pol, robot, cfg, keep_steps=True)
+    else:
+        with SimRobot() as robot:
+            s = run_live(out, rig, pol, robot, cfg, keep_steps=True)
+    return s, time.process_time() - cpu0
+
+
+def report(robot_kind: str, s, cpu_s: float) -> None:
+    steps = [st for st in s.loop.steps if st.sent_ns is not None]
+    ms = lambda a: np.asarray(a, dtype=np.float64) / 1e6  # noqa: E731
+    total = ms([st.sent_ns - st.arrival_ns for st in steps])
+    rec = ms([st.entry_ns - st.arrival_ns for st in steps])
+    loop = ms([st.sent_ns - st.entry_ns for st in steps])
+
+    def fig(a) -> str:
+        return f"p50 {np.percentile(a, 50):5.2f}  p99 {np.percentile(a, 99):6.2f}  max {a.max():6.2f} ms"
+
+    drops = sum(v for k, v in s.recording["health"].items() if k.endswith(".drop"))
+    print(f"{robot_kind}: {len(steps)} twists sent of {s.pairs} pairs in {s.duration_s:.1f} s, {drops} frames dropped, "
+          f"{1000 * cpu_s / max(s.pairs, 1):.1f} ms process CPU per pair (readers included), "
+          f"fault: {f'{s.fault.kind} ({s.fault.reason})' if s.fault else 'none'}")
+    print(f"  arrival -> sent      {fig(total)}   (goal p99 <= 10 ms)")
+    print(f"    recorder's part    {fig(rec)}   (ArUco of the later frame, pairing, box pose, triangulation, writing)")
+    print(f"    loop's part        {fig(loop)}   (policy + safety filter + send)")
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--seconds", type=float, default=6.0, help="capture time per run (s)")
+    ap.add_argument("--model", choices=("cchp", "mc"), default="cchp")
+    ap.add_argument("--robot", nargs="+", choices=("udp", "sim"), default=["udp", "sim"])
+    args = ap.parse_args()
+    if not 1.0 <= args.seconds <= 60.0:
+        ap.error("--seconds must be in [1, 60]")
+    print("load average (1, 5, 15 min): {:.2f} {:.2f} {:.2f}".format(*os.getloadavg()), flush=True)
+    with tempfile.TemporaryDirectory(prefix="bench-live-") as d:
+        t0 = time.perf_counter()
+        scene = render(Path(d), int(args.seconds * RATE) + 15)
+        pol = policy(args.model)
+        print(f"rendered {len(scene[3])} frames per camera (640x480) and built the {args.model} policy in "
+              f"{time.perf_counter() - t0:.1f} s", flush=True)
+        for k in args.robot:
+            s, cpu = run(k, scene, pol, Path(d) / f"{k}.mcap", args.seconds)
+            report(k, s, cpu)
+    print("load average (1, 5, 15 min): {:.2f} {:.2f} {:.2f}".format(*os.getloadavg()))
+
+
+if __name__ == "__main__":
+    main()
