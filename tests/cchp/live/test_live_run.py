@@ -119,3 +119,22 @@ def test_the_config_refuses_a_stall_timeout_the_quarter_second_cannot_hold():
     for bad in (0.0, 0.25, float("nan")):
         with pytest.raises(DataError, match="stall timeout"):
             LiveConfig(stall_timeout_s=bad)
+
+
+@pytest.mark.parametrize("how", ["max_seconds", "stop"])
+def test_a_time_limit_or_a_stop_ends_the_session_with_the_robot_stopped(make_rig, mc_checkpoint, tmp_path, how):
+    import threading
+
+    stop = threading.Event()
+    cfg = LiveConfig(max_seconds=1.0 if how == "max_seconds" else None, **CALM)
+    with SimRobot() as robot:
+        if how == "stop":
+            threading.Timer(1.0, stop.set).start()  # what the first Ctrl-C or SIGTERM does
+        s = run_live(tmp_path / f"{how}.mcap", make_rig(), _policy(mc_checkpoint), robot, cfg, stop=stop,
+                     keep_steps=True)
+        log = list(robot.log)
+    assert s.fault is None and s.stop_reason == {"max_seconds": "max_seconds reached", "stop": "stopped"}[how]
+    assert 20 <= s.sent < 50 and any(tw.any() for _, tw in log)
+    last_sent = max(st.sent_ns for st in s.loop.steps if st.sent_ns is not None)
+    zero = next(t for t, tw in log if t >= last_sent and not tw.any())
+    assert zero - last_sent <= 250_000_000 and not log[-1][1].any()
