@@ -4,13 +4,15 @@ Any thread may stop the link (the loop on a lost hand or a policy error, the
 watchdog on a stalled camera); once stopped, it sends nothing more. A send that
 comes more than the stall timeout after the previous one is refused as a
 stalled camera instead: the receiver's deadman (the same timeout, carried in
-each datagram) has stopped the arm by then, and a resumed twist would be a jump.
+each datagram) has stopped the arm by then, and a resumed twist would be a jump
+(unless the session is ending anyway: then the link just finishes).
 """
 
 from __future__ import annotations
 
 import threading
 import time
+from collections.abc import Callable
 from dataclasses import replace
 
 from cchp.live.faults import Fault
@@ -18,12 +20,14 @@ from cchp.live.faults import Fault
 
 class RobotLink:
     """Wraps a robot backend (:class:`cchp.live.backends.RobotBackend`); ``stall_s``: the largest gap between
-    two sends (s). ``fault`` is the first fault (None while running); ``last_sent_ns`` the monotonic time of
-    the last send (None before the first)."""
+    two sends (s); ``ending()``: True once the session is ending anyway (a replayed file ended, Ctrl-C), when
+    a long gap is its end, not a fault. ``fault`` is the first fault (None while running); ``last_sent_ns``
+    the monotonic time of the last send (None before the first)."""
 
-    def __init__(self, robot, stall_s: float) -> None:
+    def __init__(self, robot, stall_s: float, ending: Callable[[], bool] = lambda: False) -> None:
         self.robot = robot
         self.stall_ns = int(stall_s * 1e9)
+        self.ending = ending
         self.fault: Fault | None = None
         self.last_sent_ns: int | None = None
         self.sent = 0
@@ -38,6 +42,9 @@ class RobotLink:
                 return None
             now = time.monotonic_ns()
             if self.last_sent_ns is not None and now - self.last_sent_ns > self.stall_ns:
+                if self.ending():
+                    self._finish_locked()
+                    return None
                 gap = (now - self.last_sent_ns) / 1e9
                 self._stop(Fault("camera_stalled", f"{gap:.3f} s between two frame pairs (stall timeout "
                                                    f"{self.stall_ns / 1e9:.3f} s)", int(capture_ns), now))
@@ -64,12 +71,14 @@ class RobotLink:
         """The end of the run (any end): a stop is sent unless a fault already sent one (a stop that cannot
         be sent becomes a ``robot_error`` fault: the receiver's deadman stops the arm). Idempotent."""
         with self._lock:
-            if self.fault is None and not self._finished:
-                err = self._stop_robot(frozenset({"stop"}))
-                if err is not None:
-                    self.fault = Fault("robot_error", f"sending the final stop failed ({err})", 0,
-                                       time.monotonic_ns())
-            self._finished = True
+            self._finish_locked()
+
+    def _finish_locked(self) -> None:
+        if self.fault is None and not self._finished:
+            err = self._stop_robot(frozenset({"stop"}))
+            if err is not None:
+                self.fault = Fault("robot_error", f"sending the final stop failed ({err})", 0, time.monotonic_ns())
+        self._finished = True
 
     @property
     def finished(self) -> bool:

@@ -120,20 +120,25 @@ class LiveLoop:
             twist, base, flags = ZERO, ZERO, frozenset({"stop"})
         latency = None if sent is None else sent - pair.arrival_ns
         self.status, self.twist = status, twist
-        now, seq = time.time_ns(), self.seq
-        self.seq += 1
-        writer.write(TWIST, "cchp.Twist", twist_message(pair.t_ns, twist, "world"), pair.t_ns, now)
-        writer.write(TWIST_BASE, "cchp.Twist", twist_message(pair.t_ns, base, "base_link"), pair.t_ns, now)
-        writer.write(STEP, "cchp.LiveStep", step_message(pair.t_ns, seq, status, flags, latency), pair.t_ns, now)
+        self._record(writer, pair.t_ns, twist, base, status, flags, latency)
         if sent is not None:
             self.latencies_ns.append(latency)
-            for topic, schema, msg in self.link.robot.state_messages(pair.t_ns):
-                writer.write(topic, schema, msg, pair.t_ns, now)
         if self.keep_steps:
             self.steps.append(StepRecord(pair.t_ns, pair.arrival_ns, entry_ns, sent, status, frozenset(flags), twist))
         for view in self.views:
             view(pair, twist, status)
         return latency
+
+    def _record(self, writer, t_ns: int, twist, base, status: str, flags, latency: int | None) -> None:
+        """The step's messages (and, when a twist was sent, the robot's state) into the recording."""
+        now, seq = time.time_ns(), self.seq
+        self.seq += 1
+        writer.write(TWIST, "cchp.Twist", twist_message(t_ns, twist, "world"), t_ns, now)
+        writer.write(TWIST_BASE, "cchp.Twist", twist_message(t_ns, base, "base_link"), t_ns, now)
+        writer.write(STEP, "cchp.LiveStep", step_message(t_ns, seq, status, flags, latency), t_ns, now)
+        if latency is not None:
+            for topic, schema, msg in self.link.robot.state_messages(t_ns):
+                writer.write(topic, schema, msg, t_ns, now)
 
     def _policy(self, pair) -> tuple[np.ndarray, str, Fault | None]:
         """(safe twist (6,) world, policy status, the fault this step found or None)."""

@@ -99,6 +99,14 @@ def latency_figures(latencies_ns: Sequence[int]) -> dict:
             "n": int(ms.size)}
 
 
+def _metadata(robot, policy, config: LiveConfig, extra: dict[str, str] | None) -> dict[str, str]:
+    """The recording's ``"live"`` metadata record: the robot, the model, the limits and settings, ``extra``."""
+    return {"robot": robot.name, "model": str(getattr(policy.model, "name", "?")),
+            "max_linear_m_s": repr(policy.config.max_lin), "max_angular_rad_s": repr(policy.config.max_ang),
+            "world_yaw_deg": repr(config.world_yaw_deg), "stall_timeout_s": repr(config.stall_timeout_s),
+            **(extra or {})}
+
+
 def run_live(out: str | Path, rig, policy, robot, config: LiveConfig, *,
              status: Callable[[LiveStatus], None] | None = None, on_fault: Callable[[Fault], None] | None = None,
              stop: threading.Event | None = None, views: Sequence = (), keep_steps: bool = False,
@@ -114,20 +122,14 @@ def run_live(out: str | Path, rig, policy, robot, config: LiveConfig, *,
     from collect import RecorderConfig, record
 
     stop = stop or threading.Event()
-    link = RobotLink(robot, config.stall_timeout_s)
+    link = RobotLink(robot, config.stall_timeout_s,
+                     ending=lambda: stop.is_set() or any(s.end_reason in SOURCE_ENDS for s in rig.sources))
     rec_cfg = RecorderConfig(config.user_id, config.handler_id, max_seconds=config.max_seconds,
                              status_interval_s=config.status_interval_s)
-    def ending() -> bool:
-        return stop.is_set() or any(s.end_reason in SOURCE_ENDS for s in rig.sources)
-
-    with Watchdog(link, config.stall_timeout_s, config.start_timeout_s, ending) as dog:
-        meta = {"robot": robot.name, "model": str(getattr(policy.model, "name", "?")),
-                "max_linear_m_s": repr(policy.config.max_lin), "max_angular_rad_s": repr(policy.config.max_ang),
-                "world_yaw_deg": repr(config.world_yaw_deg), "stall_timeout_s": repr(config.stall_timeout_s),
-                **(metadata or {})}
+    with Watchdog(link, config.stall_timeout_s, config.start_timeout_s) as dog:
         loop = LiveLoop(policy, link, config.world_to_base, stop, dog, on_fault, views,
-                        camera_rate=lambda: min(s.fps for s in rig.sources), keep_steps=keep_steps, metadata=meta,
-                        max_seconds=config.max_seconds)
+                        camera_rate=lambda: min(s.fps for s in rig.sources), keep_steps=keep_steps,
+                        metadata=_metadata(robot, policy, config, metadata), max_seconds=config.max_seconds)
 
         def tick(rec_status) -> None:
             loop.take_up_fault()

@@ -5,9 +5,9 @@ notice it; the watchdog does. It polls the :class:`cchp.live.link.RobotLink`
 every ``poll_s``: more than ``stall_s`` since the last send (or ``start_s``
 since the watchdog started, before the first) is a ``camera_stalled`` fault,
 and the link sends the stop at once. The main thread then finishes the
-recording. When ``ending()`` says the session is ending anyway (a replayed
-file ended, Ctrl-C), the watchdog finishes the link instead (a stop, no
-fault): finishing the file may take longer than the stall timeout. Should the main thread not take up the fault within ``grace_s``
+recording. When the link's ``ending()`` says the session is ending anyway (a
+replayed file ended, Ctrl-C), the watchdog finishes the link instead (a stop,
+no fault): finishing the file may take longer than the stall timeout. Should the main thread not take up the fault within ``grace_s``
 (a loop stuck inside a call), the watchdog interrupts it as Ctrl-C would, so
 the recording is still finished.
 """
@@ -17,7 +17,6 @@ from __future__ import annotations
 import _thread
 import threading
 import time
-from collections.abc import Callable
 
 from cchp.live.faults import Fault
 from cchp.live.link import RobotLink
@@ -27,9 +26,9 @@ class Watchdog:
     """Context manager running the watchdog thread over ``link``; :meth:`acknowledge` is the main thread
     saying it has taken up the fault (and is finishing)."""
 
-    def __init__(self, link: RobotLink, stall_s: float, start_s: float, ending: Callable[[], bool] = lambda: False,
-                 poll_s: float = 0.005, grace_s: float = 10.0) -> None:
-        self.link, self.stall_ns, self.start_ns, self.ending = link, int(stall_s * 1e9), int(start_s * 1e9), ending
+    def __init__(self, link: RobotLink, stall_s: float, start_s: float, poll_s: float = 0.005,
+                 grace_s: float = 10.0) -> None:
+        self.link, self.stall_ns, self.start_ns = link, int(stall_s * 1e9), int(start_s * 1e9)
         self.poll_s, self.grace_s = poll_s, grace_s
         self.last_t_ns = 0  # capture time of the last pair the loop saw (set by the loop)
         self._stop = threading.Event()
@@ -58,7 +57,7 @@ class Watchdog:
                 return
             limit = self.start_ns if self.link.last_sent_ns is None else self.stall_ns
             idle = self.link.idle_ns(self._t0)
-            if idle > limit and self.ending():  # no twist for a while, but the session is ending: not a fault
+            if idle > limit and self.link.ending():  # no twist for a while, but the session is ending: no fault
                 self.link.finish()
                 return
             if idle > limit:
