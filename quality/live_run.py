@@ -66,14 +66,15 @@ def run_live(rig, protocol: Protocol, user: str, out: Path, recording: Path, rec
     ``status((RecordStatus, LiveNewUser))`` every status tick (:func:`status_text`, :func:`status_fields`);
     ``events(name, fields)`` every cue, verdict and redo; ``stop``: set to end the sitting early (Ctrl-C);
     ``started``: ``time.monotonic()`` at the command's start (the budget counts from it); ``speed``: the
-    capture clock against wall time. Returns the summary (also written to ``out/summary.json``)."""
+    capture clock against wall time (reported in the summary). Returns the summary (also written to
+    ``out/summary.json``)."""
     started = time.monotonic() if started is None else started
     check_live_out(out, recording)
     out.mkdir(parents=True, exist_ok=True)
     recording.parent.mkdir(parents=True, exist_ok=True)
     schedule = CueScheduler(protocol, recorder.lead_in_s)
     cfg = replace(cfg, tail_s=recorder.tail_s)
-    flow = LiveNewUser(protocol, user, schedule, cfg, events, None, started, speed)
+    flow = LiveNewUser(protocol, user, schedule, cfg, events, None, started)
     sim_user = getattr(rig, "user", None)
 
     def cue_sink(ev) -> None:

@@ -128,18 +128,18 @@ class LiveNewUser:
 
     ``schedule`` is the recorder's :class:`CueScheduler` of ``protocol``; ``events(name, fields)`` gets
     every cue, verdict, redo and no-time event (the ``--json`` lines); ``page`` (optional) a
-    :class:`quality.cue_page.NewUserPage`; ``started``: ``time.monotonic()`` at the command's start;
-    ``speed``: the capture clock against wall time (1 for cameras; a simulated rig may run faster).
+    :class:`quality.cue_page.NewUserPage`; ``started``: ``time.monotonic()`` at the command's start (the
+    wall time until the first frame pair counts as session time: the start-up of a real sitting).
     Call :meth:`on_cue` and :meth:`on_pair` from the recorder, then :meth:`finish` once it returned.
     """
 
     def __init__(self, protocol: Protocol, user: str, schedule: CueScheduler, cfg: LiveConfig = LiveConfig(),
                  events: Callable[[str, dict], None] = lambda name, fields: None, page=None,
-                 started: float | None = None, speed: float = 1.0) -> None:
+                 started: float | None = None) -> None:
         if schedule.protocol is not protocol:
             raise DataError("the schedule must be built from the session's protocol")
         self.protocol, self.user, self.schedule, self.cfg = protocol, user, schedule, cfg
-        self.events, self.page, self.speed = events, page, float(speed)
+        self.events, self.page = events, page
         self.started = time.monotonic() if started is None else float(started)
         self.slots = {c.index: Slot(c) for c in protocol.cues}
         self.redo_of: dict[int, int] = {}  # session cue index -> protocol cue index
@@ -195,7 +195,7 @@ class LiveNewUser:
     def on_pair(self, pr, writer=None) -> None:
         """A frame pair (:class:`collect.recorder.PairResult`): kept, and the clips whose cue ended are cut."""
         if self.startup_s is None:
-            self.startup_s = (time.monotonic() - self.started) * self.speed
+            self.startup_s = time.monotonic() - self.started
         self.pairs.add(pr.t_ns, pr.xyz, pr.conf)
         self._last_pair_wall = time.monotonic()
         self.rates.add(pr.box.valid, bool(np.any(pr.conf > 0)), (time.monotonic_ns() - pr.arrival_ns) / 1e6)

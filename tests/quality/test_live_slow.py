@@ -68,7 +68,6 @@ def test_the_five_minute_sitting_at_real_time(tmp_path):
     slots = {c["cue"]: c for c in s["clips"]}
     assert all(slots[i]["attempts"] == 2 and slots[i]["verdict"] == "kept" for i in ODD)
     assert s["total_s"] <= 300.0 and wall <= 300.0, (s["total_s"], wall)  # the five minutes
-    print(f"sitting: {wall:.1f} s of wall time, {s['total_s']:.1f} s of session time")  # shown with pytest -s
     assert len(load_context(out, accepted_only=True)) == 32
 
     save(tmp_path / "c.pt", CCHP(CCHPConfig(hidden=8, d_z=4, f_hand=(8,), f_phi=(8,), f_y=(8,), key_dim=4)))
