@@ -212,7 +212,7 @@ def _new_user_live(args: argparse.Namespace, protocol, started: float) -> int:
     from cchp.core.console import emit, json_event, log
     from collect import RecorderConfig, status_printer, stop_on_signals
     from quality.context import new_user_protocol
-    from quality.live_run import SESSION_MCAP, check_live_out, no_context, run_live, status_fields, status_text
+    from quality.live_run import SESSION_MCAP, check_live_out, no_context, run_live
     from quality.live_session import LiveConfig
 
     if args.recording:
@@ -235,13 +235,11 @@ def _new_user_live(args: argparse.Namespace, protocol, started: float) -> int:
             with lock:
                 json_event(name, fields)
 
-    printer = status_printer(lambda pair: status_text(*pair)) if not args.json else None
+    printer = status_printer(json_events=args.json)  # the status line (terminal) and status/health events
 
-    def status(pair) -> None:
-        if args.json:
-            event("status", status_fields(*pair))
-        else:
-            printer(pair)
+    def status(st) -> None:
+        with lock:  # one writer at a time on stdout: the vetting thread's events come from another thread
+            printer(st)
 
     cfg = LiveConfig(budget_s=args.budget_s, max_attempts=args.max_attempts, vet=_vet_config(args))
     rec_cfg = RecorderConfig(user, args.handler, synthetic=bool(args.simulate))

@@ -13,7 +13,7 @@ from __future__ import annotations
 import threading
 import time
 from collections.abc import Callable
-from dataclasses import replace
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 from cchp.core.errors import DataError
@@ -37,23 +37,42 @@ def check_live_out(out: Path, recording: Path) -> None:
         raise DataError(f"{recording} exists; a session recording is never overwritten (choose another)")
 
 
-def status_text(st, flow: LiveNewUser) -> str:
-    """The terminal status line: capture time, fps per camera, drops, box and hand tracking, latency, the
-    cue, the clips so far and the time left."""
-    fps = " ".join(f"{k} {v:4.1f}fps" for k, v in st.fps.items())
-    f = flow.rates.figures()
-    c = flow.counts()
-    left = flow.time_left(flow.pairs.t[-1]) if flow.pairs.t else None
-    return (f"{st.elapsed_s:6.1f}s {fps} drops {st.drops} box {100 * f['box_rate']:3.0f}% "
-            f"hand {100 * f['hand_rate']:3.0f}% lat {f['latency_ms']:3.0f}ms | {st.cue} | kept {c['kept']} "
-            f"redo {c['to_redo']} waiting {c['waiting']} | left {clock_text(left) if left is not None else '-'}")
+@dataclass
+class LiveStatus:
+    """One status tick of the sitting: the recorder's figures (capture time s, fps and frames per camera,
+    pairs, dropped frames, health totals by ``source.kind``), the box and hand tracking rates in [0, 1] and
+    the median latency (ms) over the last pairs, the cue, the clip counts and the time left (s, None before
+    the first pair). :meth:`line` is the terminal status line; the fields are the ``status`` event."""
 
+    elapsed_s: float
+    fps: dict
+    frames: dict
+    pairs: int
+    drops: int
+    box_rate: float
+    hand_rate: float
+    latency_ms: float
+    time_left_s: float | None
+    cue: str
+    kept: int
+    to_redo: int
+    waiting: int
+    to_come: int
+    redone: int
+    health: dict
 
-def status_fields(st, flow: LiveNewUser) -> dict:
-    """The ``status`` event's fields (the status line as numbers)."""
-    left = flow.time_left(flow.pairs.t[-1]) if flow.pairs.t else None
-    return {"elapsed_s": st.elapsed_s, "fps": dict(st.fps), "frames": dict(st.frames), "pairs": st.pairs,
-            "drops": st.drops, **flow.rates.figures(), "time_left_s": left, "cue": st.cue, **flow.counts()}
+    @classmethod
+    def of(cls, st, flow: LiveNewUser) -> "LiveStatus":
+        left = flow.time_left(flow.pairs.t[-1]) if flow.pairs.t else None
+        return cls(st.elapsed_s, dict(st.fps), dict(st.frames), st.pairs, st.drops, **flow.rates.figures(),
+                   time_left_s=left, cue=st.cue, **flow.counts(), health=dict(getattr(st, "health", {}) or {}))
+
+    def line(self) -> str:
+        fps = " ".join(f"{k} {v:4.1f}fps" for k, v in self.fps.items())
+        left = clock_text(self.time_left_s) if self.time_left_s is not None else "-"
+        return (f"{self.elapsed_s:6.1f}s {fps} drops {self.drops} box {100 * self.box_rate:3.0f}% "
+                f"hand {100 * self.hand_rate:3.0f}% lat {self.latency_ms:3.0f}ms | {self.cue} | kept {self.kept} "
+                f"redo {self.to_redo} waiting {self.waiting} | left {left}")
 
 
 def run_live(rig, protocol: Protocol, user: str, out: Path, recording: Path, recorder: RecorderConfig,
@@ -63,7 +82,7 @@ def run_live(rig, protocol: Protocol, user: str, out: Path, recording: Path, rec
              log: Callable[[str], None] = lambda s: None) -> dict:
     """Run one sitting on ``rig`` (a :class:`collect.cli_rig.Rig`, or a simulated one whose ``user`` is told
     the cues) into ``out`` and ``recording``; ``page``: (host, port) of the cue page, None for none;
-    ``status((RecordStatus, LiveNewUser))`` every status tick (:func:`status_text`, :func:`status_fields`);
+    ``status(LiveStatus)`` every status tick;
     ``events(name, fields)`` every cue, verdict and redo; ``stop``: set to end the sitting early (Ctrl-C);
     ``started``: ``time.monotonic()`` at the command's start (the budget counts from it); ``speed``: the
     capture clock against wall time (reported in the summary). Returns the summary (also written to
@@ -84,7 +103,7 @@ def run_live(rig, protocol: Protocol, user: str, out: Path, recording: Path, rec
 
     def on_status(st) -> None:
         if status is not None:
-            status((st, flow))
+            status(LiveStatus.of(st, flow))
 
     def go(display) -> dict:
         flow.page = display

@@ -59,7 +59,10 @@ def test_the_odd_clip_is_redone_and_the_context_written(sitting):
     assert [(e["cue"], e["label"], e["session_cue"]) for e in redo] == [(6, "tx+", 10)]
     verdicts = [(e["cue"], e["verdict"]) for e in events if e["event"] == "verdict"]
     assert (6, "redo") in verdicts and verdicts.index((6, "redo")) < events.index(redo[0])
-    assert [e for e in events if e["event"] == "status"]  # status ticks as events
+    ticks = [e for e in events if e["event"] == "status"]  # the status line as events
+    assert ticks and {"fps", "drops", "box_rate", "hand_rate", "latency_ms", "time_left_s", "to_redo"} <= set(ticks[-1])
+    assert set(ticks[-1]["fps"]) == {"cam0", "cam1"} and ticks[-1]["hand_rate"] > 0.5
+    assert ticks[0]["time_left_s"] > ticks[-1]["time_left_s"] > 0
     saved = json.loads((out / "summary.json").read_text())
     assert saved["clips_kept"] == 10 and saved["recording"] == str(out / "session.mcap")
     m = json.loads((out / "manifest.json").read_text())
