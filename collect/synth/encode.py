@@ -3,20 +3,21 @@
 A session has ~17,000 frames and 11 messages a frame; building each message
 with the per-message builders of :mod:`collect.messages` and
 :mod:`collect.viz` (a numpy check, a ``tolist`` and a dict per message) was
-most of the generator's cost. These functions check each input once, for
-all frames, convert it to Python floats with one ``tolist`` and build the
-same dicts (same keys, same order, same floats), encoded by the same
-:func:`collect.mcap_writer.encode_message` (orjson); the hand's 3D
-keypoints and their SceneUpdate are the same text as
-:func:`collect.messages.hand3d_message_json` and
-:func:`collect.viz.hand_scene_update_json` (``repr`` of each coordinate).
-The bytes are those of the per-message builders: tests/synth/test_encode.py
-compares them message by message. Times are int nanoseconds, ``(n,)``.
+most of the generator's cost. Here each input is checked once for all
+frames, its floats are written by one orjson call (the encoder of
+:func:`collect.mcap_writer.encode_message`, so the same digits) and split
+per frame, and each message is that encoder's text of the builder's dict
+with the values spliced in (:func:`_template`). The hand's 3D keypoints and
+their SceneUpdate are the text of :func:`collect.messages.hand3d_message_json`
+and :func:`collect.viz.hand_scene_update_json` (``repr`` of each
+coordinate). tests/synth/test_encode.py compares every function with the
+builders it replaces, message by message. Times are int nanoseconds ``(n,)``.
 """
 
 from __future__ import annotations
 
 import math
+import re
 from typing import Any
 
 import numpy as np
@@ -29,15 +30,26 @@ from collect.messages import VERSION
 from collect.viz import _LINE_HEAD, _LINE_TAIL, _SPHERE_TAIL  # the SceneUpdate's constant parts
 
 _NS = 1_000_000_000
-_ONES = [1.0] * N_KEYPOINTS
+_B, _I = "\ue000", "\ue001"  # template slots: JSON text, int
+_STAMP = {"sec": _I, "nsec": _I}
+_XYZ = {"x": _B, "y": _B, "z": _B}
+_XYZW = {"x": _B, "y": _B, "z": _B, "w": _B}
+_NULL_ROW = re.compile(rb"\[[^\[\]]*null[^\[\]]*\]")  # an innermost list holding a null
 
 
-def _stamps(t_ns: np.ndarray) -> list[dict[str, int]]:
-    """(n,) int ns -> ``{"sec", "nsec"}`` dicts (``collect.messages.stamp``, checked once)."""
+def _template(message: dict[str, Any]) -> bytes:
+    """:func:`encode_message`'s text of ``message``, each ``_B`` value a ``%s`` slot (JSON text, bytes) and
+    each ``_I`` value a ``%d`` slot, in the message's key order."""
+    text = encode_message(message).replace(b"%", b"%%")
+    return text.replace(orjson.dumps(_B), b"%s").replace(orjson.dumps(_I), b"%d")
+
+
+def _stamps(t_ns: np.ndarray) -> list[tuple[int, int]]:
+    """(n,) int ns -> (sec, nsec) pairs (``collect.messages.stamp``, checked once)."""
     t = np.asarray(t_ns, dtype=np.int64)
     if t.size and int(t.min()) < 0:
         raise DataError(f"timestamps are nanoseconds >= 0, got {int(t.min())}")
-    return [{"sec": v // _NS, "nsec": v % _NS} for v in t.tolist()]
+    return list(zip((t // _NS).tolist(), (t % _NS).tolist()))
 
 
 def _shaped(a: Any, shape: tuple[int, ...], name: str) -> np.ndarray:
@@ -47,31 +59,56 @@ def _shaped(a: Any, shape: tuple[int, ...], name: str) -> np.ndarray:
     return a
 
 
-def _finite(a: np.ndarray, name: str) -> list:
+def _finite(a: np.ndarray, name: str) -> np.ndarray:
     if not np.isfinite(a).all():
         raise DataError(f"{name} must be finite")
-    return a.tolist()
+    return a
 
 
-def _rows_or_null(a: np.ndarray) -> list[list[list[float] | None]]:
-    """(n, K, d) -> per frame the K rows as lists, ``None`` where any coordinate is non-finite
-    (``collect.messages.points_or_null`` of every frame)."""
-    ok = np.isfinite(a).all(axis=-1)
-    rows = a.tolist()
-    bad = np.flatnonzero(~ok.all(axis=1))
-    for k, good in zip(bad.tolist(), ok[bad].tolist()):
-        rows[k] = [r if g else None for r, g in zip(rows[k], good)]
-    return rows
+def _dump(a: np.ndarray | list) -> bytes:
+    """orjson's text of a float array (its numpy path: the digits of the same floats as Python floats,
+    non-finite as ``null``) or of a list."""
+    if isinstance(a, list):
+        return orjson.dumps(a)
+    return orjson.dumps(np.ascontiguousarray(a, dtype=np.float64), option=orjson.OPT_SERIALIZE_NUMPY)
+
+
+def _tokens(values: np.ndarray | list) -> list[bytes]:
+    """orjson's text of each value of a flat array or list (non-finite floats and None as ``null``)."""
+    return _dump(values)[1:-1].split(b",") if len(values) else []
+
+
+def _frame_texts(a: np.ndarray) -> list[bytes]:
+    """(n, ...) floats -> each frame's JSON text (non-finite as ``null``), from one orjson call: the frames
+    of a nesting depth d are the only places where d closing brackets meet d opening ones."""
+    if len(a) == 0:
+        return []
+    d = a.ndim - 1
+    if d == 0:
+        return _tokens(a)
+    if 0 in a.shape[1:]:
+        return [orjson.dumps(f) for f in a.tolist()]
+    open_, close = b"[" * d, b"]" * d
+    body = _dump(a)[1 + d:-1 - d]
+    return [open_ + f + close for f in body.split(close + b"," + open_)]
+
+
+def _keypoint_texts(a: np.ndarray) -> list[bytes]:
+    """(n, K, d) -> each frame's list of K rows, a row ``null`` where any of its coordinates is non-finite
+    (``collect.messages.points_or_null``)."""
+    texts = _frame_texts(a)
+    for k in np.flatnonzero(~np.isfinite(a).all(axis=(1, 2))).tolist():
+        texts[k] = _NULL_ROW.sub(b"null", texts[k])
+    return texts
 
 
 def hand2d_json(t_ns: np.ndarray, cam: str, uv: np.ndarray, conf: np.ndarray, detector: str) -> list[bytes]:
     """cchp.HandKeypoints2D of every frame: ``uv`` (n, 21, 2) distorted pixels (NaN = not detected),
     ``conf`` (n, 21)."""
     uv, conf = _shaped(uv, (N_KEYPOINTS, 2), "uv"), _shaped(conf, (N_KEYPOINTS,), "conf")
-    cam, detector = str(cam), str(detector)
-    return [encode_message({"timestamp": ts, "frame_id": cam, "keypoints": kp, "confidence": c,
-                            "detector": detector, "version": VERSION})
-            for ts, kp, c in zip(_stamps(t_ns), _rows_or_null(uv), conf.tolist())]
+    tpl = _template({"timestamp": _STAMP, "frame_id": str(cam), "keypoints": _B, "confidence": _B,
+                     "detector": str(detector), "version": VERSION})
+    return [tpl % (s, ns, kp, c) for (s, ns), kp, c in zip(_stamps(t_ns), _keypoint_texts(uv), _frame_texts(conf))]
 
 
 def aruco_json(t_ns: np.ndarray, cam: str, ids: np.ndarray, corners: np.ndarray, seen: np.ndarray) -> list[bytes]:
@@ -79,12 +116,40 @@ def aruco_json(t_ns: np.ndarray, cam: str, ids: np.ndarray, corners: np.ndarray,
     ``corners`` (n, M, 4, 2) pixels in OpenCV corner order."""
     corners = _shaped(corners, (len(ids), 4, 2), "aruco corners")
     seen = np.asarray(seen, dtype=bool)
-    if not np.isfinite(corners[seen]).all():
+    picked = corners[seen]                                                 # (S, 4, 2), frame then marker order
+    if not np.isfinite(picked).all():
         raise DataError("aruco corners of detected markers must be finite")
-    idl, cl, cam = [int(i) for i in ids], corners.tolist(), str(cam)
-    return [encode_message({"timestamp": ts, "frame_id": cam, "markers": [
-                {"id": i, "corners": cc} for i, cc, s in zip(idl, ck, sk) if s], "version": VERSION})
-            for ts, ck, sk in zip(_stamps(t_ns), cl, seen.tolist())]
+    marker = _template({"id": _I, "corners": _B})
+    ids_seen = np.broadcast_to(np.asarray(ids, dtype=np.int64), seen.shape)[seen].tolist()
+    texts = [marker % m for m in zip(ids_seen, _frame_texts(picked))]
+    tpl = _template({"timestamp": _STAMP, "frame_id": str(cam), "markers": _B, "version": VERSION})
+    out, start = [], 0
+    for (s, ns), end in zip(_stamps(t_ns), np.cumsum(seen.sum(axis=1)).tolist()):
+        out.append(tpl % (s, ns, b"[" + b",".join(texts[start:end]) + b"]"))
+        start = end
+    return out
+
+
+def _unit_quats(q: list[list[float]]) -> list[float]:
+    """Each (4,) quaternion divided by its norm, as ``collect.messages.box_track_message`` does (flat)."""
+    out: list[float] = []
+    for v in q:
+        norm = math.sqrt(sum(x * x for x in v))
+        if not 0.9 < norm < 1.1:
+            raise DataError(f"quat_xyzw must be a unit (4,) quaternion, got norm {norm:.3g}")
+        out += [x / norm for x in v]
+    return out
+
+
+_TRACK_VALID = _template({"timestamp": _STAMP, "frame_id": "world", "valid": True, "position": _XYZ,
+                          "orientation": _XYZW, "n_markers": _I, "reprojection_error_px": _B, "flags": _B,
+                          "version": VERSION})
+_TRACK_INVALID = _template({"timestamp": _STAMP, "frame_id": "world", "valid": False, "position": None,
+                            "orientation": None, "n_markers": _I, "reprojection_error_px": _B, "flags": _B,
+                            "version": VERSION})
+_POSE = _template({"timestamp": _STAMP, "frame_id": "world", "pose": {"position": _XYZ, "orientation": _XYZW}})
+_TF = _template({"timestamp": _STAMP, "parent_frame_id": "world", "child_frame_id": "box", "translation": _XYZ,
+                 "rotation": _XYZW})
 
 
 def box_json(t_ns: np.ndarray, position: np.ndarray, quat_xyzw: np.ndarray, valid: np.ndarray,
@@ -95,28 +160,25 @@ def box_json(t_ns: np.ndarray, position: np.ndarray, quat_xyzw: np.ndarray, vali
     ``valid`` (n,); ``reproj_px`` (n,) stored rounded to 1e-4 px (NaN = unknown); ``flags`` n tuples of str.
     ``collect.recording.RecordingWriter.write_box`` per frame."""
     position, quat_xyzw = _shaped(position, (3,), "position"), _shaped(quat_xyzw, (4,), "quat_xyzw")
-    ok = (np.asarray(valid, dtype=bool) & np.isfinite(position).all(axis=1) & np.isfinite(quat_xyzw).all(axis=1))
+    ok = np.asarray(valid, dtype=bool) & np.isfinite(position).all(axis=1) & np.isfinite(quat_xyzw).all(axis=1)
+    pose7 = iter(zip(*[iter(_tokens(position[ok].ravel()))] * 3,
+                     *[iter(_tokens(_unit_quats(quat_xyzw[ok].tolist())))] * 4))
+    rp = _tokens([round(v, 4) if math.isfinite(v) else None for v in np.asarray(reproj_px, dtype=float).tolist()])
+    flag_text: dict[tuple, bytes] = {}
     track, pose, tf = [], [], []
-    for ts, good, p, q, nm, rp, fl in zip(_stamps(t_ns), ok.tolist(), position.tolist(), quat_xyzw.tolist(),
-                                          np.asarray(n_markers).tolist(), np.asarray(reproj_px).tolist(), flags):
-        pos = quat = None
-        if good:
-            norm = math.sqrt(sum(v * v for v in q))
-            if not 0.9 < norm < 1.1:
-                raise DataError(f"quat_xyzw must be a unit (4,) quaternion, got norm {norm:.3g}")
-            pos, quat = dict(zip("xyz", p)), dict(zip("xyzw", [v / norm for v in q]))
-        track.append(encode_message({
-            "timestamp": ts, "frame_id": "world", "valid": good, "position": pos, "orientation": quat,
-            "n_markers": int(nm), "reprojection_error_px": round(rp, 4) if math.isfinite(rp) else None,
-            "flags": [str(f) for f in fl], "version": VERSION}))
-        if good and viewer:
-            pose.append(encode_message({"timestamp": ts, "frame_id": "world",
-                                        "pose": {"position": pos, "orientation": quat}}))
-            tf.append(encode_message({"timestamp": ts, "parent_frame_id": "world", "child_frame_id": "box",
-                                      "translation": pos, "rotation": quat}))
-        else:
+    for (s, ns), good, nm, r, fl in zip(_stamps(t_ns), ok.tolist(), np.asarray(n_markers).tolist(), rp, flags):
+        fl = tuple(fl)
+        if fl not in flag_text:
+            flag_text[fl] = orjson.dumps([str(f) for f in fl])
+        if not good:
+            track.append(_TRACK_INVALID % (s, ns, int(nm), r, flag_text[fl]))
             pose.append(None)
             tf.append(None)
+            continue
+        p = next(pose7)
+        track.append(_TRACK_VALID % (s, ns, *p, int(nm), r, flag_text[fl]))
+        pose.append(_POSE % (s, ns, *p) if viewer else None)
+        tf.append(_TF % (s, ns, *p) if viewer else None)
     return track, pose, tf
 
 
@@ -128,7 +190,7 @@ def _repr_tokens(a: np.ndarray) -> list[bytes]:
     ``5e-05`` and orjson ``0.00005``) and above, ``repr`` itself formats them.
     """
     flat = np.asarray(a, dtype=np.float64).ravel()
-    tok = orjson.dumps(flat.tolist())[1:-1].split(b",") if flat.size else []
+    tok = _tokens(flat)
     mag = np.abs(flat)
     for i in np.flatnonzero(np.isfinite(flat) & (((mag < 1e-4) & (mag > 0)) | (mag >= 1e16))).tolist():
         tok[i] = repr(float(flat[i])).encode()
@@ -150,11 +212,11 @@ _HAND3D = (b'{"timestamp":{"sec":%d,"nsec":%d},"frame_id":"world","keypoints":[%
            b'"reprojection_error_px":%s,"version":' + str(VERSION).encode() + b'}')
 
 
-def _scene(ts: dict[str, int], pos: list[bytes], ok: list[bool]) -> bytes:
+def _scene(ts: tuple[int, int], pos: list[bytes], ok: list[bool]) -> bytes:
     """``collect.viz.hand_scene_update_json`` of one frame from its 21 keypoints' ``{"x","y","z"}`` texts."""
     spheres = b",".join(_SPHERE_HEAD + pos[i] + _SPHERE_TAILS[i] for i in range(N_KEYPOINTS) if ok[i])
     bones = b",".join(pos[i] + b"," + pos[j] for i, j in BONES if ok[i] and ok[j])
-    return _SCENE % (ts["sec"], ts["nsec"], spheres, _LINE_HEAD_B + bones + _LINE_TAIL_B if bones else b"")
+    return _SCENE % (ts[0], ts[1], spheres, _LINE_HEAD_B + bones + _LINE_TAIL_B if bones else b"")
 
 
 def hand3d_json(t_ns: np.ndarray, xyz: np.ndarray, conf: np.ndarray, reproj: np.ndarray,
@@ -174,26 +236,28 @@ def hand3d_json(t_ns: np.ndarray, xyz: np.ndarray, conf: np.ndarray, reproj: np.
     for k, (ts, c, rep) in enumerate(zip(stamps, _list_texts(_repr_tokens(conf), N_KEYPOINTS),
                                          _list_texts(_repr_tokens(reproj), N_KEYPOINTS))):
         i = k * N_KEYPOINTS
-        hand.append(_HAND3D % (ts["sec"], ts["nsec"], b",".join(kp[i:i + N_KEYPOINTS]), c, rep))
+        hand.append(_HAND3D % (ts[0], ts[1], b",".join(kp[i:i + N_KEYPOINTS]), c, rep))
         scenes.append(_scene(ts, pos[i:i + N_KEYPOINTS], ok[i:i + N_KEYPOINTS]) if scene else None)
     return hand, scenes
+
+
+_TWIST = _template({"timestamp": _STAMP, "linear": _XYZ, "angular": _XYZ, "position": _XYZ,
+                    "orientation": _XYZW, "version": VERSION})
+_TRUTH_HAND = _template({"timestamp": _STAMP, "frame_id": "world", "keypoints": _B,
+                         "confidence": [1.0] * N_KEYPOINTS, "version": VERSION})
 
 
 def truth_twist_json(t_ns: np.ndarray, twist: np.ndarray, position: np.ndarray, quat_xyzw: np.ndarray) -> list[bytes]:
     """cchp.TruthTwist of every frame: ``twist`` (n, 6) (vx vy vz [m/s], wx wy wz [rad/s]), ``position``
     (n, 3) m, ``quat_xyzw`` (n, 4), world frame; all finite."""
-    tw = _finite(_shaped(twist, (6,), "twist"), "twist")
-    p = _finite(_shaped(position, (3,), "position"), "position")
-    q = _finite(_shaped(quat_xyzw, (4,), "quat_xyzw"), "quat_xyzw")
-    return [encode_message({"timestamp": ts, "linear": dict(zip("xyz", w[:3])), "angular": dict(zip("xyz", w[3:])),
-                            "position": dict(zip("xyz", pk)), "orientation": dict(zip("xyzw", qk)),
-                            "version": VERSION})
-            for ts, w, pk, qk in zip(_stamps(t_ns), tw, p, q)]
+    cols = np.hstack([_finite(_shaped(twist, (6,), "twist"), "twist"),
+                      _finite(_shaped(position, (3,), "position"), "position"),
+                      _finite(_shaped(quat_xyzw, (4,), "quat_xyzw"), "quat_xyzw")])
+    values = zip(*[iter(_tokens(cols.ravel()))] * 13)
+    return [_TWIST % (s, ns, *v) for (s, ns), v in zip(_stamps(t_ns), values)]
 
 
 def truth_hand_json(t_ns: np.ndarray, xyz: np.ndarray) -> list[bytes]:
     """cchp.TruthHand of every frame: the true keypoints ``xyz`` (n, 21, 3) metres, world frame, confidence 1."""
     xyz = _shaped(xyz, (N_KEYPOINTS, 3), "xyz")
-    return [encode_message({"timestamp": ts, "frame_id": "world", "keypoints": kp, "confidence": _ONES,
-                            "version": VERSION})
-            for ts, kp in zip(_stamps(t_ns), _rows_or_null(xyz))]
+    return [_TRUTH_HAND % (s, ns, kp) for (s, ns), kp in zip(_stamps(t_ns), _keypoint_texts(xyz))]
