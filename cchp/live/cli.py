@@ -71,11 +71,15 @@ def _policy(args: argparse.Namespace):
     ctx, user = None, args.user
     if model.uses_context:
         ds = ClipDataset(args.context)
+        users = ds.user_ids()
+        if args.user is None and len(users) > 1:
+            raise UsageError(f"{args.context} holds the clips of {len(users)} users ({', '.join(users[:5])}): "
+                             "name one with --user")
         if abs(ds.rate_hz - model.rate_hz) > 1e-6:
             raise DataError(f"{args.context} holds clips at {ds.rate_hz:g} Hz but the model reads {model.rate_hz:g} Hz "
                             "frames: record the context at the model's rate")
         ctx = load_context(args.context, args.user)
-        user = user or ds.user_ids()[0]
+        user = user or users[0]
     safety = SafetyConfig(max_lin=args.max_linear, max_ang=args.max_angular, rate_hz=model.rate_hz)
     return OnlinePolicy(model, ctx, safety), user or "unknown"
 
@@ -106,12 +110,9 @@ def _robot(address, args: argparse.Namespace, cfg, rate_hz: float):
 
 
 def _live(args: argparse.Namespace) -> int:
-    import contextlib
-
-    from cchp.core.console import emit, json_event, log
+    from cchp.core.console import emit, json_event
     from cchp.live.faults import LiveFault
-    from cchp.live.session import run_live
-    from collect import open_rig, status_printer, stop_on_signals
+    from collect import open_rig
 
     address = robot_address(args.robot)
     if not args.checkpoint:
@@ -120,7 +121,24 @@ def _live(args: argparse.Namespace) -> int:
         raise DataError(f"{args.out} exists; every session is kept, choose another name")
     policy, user = _policy(args)
     cfg = _config(args, user)
-    rig = open_rig(args)
+    summary = _session(args, address, policy, cfg, open_rig(args), user)
+    if args.json:
+        json_event("summary", summary.to_dict())
+    else:
+        emit(summary.to_dict(), False, _summary_text)
+    if summary.fault is not None:
+        raise LiveFault(summary.fault)
+    return 0
+
+
+def _session(args: argparse.Namespace, address, policy, cfg, rig, user: str):
+    """The robot (and its page) open, Ctrl-C handled, one :func:`cchp.live.run_live`; its summary."""
+    import contextlib
+
+    from cchp.core.console import json_event, log
+    from cchp.live.session import run_live
+    from collect import status_printer, stop_on_signals
+
     show = status_printer(lambda st: st.line())
 
     def status(st) -> None:
@@ -143,15 +161,8 @@ def _live(args: argparse.Namespace) -> int:
             views.append(view)
         stop = stack.enter_context(stop_on_signals("the live session (the robot is stopped first)"))
         meta = {"checkpoint": str(args.checkpoint), "context": str(args.context or ""), "user": user}
-        summary = run_live(args.out, rig, policy, robot, cfg, status=status, on_fault=on_fault, stop=stop,
-                           views=views, metadata=meta)
-    if args.json:
-        json_event("summary", summary.to_dict())
-    else:
-        emit(summary.to_dict(), False, _summary_text)
-    if summary.fault is not None:
-        raise LiveFault(summary.fault)
-    return 0
+        return run_live(args.out, rig, policy, robot, cfg, status=status, on_fault=on_fault, stop=stop,
+                        views=views, metadata=meta)
 
 
 def _summary_text(s: dict) -> str:

@@ -30,8 +30,10 @@ def context_model(scene, tmp_path_factory):
                   np.zeros((n, 6), np.float32), np.arange(n) / 30.0) for i in range(3)]
     write_dataset(d / "ctx", clips, rate_hz=30.0)
     write_dataset(d / "ctx15", clips, rate_hz=15.0)
+    two = clips + [Clip(f"U01-{i:03d}", "U01", c.label, c.type, c.x, c.conf, c.y, c.t) for i, c in enumerate(clips)]
+    write_dataset(d / "ctx2", two, rate_hz=30.0)
     ckpt = save(d / "cchp.pt", CCHP(CCHPConfig(hidden=8, d_z=4, f_hand=(8,), f_phi=(8,), f_y=(8,), key_dim=4)))
-    return ckpt, d / "ctx", d / "ctx15"
+    return ckpt, d / "ctx", d / "ctx15", d / "ctx2"
 
 
 def _events(out: str) -> list[dict]:
@@ -39,7 +41,7 @@ def _events(out: str) -> list[dict]:
 
 
 def test_a_context_model_runs_to_the_end_of_the_files_with_json_events(scene, context_model, tmp_path, capsys):
-    ckpt, ctx, _ = context_model
+    ckpt, ctx, _, _ = context_model
     out = tmp_path / "run.mcap"
     code = main(["live", "--checkpoint", str(ckpt), "--context", str(ctx), *_rig_args(scene, scene.openpose),
                  "--robot", "sim", "--no-view", "--stall-timeout", "0.2", "--json", "-o", str(out)])
@@ -82,6 +84,8 @@ def test_a_fault_ends_with_one_line_and_its_exit_code(scene, mc_checkpoint, tmp_
     ("another robot", 2, "udp://HOST:PORT"),
     ("context of another rate", 1, "15 Hz"),
     ("no context", 2, "--context"),
+    ("several users", 2, "name one with --user"),
+    ("no such user", 1, "NOBODY"),
     ("existing output", 1, "every session is kept"),
     ("stall timeout", 2, "stall timeout"),
     ("too fast", 1, "Kinova"),
@@ -93,7 +97,7 @@ def test_bad_input_is_one_line_and_a_non_zero_exit(scene, mc_checkpoint, context
     from cchp.checkpoint import read
     from cchp.checkpoint.file import content_hash
 
-    ckpt, _, ctx15 = context_model
+    ckpt, _, ctx15, ctx2 = context_model
     out = tmp_path / "x.mcap"
     args = ["live", "--checkpoint", str(mc_checkpoint), *_rig_args(scene, scene.openpose), "--no-view", "-o", str(out)]
     if case == "no checkpoint":
@@ -115,6 +119,9 @@ def test_bad_input_is_one_line_and_a_non_zero_exit(scene, mc_checkpoint, context
         args += ["--context", str(ctx15)]
     elif case == "no context":
         args[2] = str(ckpt)
+    elif case in ("several users", "no such user"):
+        args[2] = str(ckpt)
+        args += ["--context", str(ctx2)] + (["--user", "NOBODY"] if case == "no such user" else [])
     elif case == "existing output":
         out.write_bytes(b"an earlier session")
     elif case == "stall timeout":
