@@ -90,7 +90,7 @@ class SimRobot:
         self.check_collisions = check_collisions
         self.commanded = ZERO.copy()
         self.log: list[tuple[int, np.ndarray]] = []
-        self._sim = None
+        self._sim = self._ctl = None
 
     def __enter__(self) -> "SimRobot":
         from cchp.sim import gen3
@@ -136,8 +136,8 @@ class SimRobot:
 
     def stop(self, flags: frozenset[str]) -> None:
         self._command(ZERO.copy())
-        self.qd = np.zeros_like(self.qd) if self._sim is not None else self.qd
-        if self._sim is not None:
+        if self._ctl is not None:  # the arm holds still: no joint rate to carry into the next step
+            self.qd = np.zeros_like(self.qd)
             self._ctl.reset()
 
     def _command(self, twist: np.ndarray) -> None:

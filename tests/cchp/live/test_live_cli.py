@@ -89,6 +89,7 @@ def test_a_fault_ends_with_one_line_and_its_exit_code(scene, mc_checkpoint, tmp_
     ("existing output", 1, "every session is kept"),
     ("stall timeout", 2, "stall timeout"),
     ("too fast", 1, "Kinova"),
+    ("model of another rate", 1, "trained at 15 Hz"),
 ])
 def test_bad_input_is_one_line_and_a_non_zero_exit(scene, mc_checkpoint, context_model, tmp_path, capsys,
                                                    case, code, words):
@@ -128,10 +129,16 @@ def test_bad_input_is_one_line_and_a_non_zero_exit(scene, mc_checkpoint, context
         args += ["--stall-timeout", "0.5"]
     elif case == "too fast":
         args += ["--max-linear", "0.9"]
+    elif case == "model of another rate":  # found at the first frame pair: the session's file is kept
+        from cchp.checkpoint import save
+        from cchp.model import MotionCloning, MotionCloningParams
+
+        eye = tuple(map(tuple, np.eye(3)))
+        args[2] = str(save(tmp_path / "mc15.pt", MotionCloning(MotionCloningParams(eye, 1.0, eye, 1.0, rate_hz=15.0))))
     assert main(args) == code
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and err[0].startswith("cchp: error:") and words in err[0], err
-    assert case == "existing output" or not out.exists()
+    assert case in ("existing output", "model of another rate") or not out.exists()
     if case == "existing output":
         assert out.read_bytes() == b"an earlier session"
 
