@@ -9,6 +9,8 @@ What other stages may use (loaded on first use, so that ``import quality.cli`` s
 - :class:`SplitConfig`, :func:`make_split` (``quality.splits``)
 - :func:`new_user_protocol`, :func:`run_new_user`, :func:`load_context`, :class:`SimulatedSource`,
   :class:`RecordingSource`, :class:`ContextConfig` (``quality.context``)
+- the one-sitting flow of ``context new-user --live``: :func:`run_live` (``quality.live_run``),
+  :class:`LiveNewUser`, :class:`LiveConfig` (``quality.live_session``), :class:`NewUserPage` (``quality.cue_page``)
 """
 
 from cchp.core.public import lazy_getattr
@@ -21,6 +23,8 @@ _PUBLIC = {
     "SplitConfig": "quality.splits", "make_split": "quality.splits",
     "new_user_protocol": "quality.context", "run_new_user": "quality.context", "load_context": "quality.context",
     "SimulatedSource": "quality.context", "RecordingSource": "quality.context", "ContextConfig": "quality.context",
+    "run_live": "quality.live_run", "LiveNewUser": "quality.live_session", "LiveConfig": "quality.live_session",
+    "NewUserPage": "quality.cue_page",
 }
 
 __all__ = sorted(_PUBLIC)

@@ -270,7 +270,7 @@ def _live_text(r: dict) -> str:
 def _add_new_user(tree: CommandTree) -> None:
     p = tree.command("new-user", _new_user, group="context",
                      help="five-minute context of a new user: short cued protocol, immediate vetting, redo, "
-                          "context data set",
+                          "context data set (--live: in one sitting on two cameras, docs/context.md)",
                      example="cchp context new-user --live --cam0 0 --cam1 1 --calibration calib.json "
                              "--user NEW01 -o ctx/NEW01\n"
                              "cchp context new-user --live --simulate --speed 4 -o ctx/SIM01\n"
@@ -293,7 +293,8 @@ def _add_new_user(tree: CommandTree) -> None:
     p.add_argument("--seed", type=int, default=0, help="seed of the default new-user protocol's order")
     p.add_argument("--write-protocol", nargs="?", const=True, default=None, metavar="FILE",
                    help="only write the new-user protocol to -o FILE and exit")
-    p.add_argument("--budget-s", type=float, default=300.0, help="session time budget in s (default 300)")
+    p.add_argument("--budget-s", type=float, default=300.0,
+                   help="session time budget in s (default 300; --live: counted from the command's start)")
     p.add_argument("--max-rounds", type=int, default=2, help="redo rounds at most (simulated source)")
     g = p.add_argument_group("live session (--live)")
     g.add_argument("--live", action="store_true",
