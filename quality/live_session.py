@@ -284,16 +284,17 @@ class LiveNewUser:
             s = min((s for s in todo if s.cue.label == label),
                     key=lambda s: (s.attempts, s.cue.index == last, -(s.session_cue or 0)))
             i = self._next_index
-            redo = CueSpec(i, s.cue.label, s.cue.duration_s, s.cue.rest_s)
-            ev = self.schedule.append(redo, deadline_ns=self._deadline_ns())
+            self.redo_of[i] = s.cue.index  # before the cue is out: its events name what it redoes
+            ev = self.schedule.append(CueSpec(i, s.cue.label, s.cue.duration_s, s.cue.rest_s),
+                                      deadline_ns=self._deadline_ns())
             if ev is None:
+                del self.redo_of[i]
                 if not self._no_time_said:
                     self._no_time_said = True
                     self.events("no_time", {"cue": s.cue.index, "label": label,
                                             "time_left_s": self.time_left(self.pairs.t[-1] if self.pairs.t else 0)})
                 return
             self._next_index += 1
-            self.redo_of[i] = s.cue.index
             self._last_redo[label] = s.cue.index
             s.redo_cue = i
             self.events("redo", {"cue": s.cue.index, "label": label, "session_cue": i, "attempt": s.attempts,
