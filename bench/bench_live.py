@@ -70,8 +70,11 @@ def policy(kind: str):
         eye = tuple(map(tuple, np.eye(3)))
         return OnlinePolicy(MotionCloning(MotionCloningParams(eye, 1.0, eye, 1.0)))
     rng = np.random.default_rng(1)
-    walk = lambda n: (rng.normal([-0.15, 0, 0.25], 0.04, (1, 21, 3)) + np.cumsum(rng.normal(0, 0.002, (n, 1, 3)), 0))  # noqa: E731
-    ctx = [(walk(150).astype(np.float32), rng.normal(0, 0.1, (150, 6)).astype(np.float32)) for _ in range(CONTEXT_CLIPS)]
+    def walk(n: int) -> np.ndarray:
+        return rng.normal([-0.15, 0, 0.25], 0.04, (1, 21, 3)) + np.cumsum(rng.normal(0, 0.002, (n, 1, 3)), 0)
+
+    ctx = [(walk(150).astype(np.float32), rng.normal(0, 0.1, (150, 6)).astype(np.float32))
+           for _ in range(CONTEXT_CLIPS)]
     return OnlinePolicy(CCHP(), ctx)
 
 

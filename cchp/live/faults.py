@@ -1,13 +1,13 @@
 """The faults of ``cchp live``: each one stops the robot (zero twist, flagged ``stop``) and ends the run.
 
-| fault | when | datagram flags | exit code |
-| --- | --- | --- | --- |
-| ``hand_lost`` | the hand, once seen, is missing past the policy's brake time | stop, hand_lost | 3 |
-| ``camera_stalled`` | no frame pair for the stall timeout (or a camera stopped delivering) | stop, camera_stalled | 4 |
-| ``policy_error`` | the policy raised, or refused its input (malformed keypoints, a model error) | stop, policy_error | 5 |
-| ``robot_error`` | the robot backend failed (a send raised; the simulated arm hit itself or left its workspace) | stop | 6 |
+- ``hand_lost`` (exit 3, flags stop + hand_lost): the hand, once seen, missing past the brake time;
+- ``camera_stalled`` (exit 4, flags stop + camera_stalled): no frame pair for the stall timeout, or a
+  camera stopped delivering;
+- ``policy_error`` (exit 5, flags stop + policy_error): the policy raised, or refused its input;
+- ``robot_error`` (exit 6, flag stop): the robot failed (a send raised; the simulated arm hit itself or
+  left its workspace).
 
-docs/live.md holds the same table with what the robot side does.
+docs/live.md holds the same list as a table, with what the robot side does.
 """
 
 from __future__ import annotations

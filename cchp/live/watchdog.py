@@ -7,9 +7,10 @@ since the watchdog started, before the first) is a ``camera_stalled`` fault,
 and the link sends the stop at once. The main thread then finishes the
 recording. When the link's ``ending()`` says the session is ending anyway (a
 replayed file ended, Ctrl-C), the watchdog finishes the link instead (a stop,
-no fault): finishing the file may take longer than the stall timeout. Should the main thread not take up the fault within ``grace_s``
-(a loop stuck inside a call), the watchdog interrupts it as Ctrl-C would, so
-the recording is still finished.
+no fault): finishing the file may take longer than the stall timeout.
+Should the main thread not take up a fault within ``grace_s`` (a loop stuck
+inside a call), the watchdog interrupts it as Ctrl-C would, so the recording
+is still finished.
 """
 
 from __future__ import annotations

@@ -64,7 +64,8 @@ def test_a_failing_robot_is_a_robot_error_and_a_failing_stop_is_said():
     assert "ConnectionRefusedError: arm offline" in link.fault.reason
     link = RobotLink(FakeRobot(fail_stop=True), 0.1)
     link.stop(_fault())
-    assert link.fault.kind == "hand_lost" and "sending the stop failed too (OSError: network unreachable)" in link.fault.reason
+    assert link.fault.kind == "hand_lost"
+    assert "sending the stop failed too (OSError: network unreachable)" in link.fault.reason
     link = RobotLink(FakeRobot(fail_stop=True), 0.1)
     link.finish()
     assert link.fault.kind == "robot_error" and "final stop failed" in link.fault.reason

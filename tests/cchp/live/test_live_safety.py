@@ -31,7 +31,7 @@ def _live_faults(path) -> list[dict]:
 
 def test_a_lost_hand_brakes_to_zero_within_a_quarter_second_and_ends_the_run(scene, make_rig, mc_checkpoint, arm,
                                                                             tmp_path):
-    rig = make_rig(SyntheticDetector(scene.calib, scene.hand[:scene.lost_at], noise_px=0.5))  # no hand from frame LOST_AT
+    rig = make_rig(SyntheticDetector(scene.calib, scene.hand[:scene.lost_at], noise_px=0.5))  # then no hand
     with TwistReceiver(arm) as rx, UdpRobot("127.0.0.1", rx.port, max_age_s=0.2) as robot:
         s = run_live(tmp_path / "lost.mcap", rig, OnlinePolicy(load_model(mc_checkpoint)), robot,
                      LiveConfig(**CALM), keep_steps=True)
