@@ -45,13 +45,17 @@ class RobotBackend(Protocol):
 
 
 class UdpRobot:
-    """The datagram link: ``max_age_s`` goes into every datagram (the receiver's deadman, s)."""
+    """The datagram link: ``max_age_s`` goes into every datagram (the receiver's deadman, s). A host name is
+    resolved once, here (OSError when it cannot be), never per datagram."""
 
     def __init__(self, host: str, port: int, max_age_s: float = 0.1) -> None:
+        import socket
+
         from cchp.robot.udp import TwistSender
 
         self.name = f"udp://{host}:{port}"
-        self._tx = TwistSender(host, port, max_age_s=max_age_s)
+        address = socket.getaddrinfo(host, int(port), type=socket.SOCK_DGRAM)[0][4][0]
+        self._tx = TwistSender(address, port, max_age_s=max_age_s)
 
     @property
     def seq(self) -> int:

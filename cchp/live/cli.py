@@ -100,8 +100,8 @@ def _robot(address, args: argparse.Namespace, cfg, rate_hz: float):
     if address is not None:
         try:
             return UdpRobot(*address, max_age_s=cfg.stall_timeout_s)
-        except OSError as e:
-            raise UsageError(f"--robot {args.robot}: {e.strerror}") from e
+        except OSError as e:  # socket.gaierror included: a host name that does not resolve
+            raise UsageError(f"--robot {args.robot}: {e.strerror or e}") from e
     from cchp.sim.control import ControllerConfig
     from cchp.sim.replay import ReplayConfig
 

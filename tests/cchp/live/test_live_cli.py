@@ -82,6 +82,7 @@ def test_a_fault_ends_with_one_line_and_its_exit_code(scene, mc_checkpoint, tmp_
     ("old features", 1, "hand-v1"),
     ("bad udp url", 2, "udp://HOST:PORT"),
     ("another robot", 2, "udp://HOST:PORT"),
+    ("unknown host", 2, "--robot udp://no-such-host.invalid:9870"),
     ("context of another rate", 1, "15 Hz"),
     ("no context", 2, "--context"),
     ("several users", 2, "name one with --user"),
@@ -115,6 +116,8 @@ def test_bad_input_is_one_line_and_a_non_zero_exit(scene, mc_checkpoint, context
         args += ["--robot", "udp://127.0.0.1"]
     elif case == "another robot":
         args += ["--robot", "kinova"]
+    elif case == "unknown host":
+        args += ["--robot", "udp://no-such-host.invalid:9870"]
     elif case == "context of another rate":
         args[2] = str(ckpt)
         args += ["--context", str(ctx15)]
