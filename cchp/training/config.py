@@ -64,10 +64,12 @@ class TrainConfig:
     """Everything that defines a training run (saved in the checkpoint's ``meta.train``).
 
     p_TF schedule: ``p_tf_start`` for ``p_tf_hold_steps`` steps, then linear to
-    ``p_tf_end`` over ``p_tf_decay_steps`` steps (the paper's main model:
-    0.9, 600 steps, then falling; the paper does not say how fast, 300 steps
-    here, which leaves 600 of the default 1500 free-running, docs/model.md);
-    a constant p_TF has ``p_tf_end == p_tf_start``. ``model_overrides``: the
+    ``p_tf_end`` over ``p_tf_decay_steps`` steps; a constant p_TF has
+    ``p_tf_end == p_tf_start``. The default is a constant 0: the decoder is
+    trained free-running, as it is validated and evaluated (under the paper's
+    0.9 held for 600 steps, recipe ``paper``, the cell learns to copy the
+    fed-back true twist and free-running validation rises while p_TF is high,
+    docs/model.md). ``model_overrides``: the
     fields of the model's config (:attr:`cchp.model.ModelSpec.settings`) this
     run sets; the rest keep their defaults.
     """
@@ -78,10 +80,10 @@ class TrainConfig:
     lr: float = setting(5e-4, "Adam learning rate", flag="--lr")
     max_steps: int = setting(1500, "maximum optimiser steps", flag="--steps")
     max_minutes: float | None = setting(None, "stop after this many minutes (null: no limit)", flag="--minutes")
-    p_tf_start: float = setting(0.9, "teacher forcing probability p_TF at the start", flag="--p-tf")
-    p_tf_hold_steps: int = setting(600, "steps p_TF stays at its start value", flag="--p-tf-hold")
+    p_tf_start: float = setting(0.0, "teacher forcing probability p_TF at the start", flag="--p-tf")
+    p_tf_hold_steps: int = setting(0, "steps p_TF stays at its start value", flag="--p-tf-hold")
     p_tf_end: float = setting(0.0, "p_TF after its linear fall", flag="--p-tf-end")
-    p_tf_decay_steps: int = setting(300, "steps of p_TF's linear fall (600 until round 4)")
+    p_tf_decay_steps: int = setting(0, "steps of p_TF's linear fall (recipe paper: 600)")
     val_fraction: float = setting(0.1, "train clips held out (per user) for early stopping", flag="--val-fraction")
     val_every: int = setting(50, "steps between validations (and early-stop checks)", flag="--val-every")
     patience: int = setting(8, "validations without improvement before stopping", flag="--patience")

@@ -54,7 +54,7 @@ def test_the_recipes_are_the_old_flags():
     # the paper: the seven history flags --ridge-dim 0 --ridge-prior 0 --ridge-residual 0 --ridge-ref-steps 0
     # --match-self 0 --remap-p 0 --p-tf-decay 600
     paper = _flat(resolve_config("cchp", "paper")[0])
-    assert paper == {**default, "p_tf_decay_steps": 600, "remap_p": 0.0, "match_self": False, "model.ridge_dim": None,
+    assert paper == {**default, "p_tf_start": 0.9, "p_tf_hold_steps": 600, "p_tf_decay_steps": 600, "remap_p": 0.0, "match_self": False, "model.ridge_dim": None,
                      "model.ridge_prior": False, "model.ridge_residual": False, "model.ridge_ref_steps": None}
     with pytest.raises(UsageError, match="applies to --model cchp"):
         resolve_config("ranp", "tf0.5")
@@ -132,7 +132,7 @@ def test_list_settings_shows_every_setting_and_exits(capsys):
         build_parser().parse_args(["train", "--list-settings"])
     assert e.value.code == 0
     text = capsys.readouterr().out
-    for key in ("train.p_tf_decay_steps = 300", "sampler.remap_p = 0.5", "sampler.match_self = true",
+    for key in ("train.p_tf_decay_steps = 0", "sampler.remap_p = 0.5", "sampler.match_self = true",
                 "model.ridge_dim = 64", "model.ridge_ref_steps = null", "model.layers = 2"):
         assert key in text, key
     assert all(f"  {r}: " in text for r in recipe_names())
