@@ -30,6 +30,7 @@ from collect.mcap_parse import (
 
 #: bytes a message record adds to a chunk besides its payload (opcode, length, fixed fields)
 MSG_OVERHEAD = 1 + 8 + 2 + 4 + 8 + 8
+_MESSAGE_HEAD = struct.Struct("<BQHIQQ").pack  # opcode, record length, channel, sequence, log and publish time
 
 
 def _plain(obj: Any) -> Any:
@@ -132,8 +133,11 @@ class McapStream:
 
     def add_message(self, channel_id: int, log_time: int, data: bytes, publish_time: int, sequence: int) -> None:
         buf = self._chunk
-        self._index.setdefault(channel_id, []).append((log_time, len(buf)))
-        buf += struct.pack("<BQHIQQ", OP_MESSAGE, 22 + len(data), channel_id, sequence, log_time, publish_time)
+        index = self._index.get(channel_id)
+        if index is None:
+            index = self._index[channel_id] = []
+        index.append((log_time, len(buf)))
+        buf += _MESSAGE_HEAD(OP_MESSAGE, 22 + len(data), channel_id, sequence, log_time, publish_time)
         buf += data
         if self._n_chunk == 0:
             self._t0 = self._t1 = log_time

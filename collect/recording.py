@@ -227,17 +227,23 @@ class RecordingWriter:
         return pub, log
 
     def _add(self, topic: str, schema_name: str, data: bytes, pub: int, log: int) -> None:
-        cid = self._channel(topic, schema_name)
-        if self._chunk_t0 is None:
-            self._chunk_t0 = self._chunk_t1 = log
-        elif max(self._chunk_t1, log) - min(self._chunk_t0, log) >= self._chunk_ns:
-            self._close_chunk()
+        # the per-message path (a recording has millions of messages): no calls it can do without
+        known = self._channels.get(topic)
+        cid = known[0] if known is not None and known[1] == schema_name else self._channel(topic, schema_name)
+        t0 = self._chunk_t0
+        if t0 is None:
             self._chunk_t0 = self._chunk_t1 = log
         else:
-            self._chunk_t0, self._chunk_t1 = min(self._chunk_t0, log), max(self._chunk_t1, log)
+            t1 = self._chunk_t1
+            lo, hi = (log if log < t0 else t0), (log if log > t1 else t1)
+            if hi - lo >= self._chunk_ns:
+                self._close_chunk()
+                self._chunk_t0 = self._chunk_t1 = log
+            else:
+                self._chunk_t0, self._chunk_t1 = lo, hi
         seq = self._sequence[cid]
         self._sequence[cid] = (seq + 1) & 0xFFFFFFFF
-        self._mcap.add_message(channel_id=cid, log_time=log, data=data, publish_time=pub, sequence=seq)
+        self._mcap.add_message(cid, log, data, pub, seq)
         self.message_count += 1
         self._chunk_bytes += len(data) + MSG_OVERHEAD
         if self._chunk_bytes >= self.config.chunk_size:
