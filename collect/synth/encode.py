@@ -18,6 +18,8 @@ from __future__ import annotations
 
 import math
 import re
+from collections.abc import Callable
+from operator import itemgetter
 from typing import Any
 
 import numpy as np
@@ -93,13 +95,17 @@ def _frame_texts(a: np.ndarray) -> list[bytes]:
     return [open_ + f + close for f in body.split(close + b"," + open_)]
 
 
-def _keypoint_texts(a: np.ndarray) -> list[bytes]:
-    """(n, K, d) -> each frame's list of K rows, a row ``null`` where any of its coordinates is non-finite
+def _null_rows(a: np.ndarray, texts: list[bytes]) -> list[bytes]:
+    """Frame texts of (n, K, d) ``a`` with each row ``null`` where any of its coordinates is non-finite
     (``collect.messages.points_or_null``)."""
-    texts = _frame_texts(a)
     for k in np.flatnonzero(~np.isfinite(a).all(axis=(1, 2))).tolist():
         texts[k] = _NULL_ROW.sub(b"null", texts[k])
     return texts
+
+
+def _keypoint_texts(a: np.ndarray) -> list[bytes]:
+    """(n, K, d) -> each frame's list of K rows (orjson's numbers), ``null`` rows where not finite."""
+    return _null_rows(a, _frame_texts(a))
 
 
 def hand2d_json(t_ns: np.ndarray, cam: str, uv: np.ndarray, conf: np.ndarray, detector: str) -> list[bytes]:
@@ -182,41 +188,76 @@ def box_json(t_ns: np.ndarray, position: np.ndarray, quat_xyzw: np.ndarray, vali
     return track, pose, tf
 
 
-def _repr_tokens(a: np.ndarray) -> list[bytes]:
-    """``repr`` of every float of ``a`` (flattened) as bytes, ``null`` where non-finite, formatted in bulk.
+def _repr_differs(a: np.ndarray) -> np.ndarray:
+    """Where orjson's text of a float is not ``repr``'s: both write the shortest round-trip digits, in the
+    same positional form for 1e-4 <= |x| < 1e16; below (``5e-05`` against ``0.00005``) and above, not."""
+    mag = np.abs(a)
+    return np.isfinite(a) & (((mag < 1e-4) & (mag > 0)) | (mag >= 1e16))
 
-    orjson writes the shortest round-trip digits, as ``repr`` does, in the same
-    positional form for 1e-4 <= |x| < 1e16; below (where ``repr`` writes
-    ``5e-05`` and orjson ``0.00005``) and above, ``repr`` itself formats them.
-    """
+
+def _repr_tokens(a: np.ndarray) -> list[bytes]:
+    """``repr`` of every float of ``a`` (flattened) as bytes, ``null`` where non-finite, formatted in bulk."""
     flat = np.asarray(a, dtype=np.float64).ravel()
     tok = _tokens(flat)
-    mag = np.abs(flat)
-    for i in np.flatnonzero(np.isfinite(flat) & (((mag < 1e-4) & (mag > 0)) | (mag >= 1e16))).tolist():
+    for i in np.flatnonzero(_repr_differs(flat)).tolist():
         tok[i] = repr(float(flat[i])).encode()
     return tok
 
 
-def _list_texts(tok: list[bytes], k: int) -> list[bytes]:
-    """Tokens of n rows of ``k`` values -> each row's JSON list text."""
-    return [b"[" + b",".join(tok[i:i + k]) + b"]" for i in range(0, len(tok), k)]
+_VALUE = re.compile(rb"[^\[\],]+")  # a number or null in a text of nested lists
 
 
-_SCENE = (b'{"deletions":[],"entities":[{"timestamp":{"sec":%d,"nsec":%d},"frame_id":"world","id":"hand",'
-          b'"lifetime":{"sec":0,"nsec":0},"frame_locked":false,"metadata":[],"arrows":[],"cubes":[],'
-          b'"spheres":[%s],"cylinders":[],"lines":[%s],"triangles":[],"texts":[],"models":[]}]}')
+def _repr_frame_texts(a: np.ndarray) -> list[bytes]:
+    """(n, ...) floats -> each frame's JSON text as the ``json`` module writes it (``repr`` of each float,
+    ``null`` where non-finite): orjson's, with ``repr``'s numbers in the few frames where they differ."""
+    texts = _frame_texts(a)
+    for k in np.flatnonzero(_repr_differs(a).reshape(len(a), -1).any(axis=1)).tolist():
+        tok = iter(_repr_tokens(a[k]))
+        texts[k] = _VALUE.sub(lambda _: next(tok), texts[k])
+    return texts
+
+
+_SCENE_HEAD = (b'{"deletions":[],"entities":[{"timestamp":{"sec":%d,"nsec":%d},"frame_id":"world","id":"hand",'
+               b'"lifetime":{"sec":0,"nsec":0},"frame_locked":false,"metadata":[],"arrows":[],"cubes":[],'
+               b'"spheres":[')
+_SCENE_MIDDLE, _SCENE_TAIL = b'],"cylinders":[],"lines":[', b'],"triangles":[],"texts":[],"models":[]}]}'
 _SPHERE_HEAD = b'{"pose":{"position":'
 _SPHERE_TAILS = tuple(t.encode() for t in _SPHERE_TAIL)
 _LINE_HEAD_B, _LINE_TAIL_B = _LINE_HEAD.encode(), _LINE_TAIL.encode()
-_HAND3D = (b'{"timestamp":{"sec":%d,"nsec":%d},"frame_id":"world","keypoints":[%s],"confidence":%s,'
+_HAND3D = (b'{"timestamp":{"sec":%d,"nsec":%d},"frame_id":"world","keypoints":%s,"confidence":%s,'
            b'"reprojection_error_px":%s,"version":' + str(VERSION).encode() + b'}')
 
 
-def _scene(ts: tuple[int, int], pos: list[bytes], ok: list[bool]) -> bytes:
-    """``collect.viz.hand_scene_update_json`` of one frame from its 21 keypoints' ``{"x","y","z"}`` texts."""
-    spheres = b",".join(_SPHERE_HEAD + pos[i] + _SPHERE_TAILS[i] for i in range(N_KEYPOINTS) if ok[i])
-    bones = b",".join(pos[i] + b"," + pos[j] for i, j in BONES if ok[i] and ok[j])
-    return _SCENE % (ts[0], ts[1], spheres, _LINE_HEAD_B + bones + _LINE_TAIL_B if bones else b"")
+def _positions(xyz: np.ndarray) -> list[bytes]:
+    """(n, 21, 3) -> every keypoint's ``{"x":..,"y":..,"z":..}`` text (``repr`` numbers), frame by frame."""
+    tok = _repr_tokens(xyz)
+    return [b'{"x":%s,"y":%s,"z":%s}' % p for p in zip(tok[0::3], tok[1::3], tok[2::3])]
+
+
+def _scene_template(good: list[bool]) -> tuple[bytes, Callable[[list[bytes]], tuple]]:
+    """The SceneUpdate of a frame whose keypoints ``good`` (21,) are present, as a template of its stamp and
+    keypoint positions, and what picks those positions (spheres, then both ends of each bone) from the 21."""
+    spheres = [i for i in range(N_KEYPOINTS) if good[i]]
+    bones = [(i, j) for i, j in BONES if good[i] and good[j]]
+    sph = b",".join(_SPHERE_HEAD + b"%s" + _SPHERE_TAILS[i].replace(b"%", b"%%") for i in spheres)
+    lines = (_LINE_HEAD_B.replace(b"%", b"%%") + b",".join([b"%s,%s"] * len(bones))
+             + _LINE_TAIL_B.replace(b"%", b"%%")) if bones else b""
+    idx = spheres + [k for b in bones for k in b]
+    pick = (lambda p: ()) if not idx else (lambda p, i=idx[0]: (p[i],)) if len(idx) == 1 else itemgetter(*idx)
+    return _SCENE_HEAD + sph + _SCENE_MIDDLE + lines + _SCENE_TAIL, pick
+
+
+def _scenes(stamps: list[tuple[int, int]], xyz: np.ndarray, ok: np.ndarray) -> list[bytes]:
+    """``collect.viz.hand_scene_update_json`` of every frame; ``ok`` (n, 21) the keypoints present. Frames
+    with the same keypoints present share a template (a session has a few hundred such patterns)."""
+    pos, ok_l, out = _positions(xyz), ok.tolist(), []
+    patterns: dict[int, tuple[bytes, Callable[[list[bytes]], tuple]]] = {}
+    for k, ((s, ns), code) in enumerate(zip(stamps, (ok @ (1 << np.arange(N_KEYPOINTS))).tolist())):
+        tpl = patterns.get(code)
+        if tpl is None:
+            tpl = patterns[code] = _scene_template(ok_l[k])
+        out.append(tpl[0] % (s, ns, *tpl[1](pos[k * N_KEYPOINTS:(k + 1) * N_KEYPOINTS])))
+    return out
 
 
 def hand3d_json(t_ns: np.ndarray, xyz: np.ndarray, conf: np.ndarray, reproj: np.ndarray,
@@ -226,19 +267,11 @@ def hand3d_json(t_ns: np.ndarray, xyz: np.ndarray, conf: np.ndarray, reproj: np.
     ``collect.messages.hand3d_message_json`` and ``collect.viz.hand_scene_update_json``."""
     xyz = _shaped(xyz, (N_KEYPOINTS, 3), "xyz")
     conf, reproj = _shaped(conf, (N_KEYPOINTS,), "conf"), _shaped(reproj, (N_KEYPOINTS,), "reproj")
-    tok = _repr_tokens(xyz)
-    ok = np.isfinite(xyz).all(axis=-1).ravel().tolist()
-    trip = list(zip(tok[0::3], tok[1::3], tok[2::3]))
-    kp = [b"[%s,%s,%s]" % p if g else b"null" for p, g in zip(trip, ok)]
-    pos = [b'{"x":%s,"y":%s,"z":%s}' % p if g else b"" for p, g in zip(trip, ok)] if scene else []
-    hand, scenes = [], []
+    ok = np.isfinite(xyz).all(axis=-1)
     stamps = _stamps(t_ns)
-    for k, (ts, c, rep) in enumerate(zip(stamps, _list_texts(_repr_tokens(conf), N_KEYPOINTS),
-                                         _list_texts(_repr_tokens(reproj), N_KEYPOINTS))):
-        i = k * N_KEYPOINTS
-        hand.append(_HAND3D % (ts[0], ts[1], b",".join(kp[i:i + N_KEYPOINTS]), c, rep))
-        scenes.append(_scene(ts, pos[i:i + N_KEYPOINTS], ok[i:i + N_KEYPOINTS]) if scene else None)
-    return hand, scenes
+    hand = [_HAND3D % (s, ns, kp, c, r) for (s, ns), kp, c, r in zip(
+        stamps, _null_rows(xyz, _repr_frame_texts(xyz)), _repr_frame_texts(conf), _repr_frame_texts(reproj))]
+    return hand, _scenes(stamps, xyz, ok) if scene else [None] * len(hand)
 
 
 _TWIST = _template({"timestamp": _STAMP, "linear": _XYZ, "angular": _XYZ, "position": _XYZ,
