@@ -23,7 +23,8 @@ smoother's guess), ``hand_missing`` (the wrist is missing in more than
 from __future__ import annotations
 
 import os
-from collections.abc import Callable, Iterable, Sequence
+from collections.abc import Callable, Iterable, Iterator, Sequence
+from contextlib import contextmanager
 from dataclasses import dataclass, field, fields
 from pathlib import Path
 
@@ -236,11 +237,14 @@ def _clip(w: ClipWindow, user: str, offset: int, t_h, xyz, conf, bt: BoxTwist, s
 
 
 def derive(paths: Iterable[str | os.PathLike], out: str | os.PathLike, config: DeriveConfig = DeriveConfig(),
-           progress: Callable[[Iterable, str, int], Iterable] | None = None) -> dict:
+           progress: Callable[[Iterable, str, int], Iterable] | None = None, processes: int | None = None) -> dict:
     """Derive every recording in ``paths`` into the data set folder ``out``; returns the report.
 
     Recordings of one user are numbered on: the second recording's clip ids
     continue after the first's. ``progress(iterable, desc, total)`` wraps the loop.
+    ``processes`` worker processes derive the recordings side by side (None: one
+    per CPU, at most one per recording); the data set is the one deriving them
+    one after another gives, byte for byte.
     """
     paths = [Path(p) for p in paths]
     if not paths:
@@ -248,27 +252,61 @@ def derive(paths: Iterable[str | os.PathLike], out: str | os.PathLike, config: D
     missing = [str(p) for p in paths if not p.is_file()]
     if missing:
         raise DataError(f"recording not found: {missing[0]}")
+    if processes is not None and processes < 1:
+        raise DataError("processes must be at least 1")
     offsets: dict[str, int] = {}
     clips: list[Clip] = []
     users: dict[str, dict] = {}
     reports = []
-    loop = progress(paths, "derive", len(paths)) if progress else paths
     seen: dict[str, Path] = {}
-    for p in loop:
-        d = derive_recording(p, config, offsets)
-        for key in (d.report["hash"], d.report.get("recording_id")):
-            if key and key in seen:
-                raise DataError(f"{p} and {seen[key]} are the same recording ({key[:23]}): derive each "
-                                "recording once (duplicate clips would leak across a split)")
-        seen.update({k: p for k in (d.report["hash"], d.report.get("recording_id")) if k})
-        offsets[d.user] = max(offsets.get(d.user, 0), max(c.source["cue_index"] for c in d.clips)
-                              + offsets.get(d.user, 0) + 1)
-        clips += d.clips
-        u = users.setdefault(d.user, {"recordings": []})
-        u["recordings"].append(d.report["hash"])
-        u.update({k: v for k, v in d.facts.items()})
-        reports.append(d.report)
+    with _derived(paths, config, processes) as results:
+        loop = progress(results, "derive", len(paths)) if progress else results
+        for p, d in zip(paths, loop):
+            _number_on(d, offsets.get(d.user, 0))
+            for key in (d.report["hash"], d.report.get("recording_id")):
+                if key and key in seen:
+                    raise DataError(f"{p} and {seen[key]} are the same recording ({key[:23]}): derive each "
+                                    "recording once (duplicate clips would leak across a split)")
+            seen.update({k: p for k in (d.report["hash"], d.report.get("recording_id")) if k})
+            offsets[d.user] = max(offsets.get(d.user, 0), max(c.source["cue_index"] for c in d.clips)
+                                  + offsets.get(d.user, 0) + 1)
+            clips += d.clips
+            u = users.setdefault(d.user, {"recordings": []})
+            u["recordings"].append(d.report["hash"])
+            u.update({k: v for k, v in d.facts.items()})
+            reports.append(d.report)
     write_dataset(out, clips, users, rate_hz=config.clip.rate_hz,
                   extra={"derived_by": "cchp annotate derive", "lag_compensated": config.compensate_lag})
     return {"dataset": str(out), "clips": len(clips), "flagged": sum(r["flagged"] for r in reports),
             "recordings": reports}
+
+
+def _number_on(d: Derived, offset: int) -> None:
+    """Clip ids of ``d`` (derived with no index offset) as ``derive_recording`` names them with ``offset``."""
+    if offset:
+        for c in d.clips:
+            c.id = f"{d.user}-{c.source['cue_index'] + offset:03d}"
+
+
+def _derive_one(args: tuple[Path, DeriveConfig]) -> Derived:
+    path, config = args
+    d = derive_recording(path, config)
+    d.box = None  # the smoothed track stays in the worker: the data set does not need it
+    return d
+
+
+@contextmanager
+def _derived(paths: list[Path], config: DeriveConfig, processes: int | None) -> Iterator[Iterator[Derived]]:
+    """Each recording's :class:`Derived` (no index offset), in order: in this process, or from a pool of
+    spawned workers that die with it (``cchp.core.workers``)."""
+    procs = min(processes or os.cpu_count() or 1, len(paths))
+    jobs = [(p, config) for p in paths]
+    if procs == 1:
+        yield map(_derive_one, jobs)
+        return
+    import multiprocessing as mp
+
+    from cchp.core.workers import die_with_parent
+
+    with mp.get_context("spawn").Pool(procs, initializer=die_with_parent, initargs=(os.getpid(),)) as pool:
+        yield pool.imap(_derive_one, jobs)
