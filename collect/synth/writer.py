@@ -82,7 +82,8 @@ def _gc_paused() -> Iterator[None]:
 
 class _Frames:
     """The session's arrays rounded once, in bulk, to what a detector reports (micrometres, millipixels,
-    1e-4 confidences), and the per-frame writing of camera frames, frame pairs and ground truth."""
+    1e-4 confidences), every per-frame message encoded once for all frames (:mod:`collect.synth.encode`:
+    the builders' bytes), and the per-frame writing of camera frames, frame pairs and ground truth."""
 
     def __init__(self, w: RecordingWriter, s: Session, viewer_topics: bool) -> None:
         self.w, self.s, self.viewer = w, s, viewer_topics
