@@ -97,9 +97,12 @@ def _frame_texts(a: np.ndarray) -> list[bytes]:
 
 def _null_rows(a: np.ndarray, texts: list[bytes]) -> list[bytes]:
     """Frame texts of (n, K, d) ``a`` with each row ``null`` where any of its coordinates is non-finite
-    (``collect.messages.points_or_null``)."""
-    for k in np.flatnonzero(~np.isfinite(a).all(axis=(1, 2))).tolist():
-        texts[k] = _NULL_ROW.sub(b"null", texts[k])
+    (``collect.messages.points_or_null``): a plain replace where a frame's rows are missing whole."""
+    finite = np.isfinite(a)
+    whole = b"[" + b",".join([b"null"] * a.shape[2]) + b"]"
+    partial = (finite.any(axis=2) & ~finite.all(axis=2)).any(axis=1).tolist()
+    for k in np.flatnonzero(~finite.all(axis=(1, 2))).tolist():
+        texts[k] = _NULL_ROW.sub(b"null", texts[k]) if partial[k] else texts[k].replace(whole, b"null")
     return texts
 
 
