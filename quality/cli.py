@@ -9,7 +9,7 @@ import argparse
 import logging
 
 from cchp.core.commands import CommandTree, add_out, deprecation_notice
-from collect.cli_rig import add_rig_options
+from collect import add_foxglove_options, add_rig_options, foxglove_from_args
 from cchp.core.errors import DataError, UsageError
 
 from quality.config import NAN_POLICIES, ORIGINS, FeatureConfig, VetConfig
@@ -243,10 +243,11 @@ def _new_user_live(args: argparse.Namespace, protocol, started: float) -> int:
 
     cfg = LiveConfig(budget_s=args.budget_s, max_attempts=args.max_attempts, vet=_vet_config(args))
     rec_cfg = RecorderConfig(user, args.handler, synthetic=bool(args.simulate))
-    with stop_on_signals("the session (the context is written from the clips that passed)") as stop:
+    with stop_on_signals("the session (the context is written from the clips that passed)") as stop, \
+            foxglove_from_args(args) as tap:
         result = run_live(rig, protocol, user, out, recording, rec_cfg, cfg, event, status, stop,
                           None if args.no_page else (args.host, args.port), started, speed,
-                          log=log if not args.json else (lambda s: None))
+                          log=log if not args.json else (lambda s: None), tap=tap)
     if args.json:
         json_event("summary", result)
     else:
@@ -301,6 +302,7 @@ def _add_new_user(tree: CommandTree) -> None:
                    help="one sitting on two cameras (or --simulate): cue page, clips vetted as each cue ends, "
                         "redo cues in the same session, the raw session MCAP kept beside the context")
     add_rig_options(g, cameras_required=False)
+    add_foxglove_options(g)
     g.add_argument("--handler", default="none", help="handler id for the recording's metadata (default none)")
     g.add_argument("--recording-out", help=f"the raw session MCAP (default OUT/session.mcap; never overwritten)")
     g.add_argument("--max-attempts", type=int, default=3,

@@ -79,13 +79,14 @@ def run_live(rig, protocol: Protocol, user: str, out: Path, recording: Path, rec
              cfg: LiveConfig = LiveConfig(), events: Callable[[str, dict], None] = lambda n, f: None,
              status: Callable[[object], None] | None = None, stop: threading.Event | None = None,
              page: tuple[str, int] | None = None, started: float | None = None, speed: float = 1.0,
-             log: Callable[[str], None] = lambda s: None) -> dict:
+             log: Callable[[str], None] = lambda s: None, tap=None) -> dict:
     """Run one sitting on ``rig`` (a :class:`collect.cli_rig.Rig`, or a simulated one whose ``user`` is told
     the cues) into ``out`` and ``recording``; ``page``: (host, port) of the cue page, None for none;
     ``status(LiveStatus)`` every status tick;
     ``events(name, fields)`` every cue, verdict and redo; ``stop``: set to end the sitting early (Ctrl-C);
     ``started``: ``time.monotonic()`` at the command's start (the budget counts from it); ``speed``: the
-    capture clock against wall time (reported in the summary). Returns the summary (also written to
+    capture clock against wall time (reported in the summary); ``tap``: a live view of every message recorded
+    (:class:`collect.foxglove_live.FoxgloveTap`). Returns the summary (also written to
     ``out/summary.json``)."""
     started = time.monotonic() if started is None else started
     check_live_out(out, recording)
@@ -110,7 +111,7 @@ def run_live(rig, protocol: Protocol, user: str, out: Path, recording: Path, rec
         summary = record(recording, rig.sources, rig.calibration, rig.box_model, rig.detector, protocol, recorder,
                          status=on_status, cue_sink=cue_sink, stop=stop,
                          clock=display.update if display is not None else None, on_pair=flow.on_pair,
-                         schedule=schedule)
+                         schedule=schedule, tap=tap)
         flow.finish()
         if summary.stop_reason != "protocol finished":
             log(f"session ended early ({summary.stop_reason}): the context holds the clips that passed so far")

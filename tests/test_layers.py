@@ -201,7 +201,7 @@ def test_every_public_name_resolves():
     import importlib
 
     for package in ("cchp.core", "collect", "collect.synth", "collect.detectors", "annotate", "annotate.review",
-                    "quality", "cchp", "cchp.sim", "cchp.demo"):
+                    "quality", "cchp", "cchp.sim", "cchp.demo", "cchp.live", "cchp.checkpoint", "cchp.robot"):
         mod = importlib.import_module(package)
         assert list(mod.__all__) == sorted(mod.__all__), package
         for name in mod.__all__:

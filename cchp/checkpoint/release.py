@@ -36,9 +36,10 @@ def release_names() -> tuple[str, ...]:
     return (FOLDER_NAME, *ALIASES)
 
 
-def release_index(folder: Path = RELEASE_DIR) -> dict:
-    """The release record (``release.json``); DataError when the release is missing."""
-    path = folder / INDEX
+def release_index(folder: Path | None = None) -> dict:
+    """The release record (``release.json``) of ``folder`` (default :data:`RELEASE_DIR`); DataError when the
+    release is missing."""
+    path = (folder or RELEASE_DIR) / INDEX
     try:
         return json.loads(path.read_text())
     except FileNotFoundError as e:
@@ -55,8 +56,9 @@ def file_sha256(path: Path) -> str:
     return "sha256:" + h.hexdigest()
 
 
-def released_file(row: str, folder: Path = RELEASE_DIR, check: bool = True) -> Path:
+def released_file(row: str, folder: Path | None = None, check: bool = True) -> Path:
     """The released checkpoint of ``row`` (mc, lstm, ranp, cchp), its file hash checked against the record."""
+    folder = folder or RELEASE_DIR
     doc = release_index(folder)
     entry = doc.get("models", {}).get(row)
     if entry is None:
@@ -78,7 +80,7 @@ def resolve(spec: str | Path) -> Path:
         return path
     name = str(spec)
     if name == FOLDER_NAME:
-        release_index(RELEASE_DIR)
+        release_index()
         return RELEASE_DIR
     if name in ALIASES:
         return released_file(ALIASES[name])

@@ -110,7 +110,7 @@ def _metadata(robot, policy, config: LiveConfig, extra: dict[str, str] | None) -
 def run_live(out: str | Path, rig, policy, robot, config: LiveConfig, *,
              status: Callable[[LiveStatus], None] | None = None, on_fault: Callable[[Fault], None] | None = None,
              stop: threading.Event | None = None, views: Sequence = (), keep_steps: bool = False,
-             metadata: dict[str, str] | None = None) -> LiveSummary:
+             metadata: dict[str, str] | None = None, tap=None) -> LiveSummary:
     """Run one session into the new MCAP file ``out`` (see the module docstring).
 
     ``rig``: what :func:`collect.open_rig` returns (calibration, box model, two unopened sources,
@@ -138,7 +138,7 @@ def run_live(out: str | Path, rig, policy, robot, config: LiveConfig, *,
 
         try:
             rec = record(out, rig.sources, rig.calibration, rig.box_model, rig.detector, None, rec_cfg,
-                         status=tick, stop=stop, on_pair=loop)
+                         status=tick, stop=stop, on_pair=loop, tap=tap)
             if rec.stop_reason.startswith("camera ") and link.fault is None:  # a camera stopped delivering
                 link.stop(Fault("camera_stalled", rec.stop_reason, dog.last_t_ns, time.monotonic_ns()))
         finally:
