@@ -270,7 +270,8 @@ def _register_run(tree) -> None:
                      example=RUN_EXAMPLE)
     p.add_argument("old_checkpoint", nargs="?", help=argparse.SUPPRESS)  # `cchp run CKPT REC`, one more release
     p.add_argument("recording", help="MCAP recording with /hand/keypoints")
-    add_checkpoint(p, "the trained model (cchp train)")
+    add_checkpoint(p, "the trained model (cchp train), or a released one by name (default: 'default', the "
+                      "released CCHP; also ranp-default, lstm-default, mc-default)")
     p.add_argument("--context", help="context clip data set (the user's clips); needed by cchp/ranp")
     p.add_argument("--user", help="use only this user's clips of the context data set")
     p.add_argument("--z", default="mean", choices=("mean", "sample"), help="z: mean of q(z|C) or one sample")
@@ -297,9 +298,7 @@ def _run(args: argparse.Namespace) -> int:
             raise UsageError("give the checkpoint once: cchp run --checkpoint CKPT RECORDING")
         deprecation_notice("cchp run CHECKPOINT RECORDING", "cchp run --checkpoint CHECKPOINT RECORDING")
         checkpoint = args.old_checkpoint
-    if not checkpoint:
-        raise UsageError("cchp run needs --checkpoint CKPT (a model trained with cchp train)")
-    model = load_model(checkpoint)
+    model = load_model(checkpoint or "default")
     if model.uses_context and not args.context:
         raise UsageError(f"model {model.name} needs --context (a clip data set of the user)")
     ctx = _context_clips(args.context, args.user) if (model.uses_context and args.context) else None

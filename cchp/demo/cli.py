@@ -16,7 +16,8 @@ def _demo(args: argparse.Namespace) -> int:
     from cchp.demo.runner import RunContext, run_stages
     from cchp.demo.stages import STAGES
 
-    cfg = replace(QUICK if args.quick else DemoConfig(), seed=args.seed)
+    base = QUICK if args.quick else DemoConfig()
+    cfg = replace(base, seed=base.seed if args.seed is None else args.seed)
     out = Path(args.out).resolve()
     if out.exists() and not out.is_dir():
         from cchp.core.errors import UsageError
@@ -32,18 +33,19 @@ def _demo(args: argparse.Namespace) -> int:
     res = results(ctx, time.perf_counter() - t0)
     atomic_write_bytes(out / "results.json", (to_json(res) + "\n").encode())
     atomic_write_bytes(out / "report.html", render_html(ctx, res).encode())
-    art = {k: str(out / v) for k, v in res["artifacts"].items()}
+    art = {k: str(out / v) if (out / v).exists() else v for k, v in res["artifacts"].items()}  # a release name stays a name
     how = {"recording": "Foxglove: open the file (File > Open local file)",
            "rerun": f"rerun {art['rerun']}",
-           "checkpoint": f"cchp run {art['checkpoint']} {art['recording']} --context "
+           "checkpoint": f"cchp run --checkpoint {art['checkpoint']} {art['recording']} --context "
                          f"{out / 'derive' / 'data'} --user {ctx.summary('run')['user']}",
            "sim_mcap": "Foxglove: open the file (joint states, link transforms, box)",
            "report": f"python3 -m webbrowser file://{art['report']}"}
     summary = {"out": str(out), "results": str(out / "results.json"), "artifacts": art, "open_with": how,
-               "wall_s": res["provenance"]["wall_total_s"]}
+               "wall_s": res["provenance"]["wall_total_s"], "wall_this_run_s": res["provenance"]["wall_this_run_s"]}
 
     def text(s: dict) -> str:
-        lines = [f"demo finished in {s['wall_s']:.0f} s; results in {s['results']}"]
+        lines = [f"demo finished: pipeline {s['wall_s']:.0f} s (this run {s['wall_this_run_s']:.0f} s); "
+                 f"results in {s['results']}"]
         lines += [f"  {k:10s} {v}\n             open: {how[k]}" for k, v in s["artifacts"].items()]
         return "\n".join(lines)
 
@@ -54,15 +56,18 @@ def _demo(args: argparse.Namespace) -> int:
 
 def register(tree) -> None:
     from cchp.core.commands import add_out
+    from cchp.demo.config import DemoConfig
 
     p = tree.command("demo", _demo, help="run the whole pipeline on simulated users and write a report",
                      example="cchp demo -o demo-out\ncchp demo --quick -o /tmp/demo-quick --json",
                      description="Simulated users -> MCAP recordings -> annotate derive -> quality vet -> "
-                                 "datasets split -> train (MC, LSTM, RANP, CCHP, ablations) -> eval (Table I) -> "
-                                 "validate on the simulated Gen3 + user study -> new-user context -> online run "
+                                 "datasets split -> Table I of the released models on these new users -> short "
+                                 "trainings of MC, LSTM, RANP, CCHP that prove the pipeline -> their Table I -> "
+                                 "released CCHP on the simulated Gen3 + user study -> new-user context -> online run "
                                  "-> rerun export; writes OUT/report.html and OUT/results.json. A killed demo "
                                  "resumes at the first unfinished stage when run again with the same options.")
     add_out(p, "output folder (default demo-out)", required=False, default="demo-out")
     p.add_argument("--quick", action="store_true", help="tiny sizes: the same pipeline in about 2 minutes")
-    p.add_argument("--seed", type=int, default=0, help="seed of the whole run (default 0)")
+    p.add_argument("--seed", type=int, default=None,
+                   help=f"seed of the whole run (default {DemoConfig.seed}: users the released models never saw)")
     p.add_argument("--restart", action="store_true", help="delete the -o folder first instead of resuming")

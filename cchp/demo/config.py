@@ -15,10 +15,13 @@ class DemoConfig:
     paper's protocol order, first N); ``in_sample`` / ``out_sample`` users in
     the split; ``train_steps`` optimiser steps per network (CCHP, RANP, LSTM
     and the ablations); ``study_users`` x ``study_tasks`` closed-loop
-    episodes on the simulated Gen3.
+    episodes on the simulated Gen3. ``seed`` differs from the release's data set (seed 0), so the
+    released models meet new users; ``release_*`` size their Table I (6 context clips, the paper's
+    protocol), the Gen3 replay and the live replay; the study gives CCHP the five-minute context
+    (``study_context_clips``).
     """
 
-    seed: int = 0
+    seed: int = 5
     users: int = 6
     clips_per_user: int = 72
     inconsistent: int = 1
@@ -26,7 +29,7 @@ class DemoConfig:
     out_sample: int = 2
     train_steps: int = 200
     ablation_steps: int = 20
-    ablations: tuple[str, ...] = ("pm0.1", "pm1.0", "tf0.1", "tf0.5", "tf0.9")
+    ablations: tuple[str, ...] = ()
     batch_size: int = 16
     context_clips: int = 3
     val_every: int = 50
@@ -35,6 +38,9 @@ class DemoConfig:
     study_users: int = 3
     study_tasks: int = 2
     study_timeout_s: float = 20.0
+    study_context_clips: int = 32
+    release_context_clips: int = 6
+    release_max_targets: int | None = 48
     threads: int = 1
 
     def __post_init__(self) -> None:
@@ -48,6 +54,7 @@ class DemoConfig:
         return asdict(self)
 
 
-QUICK = DemoConfig(users=3, clips_per_user=24, inconsistent=1, in_sample=1, out_sample=1, train_steps=6,
+QUICK = DemoConfig(seed=2, users=3, clips_per_user=24, inconsistent=1, in_sample=1, out_sample=1, train_steps=6,
                    ablation_steps=2, batch_size=4, context_clips=2, val_every=3, eval_max_targets=4,
-                   validate_clips=2, study_users=2, study_tasks=1, study_timeout_s=4.0)
+                   validate_clips=2, study_users=2, study_tasks=1, study_timeout_s=4.0, study_context_clips=4,
+                   release_context_clips=2, release_max_targets=4)

@@ -160,7 +160,7 @@ def results(ctx: RunContext, wall_this_run_s: float) -> dict:
 def artifacts(ctx: RunContext) -> dict:
     s = {n: r["summary"] for n, r in ctx.done.items()}
     return {"recording": s["run"]["recording"], "rerun": s["export"]["rrd"],
-            "checkpoint": f"{s['train']['models']}/cchp.pt", "sim_mcap": s["validate"]["cchp"]["mcap"],
+            "checkpoint": s["run"].get("checkpoint", f"{s['train']['models']}/cchp.pt"), "sim_mcap": s["validate"]["cchp"]["mcap"],
             "report": "report.html"}
 
 

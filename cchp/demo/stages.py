@@ -100,13 +100,32 @@ def train(ctx: RunContext, work: Path) -> dict:
     walls = {}
     for row, extra, steps in runs:
         t0 = time.perf_counter()
-        # the paper's p_TF schedule (hold, then linear fall) scaled to the demo's step budget
         sizes = ["--steps", steps, "--batch-size", c["batch_size"], "--context-clips", c["context_clips"],
-                 "--val-every", c["val_every"], "--p-tf-hold", steps // 3, "--set", f"p_tf_decay_steps={steps // 3}"] if steps else []
+                 "--val-every", c["val_every"]] if steps else []
         cli("train", data, "--split", SPLIT, *extra, "-o", models / f"{row}.pt", "--seed", c["seed"],
             "--threads", c["threads"], *sizes)
         walls[row] = round(time.perf_counter() - t0, 2)
     return {"models": _final(ctx, work, models), "rows": [r for r, _, _ in runs], "wall_s": walls}
+
+
+RELEASED = "released"  # the models shipped with the package (cchp.checkpoint.release)
+
+
+def evaluate_release(ctx: RunContext, work: Path) -> dict:
+    """Table I of the released models on this run's users, whom the release never saw (a new seed)."""
+    from cchp import release_index as index
+
+    c = ctx.config
+    extra = ["--max-targets", c["release_max_targets"]] if c["release_max_targets"] else []
+    cli("eval", dataset_dir(ctx), "--split", SPLIT, "--checkpoint", RELEASED, "--out", work, "--seed", c["seed"],
+        "--threads", c["threads"], *extra)
+    table = json.loads((work / "table.json").read_text())
+    figures = sorted(_final(ctx, work, p) for p in work.glob("*.png"))
+    rel = index()
+    return {"table": table, "figures": figures, "models": RELEASED,
+            "release": {"generator": rel["dataset"]["generator"],
+                        "models": {r: {k: m.get(k) for k in ("content_sha256", "steps", "train_wall_s")}
+                                   for r, m in rel["models"].items()}}}
 
 
 def evaluate(ctx: RunContext, work: Path) -> dict:
@@ -122,11 +141,10 @@ def evaluate(ctx: RunContext, work: Path) -> dict:
 
 def validate(ctx: RunContext, work: Path) -> dict:
     c = ctx.config
-    models = ctx.out / ctx.summary("train")["models"]
     out = {}
     for row in ("cchp", "mc"):
         cli("validate", dataset_dir(ctx), "--split", SPLIT, "--subset", "test_in_sample", "--checkpoint",
-            models / f"{row}.pt", "--limit", c["validate_clips"], "--context-clips", c["context_clips"],
+            f"{row}-default", "--limit", c["validate_clips"], "--context-clips", c["release_context_clips"],
             "-o", work / row)
         report = json.loads((work / row / "report.json").read_text())
         out[row] = {"summary": report.get("summary", {}),
@@ -137,11 +155,13 @@ def validate(ctx: RunContext, work: Path) -> dict:
 
 def study(ctx: RunContext, work: Path) -> dict:
     c = ctx.config
-    models = ctx.out / ctx.summary("train")["models"]
-    cli("study", "--checkpoint", models / "cchp.pt", "--checkpoint", f"baseline={models / 'mc.pt'}",
+    cli("study", "--checkpoint", "cchp-default", "--checkpoint", "baseline=mc-default",
         "--users", c["study_users"], "--tasks", c["study_tasks"], "--timeout", c["study_timeout_s"],
-        "--seed", c["seed"], "--context-clips", c["context_clips"], "-o", work)
-    return json.loads((work / "study.json").read_text())
+        "--seed", c["seed"], "--context-clips", c["study_context_clips"], "-o", work)
+    doc = json.loads((work / "study.json").read_text())
+    doc["about"] = (f"released CCHP (cchp-default, {c['study_context_clips']}-clip context) vs released MC "
+                    "(mc-default)")
+    return doc
 
 
 def context(ctx: RunContext, work: Path) -> dict:
@@ -168,10 +188,9 @@ def run_policy(ctx: RunContext, work: Path) -> dict:
 
     user = ctx.summary("split")["out_sample_users"][0]
     rec = next(ctx.out / r for r in ctx.summary("synth")["recordings"] if Path(r).stem == user)
-    models = ctx.out / ctx.summary("train")["models"]
     ds = ClipDataset(dataset_dir(ctx))
-    context_clips = [(cl.x, cl.y) for cl in ds.clips(ds.ids_of(user)[:ctx.config["context_clips"]])]
-    policy = OnlinePolicy(load_model(models / "cchp.pt"), context_clips)
+    context_clips = [(cl.x, cl.y) for cl in ds.clips(ds.ids_of(user)[:ctx.config["release_context_clips"]])]
+    policy = OnlinePolicy(load_model("cchp-default"), context_clips)
     t_ns, xyz, _ = read_hand3d(rec)
     if len(t_ns) == 0:
         raise DataError(f"{rec} has no hand keypoints")
@@ -182,7 +201,7 @@ def run_policy(ctx: RunContext, work: Path) -> dict:
         twists[i] = policy.step(frame, t_s=int(t) * 1e-9)
         lat[i] = time.perf_counter() - t0
     np.savez_compressed(work / "twists.npz", t_ns=t_ns, twist=twists)
-    return {"recording": _rel(ctx, rec), "user": user, "frames": int(len(t_ns)),
+    return {"recording": _rel(ctx, rec), "user": user, "frames": int(len(t_ns)), "checkpoint": "cchp-default",
             "step_ms": {"p50": float(np.percentile(lat, 50) * 1e3), "p99": float(np.percentile(lat, 99) * 1e3),
                         "max": float(lat.max() * 1e3)},
             "max_abs_twist": np.abs(twists).max(axis=0).tolist(),
@@ -200,11 +219,14 @@ STAGES: list[Stage] = [
     Stage("derive", "recordings -> clip data set (cchp annotate derive)", derive, ("synth",)),
     Stage("vet", "consistency vetting (cchp quality vet)", vet, ("derive",)),
     Stage("split", "per-user split (cchp datasets split)", split, ("vet",)),
-    Stage("train", "train MC, LSTM, RANP, CCHP and ablations (cchp train)", train, ("split",)),
-    Stage("eval", "Table I (cchp eval)", evaluate, ("train",)),
-    Stage("validate", "replay on the simulated Gen3 (cchp validate)", validate, ("train",)),
-    Stage("study", "simulated user study (cchp study)", study, ("train",)),
-    Stage("context", "five-minute new-user context (cchp context new-user)", context, ("train",)),
-    Stage("run", "online policy on a replayed recording (cchp run)", run_policy, ("train", "synth")),
+    Stage("eval_release", "Table I of the released models on these new users (cchp eval --checkpoint released)",
+          evaluate_release, ("split",)),
+    Stage("train", "short trainings of MC, LSTM, RANP, CCHP that prove the pipeline (cchp train)", train,
+          ("split",)),
+    Stage("eval", "Table I of the short trainings (cchp eval)", evaluate, ("train",)),
+    Stage("validate", "released CCHP and MC replayed on the simulated Gen3 (cchp validate)", validate, ("split",)),
+    Stage("study", "simulated user study, released CCHP vs MC (cchp study)", study, ("split",)),
+    Stage("context", "five-minute new-user context (cchp context new-user)", context, ()),
+    Stage("run", "released CCHP online on a replayed recording (cchp run)", run_policy, ("split", "synth")),
     Stage("export", "rerun export (cchp annotate export-rerun)", export, ("run",)),
 ]

@@ -8,7 +8,7 @@ from pathlib import Path
 
 from cchp.core.commands import CommandTree, add_checkpoint, add_out, add_speed_limits
 from cchp.core.errors import DataError, UsageError
-from collect import add_rig_options
+from collect import add_foxglove_options, add_rig_options, foxglove_from_args
 
 EXAMPLE = """\
 cchp live --checkpoint models/cchp.pt --context ctx --cam0 0 --cam1 1 --calibration calib.json \
@@ -25,7 +25,9 @@ def register(tree: CommandTree) -> None:
                      help="drive a robot from two cameras and a trained policy (safety filter, stop on any fault), "
                           "recording everything")
     add_rig_options(p)
-    add_checkpoint(p, "the trained model (cchp train)")
+    add_foxglove_options(p)
+    add_checkpoint(p, "the trained model (cchp train), or a released one by name (default: 'default', the "
+                      "released CCHP; also ranp-default, lstm-default, mc-default)")
     p.add_argument("--context", help="context clip data set of the user (cchp context new-user); needed by cchp/ranp")
     p.add_argument("--user", help="the context's user, when it holds several (also the recording's user id)")
     p.add_argument("--robot", default="sim", metavar="sim|udp://HOST:PORT",
@@ -115,8 +117,7 @@ def _live(args: argparse.Namespace) -> int:
     from collect import open_rig
 
     address = robot_address(args.robot)
-    if not args.checkpoint:
-        raise UsageError("cchp live needs --checkpoint CKPT (a model trained with cchp train)")
+    args.checkpoint = args.checkpoint or "default"  # the released CCHP
     if Path(args.out).exists():
         raise DataError(f"{args.out} exists; every session is kept, choose another name")
     policy, user = _policy(args)
@@ -161,8 +162,9 @@ def _session(args: argparse.Namespace, address, policy, cfg, rig, user: str):
             views.append(view)
         stop = stack.enter_context(stop_on_signals("the live session (the robot is stopped first)"))
         meta = {"checkpoint": str(args.checkpoint), "context": str(args.context or ""), "user": user}
+        tap = stack.enter_context(foxglove_from_args(args))  # --foxglove: the recorded topics, live
         return run_live(args.out, rig, policy, robot, cfg, status=status, on_fault=on_fault, stop=stop,
-                        views=views, metadata=meta)
+                        views=views, metadata=meta, tap=tap)
 
 
 def _summary_text(s: dict) -> str:

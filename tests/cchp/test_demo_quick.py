@@ -7,7 +7,8 @@ import pytest
 
 from cchp.cli import main
 from cchp.demo.stages import STAGES
-from cchp.evaluate import ROWS
+from cchp.checkpoint.release import ROWS as RELEASED_ROWS
+from cchp.checkpoint.release import release_names
 
 
 @pytest.fixture(scope="module")
@@ -26,7 +27,7 @@ def test_every_stage_finished_with_its_files(quick_demo):
     assert (quick_demo / "derive" / "data" / "manifest.json").exists()
     assert (quick_demo / "derive" / "data" / "vetting.json").exists()
     assert (quick_demo / "derive" / "data" / "splits" / "paper.json").exists()
-    assert {p.stem for p in (quick_demo / "train" / "models").glob("*.pt")} == set(ROWS)
+    assert {p.stem for p in (quick_demo / "train" / "models").glob("*.pt")} == set(RELEASED_ROWS)
     assert (quick_demo / "validate" / "cchp" / "sim.mcap").exists()
     assert (quick_demo / "context" / "context" / "manifest.json").exists()
     assert list((quick_demo / "export").glob("*.rrd"))
@@ -34,8 +35,9 @@ def test_every_stage_finished_with_its_files(quick_demo):
 
 def test_results_hold_table_one_and_the_rest(quick_demo):
     res = json.loads((quick_demo / "results.json").read_text())
-    rows = res["table1"]["rows"]
-    assert set(rows) == set(ROWS)
+    assert set(res["table1"]["rows"]) == set(RELEASED_ROWS)  # the short trainings that prove the pipeline
+    rows = res["table1_release"]["rows"]  # the released models on the demo's new users
+    assert set(rows) == set(RELEASED_ROWS)
     for row, cells in rows.items():
         assert set(cells) == {"matching", "mis_motion", "new_user", "noisy"}
         for setting, cell in cells.items():
@@ -46,7 +48,7 @@ def test_results_hold_table_one_and_the_rest(quick_demo):
     assert set(res["vetting"]["users"]) and res["online_step_ms"]["p50"] > 0
     assert res["study"]["policies"] and res["provenance"]["stage_wall_s"].keys() == {s.name for s in STAGES}
     for path in res["artifacts"].values():
-        assert (quick_demo / path).exists(), path
+        assert (quick_demo / path).exists() or path in release_names(), path
 
 
 def test_report_links_only_existing_figures(quick_demo):

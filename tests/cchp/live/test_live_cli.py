@@ -77,7 +77,7 @@ def test_a_fault_ends_with_one_line_and_its_exit_code(scene, mc_checkpoint, tmp_
 
 
 @pytest.mark.parametrize("case, code, words", [
-    ("no checkpoint", 2, "--checkpoint"),
+    ("no checkpoint", 2, "--context"),  # the released CCHP by default, which reads a context
     ("missing checkpoint", 1, "no checkpoint at"),
     ("old features", 1, "hand-v1"),
     ("bad udp url", 2, "udp://HOST:PORT"),
