@@ -15,7 +15,8 @@ class DemoConfig:
     paper's protocol order, first N); ``in_sample`` / ``out_sample`` users in
     the split; ``train_steps`` optimiser steps per network (CCHP, RANP, LSTM
     and the ablations); ``study_users`` x ``study_tasks`` closed-loop
-    episodes on the simulated Gen3. ``seed`` differs from the release's data set (seed 0), so the
+    episodes on the simulated Gen3 (8 x 3 of up to 60 s: the size the paper's effort claim needs; the
+    episodes of motion cloning mostly end at the timeout, so its effort is a lower bound). ``seed`` differs from the release's data set (seed 0), so the
     released models meet new users; ``release_*`` size their Table I (6 context clips, the paper's
     protocol), the Gen3 replay and the live replay; the study gives CCHP the five-minute context
     (``study_context_clips``).
@@ -35,9 +36,9 @@ class DemoConfig:
     val_every: int = 50
     eval_max_targets: int | None = 16
     validate_clips: int = 8
-    study_users: int = 3
-    study_tasks: int = 2
-    study_timeout_s: float = 20.0
+    study_users: int = 8
+    study_tasks: int = 3
+    study_timeout_s: float = 60.0
     study_context_clips: int = 32
     release_context_clips: int = 6
     release_max_targets: int | None = 48

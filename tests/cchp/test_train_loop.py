@@ -101,8 +101,9 @@ def test_early_stopping_keeps_the_best(data, tmp_path):
 
 
 def test_no_early_stop_while_teacher_forcing_falls(data, tmp_path):
-    cfg = _cfg(max_steps=30, val_every=1, patience=1, lr=0.5, p_tf_hold_steps=20, p_tf_decay_steps=10)
-    assert cfg.schedule_end() == 30 and _cfg(p_tf_end=0.9).schedule_end() == 0
+    cfg = _cfg(max_steps=30, val_every=1, patience=1, lr=0.5, p_tf_start=0.9, p_tf_hold_steps=20, p_tf_decay_steps=10)
+    assert cfg.schedule_end() == 30 and _cfg(p_tf_start=0.9, p_tf_end=0.9, p_tf_hold_steps=20).schedule_end() == 0
+    assert _cfg().schedule_end() == 0  # the default: p_TF 0 throughout, nothing to wait for
     assert TrainConfig(model="ranp").schedule_end() == 0
     res = train(data, cfg, tmp_path / "tf.pt", show_progress=False)
     assert res.stopped == "max_steps" and res.steps == 30
