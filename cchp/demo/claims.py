@@ -107,7 +107,7 @@ def _p(v) -> str:
     return "n/a" if v is None else f"{v:.3g}"
 
 
-def _effort(metric: str, r: dict | None, size: tuple[int, int], source: str) -> Claim:
+def _effort(metric: str, r: dict | None, size: tuple[int, int], source: str, finished: str = "") -> Claim:
     name, unit, pa, pb, p_paper = PAPER_EFFORT[metric]
     target = EFFORT_TARGET[metric]
     paper = f"{pa / pb:.2f} ({pa:.3g} / {pb:.3g} {unit}), p = {p_paper}"
@@ -119,7 +119,7 @@ def _effort(metric: str, r: dict | None, size: tuple[int, int], source: str) -> 
     lo, hi = r["ci"]
     t, w = r["ttest"], r["wilcoxon"]
     run = (f"{r['ratio']:.2f} [{_p(lo)}, {_p(hi)}] ({r['mean_a']:.3g} / {r['mean_b']:.3g} {unit}), "
-           f"t-test p = {_p(t['pvalue'])}, Wilcoxon p = {_p(w['pvalue'])}; {size[0]} x {size[1]}")
+           f"t-test p = {_p(t['pvalue'])}, Wilcoxon p = {_p(w['pvalue'])}; {size[0]} x {size[1]}{finished}")
     ok_ratio = r["ratio"] <= target if target < 1 else r["ratio"] < 1
     met = bool(ok_ratio and t["pvalue"] is not None and t["pvalue"] < ALPHA
                and size[0] >= MIN_STUDY[0] and size[1] >= MIN_STUDY[1])
@@ -131,7 +131,17 @@ def study_claims(study: dict, source: str) -> list[Claim]:
     ratios = (study.get("summary") or {}).get("effort_ratios") or {}
     cfg = study.get("config") or {}
     size = (int(cfg.get("n_users", 0)), int(cfg.get("n_tasks", 0)))
-    return [_effort(m, ratios.get(m), size, source) for m in PAPER_EFFORT]
+    return [_effort(m, ratios.get(m), size, source, _finished(study)) for m in PAPER_EFFORT]
+
+
+def _finished(study: dict) -> str:
+    """"; finished CCHP 54 %, MC 0 %": an unfinished episode counts at the timeout, so its effort is a lower bound."""
+    pol = (study.get("summary") or {}).get("policies") or {}
+    rates = [(name, v.get("success_rate")) for name, v in pol.items() if isinstance(v, dict)]
+    if len(rates) != 2 or any(r is None for _, r in rates):
+        return ""
+    (_, a), (_, b) = rates
+    return f"; finished: CCHP {100 * a:.0f} %, MC {100 * b:.0f} % (unfinished: effort up to the timeout)"
 
 
 def _study_about(study: dict) -> str | None:
