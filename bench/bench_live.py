@@ -20,7 +20,6 @@ import argparse
 import os
 import tempfile
 import time
-from dataclasses import dataclass
 from pathlib import Path
 
 os.environ.setdefault("OMP_NUM_THREADS", "1")
@@ -28,15 +27,10 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 import numpy as np  # noqa: E402
 
+from collect.cli_rig import Rig  # noqa: E402
+
 RATE = 30.0
 
-
-@dataclass
-class Rig:
-    calibration: object
-    box_model: object
-    sources: tuple
-    detector: object
 
 
 def render(folder: Path, n: int):

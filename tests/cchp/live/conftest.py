@@ -15,6 +15,7 @@ import pytest
 from cchp.core.so3 import exp_map
 from collect.box import default_box
 from collect.render import stereo_rig, write_videos
+from collect.cli_rig import Rig
 
 N = 60  # frames: 2 s at 30 Hz
 CALIB = stereo_rig(baseline_m=0.36, distance_m=0.8, height_m=0.4, target=(0.0, 0.0, 0.2))
@@ -90,15 +91,6 @@ def mc_checkpoint(tmp_path_factory) -> Path:
     eye = tuple(map(tuple, np.eye(3)))
     return save(tmp_path_factory.mktemp("live-model") / "mc.pt", MotionCloning(MotionCloningParams(eye, 1.0, eye, 1.0)))
 
-
-@dataclass
-class Rig:
-    """What collect.open_rig gives: calibration, box model, two unopened sources, the detector."""
-
-    calibration: object
-    box_model: object
-    sources: tuple
-    detector: object
 
 
 @pytest.fixture
