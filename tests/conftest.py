@@ -47,11 +47,21 @@ def digest():
     return of
 
 
-def _browser_module():
-    spec = importlib.util.spec_from_file_location("cchp_tests_browser", Path(__file__).with_name("browser.py"))
+def _helper_module(name: str):
+    spec = importlib.util.spec_from_file_location(f"cchp_tests_{name}", Path(__file__).with_name(f"{name}.py"))
     mod = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(mod)
     return mod
+
+
+def _browser_module():
+    return _helper_module("browser")
+
+
+@pytest.fixture(scope="session")
+def foxglove_client():
+    """``tests/foxglove_client.py``: ``Client(url, topics)``, a Foxglove WebSocket client thread."""
+    return _helper_module("foxglove_client")
 
 
 @pytest.fixture(scope="session")

@@ -2,11 +2,7 @@
 
 from __future__ import annotations
 
-import asyncio
-import json
 import socket
-import struct
-import threading
 import time
 
 import numpy as np
@@ -26,8 +22,6 @@ MODEL = default_box()
 CALIB = stereo_rig(baseline_m=0.36, distance_m=0.8, height_m=0.4, target=(0.0, 0.0, 0.2))
 START = 1_700_000_000 * 10**9
 N = 20
-#: the SDK's subprotocol; the same wire format as the older name the Foxglove app also offers
-SUBPROTOCOLS = ["foxglove.sdk.v1", "foxglove.websocket.v1"]
 WANTED = (topics.HAND_3D, topics.BOX_TRACK, topics.per_camera(topics.CAMERA_CALIBRATION, "cam0"))
 
 
@@ -42,47 +36,6 @@ def videos(tmp_path_factory):
     return d, paths
 
 
-class _Client(threading.Thread):
-    """A Foxglove WebSocket client: subscribes to ``WANTED`` as they are advertised and keeps every
-    message frame as ``(topic, timestamp_ns, payload)``; ends once ``done`` is set and 0.5 s pass quietly."""
-
-    def __init__(self, url: str) -> None:
-        super().__init__(daemon=True)
-        self.url, self.done, self.got, self.error = url, threading.Event(), [], None
-        self.subprotocol = None
-
-    def run(self) -> None:
-        try:
-            asyncio.run(self._run())
-        except Exception as e:  # reported by the test
-            self.error = e
-
-    async def _run(self) -> None:
-        import websockets
-
-        by_sub: dict[int, str] = {}
-        async with websockets.connect(self.url, subprotocols=SUBPROTOCOLS) as ws:
-            self.subprotocol = ws.subprotocol
-            deadline = time.monotonic() + 20
-            while time.monotonic() < deadline:
-                try:
-                    frame = await asyncio.wait_for(ws.recv(), 0.5)
-                except TimeoutError:
-                    if self.done.is_set():
-                        return
-                    continue
-                if isinstance(frame, str):
-                    op = json.loads(frame)
-                    if op["op"] == "advertise":
-                        subs = [{"id": c["id"], "channelId": c["id"]} for c in op["channels"] if c["topic"] in WANTED]
-                        by_sub.update({c["id"]: c["topic"] for c in op["channels"] if c["topic"] in WANTED})
-                        if subs:
-                            await ws.send(json.dumps({"op": "subscribe", "subscriptions": subs}))
-                elif frame[0] == 1:  # Message Data: opcode, uint32 subscription id, uint64 time, payload
-                    sub, t_ns = struct.unpack_from("<IQ", frame, 1)
-                    self.got.append((by_sub[sub], t_ns, bytes(frame[13:])))
-
-
 def _wait_until(cond, timeout_s: float = 10.0) -> bool:
     deadline = time.monotonic() + timeout_s
     while not cond() and time.monotonic() < deadline:
@@ -90,7 +43,7 @@ def _wait_until(cond, timeout_s: float = 10.0) -> bool:
     return cond()
 
 
-def test_a_websocket_client_receives_the_hand_and_box_topics_as_recorded(videos, tmp_path):
+def test_a_websocket_client_receives_the_hand_and_box_topics_as_recorded(videos, tmp_path, foxglove_client):
     d, paths = videos
     hand = np.array([-0.15, 0.0, 0.25]) + np.random.default_rng(0).uniform(-0.08, 0.08, (N, 21, 3))
     srcs = (VideoFileSource(paths[0], "cam0", start_ns=START), VideoFileSource(paths[1], "cam1", start_ns=START))
@@ -103,14 +56,14 @@ def test_a_websocket_client_receives_the_hand_and_box_topics_as_recorded(videos,
             assert _wait_until(lambda: tap.watched(topics.HAND_3D) and tap.watched(topics.BOX_TRACK))
 
     with foxglove_server(port=0) as tap:
-        client = _Client(tap.url)
+        client = foxglove_client.Client(tap.url, WANTED)
         client.start()
         summary = record(out, srcs, CALIB, MODEL, SyntheticDetector(CALIB, hand, noise_px=1.0), None,
                          RecorderConfig("U", "H"), on_pair=wait_for_viewer, tap=tap)
         client.done.set()
         client.join(timeout=20)
     assert client.error is None and not client.is_alive()
-    assert client.subprotocol in SUBPROTOCOLS and summary.pairs == N and tap.failed == 0
+    assert client.subprotocol in foxglove_client.SUBPROTOCOLS and summary.pairs == N and tap.failed == 0
     rec = open_recording(out)
     stored = {(t, m.publish_time): m.data for t, _, m in rec.raw_messages(WANTED)}
     for topic, t_ns, payload in client.got:
