@@ -9,7 +9,7 @@ once to the UDP link (a reference receiver in this process) and once to the simu
 Timestamps are the loop's own (``time.monotonic_ns``): arrival of a pair's later frame (the camera reader
 thread), the loop being called by the recorder, and right after the send. Prints the load average, then
 per robot the p50 / p99 / max of arrival -> sent, and its two parts: the recorder's (ArUco markers of the
-later frame, pairing, box pose, triangulation, writing) and the loop's (policy, safety filter, send).
+later frame, pairing, triangulation, the hand written; the box is fitted after the twist is sent) and the loop's (policy, safety filter, send).
 
     .venv/bin/python bench/bench_live.py [--seconds 6] [--model cchp|mc] [--robot udp sim]
 """
@@ -109,7 +109,7 @@ def report(robot_kind: str, s, cpu_s: float) -> None:
           f"{1000 * cpu_s / max(s.pairs, 1):.1f} ms process CPU per pair (readers included), "
           f"fault: {f'{s.fault.kind} ({s.fault.reason})' if s.fault else 'none'}")
     print(f"  arrival -> sent      {fig(total)}   (goal p99 <= 10 ms)")
-    print(f"    recorder's part    {fig(rec)}   (ArUco of the later frame, pairing, box pose, triangulation, writing)")
+    print(f"    recorder's part    {fig(rec)}   (ArUco of the later frame, pairing, triangulation, the hand written)")
     print(f"    loop's part        {fig(loop)}   (policy + safety filter + send)")
 
 

@@ -130,7 +130,9 @@ class PairResult:
     ``t_ns``: the pair's capture time (ns, the recording's clock); ``arrival_ns``: when the later of its
     two frames reached the recorder (``time.monotonic_ns``; a latency measured from here covers pairing,
     triangulation and box tracking); ``xyz`` (21, 3) m world frame, NaN where not triangulated;
-    ``conf`` (21,) in [0, 1]; ``box``: the fused box pose (``box.valid`` False when not tracked).
+    ``conf`` (21,) in [0, 1]; ``box``: the box pose as last fitted, that of the previous pair (the hand goes to
+    a live consumer before this pair's box is fitted, about 3 ms sooner; ``box.valid`` False when not tracked,
+    and for the first pair).
     """
 
     t_ns: int
@@ -193,6 +195,7 @@ class _Session:
         self.detector, self.protocol, self.cfg, self.cue_sink, self.clock = detector, protocol, cfg, cue_sink, clock
         self.on_pair = on_pair
         self.arrival_ns = 0
+        self.last_pose = BoxPose.invalid("no pair yet")  # the box as last fitted (PairResult.box)
         self.cams = [calibration.camera(s.name) for s in sources]
         self.aruco = make_detector(box_model)
         self.pairer = FramePairer((sources[0].name, sources[1].name), 1.0 / min(s.fps for s in sources))
@@ -264,9 +267,23 @@ class _Session:
         if self.clock is not None:
             self.clock(t_ns)
         (d0, k0), (d1, k1) = items
+        uv = np.stack([k0.uv, k1.uv])[:, None]
+        conf = np.stack([k0.conf, k1.conf])[:, None]
+        tri = triangulate(self.cams, uv, conf, self.cfg.triangulation)
+        now = time.time_ns()
+        self.w.write_hand3d(t_ns, tri.xyz[0], tri.conf[0], tri.reproj_px[0], log_time_ns=now)
+        ready = time.monotonic_ns()
+        try:  # the control path first: a live policy does not wait for this pair's box fit
+            if self.on_pair is not None:
+                self.on_pair(PairResult(t_ns, self.arrival_ns, tri.xyz[0], tri.conf[0], self.last_pose), self.w)
+        finally:
+            self._box(t_ns, d0, d1, now)
+            self._count(t_ns, tri, ready)
+
+    def _box(self, t_ns: int, d0, d1, now: int) -> None:
+        """The pair's fused box pose, written and kept as the tracking prior and ``last_pose``."""
         prior = self.prior if self.prior is not None and t_ns - self.prior_t <= self.cfg.prior_max_age_s * 1e9 else None
         pose = estimate_box_pose(self.cams, [d0, d1], self.model, prior=prior)
-        now = time.time_ns()
         self.w.write_box(t_ns, pose.position, pose.quat_xyzw, pose.n_markers, pose.reproj_px, pose.flags,
                          log_time_ns=now, n_rejected=pose.n_rejected)
         self.box_fit.add(pose.valid, pose.n_markers, pose.n_rejected, pose.flags, pose.reproj_px)
@@ -275,12 +292,13 @@ class _Session:
             self.n_box_valid += 1
         elif self.status.box_valid:
             self.health_event(HealthEvent(t_ns, "box", "tracking_lost", 1, ",".join(pose.flags)))
-        uv = np.stack([k0.uv, k1.uv])[:, None]
-        conf = np.stack([k0.conf, k1.conf])[:, None]
-        tri = triangulate(self.cams, uv, conf, self.cfg.triangulation)
-        self.w.write_hand3d(t_ns, tri.xyz[0], tri.conf[0], tri.reproj_px[0], log_time_ns=now)
+        self.last_pose = pose
+
+    def _count(self, t_ns: int, tri, ready_ns: int) -> None:
+        """The status of the pair just written."""
+        pose = self.last_pose
         seen = bool(np.any(tri.conf[0] > 0))
-        self.recent.add(pose.valid, seen, time.monotonic_ns() - self.arrival_ns)
+        self.recent.add(pose.valid, seen, ready_ns - self.arrival_ns)
         self.n_hand += seen
         self.last_pair_t = t_ns
         s = self.status
@@ -288,8 +306,6 @@ class _Session:
         s.elapsed_s = (t_ns - self.t0_ns) / 1e9
         s.box_rate, s.hand_rate, s.latency_ms_p50, s.latency_ms_max = self.recent.figures()
         s.time_left_s = self.time_left_s()
-        if self.on_pair is not None:
-            self.on_pair(PairResult(t_ns, self.arrival_ns, tri.xyz[0], tri.conf[0], pose), self.w)
 
     def cues_until(self, t_ns: int) -> None:
         for ev in (self.schedule.due(t_ns) if self.schedule is not None else ()):

@@ -19,6 +19,7 @@ class Client(threading.Thread):
     def __init__(self, url: str, wanted) -> None:
         super().__init__(daemon=True)
         self.url, self.wanted, self.done, self.got, self.error = url, tuple(wanted), threading.Event(), [], None
+        self.connected = threading.Event()  # set once the WebSocket is open
         self.subprotocol = None
 
     def run(self) -> None:
@@ -33,6 +34,7 @@ class Client(threading.Thread):
         by_sub: dict[int, str] = {}
         async with websockets.connect(self.url, subprotocols=SUBPROTOCOLS) as ws:
             self.subprotocol = ws.subprotocol
+            self.connected.set()
             deadline = time.monotonic() + 20
             while time.monotonic() < deadline:
                 try:

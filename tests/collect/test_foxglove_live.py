@@ -48,10 +48,11 @@ def test_a_websocket_client_receives_the_hand_and_box_topics_as_recorded(videos,
     hand = np.array([-0.15, 0.0, 0.25]) + np.random.default_rng(0).uniform(-0.08, 0.08, (N, 21, 3))
     srcs = (VideoFileSource(paths[0], "cam0", start_ns=START), VideoFileSource(paths[1], "cam1", start_ns=START))
     out = tmp_path / "live.mcap"
-    gate = {}
+    gate, seen = {}, []
 
-    def wait_for_viewer(p, writer):  # the first pair waits until the client watches both topics
-        if not gate:
+    def wait_for_viewer(p, writer):  # the second pair (both channels exist by then) waits for the client
+        seen.append(p.t_ns)
+        if len(seen) == 2:
             gate["t_ns"] = p.t_ns
             assert _wait_until(lambda: tap.watched(topics.HAND_3D) and tap.watched(topics.BOX_TRACK))
 
@@ -71,7 +72,7 @@ def test_a_websocket_client_receives_the_hand_and_box_topics_as_recorded(videos,
     for topic in (topics.HAND_3D, topics.BOX_TRACK):
         got = {t for tp, t, _ in client.got if tp == topic}
         after_gate = {t for tp, t in stored if tp == topic and t > gate["t_ns"]}
-        assert len(after_gate) == N - 1 and after_gate <= got, topic  # every pair once the viewer watched
+        assert len(after_gate) == N - 2 and after_gate <= got, topic  # every pair once the viewer watched
     # the camera calibration was written before anyone could subscribe: it is sent again on subscription
     assert any(tp == WANTED[2] for tp, _, _ in client.got)
 

@@ -95,7 +95,8 @@ def test_on_pair_sees_each_pair_and_writes_into_the_same_file_and_tap_sees_every
     assert len(pairs) == summary.pairs == N
     assert all(p.xyz.shape == (21, 3) and p.conf.shape == (21,) for p in pairs)
     assert [p.t_ns for p in pairs] == sorted(p.t_ns for p in pairs)
-    assert all(p.arrival_ns > 0 for p in pairs) and sum(p.box.valid for p in pairs) == N
+    # the box a consumer sees is the previous pair's (the hand goes first): invalid for the first pair only
+    assert all(p.arrival_ns > 0 for p in pairs) and not pairs[0].box.valid and sum(p.box.valid for p in pairs) == N - 1
     assert np.nanmedian(np.linalg.norm(np.stack([p.xyz for p in pairs]) - hand, axis=-1)) < 0.005
     rec = open_recording(out)
     assert rec.topics()["/policy/probe"][1] == N

@@ -21,7 +21,8 @@ def test_a_viewer_of_a_live_session_receives_the_hand_box_and_twist_topics(make_
     with foxglove_server(port=0) as tap:
         client = foxglove_client.Client(tap.url, WANTED)
         client.start()
-        time.sleep(0.5)  # connected before the session starts; each channel is subscribed as it is advertised
+        assert client.connected.wait(10)  # connected before the session starts; each channel is subscribed as
+        time.sleep(0.2)                   # it is advertised
         with TwistReceiver(lambda twist, datagram: None) as rx, UdpRobot("127.0.0.1", rx.port, max_age_s=0.2) as robot:
             s = run_live(out, make_rig(), OnlinePolicy(load_model(mc_checkpoint)), robot,
                          LiveConfig(stall_timeout_s=0.2), tap=tap)
