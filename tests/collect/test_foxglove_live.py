@@ -54,7 +54,7 @@ def test_a_websocket_client_receives_the_hand_and_box_topics_as_recorded(videos,
         seen.append(p.t_ns)
         if len(seen) == 2:
             gate["t_ns"] = p.t_ns
-            assert _wait_until(lambda: tap.watched(topics.HAND_3D) and tap.watched(topics.BOX_TRACK))
+            assert _wait_until(lambda: all(tap.watched(t) for t in WANTED))
 
     with foxglove_server(port=0) as tap:
         client = foxglove_client.Client(tap.url, WANTED)
