@@ -44,7 +44,8 @@ def test_a_context_model_runs_to_the_end_of_the_files_with_json_events(scene, co
     ckpt, ctx, _, _ = context_model
     out = tmp_path / "run.mcap"
     code = main(["live", "--checkpoint", str(ckpt), "--context", str(ctx), *_rig_args(scene, scene.openpose),
-                 "--robot", "sim", "--no-view", "--stall-timeout", "0.2", "--json", "-o", str(out)])
+                 "--robot", "sim", "--no-view", "--stall-timeout", "0.2", "--json", "-o", str(out),
+                 "--max-linear", "0.05", "--max-angular", "0.2"])  # an untrained model: keep the box in reach
     cap = capsys.readouterr()
     assert code == 0, cap.err
     events = _events(cap.out)
