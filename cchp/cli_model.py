@@ -202,12 +202,12 @@ def eval_checkpoints(entries: list[str]) -> dict[str, Path]:
     from cchp.checkpoint.file import read
     from cchp.checkpoint.release import resolve
 
-    folders = [resolve(e) for e in entries if resolve(e).is_dir()]  # a folder, or `released`
+    resolved = {e: resolve(e) for e in entries}  # a folder, `released`, a release name or a path
     paths: dict[str, Path] = {}
-    for d in folders:
+    for d in (p for p in resolved.values() if p.is_dir()):
         paths.update({r: d / f"{r}.pt" for r in ROWS if (d / f"{r}.pt").exists()})
     for item in entries:
-        if resolve(item).is_dir():
+        if resolved[item].is_dir():
             continue
         row, sep, path = item.partition("=")
         if sep and not Path(item).exists():
