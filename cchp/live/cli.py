@@ -174,3 +174,63 @@ def _summary_text(s: dict) -> str:
     return (f"wrote {s['path']}: {s['pairs']} frame pairs, {s['sent']} twists to {s['robot']} in "
             f"{s['duration_s']:.1f} s ({figure}); hand seen {100 * s['hand_seen_fraction']:.0f}%, box tracked "
             f"{100 * s['box_valid_fraction']:.0f}%; stopped: {s['stop_reason']}")
+
+
+# cchp validate LIVE.mcap -------------------------------------------------------------------------
+
+def validate_recording(args: argparse.Namespace, cfg, fits_here: bool = False) -> int:
+    """``cchp validate`` on a ``cchp live`` recording (:mod:`cchp.live.validate`): the report, sim.mcap."""
+    import json
+
+    from cchp.core.console import emit, to_json
+    from cchp.core.files import atomic_write_json
+    from cchp.live.validate import text, validate_live
+    from cchp.sim.bullet import Gen3Sim
+    from cchp.sim.mcap_out import write_sim_mcap
+
+    for given, flag in ((args.split, "--split"), (args.limit, "--limit"), (args.online, "--online"),
+                        (args.world_yaw, "--world-yaw")):
+        if given:
+            raise UsageError(f"{flag} applies to a clip data set; a live recording is validated whole (its twists "
+                             "in base_link, as sent)")
+    if fits_here:
+        raise UsageError("--checkpoint mc fits motion cloning on a split's clips; for a live recording give a "
+                         "checkpoint file or a released model's name (default: the session's)")
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    factory = None if args.no_policy else (lambda meta, safety: _rerun_policy(args, meta, safety))
+    with Gen3Sim(cfg.replay.box, gui=args.gui, urdf_path=args.urdf) as sim:
+        doc, rep, replay_cfg, steps = validate_live(args.dataset, cfg.replay, factory, sim)
+    outputs = {"report": str(out / "report.json")}
+    if not args.no_mcap:
+        meta = {"recording": str(args.dataset), "model": str(doc["model"])}
+        outputs["mcap"] = str(write_sim_mcap(out / "sim.mcap", ["live"], [rep], [steps.base], replay_cfg, meta))
+    doc["outputs"] = outputs
+    atomic_write_json(out / "report.json", json.loads(to_json(doc)))
+    emit(doc, args.json, text)
+    return 0
+
+
+def _rerun_policy(args: argparse.Namespace, meta: dict, safety):
+    """The policy to re-run on a live recording's hand: (OnlinePolicy, checkpoint), or (None, why not)."""
+    from cchp.checkpoint import load_model
+    from cchp.policy import OnlinePolicy
+    from quality import load_context
+
+    checkpoint = args.checkpoint or meta.get("checkpoint")
+    if not checkpoint:
+        return None, "the recording names no checkpoint: pass --checkpoint"
+    try:
+        model = load_model(checkpoint)
+    except DataError as e:
+        raise DataError(f"cannot re-run the session's policy: {e} (pass --checkpoint, or --no-policy)") from e
+    ctx = None
+    if model.uses_context:
+        context = args.context or meta.get("context")
+        if not context:
+            return None, f"model {model.name} needs a context: pass --context"
+        user = args.user or meta.get("user")
+        ctx = load_context(context, None if user in (None, "", "unknown") else user)
+    from dataclasses import replace
+
+    return OnlinePolicy(model, ctx, replace(safety, rate_hz=model.rate_hz)), str(checkpoint)

@@ -100,9 +100,14 @@ def latency_figures(latencies_ns: Sequence[int]) -> dict:
 
 
 def _metadata(robot, policy, config: LiveConfig, extra: dict[str, str] | None) -> dict[str, str]:
-    """The recording's ``"live"`` metadata record: the robot, the model, the limits and settings, ``extra``."""
+    """The recording's ``"live"`` metadata record: the robot, the model and its frame rate, the limits (and the
+    whole safety filter's settings as JSON, ``safety``), the settings, ``extra``."""
+    import json
+
     return {"robot": robot.name, "model": str(getattr(policy.model, "name", "?")),
+            "rate_hz": repr(float(getattr(policy.model, "rate_hz", policy.config.rate_hz))),
             "max_linear_m_s": repr(policy.config.max_lin), "max_angular_rad_s": repr(policy.config.max_ang),
+            "safety": json.dumps(policy.config.to_dict(), sort_keys=True),
             "world_yaw_deg": repr(config.world_yaw_deg), "stall_timeout_s": repr(config.stall_timeout_s),
             **(extra or {})}
 

@@ -11,7 +11,8 @@ from cchp.core.errors import UsageError
 EXAMPLE = """\
 cchp validate data/clips --split paper --checkpoint mc -o validate-out
 cchp validate data/clips --split paper --checkpoint models/cchp.pt --subset test_out_sample --limit 20 --json
-cchp validate data/clips --split paper --checkpoint mc --start 0.5 0.0 0.35 --max-linear 0.25 --gui"""
+cchp validate data/clips --split paper --checkpoint mc --start 0.5 0.0 0.35 --max-linear 0.25 --gui
+cchp validate live/NEW01.mcap -o validate-live   # a cchp live recording: the twists sent, on the simulated arm"""
 
 #: ``--checkpoint mc`` (when no file of that name exists): motion cloning fitted here on the split's train clips
 FIT_HERE = "mc"
@@ -21,10 +22,13 @@ def register(tree: CommandTree) -> None:
     from cchp.contract import CONTEXT_CLIPS
     from cchp.sim import gen3
 
-    p = tree.command("validate", _validate, help="replay a model's twists on a simulated Kinova Gen3 and report "
-                     "safety and pose errors", example=EXAMPLE)
-    p.add_argument("dataset", help="clip data set folder (manifest.json)")
-    p.add_argument("--split", required=True, help="split name in DATASET/splits (or a split .json path)")
+    p = tree.command("validate", _validate, help="replay a model's twists (or those a cchp live session sent) on a "
+                     "simulated Kinova Gen3 and report safety and pose errors", example=EXAMPLE)
+    p.add_argument("dataset", help="clip data set folder (manifest.json), or a cchp live recording (.mcap): its "
+                                   "sent twists replayed on the simulated arm, its policy re-run on its hand "
+                                   "(docs/live.md)")
+    p.add_argument("--split", help="split name in DATASET/splits (or a split .json path); required for a clip "
+                                   "data set")
     which = p.add_argument("--subset", dest="which", default="test_in_sample",
                            choices=("test_in_sample", "test_out_sample", "train"), help="which clips of the split")
     deprecated_alias(p, "--set", which)
@@ -52,6 +56,11 @@ def register(tree: CommandTree) -> None:
     p.add_argument("--gui", action="store_true", help="show PyBullet's window (needs a display)")
     p.add_argument("--urdf", help="check self-collisions on this Gen3 URDF (e.g. Kinova's own, same link names) "
                    "instead of the generated one; the held box is then not collision-checked")
+    p.add_argument("--context", help="a live recording: the context data set to re-run the policy with (default: "
+                                     "the one the session recorded)")
+    p.add_argument("--user", help="a live recording: the context's user (default: the session's)")
+    p.add_argument("--no-policy", action="store_true", help="a live recording: do not re-run the policy on the "
+                                                            "recorded hand (only the sent twists are checked)")
 
 
 def _configs(args: argparse.Namespace):
@@ -106,8 +115,21 @@ def _text(result: dict) -> str:
     return "\n".join(lines)
 
 
+def _is_live(args: argparse.Namespace) -> bool:
+    """DATASET is a file (a cchp live recording) rather than a clip data set folder."""
+    p = Path(args.dataset)
+    return p.is_file() or (not p.exists() and p.suffix.lower() == ".mcap")
+
+
 def _validate(args: argparse.Namespace) -> int:
     import json
+
+    if _is_live(args):
+        from cchp.live.cli import validate_recording
+
+        return validate_recording(args, _configs(args), fits_here=_fits_here(args))
+    if not args.split:
+        raise UsageError("--split is required for a clip data set (a cchp live recording needs none)")
 
     from annotate.dataset import ClipDataset
     from cchp.core.files import atomic_write_json
