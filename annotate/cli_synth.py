@@ -21,6 +21,7 @@ def _synth(args: argparse.Namespace) -> int:
     if args.processes is not None and args.processes < 1:
         raise UsageError("--processes must be at least 1")
     res = generate(args.out, n_users=args.users, clips_per_user=args.clips_per_user, seed=args.seed,
+                   families=_families(args.families),
                    keep_truth=args.clips_out is not None, processes=args.processes,
                    viewer_topics=not args.no_viewer_topics, n_inconsistent=args.inconsistent, overwrite=args.overwrite)
     dataset = None if args.clips_out is None else write_truth_dataset(res, args.clips_out)
@@ -36,6 +37,21 @@ def _synth(args: argparse.Namespace) -> int:
 
     emit({**res.to_dict(), "dataset": None if dataset is None else str(dataset)}, args.json, text)
     return 0
+
+
+def _families(text: str | None) -> tuple[str, ...] | None:
+    """``--families``: names, comma-separated, or ``default`` / ``context`` / ``all`` -> a tuple (None: default)."""
+    from cchp.core.errors import UsageError
+    from collect.synth.styles import ALL_FAMILIES, CONTEXT_FAMILIES
+
+    if text is None or text == "default":
+        return None
+    names = {"context": CONTEXT_FAMILIES, "all": ALL_FAMILIES}.get(text) or tuple(t.strip() for t in text.split(","))
+    bad = [n for n in names if n not in ALL_FAMILIES]
+    if bad or len(set(names)) != len(names):
+        raise UsageError(f"--families takes distinct names of {', '.join(ALL_FAMILIES)} (or default, context, all), "
+                         f"got {text!r}")
+    return names
 
 
 def register(tree: CommandTree) -> None:
@@ -61,6 +77,10 @@ def register(tree: CommandTree) -> None:
                         "y: the handler's true box twist)")
     p.add_argument("--inconsistent", type=int, default=None, metavar="K",
                    help="number of inconsistent users (default: users / 5)")
+    p.add_argument("--families", default=None, metavar="LIST",
+                   help="style families the users cycle over, comma-separated; 'context' = remap, cross, "
+                        "remap_rate (maps only the user's own clips reveal), 'all' = the default five and those "
+                        "(default: mimic, mirror, wrist_only, pointing, rate)")
     p.add_argument("--processes", type=int, default=None, help="worker processes (default: CPU count)")
     p.add_argument("--no-viewer-topics", action="store_true",
                    help="leave out /hand/scene, /box/pose and box /tf (viewer-only topics; faster, smaller)")

@@ -88,7 +88,7 @@ def _split(args: argparse.Namespace) -> int:
 
     ds = ClipDataset(args.dataset)
     cfg = SplitConfig(name=args.name, seed=args.seed, n_in_sample=args.in_sample, n_out_sample=args.out_sample,
-                      include_rejected=args.include_rejected)
+                      include_rejected=args.include_rejected, stratify=args.stratify)
     split = make_split(ds, cfg)
     path = None if args.dry_run else ds.save_split(split)
     summary = {"split_file": None if path is None else str(path), "name": split.name, "seed": split.seed,
@@ -342,5 +342,8 @@ def register(tree: CommandTree) -> None:
     p.add_argument("--out-sample", type=int, default=5, help="number of out-sample users (default 5)")
     p.add_argument("--include-rejected", action="store_true",
                    help="also use users that vetting rejected (default: excluded)")
+    p.add_argument("--stratify", default=None, metavar="FIELD",
+                   help="draw the out-sample users in turn from each value of this manifest user field "
+                        "(e.g. family for the synthetic users), so every value gets a new user")
     p.add_argument("--dry-run", action="store_true", help="print the split without writing it")
     _add_new_user(tree)

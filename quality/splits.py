@@ -12,6 +12,10 @@
   protocol, half of the 24 type-2 test clips have a motion that also appears
   in train.
 - Out-sample users: all their clips go to ``test_out_sample``.
+- ``stratify``: a field of the manifest's user records (``family`` for the
+  synthetic users, or a lab's own, e.g. ``hand``); the out-sample users are
+  then drawn in turn from each of its values (seeded), so every value gets a
+  new user before any gets a second.
 
 The split's extra fields (saved in the split file beside the clip lists):
 ``matching`` / ``mis_motion`` (test-in-sample clip ids whose motion does /
@@ -39,6 +43,7 @@ class SplitConfig:
     n_in_sample: int = 10
     n_out_sample: int = 5
     include_rejected: bool = False
+    stratify: str | None = None
 
     def __post_init__(self) -> None:
         if not self.name or "/" in self.name or self.name.endswith(".json"):
@@ -101,7 +106,26 @@ def _eligible(ds: ClipDataset, cfg: SplitConfig) -> tuple[list[str], dict[str, s
     return [u for u in users if u not in excluded], excluded, bad_clips
 
 
-def _choose_users(eligible: list[str], excluded: dict[str, str], cfg: SplitConfig) -> tuple[list[str], list[str]]:
+def _stratified_out(order: list[str], ds: ClipDataset, cfg: SplitConfig) -> list[str]:
+    """The out-sample users of a stratified split: from the shuffled ``order``, one user of each value of
+    the user field ``cfg.stratify`` in turn (values in order of first appearance) until there are enough."""
+    missing = [u for u in order if cfg.stratify not in ds.users.get(u, {})]
+    if missing:
+        raise DataError(f"--stratify {cfg.stratify}: user {missing[0]} has no {cfg.stratify!r} in the manifest "
+                        f"(and {len(missing) - 1} more)")
+    groups: dict[str, list[str]] = {}
+    for u in order:
+        groups.setdefault(str(ds.users[u][cfg.stratify]), []).append(u)
+    out: list[str] = []
+    while len(out) < cfg.n_out_sample:
+        for g in groups.values():
+            if g and len(out) < cfg.n_out_sample:
+                out.append(g.pop(0))
+    return out
+
+
+def _choose_users(eligible: list[str], excluded: dict[str, str], cfg: SplitConfig,
+                  ds: ClipDataset | None = None) -> tuple[list[str], list[str]]:
     need = cfg.n_in_sample + cfg.n_out_sample
     if len(eligible) < need:
         why = f" ({len(excluded)} excluded: {', '.join(f'{u} {r}' for u, r in list(excluded.items())[:5])})" \
@@ -111,13 +135,17 @@ def _choose_users(eligible: list[str], excluded: dict[str, str], cfg: SplitConfi
                         f"--out-sample or --include-rejected")
     order = sorted(eligible)
     random.Random(cfg.seed).shuffle(order)
-    return sorted(order[:cfg.n_in_sample]), sorted(order[cfg.n_in_sample:need])
+    if cfg.stratify is None or ds is None:
+        return sorted(order[:cfg.n_in_sample]), sorted(order[cfg.n_in_sample:need])
+    out = _stratified_out(order, ds, cfg)
+    rest = [u for u in order if u not in out]
+    return sorted(rest[:cfg.n_in_sample]), sorted(out)
 
 
 def make_split(ds: ClipDataset, cfg: SplitConfig = SplitConfig()) -> Split:
     """Build the appendix-B split of ``ds`` (see the module docstring); does not save it."""
     eligible, excluded, bad_clips = _eligible(ds, cfg)
-    in_users, out_users = _choose_users(eligible, excluded, cfg)
+    in_users, out_users = _choose_users(eligible, excluded, cfg, ds)
     rng = random.Random(f"{cfg.seed}:clips")
     train, test_in, test_out, matching, mis, per_user = [], [], [], [], [], {}
     for user in in_users:
@@ -138,6 +166,7 @@ def make_split(ds: ClipDataset, cfg: SplitConfig = SplitConfig()) -> Split:
         per_user[user] = {"test_out_sample": len(ids)}
     extra = {"format": "cchp.split", "version": 1, "matching": matching, "mis_motion": mis,
              "per_user": per_user, "excluded_users": excluded,
-             "excluded_clips": sorted(bad_clips & set(ds.entries)), "config": asdict(cfg)}
+             "excluded_clips": sorted(bad_clips & set(ds.entries)),
+             "config": {k: v for k, v in asdict(cfg).items() if k != "stratify" or v is not None}}
     return Split(cfg.name, cfg.seed, tuple(in_users), tuple(out_users), tuple(train), tuple(test_in),
                  tuple(test_out), extra=extra)

@@ -34,7 +34,8 @@ _EPOCH_NS = 1_767_225_600 * 1_000_000_000
 @dataclass(frozen=True)
 class GeneratorConfig:
     """What :func:`generate` makes: users, clips per user (a prefix of the default protocol when < 72),
-    seed, sensing model, inconsistent users (None: n_users / 5), viewer topics on or off."""
+    seed, sensing model, inconsistent users (None: n_users / 5), viewer topics on or off, and the style
+    families the users cycle over (None: the default five, :data:`collect.synth.styles.FAMILIES`)."""
 
     n_users: int = 15
     clips_per_user: int = 72
@@ -42,6 +43,7 @@ class GeneratorConfig:
     sensing: SensingSpec = field(default_factory=SensingSpec)
     n_inconsistent: int | None = None
     viewer_topics: bool = True
+    families: tuple[str, ...] | None = None
 
     def __post_init__(self) -> None:
         if not 1 <= self.n_users <= 999:
@@ -63,7 +65,8 @@ class GeneratorConfig:
         """The ``synthetic`` metadata record (strings)."""
         return {"generator_version": GENERATOR_VERSION, "seed": str(self.seed), "n_users": str(self.n_users),
                 "clips_per_user": str(self.clips_per_user), "viewer_topics": str(self.viewer_topics).lower(),
-                "sensing": json.dumps(self.sensing.params(), sort_keys=True)}
+                "sensing": json.dumps(self.sensing.params(), sort_keys=True),
+                **({} if self.families is None else {"families": ",".join(self.families)})}
 
 
 @dataclass(frozen=True)
@@ -106,15 +109,17 @@ def _user_job(args: tuple) -> tuple[str, dict, list]:
 def generate(out_dir: str | Path, n_users: int = 15, clips_per_user: int = 72, seed: int = 0, *,
              keep_truth: bool = False, processes: int | None = None, viewer_topics: bool = True,
              n_inconsistent: int | None = None, sensing: SensingSpec | None = None, overwrite: bool = False,
-             progress: bool = True) -> GenerateResult:
+             progress: bool = True, families: tuple[str, ...] | None = None) -> GenerateResult:
     """Write ``<out_dir>/<user>.mcap`` for ``n_users`` simulated users; with ``keep_truth``, also return
-    each cue's truth clip (``GenerateResult.truth``)."""
+    each cue's truth clip (``GenerateResult.truth``); ``families``: the style families the users cycle
+    over (None: the default five)."""
     from cchp.core.console import progress as bar
 
-    cfg = GeneratorConfig(n_users, clips_per_user, seed, sensing or SensingSpec(), n_inconsistent, viewer_topics)
+    cfg = GeneratorConfig(n_users, clips_per_user, seed, sensing or SensingSpec(), n_inconsistent, viewer_topics,
+                          None if families is None else tuple(families))
+    users = sample_users(n_users, seed, n_inconsistent, cfg.families)
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    users = sample_users(n_users, seed, n_inconsistent)
     existing = [u.id for u in users if (out / f"{u.id}.mcap").exists()]
     if existing and not overwrite:
         raise DataError(f"{out} already holds {existing[0]}.mcap (and {len(existing) - 1} more); "

@@ -50,7 +50,7 @@ class _Mirrored(SimulatedUser):
     def draw_variant(self, rng=None) -> Variant:
         v = super().draw_variant(rng)
         Mt, Mr = self._own
-        return Variant(-Mt, -Mr, v.gains, v.lag_s, False)
+        return Variant(-Mt, -Mr, v.gains, v.lag_s, False, None if self._axes is None else -self._axes)
 
 
 

@@ -21,6 +21,20 @@ Families:
   finger sweeps instead of jumping when a fast command swings it;
 - ``rate``: rate control, the hand's offset from rest is proportional to the
   commanded velocity (``rate_k_s`` seconds of gain).
+
+Context families (:data:`CONTEXT_FAMILIES`, not in the default cycle): each
+user's map from box motion to hand motion is drawn from a continuous
+distribution (a 6 x 6 matrix, ``UserSpec.axes``), so no population of other
+users can tell it and only the user's own clips reveal it:
+
+- ``remap``: displacement-coded as mimic, but through two independent
+  random rotations (translation axes, rotation axes) instead of the world's;
+- ``cross``: the roles swapped: the hand's rotation (about the palm)
+  commands the box's translation and the hand's translation its rotation,
+  each through a random rotation (:data:`CROSS_RAD_PER_M`,
+  :data:`CROSS_M_PER_RAD`);
+- ``remap_rate``: rate control through random rotations, with a random
+  cross-coupling of :data:`RATE_COUPLING` between translation and rotation.
 """
 
 from __future__ import annotations
@@ -32,6 +46,16 @@ import numpy as np
 from cchp.core.so3 import exp_map, log_map
 
 FAMILIES: tuple[str, ...] = ("mimic", "mirror", "wrist_only", "pointing", "rate")
+#: Families whose map only the user's own context reveals (see the module doc); opt-in (``--families``).
+CONTEXT_FAMILIES: tuple[str, ...] = ("remap", "cross", "remap_rate")
+ALL_FAMILIES: tuple[str, ...] = FAMILIES + CONTEXT_FAMILIES
+#: The hand encoding each context family uses for its mapped command (a family of :data:`FAMILIES`).
+HAND_STYLE = {"remap": "mimic", "cross": "mimic", "remap_rate": "rate"}
+#: cross family: hand rotation (rad) per metre of box translation, hand translation (m) per radian of box rotation
+CROSS_RAD_PER_M = 3.0
+CROSS_M_PER_RAD = 0.12
+#: remap_rate family: the cross terms' scale (hand m/s per box rad/s, and hand rad/s per box m/s, / this)
+RATE_COUPLING = 0.3
 
 #: Peak cue speeds of the default protocol (1.875 * 0.20 m / 5 s, 1.875 * 60 deg / 5 s).
 REF_LIN_SPEED = 0.075
@@ -87,6 +111,31 @@ def family_mapping(family: str, yaw_rad: float, wrist_perm: np.ndarray) -> tuple
     return eye, eye
 
 
+def random_rotation(rng: np.random.Generator) -> np.ndarray:
+    """A rotation matrix (3, 3) uniform on SO(3) (QR of a Gaussian matrix, signs fixed, det +1)."""
+    q, r = np.linalg.qr(rng.standard_normal((3, 3)))
+    q = q * np.sign(np.diag(r))
+    return q if np.linalg.det(q) > 0 else q * np.array([1.0, 1.0, -1.0])
+
+
+def context_axes(family: str, rng: np.random.Generator) -> np.ndarray:
+    """A context family's own map (6, 6), drawn from ``rng``: hand command ``c = A @ u`` for the box twist
+    ``u`` (vx vy vz [m/s], wx wy wz [rad/s]); rows: hand translation (m/s) then hand rotation (rad/s)."""
+    a = np.zeros((6, 6))
+    r1, r2 = random_rotation(rng), random_rotation(rng)
+    if family == "remap":
+        a[:3, :3], a[3:, 3:] = r1, r2
+    elif family == "cross":
+        a[3:, :3], a[:3, 3:] = CROSS_RAD_PER_M * r1, CROSS_M_PER_RAD * r2
+    elif family == "remap_rate":
+        a[:3, :3], a[3:, 3:] = r1, r2
+        a[:3, 3:] = RATE_COUPLING * CROSS_M_PER_RAD * random_rotation(rng)
+        a[3:, :3] = RATE_COUPLING * CROSS_RAD_PER_M * random_rotation(rng)
+    else:
+        raise ValueError(f"{family!r} is not a context family (those: {', '.join(CONTEXT_FAMILIES)})")
+    return a
+
+
 def _pointing_rotation(c_lin: np.ndarray, d0: np.ndarray, lateral: np.ndarray, gain: float) -> tuple:
     """Rotation vectors (n, 3) turning the rest finger direction d0 towards c_lin, and the speed share (n,)."""
     speed = np.linalg.norm(c_lin, axis=1)
@@ -128,6 +177,7 @@ def hand_command(family: str, c: np.ndarray, C: np.ndarray, *, gain_lin: float, 
     pointing only.
     """
     n = c.shape[0]
+    family = HAND_STYLE.get(family, family)
     fingers = np.broadcast_to(RELAXED, (n, 5, 4)).copy()
     if family in ("mimic", "mirror"):
         return HandCommand(C[:, :3], C[:, 3:], True, fingers)
@@ -148,4 +198,4 @@ def hand_command(family: str, c: np.ndarray, C: np.ndarray, *, gain_lin: float, 
         fingers = np.broadcast_to(CURLED, (n, 5, 4)).copy()
         fingers[:, 1, 1:] = idx[:, 1:]
         return HandCommand(0.15 * C[:, :3], theta, False, fingers, np.concatenate([rot[-1], share[-1:]]))
-    raise ValueError(f"unknown style family {family!r} (known: {', '.join(FAMILIES)})")
+    raise ValueError(f"unknown style family {family!r} (known: {', '.join(ALL_FAMILIES)})")

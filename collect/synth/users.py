@@ -25,7 +25,7 @@ from cchp.core.so3 import exp_map
 from collect.synth.hand_model import HandShape, hand_keypoints
 from collect.synth.noise import Disturbance, DisturbanceSpec
 from collect.synth.rig import HAND_REST
-from collect.synth.styles import FAMILIES, family_mapping, hand_command
+from collect.synth.styles import ALL_FAMILIES, CONTEXT_FAMILIES, FAMILIES, context_axes, family_mapping, hand_command
 
 #: Users at or above this consistency are expected to pass the consistency filter.
 CONSISTENT_AT = 0.5
@@ -41,7 +41,9 @@ class UserSpec:
     mirror plane's / body's facing; ``rest_yaw_rad`` the hand's rest heading;
     ``wrist_perm`` a signed permutation (3x3 as nested tuples) of rotation
     axes (wrist-only users); ``lag_s`` the reaction lag to the cue (negative =
-    anticipation); ``consistency`` in (0, 1]; ``hand_scale`` ~ 1 for a 19 cm hand.
+    anticipation); ``consistency`` in (0, 1]; ``hand_scale`` ~ 1 for a 19 cm hand; ``axes`` (6 x 6 as
+    nested tuples) the own map of a context family (:data:`collect.synth.styles.CONTEXT_FAMILIES`),
+    hand command = axes @ (box twist x gains), None for the other families.
     """
 
     id: str
@@ -58,10 +60,17 @@ class UserSpec:
     hand_scale: float = 1.0
     disturbance: DisturbanceSpec = field(default_factory=DisturbanceSpec)
     seed: int = 0
+    axes: tuple[tuple[float, ...], ...] | None = None
 
     def __post_init__(self) -> None:
-        if self.family not in FAMILIES:
-            raise DataError(f"user {self.id}: unknown family {self.family!r} (known: {', '.join(FAMILIES)})")
+        if self.family not in ALL_FAMILIES:
+            raise DataError(f"user {self.id}: unknown family {self.family!r} (known: {', '.join(ALL_FAMILIES)})")
+        if (self.axes is None) != (self.family not in CONTEXT_FAMILIES):
+            raise DataError(f"user {self.id}: axes (a 6 x 6 map) are given exactly for the context families "
+                            f"({', '.join(CONTEXT_FAMILIES)})")
+        if self.axes is not None and (np.asarray(self.axes, float).shape != (6, 6)
+                                      or not np.all(np.isfinite(np.asarray(self.axes, float)))):
+            raise DataError(f"user {self.id}: axes must be a finite 6 x 6 map")
         if len(self.axis_gain) != 6 or min(self.axis_gain) <= 0:
             raise DataError(f"user {self.id}: axis_gain must be 6 positive factors")
         P = np.asarray(self.wrist_perm, float)
@@ -81,6 +90,10 @@ class UserSpec:
         d = asdict(self)
         d["axis_gain"] = list(self.axis_gain)
         d["wrist_perm"] = [list(r) for r in self.wrist_perm]
+        if self.axes is None:  # the default families' records stay as they were before context families
+            del d["axes"]
+        else:
+            d["axes"] = [list(r) for r in self.axes]
         return d
 
     @classmethod
@@ -88,6 +101,8 @@ class UserSpec:
         d = dict(d)
         d["axis_gain"] = tuple(d["axis_gain"])
         d["wrist_perm"] = tuple(tuple(r) for r in d["wrist_perm"])
+        if d.get("axes") is not None:
+            d["axes"] = tuple(tuple(float(v) for v in r) for r in d["axes"])
         d["disturbance"] = DisturbanceSpec(**d["disturbance"])
         return cls(**d)
 
@@ -108,7 +123,7 @@ def _sample_one(uid: str, family: str, consistent: bool, rng: np.random.Generato
         jerk_m=float(rng.uniform(0.01, 0.035)), jerk_rad=float(rng.uniform(0.08, 0.25)),
         drift_m=float(rng.uniform(0.004, 0.02)), drift_rad=float(rng.uniform(0.02, 0.08)),
         drift_period_s=float(rng.uniform(20.0, 60.0)))
-    return UserSpec(
+    spec = dict(
         id=uid, family=family, gain_lin=float(rng.uniform(0.7, 1.3)), gain_ang=float(rng.uniform(0.7, 1.3)),
         axis_gain=tuple(float(g) for g in rng.uniform(0.75, 1.25, 6)),
         yaw_rad=float(rng.uniform(-0.35, 0.35)), rest_yaw_rad=float(rng.uniform(-0.3, 0.3)),
@@ -116,19 +131,28 @@ def _sample_one(uid: str, family: str, consistent: bool, rng: np.random.Generato
         lag_s=float(rng.uniform(-0.15, 0.45)),
         consistency=float(rng.uniform(0.9, 1.0) if consistent else rng.uniform(0.1, 0.3)),
         hand_scale=float(rng.uniform(0.88, 1.12)), disturbance=dist, seed=seed)
+    if family in CONTEXT_FAMILIES:  # drawn last, so the other parameters are those of any family
+        spec["axes"] = tuple(tuple(float(v) for v in r) for r in context_axes(family, rng))
+    return UserSpec(**spec)
 
 
-def sample_users(n: int = 15, seed: int = 0, n_inconsistent: int | None = None) -> list[UserSpec]:
-    """``n`` users ``U01..``: families in a seeded cycle over :data:`FAMILIES`, ``n_inconsistent``
-    (default ``round(n / 5)``, 3 of 15) of them inconsistent, parameters seeded by ``seed``."""
+def sample_users(n: int = 15, seed: int = 0, n_inconsistent: int | None = None,
+                 families: tuple[str, ...] | None = None) -> list[UserSpec]:
+    """``n`` users ``U01..``: families in a seeded cycle over ``families`` (default :data:`FAMILIES`),
+    ``n_inconsistent`` (default ``round(n / 5)``, 3 of 15) of them inconsistent, parameters seeded by
+    ``seed``."""
     if n < 1:
         raise DataError("need at least one user")
+    fam = FAMILIES if families is None else tuple(families)
+    unknown = [f for f in fam if f not in ALL_FAMILIES]
+    if not fam or unknown:
+        raise DataError(f"unknown style families {unknown or '(none given)'} (known: {', '.join(ALL_FAMILIES)})")
     k = round(n / 5) if n_inconsistent is None else int(n_inconsistent)
     if not 0 <= k <= n:
         raise DataError(f"n_inconsistent must be in [0, {n}]")
     rng = np.random.default_rng([seed, 1])
-    start = int(rng.integers(len(FAMILIES)))
-    families = [FAMILIES[(start + i) % len(FAMILIES)] for i in range(n)]
+    start = int(rng.integers(len(fam)))
+    families = [fam[(start + i) % len(fam)] for i in range(n)]
     # spread inconsistent users over the list (never all at the end, where out-sample splits look)
     bad = set(int(i) for i in rng.choice(n, size=k, replace=False)) if k else set()
     return [_sample_one(f"U{i + 1:02d}", families[i], i not in bad, np.random.default_rng([seed, 2, i]),
@@ -138,13 +162,15 @@ def sample_users(n: int = 15, seed: int = 0, n_inconsistent: int | None = None) 
 
 @dataclass(frozen=True, eq=False)
 class Variant:
-    """How a user performs one clip: axis maps ``Mt``/``Mr`` (3, 3), gains (6,), time shift (s), own?"""
+    """How a user performs one clip: axis maps ``Mt``/``Mr`` (3, 3), gains (6,), time shift (s), own?, and a
+    context family's whole map ``axes`` (6, 6) (None: the block map ``Mt``/``Mr``)."""
 
     Mt: np.ndarray
     Mr: np.ndarray
     gains: np.ndarray
     lag_s: float
     own: bool
+    axes: np.ndarray | None = None
 
 
 @dataclass(frozen=True, eq=False)
@@ -177,6 +203,7 @@ class SimulatedUser:
         self._rng = np.random.default_rng([spec.seed, self.seed, 13])
         Mt, Mr = family_mapping(spec.family, spec.yaw_rad, np.asarray(spec.wrist_perm))
         self._own = (Mt, Mr)
+        self._axes = None if spec.axes is None else np.asarray(spec.axes, float)
         c, s = np.cos(spec.rest_yaw_rad), np.sin(spec.rest_yaw_rad)
         fingers = np.array([c, s, 0.0])  # hand y: towards the box (+x world), palm down, tilted to the cameras
         dorsal = np.array([0.0, -0.35, 1.0])
@@ -196,14 +223,16 @@ class SimulatedUser:
             Mt, Mr = self._own
             gains = base * rng.lognormal(0.0, 0.06, 6)
             lag = sp.lag_s + rng.normal(0.0, 0.03)
-        else:
-            Mt, Mr = _signed_perms(rng), _signed_perms(rng)
-            gains = base * rng.lognormal(0.0, 0.35, 6)
-            lag = sp.lag_s + rng.normal(0.0, 0.25)
+            return Variant(Mt, Mr, gains, float(lag), own, self._axes)
+        Mt, Mr = _signed_perms(rng), _signed_perms(rng)  # improvised (any family): a random block map
+        gains = base * rng.lognormal(0.0, 0.35, 6)
+        lag = sp.lag_s + rng.normal(0.0, 0.25)
         return Variant(Mt, Mr, gains, float(lag), own)
 
     def _command(self, u: np.ndarray, v: Variant) -> np.ndarray:
         g = u * v.gains
+        if v.axes is not None:
+            return g @ v.axes.T
         return np.concatenate([g[:, :3] @ v.Mt.T, g[:, 3:] @ v.Mr.T], axis=1)
 
     # --- pose from command -------------------------------------------------
@@ -243,7 +272,7 @@ class SimulatedUser:
         if not np.all(np.isfinite(u)):
             raise DataError("intent twist must be finite")
         own = Variant(*self._own, np.array([self.spec.gain_lin] * 3 + [self.spec.gain_ang] * 3)
-                      * np.asarray(self.spec.axis_gain), self.spec.lag_s, True)
+                      * np.asarray(self.spec.axis_gain), self.spec.lag_s, True, self._axes)
         parts = [(0, t.shape[0], own)] + [(a, b, self.draw_variant()) for a, b in (segments or [])]
         c = np.zeros_like(u)
         for a, b, var in parts:

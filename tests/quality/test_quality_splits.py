@@ -86,6 +86,22 @@ def test_stale_vetting_file_refused(ds15):
         make_split(ClipDataset(ds15.root), SplitConfig(n_in_sample=1, n_out_sample=1))
 
 
+def test_stratified_split_gives_every_group_a_new_user(ds15):
+    m = json.loads((ds15.root / "manifest.json").read_text())
+    for i, u in enumerate(sorted(m["users"])):
+        m["users"][u]["family"] = "abc"[i % 3]
+    (ds15.root / "manifest.json").write_text(json.dumps(m))
+    ds = ClipDataset(ds15.root)
+    s = make_split(ds, SplitConfig(n_in_sample=9, n_out_sample=5, stratify="family", seed=4))
+    groups = Counter(m["users"][u]["family"] for u in s.out_sample_users)
+    assert sorted(groups.values()) == [1, 2, 2] and len(s.in_sample_users) == 9
+    assert not set(s.in_sample_users) & set(s.out_sample_users)
+    assert s.extra["config"]["stratify"] == "family"
+    assert "stratify" not in make_split(ds).extra["config"]  # an unstratified split file is as before
+    with pytest.raises(DataError, match="no 'hand'"):
+        make_split(ds, SplitConfig(stratify="hand"))
+
+
 def test_save_and_load_round_trip(ds15):
     s = make_split(ds15, SplitConfig(name="paper-s0"))
     path = ds15.save_split(s)
