@@ -5,8 +5,6 @@ from __future__ import annotations
 
 import time
 
-import pytest
-
 from cchp.checkpoint import load_model
 from cchp.live import LiveConfig, UdpRobot, run_live
 from cchp.policy import OnlinePolicy
@@ -17,7 +15,6 @@ from collect.foxglove_live import foxglove_server
 WANTED = (topics.HAND_3D, topics.BOX_TRACK, "/live/twist")
 
 
-@pytest.mark.slow  # intermittent in the full suite: once in four runs the client got no message at all (cause not found)
 def test_a_viewer_of_a_live_session_receives_the_hand_box_and_twist_topics(make_rig, mc_checkpoint, tmp_path,
                                                                            foxglove_client):
     out = tmp_path / "live.mcap"
@@ -31,6 +28,8 @@ def test_a_viewer_of_a_live_session_receives_the_hand_box_and_twist_topics(make_
                          LiveConfig(stall_timeout_s=0.2), tap=tap)
         client.done.set()
         client.join(timeout=20)
+    # the SDK's server refuses now and then a subscription sent right after the advertisement (the client sends
+    # it again: tests/foxglove_client.py); before the client did, such a run got no message on that topic
     assert client.error is None and not client.is_alive() and tap.failed == 0 and s.fault is None
     stored = {(t, m.publish_time): m.data for t, _, m in open_recording(out).raw_messages(WANTED)}
     for topic in WANTED:
