@@ -36,6 +36,7 @@ class Client(threading.Thread):
         self.connected = threading.Event()  # set once the WebSocket is open
         self.subprotocol = None
         self.refused = 0  # subscriptions the server refused as an unknown channel (each sent again)
+        self.closed_by_server = False  # the server closed the connection cleanly (its command ended)
 
     def run(self) -> None:
         try:
@@ -55,6 +56,9 @@ class Client(threading.Thread):
             while time.monotonic() < deadline:
                 try:
                     frame = await asyncio.wait_for(ws.recv(), 0.5)
+                except websockets.ConnectionClosedOK:  # a clean close: the server's command has ended
+                    self.closed_by_server = True
+                    return
                 except TimeoutError:
                     if self.done.is_set():
                         return
