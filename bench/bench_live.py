@@ -12,6 +12,13 @@ per robot the p50 / p99 / max of arrival -> sent, and its two parts: the recorde
 later frame, pairing, triangulation, the hand written; the box is fitted after the twist is sent) and the loop's (policy, safety filter, send).
 
     .venv/bin/python bench/bench_live.py [--seconds 6] [--model cchp|mc] [--robot udp sim]
+                                         [--load-procs N [--load-warmup S]]
+
+``--load-procs N`` runs N busy-loop processes (pure Python, normal priority: what a training beside the
+session does to the scheduler) from ``--load-warmup`` seconds before the first measurement to the end, and
+prints per run the load average, the mean number of runnable tasks seen during the run (``/proc/loadavg``'s
+fourth field, sampled every 0.1 s, the sampling thread itself included, so 1 on an idle machine: the load the run actually had, which the 1-minute average only
+approaches after a minute) and the CPU share the load processes got.
 """
 
 from __future__ import annotations
@@ -30,6 +37,84 @@ import numpy as np  # noqa: E402
 from collect.cli_rig import Rig  # noqa: E402
 
 RATE = 30.0
+
+
+def _busy(stop) -> None:
+    """A busy loop until ``stop`` is set (one load process)."""
+    x = 0
+    while not stop.is_set():
+        for _ in range(100_000):
+            x += 1
+
+
+class Load:
+    """``n`` busy-loop processes while in the context; ``cpu_share()``: their CPU time over wall time, each."""
+
+    def __init__(self, n: int) -> None:
+        import multiprocessing as mp
+
+        self.n, self._ctx = n, mp.get_context("spawn")
+        self._stop = self._ctx.Event()
+        self._procs = []
+
+    def __enter__(self) -> "Load":
+        self._t0 = time.monotonic()
+        self._procs = [self._ctx.Process(target=_busy, args=(self._stop,), daemon=True) for _ in range(self.n)]
+        for p in self._procs:
+            p.start()
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self._stop.set()
+        for p in self._procs:
+            p.join(timeout=5)
+            if p.is_alive():
+                p.terminate()
+
+    def cpu_s(self) -> float:
+        """CPU seconds (user + system) the load processes have used so far, all together."""
+        total = 0.0
+        tick = os.sysconf("SC_CLK_TCK")
+        for p in self._procs:
+            try:
+                fields = Path(f"/proc/{p.pid}/stat").read_text().rsplit(")", 1)[1].split()
+                total += (int(fields[11]) + int(fields[12])) / tick
+            except (OSError, IndexError, ValueError):
+                pass
+        return total
+
+
+class Runnable:
+    """Samples ``/proc/loadavg``'s runnable-task count every 0.1 s in a thread while in the context."""
+
+    def __init__(self) -> None:
+        import threading
+
+        self.samples: list[int] = []
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, daemon=True)
+
+    def _run(self) -> None:
+        while not self._stop.wait(0.1):
+            try:
+                self.samples.append(int(Path("/proc/loadavg").read_text().split()[3].split("/")[0]))
+            except (OSError, ValueError, IndexError):
+                return
+
+    def __enter__(self) -> "Runnable":
+        self._thread.start()
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self._stop.set()
+        self._thread.join(timeout=1)
+
+    def mean(self) -> float | None:
+        return float(np.mean(self.samples)) if self.samples else None
+
+
+def _loadavg() -> str:
+    return "{:.2f} {:.2f} {:.2f}".format(*os.getloadavg())
 
 
 
@@ -114,24 +199,43 @@ def report(robot_kind: str, s, cpu_s: float) -> None:
 
 
 def main() -> None:
+    import contextlib
+
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seconds", type=float, default=6.0, help="capture time per run (s)")
     ap.add_argument("--model", choices=("cchp", "mc"), default="cchp")
     ap.add_argument("--robot", nargs="+", choices=("udp", "sim"), default=["udp", "sim"])
+    ap.add_argument("--load-procs", type=int, default=0, metavar="N",
+                    help="run N busy-loop processes beside the measurement (default 0)")
+    ap.add_argument("--load-warmup", type=float, default=30.0, metavar="S",
+                    help="with --load-procs: seconds the load runs before the first measurement (default 30)")
     args = ap.parse_args()
     if not 1.0 <= args.seconds <= 60.0:
         ap.error("--seconds must be in [1, 60]")
-    print("load average (1, 5, 15 min): {:.2f} {:.2f} {:.2f}".format(*os.getloadavg()), flush=True)
+    if not 0 <= args.load_procs <= 16 or args.load_warmup < 0:
+        ap.error("--load-procs must be in [0, 16] and --load-warmup >= 0")
+    print(f"load average (1, 5, 15 min): {_loadavg()}", flush=True)
     with tempfile.TemporaryDirectory(prefix="bench-live-") as d:
         t0 = time.perf_counter()
         scene = render(Path(d), int(args.seconds * RATE) + 15)
         pol = policy(args.model)
         print(f"rendered {len(scene[3])} frames per camera (640x480) and built the {args.model} policy in "
               f"{time.perf_counter() - t0:.1f} s", flush=True)
-        for k in args.robot:
-            s, cpu = run(k, scene, pol, Path(d) / f"{k}.mcap", args.seconds)
-            report(k, s, cpu)
-    print("load average (1, 5, 15 min): {:.2f} {:.2f} {:.2f}".format(*os.getloadavg()))
+        with Load(args.load_procs) if args.load_procs else contextlib.nullcontext() as load:
+            if load is not None:
+                print(f"{args.load_procs} busy-loop process(es) started; warming up {args.load_warmup:.0f} s", flush=True)
+                time.sleep(args.load_warmup)
+            for k in args.robot:
+                cpu_load0, w0 = (load.cpu_s() if load else 0.0), time.monotonic()
+                with Runnable() as runnable:
+                    s, cpu = run(k, scene, pol, Path(d) / f"{k}.mcap", args.seconds)
+                report(k, s, cpu)
+                share = "" if load is None else (f", the load processes got {(load.cpu_s() - cpu_load0) / (time.monotonic() - w0) / args.load_procs:.0%} "
+                                                 "of a core each")
+                mean = runnable.mean()
+                print(f"  load average after the run (1, 5, 15 min): {_loadavg()}; runnable tasks during the run: "
+                      f"mean {mean:.2f}" + share if mean is not None else "", flush=True)
+    print(f"load average (1, 5, 15 min): {_loadavg()}")
 
 
 if __name__ == "__main__":
