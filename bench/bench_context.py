@@ -30,6 +30,10 @@ there is one group, ``all``.
     .venv/bin/python bench/bench_context.py data/synth15 --seed 0 --checkpoint models/cchp.pt
     .venv/bin/python bench/bench_context.py data/lab --split all_new --checkpoint models --sizes 6,32
     .venv/bin/python bench/bench_context.py data/synth15 --seed 0 --sizes 6,12,32 --json   # the ridge alone
+    .venv/bin/python bench/bench_context.py data/fam --split fam --checkpoint models --sizes 6,12,24,32 --in-sample
+
+With ``--in-sample``, the context-reading models' Matching and Noisy cells too, per context size and family
+(the in-sample users), with the ratio Noisy / Matching in translation.
 """
 
 from __future__ import annotations
@@ -167,10 +171,11 @@ def cell(e: np.ndarray) -> dict:
             "n_steps": int(e[2])}
 
 
-def model_sums(model, data, k: int) -> dict[str, np.ndarray]:
-    """{user: summed errors (as :func:`_score`)} of the model's New-user targets with k context clips, as
-    ``cchp eval --context-clips k``."""
-    items = cases(data, EvalConfig(context_clips=k, long_context_clips=None))["new_user"]
+def model_sums(model, data, k: int, setting: str = "new_user", max_targets: int | None = None
+               ) -> dict[str, np.ndarray]:
+    """{user: summed errors (as :func:`_score`)} of the model's targets of one Table I ``setting`` with k
+    context clips, as ``cchp eval --context-clips k`` (``max_targets``: its cap on targets per setting)."""
+    items = cases(data, EvalConfig(context_clips=k, long_context_clips=None, max_targets=max_targets))[setting]
     out: dict[str, np.ndarray] = {}
     for (t, _, _), p in zip(items, predict_cases(model, items)):
         out[t.user] = out.get(t.user, np.zeros(3)) + errors(p, t.y)
@@ -194,7 +199,7 @@ def style_truth(ds: ClipDataset, clips: list, seed: int | None, n_users: int) ->
 
     flags, cue = generator_truth(ds, clips, seed, n_users)
     fams = {s.id: s.family for s in sample_users(n_users, seed)}
-    return {c.id: flags[c.user][cue[c.id]] for c in clips}, {u: fams[u] for u in users}, \
+    return {c.id: flags[c.user][cue[c.id]] for c in clips}, {u: fams[u] for u in users if u in fams}, \
         f"the generator re-run (seed {seed}, {n_users} users)"
 
 
@@ -208,9 +213,30 @@ def user_clips(clips: list, own: dict | None, rate_hz: float) -> UserClips:
                      np.asarray(zero, float))
 
 
+def in_sample_rows(data, models: dict, sizes: list, family: dict, max_targets: int | None) -> dict:
+    """{group: {size: {model: {"matching", "noisy": cells, "ratio": noisy / matching translation}}}} of the
+    context-reading models on the in-sample users (Matching: a context of k of the user's train clips, one of
+    them the target's motion; Noisy: the same with noise on the target's hand), groups as New user's."""
+    users = sorted({c.user for c in data.test_in})
+    groups = {"all": users, **{f: [u for u in users if family.get(u) == f]
+                               for f in sorted({family[u] for u in users if u in family})}}
+    out: dict = {}
+    for name, m in models.items():
+        if not m.uses_context:
+            continue
+        for s in (x for x in sizes if x is not None):
+            per = {st: model_sums(m, data, s, st, max_targets) for st in ("matching", "noisy")}
+            for g, us in groups.items():
+                cells = {st: cell(np.sum([per[st].get(u, np.zeros(3)) for u in us], axis=0)) for st in per}
+                cells["ratio"] = cells["noisy"]["trans_rmse_cm_s"] / max(cells["matching"]["trans_rmse_cm_s"], 1e-9)
+                out.setdefault(g, {}).setdefault(str(s), {})[name] = cells
+    return out
+
+
 def measure(data, ds: ClipDataset, models: dict, sizes: list, lambdas: list, repeats: int, folds: int,
-            seed: int | None, n_users: int) -> dict:
-    """The comparison as a JSON-able dict (see :func:`report`)."""
+            seed: int | None, n_users: int, in_sample: bool = False, max_targets: int | None = None) -> dict:
+    """The comparison as a JSON-able dict (see :func:`report`); with ``in_sample``, also the models'
+    Matching and Noisy cells per context size (:func:`in_sample_rows`)."""
     if not data.test_out:
         raise DataError(f"split {data.split.name!r} has no out-sample (New-user) clips")
     own, family, source = style_truth(ds, data.test_out, seed, n_users)
@@ -242,6 +268,9 @@ def measure(data, ds: ClipDataset, models: dict, sizes: list, lambdas: list, rep
                    "models": {name: cell(np.sum([per[s if s in per else sizes[0]][u] for u in users], axis=0))
                               for name, per in msums.items()}}
             out["groups"].setdefault(g, {})[label[s]] = row
+    if in_sample and data.test_in:
+        _, fam_in, _ = style_truth(ds, data.test_in, seed, n_users)
+        out["in_sample"] = in_sample_rows(data, models, sizes, fam_in, max_targets)
     return out
 
 
@@ -261,8 +290,17 @@ def report(res: dict, dataset: str, split: str) -> str:
     notes = [f"generator truth: {res['truth']}; cells (translational RMSE cm/s, mean rotational error deg/s)"]
     notes += [f"ridge at {lab}: fitted on all but one of its clips for "
               + ", ".join(f"{u} ({n + 1})" for u, n in few.items()) for lab, few in res["fewer_fitted"].items() if few]
-    return "\n".join([f"New user on {dataset} (split {split}): models against the user's own ridge",
-                      fmt(head), *(fmt(x) for x in lines), *notes])
+    text = [f"New user on {dataset} (split {split}): models against the user's own ridge", fmt(head),
+            *(fmt(x) for x in lines), *notes]
+    if res.get("in_sample"):
+        text += ["", "In-sample users: Matching and Noisy per context size (Noisy / Matching translation)"]
+        c = lambda x: f"({x['trans_rmse_cm_s']:.2f}, {x['rot_err_deg_s']:.3f})"  # noqa: E731
+        rows = [["group", "context clips", "model", "Matching", "Noisy", "ratio"]]
+        rows += [[g, size, name, c(v["matching"]), c(v["noisy"]), f"{v['ratio']:.2f}"]
+                 for g, by_size in res["in_sample"].items() for size, per in by_size.items() for name, v in per.items()]
+        widths = [max(len(r[i]) for r in rows) for i in range(len(rows[0]))]
+        text += ["  ".join(v.rjust(w) for v, w in zip(r, widths)) for r in rows]
+    return "\n".join(text)
 
 
 def _sizes(text: str) -> list:
@@ -311,6 +349,10 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--lambdas", default="0.3,1,3,10,30,100", help="ridge strengths to try (the best one is shown)")
     ap.add_argument("--repeats", type=int, default=6, help="random draws of the fitted clips per size and user")
     ap.add_argument("--folds", type=int, default=6)
+    ap.add_argument("--in-sample", action="store_true",
+                    help="also the models' Matching and Noisy cells per context size (in-sample users)")
+    ap.add_argument("--max-targets", type=int, default=None,
+                    help="with --in-sample: cap the Matching / Noisy targets per size, as cchp eval --max-targets")
     ap.add_argument("--threads", type=int, default=1)
     ap.add_argument("--json", action="store_true", help="print the result as JSON")
     args = ap.parse_args(argv)
@@ -321,7 +363,7 @@ def main(argv: list[str] | None = None) -> int:
         data = load_split_data(args.dataset, args.split, need_train=False)
         models = _models(args.checkpoint, args.threads)
         res = measure(data, ClipDataset(args.dataset), models, sizes, lambdas, args.repeats, args.folds,
-                      args.seed, args.users)
+                      args.seed, args.users, args.in_sample, args.max_targets)
     except (DataError, UsageError) as e:
         return fail("bench_context", str(e))
     if args.json:

@@ -1,9 +1,9 @@
 """Model checkpoints: one file that carries everything needed to run or resume a model.
 
 A checkpoint is a ``torch.save`` dict of plain types and tensors (loaded with
-``weights_only=True``, so opening one never runs code), version 2::
+``weights_only=True``, so opening one never runs code), version 3::
 
-    {"format": "cchp.checkpoint", "version": 2,
+    {"format": "cchp.checkpoint", "version": 3,
      "model": "cchp"|"ranp"|"lstm"|"mc",        # the architecture (cchp.model.REGISTRY)
      "row": "cchp_tf0.5" | "cchp" | ... | None,  # the registry name it was trained as (None: not recorded)
      "config": {...},                            # every field of the model's config class
@@ -24,7 +24,8 @@ refused with one line. Checkpoints written before the hash existed (version 1,
 and version 2 before December 2026) load without the check.
 
 Older versions are read through :mod:`cchp.checkpoint.migrations` (version 1,
-the layout before the model registry, is documented there). Writes are
+the layout before the model registry, is documented there; version 2 lacked
+CCHP's ``ridge_fixed``). Writes are
 atomic (temporary file, then ``os.replace``): an interrupted save leaves the
 previous checkpoint intact.
 """
@@ -41,7 +42,7 @@ from cchp.features import FEATURE_VERSION, check_feature_version
 from cchp.model.registry import ARCHITECTURES, ModelSpec, model_spec
 
 FORMAT = "cchp.checkpoint"
-VERSION = 2
+VERSION = 3
 
 
 def save(path: str | Path, model, meta: dict | None = None, train_state: dict | None = None,

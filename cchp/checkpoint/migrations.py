@@ -74,8 +74,17 @@ def v1_to_v2(doc: dict) -> dict:
     return out
 
 
+def v2_to_v3(doc: dict) -> dict:
+    """Version 2 -> 3: CCHP / RANP configs gained ``ridge_fixed`` (the ridge features' fixed part); a
+    version 2 model had none (None). Nothing else changed."""
+    out = {**doc, "version": 3}
+    if doc.get("model") in ("cchp", "ranp") and isinstance(doc.get("config"), dict):
+        out["config"] = {"ridge_fixed": None, **doc["config"]}
+    return out
+
+
 #: version -> the function that turns a checkpoint of that version into the next one
-MIGRATIONS: dict[int, Callable[[dict], dict]] = {1: v1_to_v2}
+MIGRATIONS: dict[int, Callable[[dict], dict]] = {1: v1_to_v2, 2: v2_to_v3}
 
 
 def migrate(doc: dict, version: int) -> dict:

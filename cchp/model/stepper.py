@@ -289,8 +289,12 @@ class _RidgeStepper:
         w_ctx = ctx.ridge_w[0].detach().numpy().astype(np.float64)  # (R + 1, D_y)
         proj = net.ridge_proj.weight.detach().numpy().astype(np.float64)  # (R_in, F)
         conv_w = np.einsum("rjk,jf->rfk", net.ridge.weight.detach().numpy().astype(np.float64), proj)  # (R, F, taps)
+        bias = net.ridge.bias.detach().numpy().astype(np.float64)
+        if net.ridge_basis is not None:  # the fixed part: its directions times the learned scale, no bias
+            fixed = net.ridge_basis.detach().numpy().astype(np.float64) * float(net.ridge_basis_log_scale.detach().exp())
+            conv_w, bias = np.concatenate([conv_w, fixed]), np.concatenate([bias, np.zeros(len(fixed))])
         g = np.einsum("rfk,ry->kyf", conv_w, w_ctx[:-1]).reshape(-1, conv_w.shape[1])
-        c0 = net.ridge.bias.detach().numpy().astype(np.float64) @ w_ctx[:-1] + w_ctx[-1]
+        c0 = bias @ w_ctx[:-1] + w_ctx[-1]
         # frame s feeds the read-out of frame s + (reach - 1) - k * stride through tap k
         offsets = (c.ridge_reach - 1) - np.arange(c.ridge_taps) * c.ridge_stride
         return cls(np.ascontiguousarray(g, np.float32), c0.astype(np.float32), offsets, c.ridge_reach)

@@ -31,6 +31,7 @@ from cchp.checkpoint.file import model_from_doc, read, save
 from cchp.core.console import log
 from cchp.core.errors import DataError
 from cchp.data import Normaliser, validation_split
+from cchp.model.basis import ridge_basis
 from cchp.model.registry import model_spec
 from cchp.model.settings import plain
 from cchp.training.config import TrainConfig
@@ -113,6 +114,10 @@ def train(data, config: TrainConfig, out: str | Path | None = None, resume: bool
     saved = _resumable(Path(out), config) if resume and out is not None and Path(out).exists() else None
     if saved is not None:  # the run goes on with the model it started with (its config, its normaliser)
         model = model_from_doc(saved)
+    elif getattr(model.net, "ridge_basis", None) is not None:  # the ridge features' fixed part, from the train clips
+        c = model.net.config
+        model.net.set_ridge_basis(torch.from_numpy(ridge_basis([norm.feat(x.features) for x in fit], c.ridge_fixed,
+                                                               c.ridge_taps, c.ridge_stride, seed=config.seed)))
     net = model.net
     # twist remapping only teaches models that read a context (an LSTM would just see noise)
     scfg = config.sampler if spec.uses_context else replace(config.sampler, remap_p=0.0)

@@ -116,6 +116,16 @@ def test_runs_on_a_data_set_without_generator_truth(plain_set, capsys):
     assert bench_context.main(args[:-1]) == 0
     text = capsys.readouterr().out
     assert "user ridge" in text and "generator truth: none" in text and "U01 (6)" in text
+    assert "in_sample" not in res
+    # --in-sample: the context-reading models' Matching and Noisy cells per size (not MC's), and their ratio
+    assert bench_context.main([*args, "--in-sample"]) == 0
+    ins = json.loads(capsys.readouterr().out)["in_sample"]
+    assert list(ins) == ["all"] and list(ins["all"]) == ["2", "32"] and list(ins["all"]["2"]) == ["cchp"]
+    row = ins["all"]["2"]["cchp"]
+    assert row["matching"]["n_steps"] == row["noisy"]["n_steps"] > 0 and row["matching"] != row["noisy"]
+    assert row["ratio"] == row["noisy"]["trans_rmse_cm_s"] / row["matching"]["trans_rmse_cm_s"]
+    assert bench_context.main([*args[:-1], "--in-sample"]) == 0
+    assert "Noisy / Matching" in capsys.readouterr().out
 
 
 def test_families_and_improvised_clips_come_from_the_data_sets_truth(plain_set, tmp_path, capsys):

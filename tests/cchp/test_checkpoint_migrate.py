@@ -1,5 +1,5 @@
-"""Checkpoint version 2 and the migration from version 1: a v1 file, written in the v1 layout by hand, loads to
-the very model (weights, config, outputs) the same weights give through version 2."""
+"""Checkpoint version 3 and the migrations from versions 1 and 2: an old file, written in its layout by hand, loads
+to the very model (weights, config, outputs) the same weights give through the current version."""
 
 import importlib.util
 import pathlib
@@ -67,7 +67,7 @@ def test_a_v1_checkpoint_loads_to_the_same_model_as_v2(name, tmp_path):
             assert torch.equal(old.net.state_dict()[k], v)
         np.testing.assert_array_equal(old.norm.feat_std, model.norm.feat_std)
     doc = read(tmp_path / "v1.pt")
-    assert doc["version"] == VERSION == 2 and doc["row"] is None and doc["feature_version"] == FEATURE_VERSION
+    assert doc["version"] == VERSION == 3 and doc["row"] is None and doc["feature_version"] == FEATURE_VERSION
     assert doc["meta"]["train"]["model"] == {"name": "cchp", "hidden": 16}
     assert doc["meta"]["train"]["sampler"]["p_match"] == 0.5 and doc["meta"]["train"]["train"]["lr"] == 5e-4
 
@@ -79,7 +79,7 @@ def test_a_v1_checkpoint_loads_to_the_same_model_as_v2(name, tmp_path):
     (("ridge_ref_steps",), {}),  # before round 8: the prior's weight the same against any context
 ])
 def test_a_v1_config_without_the_later_fields_has_them_off(missing, off, tmp_path):
-    model = toy.random_net_model(CCHP, seed=4, ridge_ref_steps=None, **off)
+    model = toy.random_net_model(CCHP, seed=4, ridge_ref_steps=None, ridge_fixed=None, **off)
     v1_config = {k: v for k, v in model.config.to_dict().items() if k not in missing}
     write_v1(tmp_path / "v1.pt", model, config=v1_config)
     old = load_model(tmp_path / "v1.pt")
@@ -104,7 +104,7 @@ def test_unknown_versions_and_other_feature_sets_are_refused(tmp_path):
     model = toy.random_net_model(CCHP, seed=6)
     save(tmp_path / "m.pt", model)
     doc = read(tmp_path / "m.pt")
-    for version in (0, 3, "2"):
+    for version in (0, 4, "2"):
         torch.save({**doc, "version": version}, tmp_path / "bad.pt")
         with pytest.raises(DataError, match="unsupported checkpoint version"):
             read(tmp_path / "bad.pt")
@@ -124,4 +124,22 @@ def test_v2_records_the_row_and_the_recipe_settings(tmp_path):
     doc = read(tmp_path / "m.pt")
     assert doc["row"] == "cchp_pm1.0" and doc["model"] == "cchp" and "state_dict" not in doc
     assert set(doc["config"]) == set(CCHPConfig().to_dict())  # complete: every field
-    assert torch.load(tmp_path / "m.pt", weights_only=True)["version"] == 2
+    assert torch.load(tmp_path / "m.pt", weights_only=True)["version"] == 3
+
+
+@pytest.mark.parametrize("make, over", [(CCHP, {}), (RANP, dict(autoregressive=False))])
+def test_a_v2_checkpoint_has_no_fixed_ridge_features_and_loads_unchanged(make, over, tmp_path):
+    from cchp.checkpoint.file import content_hash
+
+    model = toy.random_net_model(make, seed=7, ridge_fixed=None, **over)
+    save(tmp_path / "m.pt", model)
+    doc = torch.load(tmp_path / "m.pt", weights_only=True)
+    del doc["config"]["ridge_fixed"]  # as version 2 wrote it
+    doc["version"] = 2
+    doc["content_sha256"] = content_hash(doc)
+    torch.save(doc, tmp_path / "v2.pt")
+    old = load_model(tmp_path / "v2.pt")
+    assert old.config == model.config and old.config.ridge_fixed is None and old.net.ridge_basis is None
+    rng = np.random.default_rng(3)
+    ctx, x = toy.random_context(rng), toy.walk(rng, 20)
+    np.testing.assert_array_equal(old.predict(x, ctx), model.predict(x, ctx))

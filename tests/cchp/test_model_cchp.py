@@ -165,7 +165,7 @@ def test_decoder_has_the_reference_values_and_gradients(p_tf):
     h_c = torch.randn(b, length, TINY["hidden"], requires_grad=True)
     y_c, mask = torch.randn(b, length, 6), torch.ones(b, length)
     mask[1, 9:] = 0.0
-    ridge_w = torch.randn(b, net.config.ridge_dim + 1, 6, requires_grad=True)
+    ridge_w = torch.randn(b, net.config.ridge_width + 1, 6, requires_grad=True)
 
     def run(decoder):
         net.zero_grad()

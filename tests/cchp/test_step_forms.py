@@ -168,7 +168,7 @@ def _case(seed, **over):
         mask[1, 7:] = 0.0
         ctx = Encoded(h_c, net.keys_of(h_c), y_c, mask)
         if net.ridge is not None:
-            ctx.ridge_w = torch.randn(b, net.config.ridge_dim + 1, 6)
+            ctx.ridge_w = torch.randn(b, net.config.ridge_width + 1, 6)
         return net, feat, y, ctx, torch.randn(b, net.config.d_z)
     finally:
         torch.set_default_dtype(torch.float32)
@@ -258,6 +258,8 @@ def _close(a, b):
     (CCHP, dict(ridge_dim=3, ridge_taps=1, ridge_stride=1)),
     (CCHP, dict(ridge_prior=False, ridge_residual=False)),  # the round 4 read-out
     (CCHP, dict(ridge_ref_steps=25.0)),  # the prior worth 25 steps against this 60-step context
+    (CCHP, dict(ridge_fixed=None)),  # learned ridge features only (before round 11)
+    (RANP, dict(autoregressive=False, ridge_fixed=7, ridge_taps=4, ridge_stride=2)),
     (RANP, dict(autoregressive=False, ridge_prior=False, ridge_residual=False)),
 ])
 def test_stepper_equals_the_torch_step_frame_by_frame(make, over):
