@@ -193,12 +193,11 @@ class CCHPNet(nn.Module):
         if self.config.ridge_ref_steps is not None:
             lam = lam * (self.config.ridge_ref_steps / n.clamp_min(1.0))[:, None, None]
         inv_n = 1.0 / n.clamp_min(1.0)[:, None, None]
-        eye = torch.eye(gram.shape[-1], dtype=gram.dtype)
-        g, c = gram * inv_n, cross * inv_n
-        if self.ridge_w0 is None:
-            return torch.linalg.solve(g + lam * eye, c)
-        w0 = self.ridge_w0.to(gram.dtype)
-        return w0 + torch.linalg.solve(g + lam * eye, c - g @ w0)
+        g, c = (gram * inv_n).double(), (cross * inv_n).double()
+        if self.ridge_w0 is not None:
+            w0 = self.ridge_w0.double()
+            return (w0 + spd_solve(g, lam.double(), c - g @ w0)).to(gram.dtype)
+        return spd_solve(g, lam.double(), c).to(gram.dtype)
 
     def ridge_readout(self, feat: torch.Tensor, ctx: Encoded) -> torch.Tensor | None:
         """The ridge's prediction for a target from its hand alone: feat (B, T, F) -> (B, T, D_y) (None: off)."""
@@ -341,6 +340,17 @@ class CCHPNet(nn.Module):
         t_sum = (torch.cat([h_t, ty], dim=-1) * tm[..., None]).sum(1)
         post = self.latent_of_mean((c_sum + t_sum) / (c_n + tm.sum(1)).clamp_min(1.0)[:, None])
         return ctx, post
+
+
+def spd_solve(g: torch.Tensor, lam: torch.Tensor, c: torch.Tensor) -> torch.Tensor:
+    """(g + lam I)^-1 c for Gram matrices g (B, R, R), lam > 0 (scalar or (B, 1, 1)), c (B, R, D), by Cholesky
+    (float64 here). Not ``torch.linalg.solve``: its batched LU (MKL, two threads) failed on some well-
+    conditioned 193 x 193 systems ("Pivots given to lu_solve must all be greater or equal to 1")."""
+    a = g + lam * torch.eye(g.shape[-1], dtype=g.dtype)
+    chol, info = torch.linalg.cholesky_ex(a)
+    if bool((info > 0).any()):
+        raise FloatingPointError("the context ridge's system is not positive definite (non-finite features?)")
+    return torch.cholesky_solve(c, chol)
 
 
 def shift(y: torch.Tensor) -> torch.Tensor:
