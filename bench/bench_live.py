@@ -4,7 +4,10 @@ Renders the box moving before two 640x480 cameras (30 Hz video files), replays t
 (``realtime``: one reader thread each, frames no faster than 30 Hz), and runs ``cchp live``'s loop
 (:func:`cchp.live.run_live`) on them with a known moving hand (the synthetic detector projects it: the
 hand detector is excluded) and an untrained paper-sized CCHP with a six-clip context (or motion cloning),
-once to the UDP link (a reference receiver in this process) and once to the simulated Gen3.
+once to the UDP link (a reference receiver in this process) and once to the simulated Gen3. The safety
+filter caps the speeds at 0.05 m/s and 0.2 rad/s (``CAPS``) so that the untrained model keeps the simulated
+box in reach on long runs (at the default 0.25 m/s a 20 s run can drive it out of the workspace, a
+``robot_error`` that ends the run); the limits do not change the work per step.
 
 Timestamps are the loop's own (``time.monotonic_ns``): arrival of a pair's later frame (the camera reader
 thread), the loop being called by the recorder, and right after the send. Prints the load average, then
@@ -37,6 +40,8 @@ import numpy as np  # noqa: E402
 from collect.cli_rig import Rig  # noqa: E402
 
 RATE = 30.0
+#: the safety filter's speed limits in the bench (m/s, rad/s): an untrained model keeps the simulated box in reach
+CAPS = (0.05, 0.2)
 
 
 def _busy(stop) -> None:
@@ -143,18 +148,20 @@ def policy(kind: str):
     from cchp.contract import CONTEXT_CLIPS
     from cchp.model import CCHP, MotionCloning, MotionCloningParams
     from cchp.policy import OnlinePolicy
+    from cchp.safety import SafetyConfig
 
     torch.set_num_threads(1)
+    safety = SafetyConfig(max_lin=CAPS[0], max_ang=CAPS[1])
     if kind == "mc":
         eye = tuple(map(tuple, np.eye(3)))
-        return OnlinePolicy(MotionCloning(MotionCloningParams(eye, 1.0, eye, 1.0)))
+        return OnlinePolicy(MotionCloning(MotionCloningParams(eye, 1.0, eye, 1.0)), None, safety)
     rng = np.random.default_rng(1)
     def walk(n: int) -> np.ndarray:
         return rng.normal([-0.15, 0, 0.25], 0.04, (1, 21, 3)) + np.cumsum(rng.normal(0, 0.002, (n, 1, 3)), 0)
 
     ctx = [(walk(150).astype(np.float32), rng.normal(0, 0.1, (150, 6)).astype(np.float32))
            for _ in range(CONTEXT_CLIPS)]
-    return OnlinePolicy(CCHP(), ctx)
+    return OnlinePolicy(CCHP(), ctx, safety)
 
 
 def run(robot_kind: str, scene, pol, out: Path, seconds: float):
