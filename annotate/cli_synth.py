@@ -79,7 +79,7 @@ def register(tree: CommandTree) -> None:
                    help="number of inconsistent users (default: users / 5)")
     p.add_argument("--families", default=None, metavar="LIST",
                    help="style families the users cycle over, comma-separated; 'context' = remap, cross, "
-                        "remap_rate (maps only the user's own clips reveal), 'all' = the default five and those "
+                        "remap_rate, fingers (maps only the user's own clips reveal), 'all' = the default five and those "
                         "(default: mimic, mirror, wrist_only, pointing, rate)")
     p.add_argument("--processes", type=int, default=None, help="worker processes (default: CPU count)")
     p.add_argument("--no-viewer-topics", action="store_true",

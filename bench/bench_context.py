@@ -16,8 +16,8 @@ Table I metrics (translational RMSE cm/s, mean rotational error deg/s):
   draws of the k fitted clips per user and size, each user's scored steps weighed once whatever the
   repeats; ``all`` fits on all clips but one fold of ``--folds``. A user with k or fewer clips is fitted
   on all but one (the notes name them). It is given an advantage no model has: for each size and metric,
-  the best ridge strength of ``--lambdas`` chosen on these very clips (over all users; the families are
-  shown at that strength).
+  the best ridge strength of ``--lambdas`` chosen on these very clips, for each group (all users, each
+  family) on its own users.
 
 The generator's truth is used only where it exists: a data set written straight from the simulation
 (``cchp datasets synth --clips-out``) carries each clip's own-or-improvised flag (``synthetic_own_style``)
@@ -255,16 +255,17 @@ def measure(data, ds: ClipDataset, models: dict, sizes: list, lambdas: list, rep
     out = {"truth": source, "families": family, "lambdas": {}, "groups": {}, "fewer_fitted": {},
            "per_user_ridge": {u: {} for u in by_user}}
     for s in sizes:
-        total = np.sum([ridge[u][s] for u in by_user], axis=0)
-        bt, br = int(np.argmin(total[:, 0] / total[:, 2])), int(np.argmin(total[:, 1] / total[:, 2]))
-        best = lambda e: cell(np.array([e[bt, 0], e[br, 1], e[0, 2]]))  # noqa: E731 (each metric at its best)
-        out["lambdas"][label[s]] = {"trans": lambdas[bt], "rot": lambdas[br]}
-        for u in by_user:
-            out["per_user_ridge"][u][label[s]] = best(ridge[u][s])
         if s is not None:
             out["fewer_fitted"][label[s]] = {u: fitted[u][s] for u in by_user if fitted[u][s] < s}
         for g, users in groups.items():
-            row = {"users": users, "ridge": best(np.sum([ridge[u][s] for u in users], axis=0)),
+            total = np.sum([ridge[u][s] for u in users], axis=0)
+            bt, br = int(np.argmin(total[:, 0] / total[:, 2])), int(np.argmin(total[:, 1] / total[:, 2]))
+            best = lambda e: cell(np.array([e[bt, 0], e[br, 1], e[0, 2]]))  # noqa: E731 (each metric at its best)
+            out["lambdas"].setdefault(g, {})[label[s]] = {"trans": lambdas[bt], "rot": lambdas[br]}
+            if g == "all":
+                for u in by_user:
+                    out["per_user_ridge"][u][label[s]] = best(ridge[u][s])
+            row = {"users": users, "ridge": best(total),
                    "models": {name: cell(np.sum([per[s if s in per else sizes[0]][u] for u in users], axis=0))
                               for name, per in msums.items()}}
             out["groups"].setdefault(g, {})[label[s]] = row
@@ -282,7 +283,7 @@ def report(res: dict, dataset: str, split: str) -> str:
     for g, by_size in res["groups"].items():
         for lab, row in by_size.items():
             c = lambda x: f"({x['trans_rmse_cm_s']:.2f}, {x['rot_err_deg_s']:.3f})"  # noqa: E731
-            lam = res["lambdas"][lab]
+            lam = res["lambdas"][g][lab]
             lines.append([g, str(len(row["users"])), lab, *(c(row["models"][n]) for n in names), c(row["ridge"]),
                           f"({lam['trans']:g}, {lam['rot']:g})"])
     widths = [max(len(x[i]) for x in [head, *lines]) for i in range(len(head))]

@@ -34,7 +34,11 @@ users can tell it and only the user's own clips reveal it:
   each through a random rotation (:data:`CROSS_RAD_PER_M`,
   :data:`CROSS_M_PER_RAD`);
 - ``remap_rate``: rate control through random rotations, with a random
-  cross-coupling of :data:`RATE_COUPLING` between translation and rotation.
+  cross-coupling of :data:`RATE_COUPLING` between translation and rotation;
+- ``fingers``: the hand stays where it rests and the fingers code the
+  command at rate: each of the six mapped command axes bends one finger
+  group (:data:`FINGER_CODE`), so the box moves with hand features that no
+  default family uses.
 """
 
 from __future__ import annotations
@@ -47,10 +51,10 @@ from cchp.core.so3 import exp_map, log_map
 
 FAMILIES: tuple[str, ...] = ("mimic", "mirror", "wrist_only", "pointing", "rate")
 #: Families whose map only the user's own context reveals (see the module doc); opt-in (``--families``).
-CONTEXT_FAMILIES: tuple[str, ...] = ("remap", "cross", "remap_rate")
+CONTEXT_FAMILIES: tuple[str, ...] = ("remap", "cross", "remap_rate", "fingers")
 ALL_FAMILIES: tuple[str, ...] = FAMILIES + CONTEXT_FAMILIES
-#: The hand encoding each context family uses for its mapped command (a family of :data:`FAMILIES`).
-HAND_STYLE = {"remap": "mimic", "cross": "mimic", "remap_rate": "rate"}
+#: The hand encoding each context family uses for its mapped command (a default family's, or its own).
+HAND_STYLE = {"remap": "mimic", "cross": "mimic", "remap_rate": "rate", "fingers": "fingers"}
 #: cross family: hand rotation (rad) per metre of box translation, hand translation (m) per radian of box rotation
 CROSS_RAD_PER_M = 3.0
 CROSS_M_PER_RAD = 0.12
@@ -60,6 +64,16 @@ RATE_COUPLING = 0.3
 #: Peak cue speeds of the default protocol (1.875 * 0.20 m / 5 s, 1.875 * 60 deg / 5 s).
 REF_LIN_SPEED = 0.075
 REF_ANG_SPEED = float(np.deg2rad(22.5))
+#: fingers family: joint angle offsets (5 fingers x 4: abduction, three flexions; rad) per unit of the mapped
+#: command, (6, 5, 4): vx, vy, vz bend the index, middle and ring fingers, wx the little finger, wy the thumb
+#: (FINGER_BEND_RAD over the three flexions at the protocol's peak speeds), wz spreads the four fingers
+FINGER_BEND_RAD = 0.7
+FINGER_CODE = np.zeros((6, 5, 4))
+for _axis, _finger in ((0, 1), (1, 2), (2, 3), (3, 4), (4, 0)):
+    FINGER_CODE[_axis, _finger, 1:] = FINGER_BEND_RAD * np.array([0.5, 0.3, 0.2])
+FINGER_CODE[5, 1:, 0] = 0.5 * FINGER_BEND_RAD * np.array([-1.0, -0.3, 0.3, 1.0])
+FINGER_CODE[:3] /= REF_LIN_SPEED
+FINGER_CODE[3:] /= REF_ANG_SPEED
 
 #: Relaxed finger angles (5, 4) rad: abduction, then three flexions (thumb first).
 RELAXED = np.array([[0.25, 0.25, 0.2, 0.15], [0.05, 0.25, 0.3, 0.2], [0.0, 0.25, 0.35, 0.2],
@@ -123,7 +137,7 @@ def context_axes(family: str, rng: np.random.Generator) -> np.ndarray:
     ``u`` (vx vy vz [m/s], wx wy wz [rad/s]); rows: hand translation (m/s) then hand rotation (rad/s)."""
     a = np.zeros((6, 6))
     r1, r2 = random_rotation(rng), random_rotation(rng)
-    if family == "remap":
+    if family in ("remap", "fingers"):
         a[:3, :3], a[3:, 3:] = r1, r2
     elif family == "cross":
         a[3:, :3], a[:3, 3:] = CROSS_RAD_PER_M * r1, CROSS_M_PER_RAD * r2
@@ -186,6 +200,9 @@ def hand_command(family: str, c: np.ndarray, C: np.ndarray, *, gain_lin: float, 
         return HandCommand(C[:, :3], theta, False, fingers)
     if family == "rate":
         return HandCommand(rate_k_s * c[:, :3], rate_k_s * c[:, 3:], False, fingers)
+    if family == "fingers":  # the hand rests; the fingers bend with the command (rate coding)
+        fingers = fingers + np.einsum("nk,kfj->nfj", c, FINGER_CODE)
+        return HandCommand(np.zeros((n, 3)), np.zeros((n, 3)), False, fingers)
     if family == "pointing":
         rot, share = _pointing_rotation(c[:, :3], d0, lateral, gain_lin)
         step = np.full(n, np.inf) if dt is None else np.broadcast_to(np.asarray(dt, float), (n,))

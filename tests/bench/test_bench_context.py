@@ -152,6 +152,7 @@ def test_families_and_improvised_clips_come_from_the_data_sets_truth(plain_set, 
     y = np.asarray(mine[5].y, np.float64)
     zero = [(y[:, :3] ** 2).sum(), np.linalg.norm(y[:, 3:], axis=1).sum(), 12]
     assert len(uc.feats) == 5 and uc.zero == pytest.approx(zero)
+    assert set(res["lambdas"]) == {"all", "mimic", "mirror"}  # each group's ridge at its own best strength
     per = res["per_user_ridge"]
     a = res["groups"]["all"]["2"]["ridge"]
     assert a["n_steps"] == 2 * 6 * 12  # improvised steps scored (at zero), each step once

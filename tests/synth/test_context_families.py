@@ -57,6 +57,19 @@ def test_own_clips_follow_the_users_map():
     assert np.allclose(c[100:], np.asarray(spec.axes) @ (u[0] * base))  # past the lag: the user's own map
 
 
+def test_a_fingers_user_codes_the_command_with_the_fingers_alone():
+    spec = sample_users(1, seed=3, families=("fingers",))[0]
+    user = SimulatedUser(spec, seed=0)
+    t = np.arange(120) / 30.0
+    still = user.perform(t, np.zeros((120, 6)))
+    moving = user.perform(t, np.tile([0.05, 0.0, 0.0, 0.0, 0.2, 0.0], (120, 1)))
+    wrist_moved = np.linalg.norm(moving.wrist - still.wrist, axis=1).max()
+    tips = [4, 8, 12, 16, 20]
+    rel = lambda tr: tr.keypoints[:, tips] - tr.keypoints[:, :1]  # noqa: E731
+    tip_moved = np.linalg.norm(rel(moving) - rel(still), axis=2).max()
+    assert wrist_moved < 1e-9 and tip_moved > 0.02  # the wrist rests (same disturbances), fingertips move cm
+
+
 def test_axes_are_given_exactly_for_context_families():
     spec = sample_users(1, seed=0, families=("remap",))[0]
     with pytest.raises(DataError, match="axes"):
@@ -71,7 +84,7 @@ def test_axes_are_given_exactly_for_context_families():
 
 def test_synth_command_takes_families(tmp_path, capsys):
     out, clips = tmp_path / "rec", tmp_path / "clips"
-    code = main(["datasets", "synth", "-o", str(out), "--users", "3", "--clips-per-user", "1", "--seed", "3",
+    code = main(["datasets", "synth", "-o", str(out), "--users", "4", "--clips-per-user", "1", "--seed", "3",
                  "--families", "context", "--clips-out", str(clips), "--processes", "1", "--no-viewer-topics",
                  "--json"])
     assert code == 0
