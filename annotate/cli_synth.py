@@ -42,7 +42,7 @@ def _synth(args: argparse.Namespace) -> int:
 def _families(text: str | None) -> tuple[str, ...] | None:
     """``--families``: names, comma-separated, or ``default`` / ``context`` / ``all`` -> a tuple (None: default)."""
     from cchp.core.errors import UsageError
-    from collect.synth.styles import ALL_FAMILIES, CONTEXT_FAMILIES
+    from collect import ALL_FAMILIES, CONTEXT_FAMILIES
 
     if text is None or text == "default":
         return None

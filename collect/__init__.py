@@ -21,7 +21,8 @@ What other stages may use (everything else in ``collect`` is private to it):
   :data:`BONES`; :func:`frame_view` (points a viser page's camera at what it shows);
 - the synthetic benchmark (:mod:`collect.synth`): :func:`generate`, :class:`GenerateResult`,
   :data:`GENERATOR_VERSION`, :func:`default_rig`, :class:`SensingSpec`, :func:`sense_hand`,
-  :class:`SimulatedUser`, :func:`sample_users`.
+  :class:`SimulatedUser`, :func:`sample_users`, the style families :data:`FAMILIES` (the default cycle),
+  :data:`CONTEXT_FAMILIES` (maps only a user's own clips reveal) and :data:`ALL_FAMILIES`.
 """
 
 from cchp.core.public import lazy_getattr
@@ -36,6 +37,7 @@ _PUBLIC = {
     "GENERATOR_VERSION": "collect.synth.generate", "GenerateResult": "collect.synth.generate",
     "generate": "collect.synth.generate", "default_rig": "collect.synth.rig", "SensingSpec": "collect.synth.sensing",
     "sense_hand": "collect.synth.sensing", "SimulatedUser": "collect.synth.users", "sample_users": "collect.synth.users",
+    "FAMILIES": "collect.synth.styles", "CONTEXT_FAMILIES": "collect.synth.styles", "ALL_FAMILIES": "collect.synth.styles",
     "Message": "collect.recording", "Recording": "collect.recording", "RecordingError": "collect.recording",
     "RecordingWriter": "collect.recording", "open_recording": "collect.recording",
     "joint_state_message": "collect.messages", "topics": "collect.topics", "triangulate": "collect.triangulation",
