@@ -14,7 +14,9 @@ EXAMPLE = """\
 cchp live --checkpoint models/cchp.pt --context ctx --cam0 0 --cam1 1 --calibration calib.json \
 --detector openpose:op/cam0,op/cam1 -o live.mcap
 cchp live --checkpoint models/mc.pt --cam0 c0.avi --cam1 c1.avi --calibration calib.json --realtime \
---robot udp://127.0.0.1:9870 -o live.mcap --json"""
+--robot udp://127.0.0.1:9870 -o live.mcap --json
+cchp live --simulate -o live/sim.mcap                       # no cameras: a simulated user, its own context
+cchp live --simulate --speed 4 --max-seconds 60 --no-view -o live/sim2.mcap"""
 
 
 def register(tree: CommandTree) -> None:
@@ -24,11 +26,12 @@ def register(tree: CommandTree) -> None:
     p = tree.command("live", _live, example=EXAMPLE,
                      help="drive a robot from two cameras and a trained policy (safety filter, stop on any fault), "
                           "recording everything")
-    add_rig_options(p)
+    add_rig_options(p, cameras_required=False)
     add_foxglove_options(p)
     add_checkpoint(p, "the trained model (cchp train), or a released one by name (default: 'default', the "
                       "released CCHP; also ranp-default, lstm-default, mc-default)")
-    p.add_argument("--context", help="context clip data set of the user (cchp context new-user); needed by cchp/ranp")
+    p.add_argument("--context", help="context clip data set of the user (cchp context new-user); needed by cchp/ranp "
+                                     "(with --simulate, default: the simulated user's own, written to OUT-context/)")
     p.add_argument("--user", help="the context's user, when it holds several (also the recording's user id)")
     p.add_argument("--robot", default="sim", metavar="sim|udp://HOST:PORT",
                    help="'sim': the simulated Gen3 with a live page (default); udp://HOST:PORT: one twist datagram "
@@ -45,6 +48,19 @@ def register(tree: CommandTree) -> None:
     p.add_argument("--no-view", action="store_true", help="--robot sim: do not serve the live page")
     p.add_argument("--view-port", type=int, default=8092, help="--robot sim: port of the live page on 127.0.0.1 "
                                                                "(default 8092)")
+    g = p.add_argument_group("without cameras (--simulate)")
+    g.add_argument("--simulate", action="store_true",
+                   help="no cameras: a simulated user performs the 32 cues of the new-user protocol before two "
+                        "simulated cameras (the sensing model of cchp datasets synth), in real time; ends after the "
+                        "last cue (about 243 s) or at --max-seconds (docs/live.md)")
+    g.add_argument("--sim-seed", type=int, help="seed of the simulated user (default 0; as cchp context new-user)")
+    g.add_argument("--sim-family", help="style family of the simulated user (default: drawn)")
+    g.add_argument("--sim-inconsistent", action="store_true", help="simulate an inconsistent user")
+    g.add_argument("--sim-occlusions", action="store_true",
+                   help="keep the sensing model's occlusion episodes (off by default: each hides the hand past "
+                        "the brake time, a hand_lost fault that ends the run)")
+    g.add_argument("--speed", type=float,
+                   help="the simulated cameras' clock against real time (default 1; e.g. 4 runs 4 times faster)")
 
 
 def robot_address(spec: str) -> tuple[str, int] | None:
@@ -59,7 +75,7 @@ def robot_address(spec: str) -> tuple[str, int] | None:
         raise UsageError(f"--robot: {e} (or 'sim')") from e
 
 
-def _policy(args: argparse.Namespace):
+def _policy(args: argparse.Namespace, model=None):
     """The online policy (model, the user's context, the speed limits) and the recording's user id."""
     from annotate import ClipDataset
     from cchp.checkpoint import load_model
@@ -67,7 +83,7 @@ def _policy(args: argparse.Namespace):
     from cchp.safety import SafetyConfig
     from quality import load_context
 
-    model = load_model(args.checkpoint)
+    model = model or load_model(args.checkpoint)
     if model.uses_context and not args.context:
         raise UsageError(f"model {model.name} needs --context (a clip data set of the user, cchp context new-user)")
     ctx, user = None, args.user
@@ -91,7 +107,7 @@ def _config(args: argparse.Namespace, user: str):
 
     try:
         return LiveConfig(user_id=user, handler_id="cchp live", stall_timeout_s=args.stall_timeout,
-                          world_yaw_deg=args.world_yaw, max_seconds=args.max_seconds)
+                          world_yaw_deg=args.world_yaw, max_seconds=args.max_seconds, synthetic=args.simulate)
     except DataError as e:
         raise UsageError(str(e)) from e
 
@@ -111,18 +127,91 @@ def _robot(address, args: argparse.Namespace, cfg, rate_hz: float):
     return SimRobot(ReplayConfig(controller=ctl, world_yaw_deg=args.world_yaw))
 
 
+_SIM_ONLY = (("--sim-seed", "sim_seed"), ("--sim-family", "sim_family"), ("--sim-inconsistent", "sim_inconsistent"),
+             ("--sim-occlusions", "sim_occlusions"), ("--speed", "speed"))
+_CAMERA_ONLY = (("--cam0", "cam0"), ("--cam1", "cam1"), ("--calibration", "calibration"), ("--box", "box"),
+                ("--realtime", "realtime"))
+
+
+def _check_source(args: argparse.Namespace) -> None:
+    """Cameras (--cam0/--cam1/--calibration) or --simulate, not both, and their own options only: UsageError."""
+    if not args.simulate:
+        given = [flag for flag, name in _SIM_ONLY if getattr(args, name) not in (None, False)]
+        if given:
+            raise UsageError(f"{given[0]} goes with --simulate (a simulated user before simulated cameras)")
+        missing = [flag for flag, name in _CAMERA_ONLY[:3] if not getattr(args, name)]
+        if missing:
+            raise UsageError(f"cchp live needs {', '.join(missing)} (the two cameras and their calibration), or "
+                             "--simulate to try it without cameras")
+        return
+    given = [flag for flag, name in _CAMERA_ONLY if getattr(args, name)]
+    given += ["--detector"] if args.detector != "none" else []
+    if given:
+        raise UsageError(f"--simulate uses the simulated rig (its cameras, calibration, box and hand detector): "
+                         f"drop {'/'.join(given)}")
+    from cchp.live.simulate import MAX_SPEED
+    from collect import ALL_FAMILIES
+
+    if args.sim_family and args.sim_family not in ALL_FAMILIES:
+        raise UsageError(f"--sim-family {args.sim_family!r}: choose one of {', '.join(ALL_FAMILIES)}")
+    args.speed = 1.0 if args.speed is None else args.speed
+    if not 0 < args.speed <= MAX_SPEED:
+        raise UsageError(f"--speed must be in (0, {MAX_SPEED:g}], got {args.speed:g}")
+
+
+def _simulated_context(args: argparse.Namespace, model) -> str | None:
+    """--simulate without --context, for a model that needs one: the simulated user's own context, written to
+    OUT-context/ as ``cchp context new-user --simulate`` writes it; its path (None: none is needed)."""
+    from cchp.core.console import log
+    from cchp.live.simulate import DEFAULT_USER, context_dir, simulated_context, user_spec
+
+    if args.context or not model.uses_context:
+        return args.context
+    import logging
+
+    logging.getLogger("be.kuleuven.dtai.distance").setLevel(logging.WARNING)  # DTW's chatter while vetting
+    out = context_dir(args.out)
+    if out.exists():
+        raise DataError(f"{out} exists (the simulated user's context goes there); choose another -o, or pass it "
+                        f"with --context {out}")
+    spec = user_spec(args.sim_seed or 0, args.sim_family, args.sim_inconsistent, args.user or DEFAULT_USER)
+    simulated_context(spec, out, seed=args.sim_seed or 0)
+    log(f"context of the simulated user {spec.id} (cchp context new-user --simulate): {out}")
+    return str(out)
+
+
+def _simulated_rig(args: argparse.Namespace, user: str):
+    from cchp.core.console import log
+    from cchp.live.simulate import live_rig, user_spec
+
+    spec = user_spec(args.sim_seed or 0, args.sim_family, args.sim_inconsistent, user)
+    log(f"simulated user {spec.id} (seed {args.sim_seed or 0}, {spec.family}) performs the 32 new-user cues "
+        f"at {args.speed:g}x real time")
+    return live_rig(spec, speed=args.speed, seed=args.sim_seed or 0, occlusions=args.sim_occlusions)
+
+
 def _live(args: argparse.Namespace) -> int:
+    from cchp.checkpoint import load_model
     from cchp.core.console import emit, json_event
     from cchp.live.faults import LiveFault
     from collect import open_rig
 
+    _check_source(args)
     address = robot_address(args.robot)
     args.checkpoint = args.checkpoint or "default"  # the released CCHP
     if Path(args.out).exists():
         raise DataError(f"{args.out} exists; every session is kept, choose another name")
-    policy, user = _policy(args)
+    model = load_model(args.checkpoint)
+    if args.simulate:
+        args.context = _simulated_context(args, model)
+    policy, user = _policy(args, model)
+    if args.simulate and user == "unknown":  # a model without a context
+        from cchp.live.simulate import DEFAULT_USER
+
+        user = DEFAULT_USER
     cfg = _config(args, user)
-    summary = _session(args, address, policy, cfg, open_rig(args), user)
+    rig = _simulated_rig(args, user) if args.simulate else open_rig(args)
+    summary = _session(args, address, policy, cfg, rig, user)
     if args.json:
         json_event("summary", summary.to_dict())
     else:
@@ -162,6 +251,9 @@ def _session(args: argparse.Namespace, address, policy, cfg, rig, user: str):
             views.append(view)
         stop = stack.enter_context(stop_on_signals("the live session (the robot is stopped first)"))
         meta = {"checkpoint": str(args.checkpoint), "context": str(args.context or ""), "user": user}
+        if args.simulate:
+            meta["simulated"] = (f"user seed {args.sim_seed or 0}, family {rig.user.spec.family}, speed {args.speed:g}, "
+                                 f"occlusions {'on' if args.sim_occlusions else 'off'}")
         tap = stack.enter_context(foxglove_from_args(args))  # --foxglove: the recorded topics, live
         return run_live(args.out, rig, policy, robot, cfg, status=status, on_fault=on_fault, stop=stop,
                         views=views, metadata=meta, tap=tap)

@@ -37,7 +37,8 @@ class LiveConfig:
     """Session settings: ids for the recording's metadata; ``stall_timeout_s``: the longest gap between two
     twists (s; also each datagram's ``max_age_s``, the receiver's deadman); ``start_timeout_s``: the longest
     wait for the first frame pair (s); ``world_yaw_deg``: the robot base's yaw against the calibration's
-    world (deg, about z); ``max_seconds``: capture time to run (None: until the sources end or Ctrl-C)."""
+    world (deg, about z); ``max_seconds``: capture time to run (None: until the sources end or Ctrl-C);
+    ``synthetic``: the session's ``synthetic`` flag (a simulated user before simulated cameras)."""
 
     user_id: str = "unknown"
     handler_id: str = "live"
@@ -46,6 +47,7 @@ class LiveConfig:
     world_yaw_deg: float = 0.0
     max_seconds: float | None = None
     status_interval_s: float = 0.5
+    synthetic: bool = False
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.stall_timeout_s) and 0 < self.stall_timeout_s <= MAX_STALL_S):
@@ -130,7 +132,7 @@ def run_live(out: str | Path, rig, policy, robot, config: LiveConfig, *,
     link = RobotLink(robot, config.stall_timeout_s,
                      ending=lambda: stop.is_set() or any(s.end_reason in SOURCE_ENDS for s in rig.sources))
     rec_cfg = RecorderConfig(config.user_id, config.handler_id, max_seconds=config.max_seconds,
-                             status_interval_s=config.status_interval_s)
+                             status_interval_s=config.status_interval_s, synthetic=config.synthetic)
     with Watchdog(link, config.stall_timeout_s, config.start_timeout_s) as dog:
         loop = LiveLoop(policy, link, config.world_to_base, stop, dog, on_fault, views,
                         camera_rate=lambda: min(s.fps for s in rig.sources), keep_steps=keep_steps,
