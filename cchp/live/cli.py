@@ -15,7 +15,7 @@ cchp live --checkpoint models/cchp.pt --context ctx --cam0 0 --cam1 1 --calibrat
 --detector openpose:op/cam0,op/cam1 -o live.mcap
 cchp live --checkpoint models/mc.pt --cam0 c0.avi --cam1 c1.avi --calibration calib.json --realtime \
 --robot udp://127.0.0.1:9870 -o live.mcap --json
-cchp live --simulate -o live/sim.mcap                       # no cameras: a simulated user, its own context
+cchp live --simulate --sim-seed 1 -o live/sim.mcap   # no cameras: a simulated user and its own context
 cchp live --simulate --speed 4 --max-seconds 60 --no-view -o live/sim2.mcap"""
 
 
