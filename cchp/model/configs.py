@@ -41,9 +41,10 @@ class CCHPConfig:
                                       "zero, round 4)")
     ridge_residual: bool = setting(True, "the heads' mean is a correction added to the ridge read-out (false: "
                                          "the heads read it as an input only, round 4)")
-    ridge_fixed: int | None = setting(128, "width of the ridge features' fixed part: the train clips' top principal "
+    ridge_fixed: int | None = setting(None, "width of the ridge features' fixed part: the train clips' top principal "
                                           "directions of the normalised features at the ridge taps, beside the "
-                                          "learned ridge_dim (null: learned only, before round 11)")
+                                          "learned ridge_dim, e.g. 128 (null: learned only; round 11 measured 128 "
+                                          "worse on the acceptance set)")
     ridge_ref_steps: float | None = setting(None, "context steps the ridge prior is worth (null: the same weight "
                                                   "against any context, before round 8; cchp train sets the "
                                                   "training contexts' typical length unless this is set)")

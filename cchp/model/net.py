@@ -32,8 +32,8 @@ statistics, see :class:`cchp.data.Normaliser`).
   Options: ``ridge_prior`` shrinks each context's map towards a learned
   ``W0`` instead of zero; ``ridge_residual`` makes the heads' mean a
   correction added to the read-out (``mu = phi_T W_C + f_y(...)``).
-- the ridge features' fixed part (``ridge_fixed`` = 128 of them, beside the
-  learned 64): the train clips' top principal directions of the normalised
+- the ridge features' optional fixed part (``ridge_fixed``, e.g. 128, beside
+  the learned 64; off by default, docs/model.md): the train clips' top principal directions of the normalised
   features at the same taps (:func:`cchp.model.basis.ridge_basis`, set once
   before training, a buffer in the checkpoint), times one learned scale.
   A learned phi spans what the training users' maps need; a user whose map

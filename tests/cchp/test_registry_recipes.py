@@ -55,7 +55,7 @@ def test_the_recipes_are_the_old_flags():
     # --match-self 0 --remap-p 0 --p-tf-decay 600
     paper = _flat(resolve_config("cchp", "paper")[0])
     assert paper == {**default, "p_tf_start": 0.9, "p_tf_hold_steps": 600, "p_tf_decay_steps": 600, "remap_p": 0.0, "match_self": False, "model.ridge_dim": None,
-                     "model.ridge_fixed": None, "model.ridge_prior": False, "model.ridge_residual": False, "model.ridge_ref_steps": None}
+                     "model.ridge_prior": False, "model.ridge_residual": False, "model.ridge_ref_steps": None}
     with pytest.raises(UsageError, match="applies to --model cchp"):
         resolve_config("ranp", "tf0.5")
     with pytest.raises(UsageError, match="no recipe"):
