@@ -345,12 +345,13 @@ class CCHPNet(nn.Module):
 def spd_solve(g: torch.Tensor, lam: torch.Tensor, c: torch.Tensor) -> torch.Tensor:
     """(g + lam I)^-1 c for Gram matrices g (B, R, R), lam > 0 (scalar or (B, 1, 1)), c (B, R, D), by Cholesky
     (float64 here). Not ``torch.linalg.solve``: its batched LU (MKL, two threads) failed on some well-
-    conditioned 193 x 193 systems ("Pivots given to lu_solve must all be greater or equal to 1")."""
+    conditioned 193 x 193 systems ("Pivots given to lu_solve must all be greater or equal to 1"). A system
+    that is not positive definite (non-finite features, a diverged training) gives NaN weights, as a
+    failed solve did before, for the caller's checks (the safety filter stops on them)."""
     a = g + lam * torch.eye(g.shape[-1], dtype=g.dtype)
     chol, info = torch.linalg.cholesky_ex(a)
-    if bool((info > 0).any()):
-        raise FloatingPointError("the context ridge's system is not positive definite (non-finite features?)")
-    return torch.cholesky_solve(c, chol)
+    x = torch.cholesky_solve(c, chol)
+    return torch.where((info > 0)[:, None, None], torch.full_like(x, float("nan")), x)
 
 
 def shift(y: torch.Tensor) -> torch.Tensor:

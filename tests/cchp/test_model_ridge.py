@@ -195,3 +195,19 @@ def test_configs_round_trip_strictly_and_bad_ridge_sizes_are_refused():
     for bad in (dict(ridge_fixed=0), dict(ridge_fixed=198 * 9 + 1), dict(ridge_dim=0), dict(ridge_in=0), dict(ridge_taps=0), dict(ridge_stride=0), dict(ridge_lambda=0.0)):
         with pytest.raises(DataError):
             CCHPConfig(**bad)
+
+
+def test_spd_solve_equals_numpy_and_gives_nan_for_a_broken_system():
+    from cchp.model.net import spd_solve
+
+    rng = np.random.default_rng(5)
+    z = rng.normal(size=(2, 40, 7))
+    g = torch.from_numpy(np.einsum("bti,btj->bij", z, z) / 40)
+    c = torch.from_numpy(rng.normal(size=(2, 7, 6)))
+    x = spd_solve(g, torch.tensor(0.3, dtype=torch.float64), c).numpy()
+    ref = np.linalg.solve(g.numpy() + 0.3 * np.eye(7), c.numpy())
+    np.testing.assert_allclose(x, ref, rtol=1e-10, atol=1e-12)
+    bad = g.clone()
+    bad[1, 2, 2] = float("nan")
+    out = spd_solve(bad, torch.tensor(0.3, dtype=torch.float64), c)
+    assert torch.isnan(out[1]).all() and torch.allclose(out[0], torch.from_numpy(ref[0]))
