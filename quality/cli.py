@@ -6,7 +6,6 @@ Heavy imports (numpy, dtaidistance, matplotlib) happen inside the handlers.
 from __future__ import annotations
 
 import argparse
-import logging
 
 from cchp.core.commands import CommandTree, add_out, deprecation_notice
 from collect import add_foxglove_options, add_rig_options, foxglove_from_args
@@ -59,7 +58,6 @@ def _vet(args: argparse.Namespace) -> int:
     from quality.report import format_table, write_html
     from quality.vetting import vet_dataset, write_vetting
 
-    logging.getLogger("be.kuleuven.dtai.distance").setLevel(logging.WARNING)  # its per-call INFO lines
     cfg = _vet_config(args)
     ds = ClipDataset(args.dataset)
     users = [u for u in args.users.split(",") if u] if args.users else None
@@ -153,7 +151,6 @@ def _new_user(args: argparse.Namespace) -> int:
         raise UsageError("--speed and --recording-out go with --live")
     if bool(args.recording) == bool(args.simulate):
         raise UsageError("choose the source: --simulate (a simulated user) or --recording FILE.mcap")
-    logging.getLogger("be.kuleuven.dtai.distance").setLevel(logging.WARNING)
     source = _context_source(args, protocol)
     protocol = protocol or getattr(source, "protocol", None) or new_user_protocol(seed=args.seed)
     cfg = ContextConfig(budget_s=args.budget_s, max_rounds=0 if args.recording else args.max_rounds,
@@ -227,7 +224,6 @@ def _new_user_live(args: argparse.Namespace, protocol, started: float) -> int:
     user = args.user or ("NEW01" if args.simulate else None)
     if not user:
         raise UsageError("--live needs --user ID (the new user's id, written into the recording and the context)")
-    logging.getLogger("be.kuleuven.dtai.distance").setLevel(logging.WARNING)
     lock = threading.Lock()
 
     def event(name: str, fields: dict) -> None:

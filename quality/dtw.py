@@ -20,12 +20,16 @@ naming its index.
 
 from __future__ import annotations
 
+import logging
 from collections.abc import Sequence
 
 import numpy as np
 
 from cchp.core.errors import DataError
 from quality.config import DEFAULT_KEYPOINTS, NAN_POLICIES, ORIGINS, FeatureConfig  # noqa: F401 (re-exported)
+
+#: dtaidistance logs an INFO line per call; every caller here (vetting, new-user sittings) wants it quiet
+logging.getLogger("be.kuleuven.dtai.distance").setLevel(logging.WARNING)
 
 
 def fill_nan(seq: np.ndarray, policy: str = "interpolate", name: str = "sequence") -> np.ndarray:

@@ -125,7 +125,7 @@ def _stratified_out(order: list[str], ds: ClipDataset, cfg: SplitConfig) -> list
 
 
 def _choose_users(eligible: list[str], excluded: dict[str, str], cfg: SplitConfig,
-                  ds: ClipDataset | None = None) -> tuple[list[str], list[str]]:
+                  ds: ClipDataset) -> tuple[list[str], list[str]]:
     need = cfg.n_in_sample + cfg.n_out_sample
     if len(eligible) < need:
         why = f" ({len(excluded)} excluded: {', '.join(f'{u} {r}' for u, r in list(excluded.items())[:5])})" \
@@ -135,7 +135,7 @@ def _choose_users(eligible: list[str], excluded: dict[str, str], cfg: SplitConfi
                         f"--out-sample or --include-rejected")
     order = sorted(eligible)
     random.Random(cfg.seed).shuffle(order)
-    if cfg.stratify is None or ds is None:
+    if cfg.stratify is None:
         return sorted(order[:cfg.n_in_sample]), sorted(order[cfg.n_in_sample:need])
     out = _stratified_out(order, ds, cfg)
     rest = [u for u in order if u not in out]

@@ -155,6 +155,7 @@ def _check_source(args: argparse.Namespace) -> None:
     if args.sim_family and args.sim_family not in ALL_FAMILIES:
         raise UsageError(f"--sim-family {args.sim_family!r}: choose one of {', '.join(ALL_FAMILIES)}")
     args.speed = 1.0 if args.speed is None else args.speed
+    args.sim_seed = 0 if args.sim_seed is None else args.sim_seed
     if not 0 < args.speed <= MAX_SPEED:
         raise UsageError(f"--speed must be in (0, {MAX_SPEED:g}], got {args.speed:g}")
 
@@ -167,15 +168,12 @@ def _simulated_context(args: argparse.Namespace, model) -> str | None:
 
     if args.context or not model.uses_context:
         return args.context
-    import logging
-
-    logging.getLogger("be.kuleuven.dtai.distance").setLevel(logging.WARNING)  # DTW's chatter while vetting
     out = context_dir(args.out)
     if out.exists():
         raise DataError(f"{out} exists (the simulated user's context goes there); choose another -o, or pass it "
                         f"with --context {out}")
-    spec = user_spec(args.sim_seed or 0, args.sim_family, args.sim_inconsistent, args.user or DEFAULT_USER)
-    simulated_context(spec, out, seed=args.sim_seed or 0)
+    spec = user_spec(args.sim_seed, args.sim_family, args.sim_inconsistent, args.user or DEFAULT_USER)
+    simulated_context(spec, out, seed=args.sim_seed)
     log(f"context of the simulated user {spec.id} (cchp context new-user --simulate): {out}")
     return str(out)
 
@@ -184,10 +182,10 @@ def _simulated_rig(args: argparse.Namespace, user: str):
     from cchp.core.console import log
     from cchp.live.simulate import live_rig, user_spec
 
-    spec = user_spec(args.sim_seed or 0, args.sim_family, args.sim_inconsistent, user)
-    log(f"simulated user {spec.id} (seed {args.sim_seed or 0}, {spec.family}) performs the 32 new-user cues "
+    spec = user_spec(args.sim_seed, args.sim_family, args.sim_inconsistent, user)
+    log(f"simulated user {spec.id} (seed {args.sim_seed}, {spec.family}) performs the 32 new-user cues "
         f"at {args.speed:g}x real time")
-    return live_rig(spec, speed=args.speed, seed=args.sim_seed or 0, occlusions=args.sim_occlusions)
+    return live_rig(spec, speed=args.speed, seed=args.sim_seed, occlusions=args.sim_occlusions)
 
 
 def _live(args: argparse.Namespace) -> int:
@@ -252,7 +250,7 @@ def _session(args: argparse.Namespace, address, policy, cfg, rig, user: str):
         stop = stack.enter_context(stop_on_signals("the live session (the robot is stopped first)"))
         meta = {"checkpoint": str(args.checkpoint), "context": str(args.context or ""), "user": user}
         if args.simulate:
-            meta["simulated"] = (f"user seed {args.sim_seed or 0}, family {rig.user.spec.family}, speed {args.speed:g}, "
+            meta["simulated"] = (f"user seed {args.sim_seed}, family {rig.user.spec.family}, speed {args.speed:g}, "
                                  f"occlusions {'on' if args.sim_occlusions else 'off'}")
         tap = stack.enter_context(foxglove_from_args(args))  # --foxglove: the recorded topics, live
         return run_live(args.out, rig, policy, robot, cfg, status=status, on_fault=on_fault, stop=stop,
