@@ -9,23 +9,27 @@ Table I metrics (translational RMSE cm/s, mean rotational error deg/s):
   ``cchp eval``), exactly what ``cchp eval --context-clips k`` puts in that column, restricted to the
   group's users: k random clips of the target's own user as context, never the target (a user with fewer
   other clips gets all of them; ``all``: every other clip);
-- ``ridge``: no training users at all. For each new user, a ridge regression of the twist (6 outputs)
-  fitted on k of that user's own clips, predicting the user's other clips; features: the models' own
-  causal features (``cchp.features``, 198 per frame) at the ridge read-out's taps (t, t - 3, ...,
-  t - 24 frames), standardised on the fitted clips, plus an unpenalised intercept. ``--repeats`` random
-  draws of the k fitted clips per user and size, each user's scored steps weighed once whatever the
-  repeats; ``all`` fits on all clips but one fold of ``--folds``. A user with k or fewer clips is fitted
-  on all but one (the notes name them). It is given an advantage no model has: for each size and metric,
-  the best ridge strength of ``--lambdas`` chosen on these very clips, for each group (all users, each
-  family) on its own users.
+- ``lab ridge``: no model, the user's own clips and the training users' choice of strength. For each new
+  user, a ridge regression of the twist (6 outputs) fitted on k of that user's own clips, predicting the
+  user's other clips (features and fit: ``bench/user_ridge.py``), every clip fitted and scored alike, with
+  the strength of ``--lambdas`` that did best, per size and metric, on ``--lab-users`` in-sample users'
+  own ridges fitted and scored the same way: what a lab gets from the same context clips and the data the
+  model trained on. ``--repeats`` random draws of the k fitted clips per user and size, each user's
+  scored steps weighed once whatever the repeats; ``all`` fits on all clips but one fold of ``--folds``.
+  A user with k or fewer clips is fitted on all but one (the notes name them). The same in-sample ridges
+  are scored under the Noisy column's hand noise too (Noisy / clean per family).
+- ``oracle ridge``: the same fits with two advantages no model has: the best strength chosen on these
+  very clips, for each group (all users, each family) on its own users, and, with the truth, the
+  improvised clips left out of the fit and scored at zero twist.
 
 The generator's truth is used only where it exists: a data set written straight from the simulation
 (``cchp datasets synth --clips-out``) carries each clip's own-or-improvised flag (``synthetic_own_style``)
 and each user's ``family``; for a data set derived from ``cchp datasets synth`` recordings, ``--seed``
-(and ``--users``) re-run the generator to find them. With the truth, the improvised clips (performed with a random mapping, see
-``bench_floor.py``) are left out of the ridge's fit and scored at zero twist, their best answer (a second
-advantage). Without it (a lab's own data, or no ``--seed``), every clip is fitted and scored alike and
-there is one group, ``all``.
+(and ``--users``) re-run the generator to find them. With the truth, the oracle ridge leaves the
+improvised clips (performed with a random mapping, see ``bench_floor.py``) out of its fit and scores them
+at zero twist, their best answer. Without it (a lab's own data, or no ``--seed``), every clip is fitted
+and scored alike and there is one group, ``all``. A split whose users are all new has no lab ridge (no
+in-sample users to choose its strength on).
 
     .venv/bin/python bench/bench_context.py data/synth15 --seed 0 --checkpoint models/cchp.pt
     .venv/bin/python bench/bench_context.py data/lab --split all_new --checkpoint models --sizes 6,32
@@ -40,7 +44,7 @@ from __future__ import annotations
 
 import argparse
 import sys
-from dataclasses import dataclass
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -49,136 +53,48 @@ from annotate.dataset import ClipDataset
 from cchp.core.errors import DataError, UsageError
 from cchp.data import load_split_data
 from cchp.evaluate import EvalConfig, cases, errors, predict_cases
-from cchp.features import clip_features
-from cchp.model import CCHPConfig
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from bench_floor import fail, generator_truth  # noqa: E402 (a sibling script, not a package)
+from bench_floor import fail, generator_truth  # noqa: E402 (sibling scripts, not a package)
+from paired import paired_difference  # noqa: E402
+from user_ridge import (ClipSums, Ridge, UserClips, at_strengths, best_strengths, cell, lab_users,  # noqa: E402,F401
+                        lagged_features, user_clips, user_ridge)
 
-#: the ridge read-out's taps (frames back) of the default CCHP
-TAPS = tuple(range(0, CCHPConfig().ridge_reach, CCHPConfig().ridge_stride))
-
-
-def lagged_features(x: np.ndarray, rate_hz: float) -> np.ndarray:
-    """Keypoints (n, 21, 3) m -> (n, 198 * len(TAPS)) causal features at the taps (frames before the
-    clip repeat its first frame)."""
-    f = clip_features(np.asarray(x, np.float32), rate_hz).astype(np.float64)
-    idx = np.arange(f.shape[0])
-    return np.concatenate([f[np.clip(idx - k, 0, None)] for k in TAPS], axis=1)
-
-
-@dataclass(frozen=True)
-class Ridge:
-    """A fitted ridge: features standardised by ``mu`` (D,) and ``d`` (D,) (1 / std), weights ``w`` (D, 6),
-    intercept ``b`` (6,); twists in m/s, rad/s."""
-
-    mu: np.ndarray
-    d: np.ndarray
-    w: np.ndarray
-    b: np.ndarray
-
-    def predict(self, f: np.ndarray) -> np.ndarray:
-        """Features (n, D) -> twists (n, 6)."""
-        return ((f - self.mu) * self.d) @ self.w + self.b
+def model_clip_sums(model, data, k: int, setting: str = "new_user", max_targets: int | None = None
+                    ) -> dict[str, tuple[str, np.ndarray]]:
+    """{target clip id: (user, summed errors (3,), as :func:`user_ridge.score`)} of the model's targets of
+    one Table I ``setting`` with k context clips, as ``cchp eval --context-clips k`` (``max_targets``: its
+    cap on targets per setting)."""
+    items = cases(data, EvalConfig(context_clips=k, long_context_clips=None, max_targets=max_targets))[setting]
+    return {t.id: (t.user, np.array(errors(p, t.y), float)) for (t, _, _), p in zip(items, predict_cases(model, items))}
 
 
-class ClipSums:
-    """One user's clips as sufficient statistics, so that any subset is fitted without revisiting its rows:
-    per clip, n, sum f, sum f f^T, sum f y^T, sum y (f the features, y the twist (6) in m/s, rad/s)."""
-
-    def __init__(self, feats: list, ys: list) -> None:
-        self.n = np.array([len(f) for f in feats], float)
-        self.s = np.stack([f.sum(0) for f in feats])
-        self.S = np.stack([f.T @ f for f in feats])
-        self.C = np.stack([f.T @ y for f, y in zip(feats, ys)])
-        self.sy = np.stack([y.sum(0) for y in ys])
-
-    def __len__(self) -> int:
-        return len(self.n)
-
-    def fit(self, idx, lambdas: list, feats: list | None = None, ys: list | None = None) -> list[Ridge]:
-        """The ridge of y on the features standardised on the clips ``idx`` (plus an unpenalised intercept)
-        for each strength of ``lambdas``: argmin mean |y - b - z w|^2 + lam |w|^2. Given the clips' rows
-        (``feats``, ``ys``, as at construction) and fewer fitted rows than features, it solves the same
-        problem in its dual form (rows x rows instead of features x features)."""
-        n, s, S, C, sy = self.n[idx].sum(), self.s[idx].sum(0), self.S[idx].sum(0), self.C[idx].sum(0), \
-            self.sy[idx].sum(0)
-        mu = s / n
-        d = 1.0 / np.sqrt(np.clip(np.diag(S) / n - mu ** 2, 0, None) + 1e-12)
-        b = sy / n
-        if feats is not None and ys is not None and n < len(mu):
-            z = np.concatenate([(feats[i] - mu) * d for i in idx])
-            r = np.concatenate([ys[i] for i in idx]) - b
-            k, eye = z @ z.T / n, np.eye(len(z))
-            return [Ridge(mu, d, z.T @ np.linalg.solve(k + lam * eye, r / n), b) for lam in lambdas]
-        G = d[:, None] * (S - n * np.outer(mu, mu)) * d[None, :] / n
-        rhs = d[:, None] * (C - np.outer(mu, sy)) / n
-        eye = np.eye(len(G))
-        return [Ridge(mu, d, np.linalg.solve(G + lam * eye, rhs), b) for lam in lambdas]
-
-
-@dataclass
-class UserClips:
-    """One new user's clips for the ridge: ``feats`` (n_i, D) and ``ys`` (n_i, 6) of the clips it fits and
-    scores, and the summed zero-twist errors of the improvised clips (scored at zero): squared
-    translation (m/s)^2, rotation norms (rad/s), steps."""
-
-    feats: list
-    ys: list
-    zero: np.ndarray
-
-
-def _score(ridges: list[Ridge], feats: list, ys: list) -> np.ndarray:
-    """(len(ridges), 3): summed squared translation error, summed rotation error norm, steps, over clips."""
-    out = np.zeros((len(ridges), 3))
-    for f, y in zip(feats, ys):
-        for j, r in enumerate(ridges):
-            out[j] += errors(r.predict(f), y)
+def per_user(clip_sums: dict) -> dict[str, np.ndarray]:
+    """{clip: (user, sums)} -> {user: the user's summed errors}."""
+    out: dict[str, np.ndarray] = {}
+    for user, e in clip_sums.values():
+        out[user] = out.get(user, np.zeros(3)) + e
     return out
-
-
-def user_ridge(user: UserClips, sizes: list, lambdas: list, repeats: int, folds: int, seed: int = 0
-               ) -> tuple[dict, dict]:
-    """({size: (len(lambdas), 3) error sums}, {size: clips fitted}) of one user: the summed errors (as
-    :func:`_score`) with each scored step of the user weighed once whatever the repeats, the improvised clips
-    added at zero twist; size None = all clips but one of ``folds``. A size of at least the user's clips is
-    fitted on all but one."""
-    sums = ClipSums(user.feats, user.ys)
-    m = len(sums)
-    steps = float(sums.n.sum())
-    out, fitted = {}, {}
-    for size in sizes:
-        rng = np.random.default_rng([seed, m])
-        if size is None:
-            splits = [(np.setdiff1d(np.arange(m), f), f) for f in np.array_split(rng.permutation(m), min(folds, m))]
-        else:
-            k = min(size, m - 1)
-            splits = [(p[:k], p[k:]) for p in (rng.permutation(m) for _ in range(repeats))]
-        acc = np.zeros((len(lambdas), 3))
-        for fit, test in splits:
-            acc += _score(sums.fit(fit, lambdas, user.feats, user.ys), [user.feats[i] for i in test],
-                          [user.ys[i] for i in test])
-        acc[:, :2] *= steps / acc[:, 2:3]
-        acc[:, 2] = steps
-        out[size] = acc + user.zero
-        fitted[size] = len(splits[0][0])
-    return out, fitted
-
-
-def cell(e: np.ndarray) -> dict:
-    """Summed errors (squared translation, rotation norms, steps) -> a Table I cell (cm/s, deg/s)."""
-    return {"trans_rmse_cm_s": float(100 * np.sqrt(e[0] / e[2])), "rot_err_deg_s": float(np.rad2deg(e[1] / e[2])),
-            "n_steps": int(e[2])}
 
 
 def model_sums(model, data, k: int, setting: str = "new_user", max_targets: int | None = None
                ) -> dict[str, np.ndarray]:
-    """{user: summed errors (as :func:`_score`)} of the model's targets of one Table I ``setting`` with k
-    context clips, as ``cchp eval --context-clips k`` (``max_targets``: its cap on targets per setting)."""
-    items = cases(data, EvalConfig(context_clips=k, long_context_clips=None, max_targets=max_targets))[setting]
-    out: dict[str, np.ndarray] = {}
-    for (t, _, _), p in zip(items, predict_cases(model, items)):
-        out[t.user] = out.get(t.user, np.zeros(3)) + errors(p, t.y)
+    """{user: summed errors} of :func:`model_clip_sums`."""
+    return per_user(model_clip_sums(model, data, k, setting, max_targets))
+
+
+def paired_rows(clip_sums: dict, pairs: list, groups: dict, sizes: list, folds: int) -> dict:
+    """{"A - B": {group: {size: paired.paired_difference}}} of New user for each (A, B) of ``pairs``
+    ({model: {size: {clip: (user, sums)}}}; a context-free model's one size stands for every size)."""
+    out: dict = {}
+    for a, b in pairs:
+        for g, users in groups.items():
+            for s in sizes:
+                ca, cb = (clip_sums[m][s if s in clip_sums[m] else sizes[0]] for m in (a, b))
+                ids = sorted(c for c, (u, _) in ca.items() if u in users)
+                res = paired_difference(np.stack([ca[c][1] for c in ids]), np.stack([cb[c][1] for c in ids]),
+                                        [ca[c][0] for c in ids])
+                out.setdefault(f"{a} - {b}", {}).setdefault(g, {})[size_label(s, folds)] = res
     return out
 
 
@@ -203,23 +119,18 @@ def style_truth(ds: ClipDataset, clips: list, seed: int | None, n_users: int) ->
         f"the generator re-run (seed {seed}, {n_users} users)"
 
 
-def user_clips(clips: list, own: dict | None, rate_hz: float) -> UserClips:
-    """One user's clips: the own-mapping ones (all without truth) as features and twists, the rest as the
-    zero-twist sums."""
-    mine = [c for c in clips if own is None or own[c.id]]
-    zero = np.sum([errors(np.zeros_like(c.y), c.y) for c in clips if own is not None and not own[c.id]] or
-                  [np.zeros(3)], axis=0)
-    return UserClips([lagged_features(c.x, rate_hz) for c in mine], [np.asarray(c.y, np.float64) for c in mine],
-                     np.asarray(zero, float))
-
-
-def in_sample_rows(data, models: dict, sizes: list, family: dict, max_targets: int | None) -> dict:
+def in_sample_rows(data, models: dict, sizes: list, family: dict, max_targets: int | None,
+                   max_users: int | None = None) -> dict:
     """{group: {size: {model: {"matching", "noisy": cells, "ratio": noisy / matching translation}}}} of the
     context-reading models on the in-sample users (Matching: a context of k of the user's train clips, one of
-    them the target's motion; Noisy: the same with noise on the target's hand), groups as New user's."""
+    them the target's motion; Noisy: the same with noise on the target's hand), groups as New user's.
+    ``max_users``: only that many in-sample users, taken in turn from each family (:func:`lab_users`), so that
+    a smaller run still has every family (``max_targets`` caps targets in clip order, the first users')."""
     users = sorted({c.user for c in data.test_in})
-    groups = {"all": users, **{f: [u for u in users if family.get(u) == f]
-                               for f in sorted({family[u] for u in users if u in family})}}
+    if max_users is not None:
+        users = lab_users(users, family, max_users)
+        data = replace(data, test_in=[c for c in data.test_in if c.user in users])
+    groups = groups_of(users, family)
     out: dict = {}
     for name, m in models.items():
         if not m.uses_context:
@@ -233,74 +144,151 @@ def in_sample_rows(data, models: dict, sizes: list, family: dict, max_targets: i
     return out
 
 
+def ridge_sums(by_user: dict, own: dict | None, rate_hz: float, sizes: list, lambdas: list, repeats: int,
+               folds: int, noise: EvalConfig | None = None) -> tuple[dict, dict, dict]:
+    """Per user of ``by_user`` ({user: clips}), :func:`user_ridge.user_ridge`'s three dicts, one user's sums
+    at a time (about 25 MB a clip)."""
+    sums, fitted, noisy = {}, {}, {}
+    for u, clips in by_user.items():
+        uc = user_clips(clips, own, rate_hz, noise)
+        if len(uc.feats) < 2:
+            raise DataError(f"user {u} has {len(uc.feats)} clips to fit and score (needs 2 or more)")
+        sums[u], fitted[u], noisy[u] = user_ridge(uc, sizes, lambdas, repeats, folds)
+    return sums, fitted, noisy
+
+
+def groups_of(users: list, family: dict) -> dict:
+    """{"all": users, family: its users, ...} (families where the truth names them)."""
+    return {"all": list(users), **{f: [u for u in users if family.get(u) == f]
+                                   for f in sorted({family[u] for u in users if u in family})}}
+
+
+def lab_reference(data, ds: ClipDataset, sizes: list, lambdas: list, repeats: int, folds: int, seed: int | None,
+                  n_users: int, n_lab: int) -> dict | None:
+    """The lab ridge's strengths, chosen without the new users: per size and metric the best over up to
+    ``n_lab`` in-sample users' own ridges (every clip of theirs fitted and scored alike), and the same ridges'
+    Noisy / clean cells per family (the Noisy column's hand noise on the scored clips). None without
+    in-sample users."""
+    pool = [*data.train, *data.test_in]
+    if not pool or n_lab < 1:
+        return None
+    _, family, _ = style_truth(ds, pool, seed, n_users)
+    users = lab_users(sorted({c.user for c in pool}), family, n_lab)
+    sums, _, noisy = ridge_sums({u: [c for c in pool if c.user == u] for u in users}, None, data.rate_hz, sizes,
+                                lambdas, repeats, folds, EvalConfig())
+    best = {s: best_strengths(np.sum([sums[u][s] for u in users], axis=0)) for s in sizes}
+    noise: dict = {}
+    for g, us in groups_of(users, family).items():
+        for s in sizes:
+            clean, nz = (at_strengths(np.sum([d[u][s] for u in us], axis=0), best[s]) for d in (sums, noisy))
+            noise.setdefault(g, {})[size_label(s, folds)] = {
+                "clean": clean, "noisy": nz, "ratio": nz["trans_rmse_cm_s"] / max(clean["trans_rmse_cm_s"], 1e-9)}
+    return {"users": users, "best": best, "noise": noise}
+
+
+def size_label(s: int | None, folds: int) -> str:
+    """A context size's label in the tables and the JSON."""
+    return f"all - 1/{folds}" if s is None else str(s)
+
+
 def measure(data, ds: ClipDataset, models: dict, sizes: list, lambdas: list, repeats: int, folds: int,
-            seed: int | None, n_users: int, in_sample: bool = False, max_targets: int | None = None) -> dict:
-    """The comparison as a JSON-able dict (see :func:`report`); with ``in_sample``, also the models'
-    Matching and Noisy cells per context size (:func:`in_sample_rows`)."""
+            seed: int | None, n_users: int, in_sample: bool = False, max_targets: int | None = None,
+            n_lab: int = 9, in_sample_users: int | None = None, pairs: list | None = None) -> dict:
+    """The comparison as a JSON-able dict (see :func:`report`): per group and size the models, the oracle
+    ridge (``ridge``) and, where the split has in-sample users, the lab ridge (``lab_ridge``, strengths from
+    :func:`lab_reference`); with ``in_sample``, also the models' Matching and Noisy cells per context size
+    (:func:`in_sample_rows`)."""
     if not data.test_out:
         raise DataError(f"split {data.split.name!r} has no out-sample (New-user) clips")
     own, family, source = style_truth(ds, data.test_out, seed, n_users)
     by_user = {u: [c for c in data.test_out if c.user == u] for u in sorted({c.user for c in data.test_out})}
-    ridge, fitted = {}, {}
-    for u, clips in by_user.items():  # one user's sums at a time (about 25 MB a clip)
-        uc = user_clips(clips, own, data.rate_hz)
-        if len(uc.feats) < 2:
-            raise DataError(f"user {u} has {len(uc.feats)} clips to fit and score (needs 2 or more)")
-        ridge[u], fitted[u] = user_ridge(uc, sizes, lambdas, repeats, folds)
+    ridge, fitted, _ = ridge_sums(by_user, own, data.rate_hz, sizes, lambdas, repeats, folds)
+    lab = lab_reference(data, ds, sizes, lambdas, repeats, folds, seed, n_users, n_lab)
+    alike = ridge if own is None or lab is None else ridge_sums(by_user, None, data.rate_hz, sizes, lambdas,
+                                                                repeats, folds)[0]
     biggest = max(len(c) for c in by_user.values())
-    msums = {name: {s: model_sums(m, data, biggest if s is None else s) for s in
-                    (sizes if m.uses_context else sizes[:1])} for name, m in models.items()}
-    groups = {"all": list(by_user), **{f: [u for u in by_user if family[u] == f] for f in sorted(set(family.values()))}}
-    label = {s: f"all - 1/{folds}" if s is None else str(s) for s in sizes}
+    clip_sums = {name: {s: model_clip_sums(m, data, biggest if s is None else s) for s in
+                        (sizes if m.uses_context else sizes[:1])} for name, m in models.items()}
+    msums = {name: {s: per_user(c) for s, c in per.items()} for name, per in clip_sums.items()}
     out = {"truth": source, "families": family, "lambdas": {}, "groups": {}, "fewer_fitted": {},
-           "per_user_ridge": {u: {} for u in by_user}}
+           "per_user_ridge": {u: {} for u in by_user}, "lab": None}
+    if lab is not None:
+        out["lab"] = {"users": lab["users"], "noise": lab["noise"], "lambdas": {
+            size_label(s, folds): {"trans": lambdas[bt], "rot": lambdas[br]} for s, (bt, br) in lab["best"].items()}}
     for s in sizes:
+        lab_s = size_label(s, folds)
         if s is not None:
-            out["fewer_fitted"][label[s]] = {u: fitted[u][s] for u in by_user if fitted[u][s] < s}
-        for g, users in groups.items():
+            out["fewer_fitted"][lab_s] = {u: fitted[u][s] for u in by_user if fitted[u][s] < s}
+        for g, users in groups_of(list(by_user), family).items():
             total = np.sum([ridge[u][s] for u in users], axis=0)
-            bt, br = int(np.argmin(total[:, 0] / total[:, 2])), int(np.argmin(total[:, 1] / total[:, 2]))
-            best = lambda e: cell(np.array([e[bt, 0], e[br, 1], e[0, 2]]))  # noqa: E731 (each metric at its best)
-            out["lambdas"].setdefault(g, {})[label[s]] = {"trans": lambdas[bt], "rot": lambdas[br]}
+            best = best_strengths(total)
+            out["lambdas"].setdefault(g, {})[lab_s] = {"trans": lambdas[best[0]], "rot": lambdas[best[1]]}
             if g == "all":
                 for u in by_user:
-                    out["per_user_ridge"][u][label[s]] = best(ridge[u][s])
-            row = {"users": users, "ridge": best(total),
+                    out["per_user_ridge"][u][lab_s] = at_strengths(ridge[u][s], best)
+            row = {"users": users, "ridge": at_strengths(total, best),
                    "models": {name: cell(np.sum([per[s if s in per else sizes[0]][u] for u in users], axis=0))
                               for name, per in msums.items()}}
-            out["groups"].setdefault(g, {})[label[s]] = row
+            if lab is not None:
+                row["lab_ridge"] = at_strengths(np.sum([alike[u][s] for u in users], axis=0), lab["best"][s])
+            out["groups"].setdefault(g, {})[lab_s] = row
+    if pairs:
+        out["paired"] = paired_rows(clip_sums, pairs, groups_of(list(by_user), family), sizes, folds)
     if in_sample and data.test_in:
         _, fam_in, _ = style_truth(ds, data.test_in, seed, n_users)
-        out["in_sample"] = in_sample_rows(data, models, sizes, fam_in, max_targets)
+        out["in_sample"] = in_sample_rows(data, models, sizes, fam_in, max_targets, in_sample_users)
     return out
+
+
+def _cell_text(x: dict) -> str:
+    return f"({x['trans_rmse_cm_s']:.2f}, {x['rot_err_deg_s']:.3f})"
+
+
+def _table(rows: list) -> list:
+    """Rows of strings (the first the header) -> right-aligned lines."""
+    widths = [max(len(r[i]) for r in rows) for i in range(len(rows[0]))]
+    return ["  ".join(v.rjust(w) for v, w in zip(r, widths)) for r in rows]
 
 
 def report(res: dict, dataset: str, split: str) -> str:
     """The comparison as a plain-text table: one line per (group, context size)."""
     names = list(next(iter(next(iter(res["groups"].values())).values()))["models"])
-    head = ["group", "users", "context clips", *names, "user ridge", "lambda (T, R)"]
-    lines = []
+    has_lab = res.get("lab") is not None
+    head = ["group", "users", "context clips", *names, *(["lab ridge"] if has_lab else []), "oracle ridge",
+            *(["lambda lab (T, R)"] if has_lab else []), "lambda oracle (T, R)"]
+    lines = [head]
     for g, by_size in res["groups"].items():
         for lab, row in by_size.items():
-            c = lambda x: f"({x['trans_rmse_cm_s']:.2f}, {x['rot_err_deg_s']:.3f})"  # noqa: E731
-            lam = res["lambdas"][g][lab]
-            lines.append([g, str(len(row["users"])), lab, *(c(row["models"][n]) for n in names), c(row["ridge"]),
-                          f"({lam['trans']:g}, {lam['rot']:g})"])
-    widths = [max(len(x[i]) for x in [head, *lines]) for i in range(len(head))]
-    fmt = lambda cols: "  ".join(v.rjust(w) for v, w in zip(cols, widths))  # noqa: E731
-    notes = [f"generator truth: {res['truth']}; cells (translational RMSE cm/s, mean rotational error deg/s)"]
+            lam = (lambda d: f"({d['trans']:g}, {d['rot']:g})")  # noqa: E731
+            lines.append([g, str(len(row["users"])), lab, *(_cell_text(row["models"][n]) for n in names),
+                          *([_cell_text(row["lab_ridge"])] if has_lab else []), _cell_text(row["ridge"]),
+                          *([lam(res["lab"]["lambdas"][lab])] if has_lab else []), lam(res["lambdas"][g][lab])])
+    notes = [f"generator truth: {res['truth']}; cells (translational RMSE cm/s, mean rotational error deg/s)",
+             "lab ridge: every clip fitted and scored alike, strength chosen on in-sample users "
+             + (f"({', '.join(res['lab']['users'])})" if has_lab else "(none in this split: not shown)"),
+             "oracle ridge: strength chosen on these users' own scores; improvised clips (where the truth "
+             "names them) outside the fit, scored at zero"]
     notes += [f"ridge at {lab}: fitted on all but one of its clips for "
               + ", ".join(f"{u} ({n + 1})" for u, n in few.items()) for lab, few in res["fewer_fitted"].items() if few]
-    text = [f"New user on {dataset} (split {split}): models against the user's own ridge", fmt(head),
-            *(fmt(x) for x in lines), *notes]
+    text = [f"New user on {dataset} (split {split}): models against the user's own ridge", *_table(lines), *notes]
+    if has_lab:
+        rows = [["group", "context clips", "clean", "Noisy", "ratio"]]
+        rows += [[g, lab, _cell_text(v["clean"]), _cell_text(v["noisy"]), f"{v['ratio']:.2f}"]
+                 for g, by_size in res["lab"]["noise"].items() for lab, v in by_size.items()]
+        text += ["", "The lab ridge on in-sample users: the Noisy column's hand noise on the scored clips "
+                 "(Noisy / clean translation)", *_table(rows)]
+    for name, by_group in (res.get("paired") or {}).items():
+        rows = [["group", "context clips", "translation cm/s [95 %]", "rotation deg/s [95 %]"]]
+        iv = lambda d: f"{d['diff']:+.2f} [{d['lo']:+.2f}, {d['hi']:+.2f}]"  # noqa: E731
+        rows += [[g, lab, iv(v["trans"]), iv(v["rot"])] for g, by_size in by_group.items() for lab, v in by_size.items()]
+        text += ["", f"New user, paired: {name} (negative: the first is better; bootstrap over target clips)",
+                 *_table(rows)]
     if res.get("in_sample"):
         text += ["", "In-sample users: Matching and Noisy per context size (Noisy / Matching translation)"]
-        c = lambda x: f"({x['trans_rmse_cm_s']:.2f}, {x['rot_err_deg_s']:.3f})"  # noqa: E731
         rows = [["group", "context clips", "model", "Matching", "Noisy", "ratio"]]
-        rows += [[g, size, name, c(v["matching"]), c(v["noisy"]), f"{v['ratio']:.2f}"]
+        rows += [[g, size, name, _cell_text(v["matching"]), _cell_text(v["noisy"]), f"{v['ratio']:.2f}"]
                  for g, by_size in res["in_sample"].items() for size, per in by_size.items() for name, v in per.items()]
-        widths = [max(len(r[i]) for r in rows) for i in range(len(rows[0]))]
-        text += ["  ".join(v.rjust(w) for v, w in zip(r, widths)) for r in rows]
+        text += _table(rows)
     return "\n".join(text)
 
 
@@ -322,6 +310,14 @@ def _lambdas(text: str) -> list:
     if not all(v > 0 for v in out):
         raise DataError("--lambdas must be > 0")
     return out
+
+
+def _pair(text: str, models: dict) -> tuple[str, str]:
+    names = text.split(",")
+    if len(names) != 2 or any(n not in models for n in names) or names[0] == names[1]:
+        raise UsageError(f"--paired takes two different --checkpoint rows A,B (rows: {', '.join(models) or 'none'}), "
+                         f"got {text!r}")
+    return names[0], names[1]
 
 
 def _models(entries: list[str], threads: int) -> dict:
@@ -354,17 +350,26 @@ def main(argv: list[str] | None = None) -> int:
                     help="also the models' Matching and Noisy cells per context size (in-sample users)")
     ap.add_argument("--max-targets", type=int, default=None,
                     help="with --in-sample: cap the Matching / Noisy targets per size, as cchp eval --max-targets")
+    ap.add_argument("--in-sample-users", type=int, default=None,
+                    help="with --in-sample: only this many in-sample users, taken in turn from each family")
+    ap.add_argument("--paired", action="append", default=[], metavar="A,B",
+                    help="two --checkpoint rows: their New-user difference with a paired bootstrap (repeatable)")
+    ap.add_argument("--lab-users", type=int, default=9,
+                    help="in-sample users the lab ridge's strength is chosen on (0: no lab ridge)")
     ap.add_argument("--threads", type=int, default=1)
     ap.add_argument("--json", action="store_true", help="print the result as JSON")
     args = ap.parse_args(argv)
     try:
-        if args.repeats < 1 or args.folds < 2:
-            raise DataError("--repeats must be >= 1 and --folds >= 2")
+        if args.repeats < 1 or args.folds < 2 or args.lab_users < 0 or (args.in_sample_users is not None
+                                                                        and args.in_sample_users < 1):
+            raise DataError("--repeats must be >= 1, --folds >= 2, --lab-users >= 0 and --in-sample-users >= 1")
         sizes, lambdas = _sizes(args.sizes), _lambdas(args.lambdas)
         data = load_split_data(args.dataset, args.split, need_train=False)
         models = _models(args.checkpoint, args.threads)
+        pairs = [_pair(p, models) for p in args.paired]
         res = measure(data, ClipDataset(args.dataset), models, sizes, lambdas, args.repeats, args.folds,
-                      args.seed, args.users, args.in_sample, args.max_targets)
+                      args.seed, args.users, args.in_sample, args.max_targets, args.lab_users,
+                      args.in_sample_users, pairs)
     except (DataError, UsageError) as e:
         return fail("bench_context", str(e))
     if args.json:

@@ -93,6 +93,12 @@ def hand_noise(x: np.ndarray, sigma_t: float, sigma_r: float, rng: np.random.Gen
     return out.astype(np.float32)
 
 
+def noisy_hand(clip, config: EvalConfig) -> np.ndarray:
+    """The hand (n, 21, 3) m that the Noisy column gives a target clip: :func:`hand_noise` at the config's
+    sigmas, from the clip's own generator (the same draw in every run and for every model)."""
+    return hand_noise(clip.x, config.sigma_t_m, config.sigma_r_rad, _rng(config.seed, "n" + clip.id))
+
+
 def random_context(target, pool, k: int, rng: np.random.Generator) -> list:
     own = [c for c in pool if c.user == target.user and c.id != target.id]
     if not own:
@@ -116,8 +122,7 @@ def cases(data, config: EvalConfig) -> dict[str, list[tuple]]:
     for c in cap(match):
         ctx = draw_context(c, data.train, k, True, _rng(config.seed, "m" + c.id))
         out["matching"].append((c, c.x, ctx))
-        noisy = hand_noise(c.x, config.sigma_t_m, config.sigma_r_rad, _rng(config.seed, "n" + c.id))
-        out["noisy"].append((c, noisy, ctx))
+        out["noisy"].append((c, noisy_hand(c, config), ctx))
     for c in cap(mis):
         out["mis_motion"].append((c, c.x, draw_context(c, data.train, k, False, _rng(config.seed, "x" + c.id))))
     for c in cap(data.test_out):

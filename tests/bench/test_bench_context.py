@@ -98,7 +98,7 @@ def test_runs_on_a_data_set_without_generator_truth(plain_set, capsys):
     save(plain_set / "cchp.pt", CCHP(CCHPConfig(hidden=8, d_z=4, f_hand=(8, 8), f_phi=(8,), f_y=(8,), key_dim=4)))
     args = [str(plain_set), "--split", "toy", "--checkpoint", str(plain_set / "mc.pt"), "--checkpoint",
             f"cchp={plain_set / 'cchp.pt'}", "--sizes", "2,32,all", "--lambdas", "1,100", "--repeats", "2",
-            "--folds", "2", "--json"]
+            "--folds", "2", "--lab-users", "0", "--json"]  # the lab ridge: its own test
     assert bench_context.main(args) == 0
     res = json.loads(capsys.readouterr().out)
     assert res["truth"].startswith("none") and list(res["groups"]) == ["all"]
@@ -115,7 +115,7 @@ def test_runs_on_a_data_set_without_generator_truth(plain_set, capsys):
     assert by_size["32"]["ridge"] != by_size["2"]["ridge"]
     assert bench_context.main(args[:-1]) == 0
     text = capsys.readouterr().out
-    assert "user ridge" in text and "generator truth: none" in text and "U01 (6)" in text
+    assert "oracle ridge" in text and "generator truth: none" in text and "U01 (6)" in text
     assert "in_sample" not in res
     # --in-sample: the context-reading models' Matching and Noisy cells per size (not MC's), and their ratio
     assert bench_context.main([*args, "--in-sample"]) == 0
@@ -126,6 +126,66 @@ def test_runs_on_a_data_set_without_generator_truth(plain_set, capsys):
     assert row["ratio"] == row["noisy"]["trans_rmse_cm_s"] / row["matching"]["trans_rmse_cm_s"]
     assert bench_context.main([*args[:-1], "--in-sample"]) == 0
     assert "Noisy / Matching" in capsys.readouterr().out
+    # --paired: the two rows' New-user difference per group and size, the cells' own difference
+    assert bench_context.main([*args, "--paired", "cchp,mc"]) == 0
+    pr = json.loads(capsys.readouterr().out)["paired"]["cchp - mc"]["all"]
+    for lab, row in by_size.items():
+        d = row["models"]["cchp"]["trans_rmse_cm_s"] - row["models"]["mc"]["trans_rmse_cm_s"]
+        assert pr[lab]["trans"]["diff"] == pytest.approx(d) and pr[lab]["trans"]["lo"] <= d <= pr[lab]["trans"]["hi"]
+    for bad in ("cchp", "cchp,cchp", "cchp,lstm"):
+        assert bench_context.main([*args, "--paired", bad]) == 2
+        assert "--paired" in capsys.readouterr().err
+    # --in-sample-users keeps whole users (here the only one, U00), so its cells are the full run's
+    assert bench_context.main([*args, "--in-sample", "--in-sample-users", "1"]) == 0
+    assert json.loads(capsys.readouterr().out)["in_sample"] == ins
+    assert bench_context.main([*args, "--in-sample", "--in-sample-users", "0"]) == 2
+    assert "--in-sample-users" in capsys.readouterr().err
+
+
+def test_the_lab_ridge_takes_its_strength_from_the_in_sample_users(plain_set, capsys):
+    """The lab ridge's strength per size and metric is the one that did best on the in-sample users' own ridges
+    (here U00, the only one), never on the new users' scores; without truth it fits what the oracle fits, so
+    it is never better than the oracle, which picks on the new users themselves. Its in-sample ridges are
+    also scored on the Noisy column's hands."""
+    from cchp.data import load_split_data
+    from cchp.evaluate import EvalConfig
+
+    lambdas = [0.01, 1.0, 1000.0]
+    args = [str(plain_set), "--split", "toy", "--sizes", "2,4", "--lambdas", ",".join(map(str, lambdas)),
+            "--repeats", "2", "--json"]
+    assert bench_context.main(args) == 0
+    res = json.loads(capsys.readouterr().out)
+    assert res["lab"]["users"] == ["U00"]
+    data = load_split_data(plain_set, "toy", need_train=False)
+    mine = [c for c in [*data.train, *data.test_in] if c.user == "U00"]
+    uc = bench_context.user_clips(mine, None, data.rate_hz, EvalConfig())
+    sums, _, noisy = bench_context.user_ridge(uc, [2, 4], lambdas, 2, 6)
+    for s in (2, 4):
+        bt, br = bench_context.best_strengths(sums[s])
+        assert res["lab"]["lambdas"][str(s)] == {"trans": lambdas[bt], "rot": lambdas[br]}
+        nz = res["lab"]["noise"]["all"][str(s)]
+        assert nz["clean"] == bench_context.at_strengths(sums[s], (bt, br))
+        assert nz["noisy"] == bench_context.at_strengths(noisy[s], (bt, br)) != nz["clean"]
+        assert nz["ratio"] == pytest.approx(nz["noisy"]["trans_rmse_cm_s"] / nz["clean"]["trans_rmse_cm_s"])
+        row = res["groups"]["all"][str(s)]
+        for m in ("trans_rmse_cm_s", "rot_err_deg_s"):
+            assert row["lab_ridge"][m] >= row["ridge"][m] - 1e-12
+        assert row["lab_ridge"]["n_steps"] == row["ridge"]["n_steps"]
+    assert bench_context.main(args[:-1]) == 0
+    text = capsys.readouterr().out
+    assert "lab ridge" in text and "lambda lab" in text and "Noisy / clean" in text
+    assert bench_context.main([*args, "--lab-users", "0"]) == 0
+    res = json.loads(capsys.readouterr().out)
+    assert res["lab"] is None and "lab_ridge" not in res["groups"]["all"]["2"]
+    assert bench_context.main([*args[:-1], "--lab-users", "-1"]) == 2
+    assert "--lab-users" in capsys.readouterr().err
+
+
+def test_lab_users_are_taken_in_turn_from_each_family():
+    fam = {"A1": "x", "A2": "x", "A3": "x", "B1": "y", "C1": "z", "C2": "z"}
+    assert bench_context.lab_users(list(fam), fam, 4) == ["A1", "A2", "B1", "C1"]
+    assert bench_context.lab_users(list(fam), fam, 99) == sorted(fam)
+    assert bench_context.lab_users(["U2", "U1", "U3"], {}, 2) == ["U1", "U2"]
 
 
 def test_families_and_improvised_clips_come_from_the_data_sets_truth(plain_set, tmp_path, capsys):
@@ -153,6 +213,8 @@ def test_families_and_improvised_clips_come_from_the_data_sets_truth(plain_set, 
     zero = [(y[:, :3] ** 2).sum(), np.linalg.norm(y[:, 3:], axis=1).sum(), 12]
     assert len(uc.feats) == 5 and uc.zero == pytest.approx(zero)
     assert set(res["lambdas"]) == {"all", "mimic", "mirror"}  # each group's ridge at its own best strength
+    lab = res["groups"]["all"]["2"]["lab_ridge"]  # fits and scores the improvised clips like the others
+    assert lab["n_steps"] == 2 * 6 * 12 and lab != res["groups"]["all"]["2"]["ridge"]
     per = res["per_user_ridge"]
     a = res["groups"]["all"]["2"]["ridge"]
     assert a["n_steps"] == 2 * 6 * 12  # improvised steps scored (at zero), each step once
@@ -172,3 +234,29 @@ def test_a_split_without_new_users_is_one_line(plain_set, tmp_path, capsys):
     assert bench_context.main([str(plain_set), "--split", str(json_path)]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "no out-sample" in err[0]
+
+
+def test_paired_difference_against_a_direct_bootstrap():
+    """The paired bootstrap is the difference of the two cells, its interval the percentiles of the same
+    resampled clips for both models (stratified by user); the same model twice gives exactly zero."""
+    import paired
+
+    rng = np.random.default_rng(0)
+    users = ["A"] * 7 + ["B"] * 5
+    steps = rng.integers(20, 60, 12).astype(float)
+    a = np.stack([rng.uniform(0.5, 2, 12) * steps * 1e-3, rng.uniform(0.1, 0.3, 12) * steps, steps], axis=1)
+    b = a * np.array([1.3, 1.1, 1.0])
+    res = paired.paired_difference(a, b, users, draws=500, seed=4)
+    cell = lambda e: (100 * np.sqrt(e[0] / e[2]), np.rad2deg(e[1] / e[2]))  # noqa: E731
+    assert res["trans"]["diff"] == pytest.approx(cell(a.sum(0))[0] - cell(b.sum(0))[0])
+    assert res["rot"]["diff"] == pytest.approx(cell(a.sum(0))[1] - cell(b.sum(0))[1]) and res["rot"]["diff"] < 0
+    r = np.random.default_rng(4)
+    ia, ib = np.flatnonzero(np.array(users) == "A"), np.flatnonzero(np.array(users) == "B")
+    idx = np.concatenate([ia[r.integers(0, 7, (500, 7))], ib[r.integers(0, 5, (500, 5))]], axis=1)
+    boot = [cell(a[i].sum(0))[0] - cell(b[i].sum(0))[0] for i in idx]
+    assert res["trans"]["lo"] == pytest.approx(np.percentile(boot, 2.5))
+    assert res["trans"]["lo"] <= res["trans"]["diff"] <= res["trans"]["hi"] < 0
+    same = paired.paired_difference(a, a, users)
+    assert all(v == {"diff": 0.0, "lo": 0.0, "hi": 0.0} for v in same.values())
+    with pytest.raises(ValueError, match="same n"):
+        paired.paired_difference(a, b[:5], users)
