@@ -64,15 +64,23 @@ def register(tree: CommandTree) -> None:
 
 
 def robot_address(spec: str) -> tuple[str, int] | None:
-    """``--robot``: None for 'sim', (host, port) for ``udp://HOST:PORT``; UsageError otherwise."""
+    """``--robot``: None for 'sim', (host, port) for ``udp://HOST:PORT`` whose host resolves; UsageError
+    otherwise, before anything is written (a simulated user's context, the recording)."""
     if spec == "sim":
         return None
+    import socket
+
     from cchp.robot.udp import parse_udp_url
 
     try:
-        return parse_udp_url(spec)
+        host, port = parse_udp_url(spec)
     except ValueError as e:
         raise UsageError(f"--robot: {e} (or 'sim')") from e
+    try:
+        socket.getaddrinfo(host, int(port), type=socket.SOCK_DGRAM)
+    except OSError as e:  # socket.gaierror included: a host name that does not resolve
+        raise UsageError(f"--robot {spec}: {e.strerror or e}") from e
+    return host, port
 
 
 def _policy(args: argparse.Namespace, model=None):

@@ -48,6 +48,7 @@ def test_a_short_simulated_run_moves_the_arm_and_validates(tmp_path, capsys):
     (["--simulate", "--speed", "0"], "--speed must be in (0, 20]"),
     (["--simulate", "--sim-family", "juggling"], "--sim-family 'juggling'"),
     (["--speed", "4"], "--speed goes with --simulate"),
+    (["--simulate", "--robot", "udp://no-such-host.invalid:9870"], "--robot udp://no-such-host.invalid:9870"),
     (["--sim-seed", "3", "--cam0", "0", "--cam1", "1", "--calibration", "c.json"], "--sim-seed goes with --simulate"),
     ([], "cchp live needs --cam0, --cam1, --calibration"),
 ])
