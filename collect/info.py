@@ -9,7 +9,9 @@ than ``gap_factor`` times the topic's median interval; the frames a gap is
 estimated to have lost are ``round(gap / median) - 1``. Sequence jumps are
 messages missing from the writer's per-channel counter (written but lost
 later, e.g. by ``recover``). Latency is ``log_time - publish_time`` (median and
-maximum, seconds): how long the recorder took to receive a frame. ``box``
+maximum, seconds): how long the recorder took to receive a frame; a topic whose log times come before
+its publish times (a file source, stamped from its media clock, not the recorder's) has no latency
+(None). ``box``
 says how well the box model fitted the markers seen (:mod:`collect.box_fit`,
 from ``/box/track``; None without that topic).
 """
@@ -51,6 +53,8 @@ def topic_stats(t_ns: np.ndarray, seq: np.ndarray, config: InfoConfig = InfoConf
     t = np.sort(np.asarray(t_ns, dtype=np.int64))
     n = int(t.size)
     lat = None if log_ns is None or n == 0 else (np.asarray(log_ns, dtype=np.int64) - np.asarray(t_ns)) * 1e-9
+    if lat is not None and lat.min() < 0:  # not a recorder's clock: a latency cannot be negative
+        lat = None
     out: dict[str, Any] = {"count": n, "first_ns": int(t[0]) if n else None, "last_ns": int(t[-1]) if n else None,
                            "duration_s": float((t[-1] - t[0]) * 1e-9) if n else 0.0, "rate_hz": None,
                            "median_period_s": None, "gaps": 0, "max_gap_s": None, "dropped_estimate": 0,

@@ -57,6 +57,8 @@ def test_topic_stats_against_hand_computation():
     lat = topic_stats(t, np.arange(72), log_ns=t + np.r_[np.full(71, 2_000_000), 9_000_000])
     assert lat["latency_median_s"] == pytest.approx(0.002) and lat["latency_max_s"] == pytest.approx(0.009)
     assert s["latency_median_s"] is None
+    ahead = topic_stats(t, np.arange(72), log_ns=t - 40_000_000)  # a file source's media clock ahead of the log
+    assert ahead["latency_median_s"] is None and ahead["latency_max_s"] is None and ahead["count"] == 72
     with pytest.raises(Exception, match="gap_factor"):
         InfoConfig(gap_factor=0.5)
 
