@@ -18,14 +18,14 @@ Table I metrics (translational RMSE cm/s, mean rotational error deg/s):
   scored steps weighed once whatever the repeats; ``all`` fits on all clips but one fold of ``--folds``.
   A user with k or fewer clips is fitted on all but one (the notes name them). The same in-sample ridges
   are scored under the Noisy column's hand noise too (Noisy / clean per family).
-- ``oracle ridge``: the same fits with two advantages no model has: the best strength chosen on these
-  very clips, for each group (all users, each family) on its own users, and, with the truth, the
-  improvised clips left out of the fit and scored at zero twist.
+- ``hindsight ridge`` (round 11's reference): the same fits with advantages no model has: the best
+  strength chosen on these very clips, for each group (all users, each family) on its own users, and,
+  with the truth, the improvised clips left out of the fit and scored at zero twist.
 
 The generator's truth is used only where it exists: a data set written straight from the simulation
 (``cchp datasets synth --clips-out``) carries each clip's own-or-improvised flag (``synthetic_own_style``)
 and each user's ``family``; for a data set derived from ``cchp datasets synth`` recordings, ``--seed``
-(and ``--users``) re-run the generator to find them. With the truth, the oracle ridge leaves the
+(and ``--users``) re-run the generator to find them. With the truth, the hindsight ridge leaves the
 improvised clips (performed with a random mapping, see ``bench_floor.py``) out of its fit and scores them
 at zero twist, their best answer. Without it (a lab's own data, or no ``--seed``), every clip is fitted
 and scored alike and there is one group, ``all``. A split whose users are all new has no lab ridge (no
@@ -194,7 +194,7 @@ def size_label(s: int | None, folds: int) -> str:
 def measure(data, ds: ClipDataset, models: dict, sizes: list, lambdas: list, repeats: int, folds: int,
             seed: int | None, n_users: int, in_sample: bool = False, max_targets: int | None = None,
             n_lab: int = 9, in_sample_users: int | None = None, pairs: list | None = None) -> dict:
-    """The comparison as a JSON-able dict (see :func:`report`): per group and size the models, the oracle
+    """The comparison as a JSON-able dict (see :func:`report`): per group and size the models, the hindsight
     ridge (``ridge``) and, where the split has in-sample users, the lab ridge (``lab_ridge``, strengths from
     :func:`lab_reference`); with ``in_sample``, also the models' Matching and Noisy cells per context size
     (:func:`in_sample_rows`)."""
@@ -254,8 +254,8 @@ def report(res: dict, dataset: str, split: str) -> str:
     """The comparison as a plain-text table: one line per (group, context size)."""
     names = list(next(iter(next(iter(res["groups"].values())).values()))["models"])
     has_lab = res.get("lab") is not None
-    head = ["group", "users", "context clips", *names, *(["lab ridge"] if has_lab else []), "oracle ridge",
-            *(["lambda lab (T, R)"] if has_lab else []), "lambda oracle (T, R)"]
+    head = ["group", "users", "context clips", *names, *(["lab ridge"] if has_lab else []), "hindsight ridge",
+            *(["lambda lab (T, R)"] if has_lab else []), "lambda hindsight (T, R)"]
     lines = [head]
     for g, by_size in res["groups"].items():
         for lab, row in by_size.items():
@@ -266,7 +266,7 @@ def report(res: dict, dataset: str, split: str) -> str:
     notes = [f"generator truth: {res['truth']}; cells (translational RMSE cm/s, mean rotational error deg/s)",
              "lab ridge: every clip fitted and scored alike, strength chosen on in-sample users "
              + (f"({', '.join(res['lab']['users'])})" if has_lab else "(none in this split: not shown)"),
-             "oracle ridge: strength chosen on these users' own scores; improvised clips (where the truth "
+             "hindsight ridge: strength chosen on these users' own scores; improvised clips (where the truth "
              "names them) outside the fit, scored at zero"]
     notes += [f"ridge at {lab}: fitted on all but one of its clips for "
               + ", ".join(f"{u} ({n + 1})" for u, n in few.items()) for lab, few in res["fewer_fitted"].items() if few]

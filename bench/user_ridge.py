@@ -11,10 +11,11 @@ Two references, both fitted on k of the new user's own clips and scored on the u
 - the lab ridge: what a lab could fit with the data the model had. Every clip fitted and scored alike
   (nobody knows which clips a user improvised), and the strength chosen without the new users' scores: per
   context size and metric, the best one over in-sample (training) users' own ridges, fitted and scored the
-  same way (:func:`lab_strengths`).
-- the oracle ridge: the strength chosen on the new users' own scores, and, where the generator's truth
-  exists, the improvised clips left out of the fit and scored at zero twist (their best answer). Two
-  advantages no model has; a bound, not what a lab gets.
+  same way (:func:`lab_users`, :func:`best_strengths`).
+- the hindsight ridge (round 11's reference): the strength chosen on the new users' own scores, and, where
+  the generator's truth exists, the improvised clips left out of the fit and scored at zero twist (their
+  best answer). Advantages no model has, though not a bound on the lab ridge: with the truth the two fit
+  different clips.
 """
 
 from __future__ import annotations

@@ -115,7 +115,7 @@ def test_runs_on_a_data_set_without_generator_truth(plain_set, capsys):
     assert by_size["32"]["ridge"] != by_size["2"]["ridge"]
     assert bench_context.main(args[:-1]) == 0
     text = capsys.readouterr().out
-    assert "oracle ridge" in text and "generator truth: none" in text and "U01 (6)" in text
+    assert "hindsight ridge" in text and "generator truth: none" in text and "U01 (6)" in text
     assert "in_sample" not in res
     # --in-sample: the context-reading models' Matching and Noisy cells per size (not MC's), and their ratio
     assert bench_context.main([*args, "--in-sample"]) == 0
@@ -144,8 +144,8 @@ def test_runs_on_a_data_set_without_generator_truth(plain_set, capsys):
 
 def test_the_lab_ridge_takes_its_strength_from_the_in_sample_users(plain_set, capsys):
     """The lab ridge's strength per size and metric is the one that did best on the in-sample users' own ridges
-    (here U00, the only one), never on the new users' scores; without truth it fits what the oracle fits, so
-    it is never better than the oracle, which picks on the new users themselves. Its in-sample ridges are
+    (here U00, the only one), never on the new users' scores; without truth it fits what the hindsight ridge fits, so
+    it is never better than the hindsight ridge, which picks on the new users themselves. Its in-sample ridges are
     also scored on the Noisy column's hands."""
     from cchp.data import load_split_data
     from cchp.evaluate import EvalConfig
