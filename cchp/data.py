@@ -10,8 +10,8 @@
   batch, each context clip stored once in a pool: ``feat`` (B, T, F), ``y``
   (B, T, 6), ``mask`` (B, T) for the targets, ``pool_*`` and ``ctx_index``
   for the contexts.
-- :func:`random_remap`: a signed permutation of the twist axes (training's
-  remapping, :class:`cchp.training.ContextSampler`).
+- :func:`random_remap`: a signed permutation of the twist axes, or an orthogonal map that mixes them
+  (training's remapping, :class:`cchp.training.ContextSampler`).
 
 The training sampler itself is :class:`cchp.training.ContextSampler`.
 """
@@ -193,9 +193,27 @@ def pad_stack(arrays: Sequence[np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
     return out, mask
 
 
-def random_remap(rng: np.random.Generator) -> np.ndarray:
-    """(6, 6) block-diagonal map of a twist: a random signed permutation of (vx, vy, vz), another of
-    (wx, wy, wz). Improper maps included (a mirroring user)."""
+#: the kinds of training remap (:func:`random_remap`)
+REMAP_KINDS = ("axes", "orthogonal", "mixed")
+
+
+def random_remap(rng: np.random.Generator, kind: str = "axes") -> np.ndarray:
+    """A (6, 6) map of a normalised twist (vx, vy, vz, wx, wy, wz), applied as ``y @ map.T``.
+
+    - ``axes``: block-diagonal, a random signed permutation of (vx, vy, vz), another of (wx, wy, wz);
+      improper maps included (a mirroring user);
+    - ``orthogonal``: a Haar-random 6 x 6 orthogonal map (QR of a Gaussian matrix, signs fixed by R's
+      diagonal), which mixes translation and rotation: a user whose hand turns for the box to move, or
+      moves along any axes, as the context families (docs/model.md) do;
+    - ``mixed``: ``axes`` or ``orthogonal``, one or the other with probability 1/2.
+    """
+    if kind not in REMAP_KINDS:
+        raise DataError(f"remap kind must be one of {', '.join(REMAP_KINDS)}, got {kind!r}")
+    if kind == "mixed":
+        kind = "axes" if rng.random() < 0.5 else "orthogonal"
+    if kind == "orthogonal":
+        q, r = np.linalg.qr(rng.normal(size=(6, 6)))
+        return q * np.where(np.diag(r) < 0, -1.0, 1.0)[None, :]
     out = np.zeros((6, 6))
     for b in (0, 3):
         out[b:b + 3, b:b + 3] = np.eye(3)[rng.permutation(3)] * rng.choice([-1.0, 1.0], size=3)[:, None]

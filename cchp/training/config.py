@@ -19,6 +19,7 @@ from dataclasses import dataclass
 
 from cchp.contract import CONTEXT_CLIPS
 from cchp.core.errors import CchpError, UsageError
+from cchp.data import REMAP_KINDS
 from cchp.model.registry import ARCHITECTURES, ROWS, model_spec
 from cchp.model.settings import coerce, from_plain, plain, setting, settings_of
 
@@ -46,6 +47,9 @@ class SamplerConfig:
     noise_var: float = setting(1e-6, "variance of the keypoint noise added before the features (m^2)")
     remap_p: float = setting(0.5, "probability a user's twist axes are remapped in a batch (cchp, ranp; 0: the "
                                   "paper's training; docs/model.md)")
+    remap_kind: str = setting("axes", "the remap drawn: axes (signed permutations within translation and within "
+                                      "rotation), orthogonal (any 6 x 6 orthogonal map, mixing the two) or mixed "
+                                      "(either, half the time each; cchp.data.random_remap)")
     match_self: bool = setting(True, "where the user has no other train clip of the target's motion, p_M puts "
                                      "the target clip itself in the context (false: the paper's sampler)")
 
@@ -53,6 +57,8 @@ class SamplerConfig:
         for name in ("p_match", "remap_p"):
             if not 0.0 <= getattr(self, name) <= 1.0:
                 raise UsageError(f"{name} must be in [0, 1], got {getattr(self, name)}")
+        if self.remap_kind not in REMAP_KINDS:
+            raise UsageError(f"remap_kind must be one of {', '.join(REMAP_KINDS)}, got {self.remap_kind!r}")
         if self.context_clips < 1 or self.batch_size < 1:
             raise UsageError("context_clips and batch_size must be >= 1")
         if self.noise_var < 0:

@@ -86,6 +86,6 @@ class ContextSampler:
             targets += tg
             contexts += self._contexts(tg, u)
         if c.remap_p > 0:  # drawn after the clips: the same seed draws the same clips whatever remap_p is
-            remaps = {u: random_remap(self.rng) for u in chosen if self.rng.random() < c.remap_p}
+            remaps = {u: random_remap(self.rng, c.remap_kind) for u in chosen if self.rng.random() < c.remap_p}
         std = float(np.sqrt(c.noise_var)) if noise else 0.0
         return make_batch(targets, contexts, self.norm, std, self.rng, remaps)

@@ -132,6 +132,30 @@ def test_remap_is_one_signed_permutation_per_user_and_block():
         np.testing.assert_allclose(a @ a.T, np.eye(6))
 
 
+def test_orthogonal_remaps_mix_translation_and_rotation():
+    """``orthogonal`` draws Haar-random 6 x 6 orthogonal maps (E[a_ij^2] = 1/6, zero mean), which couple the
+    translation and rotation blocks; ``mixed`` draws both kinds; ``axes`` is the draw of earlier rounds, from
+    the same generator state."""
+    from cchp.data import random_remap
+
+    rng = np.random.default_rng(1)
+    maps = np.stack([random_remap(rng, "orthogonal") for _ in range(4000)])
+    np.testing.assert_allclose(np.einsum("nij,nkj->nik", maps, maps), np.broadcast_to(np.eye(6), maps.shape),
+                               atol=1e-12)
+    np.testing.assert_allclose((maps ** 2).mean(0), 1 / 6, atol=0.02)
+    np.testing.assert_allclose(maps.mean(0), 0.0, atol=0.03)
+    assert np.abs(maps[:, :3, 3:]).mean() > 0.25  # translation read from rotation, and back
+    assert {round(d) for d in np.linalg.det(maps)} == {-1, 1}
+    kinds = [bool(np.all(m[:3, 3:] == 0)) for m in (random_remap(rng, "mixed") for _ in range(200))]
+    assert 60 < sum(kinds) < 140  # about half block-diagonal (axes), the rest orthogonal
+    a, b = np.random.default_rng(5), np.random.default_rng(5)
+    np.testing.assert_array_equal(random_remap(a), random_remap(b, "axes"))
+    with pytest.raises(DataError, match="remap kind"):
+        random_remap(rng, "shuffle")
+    with pytest.raises(UsageError, match="remap_kind"):
+        SamplerConfig(remap_kind="shuffle")
+
+
 def test_remapped_batch_maps_targets_and_context_alike(data):
     from cchp.data import Normaliser, make_batch, random_remap
 
@@ -163,6 +187,13 @@ def test_remapped_batch_maps_targets_and_context_alike(data):
         torch.testing.assert_close(a["y"][..., blk].norm(dim=-1), b["y"][..., blk].norm(dim=-1))
     with pytest.raises(UsageError, match="remap_p"):
         SamplerConfig(remap_p=1.5)
+    # an orthogonal remap keeps each step's whole twist norm (normalised units), not each block's
+    dense = ContextSampler(data.train, data.train, norm, SamplerConfig(batch_size=6, context_clips=2, remap_p=1.0,
+                                                                       remap_kind="orthogonal"), seed=4)
+    c = dense.batch(noise=False)
+    torch.testing.assert_close(a["feat"], c["feat"])
+    torch.testing.assert_close(a["y"].norm(dim=-1), c["y"].norm(dim=-1))
+    assert not torch.allclose(a["y"][..., :3].norm(dim=-1), c["y"][..., :3].norm(dim=-1))
     with pytest.raises(UsageError, match="remap_p"):
         _cfg(remap_p=-0.1)
 
