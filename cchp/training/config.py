@@ -47,11 +47,11 @@ class SamplerConfig:
     noise_var: float = setting(1e-6, "variance of the keypoint noise added before the features (m^2)")
     remap_p: float = setting(0.5, "probability a user's twist axes are remapped in a batch (cchp, ranp; 0: the "
                                   "paper's training; docs/model.md)")
+    match_self: bool = setting(True, "where the user has no other train clip of the target's motion, p_M puts "
+                                     "the target clip itself in the context (false: the paper's sampler)")
     remap_kind: str = setting("axes", "the remap drawn: axes (signed permutations within translation and within "
                                       "rotation), orthogonal (any 6 x 6 orthogonal map, mixing the two) or mixed "
                                       "(either, half the time each; cchp.data.random_remap)")
-    match_self: bool = setting(True, "where the user has no other train clip of the target's motion, p_M puts "
-                                     "the target clip itself in the context (false: the paper's sampler)")
 
     def __post_init__(self) -> None:
         for name in ("p_match", "remap_p"):
