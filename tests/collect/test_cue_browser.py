@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import time
+
 import cv2
 import numpy as np
 
@@ -15,9 +17,20 @@ def test_the_cue_page_shows_the_cue_and_the_box(browser, tmp_path):
         disp.on_event(first)
         with browser.Page(browser.PATH) as page:
             text = page.open(disp.url, until=first.cue.label)
-            png = page.screenshot(tmp_path / "cue.png")
+            # viser frames the box with a camera message that can come after the text (under load, seconds
+            # later): look again for up to 10 s before calling the box missing
+            deadline = time.monotonic() + 10.0
+            while True:
+                box = _cue_box(page.screenshot(tmp_path / "cue.png"))
+                if len(box) > 1500 or time.monotonic() > deadline:
+                    break
+                time.sleep(0.5)
     assert "next" in text and f"type {first.cue.motion.type}" in text
+    assert len(box) > 1500, f"the box covers {len(box)} pixels"  # some 3000 framed; a speck from viser's default camera
+
+
+def _cue_box(png) -> np.ndarray:
+    """The pixels (k, 2) of the orange cue box, lit, in the view's middle."""
     im = cv2.imread(str(png))[:, :, ::-1].astype(int)
     r, g, b = (im[170:740, 60:920, i] for i in range(3))
-    box = np.argwhere((r > 150) & (r - b > 60) & (g > 80))  # the orange cue box, lit
-    assert len(box) > 1500, f"the box covers {len(box)} pixels"  # some 3000 framed; a speck from viser's default camera
+    return np.argwhere((r > 150) & (r - b > 60) & (g > 80))
