@@ -57,8 +57,8 @@ from cchp.evaluate import EvalConfig, cases, errors, predict_cases
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from bench_floor import fail, generator_truth  # noqa: E402 (sibling scripts, not a package)
 from paired import paired_difference  # noqa: E402
-from user_ridge import (ClipSums, Ridge, UserClips, at_strengths, best_strengths, cell, lab_users,  # noqa: E402,F401
-                        lagged_features, user_clips, user_ridge)
+from user_ridge import at_strengths, best_strengths, cell, lab_users, user_clips, user_ridge  # noqa: E402
+
 
 def model_clip_sums(model, data, k: int, setting: str = "new_user", max_targets: int | None = None
                     ) -> dict[str, tuple[str, np.ndarray]]:

@@ -1,7 +1,7 @@
 """How far a fixed principal basis of the lagged features takes a per-user ridge, against all of them.
 
 For each new user of a split (the out-sample users), per-user ridges of the twist on (a) all the causal
-features at the ridge taps (``bench_context.lagged_features``: 198 x 9 = 1782) and (b) their top-k
+features at the ridge taps (``user_ridge.lagged_features``: 198 x 9 = 1782) and (b) their top-k
 principal directions, taken from up to 400 train clips (every 3rd frame, standardised by the train
 statistics): fitted on 6, 12 and 32 of the user's own-style clips (3 seeded draws each), scored on the
 rest, at the best strength of 0.1 ... 100 per family, size and metric. This is the check behind
@@ -20,10 +20,11 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from bench_context import ClipSums, errors, lagged_features  # noqa: E402 (a sibling script, not a package)
+from user_ridge import ClipSums, lagged_features  # noqa: E402 (a sibling script, not a package)
 
 from annotate.dataset import ClipDataset  # noqa: E402
 from cchp.data import load_split_data  # noqa: E402
+from cchp.evaluate import errors  # noqa: E402
 
 LAMBDAS = [0.1, 0.3, 1, 3, 10, 30, 100]
 SIZES = (6, 12, 32)

@@ -1,5 +1,6 @@
-"""bench/bench_context.py: the ridge from sufficient statistics equals the ridge fitted on the rows; the
-comparison runs on any data set (no generator truth), per family where the truth names them."""
+"""bench/bench_context.py and bench/user_ridge.py: the ridge from sufficient statistics equals the ridge
+fitted on the rows; the comparison runs on any data set (no generator truth), per family where the truth
+names them."""
 
 import importlib.util
 import json
@@ -11,6 +12,7 @@ import pytest
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "bench"))
 import bench_context  # noqa: E402 (a script folder, not a package)
+import user_ridge  # noqa: E402
 
 
 def _direct(fit_f, fit_y, test_f, lam):
@@ -33,7 +35,7 @@ def test_sums_give_the_rows_ridge(lam, dual):
     feats = [rng.normal(2.0, 3.0, (n, dim)) for n in (20, 31, 17, 11, 40)]
     w_true = rng.normal(size=(dim, 6))
     ys = [f @ w_true + 0.5 + rng.normal(0, 0.3, (len(f), 6)) for f in feats]
-    sums = bench_context.ClipSums(feats, ys)
+    sums = user_ridge.ClipSums(feats, ys)
     fit, test = np.array([0, 2, 3]), np.array([1, 4])
     [ridge, other] = sums.fit(fit, [lam, 10 * lam], feats, ys)
     pred = np.concatenate([ridge.predict(feats[i]) for i in test])
@@ -158,14 +160,14 @@ def test_the_lab_ridge_takes_its_strength_from_the_in_sample_users(plain_set, ca
     assert res["lab"]["users"] == ["U00"]
     data = load_split_data(plain_set, "toy", need_train=False)
     mine = [c for c in [*data.train, *data.test_in] if c.user == "U00"]
-    uc = bench_context.user_clips(mine, None, data.rate_hz, EvalConfig())
-    sums, _, noisy = bench_context.user_ridge(uc, [2, 4], lambdas, 2, 6)
+    uc = user_ridge.user_clips(mine, None, data.rate_hz, EvalConfig())
+    sums, _, noisy = user_ridge.user_ridge(uc, [2, 4], lambdas, 2, 6)
     for s in (2, 4):
-        bt, br = bench_context.best_strengths(sums[s])
+        bt, br = user_ridge.best_strengths(sums[s])
         assert res["lab"]["lambdas"][str(s)] == {"trans": lambdas[bt], "rot": lambdas[br]}
         nz = res["lab"]["noise"]["all"][str(s)]
-        assert nz["clean"] == bench_context.at_strengths(sums[s], (bt, br))
-        assert nz["noisy"] == bench_context.at_strengths(noisy[s], (bt, br)) != nz["clean"]
+        assert nz["clean"] == user_ridge.at_strengths(sums[s], (bt, br))
+        assert nz["noisy"] == user_ridge.at_strengths(noisy[s], (bt, br)) != nz["clean"]
         assert nz["ratio"] == pytest.approx(nz["noisy"]["trans_rmse_cm_s"] / nz["clean"]["trans_rmse_cm_s"])
         row = res["groups"]["all"][str(s)]
         for m in ("trans_rmse_cm_s", "rot_err_deg_s"):
@@ -183,9 +185,9 @@ def test_the_lab_ridge_takes_its_strength_from_the_in_sample_users(plain_set, ca
 
 def test_lab_users_are_taken_in_turn_from_each_family():
     fam = {"A1": "x", "A2": "x", "A3": "x", "B1": "y", "C1": "z", "C2": "z"}
-    assert bench_context.lab_users(list(fam), fam, 4) == ["A1", "A2", "B1", "C1"]
-    assert bench_context.lab_users(list(fam), fam, 99) == sorted(fam)
-    assert bench_context.lab_users(["U2", "U1", "U3"], {}, 2) == ["U1", "U2"]
+    assert user_ridge.lab_users(list(fam), fam, 4) == ["A1", "A2", "B1", "C1"]
+    assert user_ridge.lab_users(list(fam), fam, 99) == sorted(fam)
+    assert user_ridge.lab_users(["U2", "U1", "U3"], {}, 2) == ["U1", "U2"]
 
 
 def test_families_and_improvised_clips_come_from_the_data_sets_truth(plain_set, tmp_path, capsys):
@@ -208,7 +210,7 @@ def test_families_and_improvised_clips_come_from_the_data_sets_truth(plain_set, 
     assert {g: r["2"]["users"] for g, r in res["groups"].items()} == {"all": ["U01", "U02"], "mimic": ["U01"],
                                                                      "mirror": ["U02"]}
     mine = [c for c in clips if c.user == "U02"]
-    uc = bench_context.user_clips(mine, {c.id: c.extra["synthetic_own_style"] for c in mine}, ds.rate_hz)
+    uc = user_ridge.user_clips(mine, {c.id: c.extra["synthetic_own_style"] for c in mine}, ds.rate_hz)
     y = np.asarray(mine[5].y, np.float64)
     zero = [(y[:, :3] ** 2).sum(), np.linalg.norm(y[:, 3:], axis=1).sum(), 12]
     assert len(uc.feats) == 5 and uc.zero == pytest.approx(zero)
