@@ -27,6 +27,11 @@ CONTEXT_CLIPS = 6
 #: second New-user column (``cchp eval --long-context-clips``)
 FIVE_MINUTE_CLIPS = 32
 
+#: Table I's Noisy setting (the paper's section VI): per frame, the hand is turned about the wrist by a
+#: Gaussian axis-angle of this sigma per axis (rad) and moved by a Gaussian of this sigma per axis (m)
+NOISY_SIGMA_R_RAD = 0.025
+NOISY_SIGMA_T_M = 0.005
+
 Context = Sequence[tuple["np.ndarray", "np.ndarray"]]
 
 

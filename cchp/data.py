@@ -27,6 +27,7 @@ import numpy as np
 
 from annotate.dataset import Clip, ClipDataset, Split
 from cchp.core.errors import DataError
+from cchp.core.so3 import exp_map
 from cchp.features import N_FEATURES, clip_features
 
 
@@ -218,6 +219,18 @@ def random_remap(rng: np.random.Generator, kind: str = "axes") -> np.ndarray:
     for b in (0, 3):
         out[b:b + 3, b:b + 3] = np.eye(3)[rng.permutation(3)] * rng.choice([-1.0, 1.0], size=3)[:, None]
     return out
+
+
+def hand_noise(x: np.ndarray, sigma_t: float, sigma_r: float, rng: np.random.Generator) -> np.ndarray:
+    """x (n, 21, 3) m with each frame turned about its wrist (keypoint 0) by a Gaussian axis-angle of
+    ``sigma_r`` rad per axis and moved by a Gaussian of ``sigma_t`` m per axis, drawn per frame: Table I's
+    Noisy setting at the paper's sigmas (:data:`cchp.contract.NOISY_SIGMA_R_RAD`, ``NOISY_SIGMA_T_M``)."""
+    x = np.asarray(x, np.float64)
+    n = x.shape[0]
+    R = exp_map(rng.normal(0.0, sigma_r, (n, 3)))
+    wrist = x[:, :1]
+    out = np.einsum("nij,nkj->nki", R, x - wrist) + wrist + rng.normal(0.0, sigma_t, (n, 1, 3))
+    return out.astype(np.float32)
 
 
 def make_batch(targets: Sequence[ClipArrays], contexts: Sequence[Sequence[ClipArrays]], norm: Normaliser,

@@ -36,10 +36,10 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
-from cchp.contract import CONTEXT_CLIPS, FIVE_MINUTE_CLIPS
+from cchp.contract import CONTEXT_CLIPS, FIVE_MINUTE_CLIPS, NOISY_SIGMA_R_RAD, NOISY_SIGMA_T_M
 from cchp.core.errors import DataError
-from cchp.core.so3 import exp_map, integrate_matrix
-from cchp.data import draw_context
+from cchp.core.so3 import integrate_matrix
+from cchp.data import draw_context, hand_noise
 from cchp.model.registry import MAIN_MODEL, REGISTRY, ROWS, row_label
 from cchp.model.settings import setting
 
@@ -57,8 +57,8 @@ class EvalConfig:
 
     context_clips: int = setting(CONTEXT_CLIPS, "clips in each target's context (the paper's Table I protocol)",
                                  flag="--context-clips")
-    sigma_t_m: float = setting(0.005, "noisy setting: translation noise per axis and frame (m)")
-    sigma_r_rad: float = setting(0.025, "noisy setting: rotation noise about the wrist per axis and frame (rad)")
+    sigma_t_m: float = setting(NOISY_SIGMA_T_M, "noisy setting: translation noise per axis and frame (m)")
+    sigma_r_rad: float = setting(NOISY_SIGMA_R_RAD, "noisy setting: rotation noise about the wrist per axis and frame (rad)")
     long_context_clips: int | None = setting(FIVE_MINUTE_CLIPS, "clips in each New-user context of the second "
                                              "New-user column (the five-minute context; null: no second column)",
                                              flag="--long-context-clips")
@@ -81,16 +81,6 @@ class EvalConfig:
 
 def _rng(seed: int, key: str) -> np.random.Generator:
     return np.random.default_rng([seed, zlib.crc32(key.encode())])
-
-
-def hand_noise(x: np.ndarray, sigma_t: float, sigma_r: float, rng: np.random.Generator) -> np.ndarray:
-    """Perturb each frame of x (n, 21, 3) m by a random rotation about the wrist and a translation."""
-    x = np.asarray(x, np.float64)
-    n = x.shape[0]
-    R = exp_map(rng.normal(0.0, sigma_r, (n, 3)))
-    wrist = x[:, :1]
-    out = np.einsum("nij,nkj->nki", R, x - wrist) + wrist + rng.normal(0.0, sigma_t, (n, 1, 3))
-    return out.astype(np.float32)
 
 
 def noisy_hand(clip, config: EvalConfig) -> np.ndarray:

@@ -37,7 +37,9 @@ class SamplerConfig:
     hand to other axes), so the model must read the map from the context.
     ``match_self`` (not in the paper): where the pool holds no other clip of
     the target's user and motion, a p_M draw puts the target clip itself in
-    the context (under its own noise draw) instead of nothing.
+    the context (under its own noise draw) instead of nothing. ``hand_jitter``
+    (not in the paper): with that probability a target's hand gets the Noisy
+    setting's per-frame rigid perturbation (:func:`cchp.data.hand_noise`).
     """
 
     p_match: float = setting(0.5, "p_M: probability the target's motion is in its context", flag="--p-match")
@@ -52,9 +54,13 @@ class SamplerConfig:
     remap_kind: str = setting("axes", "the remap drawn: axes (signed permutations within translation and within "
                                       "rotation), orthogonal (any 6 x 6 orthogonal map, mixing the two) or mixed "
                                       "(either, half the time each; cchp.data.random_remap)")
+    hand_jitter: float = setting(0.0, "probability a training target's hand gets Table I's Noisy perturbation "
+                                      "(per frame a turn about the wrist, sigma 0.025 rad, and a shift, sigma 5 mm; "
+                                      "cchp.data.hand_noise); its context stays clean, as in Noisy (0: the paper's "
+                                      "training; docs/model.md)")
 
     def __post_init__(self) -> None:
-        for name in ("p_match", "remap_p"):
+        for name in ("p_match", "remap_p", "hand_jitter"):
             if not 0.0 <= getattr(self, name) <= 1.0:
                 raise UsageError(f"{name} must be in [0, 1], got {getattr(self, name)}")
         if self.remap_kind not in REMAP_KINDS:

@@ -15,7 +15,8 @@ from collections.abc import Sequence
 import numpy as np
 
 from cchp.core.errors import DataError
-from cchp.data import ClipArrays, Normaliser, draw_context, make_batch, random_remap
+from cchp.contract import NOISY_SIGMA_R_RAD, NOISY_SIGMA_T_M
+from cchp.data import ClipArrays, Normaliser, draw_context, hand_noise, make_batch, random_remap
 from cchp.training.config import SamplerConfig
 
 
@@ -87,5 +88,12 @@ class ContextSampler:
             contexts += self._contexts(tg, u)
         if c.remap_p > 0:  # drawn after the clips: the same seed draws the same clips whatever remap_p is
             remaps = {u: random_remap(self.rng, c.remap_kind) for u in chosen if self.rng.random() < c.remap_p}
+        if noise and c.hand_jitter > 0:  # drawn last, so hand_jitter 0 keeps every other draw as it was
+            targets = [self._jitter(t) if self.rng.random() < c.hand_jitter else t for t in targets]
         std = float(np.sqrt(c.noise_var)) if noise else 0.0
         return make_batch(targets, contexts, self.norm, std, self.rng, remaps)
+
+    def _jitter(self, t: ClipArrays) -> ClipArrays:
+        """The target with Table I's Noisy perturbation on its hand (a new ClipArrays; the clip is untouched)."""
+        x = hand_noise(t.x, NOISY_SIGMA_T_M, NOISY_SIGMA_R_RAD, self.rng)
+        return ClipArrays(t.id, t.user, t.label, x, t.y, t.rate_hz)

@@ -198,6 +198,34 @@ def test_remapped_batch_maps_targets_and_context_alike(data):
         _cfg(remap_p=-0.1)
 
 
+def test_hand_jitter_perturbs_targets_only(data):
+    from cchp.data import Normaliser, hand_noise
+
+    norm = Normaliser.fit(data.train)
+
+    def sampler(p: float) -> ContextSampler:
+        return ContextSampler(data.train, data.train, norm,
+                              SamplerConfig(batch_size=6, context_clips=2, noise_var=0.0, hand_jitter=p), seed=4)
+
+    plain, off, on = sampler(0.0).batch(), sampler(0.0).batch(noise=False), sampler(1.0).batch()
+    jitter_free = sampler(1.0).batch(noise=False)  # validation batches never get it
+    for k in plain:
+        torch.testing.assert_close(plain[k], off[k])
+        torch.testing.assert_close(plain[k], jitter_free[k])
+    # the same clips and twists; every target's features move, the context pool's do not
+    for k in ("y", "mask", "pool_feat", "pool_y", "pool_mask", "ctx_index"):
+        torch.testing.assert_close(plain[k], on[k])
+    moved = (plain["feat"] - on["feat"]).abs().amax(dim=(1, 2))
+    assert bool((moved > 0).all())
+    # the perturbation is rigid about the wrist: each frame's wrist-to-keypoint distances are kept
+    x = data.train[0].x
+    xn = hand_noise(x, 0.0, 0.025, np.random.default_rng(0))
+    np.testing.assert_allclose(np.linalg.norm(xn - xn[:, :1], axis=-1), np.linalg.norm(x - x[:, :1], axis=-1),
+                               atol=1e-5)
+    with pytest.raises(UsageError, match="hand_jitter"):
+        SamplerConfig(hand_jitter=1.5)
+
+
 def test_remap_trains_context_models_only(data, tmp_path):
     res = train(data, _cfg(max_steps=3, remap_p=1.0), tmp_path / "c.pt", show_progress=False)
     assert read(tmp_path / "c.pt")["meta"]["train"]["sampler"]["remap_p"] == 1.0 and res.steps == 3
