@@ -96,7 +96,7 @@ def _split(args: argparse.Namespace) -> int:
                "n_mis_motion": len(split.extra["mis_motion"]), "excluded_users": split.extra["excluded_users"]}
 
     def text(s: dict) -> str:
-        lines = [f"split {s['name']} (seed {s['seed']}): in-sample {', '.join(s['in_sample_users'])}; "
+        lines = [f"split {s['name']} (seed {s['seed']}): in-sample {', '.join(s['in_sample_users']) or '(none)'}; "
                  f"out-sample {', '.join(s['out_sample_users'])}",
                  f"train {s['n_train']} clips, test in-sample {s['n_test_in_sample']} "
                  f"({s['n_matching']} matching, {s['n_mis_motion']} mis-motion), "
@@ -330,11 +330,13 @@ def register(tree: CommandTree) -> None:
     p = tree.command("split", _split, group="datasets",
                      help="per-user train/test split as in the paper's appendix B (seeded)",
                      example="cchp datasets split data/synth15\n"
-                             "cchp datasets split data/synth15 --name s1 --seed 1 --in-sample 8 --out-sample 4")
+                             "cchp datasets split data/synth15 --name s1 --seed 1 --in-sample 8 --out-sample 4\n"
+                             "cchp datasets split data/lab --name new --in-sample 0 --out-sample 6")
     p.add_argument("dataset", metavar="DATASET", help="clip data set folder (with manifest.json)")
     p.add_argument("--name", default="paper", help="split name: written to DATASET/splits/NAME.json")
     p.add_argument("--seed", type=int, default=0, help="seed for the user draw and the clip split")
-    p.add_argument("--in-sample", type=int, default=10, help="number of in-sample users (default 10)")
+    p.add_argument("--in-sample", type=int, default=10, help="number of in-sample users (default 10; 0: every user new, to score "
+                                                                 "a model trained elsewhere with cchp eval)")
     p.add_argument("--out-sample", type=int, default=5, help="number of out-sample users (default 5)")
     p.add_argument("--include-rejected", action="store_true",
                    help="also use users that vetting rejected (default: excluded)")

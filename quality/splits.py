@@ -11,7 +11,9 @@
   once fill the two sides up to an even split. With the default 72-clip
   protocol, half of the 24 type-2 test clips have a motion that also appears
   in train.
-- Out-sample users: all their clips go to ``test_out_sample``.
+- Out-sample users: all their clips go to ``test_out_sample``. With no
+  in-sample user (``n_in_sample=0``) every user is new: ``cchp eval`` scores
+  such a split's New-user columns with a model trained on another data set.
 - ``stratify``: a field of the manifest's user records (``family`` for the
   synthetic users, or a lab's own, e.g. ``hand``); the out-sample users are
   then drawn in turn from each of its values (seeded), so every value gets a
@@ -48,8 +50,9 @@ class SplitConfig:
     def __post_init__(self) -> None:
         if not self.name or "/" in self.name or self.name.endswith(".json"):
             raise DataError(f"split name must be a plain name like 'paper', got {self.name!r}")
-        if self.n_in_sample < 1 or self.n_out_sample < 0:
-            raise DataError("need at least one in-sample user and a non-negative number of out-sample users")
+        if self.n_in_sample < 0 or self.n_out_sample < 0 or self.n_in_sample + self.n_out_sample < 1:
+            raise DataError("the user counts must be >= 0 and name at least one user (in-sample 0: a split of new "
+                            "users only, to score a model trained elsewhere)")
 
 
 def _halves(items: list[str], rng: random.Random, first_gets_extra: bool) -> tuple[list[str], list[str]]:

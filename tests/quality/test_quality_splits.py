@@ -66,6 +66,24 @@ def test_seeded_and_reproducible(ds15):
     assert (a.in_sample_users, a.train) != (c.in_sample_users, c.train)
 
 
+def test_a_split_of_new_users_only(ds15, tmp_path, capsys):
+    s = make_split(ds15, SplitConfig(name="new", n_in_sample=0, n_out_sample=15, include_rejected=True))
+    assert s.in_sample_users == () and s.train == () and s.test_in_sample == ()
+    assert len(s.out_sample_users) == 15 and set(s.test_out_sample) == set(ds15.ids)
+    assert s.extra["matching"] == [] and s.extra["mis_motion"] == []
+    for bad in ((-1, 3), (0, 0), (2, -1)):
+        with pytest.raises(DataError, match="at least one user"):
+            SplitConfig(n_in_sample=bad[0], n_out_sample=bad[1])
+    from cchp.cli import main
+
+    assert main(["datasets", "split", str(ds15.root), "--name", "new", "--in-sample", "0", "--out-sample", "4",
+                 "--include-rejected", "--dry-run"]) == 0
+    assert "in-sample (none); out-sample" in capsys.readouterr().out
+    assert main(["datasets", "split", str(ds15.root), "--in-sample", "0", "--out-sample", "0", "--dry-run"]) == 1
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "at least one user" in err[0]
+
+
 def test_rejected_users_excluded_unless_told(ds15):
     write_vetting(ds15, vet_dataset(ds15))
     s = make_split(ds15, SplitConfig(n_in_sample=9, n_out_sample=4))
@@ -110,7 +128,8 @@ def test_save_and_load_round_trip(ds15):
     assert back.train == s.train and back.extra["matching"] == s.extra["matching"]
 
 
-@pytest.mark.parametrize("kwargs", [{"name": "a/b"}, {"name": ""}, {"n_in_sample": 0}, {"n_out_sample": -1}])
+@pytest.mark.parametrize("kwargs", [{"name": "a/b"}, {"name": ""}, {"n_in_sample": -1}, {"n_out_sample": -1},
+                                    {"n_in_sample": 0, "n_out_sample": 0}])
 def test_split_config_rejects_bad_values(kwargs):
     with pytest.raises(DataError):
         SplitConfig(**kwargs)
