@@ -21,7 +21,7 @@ def _synth(args: argparse.Namespace) -> int:
     if args.processes is not None and args.processes < 1:
         raise UsageError("--processes must be at least 1")
     res = generate(args.out, n_users=args.users, clips_per_user=args.clips_per_user, seed=args.seed,
-                   families=_families(args.families),
+                   families=parse_families(args.families),
                    keep_truth=args.clips_out is not None, processes=args.processes,
                    viewer_topics=not args.no_viewer_topics, n_inconsistent=args.inconsistent, overwrite=args.overwrite)
     dataset = None if args.clips_out is None else write_truth_dataset(res, args.clips_out)
@@ -39,7 +39,7 @@ def _synth(args: argparse.Namespace) -> int:
     return 0
 
 
-def _families(text: str | None) -> tuple[str, ...] | None:
+def parse_families(text: str | None) -> tuple[str, ...] | None:
     """``--families``: names, comma-separated, or ``default`` / ``context`` / ``all`` -> a tuple (None: default)."""
     from cchp.core.errors import UsageError
     from collect import ALL_FAMILIES, CONTEXT_FAMILIES

@@ -55,7 +55,7 @@ from cchp.data import load_split_data
 from cchp.evaluate import EvalConfig, cases, errors, predict_cases
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from bench_floor import fail, generator_truth  # noqa: E402 (sibling scripts, not a package)
+from bench_floor import Generator, add_generator_args, fail, generator_of, generator_truth  # noqa: E402 (sibling scripts, not a package)
 from paired import paired_difference  # noqa: E402
 from user_ridge import at_strengths, best_strengths, cell, lab_users, user_clips, user_ridge  # noqa: E402
 
@@ -98,7 +98,7 @@ def paired_rows(clip_sums: dict, pairs: list, groups: dict, sizes: list, folds: 
     return out
 
 
-def style_truth(ds: ClipDataset, clips: list, seed: int | None, n_users: int) -> tuple[dict | None, dict, str]:
+def style_truth(ds: ClipDataset, clips: list, gen: Generator | None) -> tuple[dict | None, dict, str]:
     """The generator's truth where it exists: ({clip id: performed with the user's own mapping} or None,
     {user: family} (empty without), where it came from)."""
     entries = [ds.entries[c.id] for c in clips]
@@ -107,16 +107,14 @@ def style_truth(ds: ClipDataset, clips: list, seed: int | None, n_users: int) ->
         own = {c.id: bool(e["synthetic_own_style"]) for c, e in zip(clips, entries)}
         fams = {u: str(ds.users[u]["family"]) for u in users if "family" in ds.users.get(u, {})}
         return own, (fams if len(fams) == len(users) else {}), "the data set's own flags"
-    if seed is None:
+    if gen is None:
         hint = "; the users are synthetic: --seed re-runs the generator" if any(
             str(ds.users.get(u, {}).get("synthetic")).lower() == "true" for u in users) else ""
         return None, {}, f"none (every clip fitted and scored alike{hint})"
-    from collect.synth.users import sample_users
-
-    flags, cue = generator_truth(ds, clips, seed, n_users)
-    fams = {s.id: s.family for s in sample_users(n_users, seed)}
+    flags, cue = generator_truth(ds, clips, gen)
+    fams = {s.id: s.family for s in gen.users()}
     return {c.id: flags[c.user][cue[c.id]] for c in clips}, {u: fams[u] for u in users if u in fams}, \
-        f"the generator re-run (seed {seed}, {n_users} users)"
+        f"the generator re-run (seed {gen.seed}, {gen.n_users} users)"
 
 
 def in_sample_rows(data, models: dict, sizes: list, family: dict, max_targets: int | None,
@@ -163,8 +161,8 @@ def groups_of(users: list, family: dict) -> dict:
                                    for f in sorted({family[u] for u in users if u in family})}}
 
 
-def lab_reference(data, ds: ClipDataset, sizes: list, lambdas: list, repeats: int, folds: int, seed: int | None,
-                  n_users: int, n_lab: int) -> dict | None:
+def lab_reference(data, ds: ClipDataset, sizes: list, lambdas: list, repeats: int, folds: int,
+                  gen: Generator | None, n_lab: int) -> dict | None:
     """The lab ridge's strengths, chosen without the new users: per size and metric the best over up to
     ``n_lab`` in-sample users' own ridges (every clip of theirs fitted and scored alike), and the same ridges'
     Noisy / clean cells per family (the Noisy column's hand noise on the scored clips). None without
@@ -172,7 +170,7 @@ def lab_reference(data, ds: ClipDataset, sizes: list, lambdas: list, repeats: in
     pool = [*data.train, *data.test_in]
     if not pool or n_lab < 1:
         return None
-    _, family, _ = style_truth(ds, pool, seed, n_users)
+    _, family, _ = style_truth(ds, pool, gen)
     users = lab_users(sorted({c.user for c in pool}), family, n_lab)
     sums, _, noisy = ridge_sums({u: [c for c in pool if c.user == u] for u in users}, None, data.rate_hz, sizes,
                                 lambdas, repeats, folds, EvalConfig())
@@ -192,7 +190,7 @@ def size_label(s: int | None, folds: int) -> str:
 
 
 def measure(data, ds: ClipDataset, models: dict, sizes: list, lambdas: list, repeats: int, folds: int,
-            seed: int | None, n_users: int, in_sample: bool = False, max_targets: int | None = None,
+            gen: Generator | None, in_sample: bool = False, max_targets: int | None = None,
             n_lab: int = 9, in_sample_users: int | None = None, pairs: list | None = None) -> dict:
     """The comparison as a JSON-able dict (see :func:`report`): per group and size the models, the hindsight
     ridge (``ridge``) and, where the split has in-sample users, the lab ridge (``lab_ridge``, strengths from
@@ -200,10 +198,10 @@ def measure(data, ds: ClipDataset, models: dict, sizes: list, lambdas: list, rep
     (:func:`in_sample_rows`)."""
     if not data.test_out:
         raise DataError(f"split {data.split.name!r} has no out-sample (New-user) clips")
-    own, family, source = style_truth(ds, data.test_out, seed, n_users)
+    own, family, source = style_truth(ds, data.test_out, gen)
     by_user = {u: [c for c in data.test_out if c.user == u] for u in sorted({c.user for c in data.test_out})}
     ridge, fitted, _ = ridge_sums(by_user, own, data.rate_hz, sizes, lambdas, repeats, folds)
-    lab = lab_reference(data, ds, sizes, lambdas, repeats, folds, seed, n_users, n_lab)
+    lab = lab_reference(data, ds, sizes, lambdas, repeats, folds, gen, n_lab)
     alike = ridge if own is None or lab is None else ridge_sums(by_user, None, data.rate_hz, sizes, lambdas,
                                                                 repeats, folds)[0]
     biggest = max(len(c) for c in by_user.values())
@@ -235,7 +233,7 @@ def measure(data, ds: ClipDataset, models: dict, sizes: list, lambdas: list, rep
     if pairs:
         out["paired"] = paired_rows(clip_sums, pairs, groups_of(list(by_user), family), sizes, folds)
     if in_sample and data.test_in:
-        _, fam_in, _ = style_truth(ds, data.test_in, seed, n_users)
+        _, fam_in, _ = style_truth(ds, data.test_in, gen)
         out["in_sample"] = in_sample_rows(data, models, sizes, fam_in, max_targets, in_sample_users)
     return out
 
@@ -338,10 +336,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--split", default="paper", help="its split (the out-sample users are the new users)")
     ap.add_argument("--checkpoint", action="append", default=[],
                     help="a model (repeatable): ROW=PATH, PATH or a folder of <row>.pt files, as cchp eval")
-    ap.add_argument("--seed", type=int, default=None,
-                    help="the generator seed of `cchp datasets synth` recordings, to re-run the generator's truth "
-                         "(not needed for a data set that carries it, nor possible for recorded data)")
-    ap.add_argument("--users", type=int, default=15, help="the generator's --users (with --seed)")
+    add_generator_args(ap, seed_required=False)  # --seed re-runs the generator's truth (not needed for a data set
+    # that carries it, nor possible for recorded data); --users, --inconsistent and --families as it was run
     ap.add_argument("--sizes", default="6,12,24,32,all", help="context clip counts ('all': all clips but a fold)")
     ap.add_argument("--lambdas", default="0.3,1,3,10,30,100", help="ridge strengths to try (the best one is shown)")
     ap.add_argument("--repeats", type=int, default=6, help="random draws of the fitted clips per size and user")
@@ -368,7 +364,7 @@ def main(argv: list[str] | None = None) -> int:
         models = _models(args.checkpoint, args.threads)
         pairs = [_pair(p, models) for p in args.paired]
         res = measure(data, ClipDataset(args.dataset), models, sizes, lambdas, args.repeats, args.folds,
-                      args.seed, args.users, args.in_sample, args.max_targets, args.lab_users,
+                      generator_of(args), args.in_sample, args.max_targets, args.lab_users,
                       args.in_sample_users, pairs)
     except (DataError, UsageError) as e:
         return fail("bench_context", str(e))

@@ -35,28 +35,65 @@ groups left at the model's errors or at zero twist's.
 from __future__ import annotations
 
 import argparse
+import functools
 import re
 import sys
+from dataclasses import dataclass
 
 import numpy as np
 
 from annotate.dataset import ClipDataset
 from cchp.data import load_split_data
-from cchp.core.errors import DataError
+from cchp.core.errors import DataError, UsageError
 from cchp.evaluate import SETTINGS, EvalConfig, cases
 from collect.synth.generate import GeneratorConfig
 from collect.synth.motions import session_timeline
 from collect.synth.users import SimulatedUser, sample_users
 
 
-def own_mapping_cues(seed: int, n_users: int) -> dict[str, list[bool]]:
-    """Per user, per cue: performed with the user's own mapping (True) or improvised (False)."""
-    cfg = GeneratorConfig(n_users, 72, seed)
+@dataclass(frozen=True)
+class Generator:
+    """The `cchp datasets synth` arguments that made a data set's users: ``--seed``, ``--users``,
+    ``--inconsistent`` (None: its default) and ``--families`` (None: the default five)."""
+
+    seed: int
+    n_users: int = 15
+    n_inconsistent: int | None = None
+    families: tuple[str, ...] | None = None
+
+    def users(self) -> list:
+        return sample_users(self.n_users, self.seed, self.n_inconsistent, self.families)
+
+
+def add_generator_args(ap: argparse.ArgumentParser, seed_required: bool) -> None:
+    """The generator's arguments, as `cchp datasets synth` takes them (a derived data set records only the
+    seed's handler delays, which :func:`check_generator` compares)."""
+    ap.add_argument("--seed", type=int, required=seed_required, default=None,
+                    help="the generator seed the recordings were made with")
+    ap.add_argument("--users", type=int, default=15, help="the generator's --users")
+    ap.add_argument("--inconsistent", type=int, default=None, help="the generator's --inconsistent (default: its own)")
+    ap.add_argument("--families", default=None, help="the generator's --families (default: its own)")
+
+
+def generator_of(args: argparse.Namespace) -> Generator | None:
+    """The :class:`Generator` of parsed :func:`add_generator_args` arguments (None without ``--seed``)."""
+    from annotate.cli_synth import parse_families
+
+    if args.seed is None:
+        return None
+    return Generator(args.seed, args.users, args.inconsistent, parse_families(args.families))
+
+
+@functools.lru_cache(maxsize=4)
+def own_mapping_cues(gen: Generator) -> dict[str, list[bool]]:
+    """Per user, per cue: performed with the user's own mapping (True) or improvised (False); kept per
+    generator (bench_context asks for it for the new users, the lab's users and the in-sample users)."""
+    cfg = GeneratorConfig(gen.n_users, 72, gen.seed)
     tl = session_timeline(cfg.protocol(), rate_hz=cfg.sensing.fps)
     cut = [int(round(w.countdown_s * tl.rate_hz)) for w in tl.cues] + [len(tl.t)]
     out = {}
-    for spec in sample_users(n_users, seed):
-        hand = SimulatedUser(spec, seed=seed).perform(tl.t, tl.intent, list(zip(cut[:-1], cut[1:])))
+    for spec in gen.users():
+        hand = SimulatedUser(spec, seed=gen.seed).perform(tl.t, tl.intent, list(zip(cut[:-1], cut[1:])))
         out[spec.id] = [bool(v.own) for v in hand.variants]
     return out
 
@@ -77,17 +114,29 @@ def check_generator(users: dict, seed: int, n_users: int) -> None:
                         f"were made with")
 
 
-def generator_truth(ds: ClipDataset, clips: list, seed: int, n_users: int) -> tuple[dict, dict]:
+def check_families(users: dict, gen: Generator) -> None:
+    """Refuse a generator whose users' families differ from those the manifest's user facts name (a data set
+    made straight from the simulation records them; a derived one does not, so there only the flags say)."""
+    wrong = [(s.id, s.family, users[s.id]["family"]) for s in gen.users()
+             if "family" in users.get(s.id, {}) and users[s.id]["family"] != s.family]
+    if wrong:
+        u, said, has = wrong[0]
+        raise DataError(f"the generator's user {u} is {said} but the data set's is {has} ({len(wrong)} users differ): "
+                        f"pass the --families and --inconsistent the recordings were made with")
+
+
+def generator_truth(ds: ClipDataset, clips: list, gen: Generator) -> tuple[dict, dict]:
     """For ``clips`` of the synthetic data set ``ds``: (own-mapping flags per user and cue, as
     :func:`own_mapping_cues`; cue index per clip id); DataError, one line, where the clips are not
-    those of the generator's ``n_users`` users of ``seed``."""
-    if any(ds.users.get(c.user, {}).get("synthetic") != "true" for c in clips):
+    those of the generator's users."""
+    if any(str(ds.users.get(c.user, {}).get("synthetic")).lower() != "true" for c in clips):
         raise DataError(f"{ds.root} holds users that are not synthetic: this needs the generator's truth")
-    check_generator(ds.users, seed, n_users)
-    own = own_mapping_cues(seed, n_users)
+    check_generator(ds.users, gen.seed, gen.n_users)
+    check_families(ds.users, gen)
+    own = own_mapping_cues(gen)
     missing = sorted({c.user for c in clips} - set(own))
     if missing:
-        raise DataError(f"users {missing} are not in the generator's {n_users} users of seed {seed}")
+        raise DataError(f"users {missing} are not in the generator's {gen.n_users} users of seed {gen.seed}")
     cue = {c.id: int(ds.entries[c.id].get("source", {}).get("cue_index", -1)) for c in clips}
     if any(not 0 <= cue[c.id] < len(own[c.user]) for c in clips):
         raise DataError("some clips have no cue index within the generator's protocol (not `cchp datasets synth` "
@@ -151,8 +200,7 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("dataset", help="clip data set derived from `cchp datasets synth` recordings")
     ap.add_argument("--split", default="paper")
-    ap.add_argument("--seed", type=int, required=True, help="the generator seed the recordings were made with")
-    ap.add_argument("--users", type=int, default=15, help="the generator's --users")
+    add_generator_args(ap, seed_required=True)
     ap.add_argument("--context-clips", type=int, default=6)
     ap.add_argument("--target", type=float, default=2.11, help="total translational RMSE to reach (cm/s)")
     ap.add_argument("--checkpoint", help="also split this model's errors over the groups")
@@ -161,8 +209,8 @@ def main(argv: list[str] | None = None) -> int:
     try:
         data = load_split_data(args.dataset, args.split)
         own, cue = generator_truth(ClipDataset(args.dataset), data.train + data.test_in + data.test_out,
-                                   args.seed, args.users)
-    except DataError as e:
+                                   generator_of(args))
+    except (DataError, UsageError) as e:
         return fail("bench_floor", str(e))
     all_cases = cases(data, EvalConfig(context_clips=args.context_clips))
     print(f"{'setting':<11} {'targets':>7} {'improvised':>10} {'floor':>6} {'own error for':>14} "

@@ -70,6 +70,30 @@ def test_a_wrong_generator_seed_is_refused():
             check_generator(facts, seed, 15)
 
 
+def test_the_generator_families_must_be_those_of_the_data_set():
+    import argparse
+
+    from bench_floor import Generator, add_generator_args, check_families, generator_of
+
+    from cchp.core.errors import DataError, UsageError
+    from collect.synth.users import sample_users
+
+    made = sample_users(18, 11, 4, ("remap", "cross", "mimic"))  # `synth --users 18 --seed 11 --inconsistent 4 ...`
+    facts = {s.id: {"family": s.family} for s in made}
+    ap = argparse.ArgumentParser()
+    add_generator_args(ap, seed_required=False)
+    gen = generator_of(ap.parse_args("--seed 11 --users 18 --inconsistent 4 --families remap,cross,mimic".split()))
+    assert gen == Generator(11, 18, 4, ("remap", "cross", "mimic"))
+    assert [s.family for s in gen.users()] == [s.family for s in made]
+    check_families(facts, gen)
+    check_families({u: {} for u in facts}, Generator(11, 18))  # a derived set names no family: only the flags say
+    with pytest.raises(DataError, match="--families and --inconsistent"):
+        check_families(facts, Generator(11, 18))  # the default five: the wrong users, refused
+    assert generator_of(ap.parse_args([])) is None
+    with pytest.raises(UsageError, match="--families"):
+        generator_of(ap.parse_args("--seed 1 --families remap,nope".split()))
+
+
 def _toy():
     spec = importlib.util.spec_from_file_location("bench_ctx_toy_clips", Path(__file__).resolve().parents[1] / "cchp"
                                                   / "toy_clips.py")
