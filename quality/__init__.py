@@ -9,8 +9,8 @@ What other stages may use (loaded on first use, so that ``import quality.cli`` s
 - :class:`SplitConfig`, :func:`make_split` (``quality.splits``)
 - :func:`new_user_protocol`, :func:`run_new_user`, :func:`load_context`, :class:`SimulatedSource`,
   :class:`RecordingSource`, :class:`ContextConfig` (``quality.context``)
-- the one-sitting flow of ``context new-user --live``: :func:`run_live` (``quality.live_run``),
-  :class:`LiveNewUser`, :class:`LiveConfig` (``quality.live_session``), :class:`NewUserPage` (``quality.cue_page``)
+- the one-sitting flow of ``context new-user --live``: :func:`run_sitting` (``quality.live_run``),
+  :class:`LiveNewUser`, :class:`SittingConfig` (``quality.live_session``), :class:`NewUserPage` (``quality.cue_page``)
 """
 
 from cchp.core.public import lazy_getattr
@@ -23,7 +23,7 @@ _PUBLIC = {
     "SplitConfig": "quality.splits", "make_split": "quality.splits",
     "new_user_protocol": "quality.context", "run_new_user": "quality.context", "load_context": "quality.context",
     "SimulatedSource": "quality.context", "RecordingSource": "quality.context", "ContextConfig": "quality.context",
-    "run_live": "quality.live_run", "LiveNewUser": "quality.live_session", "LiveConfig": "quality.live_session",
+    "run_sitting": "quality.live_run", "LiveNewUser": "quality.live_session", "SittingConfig": "quality.live_session",
     "NewUserPage": "quality.cue_page",
 }
 

@@ -209,8 +209,8 @@ def _new_user_live(args: argparse.Namespace, protocol, started: float) -> int:
     from cchp.core.console import emit, json_event, log
     from collect import RecorderConfig, status_printer, stop_on_signals
     from quality.context import new_user_protocol
-    from quality.live_run import SESSION_MCAP, check_live_out, no_context, run_live
-    from quality.live_session import LiveConfig
+    from quality.live_run import SESSION_MCAP, check_live_out, no_context, run_sitting
+    from quality.live_session import SittingConfig
 
     if args.recording:
         raise UsageError("--live records the session itself: drop --recording (or drop --live to read one)")
@@ -237,11 +237,11 @@ def _new_user_live(args: argparse.Namespace, protocol, started: float) -> int:
         with lock:  # one writer at a time on stdout: the vetting thread's events come from another thread
             printer(st)
 
-    cfg = LiveConfig(budget_s=args.budget_s, max_attempts=args.max_attempts, vet=_vet_config(args))
+    cfg = SittingConfig(budget_s=args.budget_s, max_attempts=args.max_attempts, vet=_vet_config(args))
     rec_cfg = RecorderConfig(user, args.handler, synthetic=bool(args.simulate))
     with stop_on_signals("the session (the context is written from the clips that passed)") as stop, \
             foxglove_from_args(args) as tap:
-        result = run_live(rig, protocol, user, out, recording, rec_cfg, cfg, event, status, stop,
+        result = run_sitting(rig, protocol, user, out, recording, rec_cfg, cfg, event, status, stop,
                           None if args.no_page else (args.host, args.port), started, speed,
                           log=log if not args.json else (lambda s: None), tap=tap)
     if args.json:
@@ -335,8 +335,9 @@ def register(tree: CommandTree) -> None:
     p.add_argument("dataset", metavar="DATASET", help="clip data set folder (with manifest.json)")
     p.add_argument("--name", default="paper", help="split name: written to DATASET/splits/NAME.json")
     p.add_argument("--seed", type=int, default=0, help="seed for the user draw and the clip split")
-    p.add_argument("--in-sample", type=int, default=10, help="number of in-sample users (default 10; 0: every user new, to score "
-                                                                 "a model trained elsewhere with cchp eval)")
+    p.add_argument("--in-sample", type=int, default=10,
+                   help="number of in-sample users (default 10; 0: every user new, to score a model trained "
+                        "elsewhere with cchp eval)")
     p.add_argument("--out-sample", type=int, default=5, help="number of out-sample users (default 5)")
     p.add_argument("--include-rejected", action="store_true",
                    help="also use users that vetting rejected (default: excluded)")

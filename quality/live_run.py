@@ -1,7 +1,7 @@
 """One live new-user sitting wired together: rig -> recorder (one MCAP) -> :class:`LiveNewUser` -> cue page,
 status line, ``--json`` events, the context data set and ``summary.json``.
 
-:func:`run_live` is what ``cchp context new-user --live`` runs, with cameras or with the simulated rig
+:func:`run_sitting` is what ``cchp context new-user --live`` runs, with cameras or with the simulated rig
 (:func:`collect.synth.live_rig.simulated_rig`, whose user is told every cue event). Output:
 ``out/`` the context data set (manifest.json, clips/, vetting.json, protocol.json, redo-protocol.json when
 clips are still to redo), ``out/summary.json``, and the raw session MCAP (``out/session.mcap`` unless
@@ -21,7 +21,7 @@ from cchp.core.files import atomic_write_json
 from collect import CueScheduler, RecorderConfig, record
 from collect.protocol import Protocol
 from quality.cue_page import NewUserPage, clock_text
-from quality.live_session import LiveConfig, LiveNewUser
+from quality.live_session import LiveNewUser, SittingConfig
 
 SESSION_MCAP = "session.mcap"
 SUMMARY = "summary.json"
@@ -75,11 +75,11 @@ class LiveStatus:
                 f"redo {self.to_redo} waiting {self.waiting} | left {left}")
 
 
-def run_live(rig, protocol: Protocol, user: str, out: Path, recording: Path, recorder: RecorderConfig,
-             cfg: LiveConfig = LiveConfig(), events: Callable[[str, dict], None] = lambda n, f: None,
-             status: Callable[[object], None] | None = None, stop: threading.Event | None = None,
-             page: tuple[str, int] | None = None, started: float | None = None, speed: float = 1.0,
-             log: Callable[[str], None] = lambda s: None, tap=None) -> dict:
+def run_sitting(rig, protocol: Protocol, user: str, out: Path, recording: Path, recorder: RecorderConfig,
+                cfg: SittingConfig = SittingConfig(), events: Callable[[str, dict], None] = lambda n, f: None,
+                status: Callable[[object], None] | None = None, stop: threading.Event | None = None,
+                page: tuple[str, int] | None = None, started: float | None = None, speed: float = 1.0,
+                log: Callable[[str], None] = lambda s: None, tap=None) -> dict:
     """Run one sitting on ``rig`` (a :class:`collect.cli_rig.Rig`, or a simulated one whose ``user`` is told
     the cues) into ``out`` and ``recording``; ``page``: (host, port) of the cue page, None for none;
     ``status(LiveStatus)`` every status tick;

@@ -15,7 +15,7 @@ its live consumer (:class:`LiveNewUser`):
 - a clip to redo is cued again at the end of the running schedule (a redo cue, numbered on after the
   protocol's cues), one motion at a time, while the budget lasts; the new clip replaces the old one.
 
-The budget (``LiveConfig.budget_s``, 300 s) counts session time from the command's start: a redo cue is
+The budget (``SittingConfig.budget_s``, 300 s) counts session time from the command's start: a redo cue is
 scheduled only when its rest ends ``tail_s + finish_s`` before the budget runs out. At the end (the
 schedule done, ``stop`` set by Ctrl-C, or a camera ended) the context data set is written from the clips
 kept (:func:`quality.context.write_context`), clips still to redo are listed in ``redo-protocol.json``,
@@ -46,7 +46,7 @@ VERDICTS = ("pending", "waiting", "kept", "redo", "rejected")
 
 
 @dataclass(frozen=True)
-class LiveConfig:
+class SittingConfig:
     """budget_s: the sitting (s of session time from the command's start); finish_s: kept free at the end
     for the last vetting and writing the context; tail_s: the recorder's tail after the last cue;
     max_attempts: performances of one cue at most (the first and its redos)."""
@@ -133,7 +133,7 @@ class LiveNewUser:
     Call :meth:`on_cue` and :meth:`on_pair` from the recorder, then :meth:`finish` once it returned.
     """
 
-    def __init__(self, protocol: Protocol, user: str, schedule: CueScheduler, cfg: LiveConfig = LiveConfig(),
+    def __init__(self, protocol: Protocol, user: str, schedule: CueScheduler, cfg: SittingConfig = SittingConfig(),
                  events: Callable[[str, dict], None] = lambda name, fields: None, page=None,
                  started: float | None = None) -> None:
         if schedule.protocol is not protocol:

@@ -17,7 +17,7 @@ from collect.cue_display import CueScheduler
 from collect.protocol import CueSpec, Protocol
 from collect.recorder import PairResult
 from quality.context import load_context
-from quality.live_session import LiveConfig, LiveNewUser
+from quality.live_session import LiveNewUser, SittingConfig
 
 T0 = 1_800_000_000 * 10**9
 STEP = 33_333_333
@@ -70,7 +70,7 @@ def _flow(budget_s=60.0, **kw):
     p = _protocol()
     sched = CueScheduler(p, lead_in_s=1.0)
     events = []
-    flow = LiveNewUser(p, "NEW01", sched, LiveConfig(budget_s=budget_s, **kw), lambda n, f: events.append((n, f)),
+    flow = LiveNewUser(p, "NEW01", sched, SittingConfig(budget_s=budget_s, **kw), lambda n, f: events.append((n, f)),
                        started=0.0)
     flow.startup_s = 0.0  # the session clock starts at the first pair (no command start-up here)
     return p, sched, flow, events
@@ -154,6 +154,6 @@ def test_config_is_checked():
     from cchp.core.errors import DataError
 
     with pytest.raises(DataError):
-        LiveConfig(max_attempts=0)
+        SittingConfig(max_attempts=0)
     with pytest.raises(DataError):
-        LiveConfig(budget_s=0)
+        SittingConfig(budget_s=0)
