@@ -22,6 +22,7 @@ from collections.abc import Sequence
 
 from cchp.core.commands import CommandTree, HelpFormatter
 from cchp.core.errors import CchpError
+from cchp.core.public import software_version
 
 #: Stage CLI modules, in the order their groups appear in ``cchp --help``.
 _STAGE_MODULES: tuple[str, ...] = (
@@ -55,7 +56,7 @@ def build_parser() -> argparse.ArgumentParser:
                     "robot handling policies (CCHP).",
         epilog="example:\n  cchp demo --quick --out demo-out\n  cchp collect info rec.mcap --json")
     parser.add_argument("--debug", action="store_true", help="show a traceback on errors")
-    parser.add_argument("--version", action="version", version=f"%(prog)s {_version()}")
+    parser.add_argument("--version", action="version", version=f"%(prog)s {software_version()}")
     tree = CommandTree(parser, _GROUP_HELP)
     for module in _STAGE_MODULES:
         importlib.import_module(module).register(tree)
@@ -93,15 +94,6 @@ def _reference(parser: argparse.ArgumentParser) -> str:
 
     walk(parser, ())
     return "\n".join(parts) + "\n"
-
-
-def _version() -> str:
-    from importlib.metadata import PackageNotFoundError, version
-
-    try:
-        return version("cobot-handling")
-    except PackageNotFoundError:
-        return "0+unknown"
 
 
 def _silence_stdout() -> None:

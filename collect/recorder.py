@@ -177,10 +177,11 @@ def _jpeg(image: np.ndarray, quality: int) -> bytes:
 
 
 def session_metadata(cfg: RecorderConfig, protocol: Protocol | None, sources, recording_id: str) -> dict:
-    from collect.recording import _software_version, _utc_now
+    from cchp.core.public import software_version
+    from collect.recording import _utc_now
 
     return {"session": {"user_id": str(cfg.user_id), "handler_id": str(cfg.handler_id),
-                        "protocol": protocol.name if protocol else "", "software_version": _software_version(),
+                        "protocol": protocol.name if protocol else "", "software_version": software_version(),
                         "camera_serials": ",".join(s.serial or s.name for s in sources),
                         "synthetic": "true" if cfg.synthetic else "false", "recording_id": recording_id,
                         "started_utc": _utc_now()}}

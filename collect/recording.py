@@ -32,6 +32,7 @@ from pathlib import Path
 from typing import Any
 
 from cchp.core.errors import DataError
+from cchp.core.public import software_version
 from collect import schemas as _schemas
 from collect.geometry import Calibration
 from collect.mcap_parse import (
@@ -86,15 +87,6 @@ __all__ = [
 ]
 
 
-def _software_version() -> str:
-    from importlib.metadata import PackageNotFoundError, version
-
-    try:
-        return version("cobot-handling")
-    except PackageNotFoundError:
-        return "0+unknown"
-
-
 @dataclass(frozen=True)
 class WriterConfig:
     """Chunking of a :class:`RecordingWriter`: close a chunk at ``chunk_size`` bytes (uncompressed)
@@ -144,7 +136,7 @@ class RecordingWriter:
                                  "name") from e
         except OSError as e:
             raise RecordingError(f"cannot create recording {self.path}: {e.strerror}") from e
-        self._mcap = McapStream(self._file, library=f"cobot-handling/{_software_version()}")
+        self._mcap = McapStream(self._file, library=f"cobot-handling/{software_version()}")
         self._schema_ids: dict[str, int] = {}
         self._channels: dict[str, tuple[int, str]] = {}
         self._sequence: dict[int, int] = {}

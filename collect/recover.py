@@ -30,6 +30,7 @@ from pathlib import Path
 from typing import Any
 
 from cchp.core.files import atomic_open
+from cchp.core.public import software_version
 from collect import recording as R
 from collect.recording import RecordingError
 from collect.recover_chunk import chunk_records, looks_like_chunk, read_chunk
@@ -384,7 +385,7 @@ def _write(st: _State, rep: RecoveryReport, out: Path, src: Path) -> None:
     with atomic_open(out) as f:
         w = Writer(f, chunk_size=1 << 20, compression=CompressionType.ZSTD, enable_crcs=True,
                    enable_data_crcs=True)
-        w.start(profile=st.profile, library=f"cobot-handling/{R._software_version()} recover")
+        w.start(profile=st.profile, library=f"cobot-handling/{software_version()} recover")
         schema_ids = {sid: w.register_schema(s.name, s.encoding, s.data) for sid, s in st.schemas.items()}
         channel_ids: dict[int, int] = {}
         for cid, c in st.channels.items():

@@ -117,6 +117,7 @@ def main() -> int:
     from annotate.dataset import ClipDataset
     from cchp.checkpoint.release import INDEX, RELEASE_DIR, file_sha256
     from cchp.core.files import atomic_write_json
+    from cchp.core.public import software_version
 
     RELEASE_DIR.mkdir(parents=True, exist_ok=True)
     walls = {}
@@ -135,7 +136,7 @@ def main() -> int:
     doc = {"format": "cchp.release", "version": 1,
            "names": {"default": "cchp", **{f"{r}-default": r for r in ROWS}, "released": "(the folder)"},
            "dataset": {"generator": args.synth, "split": args.split, "manifest_clips": len(ds),
-                       "users": ds.user_ids(), "software": _version()},
+                       "users": ds.user_ids(), "software": software_version()},
            "machine": {"platform": platform.platform(), "cpus": os.cpu_count(), "load": args.load},
            "models": models,
            "subset": {"path": str(SUBSET.relative_to(ROOT)), "split": "release", **subset,
@@ -145,12 +146,6 @@ def main() -> int:
     atomic_write_json(RELEASE_DIR / INDEX, doc)
     print(f"wrote {RELEASE_DIR} ({', '.join(ROWS)}) and {SUBSET}")
     return 0
-
-
-def _version() -> str:
-    from importlib.metadata import version
-
-    return version("cobot-handling")
 
 
 if __name__ == "__main__":

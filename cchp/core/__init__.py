@@ -8,7 +8,8 @@
 - :mod:`cchp.core.files`: :func:`read_json`, :func:`atomic_open`, :func:`atomic_write_bytes`,
   :func:`atomic_write_json`;
 - :mod:`cchp.core.so3`: rotation vectors, matrices and quaternions (one module for the whole toolkit);
-- :mod:`cchp.core.public`: :func:`lazy_getattr`, the one style of every package's ``__init__``;
+- :mod:`cchp.core.public`: :func:`lazy_getattr`, the one style of every package's ``__init__``, and
+  :func:`software_version`, the installed toolkit's version;
 - :mod:`cchp.core.workers`: :func:`die_with_parent`, so that worker processes end with their parent.
 
 The layers (core < collect < annotate < quality < the model side < the command line) are checked by
@@ -22,6 +23,7 @@ _PUBLIC = {
     "UsageError": "cchp.core.errors", "CommandTree": "cchp.core.commands", "lazy_getattr": "cchp.core.public",
     "atomic_open": "cchp.core.files", "atomic_write_bytes": "cchp.core.files", "atomic_write_json": "cchp.core.files",
     "read_json": "cchp.core.files", "so3": "cchp.core.so3", "die_with_parent": "cchp.core.workers",
+    "software_version": "cchp.core.public",
 }
 __all__ = sorted(_PUBLIC)
 __getattr__ = lazy_getattr(__name__, _PUBLIC)

@@ -32,3 +32,14 @@ def lazy_getattr(package: str, public: Mapping[str, str]) -> Callable[[str], Any
         return module if public[name] == f"{package}.{name}" else getattr(module, name)
 
     return __getattr__
+
+
+def software_version() -> str:
+    """The installed toolkit's version (``cobot-handling`` in pyproject.toml), ``0+unknown`` when it is run
+    from a tree that was never installed; recordings, checkpoints and releases record it."""
+    from importlib.metadata import PackageNotFoundError, version
+
+    try:
+        return version("cobot-handling")
+    except PackageNotFoundError:
+        return "0+unknown"

@@ -28,10 +28,10 @@ from pathlib import Path
 import numpy as np
 
 from collect import messages as msg
-from collect import recording as _recording
 from collect import topics
 from collect.cue_display import cue_schedule
 from collect.recording import RecordingWriter
+from cchp.core.public import software_version
 from cchp.core.so3 import from_matrix
 from collect.synth import encode as enc
 from collect.synth.session import Session
@@ -59,7 +59,7 @@ def session_metadata(s: Session, recording_id: str, generator: dict[str, str]) -
     """The ``session`` and ``synthetic`` metadata records of a synthetic recording."""
     serials = ",".join(c.serial for c in s.calibration.cameras)
     session = {"user_id": s.user.id, "handler_id": f"H-{s.user.id}", "protocol": s.protocol.name,
-               "software_version": _recording._software_version(), "camera_serials": serials,
+               "software_version": software_version(), "camera_serials": serials,
                "synthetic": "true", "recording_id": recording_id, "started_utc": _utc(s.t0_ns)}
     synthetic = dict(generator)
     synthetic |= {"user": json.dumps(s.user.params(), sort_keys=True),
