@@ -55,7 +55,8 @@ from cchp.data import load_split_data
 from cchp.evaluate import EvalConfig, cases, errors, predict_cases
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from bench_floor import Generator, add_generator_args, fail, generator_of, generator_truth  # noqa: E402 (sibling scripts, not a package)
+from bench_floor import (Generator, add_generator_args, fail, generator_of,  # noqa: E402 (sibling scripts,
+                         generator_truth)  # not a package)
 from paired import paired_difference  # noqa: E402
 from user_ridge import at_strengths, best_strengths, cell, lab_users, user_clips, user_ridge  # noqa: E402
 

@@ -12,6 +12,8 @@
   for the contexts.
 - :func:`random_remap`: a signed permutation of the twist axes, or an orthogonal map that mixes them
   (training's remapping, :class:`cchp.training.ContextSampler`).
+- :func:`hand_noise`: Table I's Noisy perturbation of a hand (``cchp eval`` and, with
+  ``sampler.hand_jitter``, training).
 
 The training sampler itself is :class:`cchp.training.ContextSampler`.
 """

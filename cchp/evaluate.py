@@ -58,7 +58,8 @@ class EvalConfig:
     context_clips: int = setting(CONTEXT_CLIPS, "clips in each target's context (the paper's Table I protocol)",
                                  flag="--context-clips")
     sigma_t_m: float = setting(NOISY_SIGMA_T_M, "noisy setting: translation noise per axis and frame (m)")
-    sigma_r_rad: float = setting(NOISY_SIGMA_R_RAD, "noisy setting: rotation noise about the wrist per axis and frame (rad)")
+    sigma_r_rad: float = setting(NOISY_SIGMA_R_RAD,
+                                 "noisy setting: rotation noise about the wrist per axis and frame (rad)")
     long_context_clips: int | None = setting(FIVE_MINUTE_CLIPS, "clips in each New-user context of the second "
                                              "New-user column (the five-minute context; null: no second column)",
                                              flag="--long-context-clips")

@@ -36,7 +36,7 @@ def lazy_getattr(package: str, public: Mapping[str, str]) -> Callable[[str], Any
 
 def software_version() -> str:
     """The installed toolkit's version (``cobot-handling`` in pyproject.toml), ``0+unknown`` when it is run
-    from a tree that was never installed; recordings, checkpoints and releases record it."""
+    from a tree that was never installed; recordings, ``cchp --version`` and the release record it."""
     from importlib.metadata import PackageNotFoundError, version
 
     try:

@@ -17,7 +17,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from cchp.contract import CONTEXT_CLIPS
+from cchp.contract import CONTEXT_CLIPS, NOISY_SIGMA_R_RAD, NOISY_SIGMA_T_M
 from cchp.core.errors import CchpError, UsageError
 from cchp.data import REMAP_KINDS
 from cchp.model.registry import ARCHITECTURES, ROWS, model_spec
@@ -55,9 +55,9 @@ class SamplerConfig:
                                       "rotation), orthogonal (any 6 x 6 orthogonal map, mixing the two) or mixed "
                                       "(either, half the time each; cchp.data.random_remap)")
     hand_jitter: float = setting(0.0, "probability a training target's hand gets Table I's Noisy perturbation "
-                                      "(per frame a turn about the wrist, sigma 0.025 rad, and a shift, sigma 5 mm; "
-                                      "cchp.data.hand_noise); its context stays clean, as in Noisy (0: the paper's "
-                                      "training; docs/model.md)")
+                                      f"(per frame a turn about the wrist, sigma {NOISY_SIGMA_R_RAD} rad, and a shift, "
+                                      f"sigma {NOISY_SIGMA_T_M * 1000:g} mm; cchp.data.hand_noise); its context stays "
+                                      "clean, as in Noisy (0: the paper's training; docs/model.md)")
 
     def __post_init__(self) -> None:
         for name in ("p_match", "remap_p", "hand_jitter"):
