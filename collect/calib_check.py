@@ -8,7 +8,8 @@ coefficients within :data:`MAX_RADIAL` / :data:`MAX_TANGENTIAL` and, out to the
 image corners, a radial factor ``1 + k1 r^2 + k2 r^4 + k3 r^6`` within
 :data:`RADIAL_FACTOR` that grows monotonically with ``r`` (the model can be
 inverted); ``R`` a rotation (orthonormal to 1e-6, determinant +1) and ``t``
-finite. Handedness: a camera frame is right-handed (x right, y down, z forward)
+finite, with the camera centre ``-R^T t`` within :data:`MAX_CAMERA_DISTANCE_M`
+of the world origin. Handedness: a camera frame is right-handed (x right, y down, z forward)
 when ``det R = +1`` and both focal lengths are positive; a reflection or a
 negative focal length mirrors the camera and is refused.
 
@@ -28,6 +29,9 @@ MAX_RADIAL = 50.0
 MAX_TANGENTIAL = 0.5
 RADIAL_FACTOR = (0.25, 4.0)
 MIN_BASELINE_M = 0.01
+#: a camera centre farther than this from the world origin (the board on the table) [m] sees no hand at the
+#: table (whose keypoints lie within ``annotate.dataset.MAX_ABS_COORD_M``): a unit slip, or a broken fit
+MAX_CAMERA_DISTANCE_M = 10.0
 
 
 def check_intrinsics(name: str, width: int, height: int, K: np.ndarray) -> None:
@@ -67,13 +71,18 @@ def check_distortion(name: str, width: int, height: int, K: np.ndarray, dist: np
 
 
 def check_pose(name: str, R: np.ndarray, t: np.ndarray) -> None:
-    """``R`` (3, 3), ``t`` (3,) world -> camera: a proper rotation and a finite translation."""
+    """``R`` (3, 3), ``t`` (3,) world -> camera [m]: a proper rotation, and a translation that puts the camera
+    centre within :data:`MAX_CAMERA_DISTANCE_M` of the world origin."""
     if not np.allclose(R @ R.T, np.eye(3), atol=1e-6):
         raise DataError(f"camera {name} R: not orthonormal (R R^T differs from I by "
                         f"{np.abs(R @ R.T - np.eye(3)).max():.2g}); R must be a rotation world -> camera")
     if np.linalg.det(R) < 0:
         raise DataError(f"camera {name} R: determinant -1, a reflection: the camera frame would be left-handed "
                         f"(x right, y down, z forward needs determinant +1)")
+    far = float(np.linalg.norm(R.T @ t))
+    if not far <= MAX_CAMERA_DISTANCE_M:
+        raise DataError(f"camera {name} t: puts the camera {far:.3g} m from the world origin (the board on the table; "
+                        f"at most {MAX_CAMERA_DISTANCE_M:g} m): t is in metres, world -> camera")
 
 
 def check_camera(name: str, width: int, height: int, K: np.ndarray, dist: np.ndarray, R: np.ndarray,

@@ -63,7 +63,9 @@ BAD = [("K all zeros", _zero_k, "K: must be"),
        ("R a reflection", _reflect, "R: determinant -1"),
        ("t not finite", _set("0.t.2", float("nan")), "t: must be a finite"),
        ("zero baseline", _same_place, "0.0 mm apart"),
-       ("zero image size", _set("1.width", 0), "width/height")]
+       ("zero image size", _set("1.width", 0), "width/height"),
+       ("camera 1e30 m away", _set("0.t.0", 1e30), "t: puts the camera 1e+30 m from the world origin"),
+       ("t in millimetres", lambda d: _cam(d, 1).update(t=[v * 1000 for v in _cam(d, 1)["t"]]), "at most 10 m")]
 
 
 def _write(tmp_path, edit):
@@ -106,7 +108,8 @@ def _hash(paths):
     return [hashlib.sha256(p.read_bytes()).hexdigest() for p in paths]
 
 
-@pytest.mark.parametrize("what, edit, words", [BAD[0], BAD[2], BAD[5], BAD[10]], ids=["K0", "fneg", "dist", "base"])
+@pytest.mark.parametrize("what, edit, words", [BAD[0], BAD[2], BAD[5], BAD[10], BAD[12]],
+                         ids=["K0", "fneg", "dist", "base", "far"])
 def test_record_refuses_before_doing_anything(videos, tmp_path, what, edit, words):
     calib = _write(tmp_path, edit)
     inputs = [calib, *videos]
