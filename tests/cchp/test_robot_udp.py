@@ -10,10 +10,11 @@ import subprocess
 import sys
 import threading
 import time
+import zlib
 
 import pytest
 
-from cchp.robot.datagram import SIZE, TwistDatagram, decode, encode
+from cchp.robot.datagram import SIZE, BadDatagram, TwistDatagram, decode, encode
 from cchp.robot.udp import TwistReceiver, TwistSender, parse_udp_url
 
 MOVE = (0.05, 0.0, -0.02, 0.0, 0.1, 0.0)
@@ -40,36 +41,65 @@ class Arm:
 
 
 def test_the_datagram_is_64_bytes_little_endian_and_round_trips():
-    d = TwistDatagram(7, 1_700_000_000_123_456_789, 1_700_000_000_200_000_000, MOVE, frozenset({"limited"}), 0.1)
+    d = TwistDatagram(7, 1_700_000_000_123_456_789, 1_700_000_000_200_000_000, MOVE, frozenset({"limited"}), 0.1,
+                      session=0xDEADBEEF)
     raw = encode(d)
-    assert len(raw) == SIZE == 64 and raw[:4] == b"CCHP" and raw[4] == 1 and raw[5] == 1 << 4
-    assert struct.unpack_from("<I", raw, 8)[0] == 7 and struct.unpack_from("<q", raw, 16)[0] == d.capture_ns
+    assert len(raw) == SIZE == 64 and raw[:4] == b"CCHP" and raw[4] == 2 and raw[5] == 1 << 4
+    assert struct.unpack_from("<I", raw, 8)[0] == 7 and struct.unpack_from("<I", raw, 12)[0] == 0xDEADBEEF
+    assert struct.unpack_from("<q", raw, 16)[0] == d.capture_ns and struct.unpack_from("<I", raw, 56)[0] == 100_000
+    assert struct.unpack_from("<I", raw, 60)[0] == zlib.crc32(raw[:60])
     back = decode(raw)
-    assert back.seq == 7 and back.flags == {"limited"} and back.max_age_s == 0.1
+    assert back.seq == 7 and back.flags == {"limited"} and back.max_age_s == 0.1 and back.session == 0xDEADBEEF
     assert back.twist == pytest.approx(MOVE, abs=1e-7)
 
 
-@pytest.mark.parametrize("damage", ["short", "magic", "version", "nan", "stop_moving", "age"])
-def test_malformed_datagrams_are_ignored(damage):
+def _recrc(raw: bytearray) -> bytes:
+    struct.pack_into("<I", raw, 60, zlib.crc32(bytes(raw[:60])))
+    return bytes(raw)
+
+
+@pytest.mark.parametrize("damage, reason", [
+    ("short", "size"), ("long", "size"), ("magic", "magic"), ("version1", "version"), ("flip", "checksum"),
+    ("sign", "checksum"), ("reserved", "reserved"), ("flags", "flags"), ("session0", "session"),
+    ("nan", "not_finite"), ("stop_moving", "stop_moving"), ("age0", "max_age")])
+def test_malformed_datagrams_are_refused_with_their_reason(damage, reason):
     raw = bytearray(encode(TwistDatagram(1, 0, 0, MOVE)))
     if damage == "short":
         raw = raw[:-1]
+    elif damage == "long":
+        raw += b"\0"
     elif damage == "magic":
         raw[0:4] = b"XXXX"
-    elif damage == "version":
-        raw[4] = 2
-    elif damage == "nan":
-        struct.pack_into("<f", raw, 32, math.nan)
-    elif damage == "stop_moving":
-        raw[5] = 1
-    elif damage == "age":
-        struct.pack_into("<d", raw, 56, -1.0)
-    assert decode(bytes(raw)) is None
+    elif damage == "version1":
+        raw[4] = 1
+    elif damage == "flip":
+        raw[33] ^= 0x10
+    elif damage == "sign":  # vx 0.05 -> -0.05: what a bit flip did to a version 1 datagram
+        raw[35] ^= 0x80
+    else:  # well-formed checksums over bad content (a sender's bug)
+        if damage == "reserved":
+            raw[6] = 1
+        elif damage == "flags":
+            raw[5] = 0x80
+        elif damage == "session0":
+            struct.pack_into("<I", raw, 12, 0)
+        elif damage == "nan":
+            struct.pack_into("<f", raw, 32, math.nan)
+        elif damage == "stop_moving":
+            raw[5] = 1
+        elif damage == "age0":
+            struct.pack_into("<I", raw, 56, 0)
+        raw = bytearray(_recrc(raw))
+    with pytest.raises(BadDatagram) as e:
+        decode(bytes(raw))
+    assert e.value.reason == reason
 
 
 def test_encode_refuses_what_must_never_be_sent():
     for bad in (TwistDatagram(0, 0, 0, (math.nan,) * 6), TwistDatagram(0, 0, 0, MOVE, frozenset({"stop"})),
-                TwistDatagram(0, 0, 0, MOVE, frozenset({"jump"}))):
+                TwistDatagram(0, 0, 0, MOVE, frozenset({"jump"})), TwistDatagram(0, 0, 0, MOVE, max_age_s=1e9),
+                TwistDatagram(0, 0, 0, MOVE, max_age_s=0.0), TwistDatagram(0, 0, 0, MOVE, session=0),
+                TwistDatagram(0, 0, 0, (1e39, 0, 0, 0, 0, 0))):
         with pytest.raises(ValueError):
             encode(bad)
 
@@ -102,7 +132,7 @@ def test_garbage_and_stale_datagrams_do_not_keep_the_arm_moving():
     with TwistReceiver(arm) as rx, TwistSender("127.0.0.1", rx.port) as tx:
         tx.send(MOVE, time.time_ns())
         tx.send(MOVE, time.time_ns())
-        old = encode(TwistDatagram(0, 0, 0, MOVE))  # seq 0: older than the newest seen
+        old = encode(TwistDatagram(0, 0, 0, MOVE, session=tx.session))  # seq 0: older than the newest seen
         raw = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         t0 = time.monotonic()
         while time.monotonic() - t0 < 0.3:
@@ -168,5 +198,6 @@ def test_the_reference_receiver_command(cli):
     lines = [json.loads(ln) for ln in out.splitlines()]
     assert proc.returncode == 0 and [ln["why"] for ln in lines] == ["twist"] * 5 + ["deadman", "closing"]
     assert "received 5 datagrams" in err
-    bad = cli("robot", "receive", "--port", "70000")
-    assert bad.code == 2 and len(bad.err_lines) == 1 and "--port" in bad.err
+    for flag, value in (("--port", "70000"), ("--max-linear", "0"), ("--max-angular", "nan"), ("--deadman", "5")):
+        bad = cli("robot", "receive", flag, value)
+        assert bad.code == 2 and len(bad.err_lines) == 1 and flag in bad.err
