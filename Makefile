@@ -14,7 +14,9 @@ $(VENV)/.installed: pyproject.toml Makefile
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install --quiet --upgrade pip
 	$(PY) -m pip install --quiet $(PIP_TORCH_ARGS) "$(TORCH_SPEC)"
-	$(PY) -m pip install --quiet -e ".[test]"
+	$(PY) -m pip install --quiet -e ".[test,mediapipe]"
+	$(PY) -m collect.detectors.mediapipe_setup
+	$(PY) tests/photos.py
 	touch $@
 
 venv: $(VENV)/.installed
