@@ -25,8 +25,18 @@ def add_rig_options(p: argparse.ArgumentParser, cameras_required: bool = True) -
     p.add_argument("--cam1", required=cameras_required, help="the second camera, same forms")
     p.add_argument("--calibration", required=cameras_required, help="calibration JSON from `cchp collect calibrate`")
     p.add_argument("--box", help="box model JSON (default: the 12 cm cube, DICT_4X4_50 ids 0-5)")
-    p.add_argument("--detector", default="none", help="'openpose:DIR0,DIR1' (OpenPose JSON folders) or 'none'")
+    add_detector_options(p)
     p.add_argument("--realtime", action="store_true", help="replay video files at their frame rate")
+
+
+DETECTOR_FORMS = "'mediapipe[:lite|full]' (built in), 'openpose:DIR0,DIR1' (OpenPose JSON folders) or 'none'"
+
+
+def add_detector_options(p: argparse.ArgumentParser, default: str = "none") -> None:
+    """--detector and --hand (the hand detector every command that names one takes)."""
+    p.add_argument("--detector", default=default, help=f"{DETECTOR_FORMS} (default {default})")
+    p.add_argument("--hand", choices=("right", "left"), default="right",
+                   help="the commanding hand a detector that sees both reports (default right, the protocol's)")
 
 
 @dataclass
@@ -39,20 +49,27 @@ class Rig:
     detector: object
 
 
-def detector_from_spec(spec: str, calib, live: bool):
-    """'none' or 'openpose:DIR0,DIR1' (one OpenPose --write_json folder per calibrated camera)."""
+def detector_from_spec(spec: str, calib, live: bool, hand: str = "right"):
+    """'none', 'mediapipe[:lite|full]' (the built-in detector, :mod:`collect.detectors.mediapipe`) or
+    'openpose:DIR0,DIR1' (one OpenPose --write_json folder per calibrated camera)."""
     from collect.detectors import NoHandDetector, OpenPoseJsonDetector
 
     if spec == "none":
         return NoHandDetector()
     kind, _, rest = spec.partition(":")
+    if kind == "mediapipe":
+        if rest not in ("", "lite", "full"):
+            raise UsageError(f"unknown --detector {spec!r}: use 'mediapipe', 'mediapipe:lite' or 'mediapipe:full'")
+        from collect.detectors.mediapipe import MediaPipeDetector
+
+        return MediaPipeDetector(rest or "lite", hand=hand)
     if kind == "openpose":
         dirs = rest.split(",")
         if len(dirs) != 2 or not all(dirs):
             raise UsageError("--detector openpose:DIR0,DIR1 (one OpenPose --write_json folder per camera)")
         names = [c.name for c in calib.cameras[:2]]
         return OpenPoseJsonDetector(dict(zip(names, dirs)), live=live)
-    raise UsageError(f"unknown --detector {spec!r}: use 'openpose:DIR0,DIR1' or 'none'")
+    raise UsageError(f"unknown --detector {spec!r}: use {DETECTOR_FORMS}")
 
 
 def open_rig(args: argparse.Namespace) -> Rig:
@@ -72,7 +89,8 @@ def open_rig(args: argparse.Namespace) -> Rig:
                     for s, n in zip((args.cam0, args.cam1), names))
     for s, c in zip(sources, calib.cameras[:2]):
         s.serial = s.serial or c.serial
-    detector = detector_from_spec(args.detector, calib, live=any(s.live for s in sources) or args.realtime)
+    detector = detector_from_spec(args.detector, calib, live=any(s.live for s in sources) or args.realtime,
+                                  hand=getattr(args, "hand", "right"))
     return Rig(calib, model, sources, detector)
 
 
