@@ -23,18 +23,38 @@ def _recording(path, n=400, chunk_size=4096, chunk_seconds=1.0):
     return path
 
 
-def _reference(data):
-    """Messages of every complete, CRC-valid chunk in ``data`` (the mcap library's reader, stopping at the cut)."""
+def _chunk_ends(data: bytes) -> list[int]:
+    """Where each chunk record of an intact file ends (byte offsets), from its summary (the mcap library's)."""
     import io
 
-    out = []
+    from mcap.reader import make_reader
+
+    summary = make_reader(io.BytesIO(data)).get_summary()
+    return [c.chunk_start_offset + c.chunk_length for c in summary.chunk_indexes]
+
+
+def _reference(data, chunk_ends):
+    """Messages of every complete, CRC-valid chunk in ``data`` (the mcap library's reader, stopping at the cut).
+
+    The reader may stop only as a cut file ends (EndOfFile, or struct.error inside a cut record), and only
+    after every chunk that ends before the cut (``chunk_ends``: byte offsets in the intact file): anything
+    else fails the test instead of giving a short reference."""
+    import io
+    import struct
+
+    from mcap.exceptions import EndOfFile
+
+    out, chunks = [], 0
     try:
         for rec in StreamReader(io.BytesIO(data), emit_chunks=True).records:
             if type(rec).__name__ == "Chunk":
+                chunks += 1
                 out += [(r.log_time, bytes(r.data)) for r in breakup_chunk(rec, validate_crc=True)
                         if type(r).__name__ == "Message"]
-    except Exception:
+    except (EndOfFile, struct.error):
         pass
+    complete = sum(1 for end in chunk_ends if end <= len(data))
+    assert chunks == complete, f"the reference reader read {chunks} chunks of the {complete} before the cut"
     return out
 
 
@@ -58,6 +78,7 @@ def test_complete_file_is_recovered_losslessly(tmp_path):
 def test_cut_at_many_bytes_keeps_every_complete_chunk(tmp_path):
     src = _recording(tmp_path / "a.mcap")
     data = src.read_bytes()
+    chunk_ends = _chunk_ends(data)
     rng = random.Random(5)
     cuts = sorted(set([8, 9, 30, 100, len(data) - 1, len(data) - 30] + rng.sample(range(8, len(data)), 40)))
     for k, cut in enumerate(cuts):
@@ -68,7 +89,7 @@ def test_cut_at_many_bytes_keeps_every_complete_chunk(tmp_path):
         out = tmp_path / f"fix{k}.mcap"
         rep = recover(p, out)
         got = _messages(out)
-        ref = _reference(data[:cut])
+        ref = _reference(data[:cut], chunk_ends)
         assert set(ref) <= set(got), f"cut at {cut}: lost a complete chunk's message"
         assert got == _messages(src)[:len(got)], f"cut at {cut}: not a prefix of the original"
         assert rep.messages_recovered == len(got)
@@ -153,7 +174,7 @@ def test_foreign_mcap_files(tmp_path):
         cut = tmp_path / f"cut-{comp.name}.mcap"
         cut.write_bytes(data[:len(data) * 2 // 3])
         rep = recover(cut, tmp_path / f"fix-{comp.name}.mcap")
-        ref = _reference(data[:len(data) * 2 // 3])
+        ref = _reference(data[:len(data) * 2 // 3], _chunk_ends(data))
         assert rep.messages_recovered >= len(ref) > 100
         out = open_recording(tmp_path / f"fix-{comp.name}.mcap")
         assert set(out.topics()) == {"/a", "/b"}
