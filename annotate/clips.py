@@ -15,6 +15,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from annotate.dataset import RATE_RANGE_HZ
 from cchp.core.errors import DataError
 from collect.protocol import Motion
 
@@ -40,8 +41,9 @@ class ClipConfig:
         for name, v in (("--margin-before", self.margin_before_s), ("--margin-after", self.margin_after_s)):
             if not 0 <= v <= MAX_MARGIN_S:
                 raise DataError(f"{name} must be within 0..{MAX_MARGIN_S:g} s (a cue lasts seconds), got {v:g}")
-        if not 1.0 <= self.rate_hz <= 1000.0:
-            raise DataError(f"clip rate must be within 1..1000 Hz, got {self.rate_hz}")
+        if not RATE_RANGE_HZ[0] <= self.rate_hz <= RATE_RANGE_HZ[1]:
+            raise DataError(f"clip rate must be within {RATE_RANGE_HZ[0]:g}..{RATE_RANGE_HZ[1]:g} Hz, "
+                            f"got {self.rate_hz}")
         if not self.max_gap_s > 0 or not 0 <= self.max_missing_frac <= 1:
             raise DataError("need max_gap_s > 0 and 0 <= max_missing_frac <= 1")
         if self.max_gap_s > MAX_MARGIN_S:

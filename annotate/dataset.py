@@ -48,6 +48,14 @@ N_KP = 21
 #: keypoints farther than this from the world origin [m] are not a hand at a table: a clip holding
 #: one is refused at load, and the online policy treats such a frame as malformed input
 MAX_ABS_COORD_M = 5.0
+#: box twists faster than these are not a box carried by a handler [m/s, rad/s, norms of v and w]:
+#: a clip holding one is refused (a pose glitch, or a twist in the wrong units)
+MAX_BOX_SPEED_M_S = 5.0
+MAX_BOX_ANGULAR_SPEED_RAD_S = 20.0
+#: the clip rates a data set may have [Hz] (``cchp annotate derive --rate`` takes the same range)
+RATE_RANGE_HZ = (1.0, 1000.0)
+#: a step of ``t`` may differ from ``1 / rate_hz`` by this fraction of it (derive rounds times to 1 ns)
+STEP_TOLERANCE = 1e-3
 
 
 @dataclass(eq=False)
@@ -91,6 +99,7 @@ class Clip:
         if not np.all(np.isfinite(self.y)):
             raise DataError(f"clip {self.id}: y (the twist) has {int(np.sum(~np.isfinite(self.y)))} "
                             "non-finite values")
+        self._check_twist_range()
         if np.any(np.isinf(self.x)):
             raise DataError(f"clip {self.id}: x has infinite keypoints (missing ones must be NaN)")
         far = np.nanmax(np.abs(self.x), axis=(1, 2), initial=0.0) > MAX_ABS_COORD_M
@@ -102,9 +111,49 @@ class Clip:
         if c.size and (c.min() < 0 or c.max() > 1):
             raise DataError(f"clip {self.id}: conf must lie in [0, 1]")
 
+    def _check_twist_range(self) -> None:
+        """Refuse box speeds beyond :data:`MAX_BOX_SPEED_M_S` / :data:`MAX_BOX_ANGULAR_SPEED_RAD_S`."""
+        for what, part, limit, unit in (("linear", self.y[:, :3], MAX_BOX_SPEED_M_S, "m/s"),
+                                        ("angular", self.y[:, 3:], MAX_BOX_ANGULAR_SPEED_RAD_S, "rad/s")):
+            top = float(np.linalg.norm(part.astype(np.float64), axis=1).max())
+            if top > limit:
+                raise DataError(f"clip {self.id}: y has a {what} speed of {top:.3g} {unit} (beyond {limit:g} {unit}: "
+                                "no handler moves a box that fast; a pose glitch, or a twist in other units?)")
+
+    def check_rate(self, rate_hz: float) -> None:
+        """Refuse time steps that are not ``1 / rate_hz`` s (within :data:`STEP_TOLERANCE` of it)."""
+        if self.t.size > 1:
+            steps = np.diff(self.t) * rate_hz
+            worst = float(np.abs(steps - 1.0).max())
+            if worst > STEP_TOLERANCE:
+                raise DataError(f"clip {self.id}: its time steps ({float(np.median(steps)) / rate_hz:.4g} s) are not "
+                                f"1 / rate_hz = {1 / rate_hz:.4g} s of the data set's {rate_hz:g} Hz")
+
     @property
     def n(self) -> int:
         return int(self.t.shape[0])
+
+
+def check_entry(e: Mapping, where: str) -> None:
+    """A manifest clip entry's ``label`` is a motion in its one spelling and ``type`` its number of components."""
+    try:
+        motion = Motion.parse(str(e["label"]))
+    except DataError as err:
+        raise DataError(f"{where}: clip {e['id']}: {err}") from None
+    if motion.label != e["label"]:
+        raise DataError(f"{where}: clip {e['id']}: label {e['label']!r} is spelt {motion.label!r} "
+                        "(one translation, then one rotation)")
+    if isinstance(e["type"], bool) or e["type"] != motion.type:
+        raise DataError(f"{where}: clip {e['id']}: type {e['type']!r} does not match label {e['label']!r} "
+                        f"(type {motion.type}: its number of components)")
+
+
+def check_rate(rate, where: str) -> float:
+    """The data set's ``rate_hz`` as a float; DataError unless it is a number within :data:`RATE_RANGE_HZ`."""
+    lo, hi = RATE_RANGE_HZ
+    if isinstance(rate, bool) or not isinstance(rate, (int, float)) or not lo <= rate <= hi:
+        raise DataError(f"{where}: rate_hz must be a number of {lo:g}..{hi:g} Hz, got {rate!r}")
+    return float(rate)
 
 
 @dataclass(frozen=True)
@@ -198,7 +247,7 @@ class ClipDataset:
         if m.get("version") != VERSION:
             raise DataError(f"{path}: unsupported data set version {m.get('version')!r} (reads {VERSION})")
         self.manifest: dict = m
-        self.rate_hz = float(m.get("rate_hz", 30.0))
+        self.rate_hz = check_rate(m.get("rate_hz", 30.0), str(path))
         self.users: dict[str, dict] = dict(m.get("users", {}))
         self.entries: dict[str, dict] = {}
         for e in m.get("clips", []):
@@ -206,9 +255,11 @@ class ClipDataset:
                 raise DataError(f"{path}: clip entry lacks id/user/label/type/file: {str(e)[:80]}")
             if str(e["id"]) in self.entries:
                 raise DataError(f"{path}: clip id {e['id']!r} appears twice")
+            check_entry(e, str(path))
             self.entries[str(e["id"])] = e
         self._cache: dict[str, dict[str, np.ndarray]] = {}
         self._manifest_users = {str(e["user"]) for e in self.entries.values()} | set(self.users)
+        self.reviewed = reviewed
         self.edits: dict[str, dict] = read_edits(self.root / "annotations.json") if reviewed else {}
         self.rejected: list[str] = [i for i, ed in self.edits.items() if ed["status"] == "rejected" and i in self.entries]
         for cid in self.rejected:
@@ -216,6 +267,10 @@ class ClipDataset:
         for cid, ed in self.edits.items():  # a relabel changes the label (and type) the splits see
             if cid in self.entries and ed["label"] is not None:
                 self.entries[cid] = {**self.entries[cid], "label": ed["label"], "type": Motion.parse(ed["label"]).type}
+
+    def review_edits(self) -> dict[str, dict]:
+        """Every validated edit of ``annotations.json`` ({} without one), also when opened ``reviewed=False``."""
+        return self.edits if self.reviewed else read_edits(self.root / "annotations.json")
 
     def __len__(self) -> int:
         return len(self.entries)
@@ -259,6 +314,7 @@ class ClipDataset:
         known = {"id", "user", "label", "type", "n", "file", "source"}
         clip = Clip(clip_id, e["user"], e["label"], int(e["type"]), x, conf, y, t,
                     source=dict(e.get("source", {})), extra={k: v for k, v in e.items() if k not in known})
+        clip.check_rate(self.rate_hz)
         return apply_edits([clip], self.edits)[0] if clip_id in self.edits else clip
 
     def clips(self, ids: Iterable[str] | None = None) -> list[Clip]:
@@ -305,9 +361,45 @@ class ClipDataset:
             if wrong:
                 raise DataError(f"split {name!r}: {key} holds clips of users outside its user list, e.g. {wrong[:3]}")
         dropped = len(split.train) + len(split.test_in_sample) + len(split.test_out_sample) - len(every)
-        extra = {**split.extra, **({"dropped_by_review": dropped} if dropped else {})}
+        extra = {**split.extra, **self._matching(name, split.extra, lists),
+                 **({"dropped_by_review": dropped} if dropped else {})}
         return Split(split.name, split.seed, split.in_sample_users, split.out_sample_users,
                      tuple(lists["train"]), tuple(lists["test_in_sample"]), tuple(lists["test_out_sample"]), extra=extra)
+
+    def _stored_sides(self, name: str, extra: Mapping, test_in: set[str]) -> dict[str, set[str]]:
+        """The split's stored ``matching`` / ``mis_motion`` lists (less the clips review rejected), checked:
+        lists of ids of ``test_in`` only, no id in both (DataError otherwise)."""
+        gone, stored = set(self.rejected), {}
+        for key in ("matching", "mis_motion"):
+            ids = extra.get(key)
+            if ids is None:
+                continue
+            if not isinstance(ids, list) or not all(isinstance(i, str) for i in ids):
+                raise DataError(f"split {name!r}: {key} must be a list of clip ids")
+            stray = [i for i in ids if i not in test_in and i not in gone]
+            if stray:
+                raise DataError(f"split {name!r}: {key} names {len(stray)} clips outside test_in_sample, e.g. "
+                                f"{stray[:3]}: make the split again with `cchp datasets split`")
+            stored[key] = {i for i in ids if i not in gone}
+        both = stored.get("matching", set()) & stored.get("mis_motion", set())
+        if both:
+            raise DataError(f"split {name!r}: clips both matching and mis-motion, e.g. {sorted(both)[:3]}")
+        return stored
+
+    def _matching(self, name: str, extra: Mapping, lists: Mapping[str, list[str]]) -> dict:
+        """The split's ``matching`` / ``mis_motion`` made again from the reviewed labels ({} when it has
+        neither): a test-in-sample clip is matching when its user has a train clip of its label. Where the
+        stored lists disagree (a relabel or rejection since the split), the labels win and
+        ``matching_rederived`` counts the clips that changed side."""
+        stored = self._stored_sides(name, extra, set(lists["test_in_sample"]))
+        if not stored:
+            return {}  # a reader derives them from the labels (``cchp.data.matching_ids``)
+        seen = {(self.entries[i]["user"], self.entries[i]["label"]) for i in lists["train"]}
+        match = [i for i in lists["test_in_sample"] if (self.entries[i]["user"], self.entries[i]["label"]) in seen]
+        out: dict = {"matching": match, "mis_motion": [i for i in lists["test_in_sample"] if i not in set(match)]}
+        if "matching" in stored and stored["matching"] != set(match):
+            out["matching_rederived"] = len(stored["matching"] ^ set(match))
+        return out
 
     def save_split(self, split: Split) -> Path:
         path = self.split_path(split.name)

@@ -154,7 +154,8 @@ def matching_ids(split: Split, train: Sequence[ClipArrays], test_in: Sequence[Cl
     """Test-in-sample ids whose motion label appears in the same user's train clips.
 
     Uses the split's own list when it has one (``extra["matching"]``, written
-    by :mod:`quality.splits`), else derives it from the labels.
+    by :mod:`quality.splits` and made again from the reviewed labels by the
+    loader, ``ClipDataset.load_split``), else derives it from the labels.
     """
     marked = split.extra.get("matching")
     if isinstance(marked, list):

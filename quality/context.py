@@ -33,7 +33,7 @@ from annotate.dataset import Clip, ClipDataset, write_dataset
 from cchp.core.errors import DataError
 from collect.protocol import CueSpec, Protocol, all_type1, all_type2
 from quality.vet import ClipInput, UserVerdict, VetConfig, vet_user
-from quality.vetting import VettingReport, manifest_hash, write_vetting
+from quality.vetting import VettingReport, manifest_hash, review_hash, write_vetting
 
 RATE_HZ = 30.0
 
@@ -371,7 +371,8 @@ def write_context(out: str | Path, clips: dict[int, Clip], protocol: Protocol, v
                   extra={"kind": "context"})
     protocol.save(root / "protocol.json")
     ds = ClipDataset(root)
-    write_vetting(ds, VettingReport(str(root), vet_cfg, {user: verdict}, manifest_hash(ds)))
+    write_vetting(ds, VettingReport(str(root), vet_cfg, {user: verdict}, manifest_hash(ds),
+                                    review_sha256=review_hash(ds)))
     return root
 
 

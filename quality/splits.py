@@ -33,7 +33,7 @@ from dataclasses import asdict, dataclass
 
 from annotate.dataset import ClipDataset, Split
 from cchp.core.errors import DataError
-from quality.vetting import manifest_hash, read_vetting
+from quality.vetting import EMPTY_REVIEW_SHA256, manifest_hash, read_vetting, review_hash
 
 
 @dataclass(frozen=True)
@@ -101,6 +101,9 @@ def _eligible(ds: ClipDataset, cfg: SplitConfig) -> tuple[list[str], dict[str, s
     if vet.get("manifest_sha256") != manifest_hash(ds):
         raise DataError(f"{ds.root}/vetting.json was made for another version of the data set; run "
                         f"`cchp quality vet {ds.root}` again (or split with --include-rejected)")
+    if (vet.get("review_sha256") or EMPTY_REVIEW_SHA256) != review_hash(ds):
+        raise DataError(f"{ds.root}/vetting.json was made before the review edits in annotations.json (clips "
+                        f"rejected, trimmed or relabelled since); run `cchp quality vet {ds.root}` again")
     verdicts = vet.get("users", {})
     excluded = {u: f"{verdicts[u]['status']} by vetting" for u in users
                 if u in verdicts and verdicts[u].get("status") != "accepted"}

@@ -4,7 +4,8 @@
 ever deleted)::
 
     {"format": "cchp.vetting", "version": 1, "created_utc": "...",
-     "manifest_sha256": "<hex of manifest.json when vetted>", "config": {...},
+     "manifest_sha256": "<hex of manifest.json when vetted>",
+     "review_sha256": "<hex of the review edits that change clips, when vetted>", "config": {...},
      "users": {"U01": {"status": "accepted" | "rejected" | "error", "p_value", "statistic",
                         "n_same_pairs", "n_diff_pairs", "same_mean", "diff_mean", "messages": [...],
                         "excluded_clips": {id: reason}, "redo_clips": [...], "motions": {...},
@@ -30,6 +31,8 @@ from quality.vet import ClipInput, UserVerdict, VetConfig, vet_user
 FORMAT = "cchp.vetting"
 VERSION = 1
 FILENAME = "vetting.json"
+#: ``review_sha256`` of a data set without review edits (and of a vetting.json older than the field)
+EMPTY_REVIEW_SHA256 = hashlib.sha256(b"[]").hexdigest()
 
 
 @dataclass
@@ -41,6 +44,7 @@ class VettingReport:
     verdicts: dict[str, UserVerdict]
     manifest_sha256: str
     elapsed_s: float = 0.0
+    review_sha256: str | None = None
 
     def users_with(self, status: str) -> list[str]:
         return [u for u, v in self.verdicts.items() if v.status == status]
@@ -49,6 +53,7 @@ class VettingReport:
         return {"format": FORMAT, "version": VERSION,
                 "created_utc": datetime.now(timezone.utc).strftime("%Y-%m-%dT%H:%M:%SZ"),
                 "dataset": self.dataset, "manifest_sha256": self.manifest_sha256,
+                "review_sha256": self.review_sha256,
                 "config": self.config.to_dict(), "elapsed_s": self.elapsed_s,
                 "users": {u: v.to_dict() for u, v in self.verdicts.items()},
                 "accepted_users": self.users_with("accepted"), "rejected_users": self.users_with("rejected"),
@@ -59,6 +64,17 @@ class VettingReport:
 def manifest_hash(ds: ClipDataset) -> str:
     """sha256 hex of the data set's manifest.json (vetting.json records the manifest it judged)."""
     return hashlib.sha256((ds.root / "manifest.json").read_bytes()).hexdigest()
+
+
+def review_hash(ds: ClipDataset) -> str:
+    """sha256 hex of the review edits that change what a reader sees (rejections, trims, relabels; not notes
+    or acceptances), read from ``annotations.json``: vetting.json records the review it judged. A data set
+    without edits has the hash of an empty list, as has a vetting.json written before this field."""
+    edits = ds.review_edits()
+    effective = sorted([cid, e["status"] == "rejected", e["start_s"], e["end_s"], e["label"]] for cid, e in edits.items()
+                       if e["status"] == "rejected" or e["label"] is not None
+                       or e["start_s"] is not None or e["end_s"] is not None)
+    return hashlib.sha256(json.dumps(effective, separators=(",", ":")).encode()).hexdigest()
 
 
 def user_inputs(ds: ClipDataset, user: str) -> tuple[list[ClipInput], dict[str, str]]:
@@ -95,7 +111,7 @@ def vet_dataset(ds: ClipDataset, cfg: VetConfig = VetConfig(), users: Iterable[s
             v.excluded[cid] = reason
             v.messages.insert(0, f"clip {cid} excluded: {reason}")
         verdicts[user] = v
-    return VettingReport(str(ds.root), cfg, verdicts, manifest_hash(ds), time.perf_counter() - t0)
+    return VettingReport(str(ds.root), cfg, verdicts, manifest_hash(ds), time.perf_counter() - t0, review_hash(ds))
 
 
 def write_vetting(ds: ClipDataset, report: VettingReport) -> Path:

@@ -234,3 +234,148 @@ def test_training_and_its_checkpoint_see_the_review(dataset, cli, tmp_path):
         os.umask(old)
     assert r.code == 0, r.err
     assert stat.S_IMODE(os.stat(tmp_path / "mc.pt").st_mode) == 0o644
+
+
+# every field of a data set is checked where it enters (issue 31) --------------------------------
+
+def _split_first(root) -> None:
+    ds = ClipDataset(root)
+    ds.save_split(Split("s", 0, ("U01", "U02", "U03"), ("U04",),
+                        tuple(i for u in ("U01", "U02", "U03") for i in ds.ids_of(u)[:6]),
+                        tuple(i for u in ("U01", "U02", "U03") for i in ds.ids_of(u)[6:]), tuple(ds.ids_of("U04"))))
+
+
+def _edit_manifest(root, edit) -> None:
+    m = json.loads((root / "manifest.json").read_text())
+    edit(m)
+    (root / "manifest.json").write_text(json.dumps(m))
+
+
+def _edit_arrays(root, user: str, edit) -> None:
+    npz = root / "clips" / f"{user}.npz"
+    with np.load(npz) as z:
+        arrays = {k: z[k] for k in z.files}
+    edit(arrays)
+    np.savez_compressed(npz, **arrays)
+
+
+def _set_clip(key: str, value, index: int = 4):
+    return lambda m: m["clips"][index].update({key: value})
+
+
+def _y(value: float, column: int):
+    def edit(arrays):
+        arrays["U01-001.y"][5, column] = value
+    return edit
+
+
+#: (what, manifest edit or None, array edit of U01 or None, words of the one line)
+BAD_FIELDS = [
+    ("label tq+", _set_clip("label", "tq+"), None, "bad motion label 'tq+'"),
+    ("type 1 on tz+rx-", _set_clip("type", 1), None, "type 1 does not match label 'tz+rx-'"),
+    ("label spelt rotation first", _set_clip("label", "rx-tz+"), None, "is spelt 'tz+rx-'"),
+    ("rate 0 Hz", lambda m: m.update(rate_hz=0), None, "rate_hz must be a number of 1..1000 Hz, got 0"),
+    ("rate -30 Hz", lambda m: m.update(rate_hz=-30.0), None, "got -30.0"),
+    ("rate 60 Hz, steps 1/30 s", lambda m: m.update(rate_hz=60.0), None, "are not 1 / rate_hz = 0.01667 s"),
+    ("twist 1e6 m/s", None, _y(1e6, 0), "linear speed of 1e+06 m/s (beyond 5 m/s"),
+    ("twist 1e3 rad/s", None, _y(-1e3, 4), "angular speed of 1e+03 rad/s (beyond 20 rad/s"),
+]
+
+
+@pytest.mark.parametrize("what, manifest, arrays, words", BAD_FIELDS, ids=[b[0] for b in BAD_FIELDS])
+def test_a_field_out_of_its_range_is_refused_by_info_train_and_eval(dataset, cli, digest, tmp_path, what, manifest,
+                                                                     arrays, words):
+    _split_first(dataset)
+    if manifest:
+        _edit_manifest(dataset, manifest)
+    if arrays:
+        _edit_arrays(dataset, "U01", arrays)
+    before = digest(dataset)
+    runs = [("datasets", "info", dataset), ("train", dataset, "--split", "s", "--model", "mc", "-o", tmp_path / "m.pt"),
+            ("eval", dataset, "--split", "s", "--checkpoint", "mc-default")]
+    for args in runs:
+        r = cli(*args)
+        assert r.code == 1 and len(r.err_lines) == 1 and words in r.err and "Traceback" not in r.err, (args, r.err)
+    assert digest(dataset) == before and not (tmp_path / "m.pt").exists()
+
+
+def test_a_context_with_an_impossible_twist_is_refused_by_run(dataset, cli, digest, tmp_path):
+    _edit_arrays(dataset, "U01", _y(1e6, 0))
+    before = digest(dataset)
+    r = cli("run", "--checkpoint", "default", tmp_path / "no.mcap", "--context", dataset, "--user", "U01")
+    assert r.code == 1 and len(r.err_lines) == 1 and "linear speed of 1e+06 m/s" in r.err, r.err
+    assert digest(dataset) == before
+
+
+def test_twist_and_rate_ranges_are_one_definition():
+    from annotate.clips import ClipConfig
+    from annotate.dataset import MAX_BOX_ANGULAR_SPEED_RAD_S, MAX_BOX_SPEED_M_S, RATE_RANGE_HZ
+
+    ok = _clip("U01", 0)
+    for column, limit in ((0, MAX_BOX_SPEED_M_S), (5, MAX_BOX_ANGULAR_SPEED_RAD_S)):
+        y = ok.y.copy()
+        y[3, column] = limit * 1.01
+        with pytest.raises(DataError, match="speed of"):
+            Clip(ok.id, ok.user, ok.label, ok.type, ok.x, ok.conf, y, ok.t)
+        y[3, column] = limit * 0.99
+        Clip(ok.id, ok.user, ok.label, ok.type, ok.x, ok.conf, y, ok.t)
+    for rate in (RATE_RANGE_HZ[0] / 2, RATE_RANGE_HZ[1] * 2):
+        with pytest.raises(DataError, match="clip rate must be within"):
+            ClipConfig(rate_hz=rate)
+
+
+# splits and vetting agree with the reviewed data (issue 31) -----------------------------------
+
+def _made_split(root, cli) -> dict:
+    r = cli("datasets", "split", root, "--in-sample", "3", "--out-sample", "1", "--include-rejected")
+    assert r.code == 0, r.err
+    return json.loads((root / "splits" / "paper.json").read_text())
+
+
+def test_a_matching_list_naming_out_sample_clips_is_refused(dataset, cli, digest, tmp_path):
+    doc = _made_split(dataset, cli)
+    doc["matching"] += doc["test_out_sample"][:2]
+    (dataset / "splits" / "paper.json").write_text(json.dumps(doc))
+    before = digest(dataset)
+    for args in (("eval", dataset, "--split", "paper", "--checkpoint", "mc-default"),
+                 ("train", dataset, "--split", "paper", "--model", "mc", "-o", tmp_path / "m.pt")):
+        r = cli(*args)
+        assert r.code == 1 and len(r.err_lines) == 1 and "matching names 2 clips outside test_in_sample" in r.err, r.err
+    assert digest(dataset) == before and not (tmp_path / "m.pt").exists()
+
+
+def test_after_a_relabel_eval_uses_the_reviewed_matching_lists(dataset, cli, digest):
+    doc = _made_split(dataset, cli)
+    ds = ClipDataset(dataset)
+    train_labels = {(ds.entries[i]["user"], ds.entries[i]["label"]) for i in doc["train"]}
+    cid = doc["matching"][0]  # its motion is in its user's train clips: relabel it to one that is not
+    user = ds.entries[cid]["user"]
+    new = next(m for m in ("tx+", "tx-", "ty+", "ty-", "tz+", "tz-", "rx+", "rz-") if (user, m) not in train_labels)
+    AnnotationStore(dataset / "annotations.json", {"kind": "dataset"}).edit(cid, label=new)
+    split = ClipDataset(dataset).load_split("paper")
+    assert cid in split.extra["mis_motion"] and cid not in split.extra["matching"]
+    assert split.extra["matching_rederived"] == 1
+    assert len(split.extra["matching"]) == len(doc["matching"]) - 1
+    before = digest(dataset)
+    r = cli("eval", dataset, "--split", "paper", "--checkpoint", "mc-default", "--json")
+    assert r.code == 0, r.err
+    counts = json.loads(r.out)["counts"]
+    assert counts["matching"] == len(doc["matching"]) - 1 and counts["mis_motion"] == len(doc["mis_motion"]) + 1
+    assert digest(dataset) == before  # the split file keeps what was drawn; readers derive the sides
+
+
+def test_split_refuses_a_vetting_made_before_the_review(dataset, cli, digest):
+    assert cli("quality", "vet", dataset, "--no-html").code == 0
+    store = AnnotationStore(dataset / "annotations.json", {"kind": "dataset"})
+    store.edit("U01-000", note="looks fine")  # a note changes no clip: the vetting still holds
+    r = cli("datasets", "split", dataset, "--in-sample", "1", "--out-sample", "1")
+    assert "made before the review edits" not in r.err, r.err
+    store.edit("U02-003", status="rejected")
+    before = digest(dataset)
+    r = cli("datasets", "split", dataset, "--in-sample", "1", "--out-sample", "1")
+    assert r.code == 1 and len(r.err_lines) == 1, r.err
+    assert "made before the review edits" in r.err and f"run `cchp quality vet {dataset}` again" in r.err
+    assert digest(dataset) == before
+    assert cli("quality", "vet", dataset, "--no-html").code == 0
+    r = cli("datasets", "split", dataset, "--in-sample", "1", "--out-sample", "1")
+    assert "made before the review edits" not in r.err
