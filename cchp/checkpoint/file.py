@@ -20,8 +20,11 @@ A checkpoint is a ``torch.save`` dict of plain types and tensors (loaded with
 
 The content hash is checked on every load: a file whose weights or settings
 changed after it was written (a flipped byte on a disk or in a copy) is
-refused with one line. Checkpoints written before the hash existed (version 1,
-and version 2 before December 2026) load without the check.
+refused with one line, and so is a version 3 file without the hash (every
+version 3 checkpoint is written with one) or a version 2 or 3 file with a
+top-level key its layout does not have (the hash's key name changed).
+Checkpoints written before the hash existed (version 1, and version 2 before
+December 2026) load without the check.
 
 Older versions are read through :mod:`cchp.checkpoint.migrations` (version 1,
 the layout before the model registry, is documented there; version 2 lacked
@@ -84,9 +87,7 @@ def read(path: str | Path) -> dict:
         raise DataError(f"cannot read checkpoint {path}: {type(e).__name__}: {str(e)[:120]}") from e
     if not isinstance(doc, dict) or doc.get("format") != FORMAT:
         raise DataError(f"{path} is not a cchp checkpoint")
-    if "content_sha256" in doc and doc["content_sha256"] != content_hash(doc):
-        raise DataError(f"{path} is damaged: its weights or settings do not match the content hash written "
-                        "with them (a changed byte on disk or in a copy); copy it again or retrain")
+    check_content(path, doc)
     try:
         return migrate(doc, VERSION)
     except DataError as e:
@@ -94,6 +95,30 @@ def read(path: str | Path) -> dict:
 
 
 _HASHED = ("model", "row", "config", "normaliser", "feature_version", "rate_hz")
+#: the top-level keys of a version 2 or 3 checkpoint (the module docstring)
+_LAYOUT = frozenset({"format", "version", *_HASHED, "weights", "meta", "train_state", "content_sha256"})
+#: every checkpoint of this version or later carries ``content_sha256`` (version 2 did from December 2026)
+HASHED_SINCE = 3
+
+
+def check_content(path: Path, doc: dict) -> None:
+    """DataError ("is damaged") when ``doc``'s content hash does not match it, when a version that always
+    carries one (:data:`HASHED_SINCE` on) lacks it, or when a version 2 or 3 file holds a key its layout
+    has not (the hash's key renamed by a changed byte, say)."""
+    v = doc.get("version")
+    damaged = f"{path} is damaged"
+    advice = "(a changed byte on disk or in a copy); copy it again or retrain"
+    if v in (2, 3) and set(doc) - _LAYOUT:
+        raise DataError(f"{damaged}: it holds keys no version {v} checkpoint has, {sorted(set(doc) - _LAYOUT)[:3]} "
+                        f"{advice}")
+    if "content_sha256" not in doc:
+        if isinstance(v, int) and HASHED_SINCE <= v <= VERSION:
+            raise DataError(f"{damaged}: a version {v} checkpoint carries a content hash and this one has none "
+                            f"{advice}")
+        return
+    if doc["content_sha256"] != content_hash(doc):
+        raise DataError(f"{damaged}: its weights or settings do not match the content hash written with them "
+                        f"{advice}")
 
 
 def content_hash(doc: dict) -> str:

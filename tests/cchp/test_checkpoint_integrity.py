@@ -55,3 +55,46 @@ def test_saving_and_loading_gives_identical_outputs(tmp_path):
     rng = np.random.default_rng(0)
     ctx, x = toy.random_context(rng), toy.walk(rng, 25)
     np.testing.assert_array_equal(model.predict(x, ctx), back.predict(x, ctx))
+
+
+def test_a_hash_key_changed_or_dropped_is_refused_in_one_line(tmp_path, cli):
+    """Two flipped bytes: one in the weights, one in the name of the hash's key (which then reads as missing)."""
+    model = toy.random_net_model(CCHP, seed=3)
+    path = save(tmp_path / "m.pt", model)
+    _flip_a_weight_byte(path, model)
+    raw = bytearray(path.read_bytes())
+    at = raw.find(b"content_sha256")
+    assert at >= 0 and raw.find(b"content_sha256", at + 1) < 0
+    raw[at + len("content_sha25")] ^= 0x01  # content_sha256 -> content_sha257
+    path.write_bytes(bytes(raw))
+    doc = torch.load(path, weights_only=True)
+    assert "content_sha256" not in doc and "content_sha257" in doc  # torch alone would take it
+    before = path.read_bytes()
+    r = cli("run", "--checkpoint", path, tmp_path / "none.mcap")
+    assert r.code == 1 and len(r.err_lines) == 1 and "is damaged: it holds keys no version 3 checkpoint has" in r.err
+    assert path.read_bytes() == before
+    del doc["content_sha257"]  # the key dropped altogether
+    torch.save(doc, path)
+    with pytest.raises(DataError, match="a version 3 checkpoint carries a content hash and this one has none"):
+        load_model(path)
+
+
+def test_the_released_version_2_checkpoints_still_load():
+    from cchp.checkpoint.file import read
+    from cchp.checkpoint.release import resolve
+
+    for name in ("cchp-default", "ranp-default", "lstm-default", "mc-default"):
+        doc = torch.load(resolve(name), weights_only=True)
+        assert doc["version"] == 2 and "content_sha256" in doc
+        read(name)
+        load_model(name)
+
+
+def test_a_version_2_key_renamed_is_refused(tmp_path):
+    from cchp.checkpoint.release import resolve
+
+    doc = torch.load(resolve("mc-default"), weights_only=True)
+    doc["content_sha2v6"] = doc.pop("content_sha256")
+    torch.save(doc, tmp_path / "mc.pt")
+    with pytest.raises(DataError, match="is damaged: it holds keys no version 2 checkpoint has"):
+        load_model(tmp_path / "mc.pt")
