@@ -22,6 +22,18 @@ from cchp.core.errors import DataError
 R_WORLD_BOARD = np.diag([1.0, -1.0, -1.0])
 
 
+#: the print resolutions a printable sheet (board or box faces) is drawn at [dots per inch]
+DPI_RANGE = (72, 1200)
+#: the image files a printable board is written as
+IMAGE_SUFFIXES = (".png", ".tif", ".tiff")
+
+
+def check_dpi(dpi: int) -> None:
+    """DataError unless ``dpi`` lies in :data:`DPI_RANGE`."""
+    if not DPI_RANGE[0] <= dpi <= DPI_RANGE[1]:
+        raise DataError(f"dpi must be between {DPI_RANGE[0]} and {DPI_RANGE[1]}, got {dpi}")
+
+
 @dataclass(frozen=True)
 class BoardSpec:
     """A ChArUco board: ``squares`` (columns, rows), square and marker sides in metres, marker dictionary."""
@@ -83,8 +95,7 @@ def printable_image(spec: BoardSpec, dpi: int = 300, margin_mm: float = 10.0) ->
     """(H, W) uint8 printable board at true scale for ``dpi`` with a white margin and a caption."""
     import cv2
 
-    if not 72 <= dpi <= 1200:
-        raise DataError("dpi must be between 72 and 1200")
+    check_dpi(dpi)
     px_per_m = dpi / 0.0254
     tex = board_texture(spec, px_per_m)
     m = int(round(margin_mm / 1000 * px_per_m))
@@ -103,7 +114,7 @@ def write_printable(spec: BoardSpec, path: str | Path, dpi: int = 300) -> Path:
     import cv2
 
     path = Path(path)
-    if path.suffix.lower() not in (".png", ".tif", ".tiff"):
+    if path.suffix.lower() not in IMAGE_SUFFIXES:
         raise DataError(f"board image must be .png or .tif, got {path.name}")
     img = printable_image(spec, dpi)
     if not cv2.imwrite(str(path), img):

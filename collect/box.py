@@ -24,6 +24,7 @@ import numpy as np
 
 from cchp.core.errors import DataError
 from cchp.core.so3 import exp_map, from_matrix, to_matrix
+from collect.board import check_dpi
 from collect.box_model import BoxFace, BoxModel, cube_box, default_box, face_turn_deg
 from collect.geometry import CameraModel
 
@@ -317,8 +318,7 @@ def printable_faces(model: BoxModel, dpi: int = 300) -> np.ndarray:
     marker where the model says."""
     import cv2
 
-    if not 72 <= dpi <= 1200:
-        raise DataError("dpi must be between 72 and 1200")
+    check_dpi(dpi)
     px_per_m = dpi / 0.0254
     dictionary = cv2.aruco.getPredefinedDictionary(getattr(cv2.aruco, model.dictionary))
     face_px = int(round(max(model.size_m) * px_per_m))

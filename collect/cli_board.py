@@ -21,13 +21,31 @@ _BOARD_DEFAULTS = {"squares": "7x5", "square_mm": 40.0, "marker_mm": 30.0, "dict
 
 
 def _board_spec(args: argparse.Namespace):
+    """The board the options describe; a bad option value is a UsageError (exit 2)."""
+    from cchp.core.errors import DataError
     from collect.board import BoardSpec
 
     try:
         sx, sy = (int(v) for v in args.squares.lower().split("x"))
     except ValueError as e:
         raise UsageError(f"--squares must look like 7x5, got {args.squares!r}") from e
-    return BoardSpec(sx, sy, args.square_mm / 1000, args.marker_mm / 1000, args.dictionary)
+    try:
+        return BoardSpec(sx, sy, args.square_mm / 1000, args.marker_mm / 1000, args.dictionary)
+    except DataError as e:
+        raise UsageError(f"board options (--squares, --square-mm, --marker-mm, --dictionary): {e}") from None
+
+
+def _check_image_options(out: str, dpi: int) -> None:
+    """``out`` an image file and ``dpi`` a print resolution (UsageError otherwise), before anything is drawn."""
+    from cchp.core.errors import DataError
+    from collect.board import IMAGE_SUFFIXES, check_dpi
+
+    if Path(out).suffix.lower() not in IMAGE_SUFFIXES:
+        raise UsageError(f"the board image must end in {', '.join(IMAGE_SUFFIXES)}, got {Path(out).name}")
+    try:
+        check_dpi(dpi)
+    except DataError as e:
+        raise UsageError(f"--dpi: {e}") from None
 
 
 def add_board_args(p: argparse.ArgumentParser, defaults: bool) -> None:
@@ -48,7 +66,9 @@ def _board(args: argparse.Namespace) -> int:
     from collect.board import write_printable
 
     spec = _board_spec(args)
-    out = write_printable(spec, resolve_out(args), dpi=args.dpi)
+    out = resolve_out(args)
+    _check_image_options(out, args.dpi)
+    out = write_printable(spec, out, dpi=args.dpi)
     spec_path = Path(out).with_suffix(".json")
     board = {"format": "cchp.board", "version": 1, **spec.to_dict()}
     atomic_write_bytes(spec_path, json.dumps(board, indent=2).encode())

@@ -70,6 +70,27 @@ def parse_turns(text: str) -> dict[str, float]:
     return out
 
 
+def _model_of(args: argparse.Namespace):
+    """The box model the options describe (``--dpi`` checked too); a bad option value is a UsageError (exit 2)."""
+    from cchp.core.errors import DataError
+    from collect.board import check_dpi
+    from collect.box_model import cube_box
+
+    if not 0 < args.marker_mm < args.side_mm:
+        raise UsageError(f"--marker-mm ({args.marker_mm:g}) must be positive and smaller than --side-mm "
+                         f"({args.side_mm:g})")
+    ids = parse_ids(args.ids, args.dictionary)
+    try:
+        check_dpi(args.dpi)
+    except DataError as e:
+        raise UsageError(f"--dpi: {e}") from None
+    try:
+        return cube_box(args.side_mm / 1000, args.marker_mm / 1000, ids, parse_turns(args.marker_rotation),
+                        args.dictionary)
+    except DataError as e:  # an option value the box model refuses
+        raise UsageError(str(e)) from None
+
+
 def _box(args: argparse.Namespace) -> int:
     from pathlib import Path
 
@@ -79,14 +100,9 @@ def _box(args: argparse.Namespace) -> int:
     from cchp.core.errors import DataError
     from cchp.core.files import atomic_write_bytes
     from collect.box import printable_faces
-    from collect.box_model import cube_box, describe
+    from collect.box_model import describe
 
-    if not 0 < args.marker_mm < args.side_mm:
-        raise UsageError(f"--marker-mm ({args.marker_mm:g}) must be positive and smaller than --side-mm "
-                         f"({args.side_mm:g})")
-    ids = parse_ids(args.ids, args.dictionary)
-    model = cube_box(args.side_mm / 1000, args.marker_mm / 1000, ids, parse_turns(args.marker_rotation),
-                     args.dictionary)
+    model = _model_of(args)
     out = Path(resolve_out(args))
     if out.suffix.lower() != ".json":
         raise UsageError(f"the box model file must end in .json, got {out.name}")

@@ -91,7 +91,8 @@ BAD_OPTIONS = [(["--ids", "+x=0,-x=0,+y=2,-y=3,+z=4,-z=5"], "marker id 0 is on b
                (["--marker-rotation", "45"], "steps of 90 degrees"),
                (["--marker-rotation=-y=ninety"], "not an angle"),
                (["--side-mm", "100", "--marker-mm", "100"], "--marker-mm (100) must be positive and smaller"),
-               (["--dictionary", "DICT_9X9_1"], "--dictionary 'DICT_9X9_1' is not one of")]
+               (["--dictionary", "DICT_9X9_1"], "--dictionary 'DICT_9X9_1' is not one of"),
+               (["--dpi", "5"], "--dpi: dpi must be between 72 and 1200, got 5")]
 
 
 @pytest.mark.parametrize("extra, words", BAD_OPTIONS, ids=[w for _, w in BAD_OPTIONS])

@@ -8,6 +8,7 @@ import json
 
 import cv2
 import numpy as np
+import pytest
 
 from cchp.cli import main
 from collect.board import BoardSpec, make_board
@@ -52,11 +53,27 @@ def test_the_old_positional_output_still_works_with_a_notice(tmp_path):
     assert code == 2 and "-o/--out PATH is required" in err
 
 
+BAD_BOARD_OPTIONS = [(["--dictionary", "DICT_9X9_1"], "unknown marker dictionary 'DICT_9X9_1'"),
+                     (["--squares", "2x2"], "at least 3 x 3 squares"),
+                     (["--marker-mm", "50"], "marker_m must be positive and smaller than square_m"),
+                     (["--squares", "20x20", "--dictionary", "DICT_4X4_50"], "too few markers"),
+                     (["--dpi", "5"], "--dpi: dpi must be between 72 and 1200, got 5")]
+
+
+@pytest.mark.parametrize("extra, words", BAD_BOARD_OPTIONS, ids=[w for _, w in BAD_BOARD_OPTIONS])
+def test_a_bad_board_option_value_is_a_usage_error(tmp_path, extra, words):
+    out = tmp_path / "out"
+    out.mkdir()
+    code, _, err = _run("collect", "board", "-o", str(out / "b.png"), *extra)
+    assert code == 2 and err.count("\n") == 1 and err.startswith("cchp: error: ") and words in err, err
+    assert list(out.iterdir()) == []
+
+
 def test_bad_arguments_give_one_line(tmp_path):
     code, _, err = _run("collect", "board", "-o", str(tmp_path / "b.png"), "--squares", "seven")
     assert code == 2 and err.count("\n") == 1 and "7x5" in err
     code, _, err = _run("collect", "board", "-o", str(tmp_path / "b.jpg"))
-    assert code == 1 and ".png" in err
+    assert code == 2 and ".png" in err  # an option value: a usage error
     board = tmp_path / "board.json"
     board.write_text(json.dumps({"format": "cchp.board", "version": 1, **BoardSpec().to_dict()}))
     code, _, err = _run("collect", "calibrate", "--cam0", str(tmp_path / "none0"), "--cam1", str(tmp_path / "none1"),
