@@ -8,7 +8,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from cchp.core.commands import add_out
+from cchp.core.commands import add_out, option_values
 from cchp.core.errors import UsageError
 
 
@@ -58,9 +58,10 @@ def _derive(args: argparse.Namespace) -> int:
     from annotate.derive import DeriveConfig, derive
     from cchp.core.console import emit, progress
 
-    cfg = DeriveConfig(clip=ClipConfig(margin_before_s=args.margin_before, margin_after_s=args.margin_after,
-                                       rate_hz=args.rate, max_gap_s=args.max_gap),
-                       compensate_lag=args.compensate_lag, user=args.user)
+    with option_values():
+        cfg = DeriveConfig(clip=ClipConfig(margin_before_s=args.margin_before, margin_after_s=args.margin_after,
+                                           rate_hz=args.rate, max_gap_s=args.max_gap),
+                           compensate_lag=args.compensate_lag, user=args.user)
     report = derive(args.recordings, args.out, cfg,
                     progress=lambda it, desc, total: progress(it, desc, total, unit="rec"))
     emit(report, args.json, _derive_text)

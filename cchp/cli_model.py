@@ -166,6 +166,9 @@ def _train(args: argparse.Namespace) -> int:
     from cchp.training.loop import train
     from cchp.training.recipe import resolve_config
 
+    if Path(args.out).exists() and not args.resume:
+        raise DataError(f"{args.out} exists (a checkpoint of another run?); pass --resume to continue the run "
+                        "saved there, or -o a new path: a checkpoint is never replaced silently")
     cfg, row, recipe = resolve_config(args.model, args.recipe, args.config, given_settings(args), args.set)
     data = load_split_data(args.dataset, args.split)
     res = train(data, cfg, args.out, resume=args.resume, row=row, recipe=recipe)

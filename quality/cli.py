@@ -6,8 +6,9 @@ Heavy imports (numpy, dtaidistance, matplotlib) happen inside the handlers.
 from __future__ import annotations
 
 import argparse
+from pathlib import Path
 
-from cchp.core.commands import CommandTree, add_out, deprecation_notice
+from cchp.core.commands import CommandTree, add_out, deprecation_notice, option_values
 from collect import add_foxglove_options, add_rig_options, foxglove_from_args
 from cchp.core.errors import DataError, UsageError
 
@@ -24,10 +25,12 @@ def _int_list(text: str, what: str) -> tuple[int, ...]:
 
 
 def _vet_config(args: argparse.Namespace):
-    feats = FeatureConfig(keypoints=_int_list(args.keypoints, "--keypoints"), origin=args.origin,
-                          velocity=args.velocity, frame_step=args.frame_step)
-    return VetConfig(alpha=args.alpha, features=feats, window=args.window, nan_policy=args.nan_policy,
-                     max_nan_fraction=args.max_nan_fraction, redo_ratio=args.redo_ratio)
+    """The vetting settings of the options (a value they refuse: UsageError)."""
+    with option_values():
+        feats = FeatureConfig(keypoints=_int_list(args.keypoints, "--keypoints"), origin=args.origin,
+                              velocity=args.velocity, frame_step=args.frame_step)
+        return VetConfig(alpha=args.alpha, features=feats, window=args.window, nan_policy=args.nan_policy,
+                         max_nan_fraction=args.max_nan_fraction, redo_ratio=args.redo_ratio)
 
 
 def add_vet_options(p: argparse.ArgumentParser) -> None:
@@ -84,9 +87,10 @@ def _split(args: argparse.Namespace) -> int:
     from cchp.core.console import emit
     from quality.splits import SplitConfig, make_split
 
+    with option_values():
+        cfg = SplitConfig(name=args.name, seed=args.seed, n_in_sample=args.in_sample, n_out_sample=args.out_sample,
+                          include_rejected=args.include_rejected, stratify=args.stratify)
     ds = ClipDataset(args.dataset)
-    cfg = SplitConfig(name=args.name, seed=args.seed, n_in_sample=args.in_sample, n_out_sample=args.out_sample,
-                      include_rejected=args.include_rejected, stratify=args.stratify)
     split = make_split(ds, cfg)
     path = None if args.dry_run else ds.save_split(split)
     summary = {"split_file": None if path is None else str(path), "name": split.name, "seed": split.seed,
@@ -138,6 +142,8 @@ def _new_user(args: argparse.Namespace) -> int:
             args.out = args.out or args.write_protocol
         if not args.out:
             raise UsageError("--write-protocol needs -o FILE (where the protocol JSON goes)")
+        if Path(args.out).exists():
+            raise DataError(f"{args.out} exists; --write-protocol never replaces a file: choose another -o")
         (protocol or new_user_protocol(seed=args.seed)).save(args.out)
         emit({"protocol_file": args.out}, args.json,
              lambda r: f"wrote {r['protocol_file']}; record it with `cchp collect record --protocol "
@@ -204,7 +210,6 @@ def _new_user_live(args: argparse.Namespace, protocol, started: float) -> int:
     """``--live``: one sitting on the cameras (or the simulated rig): cue page, clips vetted as they come,
     redo cues in the same session, one raw MCAP, the context written at the end."""
     import threading
-    from pathlib import Path
 
     from cchp.core.console import emit, json_event, log
     from collect import RecorderConfig, status_printer, stop_on_signals

@@ -10,13 +10,14 @@ results, ``--json``.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import sys
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Iterator, Mapping
 
-from cchp.core.errors import UsageError
+from cchp.core.errors import DataError, UsageError
 
 __all__ = ["CommandTree", "Handler", "HelpFormatter", "add_checkpoint", "add_out", "add_speed_limits", "deprecated_alias",
-           "deprecation_notice", "resolve_out"]
+           "deprecation_notice", "option_values", "resolve_out"]
 
 Handler = Callable[[argparse.Namespace], int | None]
 
@@ -132,6 +133,16 @@ def add_out(parser: argparse.ArgumentParser, help: str, *, required: bool = True
     for spelling in old:
         deprecated_alias(parser, spelling, action)
     return action
+
+
+@contextlib.contextmanager
+def option_values() -> Iterator[None]:
+    """Around building a command's settings from its options: a DataError there (a config refusing an
+    option's value) is a usage error, exit 2."""
+    try:
+        yield
+    except DataError as e:
+        raise UsageError(str(e)) from None
 
 
 def resolve_out(args: argparse.Namespace) -> str | None:

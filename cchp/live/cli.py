@@ -196,17 +196,30 @@ def _simulated_rig(args: argparse.Namespace, user: str):
     return live_rig(spec, speed=args.speed, seed=args.sim_seed, occlusions=args.sim_occlusions)
 
 
+def _check_options(args: argparse.Namespace):
+    """Every option checked, and the recording's path free, before anything is written (the simulated user's
+    context included): the robot's address (None: 'sim') and the session's :class:`LiveConfig`."""
+    from cchp.safety import SafetyConfig
+
+    _check_source(args)
+    address = robot_address(args.robot)
+    cfg = _config(args, "unknown")
+    SafetyConfig(max_lin=args.max_linear, max_ang=args.max_angular)  # SafetyError beyond the arm's limits
+    if Path(args.out).exists():
+        raise DataError(f"{args.out} exists; every session is kept, choose another name")
+    return address, cfg
+
+
 def _live(args: argparse.Namespace) -> int:
+    from dataclasses import replace
+
     from cchp.checkpoint import load_model
     from cchp.core.console import emit, json_event
     from cchp.live.faults import LiveFault
     from collect import open_rig
 
-    _check_source(args)
-    address = robot_address(args.robot)
+    address, cfg = _check_options(args)
     args.checkpoint = args.checkpoint or "default"  # the released CCHP
-    if Path(args.out).exists():
-        raise DataError(f"{args.out} exists; every session is kept, choose another name")
     model = load_model(args.checkpoint)
     if args.simulate:
         args.context = _simulated_context(args, model)
@@ -215,7 +228,7 @@ def _live(args: argparse.Namespace) -> int:
         from cchp.live.simulate import DEFAULT_USER
 
         user = DEFAULT_USER
-    cfg = _config(args, user)
+    cfg = replace(cfg, user_id=user)
     rig = _simulated_rig(args, user) if args.simulate else open_rig(args)
     summary = _session(args, address, policy, cfg, rig, user)
     if args.json:

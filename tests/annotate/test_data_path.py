@@ -166,7 +166,7 @@ def test_derive_refuses_a_recording_given_twice(small_recording, tmp_path, cli):
 @pytest.mark.parametrize("option, value", [("--margin-before", "1e9"), ("--margin-after", "-1"), ("--max-gap", "1e6")])
 def test_derive_refuses_margins_out_of_range(small_recording, tmp_path, cli, option, value):
     r = cli("annotate", "derive", small_recording.path, "-o", tmp_path / "d", option, value)
-    assert r.code == 1 and len(r.err_lines) == 1 and option in r.err and "must be" in r.err
+    assert r.code == 2 and len(r.err_lines) == 1 and option in r.err and "must be" in r.err  # a usage error
 
 
 def test_a_duplicate_clip_id_in_a_manifest_is_refused(dataset):

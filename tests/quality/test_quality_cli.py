@@ -42,7 +42,9 @@ def test_bad_input_is_one_line_without_traceback(tmp_path, capsys):
     assert proc.returncode == 1 and "Traceback" not in proc.stderr and proc.stderr.count("\n") == 1
     for args, code in ((["datasets", "split", str(tmp_path)], 1),
                        (["quality", "vet", str(tmp_path), "--keypoints", "a,b"], 2),
-                       (["quality", "vet", str(tmp_path), "--alpha", "2"], 1)):
+                       (["quality", "vet", str(tmp_path), "--alpha", "2"], 2),  # a bad option value: usage
+                       (["datasets", "split", str(tmp_path), "--name", "a/b"], 2),
+                       (["datasets", "split", str(tmp_path), "--in-sample", "-1"], 2)):
         assert main(args) == code, args
         err = capsys.readouterr().err
         assert err.startswith("cchp: error:") and err.count("\n") == 1, err
