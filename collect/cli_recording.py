@@ -1,10 +1,12 @@
-"""`cchp collect info` and `cchp collect recover`: look into and repair recording files."""
+"""`cchp collect info`, `cchp collect detect` and `cchp collect recover`: look into, re-detect and repair
+recording files."""
 
 from __future__ import annotations
 
 import argparse
 
 from cchp.core.commands import CommandTree, add_out
+from collect.cli_rig import add_detector_options
 
 
 def _info(args: argparse.Namespace) -> int:
@@ -14,6 +16,27 @@ def _info(args: argparse.Namespace) -> int:
     info = recording_info(args.file, wrap=lambda it, total: progress(it, "reading", total=total, unit="msg"))
     emit(info, args.json, format_info)
     return 0
+
+
+def _detect(args: argparse.Namespace) -> int:
+    from dataclasses import asdict
+
+    from cchp.core.console import emit, progress
+    from collect.offline_detect import detect_recording
+
+    summary = detect_recording(args.file, args.out, args.detector, hand=args.hand,
+                               wrap=lambda it, total: progress(it, "detecting", total=total, unit="frame"),
+                               workers=not args.one_process)
+    emit(asdict(summary), args.json, _format_detect)
+    return 0
+
+
+def _format_detect(d: dict) -> str:
+    cams = ", ".join(f"{c} {d['seen'][c]}/{d['frames'][c]} frames with a hand"
+                     + (f", {d['errors'][c]} unreadable" if d["errors"][c] else "")
+                     + (f", {d['no_image'][c]} without an image" if d["no_image"][c] else "") for c in d["frames"])
+    return (f"wrote {d['path']} ({d['detector']}): {cams}; {d['pairs_seen']}/{d['pairs']} pairs triangulated; "
+            f"{d['frames_per_s']:.1f} frames/s")
 
 
 def _recover(args: argparse.Namespace) -> int:
@@ -79,6 +102,16 @@ def register(tree: CommandTree) -> None:
                      help="topics, counts, rates, gaps and drops, metadata and attachments of a recording",
                      example="cchp collect info rec.mcap\ncchp collect info rec.mcap --json")
     p.add_argument("file", metavar="FILE", help="an MCAP recording")
+    p = tree.command("detect", _detect, group="collect",
+                     help="detect hands on the frames a recording stored (--save-images) or in OpenPose folders: "
+                          "a new recording, the raw one untouched",
+                     example="cchp collect detect rec.mcap --detector mediapipe -o rec-hands.mcap\n"
+                             "cchp collect detect rec.mcap --detector openpose:op/cam0,op/cam1 -o rec-op.mcap --json")
+    p.add_argument("file", metavar="FILE", help="a recording (never modified)")
+    add_detector_options(p, default="mediapipe")
+    add_out(p, "the new MCAP recording (never overwritten)")
+    p.add_argument("--one-process", action="store_true",
+                   help="detect in this process, camera after camera (default: a process per camera)")
     p = tree.command("recover", _recover, group="collect",
                      help="salvage a cut, killed or corrupt MCAP file into a valid indexed one",
                      example="cchp collect recover crashed.mcap -o fixed.mcap\n"
