@@ -64,8 +64,20 @@ def _derive(args: argparse.Namespace) -> int:
                            compensate_lag=args.compensate_lag, user=args.user)
     report = derive(args.recordings, args.out, cfg,
                     progress=lambda it, desc, total: progress(it, desc, total, unit="rec"))
+    _say_odd_clips(report)
     emit(report, args.json, _derive_text)
     return 0
+
+
+def _say_odd_clips(r: dict) -> None:
+    """One stderr line per clip flagged ``keypoint_glitch`` and per clip left out, with the reason."""
+    from cchp.core.console import log
+
+    for cid, why in r["glitched"].items():
+        log(f"clip {cid} flagged keypoint_glitch: {why}; check it in `cchp annotate serve {r['dataset']}` "
+            "(reject or trim it there if the hand is wrong)")
+    for cid, why in r["skipped"].items():
+        log(f"clip {cid} left out: {why}")
 
 
 def _derive_text(r: dict) -> str:

@@ -17,7 +17,18 @@ Per recording (:func:`derive_recording`):
 Anything odd about a clip goes into its manifest entry's ``flags``:
 ``box_lost`` (the box was untracked for part of the clip: ``y`` there is the
 smoother's guess), ``hand_missing`` (the wrist is missing in more than
-``max_missing_frac`` of the frames), ``no_end_event`` / ``no_start_event``.
+``max_missing_frac`` of the frames), ``no_end_event`` / ``no_start_event``,
+``keypoint_glitch`` (below).
+
+A triangulation glitch does not cost the recording: a keypoint farther than
+``annotate.dataset.MAX_ABS_COORD_M`` from the world origin (or infinite) is set
+missing in the hand messages before anything reads them (lag, clips; a short
+run of them is bridged like any hand gap, up to ``max_gap_s``), and each clip
+whose span held one is flagged ``keypoint_glitch`` with the reason in its
+``keypoint_glitch`` extra (messages, farthest distance). A clip the data set
+format still refuses (a box twist beyond its range, say) is left out and
+named in the report's ``skipped`` with the reason; the recording fails only
+when no clip of it is left. The raw recording is never changed.
 """
 
 from __future__ import annotations
@@ -31,7 +42,7 @@ from pathlib import Path
 import numpy as np
 
 from annotate.clips import ClipConfig, ClipWindow, clip_windows
-from annotate.dataset import Clip, write_dataset
+from annotate.dataset import MAX_ABS_COORD_M, Clip, write_dataset
 from annotate.lag import (articulation_offset, box_speed, cue_speed, estimate_lag, estimate_lag_per_cue, hand_speed,
                           pose_offset, shape_offset, wrist_speed)
 from annotate.resample import resample_keypoints
@@ -148,12 +159,20 @@ def derive_recording(path: str | os.PathLike, config: DeriveConfig = DeriveConfi
     if t_h.size == 0:
         raise DataError(f"{rec.path}: no hand keypoints (/hand/keypoints is empty)")
     n_dup_hand, (t_h, xyz, conf) = _dedupe(t_h, xyz, conf)
+    xyz, conf, far = mask_glitches(xyz, conf)
     lag = _lag(t_h, xyz, conf, bt, windows, rec.protocol, config)
     compensate = config.compensate_lag and lag["reliable"]
     shift = int(round(lag["lag_s"] * 1e9)) if compensate else 0
     offset = (index_offset or {}).get(user, 0)
     source = {"recording": rec.content_hash(), "path": Path(rec.path).name}
-    clips = [_clip(w, user, offset, t_h, xyz, conf, bt, shift, source, config.clip) for w in windows]
+    clips, skipped = [], []
+    for w in windows:
+        try:
+            clips.append(_clip(w, user, offset, t_h, xyz, conf, bt, shift, source, config.clip, far))
+        except DataError as e:
+            skipped.append({"cue_index": w.index, "reason": str(e)})
+    if not clips:
+        raise DataError(f"{rec.path}: no clip of it could be derived ({skipped[0]['reason']})")
     session = rec.metadata.get("session", {})
     facts = {k: session[k] for k in ("handler_id", "protocol", "synthetic") if k in session}
     facts["lag_s"] = lag["lag_s"]
@@ -161,8 +180,22 @@ def derive_recording(path: str | os.PathLike, config: DeriveConfig = DeriveConfi
               "recording_id": session.get("recording_id"),
               "flagged": sum(1 for c in clips if c.extra["flags"]), "lag": lag,
               "lag_compensated": compensate, "box_noise": bt.noise,
-              "duplicates_dropped": {"box": n_dup_box, "hand": n_dup_hand}}
+              "duplicates_dropped": {"box": n_dup_box, "hand": n_dup_hand},
+              "glitch_messages": int(np.count_nonzero(far > 0)), "skipped": skipped}
     return Derived(user, clips, facts, report, bt)
+
+
+def mask_glitches(xyz: np.ndarray, conf: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Hand messages ``xyz`` (m, 21, 3) m, ``conf`` (m, 21) with every keypoint farther than
+    :data:`MAX_ABS_COORD_M` from the world origin in a coordinate, or infinite, set missing (NaN, conf 0),
+    and ``far`` (m,): each message's farthest such coordinate [m] (0 where there is none)."""
+    bad = np.any(np.isinf(xyz) | (np.abs(np.nan_to_num(xyz, nan=0.0)) > MAX_ABS_COORD_M), axis=2)
+    if not bad.any():
+        return xyz, conf, np.zeros(len(xyz))
+    far = np.where(bad[:, :, None], np.abs(np.nan_to_num(xyz, nan=0.0, posinf=np.inf, neginf=np.inf)), 0.0)
+    xyz, conf = xyz.copy(), conf.copy()
+    xyz[bad], conf[bad] = np.nan, 0.0
+    return xyz, conf, far.max(axis=(1, 2))
 
 
 def _lag(t_h, xyz, conf, bt: BoxTwist, windows, protocol, config: DeriveConfig) -> dict:
@@ -221,7 +254,8 @@ def _lag_windows(grid: np.ndarray, windows) -> tuple[np.ndarray, list[tuple[int,
 
 
 def _clip(w: ClipWindow, user: str, offset: int, t_h, xyz, conf, bt: BoxTwist, shift_ns: int, source: dict,
-          cfg: ClipConfig) -> Clip:
+          cfg: ClipConfig, far: np.ndarray) -> Clip:
+    """One window's clip; ``far`` (m,) [m]: each hand message's glitch distance (0: none; :func:`mask_glitches`)."""
     x, c, gap = resample_keypoints(t_h, xyz, conf, w.t_ns, cfg.max_gap_s)
     y, lost = bt.at(w.t_ns + shift_ns)
     flags = list(w.flags)
@@ -233,7 +267,25 @@ def _clip(w: ClipWindow, user: str, offset: int, t_h, xyz, conf, bt: BoxTwist, s
     src = dict(source, t0_ns=int(w.t_ns[0]), cue_index=w.index, cue_start_s=(w.start_ns - w.t_ns[0]) * 1e-9,
                cue_end_s=(w.end_ns - w.t_ns[0]) * 1e-9, lag_shift_s=shift_ns * 1e-9)
     extra = {"flags": flags, "box_lost_frac": float(lost.mean()), "hand_gap_frac": float(gap.mean())}
+    glitch = _glitch(w.t_ns, t_h, far, cfg.max_gap_s)
+    if glitch:
+        flags.append("keypoint_glitch")
+        extra["keypoint_glitch"] = glitch
     return Clip(f"{user}-{w.index + offset:03d}", user, w.label, w.type, x, c, y, t, source=src, extra=extra)
+
+
+def _glitch(t_ns: np.ndarray, t_h: np.ndarray, far: np.ndarray, max_gap_s: float) -> dict | None:
+    """The masked glitch messages (``far`` (m,) m > 0, at ``t_h`` ns) in or within ``max_gap_s`` of a clip's
+    times ``t_ns`` (ns; a gap that close may be bridged into it): count, farthest [m], reason; None if none."""
+    reach = int(round(max_gap_s * 1e9))
+    near = far[(t_h >= t_ns[0] - reach) & (t_h <= t_ns[-1] + reach)]
+    near = near[near > 0]
+    if not near.size:
+        return None
+    top = float(near.max())
+    return {"messages": int(near.size), "max_m": top if np.isfinite(top) else None,
+            "reason": f"keypoints up to {top:.3g} m from the origin in {near.size} hand messages (beyond "
+                      f"{MAX_ABS_COORD_M:g} m: a triangulation glitch) set missing"}
 
 
 def derive(paths: Iterable[str | os.PathLike], out: str | os.PathLike, config: DeriveConfig = DeriveConfig(),
@@ -268,8 +320,9 @@ def derive(paths: Iterable[str | os.PathLike], out: str | os.PathLike, config: D
                     raise DataError(f"{p} and {seen[key]} are the same recording ({key[:23]}): derive each "
                                     "recording once (duplicate clips would leak across a split)")
             seen.update({k: p for k in (d.report["hash"], d.report.get("recording_id")) if k})
-            offsets[d.user] = max(offsets.get(d.user, 0), max(c.source["cue_index"] for c in d.clips)
-                                  + offsets.get(d.user, 0) + 1)
+            _name_odd_clips(d, offsets.get(d.user, 0))
+            last = max([c.source["cue_index"] for c in d.clips] + [k["cue_index"] for k in d.report["skipped"]])
+            offsets[d.user] = max(offsets.get(d.user, 0), last + offsets.get(d.user, 0) + 1)
             clips += d.clips
             u = users.setdefault(d.user, {"recordings": []})
             u["recordings"].append(d.report["hash"])
@@ -278,7 +331,16 @@ def derive(paths: Iterable[str | os.PathLike], out: str | os.PathLike, config: D
     write_dataset(out, clips, users, rate_hz=config.clip.rate_hz,
                   extra={"derived_by": "cchp annotate derive", "lag_compensated": config.compensate_lag})
     return {"dataset": str(out), "clips": len(clips), "flagged": sum(r["flagged"] for r in reports),
-            "recordings": reports}
+            "glitched": {k: v for r in reports for k, v in r["glitched"].items()},
+            "skipped": {k["clip"]: k["reason"] for r in reports for k in r["skipped"]}, "recordings": reports}
+
+
+def _name_odd_clips(d: Derived, offset: int) -> None:
+    """The report's ``glitched`` ({clip id: reason}) and its ``skipped`` entries' ``clip`` ids, numbered on."""
+    d.report["glitched"] = {c.id: c.extra["keypoint_glitch"]["reason"] for c in d.clips
+                            if "keypoint_glitch" in c.extra}
+    for k in d.report["skipped"]:
+        k["clip"] = f"{d.user}-{k['cue_index'] + offset:03d}"
 
 
 def _number_on(d: Derived, offset: int) -> None:

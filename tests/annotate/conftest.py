@@ -45,8 +45,10 @@ def _twist_at(protocol: Protocol, starts: dict, t_ns: np.ndarray) -> np.ndarray:
 
 def write_recording(path: Path, *, labels=("tx+", "ry-", "tz-rx+", "ty+rz-"), duration_s=2.0, rest_s=1.5,
                     lag_s=0.25, rate_hz=30.0, seed=0, user="U07", pose_noise_m=0.001, cues=True, box=True,
-                    hand_gap=None, box_gap=None, t0_ns=1_700_000_000_000_000_000, backwards_at=None) -> Truth:
-    """Write a small recording; returns its truth. ``hand_gap``/``box_gap``: (start_s, end_s) to blank."""
+                    hand_gap=None, box_gap=None, t0_ns=1_700_000_000_000_000_000, backwards_at=None,
+                    glitch=None) -> Truth:
+    """Write a small recording; returns its truth. ``hand_gap``/``box_gap``: (start_s, end_s) to blank;
+    ``glitch``: (start_s, n_messages, metres): that many hand messages from start_s put keypoint 8 that far out."""
     from collect.recording import RecordingWriter
 
     rng = np.random.default_rng(seed)
@@ -85,6 +87,8 @@ def write_recording(path: Path, *, labels=("tx+", "ry-", "tz-rx+", "ty+rz-"), du
             xyz = hand[k] + rng.normal(0, 0.002, (21, 3))
             if hand_gap is not None and hand_gap[0] <= rel[k] < hand_gap[1]:
                 xyz[:] = np.nan
+            if glitch is not None and 0 <= k - int(np.searchsorted(rel, glitch[0])) < glitch[1]:
+                xyz[8] = glitch[2]
             w.write_hand3d(tk, xyz, np.full(21, 0.9), log_time_ns=int(t_ns[k]), scene=False)
             if not box:
                 continue

@@ -130,3 +130,55 @@ def test_estimate_lag_subsample_accuracy():
     assert abs(est.lag_s - 0.37) < 0.01 and est.peak > 0.99
     with pytest.raises(DataError):
         estimate_lag(np.ones(900), np.ones(900), dt)
+
+
+def test_a_keypoint_glitch_flags_its_clip_and_costs_nothing_else(recording_factory, tmp_path, cli, digest):
+    """One 50 m keypoint in 3 hand messages inside cue 1: every clip is derived, cue 1's flagged with the
+    reason, the glitch set missing (and bridged), stderr names the clip; the recording is not changed."""
+    rec = recording_factory("g.mcap", glitch=(5.0, 3, 50.0))
+    clean = {c.id: c for c in derive_recording(recording_factory("c.mcap").path, DeriveConfig()).clips}
+    before = digest(rec.path)
+    out = tmp_path / "ds"
+    r = cli("annotate", "derive", rec.path, "-o", out, "--json")
+    assert r.code == 0 and "Traceback" not in r.err, r.err
+    assert digest(rec.path) == before
+    report = json.loads(r.out)
+    assert report["clips"] == len(rec.protocol.cues) and list(report["glitched"]) == ["U07-001"]
+    assert "up to 50 m from the origin in 3 hand messages" in report["glitched"]["U07-001"] and not report["skipped"]
+    said = [ln for ln in r.err_lines if "keypoint_glitch" in ln]
+    assert len(said) == 1 and said[0].startswith("clip U07-001 flagged keypoint_glitch: keypoints up to 50 m")
+    ds = ClipDataset(out)
+    m = {e["id"]: e for e in json.loads((out / "manifest.json").read_text())["clips"]}
+    assert m["U07-001"]["flags"] == ["keypoint_glitch"] and m["U07-001"]["keypoint_glitch"]["messages"] == 3
+    assert all("keypoint_glitch" not in e["flags"] for cid, e in m.items() if cid != "U07-001")
+    for c in ds.clips():  # every clip loads; the glitch is gone, bridged like a hand gap of 0.1 s
+        assert np.nanmax(np.abs(c.x)) < 1.0 and np.isfinite(c.x[:, 8]).all()
+        same = c.x == clean[c.id].x
+        assert (same.all() if c.id != "U07-001" else same[:, np.arange(21) != 8].all() and (~same).any())
+        np.testing.assert_array_equal(c.y, clean[c.id].y)
+
+
+def test_derive_leaves_out_a_clip_the_format_refuses_and_says_which(recording_factory, monkeypatch, tmp_path,
+                                                                     capsys):
+    import annotate.derive as derive_mod
+    from cchp.cli import main
+
+    real = derive_mod._clip
+    why = "clip U07-002: y has a linear speed of 9 m/s (beyond 5 m/s: ...)"
+
+    def one_bad(w, *args):
+        if w.index == 2:
+            raise DataError(why)
+        return real(w, *args)
+
+    monkeypatch.setattr(derive_mod, "_clip", one_bad)
+    rec = recording_factory()
+    d = derive_recording(rec.path, DeriveConfig())
+    assert [c.source["cue_index"] for c in d.clips] == [0, 1, 3]
+    assert d.report["skipped"] == [{"cue_index": 2, "reason": why}]
+    assert main(["annotate", "derive", str(rec.path), "-o", str(tmp_path / "ds"), "--json"]) == 0
+    report = json.loads(capsys.readouterr().out)
+    assert report["skipped"] == {"U07-002": why} and report["clips"] == 3
+    assert ClipDataset(tmp_path / "ds").ids == ["U07-000", "U07-001", "U07-003"]
+    main(["annotate", "derive", str(rec.path), "-o", str(tmp_path / "ds2")])
+    assert f"clip U07-002 left out: {why}" in capsys.readouterr().err
