@@ -201,15 +201,15 @@ def test_cli_history_flags_are_spellings_of_set_with_a_notice(ds, tmp_path, caps
              (["--ridge-ref-steps", "0"], ["--set", "ridge_ref_steps=null"]),
              (["--match-self", "0", "--remap-p", "0.25", "--p-tf-decay", "600"],
               ["--set", "sampler.match_self=false", "--set", "remap_p=0.25", "--set", "p_tf_decay_steps=600"]))
-    for old, new in pairs:
-        assert _train(ds, tmp_path / "old.pt", *old) == 0
+    for i, (old, new) in enumerate(pairs):  # a new -o each time: train never replaces a checkpoint
+        assert _train(ds, tmp_path / f"old{i}.pt", *old) == 0
         captured = capsys.readouterr()
         notices = [ln for ln in captured.err.splitlines() if "deprecated" in ln]
         assert len(notices) == len(old) // 2 and all("use --set" in ln for ln in notices)
-        assert _train(ds, tmp_path / "new.pt", *new) == 0
+        assert _train(ds, tmp_path / f"new{i}.pt", *new) == 0
         captured = capsys.readouterr()
         assert "deprecated" not in captured.err
-        a, b = read(tmp_path / "old.pt"), read(tmp_path / "new.pt")
+        a, b = read(tmp_path / f"old{i}.pt"), read(tmp_path / f"new{i}.pt")
         assert a["config"] == b["config"] and a["meta"]["train"] == b["meta"]["train"]
     assert _train(ds, tmp_path / "abl.pt", "--ablation", "tf0.5") == 0
     captured = capsys.readouterr()
