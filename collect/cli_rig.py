@@ -49,9 +49,10 @@ class Rig:
     detector: object
 
 
-def detector_from_spec(spec: str, calib, live: bool, hand: str = "right"):
+def detector_from_spec(spec: str, calib, live: bool, hand: str = "right", pool: bool = False):
     """'none', 'mediapipe[:lite|full]' (the built-in detector, :mod:`collect.detectors.mediapipe`) or
-    'openpose:DIR0,DIR1' (one OpenPose --write_json folder per calibrated camera)."""
+    'openpose:DIR0,DIR1' (one OpenPose --write_json folder per calibrated camera). ``pool``: the built-in
+    detector runs in a process per calibrated camera (:class:`collect.detectors.pool.DetectorPool`)."""
     from collect.detectors import NoHandDetector, OpenPoseJsonDetector
 
     if spec == "none":
@@ -62,6 +63,11 @@ def detector_from_spec(spec: str, calib, live: bool, hand: str = "right"):
             raise UsageError(f"unknown --detector {spec!r}: use 'mediapipe', 'mediapipe:lite' or 'mediapipe:full'")
         from collect.detectors.mediapipe import MediaPipeDetector
 
+        if pool:
+            from collect.detectors.pool import DetectorPool
+
+            MediaPipeDetector(rest or "lite", hand=hand).close()  # a missing package or model: told here
+            return DetectorPool(spec, [c.name for c in calib.cameras[:2]], hand=hand)
         return MediaPipeDetector(rest or "lite", hand=hand)
     if kind == "openpose":
         dirs = rest.split(",")
@@ -90,7 +96,7 @@ def open_rig(args: argparse.Namespace) -> Rig:
     for s, c in zip(sources, calib.cameras[:2]):
         s.serial = s.serial or c.serial
     detector = detector_from_spec(args.detector, calib, live=any(s.live for s in sources) or args.realtime,
-                                  hand=getattr(args, "hand", "right"))
+                                  hand=getattr(args, "hand", "right"), pool=True)
     return Rig(calib, model, sources, detector)
 
 

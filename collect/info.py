@@ -13,7 +13,10 @@ maximum, seconds): how long the recorder took to receive a frame; a topic whose 
 its publish times (a file source, stamped from its media clock, not the recorder's) has no latency
 (None). ``box``
 says how well the box model fitted the markers seen (:mod:`collect.box_fit`,
-from ``/box/track``; None without that topic).
+from ``/box/track``; None without that topic). ``detectors``: per camera, the hand
+detector named in ``/{cam}/hand2d``, its frames, those with a hand, the frames a
+detector process could not take in time (``drop`` health events of source
+``{cam}.detector``) and the rate of frames it detected (frames/s).
 """
 
 from __future__ import annotations
@@ -94,6 +97,7 @@ def recording_info(path: str | os.PathLike, config: InfoConfig = InfoConfig(),
     logs: dict[str, list[int]] = {}
     seqs: dict[str, list[int]] = {}
     health: dict[str, int] = {}
+    dets: dict[str, dict] = {}  # per camera: the hand detector's frames, hands and drops
     box = BoxFit()
     total = sum(rec.counts.values())
     it: Iterable = rec.raw_messages()
@@ -109,13 +113,34 @@ def recording_info(path: str | os.PathLike, config: InfoConfig = InfoConfig(),
             try:
                 d = json.loads(m.data)
                 health[d["kind"]] = health.get(d["kind"], 0) + int(d["count"])
+                if d["kind"] == "drop" and str(d["source"]).endswith(".detector"):
+                    cam = str(d["source"])[:-len(".detector")]
+                    _det(dets, cam)["drops"] += int(d["count"])
             except (ValueError, KeyError, TypeError) as e:
                 raise RecordingError(f"{rec.path}: malformed /health message ({e})") from e
+        elif schema_name == "cchp.HandKeypoints2D":
+            try:
+                d = json.loads(m.data)
+                st = _det(dets, str(d["frame_id"]))
+                st["detector"], st["frames"] = str(d["detector"]), st["frames"] + 1
+                st["with_hand"] += any(p is not None for p in d["keypoints"])
+            except (ValueError, KeyError, TypeError) as e:
+                raise RecordingError(f"{rec.path}: malformed {topic} message ({e})") from e
         elif schema_name == "cchp.BoxTrack":
             _add_box(box, m.data, rec.path)
     out = _assemble(rec, times, logs, seqs, health, config)
     out["box"] = box.summary() if box.frames else None
+    for cam, st in dets.items():
+        topic = T.per_camera(T.HAND_2D, cam)
+        dur = out["topics"].get(topic, {}).get("duration_s") or 0.0
+        st["rate_hz"] = round((st["frames"] - st["drops"]) / dur, 2) if dur > 0 else None
+    out["detectors"] = dets
     return out
+
+
+def _det(dets: dict, cam: str) -> dict:
+    """The hand detector's figures of camera ``cam``: its name, frames, frames with a hand, frames it dropped."""
+    return dets.setdefault(cam, {"detector": "", "frames": 0, "with_hand": 0, "drops": 0, "rate_hz": None})
 
 
 def _add_box(box: BoxFit, data: bytes, path) -> None:
@@ -172,6 +197,10 @@ def format_info(info: dict[str, Any]) -> str:
                      f" {lat:>7}")
     if info["health"]:
         lines += ["", "health      " + ", ".join(f"{k}: {v}" for k, v in sorted(info["health"].items()))]
+    for cam, d in sorted((info.get("detectors") or {}).items()):
+        rate = f"{d['rate_hz']:.1f} frames/s detected" if d["rate_hz"] is not None else "rate -"
+        lines.append(f"detector    {cam}: {d['detector'] or '-'}, {rate}, hand in {d['with_hand']} of {d['frames']} "
+                     f"frames, {d['drops']} frames dropped by the detector")
     if info.get("box"):
         b = info["box"]
         lines += ["", f"box         tracked in {b['tracked']} of {b['frames']} frame pairs; {b['verdict']}"]

@@ -36,15 +36,19 @@ class CameraThreads:
     """Reader threads over ``sources`` (already open); ``firsts[c]`` is a frame already read from source c.
 
     Use as a context manager. ``drops[c]`` counts frames dropped from camera
-    c's full queue; ``received[c]`` every frame its thread read.
+    c's full queue; ``received[c]`` every frame its thread read. ``on_frame(c, frame)``, if given, is
+    called in camera c's reader thread with each frame as it arrives, before it is queued (a detector
+    process starts on it at once: :class:`collect.detectors.pool.DetectorPool`); an exception it raises
+    ends that reader like the end of its source.
     """
 
-    def __init__(self, sources, firsts=None, queue_len: int = 4) -> None:
+    def __init__(self, sources, firsts=None, queue_len: int = 4, on_frame=None) -> None:
         if queue_len < 1:
             raise ValueError("queue_len must be >= 1")
         self.sources = list(sources)
         n = len(self.sources)
         self.queue_len = queue_len
+        self.on_frame = on_frame
         self.drops, self.received = [0] * n, [0] * n
         self._queues: list[collections.deque] = [collections.deque() for _ in range(n)]
         self._ended = [False] * n  # the source delivered its last frame
@@ -81,6 +85,12 @@ class CameraThreads:
         while not self._stop.is_set():
             frame = src.read()
             now = time.monotonic_ns()
+            if frame is not None and self.on_frame is not None:
+                try:
+                    self.on_frame(c, frame)
+                except Exception as e:  # noqa: BLE001  (the recorder reports it as this camera's end)
+                    src.end_reason = src.end_reason or f"frame hook failed: {e}"
+                    frame = None
             with self._cond:
                 if frame is None:
                     self._ended[c] = True

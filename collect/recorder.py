@@ -89,7 +89,9 @@ class RecordStatus:
     last pair's marker count, box and hand; over the recent pairs (:class:`collect.recent_pairs.RecentPairs`)
     the box and hand tracking rates (fractions in [0, 1]) and the latency from a pair's later frame arriving
     to its box and hand being written (ms, median and max); ``time_left_s``: capture time left until the
-    protocol ends or ``max_seconds`` (the sooner; None: no limit); ``health``: totals by ``source.kind``."""
+    protocol ends or ``max_seconds`` (the sooner; None: no limit); ``health``: totals by ``source.kind``;
+    ``detector``: per camera, a detector process's rate (``rate_hz``, frames/s) and the frames it could not
+    take in time (``drops``; :class:`collect.detectors.pool.DetectorPool`; empty for other detectors)."""
 
     elapsed_s: float = 0.0
     fps: dict = field(default_factory=dict)
@@ -106,6 +108,7 @@ class RecordStatus:
     latency_ms_max: float = 0.0
     time_left_s: float | None = None
     health: dict = field(default_factory=dict)
+    detector: dict = field(default_factory=dict)
 
     def line(self) -> str:
         fps = " ".join(f"{k} {v:4.1f}fps" for k, v in self.fps.items())
@@ -113,8 +116,9 @@ class RecordStatus:
         hand = f"hand {'yes' if self.hand_seen else 'no '} {100 * self.hand_rate:3.0f}%"
         lat = f"lat {self.latency_ms_p50:.0f}/{self.latency_ms_max:.0f}ms"
         left = "" if self.time_left_s is None else f"  left {_clock(self.time_left_s)}"
+        det = "".join(f"  det {k} {v['rate_hz']:4.1f}/s -{v['drops']}" for k, v in self.detector.items())
         return (f"{self.elapsed_s:7.1f}s  {fps}  pairs {self.pairs}  drops {self.drops}  {box}  {hand}  {lat}"
-                f"{left}  {self.cue}")
+                f"{det}{left}  {self.cue}")
 
 
 def _clock(seconds: float) -> str:
@@ -212,6 +216,12 @@ class _Session:
         self.box_fit = BoxFit()
         self.last_pair_t = 0
         self._fps_window: dict[str, list[float]] = {s.name: [] for s in sources}
+        self._pool = detector if hasattr(detector, "submit") and hasattr(detector, "pop_drops") else None
+
+    def submit(self, c: int, frame, block: bool) -> None:
+        """Start a detector process on camera ``c``'s frame as it arrives (a :class:`DetectorPool` only)."""
+        if self._pool is not None:
+            self._pool.submit(self.sources[c].name, frame.index, frame.t_ns, frame.image, block=block)
 
     def health_event(self, ev: HealthEvent) -> None:
         self.w.write(topics.HEALTH, "cchp.Health",
@@ -219,7 +229,7 @@ class _Session:
                      time.time_ns())
         key = f"{ev.source}.{ev.kind}"
         self.health[key] = self.health.get(key, 0) + ev.count
-        if ev.kind == "drop":
+        if ev.kind == "drop" and not ev.source.endswith(".detector"):
             self.status.drops += ev.count
 
     def frame(self, c: int, frame, arrival_ns: int | None = None) -> None:
@@ -239,6 +249,11 @@ class _Session:
         except DetectorError as e:
             kp = Keypoints2D.missing()
             self.health_event(HealthEvent(frame.t_ns, cam_name, "detector_error", 1, str(e)))
+        if self._pool is not None:
+            for cam, n in self._pool.pop_drops().items():
+                self.health_event(HealthEvent(frame.t_ns, f"{cam}.detector", "drop", n,
+                                              "the detector process was busy: frame not detected"))
+            self.status.detector = self._pool.stats()
         self.w.write(topics.per_camera(topics.HAND_2D, cam_name), "cchp.HandKeypoints2D",
                      messages.hand2d_message(frame.t_ns, cam_name, kp.uv, kp.conf, self.detector.name),
                      frame.t_ns, recv)
@@ -412,9 +427,12 @@ def _run(sess: _Session, sources, firsts, cfg: RecorderConfig, status, stop) -> 
     clock = _StatusClock(status, cfg.status_interval_s)
     try:
         while True:
+            for c, src in enumerate(sources):  # both frames first: detector processes work on them at once
+                pending[c] = pending[c] if pending[c] is not None else src.read()
+                if pending[c] is not None:
+                    sess.submit(c, pending[c], block=True)
             for c, src in enumerate(sources):
-                f = pending[c] if pending[c] is not None else src.read()
-                pending[c] = None
+                f, pending[c] = pending[c], None
                 if f is None:
                     return _end_reason(src)
                 sess.frame(c, f)
@@ -432,7 +450,9 @@ def _run_threaded(sess: _Session, sources, firsts, cfg: RecorderConfig, status, 
 
     clock, reported = _StatusClock(status, cfg.status_interval_s), [0] * len(sources)
     try:
-        with CameraThreads(sources, firsts) as threads:
+        for c, f in enumerate(firsts):
+            sess.submit(c, f, block=False)
+        with CameraThreads(sources, firsts, on_frame=lambda c, f: sess.submit(c, f, block=False)) as threads:
             while True:
                 got = threads.next(timeout_s=0.5)
                 if got is not None and got.frame is None:

@@ -1,0 +1,221 @@
+"""A detector process per camera, fed as frames arrive: two cameras detect on two cores at once.
+
+:class:`DetectorPool` is a :class:`HandDetector` around one worker process per camera, each running its
+own detector (``detector_from_spec(spec)``, e.g. the MediaPipe backend with its own tracker) on that
+camera's frames in order. The recorder :meth:`DetectorPool.submit`\\ s each frame when it arrives (the
+camera's reader thread), so the detection runs while the recorder handles the other camera's frame, and
+asks for the keypoints with :meth:`detect` when it pairs the frame: a pair waits for the slower camera, not
+for the sum.
+
+A camera's worker holds at most ``max_pending`` frames (the one it is on and the next): a frame that comes
+while it is full is **dropped** (for a live camera or a real-time replay, ``block=False``): its keypoints
+are missing (a gap) and it is counted (:meth:`pop_drops`: the recorder writes them as ``drop`` health
+events of source ``{cam}.detector``). The frame itself still goes to the pairing, so the two streams keep
+their sync and the box is still tracked in it. A file read as fast as possible submits with ``block=True``
+and loses nothing. :meth:`stats` gives each camera's detection rate (frames/s over the last 30 done) and
+drops so far.
+"""
+
+from __future__ import annotations
+
+import collections
+import queue
+import threading
+import time
+
+import numpy as np
+
+from cchp.core.errors import DataError, UsageError
+from collect.detectors.base import DetectorError, HandDetector, Keypoints2D
+
+_DROPPED = "dropped"
+
+
+def _serve(spec: str, hand: str, cam: str, conn) -> None:
+    """A worker: ("frame", index, t_ns, image) in, ("kp", index, uv, conf, error) out; None ends it."""
+    from collect.cli_rig import detector_from_spec
+
+    try:
+        det = detector_from_spec(spec, None, live=True, hand=hand)
+    except Exception as e:  # told to the parent in one line
+        conn.send(("error", str(e), isinstance(e, UsageError)))
+        return
+    conn.send(("ready", det.name))
+    try:
+        while True:
+            try:
+                job = conn.recv()
+            except EOFError:
+                break
+            if job is None:
+                break
+            _, index, t_ns, image = job
+            try:
+                kp = det.detect(cam, index, t_ns, image)
+                conn.send(("kp", index, kp.uv, kp.conf, ""))
+            except DetectorError as e:
+                conn.send(("kp", index, None, None, str(e)))
+    finally:
+        det.close()
+
+
+class _Camera:
+    def __init__(self) -> None:
+        self.pending: set[int] = set()
+        self.results: collections.OrderedDict = collections.OrderedDict()  # index -> (uv, conf, err) | _DROPPED
+        self.done_times: collections.deque = collections.deque(maxlen=30)
+        self.drops = 0
+        self.unreported = 0
+
+
+class DetectorPool(HandDetector):
+    """One worker process per camera name in ``cams``, each running ``detector_from_spec(spec, hand=hand)``."""
+
+    def __init__(self, spec: str, cams, hand: str = "right", max_pending: int = 2, timeout_s: float = 2.0,
+                 start_timeout_s: float = 60.0) -> None:
+        import multiprocessing as mp
+
+        if max_pending < 1:
+            raise DataError("max_pending must be >= 1")
+        self.spec, self.hand, self.max_pending, self.timeout_s = spec, hand, int(max_pending), float(timeout_s)
+        ctx = mp.get_context("spawn")
+        self._cams = {c: _Camera() for c in cams}
+        self._cond = threading.Condition()
+        self._conns, self._procs, self._readers = {}, {}, []
+        self._outbox = {c: queue.SimpleQueue() for c in cams}  # frames on their way (a sender thread each)
+        self._closed = False
+        for cam in self._cams:
+            parent, child = ctx.Pipe()
+            p = ctx.Process(target=_serve, args=(spec, hand, cam, child), name=f"detector-{cam}", daemon=True)
+            p.start()
+            child.close()
+            self._conns[cam], self._procs[cam] = parent, p
+        self.name = "detector"
+        try:
+            for cam, conn in self._conns.items():
+                if not conn.poll(start_timeout_s):
+                    raise DataError(f"the detector process of {cam} did not start within {start_timeout_s:.0f} s")
+                msg = conn.recv()
+                if msg[0] == "error":
+                    raise (UsageError if msg[2] else DataError)(msg[1])
+                self.name = msg[1]
+        except BaseException:
+            self.close()
+            raise
+        for cam in self._cams:
+            for target, what in ((self._collect, "results"), (self._send, "frames")):
+                t = threading.Thread(target=target, args=(cam,), name=f"detector-{what}-{cam}", daemon=True)
+                t.start()
+                self._readers.append(t)
+
+    def _send(self, cam: str) -> None:
+        """Camera ``cam``'s frames to its worker (a pipe write waits for the worker to read: not in submit)."""
+        conn, box = self._conns[cam], self._outbox[cam]
+        while True:
+            job = box.get()
+            try:
+                conn.send(job)
+            except (OSError, ValueError):
+                with self._cond:
+                    self._closed = True
+                    self._cond.notify_all()
+                return
+            if job is None:
+                return
+
+    def _collect(self, cam: str) -> None:
+        conn, st = self._conns[cam], self._cams[cam]
+        while True:
+            try:
+                msg = conn.recv()
+            except (EOFError, OSError):
+                with self._cond:
+                    self._closed = self._closed or not self._procs[cam].is_alive()
+                    self._cond.notify_all()
+                return
+            if msg[0] != "kp":
+                continue
+            _, index, uv, conf, err = msg
+            with self._cond:
+                st.pending.discard(index)
+                st.results[index] = (uv, conf, err)
+                while len(st.results) > 256:  # frames the recorder never asked for (dropped by its queue)
+                    st.results.popitem(last=False)
+                st.done_times.append(time.monotonic())
+                self._cond.notify_all()
+
+    def submit(self, cam: str, index: int, t_ns: int, image: np.ndarray | None, block: bool = False) -> bool:
+        """Hand camera ``cam``'s frame to its worker; False (the frame counted as dropped) when the worker holds
+        ``max_pending`` frames already and ``block`` is False (with ``block``, wait for room)."""
+        st = self._cams[cam]
+        with self._cond:
+            if index in st.pending or index in st.results:
+                return True
+            deadline = time.monotonic() + self.timeout_s
+            while len(st.pending) >= self.max_pending:
+                left = deadline - time.monotonic()
+                if not block or left <= 0 or self._closed:
+                    st.results[index] = _DROPPED
+                    st.drops += 1
+                    st.unreported += 1
+                    return False
+                self._cond.wait(left)
+            if self._closed:
+                raise DetectorError(f"the detector process of {cam} is gone")
+            st.pending.add(index)
+        self._outbox[cam].put(("frame", int(index), int(t_ns), image))
+        return True
+
+    def detect(self, cam, index, t_ns, image=None) -> Keypoints2D:
+        if cam not in self._cams:
+            raise DetectorError(f"no detector process for camera {cam}")
+        st = self._cams[cam]
+        self.submit(cam, index, t_ns, image, block=True)
+        deadline = time.monotonic() + self.timeout_s
+        with self._cond:
+            while index not in st.results:
+                left = deadline - time.monotonic()
+                if left <= 0 or (self._closed and index in st.pending):
+                    st.pending.discard(index)
+                    raise DetectorError(f"the detector of {cam} gave no keypoints for frame {index} within "
+                                        f"{self.timeout_s:.1f} s")
+                self._cond.wait(left)
+            got = st.results.pop(index)
+        if got == _DROPPED:
+            return Keypoints2D.missing()
+        uv, conf, err = got
+        if uv is None:
+            raise DetectorError(err)
+        return Keypoints2D(uv, conf)
+
+    def pop_drops(self) -> dict[str, int]:
+        """Frames dropped per camera since the last call (only cameras with drops)."""
+        with self._cond:
+            out = {c: st.unreported for c, st in self._cams.items() if st.unreported}
+            for st in self._cams.values():
+                st.unreported = 0
+        return out
+
+    def stats(self) -> dict[str, dict]:
+        """``{cam: {"rate_hz": detections a second over the last 30, "drops": frames dropped so far}}``."""
+        now = time.monotonic()
+        out = {}
+        with self._cond:
+            for c, st in self._cams.items():
+                d = st.done_times
+                rate = (len(d) - 1) / (d[-1] - d[0]) if len(d) > 1 and d[-1] > d[0] and now - d[-1] < 2.0 else 0.0
+                out[c] = {"rate_hz": round(rate, 2), "drops": st.drops}
+        return out
+
+    def close(self) -> None:
+        for box in self._outbox.values():
+            box.put(None)
+        for p in self._procs.values():
+            p.join(timeout=5)
+            if p.is_alive():
+                p.terminate()
+        for conn in self._conns.values():
+            conn.close()
+        with self._cond:
+            self._closed = True
+            self._cond.notify_all()
