@@ -1,7 +1,7 @@
 """A detector process per camera, fed as frames arrive: two cameras detect on two cores at once.
 
 :class:`DetectorPool` is a :class:`HandDetector` around one worker process per camera, each running its
-own detector (``detector_from_spec(spec)``, e.g. the MediaPipe backend with its own tracker) on that
+own detector (:func:`make_detector`: the MediaPipe backend with its own tracker) on that
 camera's frames in order. The recorder :meth:`DetectorPool.submit`\\ s each frame when it arrives (the
 camera's reader thread), so the detection runs while the recorder handles the other camera's frame, and
 asks for the keypoints with :meth:`detect` when it pairs the frame: a pair waits for the slower camera, not
@@ -31,12 +31,20 @@ from collect.detectors.base import DetectorError, HandDetector, Keypoints2D
 _DROPPED = "dropped"
 
 
+def make_detector(spec: str, hand: str) -> HandDetector:
+    """The detector a worker runs: ``spec`` 'mediapipe[:lite|full]'."""
+    kind, _, model = spec.partition(":")
+    if kind != "mediapipe":
+        raise UsageError(f"a detector process runs the built-in detector (mediapipe[:lite|full]), not {spec!r}")
+    from collect.detectors.mediapipe import MediaPipeDetector
+
+    return MediaPipeDetector(model or "lite", hand=hand)
+
+
 def _serve(spec: str, hand: str, cam: str, conn) -> None:
     """A worker: ("frame", index, t_ns, image) in, ("kp", index, uv, conf, error) out; None ends it."""
-    from collect.cli_rig import detector_from_spec
-
     try:
-        det = detector_from_spec(spec, None, live=True, hand=hand)
+        det = make_detector(spec, hand)
     except Exception as e:  # told to the parent in one line
         conn.send(("error", str(e), isinstance(e, UsageError)))
         return
@@ -69,7 +77,7 @@ class _Camera:
 
 
 class DetectorPool(HandDetector):
-    """One worker process per camera name in ``cams``, each running ``detector_from_spec(spec, hand=hand)``."""
+    """One worker process per camera name in ``cams``, each running ``make_detector(spec, hand)``."""
 
     def __init__(self, spec: str, cams, hand: str = "right", max_pending: int = 2, timeout_s: float = 2.0,
                  start_timeout_s: float = 60.0) -> None:
