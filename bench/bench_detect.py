@@ -9,7 +9,7 @@ writing the new recording; the worker processes' start included) for each model,
 and, with ``--one-process``, in one process. Prints the load average before each run, the frames per second
 (both cameras' frames) and the fraction of frames with a hand.
 
-    .venv/bin/python bench/bench_detect.py [--frames 300] [--models lite full] [--one-process]
+    .venv/bin/python bench/bench_detect.py [--frames 300] [--models lite full] [--one-process] [--max-hands 2 1]
 """
 
 from __future__ import annotations
@@ -68,20 +68,21 @@ def main() -> None:
     p.add_argument("--frames", type=int, default=300, help="frame pairs in the recording (default 300: 10 s)")
     p.add_argument("--models", nargs="+", default=["lite", "full"], choices=["lite", "full"])
     p.add_argument("--one-process", action="store_true", help="also time the detection in one process")
+    p.add_argument("--max-hands", nargs="+", type=int, default=[2], help="--max-hands values to run (default 2)")
     args = p.parse_args()
     with tempfile.TemporaryDirectory() as tmp:
         t0 = time.monotonic()
         raw = make_recording(Path(tmp), args.frames)
         print(f"recording: {args.frames} frame pairs with stored JPEGs, built in {time.monotonic() - t0:.1f} s")
-        for model in args.models:
+        for model, hands in [(m, h) for h in args.max_hands for m in args.models]:
             for workers in ([True, False] if args.one_process else [True]):
-                out = Path(tmp) / f"{model}-{workers}.mcap"
+                out = Path(tmp) / f"{model}-{hands}-{workers}.mcap"
                 load = os.getloadavg()
-                s = detect_recording(raw, out, f"mediapipe:{model}", hand="left", workers=workers)
+                s = detect_recording(raw, out, f"mediapipe:{model}", hand="left", workers=workers, max_hands=hands)
                 n = sum(s.frames.values())
                 seen = sum(s.seen.values()) / max(n, 1)
                 how = "a process per camera" if workers else "one process"
-                print(f"{model:4s} {how:20s}: {s.frames_per_s:5.1f} frames/s ({n} frames in {s.seconds:.1f} s), "
+                print(f"{model:4s} --max-hands {hands} {how:20s}: {s.frames_per_s:5.1f} frames/s ({n} frames in {s.seconds:.1f} s), "
                       f"hand in {100 * seen:.0f}% of frames, {s.pairs_seen}/{s.pairs} pairs triangulated; "
                       f"load before {load[0]:.2f} {load[1]:.2f}")
 

@@ -26,7 +26,7 @@ def _detect(args: argparse.Namespace) -> int:
 
     summary = detect_recording(args.file, args.out, args.detector, hand=args.hand,
                                wrap=lambda it, total: progress(it, "detecting", total=total, unit="frame"),
-                               workers=not args.one_process)
+                               workers=not args.one_process, max_hands=args.max_hands)
     emit(asdict(summary), args.json, _format_detect)
     return 0
 

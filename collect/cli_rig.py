@@ -37,6 +37,9 @@ def add_detector_options(p: argparse.ArgumentParser, default: str = "none") -> N
     p.add_argument("--detector", default=default, help=f"{DETECTOR_FORMS} (default {default})")
     p.add_argument("--hand", choices=("right", "left"), default="right",
                    help="the commanding hand a detector that sees both reports (default right, the protocol's)")
+    p.add_argument("--max-hands", type=int, choices=(1, 2, 3, 4), default=2,
+                   help="hands the built-in detector looks for in a frame (default 2; 1 is about 3x faster, "
+                        "tracking one hand, but can follow the other hand when both are in view)")
 
 
 @dataclass
@@ -49,7 +52,8 @@ class Rig:
     detector: object
 
 
-def detector_from_spec(spec: str, calib, live: bool, hand: str = "right", pool: bool = False):
+def detector_from_spec(spec: str, calib, live: bool, hand: str = "right", pool: bool = False,
+                       max_hands: int = 2):
     """'none', 'mediapipe[:lite|full]' (the built-in detector, :mod:`collect.detectors.mediapipe`) or
     'openpose:DIR0,DIR1' (one OpenPose --write_json folder per calibrated camera). ``pool``: the built-in
     detector runs in a process per calibrated camera (:class:`collect.detectors.pool.DetectorPool`)."""
@@ -67,8 +71,8 @@ def detector_from_spec(spec: str, calib, live: bool, hand: str = "right", pool: 
             from collect.detectors.pool import DetectorPool
 
             MediaPipeDetector(rest or "lite", hand=hand).close()  # a missing package or model: told here
-            return DetectorPool(spec, [c.name for c in calib.cameras[:2]], hand=hand)
-        return MediaPipeDetector(rest or "lite", hand=hand)
+            return DetectorPool(spec, [c.name for c in calib.cameras[:2]], hand=hand, num_hands=max_hands)
+        return MediaPipeDetector(rest or "lite", hand=hand, num_hands=max_hands)
     if kind == "openpose":
         dirs = rest.split(",")
         if len(dirs) != 2 or not all(dirs):
@@ -96,7 +100,8 @@ def open_rig(args: argparse.Namespace) -> Rig:
     for s, c in zip(sources, calib.cameras[:2]):
         s.serial = s.serial or c.serial
     detector = detector_from_spec(args.detector, calib, live=any(s.live for s in sources) or args.realtime,
-                                  hand=getattr(args, "hand", "right"), pool=True)
+                                  hand=getattr(args, "hand", "right"), pool=True,
+                                  max_hands=getattr(args, "max_hands", 2))
     return Rig(calib, model, sources, detector)
 
 

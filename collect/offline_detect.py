@@ -67,11 +67,11 @@ def _decode(payload: bytes) -> np.ndarray:
     return img
 
 
-def _worker(spec: str, hand: str, cam: str, inbox, outbox) -> None:
+def _worker(spec: str, hand: str, cam: str, inbox, outbox, max_hands: int = 2) -> None:
     """One camera's detector process: (t_ns, index, payload) in, (t_ns, uv, conf, error) out; None ends it."""
     det = None
     try:
-        det = _make_detector(spec, hand, None)
+        det = _make_detector(spec, hand, None, max_hands)
         while True:
             job = inbox.get()
             if job is None:
@@ -90,10 +90,10 @@ def _worker(spec: str, hand: str, cam: str, inbox, outbox) -> None:
         outbox.put(("done", cam))
 
 
-def _make_detector(spec: str, hand: str, calib):
+def _make_detector(spec: str, hand: str, calib, max_hands: int = 2):
     from collect.cli_rig import detector_from_spec
 
-    return detector_from_spec(spec, calib, live=False, hand=hand)
+    return detector_from_spec(spec, calib, live=False, hand=hand, max_hands=max_hands)
 
 
 def _frames(rec, cams) -> dict[str, list[tuple[int, int]]]:
@@ -106,11 +106,12 @@ def _frames(rec, cams) -> dict[str, list[tuple[int, int]]]:
 
 
 def detect_recording(src: str | Path, out: str | Path, spec: str, hand: str = "right",
-                     wrap: Callable | None = None, workers: bool = True) -> DetectSummary:
+                     wrap: Callable | None = None, workers: bool = True, max_hands: int = 2) -> DetectSummary:
     """Detect hands on the frames ``src`` stored and write the new recording ``out`` (see the module docstring).
 
     ``spec``: a ``--detector`` value other than 'none'; ``wrap(iterable, total)``: a progress bar over the
-    frames; ``workers``: a detector process per camera (False: in this process, one after the other)."""
+    frames; ``workers``: a detector process per camera (False: in this process, one after the other);
+    ``max_hands``: hands the built-in detector looks for in a frame."""
     from collect.recording import RecordingWriter, open_recording
     from collect.triangulation import triangulate
 
@@ -139,7 +140,7 @@ def detect_recording(src: str | Path, out: str | Path, spec: str, hand: str = "r
     if openpose:
         _detect_openpose(spec, hand, calib, frames, detected, wrap, total)
     else:
-        _detect_images(rec, spec, hand, image_topics, frames, detected, wrap, total, workers)
+        _detect_images(rec, spec, hand, image_topics, frames, detected, wrap, total, workers, max_hands)
 
     # pairs: each /hand/keypoints time is the mean of one frame of each camera
     times = {c: np.array([t for t, _ in frames[c]], dtype=np.int64) for c in cams}
@@ -233,12 +234,13 @@ def _detect_openpose(spec, hand, calib, frames, detected, wrap, total) -> None:
             detected[c][t] = (None, None, str(e))
 
 
-def _detect_images(rec, spec, hand, image_topics, frames, detected, wrap, total, workers: bool) -> None:
+def _detect_images(rec, spec, hand, image_topics, frames, detected, wrap, total, workers: bool,
+                   max_hands: int = 2) -> None:
     """The detector on every stored frame: a process per camera (``workers``) or here."""
     index = {c: {t: i for i, (t, _) in enumerate(fr)} for c, fr in frames.items()}
     stream = rec.raw_messages(list(image_topics))
     if not workers:
-        det = _make_detector(spec, hand, None)
+        det = _make_detector(spec, hand, None, max_hands)
         try:
             for topic, _, m in wrap(stream, total):
                 c = image_topics[topic]
@@ -252,12 +254,12 @@ def _detect_images(rec, spec, hand, image_topics, frames, detected, wrap, total,
         return
     import multiprocessing as mp
 
-    _make_detector(spec, hand, None).close()  # a missing package or model is told here, in one line
+    _make_detector(spec, hand, None, max_hands).close()  # a missing package or model is told here, in one line
     ctx = mp.get_context("spawn")
     cams = list(image_topics.values())
     inboxes = {c: ctx.Queue(maxsize=8) for c in cams}
     outbox = ctx.Queue()
-    procs = {c: ctx.Process(target=_worker, args=(spec, hand, c, inboxes[c], outbox), daemon=True,
+    procs = {c: ctx.Process(target=_worker, args=(spec, hand, c, inboxes[c], outbox, max_hands), daemon=True,
                             name=f"detect-{c}") for c in cams}
     for p in procs.values():
         p.start()

@@ -31,20 +31,20 @@ from collect.detectors.base import DetectorError, HandDetector, Keypoints2D
 _DROPPED = "dropped"
 
 
-def make_detector(spec: str, hand: str) -> HandDetector:
+def make_detector(spec: str, hand: str, num_hands: int = 2) -> HandDetector:
     """The detector a worker runs: ``spec`` 'mediapipe[:lite|full]'."""
     kind, _, model = spec.partition(":")
     if kind != "mediapipe":
         raise UsageError(f"a detector process runs the built-in detector (mediapipe[:lite|full]), not {spec!r}")
     from collect.detectors.mediapipe import MediaPipeDetector
 
-    return MediaPipeDetector(model or "lite", hand=hand)
+    return MediaPipeDetector(model or "lite", hand=hand, num_hands=num_hands)
 
 
-def _serve(spec: str, hand: str, cam: str, conn) -> None:
+def _serve(spec: str, hand: str, cam: str, conn, num_hands: int = 2) -> None:
     """A worker: ("frame", index, t_ns, image) in, ("kp", index, uv, conf, error) out; None ends it."""
     try:
-        det = make_detector(spec, hand)
+        det = make_detector(spec, hand, num_hands)
     except Exception as e:  # told to the parent in one line
         conn.send(("error", str(e), isinstance(e, UsageError)))
         return
@@ -77,10 +77,10 @@ class _Camera:
 
 
 class DetectorPool(HandDetector):
-    """One worker process per camera name in ``cams``, each running ``make_detector(spec, hand)``."""
+    """One worker process per camera name in ``cams``, each running ``make_detector(spec, hand, num_hands)``."""
 
     def __init__(self, spec: str, cams, hand: str = "right", max_pending: int = 2, timeout_s: float = 2.0,
-                 start_timeout_s: float = 60.0) -> None:
+                 start_timeout_s: float = 60.0, num_hands: int = 2) -> None:
         import multiprocessing as mp
 
         if max_pending < 1:
@@ -94,7 +94,7 @@ class DetectorPool(HandDetector):
         self._closed = False
         for cam in self._cams:
             parent, child = ctx.Pipe()
-            p = ctx.Process(target=_serve, args=(spec, hand, cam, child), name=f"detector-{cam}", daemon=True)
+            p = ctx.Process(target=_serve, args=(spec, hand, cam, child, num_hands), name=f"detector-{cam}", daemon=True)
             p.start()
             child.close()
             self._conns[cam], self._procs[cam] = parent, p
