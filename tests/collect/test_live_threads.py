@@ -62,11 +62,13 @@ def test_a_slow_camera_does_not_slow_the_other():
     fast, slow = _Paced("cam0", 30.0, 1000), _Paced("cam1", 30.0, 1000, extra_s=0.1)
     with fast, slow, CameraThreads([fast, slow]) as threads:
         got = _drain(threads, 1.5)
-    assert len(got[0]) >= 35, f"the fast camera delivered {len(got[0])} frames in 1.5 s"
+    # wall-clock bounds with room for a busy machine: 44-45 frames, median 33.5 ms at load 4.6 on the 2 shared
+    # cores; paced by the slow camera (>= 133 ms a frame) the fast one would give at most 12 frames
+    assert len(got[0]) >= 25, f"the fast camera delivered {len(got[0])} frames in 1.5 s"
     assert len(got[1]) <= 14
     assert threads.drops == [0, 0]  # the consumer kept up: nothing dropped
     arrivals = np.diff([a.arrival_ns for a in got[0]]) / 1e6
-    assert np.median(arrivals) < 45, "frames of the fast camera arrive at its own rate (~33 ms)"
+    assert np.median(arrivals) < 70, "frames of the fast camera arrive at its own rate (~33 ms), not the slow one's"
 
 
 def test_a_consumer_that_falls_behind_drops_the_oldest_frames_and_counts_them():

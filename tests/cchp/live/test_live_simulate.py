@@ -21,8 +21,9 @@ def test_a_short_simulated_run_moves_the_arm_and_validates(tmp_path, capsys):
     events = [json.loads(line) for line in cap.out.strip().splitlines()]
     s = events[-1]
     assert s["event"] == "summary" and s["fault"] is None and s["stop_reason"] == "max_seconds reached"
-    # 240 pairs, less the frames a busy machine drops (counted on /health)
-    assert s["robot"] == "sim" and s["sent"] == s["pairs"] > 120 and s["hand_seen_fraction"] > 0.9
+    # 240 pairs, less the frames a busy machine drops (counted on /health): 236-239 at load 4 on the 2 shared
+    # cores; the bound only says the run got going, how many a machine keeps up with is not this test's
+    assert s["robot"] == "sim" and s["sent"] == s["pairs"] > 60 and s["hand_seen_fraction"] > 0.9
     ctx = tmp_path / "sim-context"  # the simulated user's own context, made as context new-user --simulate makes it
     assert (ctx / "manifest.json").is_file() and f"context of the simulated user NEW01" in cap.err
 
