@@ -8,7 +8,7 @@ TORCH_SPEC ?= torch==2.13.0
 PIP_TORCH_ARGS ?=
 DEMO_OUT ?= demo-out
 
-.PHONY: demo demo-quick test test-all bench venv clean docs
+.PHONY: demo demo-quick test test-all bench venv clean docs chromium
 
 $(VENV)/.installed: pyproject.toml Makefile
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
@@ -27,11 +27,22 @@ demo: venv
 demo-quick: venv
 	$(VENV)/bin/cchp demo --quick -o $(DEMO_OUT)-quick
 
-test: venv
+test: venv chromium
 	$(PY) -m pytest -q
 
-test-all: venv
+test-all: venv chromium
 	$(PY) -m pytest -q -m ""
+
+# the browser tests (tests/browser.py) drive a headless Chromium: Debian's package is installed when it is
+# missing and this is a root shell with apt-get; otherwise nothing is done and those tests skip, saying why
+chromium:
+	@if command -v chromium >/dev/null 2>&1 || command -v chromium-browser >/dev/null 2>&1; then :; \
+	elif [ "$$(id -u)" = 0 ] && command -v apt-get >/dev/null 2>&1; then \
+		echo "installing Debian's chromium for the browser tests"; \
+		DEBIAN_FRONTEND=noninteractive apt-get update -qq && \
+		DEBIAN_FRONTEND=noninteractive apt-get install -y -qq chromium >/dev/null || \
+		echo "chromium could not be installed: the browser tests will skip"; \
+	else echo "no chromium (Debian's chromium package, installed as root): the browser tests will skip"; fi
 
 # benchmarks that need a data set (and, for some, trained models) are run by hand: see their docstrings
 BENCH_ON_DATA := bench/bench_train.py bench/bench_step.py bench/bench_table1.py bench/bench_floor.py bench/bench_context.py

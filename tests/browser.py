@@ -1,7 +1,7 @@
 """Headless Chromium for the tests that look at a page as a person would (Debian's ``chromium``).
 
-:func:`chromium` returns the browser's path, installing Debian's package when it is missing and this
-is a root shell with apt-get. :class:`Page` drives one tab over the DevTools protocol (a websocket to
+:func:`chromium` returns the browser's path, or None when there is none: the tests never install it
+(``make test`` does, with ``make chromium``: Debian's package, as root with apt-get). :class:`Page` drives one tab over the DevTools protocol (a websocket to
 127.0.0.1): open a URL, wait until the page's text holds what the test looks for (the toolkit's pages
 fill in over their own websocket, after the load event), then take the page's text or a screenshot.
 """
@@ -11,7 +11,6 @@ from __future__ import annotations
 import base64
 import itertools
 import json
-import os
 import shutil
 import socket
 import subprocess
@@ -22,15 +21,8 @@ from pathlib import Path
 
 
 def chromium() -> str | None:
-    """The path of a usable Chromium, or None (after trying to install it) when there is none."""
-    found = shutil.which("chromium") or shutil.which("chromium-browser")
-    if found or os.geteuid() != 0 or not shutil.which("apt-get"):
-        return found
-    env = {**os.environ, "DEBIAN_FRONTEND": "noninteractive"}
-    for cmd in (["apt-get", "update", "-qq"], ["apt-get", "install", "-y", "-qq", "chromium"]):
-        if subprocess.run(cmd, capture_output=True, env=env, timeout=900).returncode != 0:
-            return None
-    return shutil.which("chromium")
+    """The path of Chromium on PATH (``chromium`` or ``chromium-browser``), or None."""
+    return shutil.which("chromium") or shutil.which("chromium-browser")
 
 
 def free_port() -> int:

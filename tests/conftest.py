@@ -66,10 +66,10 @@ def foxglove_client():
 
 @pytest.fixture(scope="session")
 def browser():
-    """``tests/browser.py``: headless Chromium (``browser.Page``), installed when missing; skips without one."""
+    """``tests/browser.py``: headless Chromium (``browser.Page``); skips without one (``make chromium`` installs it)."""
     mod = _browser_module()
     path = mod.chromium()
     if path is None:
-        pytest.skip("no Chromium and it could not be installed (Debian's chromium package, as root)")
+        pytest.skip("no chromium on PATH: `make chromium` installs Debian's package (as root with apt-get)")
     mod.PATH = path
     return mod
