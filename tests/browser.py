@@ -2,8 +2,9 @@
 
 :func:`chromium` returns the browser's path, or None when there is none: the tests never install it
 (``make test`` does, with ``make chromium``: Debian's package, as root with apt-get). :class:`Page`
-drives one tab over the DevTools protocol (a websocket to 127.0.0.1): open a URL, wait until the page's text holds what the test looks for (the toolkit's pages
-fill in over their own websocket, after the load event), then take the page's text or a screenshot.
+drives one tab over the DevTools protocol (a websocket to 127.0.0.1): open a URL, wait until the page's
+text holds what the test looks for (the toolkit's pages fill in over their own websocket, after the
+load event), then take the page's text or a screenshot.
 """
 
 from __future__ import annotations
