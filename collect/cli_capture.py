@@ -28,7 +28,9 @@ def _record(args: argparse.Namespace) -> int:
     rig = open_rig(args)
     protocol = None if args.protocol == "none" else (default_protocol(args.seed) if args.protocol == "default"
                                                      else Protocol.load(args.protocol))
-    cfg = RecorderConfig(args.user, args.handler, save_images=args.save_images, jpeg_quality=args.jpeg_quality,
+    # no live detector: keep the frames, for `cchp collect detect` later (--no-save-images leaves them out)
+    save_images = args.save_images if args.save_images is not None else args.detector == "none"
+    cfg = RecorderConfig(args.user, args.handler, save_images=save_images, jpeg_quality=args.jpeg_quality,
                          max_seconds=args.max_seconds)
     run = (rig.calibration, rig.box_model, rig.detector, protocol, cfg)
     status = status_printer(json_events=args.json)
@@ -73,7 +75,9 @@ def _add_record(tree: CommandTree) -> None:
     p.add_argument("--user", required=True, help="user id (metadata)")
     p.add_argument("--handler", required=True, help="handler id (metadata)")
     add_out(p, "MCAP file to create (never overwritten)")
-    p.add_argument("--save-images", action="store_true", help="also store JPEG frames (foxglove.CompressedImage)")
+    p.add_argument("--save-images", action=argparse.BooleanOptionalAction, default=None,
+                   help="store JPEG frames (foxglove.CompressedImage) for `cchp collect detect` later (default: "
+                        "yes when no --detector is named)")
     p.add_argument("--jpeg-quality", type=int, default=85, help="JPEG quality 1-100 (default 85)")
     p.add_argument("--max-seconds", type=float, help="stop after this much capture time")
     p.add_argument("--cue-display", action="store_true", help="serve the cue display web page")

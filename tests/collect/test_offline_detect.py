@@ -132,3 +132,32 @@ def test_a_recording_without_frames_gets_one_line_saying_what_it_needs(tmp_path,
     assert "--save-images" in r.err and "Traceback" not in r.err
     r = cli("collect", "detect", rec, "--detector", "none", "-o", tmp_path / "x.mcap")
     assert r.code == 2 and len(r.err_lines) == 1 and "mediapipe" in r.err
+
+
+def test_openpose_folders_go_through_the_same_command(raw, tmp_path):
+    n = open_recording(raw).topics()["/cam0/hand2d"][1]
+    hand = np.array([0.0, 0.0, 0.25]) + np.linspace(-0.03, 0.03, 63).reshape(21, 3)  # a known 3D hand
+    for cam in ("cam0", "cam1"):
+        (tmp_path / cam).mkdir()
+        p = CALIB.camera(cam).project(hand)
+        flat = np.concatenate([p, np.full((21, 1), 0.8)], axis=1).ravel().tolist()
+        for i in range(n - 5):  # the last five frames have no JSON: gaps
+            (tmp_path / cam / f"v_{i:012d}_keypoints.json").write_text(
+                json.dumps({"people": [{"hand_right_keypoints_2d": flat}]}))
+    s = detect_recording(raw, tmp_path / "op.mcap", f"openpose:{tmp_path / 'cam0'},{tmp_path / 'cam1'}")
+    assert s.detector == "openpose" and s.seen == {"cam0": n - 5, "cam1": n - 5}
+    pts = [m.data for m in open_recording(tmp_path / "op.mcap").messages(["/hand/keypoints"])]
+    got = np.array([p["keypoints"][0] for p in pts if p["keypoints"][0] is not None])
+    assert len(got) >= n - 10  # pairs whose two frames both have JSON
+    np.testing.assert_allclose(got, np.broadcast_to(hand[0], got.shape), atol=1e-3)  # triangulated back
+
+
+def test_record_without_a_detector_stores_the_frames_for_later(raw, tmp_path, cli):
+    frames = raw.parent
+    CALIB.save(tmp_path / "calib.json")
+    base = ["collect", "record", "--cam0", frames / "cam0", "--cam1", frames / "cam1", "--calibration",
+            tmp_path / "calib.json", "--user", "U", "--handler", "H", "--protocol", "none", "--max-seconds", "0.3"]
+    assert cli(*base, "-o", tmp_path / "a.mcap").code == 0
+    assert open_recording(tmp_path / "a.mcap").topics()["/cam0/image"][1] > 5
+    assert cli(*base, "--no-save-images", "-o", tmp_path / "b.mcap").code == 0
+    assert "/cam0/image" not in open_recording(tmp_path / "b.mcap").topics()
