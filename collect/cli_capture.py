@@ -34,16 +34,19 @@ def _record(args: argparse.Namespace) -> int:
                          max_seconds=args.max_seconds)
     run = (rig.calibration, rig.box_model, rig.detector, protocol, cfg)
     status = status_printer(json_events=args.json)
-    with stop_on_signals() as stop, foxglove_from_args(args) as tap:
-        if args.cue_display and protocol is not None:
-            from collect.cue_display import CueDisplay
+    try:
+        with stop_on_signals() as stop, foxglove_from_args(args) as tap:
+            if args.cue_display and protocol is not None:
+                from collect.cue_display import CueDisplay
 
-            with CueDisplay(protocol, args.host, args.port) as display:
-                log(f"cue display: {display.url}")
-                summary = record(args.out, rig.sources, *run, status=status, cue_sink=display.on_event, stop=stop,
-                                 clock=display.update, tap=tap)
-        else:
-            summary = record(args.out, rig.sources, *run, status=status, stop=stop, tap=tap)
+                with CueDisplay(protocol, args.host, args.port) as display:
+                    log(f"cue display: {display.url}")
+                    summary = record(args.out, rig.sources, *run, status=status, cue_sink=display.on_event,
+                                     stop=stop, clock=display.update, tap=tap)
+            else:
+                summary = record(args.out, rig.sources, *run, status=status, stop=stop, tap=tap)
+    finally:
+        rig.detector.close()  # a detector process per camera (the built-in detector) ends here
     if args.json:
         json_event("summary", asdict(summary))
     else:

@@ -108,3 +108,28 @@ def test_info_counts_the_detector_drops_of_each_camera(tmp_path):
     d = recording_info(tmp_path / "r.mcap")["detectors"]["cam0"]
     assert (d["frames"], d["with_hand"], d["drops"]) == (31, 11, 20)
     assert d["rate_hz"] == pytest.approx(11 / 1.0, rel=0.01)
+
+
+def test_collect_record_with_the_built_in_detector(tmp_path, cli):
+    import json
+
+    from collect.recording import open_recording
+    from collect.render import stereo_rig
+
+    for cam in ("cam0", "cam1"):
+        (tmp_path / cam).mkdir()
+        for i, f in enumerate(_zidane_frames(12)):
+            cv2.imwrite(str(tmp_path / cam / f"f{i:03d}.png"), f)
+    stereo_rig().save(tmp_path / "calib.json")
+    r = cli("collect", "record", "--cam0", tmp_path / "cam0", "--cam1", tmp_path / "cam1", "--calibration",
+            tmp_path / "calib.json", "--user", "U", "--handler", "H", "--protocol", "none", "--detector",
+            "mediapipe", "--hand", "left", "-o", tmp_path / "rec.mcap", "--json")
+    assert r.code == 0, r.err
+    events = [json.loads(line) for line in r.out.splitlines()]
+    status = [e for e in events if e["event"] == "status"]
+    assert status and set(status[-1]["detector"]) == {"cam0", "cam1"}  # rate and drops per camera
+    assert events[-1]["event"] == "summary" and events[-1]["pairs"] == 12
+    rec = open_recording(tmp_path / "rec.mcap")
+    assert "/cam0/image" not in rec.topics()  # a live detector named: frames are not stored by default
+    hand2d = [m.data for m in rec.messages(["/cam0/hand2d"])]
+    assert len(hand2d) == 12 and all(h["detector"] == "mediapipe:lite" and h["keypoints"][8] for h in hand2d)
