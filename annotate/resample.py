@@ -10,7 +10,7 @@ too (no extrapolation beyond that; within it the nearest sample is held).
 
 This module produces the clip's ``x`` (n, 21, 3) and ``conf`` (n, 21). The
 model's input features (wrist-relative positions, velocities, ...) are *not*
-computed here: they belong to the model, in ``cchp/features.py``, versioned
+computed here: they belong to the model, in ``cchp/features/hand.py``, versioned
 in its checkpoint, so that any clip data set serves every model.
 """
 

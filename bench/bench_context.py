@@ -51,8 +51,8 @@ import numpy as np
 
 from annotate.dataset import ClipDataset
 from cchp.core.errors import DataError, UsageError
-from cchp.data import load_split_data
-from cchp.evaluate import EvalConfig, cases, errors, predict_cases
+from cchp.data.split import load_split_data
+from cchp.evaluation.table import EvalConfig, cases, errors, predict_cases
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from bench_floor import (Generator, add_generator_args, fail, generator_of,  # noqa: E402 (sibling scripts,
@@ -325,7 +325,7 @@ def _models(entries: list[str], threads: int) -> dict:
     import torch
 
     from cchp.checkpoint import load_model
-    from cchp.cli_model import eval_checkpoints
+    from cchp.evaluation.cli import eval_checkpoints
 
     torch.set_num_threads(threads)
     return {row: load_model(p) for row, p in eval_checkpoints(entries).items()}

@@ -43,9 +43,9 @@ from dataclasses import dataclass
 import numpy as np
 
 from annotate.dataset import ClipDataset
-from cchp.data import load_split_data
+from cchp.data.split import load_split_data
 from cchp.core.errors import DataError, UsageError
-from cchp.evaluate import SETTINGS, EvalConfig, cases
+from cchp.evaluation.table import SETTINGS, EvalConfig, cases
 from collect.synth.generate import GeneratorConfig
 from collect.synth.motions import session_timeline
 from collect.synth.users import SimulatedUser, sample_users
@@ -157,7 +157,7 @@ def _group(t, ctx, own: dict[str, list[bool]], cue: dict[str, int]) -> str:
 def model_errors(model, items: list[tuple], own: dict[str, list[bool]], cue: dict[str, int]) -> dict:
     """{group: (model RMSE, zero-twist RMSE, targets, steps)}, RMSE in cm/s, for one setting (groups of
     :func:`_group`)."""
-    from cchp.evaluate import predict_cases
+    from cchp.evaluation.table import predict_cases
 
     acc: dict[str, np.ndarray] = {}
     for (t, _, ctx), p in zip(items, predict_cases(model, items)):

@@ -145,10 +145,10 @@ def policy(kind: str):
     """An untrained paper-sized CCHP with a context of six 5 s random-walk clips, or motion cloning."""
     import torch
 
-    from cchp.contract import CONTEXT_CLIPS
+    from cchp.model.contract import CONTEXT_CLIPS
     from cchp.model import CCHP, MotionCloning, MotionCloningParams
-    from cchp.policy import OnlinePolicy
-    from cchp.safety import SafetyConfig
+    from cchp.policy.online import OnlinePolicy
+    from cchp.policy.safety import SafetyConfig
 
     torch.set_num_threads(1)
     safety = SafetyConfig(max_lin=CAPS[0], max_ang=CAPS[1])

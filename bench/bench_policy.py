@@ -41,7 +41,7 @@ def main() -> None:
     torch.set_num_threads(1)
     from cchp.checkpoint import load_model
     from cchp.model import CCHP
-    from cchp.policy import OnlinePolicy
+    from cchp.policy.online import OnlinePolicy
 
     model = load_model(args.checkpoint) if args.checkpoint else CCHP()
     rng = np.random.default_rng(0)
@@ -98,7 +98,7 @@ def _blocks(policy, frames) -> tuple[float, float, float]:
 
 def _round(k: int, policy, frames, rate_hz: float) -> tuple[float, float]:
     """One timing round: prints it, returns its (p50, p99) wall time per step (ms)."""
-    from cchp.features import FeatureStream
+    from cchp.features.hand import FeatureStream
 
     load = os.getloadavg()[0]
     p50, p99 = np.percentile(_wall_ms(policy, frames), [50, 99])
@@ -121,7 +121,7 @@ class _Push:
 
 def _torch_step_ms(model, ctx, frames) -> float:
     """p50 of a decoder step through the one torch definition (cchp.model.step, the path ``predict`` uses)."""
-    from cchp.features import FeatureStream
+    from cchp.features.hand import FeatureStream
     from cchp.model import step
 
     net, norm = model.net, model.norm

@@ -23,8 +23,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from user_ridge import ClipSums, lagged_features  # noqa: E402 (a sibling script, not a package)
 
 from annotate.dataset import ClipDataset  # noqa: E402
-from cchp.data import load_split_data  # noqa: E402
-from cchp.evaluate import errors  # noqa: E402
+from cchp.data.split import load_split_data  # noqa: E402
+from cchp.evaluation.table import errors  # noqa: E402
 
 LAMBDAS = [0.1, 0.3, 1, 3, 10, 30, 100]
 SIZES = (6, 12, 32)

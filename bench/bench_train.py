@@ -35,7 +35,7 @@ def main() -> None:
     args = ap.parse_args()
     import torch
 
-    from cchp.data import load_split_data
+    from cchp.data.split import load_split_data
     from cchp.training import TrainConfig, train
 
     torch.set_num_threads(args.threads)

@@ -1,7 +1,7 @@
 """A paired bootstrap of two models' difference on the same targets, for bench_context.py's ``--paired``.
 
 Each target clip gives both models' error sums (squared translation (m/s)^2, rotation error norms (rad/s),
-steps; :func:`cchp.evaluate.errors`). The difference of the two Table I cells (translational RMSE cm/s,
+steps; :func:`cchp.evaluation.table.errors`). The difference of the two Table I cells (translational RMSE cm/s,
 mean rotational error deg/s) is bootstrapped by resampling target clips with replacement within each user
 (every user keeps its number of clips), the same draw for both models, so what the interval shows is the
 spread from which clips were scored, not from the training run (one run per model).

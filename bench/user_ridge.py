@@ -3,7 +3,7 @@ and scores, and the two ways its strength is chosen.
 
 Features: the models' own causal features (``cchp.features``, 198 per frame) at the ridge read-out's taps
 (t, t - 3, ..., t - 24 frames), standardised on the fitted clips, plus an unpenalised intercept; twists in
-m/s and rad/s. Errors are summed as Table I sums them (:func:`cchp.evaluate.errors`): squared translation
+m/s and rad/s. Errors are summed as Table I sums them (:func:`cchp.evaluation.table.errors`): squared translation
 (m/s)^2, rotation error norms (rad/s), steps.
 
 Two references, both fitted on k of the new user's own clips and scored on the user's others:
@@ -24,8 +24,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from cchp.evaluate import EvalConfig, errors, noisy_hand
-from cchp.features import clip_features
+from cchp.evaluation.table import EvalConfig, errors, noisy_hand
+from cchp.features.hand import clip_features
 from cchp.model import CCHPConfig
 
 #: the ridge read-out's taps (frames back) of the default CCHP

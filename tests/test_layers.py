@@ -2,11 +2,15 @@
 
     cchp.core  <  collect  <  annotate  <  quality  <  the model side (cchp.*)  <  cchp.cli, cchp.demo
 
-A module imports only from its own layer or below; the kernel (``cchp.core``)
-imports nothing else of the toolkit; no two modules import each other,
-directly or round a loop; a name imported from another stage is in that
-stage's public face (its ``__init__``'s ``_PUBLIC``, or for the kernel the
-imported module's ``__all__``).
+and inside the model side, packages in the order of :data:`MODEL_ORDER`::
+
+    features < model < checkpoint < data < training < evaluation < policy < robot < sim < live
+
+A module imports only from its own layer or below, and a model-side package only from itself or the
+packages before it; the kernel (``cchp.core``) imports nothing else of the toolkit; no two modules and
+no two packages import each other, directly or round a loop; ``cchp/`` holds at its root only
+``core/``, ``cli.py``, ``__init__.py`` and packages; a name imported from another stage is in that
+stage's public face (its ``__init__``'s ``_PUBLIC``, or for the kernel the imported module's ``__all__``).
 """
 
 from __future__ import annotations
@@ -22,6 +26,9 @@ ROOT = Path(__file__).resolve().parents[1]
 PACKAGES = ("collect", "annotate", "quality", "cchp")
 LAYERS = {"cchp.core": 0, "collect": 1, "annotate": 2, "quality": 3, "cchp": 4, "top": 5}
 TOP = ("cchp.cli", "cchp.demo")
+#: the model side's packages, bottom to top
+MODEL_ORDER = ("cchp.features", "cchp.model", "cchp.checkpoint", "cchp.data", "cchp.training", "cchp.evaluation",
+               "cchp.policy", "cchp.robot", "cchp.sim", "cchp.live")
 
 
 @dataclass(frozen=True)
@@ -39,6 +46,11 @@ def stage(module: str) -> str:
     if any(module == t or module.startswith(t + ".") for t in TOP):
         return "top"
     return module.split(".")[0]
+
+
+def model_package(module: str) -> str | None:
+    """The model-side package of a module (an entry of MODEL_ORDER), else None."""
+    return next((p for p in MODEL_ORDER if module == p or module.startswith(p + ".")), None)
 
 
 def _module_name(root: Path, path: Path) -> str:
@@ -190,6 +202,28 @@ def violations(root: Path) -> list[str]:
                 found.append(f"{pkg}: public name {name!r} is also a submodule's name (importing the submodule hides it)")
     for comp in _cycles(modules, imports):
         found.append("import cycle: " + " -> ".join(comp))
+    return found + _model_side(root, modules, imports)
+
+
+def _model_side(root: Path, modules: set[str], imports: list[Import]) -> list[str]:
+    """The model side's own rules: nothing loose at ``cchp/``'s root, packages in MODEL_ORDER, no cycle
+    between packages."""
+    found = []
+    for m in sorted(modules):
+        if stage(m) == "cchp" and m != "cchp" and model_package(m) is None:
+            found.append(f"{m}: cchp/ holds at its root only core/, cli.py, __init__.py and the packages of "
+                         f"the model side ({', '.join(p.split('.')[1] for p in MODEL_ORDER)})")
+    packages = {p for p in map(model_package, modules) if p}
+    for imp in imports:
+        src, dst = model_package(imp.source), model_package(imp.target)
+        if src and dst and src != dst and MODEL_ORDER.index(dst) > MODEL_ORDER.index(src):
+            found.append(f"{imp.source}:{imp.line} imports {imp.target}: {src} may not import from {dst}, "
+                         "a package above it")
+    package_imports = [Import(model_package(i.source), model_package(i.target), (), i.line) for i in imports
+                       if model_package(i.source) and model_package(i.target)
+                       and model_package(i.source) != model_package(i.target)]
+    for comp in _cycles(packages, package_imports):
+        found.append("package cycle: " + " -> ".join(comp))
     return found
 
 
@@ -201,7 +235,8 @@ def test_every_public_name_resolves():
     import importlib
 
     for package in ("cchp.core", "collect", "collect.synth", "collect.detectors", "annotate", "annotate.review",
-                    "quality", "cchp", "cchp.sim", "cchp.demo", "cchp.live", "cchp.checkpoint", "cchp.robot"):
+                    "quality", "cchp", "cchp.sim", "cchp.demo", "cchp.live", "cchp.checkpoint", "cchp.robot",
+                    "cchp.features", "cchp.data", "cchp.model", "cchp.evaluation", "cchp.policy"):
         mod = importlib.import_module(package)
         assert list(mod.__all__) == sorted(mod.__all__), package
         for name in mod.__all__:
@@ -249,9 +284,32 @@ def test_the_kernel_importing_a_stage_fails(tmp_path):
 
 
 def test_a_cycle_inside_a_stage_fails_even_through_a_function_local_import(tmp_path):
-    root = _tree(tmp_path, {**CLEAN, "cchp/model.py": "from cchp.train import fit\n",
-                            "cchp/train.py": "def fit():\n    from cchp.model import Net\n"})
-    assert violations(root) == ["import cycle: cchp.model -> cchp.train"]
+    root = _tree(tmp_path, {**CLEAN, "cchp/model/__init__.py": "", "cchp/model/net.py": "from cchp.model.fit import fit\n",
+                            "cchp/model/fit.py": "def fit():\n    from cchp.model.net import Net\n"})
+    assert violations(root) == ["import cycle: cchp.model.fit -> cchp.model.net"]
+
+
+def test_a_model_package_importing_one_above_it_fails(tmp_path):
+    root = _tree(tmp_path, {**CLEAN, "cchp/sim/__init__.py": "", "cchp/live/__init__.py": "",
+                            "cchp/sim/cli.py": "def run():\n    from cchp.live.cli import check\n",
+                            "cchp/live/cli.py": "def check(): pass\n"})
+    assert violations(root) == ["cchp.sim.cli:2 imports cchp.live.cli: cchp.sim may not import from cchp.live, "
+                                "a package above it"]
+
+
+def test_a_cycle_between_packages_fails(tmp_path):
+    root = _tree(tmp_path, {**CLEAN, "cchp/sim/__init__.py": "", "cchp/live/__init__.py": "",
+                            "cchp/sim/a.py": "from cchp.live.b import x\n", "cchp/live/b.py": "x = 1\n",
+                            "cchp/live/c.py": "from cchp.sim.d import y\n", "cchp/sim/d.py": "y = 1\n"})
+    found = violations(root)
+    assert "package cycle: cchp.live -> cchp.sim" in found and not any(v.startswith("import cycle") for v in found)
+
+
+def test_a_loose_module_at_the_root_of_cchp_fails(tmp_path):
+    root = _tree(tmp_path, {**CLEAN, "cchp/evaluate.py": "x = 1\n"})
+    assert violations(root) == ["cchp.evaluate: cchp/ holds at its root only core/, cli.py, __init__.py and the packages "
+                                "of the model side (features, model, checkpoint, data, training, evaluation, policy, "
+                                "robot, sim, live)"]
 
 
 def test_a_public_name_hidden_by_a_submodule_fails(tmp_path):
@@ -264,3 +322,16 @@ def test_a_private_cross_stage_name_fails(tmp_path):
     root = _tree(tmp_path, {**CLEAN, "annotate/derive.py": "from collect.io import _private\n"})
     assert violations(root) == ["annotate.derive:1 imports collect.io name '_private': "
                                 "not in the public face of collect"]
+
+
+def test_loading_a_checkpoint_needs_neither_the_data_module_nor_annotate():
+    import subprocess
+    import sys
+
+    code = ("import sys\nfrom cchp.checkpoint import load_model\n"
+            "for name in ('default', 'ranp-default', 'lstm-default', 'mc-default'):\n    load_model(name)\n"
+            "print(sorted(m for m in sys.modules if m.split('.')[0] in ('annotate', 'quality', 'collect')\n"
+            "             or m.startswith(('cchp.data', 'cchp.training', 'cchp.evaluation'))))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=ROOT, timeout=300)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.strip() == "[]"

@@ -40,8 +40,8 @@ from pathlib import Path
 from cchp.checkpoint.migrations import migrate
 from cchp.core.errors import CchpError, DataError
 from cchp.core.files import atomic_open
-from cchp.data import Normaliser
-from cchp.features import FEATURE_VERSION, check_feature_version
+from cchp.features.clips import Normaliser
+from cchp.features.hand import FEATURE_VERSION, check_feature_version
 from cchp.model.registry import ARCHITECTURES, ModelSpec, model_spec
 
 FORMAT = "cchp.checkpoint"
@@ -152,6 +152,6 @@ def model_from_doc(doc: dict):
 
 
 def load_model(path: str | Path):
-    """Load a trained model (a :class:`cchp.contract.TwistModel`; keypoints (n, 21, 3) m in, twists (n, 6)
+    """Load a trained model (a :class:`cchp.model.contract.TwistModel`; keypoints (n, 21, 3) m in, twists (n, 6)
     m/s rad/s out, world frame) from a checkpoint file of any version."""
     return model_from_doc(read(path))

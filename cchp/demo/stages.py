@@ -183,14 +183,14 @@ def run_policy(ctx: RunContext, work: Path) -> dict:
     """The online policy on a replayed out-sample recording, context = that user's other clips."""
     from annotate.dataset import ClipDataset
     from cchp.checkpoint import load_model
-    from cchp.policy import OnlinePolicy
+    from cchp.policy.assemble import UserContext, build_policy
     from collect.streams import read_hand3d
 
     user = ctx.summary("split")["out_sample_users"][0]
     rec = next(ctx.out / r for r in ctx.summary("synth")["recordings"] if Path(r).stem == user)
     ds = ClipDataset(dataset_dir(ctx))
     context_clips = [(cl.x, cl.y) for cl in ds.clips(ds.ids_of(user)[:ctx.config["release_context_clips"]])]
-    policy = OnlinePolicy(load_model("cchp-default"), context_clips)
+    policy = build_policy(load_model("cchp-default"), UserContext(context_clips, ds.rate_hz, user))
     t_ns, xyz, _ = read_hand3d(rec)
     if len(t_ns) == 0:
         raise DataError(f"{rec} has no hand keypoints")

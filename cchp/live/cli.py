@@ -21,7 +21,10 @@ cchp live --simulate --speed 4 --max-seconds 60 --no-view -o live/sim2.mcap"""
 
 def register(tree: CommandTree) -> None:
     from cchp.live.session import MAX_STALL_S
-    from cchp.safety import SafetyConfig
+    from cchp.policy.safety import SafetyConfig
+    from cchp.sim.cli import add_recording_validator
+
+    add_recording_validator("live", validate_recording)  # `cchp validate LIVE.mcap` (the command is cchp.sim's)
 
     p = tree.command("live", _live, example=EXAMPLE,
                      help="drive a robot from two cameras and a trained policy (safety filter, stop on any fault), "
@@ -85,29 +88,14 @@ def robot_address(spec: str) -> tuple[str, int] | None:
 
 def _policy(args: argparse.Namespace, model=None):
     """The online policy (model, the user's context, the speed limits) and the recording's user id."""
-    from annotate import ClipDataset
     from cchp.checkpoint import load_model
-    from cchp.policy import OnlinePolicy
-    from cchp.safety import SafetyConfig
-    from quality import load_context
+    from cchp.policy.cli import policy_for
+    from cchp.policy.safety import SafetyConfig
 
     model = model or load_model(args.checkpoint)
-    if model.uses_context and not args.context:
-        raise UsageError(f"model {model.name} needs --context (a clip data set of the user, cchp context new-user)")
-    ctx, user = None, args.user
-    if model.uses_context:
-        ds = ClipDataset(args.context)
-        users = ds.user_ids()
-        if args.user is None and len(users) > 1:
-            raise UsageError(f"{args.context} holds the clips of {len(users)} users ({', '.join(users[:5])}): "
-                             "name one with --user")
-        if abs(ds.rate_hz - model.rate_hz) > 1e-6:
-            raise DataError(f"{args.context} holds clips at {ds.rate_hz:g} Hz but the model reads {model.rate_hz:g} Hz "
-                            "frames: record the context at the model's rate")
-        ctx = load_context(args.context, args.user)
-        user = user or users[0]
-    safety = SafetyConfig(max_lin=args.max_linear, max_ang=args.max_angular, rate_hz=model.rate_hz)
-    return OnlinePolicy(model, ctx, safety), user or "unknown"
+    policy, user = policy_for(model, args.context, args.user, SafetyConfig(max_lin=args.max_linear,
+                                                                          max_ang=args.max_angular))
+    return policy, user or "unknown"
 
 
 def _config(args: argparse.Namespace, user: str):
@@ -199,7 +187,7 @@ def _simulated_rig(args: argparse.Namespace, user: str):
 def _check_options(args: argparse.Namespace):
     """Every option checked, and the recording's path free, before anything is written (the simulated user's
     context included): the robot's address (None: 'sim') and the session's :class:`LiveConfig`."""
-    from cchp.safety import SafetyConfig
+    from cchp.policy.safety import SafetyConfig
 
     _check_source(args)
     address = robot_address(args.robot)
@@ -325,8 +313,7 @@ def validate_recording(args: argparse.Namespace, cfg, fits_here: bool = False) -
 def _rerun_policy(args: argparse.Namespace, meta: dict, safety):
     """The policy to re-run on a live recording's hand: (OnlinePolicy, checkpoint), or (None, why not)."""
     from cchp.checkpoint import load_model
-    from cchp.policy import OnlinePolicy
-    from quality import load_context
+    from cchp.policy.assemble import SeveralUsers, build_policy, load_user_context
 
     checkpoint = args.checkpoint or meta.get("checkpoint")
     if not checkpoint:
@@ -341,7 +328,8 @@ def _rerun_policy(args: argparse.Namespace, meta: dict, safety):
         if not context:
             return None, f"model {model.name} needs a context: pass --context"
         user = args.user or meta.get("user")
-        ctx = load_context(context, None if user in (None, "", "unknown") else user)
-    from dataclasses import replace
-
-    return OnlinePolicy(model, ctx, replace(safety, rate_hz=model.rate_hz)), str(checkpoint)
+        try:
+            ctx = load_user_context(context, None if user in (None, "", "unknown") else user)
+        except SeveralUsers as e:
+            raise DataError(f"{e}: pass --user") from e
+    return build_policy(model, ctx, safety), str(checkpoint)

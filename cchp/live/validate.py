@@ -113,9 +113,9 @@ def _float(meta: dict, key: str, default: float) -> float:
 
 
 def session_safety(meta: dict, rate_hz: float | None = None):
-    """The session's :class:`cchp.safety.SafetyConfig` from its ``live`` metadata (``safety``, else the
+    """The session's :class:`cchp.policy.SafetyConfig` from its ``live`` metadata (``safety``, else the
     recorded speed limits with the filter's defaults)."""
-    from cchp.safety import SafetyConfig
+    from cchp.policy.safety import SafetyConfig
 
     fields = {}
     if "safety" in meta:

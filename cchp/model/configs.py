@@ -12,7 +12,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 from cchp.core.errors import DataError
-from cchp.features import N_FEATURES
+from cchp.features.hand import N_FEATURES
 from cchp.model.settings import from_plain, plain, setting
 
 

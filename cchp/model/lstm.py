@@ -12,8 +12,8 @@ import numpy as np
 import torch
 from torch import nn
 
-from cchp.data import Normaliser
-from cchp.features import FeatureStream, check_keypoints, clip_features
+from cchp.features.clips import Normaliser
+from cchp.features.hand import FeatureStream, check_keypoints, clip_features
 from cchp.model.configs import LSTMConfig
 from cchp.model.layers import mlp
 

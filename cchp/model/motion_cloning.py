@@ -18,7 +18,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from cchp.core.errors import DataError
-from cchp.features import FeatureStream, check_keypoints, clip_features
+from cchp.features.hand import FeatureStream, check_keypoints, clip_features
 
 _WRIST_VEL = slice(60, 63)
 _PALM_OMEGA = slice(132, 135)

@@ -9,7 +9,7 @@ holds its Table I label, its architecture and recipe, its config class,
 whether it reads a context, whether it feeds its own twists back (teacher
 forcing), and how a model of it is built, fitted, saved and loaded.
 Training (:mod:`cchp.training`), checkpoints (:mod:`cchp.checkpoint`),
-evaluation (:mod:`cchp.evaluate`), the CLI and the simulator's checkpoint
+evaluation (:mod:`cchp.evaluation`), the CLI and the simulator's checkpoint
 loading read this table; nothing else tests a model's name.
 
 No torch at import (``cchp --help`` reads it); the builders import the

@@ -2,7 +2,7 @@
 
 Every config dataclass of the model side (:class:`cchp.model.CCHPConfig`,
 :class:`cchp.model.LSTMConfig`, :class:`cchp.training.TrainConfig`,
-:class:`cchp.training.SamplerConfig`, :class:`cchp.evaluate.EvalConfig`)
+:class:`cchp.training.SamplerConfig`, :class:`cchp.evaluation.EvalConfig`)
 declares its fields with :func:`setting`. The command line generates its flags
 and their defaults from these declarations (``cchp train``, ``cchp eval``),
 and recipes, ``--config`` files and ``--set key=value`` go through

@@ -12,13 +12,12 @@ hand-loss handling sit above it, in :class:`cchp.policy.OnlinePolicy`.
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 import numpy as np
 
 from cchp.core.errors import DataError
-from cchp.features import FeatureStream
+from cchp.features.hand import FeatureStream
 from cchp.model.step import StepWeights
 
 

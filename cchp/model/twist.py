@@ -1,4 +1,4 @@
-"""CCHP and RANP behind the model contract (:mod:`cchp.contract`): raw keypoints in, twists out.
+"""CCHP and RANP behind the model contract (:mod:`cchp.model.contract`): raw keypoints in, twists out.
 
 Units at this boundary: keypoints x (n, 21, 3) in metres, world frame, NaN
 where missing; twists (n, 6) as (vx, vy, vz) m/s and (wx, wy, wz) rad/s,
@@ -12,8 +12,8 @@ import numpy as np
 import torch
 
 from cchp.core.errors import DataError
-from cchp.data import ClipArrays, Normaliser, make_batch, pad_stack
-from cchp.features import check_keypoints, clip_features
+from cchp.features.clips import ClipArrays, Normaliser, make_batch, pad_stack
+from cchp.features.hand import check_keypoints, clip_features
 from cchp.model.configs import CCHPConfig
 from cchp.model.net import CCHPNet, Encoded
 from cchp.model.stepper import NetStepper
@@ -50,7 +50,7 @@ def context_batch(context, norm: Normaliser, rate_hz: float) -> tuple[torch.Tens
 
 
 class NetTwistModel:
-    """CCHP or RANP behind the model contract (:mod:`cchp.contract`), with its normalisation.
+    """CCHP or RANP behind the model contract (:mod:`cchp.model.contract`), with its normalisation.
 
     ``name``: the registry name (``"cchp"`` or ``"ranp"``); ``meta``: what its
     checkpoint says of its data and training. ``predict`` is deterministic: z

@@ -38,7 +38,7 @@ __all__ = ["GEN3_MAX_ANGULAR_RAD_S", "GEN3_MAX_LINEAR_M_S", "LimitsError", "Link
            "TwistReceiver", "TwistSender", "parse_udp_url"]
 
 ZERO = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
-#: Kinova Gen3's own twist limits (equal to cchp.safety's KINOVA_*; copied so that this file stands alone)
+#: Kinova Gen3's own twist limits (equal to cchp.policy.safety's KINOVA_*; copied so that this file stands alone)
 GEN3_MAX_LINEAR_M_S = 0.5
 GEN3_MAX_ANGULAR_RAD_S = 1.74
 #: within a live session a datagram may be at most this many ahead of the newest ...

@@ -19,7 +19,7 @@ FIT_HERE = "mc"
 
 
 def register(tree: CommandTree) -> None:
-    from cchp.contract import CONTEXT_CLIPS
+    from cchp.model.contract import CONTEXT_CLIPS
     from cchp.sim import gen3
 
     p = tree.command("validate", _validate, help="replay a model's twists (or those a cchp live session sent) on a "
@@ -115,6 +115,16 @@ def _text(result: dict) -> str:
     return "\n".join(lines)
 
 
+#: who validates a recording file given to ``cchp validate`` (kind -> ``fn(args, configs, fits_here) -> exit
+#: code``): ``cchp.live`` adds its own (:func:`cchp.live.cli.register`), so this layer needs nothing above it
+_RECORDING_VALIDATORS: dict = {}
+
+
+def add_recording_validator(kind: str, validate) -> None:
+    """Let ``cchp validate REC.mcap`` hand a recording file to ``validate(args, configs, fits_here)``."""
+    _RECORDING_VALIDATORS[kind] = validate
+
+
 def _is_live(args: argparse.Namespace) -> bool:
     """DATASET is a file (a cchp live recording) rather than a clip data set folder."""
     p = Path(args.dataset)
@@ -125,9 +135,9 @@ def _validate(args: argparse.Namespace) -> int:
     import json
 
     if _is_live(args):
-        from cchp.live.cli import validate_recording
-
-        return validate_recording(args, _configs(args), fits_here=_fits_here(args))
+        if "live" not in _RECORDING_VALIDATORS:
+            raise UsageError(f"{args.dataset}: no validator of recording files is registered (cchp.live)")
+        return _RECORDING_VALIDATORS["live"](args, _configs(args), fits_here=_fits_here(args))
     if not args.split:
         raise UsageError("--split is required for a clip data set (a cchp live recording needs none)")
 

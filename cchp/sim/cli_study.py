@@ -19,7 +19,7 @@ PER_USER_MC = "mc-context"
 
 
 def register(tree: CommandTree) -> None:
-    from cchp.contract import CONTEXT_CLIPS
+    from cchp.model.contract import CONTEXT_CLIPS
 
     p = tree.command("study", _study, help="simulated user study: effort with a context policy vs motion cloning "
                      "(effort ratios with bootstrap CIs, paired t and Wilcoxon tests)", example=EXAMPLE)

@@ -28,8 +28,9 @@ from dataclasses import asdict, dataclass, field
 import numpy as np
 
 from annotate.dataset import Clip
-from cchp.contract import Context, TwistModel
 from cchp.core.errors import DataError
+from cchp.model.contract import Context, TwistModel
+from cchp.policy.assemble import UserContext, check_policy_inputs
 from cchp.sim import gen3
 from cchp.sim.control import ResolvedRateController, integrate, rotation_error
 from cchp.core.so3 import exp_map, log_map
@@ -162,7 +163,8 @@ def run_episode(user, policy: TwistModel, context: Context | None, task: Task, c
     goal[:3, 3] += task.translation
     goal[:3, :3] = exp_map(np.asarray(task.rotvec)) @ T[:3, :3]
     stream = user.stream(cfg.dt)
-    stepper = policy.stepper(context)
+    check_policy_inputs(policy, None if context is None else UserContext(list(context), cfg.rate_hz))
+    stepper = policy.stepper(context)  # the study steps the model itself, frame by frame
     stepper.reset()
     frames, n_max, success, k = [], int(round(cfg.timeout_s / cfg.dt)), False, 0
     for k in range(n_max):
@@ -328,7 +330,7 @@ def write_population(root, cfg: StudyConfig, n_users: int = 12, n_clips: int = 7
 class PerUserMotionCloning:
     """Motion cloning fitted on each user's own context (a context-using policy without a network).
 
-    Honours :mod:`cchp.contract`: ``predict``/``stepper`` fit the cloning map
+    Honours :mod:`cchp.model.contract`: ``predict``/``stepper`` fit the cloning map
     on the context clips given (a list of ``(x, y)``), then mirror the hand.
     """
 

@@ -22,7 +22,7 @@ from dataclasses import asdict, dataclass, field, replace
 import numpy as np
 
 from annotate.dataset import Clip, ClipDataset
-from cchp.contract import Context, TwistModel
+from cchp.model.contract import Context, TwistModel
 from cchp.core.errors import DataError
 from cchp.sim.bullet import Gen3Sim
 from cchp.sim.replay import FLAG_NAMES, Replay, ReplayConfig, integrate_twists, pose_errors, replay_twists, \
@@ -151,9 +151,9 @@ def predict_clip(model: TwistModel, clip: Clip, context: Context | None, online:
     frame by frame."""
     if not online:
         return np.asarray(model.predict(clip.x, context), dtype=np.float64)
-    from cchp.policy import OnlinePolicy
+    from cchp.policy.assemble import UserContext, build_policy
 
-    policy = OnlinePolicy(model, context)
+    policy = build_policy(model, None if context is None else UserContext(list(context), rate_hz))
     policy.reset()
     return np.stack([np.asarray(policy.step(f, t_s=k / rate_hz), dtype=np.float64).reshape(6)
                      for k, f in enumerate(clip.x)])

@@ -17,9 +17,9 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from cchp.contract import CONTEXT_CLIPS, NOISY_SIGMA_R_RAD, NOISY_SIGMA_T_M
+from cchp.model.contract import CONTEXT_CLIPS, NOISY_SIGMA_R_RAD, NOISY_SIGMA_T_M
 from cchp.core.errors import CchpError, UsageError
-from cchp.data import REMAP_KINDS
+from cchp.features.clips import REMAP_KINDS
 from cchp.model.registry import ARCHITECTURES, ROWS, model_spec
 from cchp.model.settings import coerce, from_plain, plain, setting, settings_of
 

@@ -30,7 +30,8 @@ from torch import nn
 from cchp.checkpoint.file import model_from_doc, read, save
 from cchp.core.console import log
 from cchp.core.errors import DataError
-from cchp.data import Normaliser, validation_split
+from cchp.features.clips import Normaliser
+from cchp.data.split import validation_split
 from cchp.model.basis import ridge_basis
 from cchp.model.registry import model_spec
 from cchp.model.settings import plain

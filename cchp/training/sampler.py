@@ -15,8 +15,9 @@ from collections.abc import Sequence
 import numpy as np
 
 from cchp.core.errors import DataError
-from cchp.contract import NOISY_SIGMA_R_RAD, NOISY_SIGMA_T_M
-from cchp.data import ClipArrays, Normaliser, draw_context, hand_noise, make_batch, random_remap
+from cchp.model.contract import NOISY_SIGMA_R_RAD, NOISY_SIGMA_T_M
+from cchp.features.clips import ClipArrays, Normaliser, hand_noise, make_batch, random_remap
+from cchp.data.split import draw_context
 from cchp.training.config import SamplerConfig
 
 

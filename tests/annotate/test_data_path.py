@@ -141,7 +141,7 @@ def test_damaged_data_sets_give_one_line(dataset, cli, digest, how, message):
 
 
 def test_keypoint_range_is_one_definition():
-    from cchp.safety import SafetyConfig
+    from cchp.policy.safety import SafetyConfig
 
     assert SafetyConfig().max_abs_coord_m == MAX_ABS_COORD_M
     far = _clip("U01", 0)
@@ -217,7 +217,7 @@ def test_training_and_its_checkpoint_see_the_review(dataset, cli, tmp_path):
     import os
     import stat
 
-    from cchp.data import load_split_data
+    from cchp.data.split import load_split_data
 
     assert cli("datasets", "split", dataset, "--in-sample", "3", "--out-sample", "1", "--include-rejected").code == 0
     split = ClipDataset(dataset).load_split("paper")

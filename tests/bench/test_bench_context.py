@@ -107,7 +107,7 @@ def plain_set(tmp_path_factory):
     """A data set written by annotate.dataset.write_dataset from plain arrays (no generator truth): 3 users
     of 6 clips, 2 of them new, and a motion-cloning checkpoint."""
     from cchp.checkpoint import save
-    from cchp.data import load_split_data
+    from cchp.data.split import load_split_data
     from cchp.model import MotionCloning
 
     root = tmp_path_factory.mktemp("plain")
@@ -173,8 +173,8 @@ def test_the_lab_ridge_takes_its_strength_from_the_in_sample_users(plain_set, ca
     (here U00, the only one), never on the new users' scores; without truth it fits what the hindsight ridge fits, so
     it is never better than the hindsight ridge, which picks on the new users themselves. Its in-sample ridges are
     also scored on the Noisy column's hands."""
-    from cchp.data import load_split_data
-    from cchp.evaluate import EvalConfig
+    from cchp.data.split import load_split_data
+    from cchp.evaluation.table import EvalConfig
 
     lambdas = [0.01, 1.0, 1000.0]
     args = [str(plain_set), "--split", "toy", "--sizes", "2,4", "--lambdas", ",".join(map(str, lambdas)),

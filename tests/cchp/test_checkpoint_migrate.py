@@ -10,7 +10,7 @@ import torch
 
 from cchp.checkpoint import VERSION, load_model, migrate, read, save
 from cchp.core.errors import DataError
-from cchp.features import FEATURE_VERSION
+from cchp.features.hand import FEATURE_VERSION
 from cchp.model import CCHP, RANP, CCHPConfig, LSTMConfig, LSTMTwistModel, MotionCloning
 from cchp.training import SamplerConfig, TrainConfig, infer_row
 

@@ -13,8 +13,9 @@ from annotate.dataset import ClipDataset, Split
 from cchp.checkpoint import load_model, save
 from cchp.cli import main
 from cchp.core.errors import DataError
-from cchp.data import load_split_data
-from cchp.evaluate import EvalConfig, plot_new_user_contexts, run_table, table_markdown, table_text
+from cchp.data.split import load_split_data
+from cchp.evaluation.table import EvalConfig, run_table, table_markdown, table_text
+from cchp.evaluation.figures import plot_new_user_contexts
 from cchp.model import CCHP, CCHPConfig, MotionCloning
 
 _spec = importlib.util.spec_from_file_location("h7_toy_clips_nu", pathlib.Path(__file__).with_name("toy_clips.py"))

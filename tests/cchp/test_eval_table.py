@@ -10,9 +10,10 @@ import torch
 
 from cchp.checkpoint import save
 from cchp.cli import main
-from cchp.data import load_split_data
-from cchp.evaluate import (EvalConfig, cases, cumulative_rotation_error, errors, hand_noise, predict_cases,
-                           run_table, table_markdown, write_figures)
+from cchp.data.split import load_split_data
+from cchp.evaluation.table import EvalConfig, cases, errors, predict_cases, run_table, table_markdown
+from cchp.evaluation.figures import cumulative_rotation_error, write_figures
+from cchp.features.clips import hand_noise
 from cchp.model import CCHP, CCHPConfig, MotionCloning
 
 _spec = importlib.util.spec_from_file_location("h6_toy_clips_e", pathlib.Path(__file__).with_name("toy_clips.py"))
@@ -218,7 +219,7 @@ def test_cli_history_flags_are_spellings_of_set_with_a_notice(ds, tmp_path, caps
 
 
 def _median_train_steps(ds) -> float:
-    from cchp.data import validation_split
+    from cchp.data.split import validation_split
     from cchp.training import TrainConfig
 
     data = load_split_data(ds, "toy")

@@ -9,7 +9,8 @@ import torch
 
 from cchp.checkpoint import load_model, save
 from cchp.core.errors import DataError
-from cchp.data import Normaliser, load_split_data
+from cchp.features.clips import Normaliser
+from cchp.data.split import load_split_data
 from cchp.model import CCHP, RANP, CCHPConfig, CCHPNet, Encoded, gaussian_kl, step
 from cchp.training import ContextSampler, SamplerConfig, TrainConfig, train
 

@@ -7,7 +7,7 @@ from hypothesis import strategies as st
 
 from cchp.core.errors import DataError
 from cchp.core.so3 import exp_map
-from cchp.features import N_FEATURES, TAU_FAST_S, TAU_SLOW_S, FeatureStream, clip_features, ema, ema_alpha, palm_frames
+from cchp.features.hand import N_FEATURES, TAU_FAST_S, TAU_SLOW_S, FeatureStream, clip_features, ema, ema_alpha, palm_frames
 from cchp.core.so3 import log_map
 
 

@@ -10,7 +10,8 @@ import pytest
 import torch
 
 from cchp.core.errors import DataError, UsageError
-from cchp.data import Normaliser, load_split_data, make_batch
+from cchp.features.clips import Normaliser, make_batch
+from cchp.data.split import load_split_data
 from cchp.model import CCHPConfig, CCHPNet, context_batch, step
 from cchp.model.basis import lagged, ridge_basis
 _spec = importlib.util.spec_from_file_location("ridge_toy_clips", pathlib.Path(__file__).with_name("toy_clips.py"))

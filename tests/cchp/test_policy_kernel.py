@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 import torch
 
-from cchp.features import FeatureStream
+from cchp.features.hand import FeatureStream
 from cchp.model import CCHP, NetStepper
 
 _spec = importlib.util.spec_from_file_location("kernel_toy_clips", pathlib.Path(__file__).with_name("toy_clips.py"))

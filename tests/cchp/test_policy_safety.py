@@ -9,8 +9,8 @@ from hypothesis.extra.numpy import arrays
 from cchp.model import MotionCloning, MotionCloningParams
 from cchp.core.errors import DataError, SafetyError
 from cchp.model import CCHP, CCHPConfig
-from cchp.policy import OnlinePolicy
-from cchp.safety import SafetyConfig, SafetyFilter
+from cchp.policy.online import OnlinePolicy
+from cchp.policy.safety import SafetyConfig, SafetyFilter
 
 TINY = dict(hidden=16, d_z=4, f_hand=(16, 8), f_phi=(16,), f_y=(16, 8), key_dim=8)
 EYE = tuple(map(tuple, np.eye(3)))

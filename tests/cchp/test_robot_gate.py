@@ -17,7 +17,7 @@ import pytest
 from cchp.robot.datagram import TwistDatagram, encode
 from cchp.robot.udp import (GEN3_MAX_ANGULAR_RAD_S, GEN3_MAX_LINEAR_M_S, LimitsError, LinkGate, ReceiverLimits,
                             TwistReceiver)
-from cchp.safety import KINOVA_MAX_ANG_RAD_S, KINOVA_MAX_LIN_M_S
+from cchp.policy.safety import KINOVA_MAX_ANG_RAD_S, KINOVA_MAX_LIN_M_S
 
 MOVE = (0.05, 0.0, -0.02, 0.0, 0.1, 0.0)
 ZERO = (0.0,) * 6

@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 import torch
 
-from cchp.features import N_FEATURES, FeatureStream
+from cchp.features.hand import N_FEATURES, FeatureStream
 from cchp.model import CCHP, RANP, CCHPConfig, CCHPNet, Encoded, NetStepper
 from cchp.model import recurrence, step
 from cchp.model.net import shift

@@ -25,7 +25,8 @@ def _port() -> int:
 
 
 def _batch(root, rank):
-    from cchp.data import Normaliser, load_split_data
+    from cchp.features.clips import Normaliser
+    from cchp.data.split import load_split_data
     from cchp.training import ContextSampler, SamplerConfig
 
     d = load_split_data(root, "toy")
@@ -55,7 +56,7 @@ def _worker(rank, world, port, root, out):
     os.environ.update(MASTER_ADDR="127.0.0.1", MASTER_PORT=str(port), RANK=str(rank), WORLD_SIZE=str(world))
     dist.init_process_group("gloo", rank=rank, world_size=world)
     torch.save(_grads(rank, root, ddp=True), f"{out}/grads{rank}.pt")
-    from cchp.data import load_split_data
+    from cchp.data.split import load_split_data
     from cchp.training import SamplerConfig, TrainConfig, train
 
     res = train(load_split_data(root, "toy"), TrainConfig(model="cchp", max_steps=3, val_every=3, model_overrides=TINY,

@@ -9,7 +9,7 @@ import torch
 
 from cchp.checkpoint import load_model, read
 from cchp.core.errors import DataError, UsageError
-from cchp.data import load_split_data
+from cchp.data.split import load_split_data
 from cchp.training import ContextSampler, SamplerConfig, TrainConfig, train
 
 _spec = importlib.util.spec_from_file_location("h6_toy_clips_t", pathlib.Path(__file__).with_name("toy_clips.py"))
@@ -121,7 +121,7 @@ def test_lstm_and_mc_train_and_reload(data, tmp_path):
 
 
 def test_remap_is_one_signed_permutation_per_user_and_block():
-    from cchp.data import random_remap
+    from cchp.features.clips import random_remap
 
     rng = np.random.default_rng(0)
     for _ in range(20):
@@ -136,7 +136,7 @@ def test_orthogonal_remaps_mix_translation_and_rotation():
     """``orthogonal`` draws Haar-random 6 x 6 orthogonal maps (E[a_ij^2] = 1/6, zero mean), which couple the
     translation and rotation blocks; ``mixed`` draws both kinds; ``axes`` is the draw of earlier rounds, from
     the same generator state."""
-    from cchp.data import random_remap
+    from cchp.features.clips import random_remap
 
     rng = np.random.default_rng(1)
     maps = np.stack([random_remap(rng, "orthogonal") for _ in range(4000)])
@@ -157,7 +157,7 @@ def test_orthogonal_remaps_mix_translation_and_rotation():
 
 
 def test_remapped_batch_maps_targets_and_context_alike(data):
-    from cchp.data import Normaliser, make_batch, random_remap
+    from cchp.features.clips import Normaliser, make_batch, random_remap
 
     norm = Normaliser.fit(data.train)
     users = sorted({c.user for c in data.train})
@@ -199,7 +199,7 @@ def test_remapped_batch_maps_targets_and_context_alike(data):
 
 
 def test_hand_jitter_perturbs_targets_only(data):
-    from cchp.data import Normaliser, hand_noise
+    from cchp.features.clips import Normaliser, hand_noise
 
     norm = Normaliser.fit(data.train)
 
@@ -235,7 +235,7 @@ def test_remap_trains_context_models_only(data, tmp_path):
 
 
 def test_match_share_tells_when_p_match_cannot_act(data, capsys, tmp_path):
-    from cchp.data import ClipArrays, Normaliser
+    from cchp.features.clips import ClipArrays, Normaliser
 
     norm = Normaliser.fit(data.train)
     x, y = data.train[0].x, data.train[0].y
@@ -252,7 +252,7 @@ def test_match_share_tells_when_p_match_cannot_act(data, capsys, tmp_path):
 
 
 def test_match_self_puts_the_target_in_its_context_only_when_no_twin_exists(data):
-    from cchp.data import ClipArrays, Normaliser
+    from cchp.features.clips import ClipArrays, Normaliser
 
     norm = Normaliser.fit(data.train)
     x, y = data.train[0].x, data.train[0].y

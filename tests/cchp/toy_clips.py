@@ -99,8 +99,8 @@ def random_net_model(make, seed: int = 0, **over):
     random normaliser, so that every term of the step matters."""
     import torch
 
-    from cchp.data import Normaliser
-    from cchp.features import N_FEATURES
+    from cchp.features.clips import Normaliser
+    from cchp.features.hand import N_FEATURES
     from cchp.model import CCHPConfig
 
     torch.manual_seed(seed)

@@ -7,7 +7,7 @@ import time
 
 from cchp.checkpoint import load_model
 from cchp.live import LiveConfig, UdpRobot, run_live
-from cchp.policy import OnlinePolicy
+from cchp.policy.online import OnlinePolicy
 from cchp.robot.udp import TwistReceiver
 from collect import open_recording, topics
 from collect.foxglove_live import foxglove_server

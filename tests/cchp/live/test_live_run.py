@@ -7,7 +7,7 @@ import pytest
 
 from cchp.checkpoint import load_model
 from cchp.live import LiveConfig, SimRobot, UdpRobot, run_live
-from cchp.policy import OnlinePolicy
+from cchp.policy.online import OnlinePolicy
 from cchp.robot.udp import TwistReceiver
 from collect import open_recording, schemas
 
@@ -76,7 +76,7 @@ def test_a_udp_run_sends_one_datagram_per_pair_and_a_stop_at_the_end(make_rig, m
         arm(twist, datagram)
         seen.append(datagram)
 
-    from cchp.safety import SafetyConfig
+    from cchp.policy.safety import SafetyConfig
 
     policy = OnlinePolicy(load_model(mc_checkpoint), safety=SafetyConfig(max_lin=0.05))
     with TwistReceiver(command) as rx, UdpRobot("127.0.0.1", rx.port, max_age_s=0.2) as robot:

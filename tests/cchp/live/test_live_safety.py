@@ -15,7 +15,7 @@ import pytest
 
 from cchp.checkpoint import load_model
 from cchp.live import LiveConfig, LiveFault, SimRobot, UdpRobot, run_live
-from cchp.policy import OnlinePolicy
+from cchp.policy.online import OnlinePolicy
 from cchp.robot.udp import TwistReceiver
 from collect import open_recording
 from collect.cameras import VideoFileSource

@@ -13,7 +13,7 @@ import pytest
 from cchp.checkpoint import load_model
 from cchp.cli import main
 from cchp.live import LiveConfig, SimRobot, UdpRobot, run_live
-from cchp.policy import OnlinePolicy
+from cchp.policy.online import OnlinePolicy
 from cchp.robot.udp import TwistReceiver
 from collect import open_recording
 from collect.detectors import SyntheticDetector

@@ -1,4 +1,4 @@
-"""Test doubles for the simulator tests: small clip data sets and models that honour cchp.contract."""
+"""Test doubles for the simulator tests: small clip data sets and models that honour cchp.model.contract."""
 
 import numpy as np
 import pytest

@@ -1,8 +1,8 @@
 """The online policy: one camera frame in, one safe twist out.
 
-:class:`OnlinePolicy` wraps any model of the contract (:mod:`cchp.contract`):
+:class:`OnlinePolicy` wraps any model of the contract (:mod:`cchp.model.contract`):
 the context is encoded once (in ``model.stepper``), each ``step`` carries the
-recurrent state, and the safety filter (:mod:`cchp.safety`) sits inside
+recurrent state, and the safety filter (:mod:`cchp.policy.safety`) sits inside
 ``step``. CCHP / RANP step with the numpy kernel :class:`cchp.model.NetStepper`.
 """
 
@@ -13,7 +13,7 @@ import math
 import numpy as np
 
 from cchp.core.errors import DataError
-from cchp.safety import SafetyConfig, SafetyFilter
+from cchp.policy.safety import SafetyConfig, SafetyFilter
 
 # wrist, index base, little base (flat indices of their x, y, z): without them there is no hand frame
 _PALM_FLAT = np.array([3 * k + i for k in (0, 5, 17) for i in range(3)])
@@ -22,7 +22,7 @@ _PALM_FLAT = np.array([3 * k + i for k in (0, 5, 17) for i in range(3)])
 class OnlinePolicy:
     """A model plus the safety filter, one frame at a time (docs/architecture.md, public API).
 
-    model: any :class:`cchp.contract.TwistModel`; context: list of ``(x, y)``
+    model: any :class:`cchp.model.contract.TwistModel`; context: list of ``(x, y)``
     clips of the user (None for context-free models); ``z_mode`` as in
     :class:`cchp.model.NetStepper` (context models only). Frames at the safety config's rate unless
     ``step`` is given capture times.

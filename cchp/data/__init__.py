@@ -1,0 +1,23 @@
+"""A clip data set and a split as the models' arrays (reads :mod:`annotate`'s data sets).
+
+- :func:`load_split_data` -> :class:`SplitData`; :func:`draw_context`, the paper's context draw;
+  :func:`validation_split`, training's held-back clips (:mod:`cchp.data.split`).
+
+Loading a model needs none of this: a checkpoint's normaliser is :class:`cchp.features.Normaliser`.
+"""
+
+from typing import TYPE_CHECKING
+
+from cchp.core.public import lazy_getattr
+
+if TYPE_CHECKING:
+    from cchp.data.split import (
+        SplitData, draw_context, file_hash, load_split_data, matching_ids, validation_split)
+
+_PUBLIC = {
+    "SplitData": "cchp.data.split", "draw_context": "cchp.data.split", "file_hash": "cchp.data.split",
+    "load_split_data": "cchp.data.split", "matching_ids": "cchp.data.split",
+    "validation_split": "cchp.data.split",
+}
+__all__ = sorted(_PUBLIC)
+__getattr__ = lazy_getattr(__name__, _PUBLIC)

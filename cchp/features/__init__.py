@@ -1,0 +1,31 @@
+"""What a model reads: hand features and clips as arrays (the model side's lowest layer; no data set, no torch).
+
+- :mod:`cchp.features.hand`: the 198 features of a hand's keypoints, for a whole clip
+  (:func:`clip_features`) or a frame at a time (:class:`FeatureStream`), the feature set's name
+  :data:`FEATURE_VERSION`;
+- :mod:`cchp.features.clips`: :class:`ClipArrays`, the :class:`Normaliser`, a batch of targets with
+  their contexts (:func:`make_batch`), the training remap (:func:`random_remap`) and Table I's Noisy
+  perturbation (:func:`hand_noise`).
+"""
+
+from typing import TYPE_CHECKING
+
+from cchp.core.public import lazy_getattr
+
+if TYPE_CHECKING:
+    from cchp.features.clips import (
+        ClipArrays, Normaliser, REMAP_KINDS, hand_noise, make_batch, pad_stack, random_remap)
+    from cchp.features.hand import (
+        FEATURE_VERSION, FeatureStream, N_FEATURES, check_feature_version, check_keypoints, clip_features)
+
+_PUBLIC = {
+    "ClipArrays": "cchp.features.clips", "Normaliser": "cchp.features.clips",
+    "REMAP_KINDS": "cchp.features.clips", "hand_noise": "cchp.features.clips",
+    "make_batch": "cchp.features.clips", "pad_stack": "cchp.features.clips",
+    "random_remap": "cchp.features.clips",
+    "FEATURE_VERSION": "cchp.features.hand", "FeatureStream": "cchp.features.hand",
+    "N_FEATURES": "cchp.features.hand", "check_feature_version": "cchp.features.hand",
+    "check_keypoints": "cchp.features.hand", "clip_features": "cchp.features.hand",
+}
+__all__ = sorted(_PUBLIC)
+__getattr__ = lazy_getattr(__name__, _PUBLIC)

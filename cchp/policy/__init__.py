@@ -1,0 +1,28 @@
+"""The online policy: one frame in, one safe twist out, and the one place it is assembled.
+
+- :class:`OnlinePolicy` (:mod:`cchp.policy.online`): a model's stepper behind the safety filter;
+- :class:`SafetyConfig`, :class:`SafetyFilter` (:mod:`cchp.policy.safety`): limits inside the policy;
+- :func:`build_policy`, :func:`check_policy_inputs`, :class:`UserContext`, :func:`load_user_context`
+  (:mod:`cchp.policy.assemble`): a model, the user's context and the limits, checked alike on every path.
+"""
+
+from typing import TYPE_CHECKING
+
+from cchp.core.public import lazy_getattr
+
+if TYPE_CHECKING:
+    from cchp.policy.assemble import (
+        MissingContext, SeveralUsers, UserContext, build_policy, check_policy_inputs, load_user_context)
+    from cchp.policy.online import OnlinePolicy
+    from cchp.policy.safety import KINOVA_MAX_ANG_RAD_S, KINOVA_MAX_LIN_M_S, SafetyConfig, SafetyFilter
+
+_PUBLIC = {
+    "MissingContext": "cchp.policy.assemble", "SeveralUsers": "cchp.policy.assemble",
+    "UserContext": "cchp.policy.assemble", "build_policy": "cchp.policy.assemble",
+    "check_policy_inputs": "cchp.policy.assemble", "load_user_context": "cchp.policy.assemble",
+    "OnlinePolicy": "cchp.policy.online",
+    "KINOVA_MAX_ANG_RAD_S": "cchp.policy.safety", "KINOVA_MAX_LIN_M_S": "cchp.policy.safety",
+    "SafetyConfig": "cchp.policy.safety", "SafetyFilter": "cchp.policy.safety",
+}
+__all__ = sorted(_PUBLIC)
+__getattr__ = lazy_getattr(__name__, _PUBLIC)
