@@ -11,7 +11,7 @@ The model side's public face (loaded on first use: ``import cchp`` imports no to
   and the registry of every model name: :data:`REGISTRY`, :data:`ROWS`, :func:`model_spec` (``cchp.model``);
 - training: :class:`TrainConfig`, :func:`train`, :func:`resolve_config` (``cchp.training``);
 - checkpoints: :func:`load_model`, :func:`save`, :func:`read` (``cchp.checkpoint``), and the models
-  shipped with the package: :func:`release_index`, :func:`resolve_checkpoint` (``cchp.checkpoint.release``);
+  shipped with the package: :func:`release_index` (``cchp.checkpoint.release``);
 - Table I: :class:`EvalConfig`, :func:`run_table` (``cchp.evaluation``);
 - the online policy: :class:`OnlinePolicy`, assembled by :func:`build_policy` from a model and a
   :class:`UserContext` (``cchp.policy``), and its filter :class:`SafetyConfig`,
@@ -32,7 +32,7 @@ _PUBLIC = {
     "REGISTRY": "cchp.model.registry", "ROWS": "cchp.model.registry", "model_spec": "cchp.model.registry",
     "TrainConfig": "cchp.training.config", "train": "cchp.training.loop", "resolve_config": "cchp.training.recipe",
     "load_model": "cchp.checkpoint.file", "save": "cchp.checkpoint.file", "read": "cchp.checkpoint.file",
-    "release_index": "cchp.checkpoint.release", "resolve_checkpoint": "cchp.checkpoint.release",
+    "release_index": "cchp.checkpoint.release",
     "EvalConfig": "cchp.evaluation.table", "run_table": "cchp.evaluation.table",
     "OnlinePolicy": "cchp.policy.online", "build_policy": "cchp.policy.assemble", "UserContext": "cchp.policy.assemble", "SafetyConfig": "cchp.policy.safety", "SafetyFilter": "cchp.policy.safety",
     "load_split_data": "cchp.data.split", "Normaliser": "cchp.features.clips",

@@ -85,6 +85,3 @@ def resolve(spec: str | Path) -> Path:
     if name in ALIASES:
         return released_file(ALIASES[name])
     return path
-
-
-resolve_checkpoint = resolve
