@@ -12,7 +12,7 @@ import argparse
 import os
 from pathlib import Path
 
-from cchp.core.commands import CommandTree, add_out, resolve_out
+from cchp.core.commands import CommandTree, add_out
 from cchp.core.errors import UsageError
 
 _BOARD_OPTIONS = (("--squares", "squares"), ("--square-mm", "square_mm"), ("--marker-mm", "marker_mm"),
@@ -66,7 +66,7 @@ def _board(args: argparse.Namespace) -> int:
     from collect.board import write_printable
 
     spec = _board_spec(args)
-    out = resolve_out(args)
+    out = args.out
     _check_image_options(out, args.dpi)
     out = write_printable(spec, out, dpi=args.dpi)
     spec_path = Path(out).with_suffix(".json")
@@ -128,6 +128,6 @@ def add_board_command(tree: CommandTree) -> None:
     p = tree.command("board", _board, group="collect", help="write a printable ChArUco calibration board",
                      example="cchp collect board -o board.png\n"
                              "cchp collect board -o board.png --squares 9x6 --square-mm 30")
-    add_out(p, "image to write (.png or .tif); the board file goes next to it", legacy_positional=True)
+    add_out(p, "image to write (.png or .tif); the board file goes next to it")
     p.add_argument("--dpi", type=int, default=300, help="print resolution (default 300)")
     add_board_args(p, defaults=True)

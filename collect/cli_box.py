@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import argparse
 
-from cchp.core.commands import CommandTree, add_out, resolve_out
+from cchp.core.commands import CommandTree, add_out
 from cchp.core.errors import UsageError
 
 _FACES = ("+x", "-x", "+y", "-y", "+z", "-z")  # collect.box_model.CUBE_FACES (kept here: no numpy at parse time)
@@ -103,7 +103,7 @@ def _box(args: argparse.Namespace) -> int:
     from collect.box_model import describe
 
     model = _model_of(args)
-    out = Path(resolve_out(args))
+    out = Path(args.out)
     if out.suffix.lower() != ".json":
         raise UsageError(f"the box model file must end in .json, got {out.name}")
     sheet = out.with_suffix(".png")
@@ -128,7 +128,7 @@ def add_box_command(tree: CommandTree) -> None:
                      example="cchp collect box -o box.json\n"
                              "cchp collect box -o box.json --side-mm 100 --marker-mm 80 "
                              "--ids +x=4,-x=5,+y=2,-y=0,+z=3,-z=1 --marker-rotation=-y=90")
-    add_out(p, "box model file (.json); the printable sheet goes next to it (.png)", legacy_positional=True)
+    add_out(p, "box model file (.json); the printable sheet goes next to it (.png)")
     p.add_argument("--side-mm", type=float, default=120.0, help="cube edge, mm (default 120)")
     p.add_argument("--marker-mm", type=float, default=90.0, help="printed marker side, mm (default 90)")
     p.add_argument("--ids", default=_DEFAULT_IDS, metavar="FACE=ID,...",

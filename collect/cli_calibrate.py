@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import argparse
 
-from cchp.core.commands import CommandTree, add_out, deprecated_alias
+from cchp.core.commands import CommandTree, add_out
 from cchp.core.errors import UsageError
 from collect.cli_board import add_board_args, calibration_board
 
@@ -165,8 +165,7 @@ def add_calibrate_command(tree: CommandTree) -> None:
                                    "holds the views; or give all four board options)")
     add_board_args(p, defaults=False)
     add_out(p, "calibration JSON to write")
-    wv = p.add_argument("--world-view", default="first", metavar="N|first|last",
+    p.add_argument("--world-view", default="first", metavar="N|first|last",
                         help="the view pair with the board lying on the table, the world frame: first (default), "
                              "last or N counted from 0 in name order")
-    deprecated_alias(p, "--world-index", wv)
     add_calibrate_options(p)

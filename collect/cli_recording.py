@@ -117,5 +117,5 @@ def register(tree: CommandTree) -> None:
                      example="cchp collect recover crashed.mcap -o fixed.mcap\n"
                              "cchp collect recover crashed.mcap -o fixed.mcap --json")
     p.add_argument("file", metavar="FILE", help="the damaged MCAP file (never modified)")
-    add_out(p, "the new, indexed MCAP file", old=("--output",))
+    add_out(p, "the new, indexed MCAP file")
     p.add_argument("--force", action="store_true", help="replace the -o file if it exists")

@@ -8,7 +8,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from cchp.core.commands import CommandTree, add_out, deprecation_notice, option_values
+from cchp.core.commands import CommandTree, add_out, option_values
 from collect import add_foxglove_options, add_rig_options, foxglove_from_args
 from cchp.core.errors import DataError, UsageError
 
@@ -137,9 +137,6 @@ def _new_user(args: argparse.Namespace) -> int:
     t0, started = time.perf_counter(), time.monotonic()
     protocol = Protocol.load(args.protocol) if args.protocol else None
     if args.write_protocol:
-        if isinstance(args.write_protocol, str):  # the old spelling --write-protocol FILE
-            deprecation_notice("--write-protocol FILE", "--write-protocol -o FILE")
-            args.out = args.out or args.write_protocol
         if not args.out:
             raise UsageError("--write-protocol needs -o FILE (where the protocol JSON goes)")
         if Path(args.out).exists():
@@ -293,7 +290,7 @@ def _add_new_user(tree: CommandTree) -> None:
     p.add_argument("--user", help="user id (default: the recording's session user, or NEW01)")
     p.add_argument("--protocol", help="protocol JSON (default: the recording's, else the 32-cue new-user one)")
     p.add_argument("--seed", type=int, default=0, help="seed of the default new-user protocol's order")
-    p.add_argument("--write-protocol", nargs="?", const=True, default=None, metavar="FILE",
+    p.add_argument("--write-protocol", action="store_true",
                    help="only write the new-user protocol to -o FILE and exit")
     p.add_argument("--budget-s", type=float, default=300.0,
                    help="session time budget in s (default 300; --live: counted from the command's start)")

@@ -3,9 +3,9 @@
 - every command: ``--help`` with an example that parses, ``--debug``, a help line for every option,
   kebab-case option names;
 - a command that writes a file or folder takes ``-o/--out``; a model is always ``--checkpoint``;
-  speed limits are ``--max-linear`` / ``--max-angular``; old spellings are hidden (deprecated);
+  speed limits are ``--max-linear`` / ``--max-angular``; spellings of earlier releases are gone;
 - one quantity, one default (``--context-clips``, ``--host``);
-- the examples in ``--help``, the README and docs/commands.md use the current spellings (no deprecation notice).
+- the examples in ``--help``, the README and docs/commands.md parse.
 """
 
 from __future__ import annotations
@@ -27,9 +27,9 @@ ROOT = Path(__file__).resolve().parents[1]
 WRITERS = {"collect recover", "collect box", "collect board", "collect calibrate", "collect record", "datasets synth",
            "annotate derive", "annotate export-rerun", "context new-user", "validate", "study", "train", "eval",
            "demo"}
-#: spellings that only survive as hidden, deprecated aliases
+#: spellings of earlier releases, no option of any command
 OLD = {"--output", "--ckpt", "--models-dir", "--policy", "--baseline-checkpoint", "--max-lin", "--max-ang",
-       "--model-path", "--out-dir", "--set-name"}
+       "--model-path", "--out-dir", "--set-name", "--world-index", "--ablation"}
 #: options that must have one default wherever they appear
 SHARED_DEFAULTS = ("--context-clips", "--host")
 KEBAB = re.compile(r"^--[a-z0-9]+(-[a-z0-9]+)*$")
@@ -51,11 +51,6 @@ def _visible(p: argparse.ArgumentParser):
     return [a for a in p._actions if a.help != argparse.SUPPRESS and not isinstance(a, argparse._HelpAction)]
 
 
-def _shown(a: argparse.Action) -> list[str]:
-    """The spellings --help shows (old ones kept by ``deprecated_alias`` are hidden)."""
-    return [s for s in a.option_strings if s not in getattr(a, "old_spellings", {})]
-
-
 def test_the_tree_has_every_stage():
     assert {"collect record", "annotate derive", "quality vet", "datasets split", "train", "eval", "validate",
             "study", "run", "context new-user", "demo"} <= set(LEAVES)
@@ -66,19 +61,20 @@ def test_command_conventions(name):
     p = LEAVES[name]
     assert p.epilog and p.epilog.startswith("example:"), f"{name}: no example in --help"
     assert any(a.dest == "debug" for a in p._actions), f"{name}: no --debug"
+    for a in p._actions:
+        assert not set(a.option_strings) & OLD, f"{name} {a.option_strings}: a spelling of an earlier release"
     for a in _visible(p):
         assert a.help, f"{name} {a.option_strings or a.dest}: no help text"
-        for s in _shown(a):
+        for s in a.option_strings:
             assert s.startswith("-") and (len(s) == 2 or KEBAB.match(s)), f"{name} {s}: not kebab-case"
-            assert s not in OLD, f"{name} {s}: an old spelling shown in --help"
         if not a.option_strings:
             assert a.dest not in ("out", "output", "checkpoint", "ckpt"), f"{name}: positional {a.dest}"
         if a.dest == "out":
-            assert _shown(a) == ["-o", "--out"], f"{name}: the output is {_shown(a)}"
+            assert a.option_strings == ["-o", "--out"], f"{name}: the output is {a.option_strings}"
         if a.dest == "checkpoint":
-            assert _shown(a) == ["--checkpoint"], f"{name}: the model is {_shown(a)}"
+            assert a.option_strings == ["--checkpoint"], f"{name}: the model is {a.option_strings}"
     if name in WRITERS:
-        assert any(a.dest == "out" and _shown(a) == ["-o", "--out"] for a in p._actions), \
+        assert any(a.dest == "out" and a.option_strings == ["-o", "--out"] for a in p._actions), \
             f"{name} writes files but has no -o/--out"
 
 
@@ -98,11 +94,10 @@ def _parses_cleanly(line: str) -> None:
         except SystemExit as e:
             raise AssertionError(f"{line!r} does not parse: {err.getvalue().strip()}") from e
     assert getattr(args, "_handler", None) is not None, f"{line!r} names no command"
-    assert "deprecated" not in err.getvalue(), f"{line!r} uses an old spelling: {err.getvalue().strip()}"
 
 
 @pytest.mark.parametrize("name", sorted(LEAVES))
-def test_help_examples_parse_without_old_spellings(name):
+def test_help_examples_parse(name):
     for line in LEAVES[name].epilog.splitlines()[1:]:
         if line.strip().startswith("cchp "):
             _parses_cleanly(line.strip())
@@ -119,7 +114,7 @@ def _readme_commands() -> list[str]:
     return [c for c in found if "..." not in c and not is_mention(c)]
 
 
-def test_readme_commands_parse_without_old_spellings():
+def test_readme_commands_parse():
     commands = _readme_commands()
     assert len(commands) >= 15
     for line in commands:
@@ -130,10 +125,3 @@ def test_the_command_reference_is_current():
     """docs/commands.md is generated: `make docs` (``cchp.cli.command_reference``) rewrites it."""
     assert (ROOT / "docs" / "commands.md").read_text() == command_reference(), "run `make docs`"
 
-
-def test_a_deprecated_spelling_is_accepted_with_one_notice(tmp_path):
-    err = io.StringIO()
-    with contextlib.redirect_stderr(err):
-        args = build_parser().parse_args(["collect", "recover", "in.mcap", "--output", str(tmp_path / "o.mcap")])
-    assert args.out == str(tmp_path / "o.mcap")
-    assert err.getvalue().count("\n") == 1 and "--output is deprecated" in err.getvalue() and "use --out" in err.getvalue()

@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from cchp.core.commands import add_checkpoint, add_out, deprecated_alias
+from cchp.core.commands import add_checkpoint, add_out
 from cchp.core.errors import UsageError
 from cchp.evaluation.table import EvalConfig
 from cchp.model.registry import ROWS
@@ -28,10 +28,9 @@ def _register_eval(tree) -> None:
                      example=EVAL_EXAMPLE)
     p.add_argument("dataset", help="clip data set folder")
     p.add_argument("--split", required=True, help="split name under DATASET/splits (or a split .json)")
-    ckpt = add_checkpoint(p, "a model to evaluate (repeatable): ROW=PATH, a checkpoint PATH (its row from the "
-                             "checkpoint), or a folder of <row>.pt files (rows: " + " ".join(ROWS) + ")",
-                          repeat=True, old=("--ckpt",))
-    deprecated_alias(p, "--models-dir", ckpt)
+    add_checkpoint(p, "a model to evaluate (repeatable): ROW=PATH, a checkpoint PATH (its row from the "
+                      "checkpoint), or a folder of <row>.pt files (rows: " + " ".join(ROWS) + ")",
+                   repeat=True)
     add_out(p, "folder for table.json, table.md and the figures (default: print only)", required=False)
     add_setting_flags(p, EvalConfig, "eval")
     p.add_argument("--threads", type=int, default=None,

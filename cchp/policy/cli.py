@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import argparse
 
-from cchp.core.commands import add_checkpoint, add_speed_limits, deprecation_notice
+from cchp.core.commands import add_checkpoint, add_speed_limits
 from cchp.core.errors import DataError, UsageError
 from cchp.model.settings import settings_of
 from cchp.policy.safety import SafetyConfig
@@ -22,7 +22,6 @@ def register(tree) -> None:
 def _register_run(tree) -> None:
     p = tree.command("run", _run, help="run a trained policy (with its safety filter) on a recording's hand stream",
                      example=RUN_EXAMPLE)
-    p.add_argument("old_checkpoint", nargs="?", help=argparse.SUPPRESS)  # `cchp run CKPT REC`, one more release
     p.add_argument("recording", help="MCAP recording with /hand/keypoints")
     add_checkpoint(p, "the trained model (cchp train), or a released one by name (default: 'default', the "
                       "released CCHP; also ranp-default, lstm-default, mc-default)")
@@ -57,13 +56,7 @@ def _run(args: argparse.Namespace) -> int:
     from cchp.core.console import progress, to_json
     from collect import read_hand3d
 
-    checkpoint = args.checkpoint
-    if args.old_checkpoint:
-        if checkpoint:
-            raise UsageError("give the checkpoint once: cchp run --checkpoint CKPT RECORDING")
-        deprecation_notice("cchp run CHECKPOINT RECORDING", "cchp run --checkpoint CHECKPOINT RECORDING")
-        checkpoint = args.old_checkpoint
-    model = load_model(checkpoint or "default")
+    model = load_model(args.checkpoint or "default")
     limits = SafetyConfig(max_lin=args.max_linear, max_ang=args.max_angular)
     policy, _ = policy_for(model, args.context, args.user, limits, z_mode=args.z)
     t_ns, xyz, _ = read_hand3d(args.recording)

@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from cchp.core.commands import CommandTree, add_checkpoint, add_out, add_speed_limits, deprecated_alias
+from cchp.core.commands import CommandTree, add_checkpoint, add_out, add_speed_limits
 from cchp.core.errors import UsageError
 
 EXAMPLE = """\
@@ -29,12 +29,10 @@ def register(tree: CommandTree) -> None:
                                    "(docs/live.md)")
     p.add_argument("--split", help="split name in DATASET/splits (or a split .json path); required for a clip "
                                    "data set")
-    which = p.add_argument("--subset", dest="which", default="test_in_sample",
-                           choices=("test_in_sample", "test_out_sample", "train"), help="which clips of the split")
-    deprecated_alias(p, "--set", which)
-    ckpt = add_checkpoint(p, "trained model checkpoint (cchp train), or 'mc': motion cloning fitted here on the "
-                             "split's train clips")
-    deprecated_alias(p, "--model", ckpt)
+    p.add_argument("--subset", dest="which", default="test_in_sample",
+                   choices=("test_in_sample", "test_out_sample", "train"), help="which clips of the split")
+    add_checkpoint(p, "trained model checkpoint (cchp train), or 'mc': motion cloning fitted here on the "
+                      "split's train clips")
     p.add_argument("--limit", type=int, help="validate at most this many clips")
     p.add_argument("--context-clips", type=int, default=CONTEXT_CLIPS, help=f"context clips per user for context "
                    f"models (default {CONTEXT_CLIPS}, as everywhere; a five-minute context has 32) "

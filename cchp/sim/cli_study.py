@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from cchp.core.commands import CommandTree, add_checkpoint, add_out, deprecated_alias, deprecation_notice
+from cchp.core.commands import CommandTree, add_checkpoint, add_out
 from cchp.core.errors import UsageError
 
 EXAMPLE = """\
@@ -23,14 +23,12 @@ def register(tree: CommandTree) -> None:
 
     p = tree.command("study", _study, help="simulated user study: effort with a context policy vs motion cloning "
                      "(effort ratios with bootstrap CIs, paired t and Wilcoxon tests)", example=EXAMPLE)
-    p.add_argument("--write-population", nargs="?", const=True, default=None, metavar="DIR",
+    p.add_argument("--write-population", action="store_true",
                    help="only write the simulated population (the users MC is fitted on) to -o DIR as a clip data "
                         "set with split 'population', to train CCHP on, and exit")
-    ckpt = add_checkpoint(p, "PATH: the context policy under test (a CCHP/RANP checkpoint, or 'mc-context': motion "
-                             "cloning fitted on each user's own context); baseline=PATH: the context-free baseline "
-                             "(default: motion cloning fitted on other simulated users' cued clips)", repeat=True)
-    deprecated_alias(p, "--policy", ckpt)
-    deprecated_alias(p, "--baseline-checkpoint", ckpt, transform=lambda v: f"baseline={v}")
+    add_checkpoint(p, "PATH: the context policy under test (a CCHP/RANP checkpoint, or 'mc-context': motion "
+                      "cloning fitted on each user's own context); baseline=PATH: the context-free baseline "
+                      "(default: motion cloning fitted on other simulated users' cued clips)", repeat=True)
     p.add_argument("--users", type=int, default=10, help="simulated users (>= 2; the paper's claim needs >= 8)")
     p.add_argument("--tasks", type=int, default=4, help="target poses per user")
     p.add_argument("--seed", type=int, default=0, help="seed of the users, their tasks and their contexts")
@@ -129,11 +127,7 @@ def _study(args: argparse.Namespace) -> int:
     if args.population_users < 1:
         raise UsageError("--population-users must be >= 1")
     if args.write_population:
-        target = args.out
-        if isinstance(args.write_population, str):  # the old spelling --write-population DIR
-            deprecation_notice("--write-population DIR", "--write-population -o DIR")
-            target = args.write_population
-        path = write_population(target, cfg, args.population_users)
+        path = write_population(args.out, cfg, args.population_users)
         emit({"dataset": str(path), "split": "population"}, args.json,
              lambda d: f"wrote {d['dataset']} (split '{d['split']}'); train with: cchp train {d['dataset']} "
                        "--split population --model cchp -o cchp.pt")

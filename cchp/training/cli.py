@@ -13,7 +13,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from cchp.core.commands import add_out, deprecated_alias, deprecation_notice
+from cchp.core.commands import add_out
 from cchp.core.errors import DataError, UsageError
 from cchp.model.settings import Setting, coerce, parse_text, plain, settings_of
 from cchp.training.config import SamplerConfig, TrainConfig
@@ -24,17 +24,6 @@ cchp train data/synth15 --split paper --model cchp -o models/cchp.pt
 cchp train data/synth15 --split paper --model cchp_tf0.9 -o models/cchp_tf0.9.pt
 cchp train data/synth15 --split paper --recipe paper --set sampler.p_match=0.3 -o models/paper.pt
 torchrun --nproc-per-node 2 -m cchp.cli train data/synth15 --split paper -o m.pt"""
-
-#: the history flags of ``cchp train`` that left the command line: flag -> (setting, value -> --set value)
-HISTORY_FLAGS = {
-    "--ridge-dim": ("model.ridge_dim", int, lambda v: v or None),
-    "--ridge-prior": ("model.ridge_prior", int, bool),
-    "--ridge-residual": ("model.ridge_residual", int, bool),
-    "--ridge-ref-steps": ("model.ridge_ref_steps", float, lambda v: v or None),
-    "--match-self": ("sampler.match_self", int, bool),
-    "--remap-p": ("sampler.remap_p", float, float),
-    "--p-tf-decay": ("train.p_tf_decay_steps", int, int),
-}
 
 
 def register(tree) -> None:
@@ -97,23 +86,6 @@ class _ListSettings(argparse.Action):
         parser.exit()
 
 
-class _HistoryFlag(argparse.Action):
-    """A flag that left the command line: kept for one release as a spelling of ``--set``, with a notice."""
-
-    def __init__(self, option_strings, dest, setting: str, convert, **kwargs) -> None:
-        self.setting, self.convert = setting, convert
-        super().__init__(option_strings, dest, **kwargs)
-
-    def __call__(self, parser, namespace, values, option_string=None) -> None:
-        value = self.convert(values)
-        text = "null" if value is None else ("true" if value is True else "false" if value is False else str(value))
-        deprecation_notice(option_string or "", f"--set {self.setting}={text} (or a recipe, cchp train "
-                                                 f"--list-settings)")
-        items = list(getattr(namespace, self.dest, None) or [])
-        items.append(f"{self.setting}={text}")
-        setattr(namespace, self.dest, items)
-
-
 def _register_train(tree) -> None:
     p = tree.command("train", _train, help="train CCHP, RANP, the LSTM or motion cloning on a clip data set",
                      example=TRAIN_EXAMPLE)
@@ -122,9 +94,9 @@ def _register_train(tree) -> None:
     add_out(p, "checkpoint file to write (and resume from)")
     model = settings_of(TrainConfig)["model"]
     p.add_argument(model.flag, default=None, metavar="NAME", help=f"{model.help} (default {model.default})")
-    recipe = p.add_argument("--recipe", metavar="NAME|FILE",
-                            help="a recipe (named settings): " + ", ".join(recipe_names()) + ", or a recipe .json "
-                                 "file (default: the one the model names, else default)")
+    p.add_argument("--recipe", metavar="NAME|FILE",
+                   help="a recipe (named settings): " + ", ".join(recipe_names()) + ", or a recipe .json "
+                        "file (default: the one the model names, else default)")
     p.add_argument("--config", metavar="FILE", help="a settings file over the recipe ({\"train\": {...}, "
                                                      "\"sampler\": {...}, \"model\": {...}}, e.g. a checkpoint's "
                                                      "meta.train)")
@@ -135,11 +107,6 @@ def _register_train(tree) -> None:
     add_setting_flags(p, TrainConfig, "train", skip=("model",))
     add_setting_flags(p, SamplerConfig, "sampler")
     p.add_argument("--resume", action="store_true", help="continue the run saved in --out")
-    deprecated_alias(p, "--ablation", recipe)
-    for flag, (setting, kind, convert) in HISTORY_FLAGS.items():
-        p.add_argument(flag, dest="set", action=_HistoryFlag, setting=setting, convert=convert, type=kind,
-                       choices=(0, 1) if convert is bool else None, default=argparse.SUPPRESS,
-                       help=argparse.SUPPRESS)
 
 
 def _train(args: argparse.Namespace) -> int:

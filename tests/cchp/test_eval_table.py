@@ -111,12 +111,11 @@ def test_cli_eval_writes_table_and_json(ds, data, tmp_path, capsys):
     out = json.loads(captured.out)
     assert out["rows"]["mc"]["new_user"]["trans_rmse_cm_s"] > 0
     assert json.loads((tmp_path / "rep" / "table.json").read_text())["rows"] == out["rows"]
-    assert (tmp_path / "rep" / "table.md").exists() and "deprecated" not in captured.err
+    assert (tmp_path / "rep" / "table.md").exists()
 
 
 def test_cli_eval_names_checkpoints_by_row_path_and_folder(ds, data, tmp_path, capsys):
-    """--checkpoint ROW=PATH, a plain PATH (its row from the checkpoint) and a folder; the old spellings
-    (--ckpt, --models-dir) give the same table with one notice each."""
+    """--checkpoint ROW=PATH, a plain PATH (its row from the checkpoint) and a folder."""
     models = tmp_path / "models"
     models.mkdir()
     mc = MotionCloning.fit(data.train)
@@ -132,9 +131,6 @@ def test_cli_eval_names_checkpoints_by_row_path_and_folder(ds, data, tmp_path, c
     new, err = rows("--checkpoint", str(models), "--checkpoint", f"mine={tmp_path / 'other.pt'}",
                     "--checkpoint", str(tmp_path / "other.pt"))
     assert list(new) == ["mc", "mine", "cchp_tf0.5"] and new["mine"] == new["mc"] and err == ""
-    old, err = rows("--ckpt", f"mine={tmp_path / 'other.pt'}", "--models-dir", str(models))
-    assert list(old) == ["mc", "mine"] and old["mc"] == new["mc"]
-    assert err.count("deprecated") == 2 and "use --checkpoint" in err
     assert main([*base, "--checkpoint", str(tmp_path / "other.pt"), "--checkpoint", str(tmp_path / "other.pt")]) == 2
     assert "name them ROW=PATH" in capsys.readouterr().err
 
@@ -194,28 +190,11 @@ def test_cli_model_settings(ds, tmp_path, capsys):
         assert load_model(out).config.ridge_ref_steps == want
 
 
-def test_cli_history_flags_are_spellings_of_set_with_a_notice(ds, tmp_path, capsys):
+def test_cli_recipe_names_the_row(ds, tmp_path, capsys):
     from cchp.checkpoint import read
 
-    pairs = ((["--ridge-dim", "0"], ["--set", "model.ridge_dim=null"]), (["--ridge-dim", "5"], ["--set", "ridge_dim=5"]),
-             (["--ridge-prior", "0", "--ridge-residual", "0"], ["--set", "ridge_prior=0", "--set", "ridge_residual=0"]),
-             (["--ridge-ref-steps", "0"], ["--set", "ridge_ref_steps=null"]),
-             (["--match-self", "0", "--remap-p", "0.25", "--p-tf-decay", "600"],
-              ["--set", "sampler.match_self=false", "--set", "remap_p=0.25", "--set", "p_tf_decay_steps=600"]))
-    for i, (old, new) in enumerate(pairs):  # a new -o each time: train never replaces a checkpoint
-        assert _train(ds, tmp_path / f"old{i}.pt", *old) == 0
-        captured = capsys.readouterr()
-        notices = [ln for ln in captured.err.splitlines() if "deprecated" in ln]
-        assert len(notices) == len(old) // 2 and all("use --set" in ln for ln in notices)
-        assert _train(ds, tmp_path / f"new{i}.pt", *new) == 0
-        captured = capsys.readouterr()
-        assert "deprecated" not in captured.err
-        a, b = read(tmp_path / f"old{i}.pt"), read(tmp_path / f"new{i}.pt")
-        assert a["config"] == b["config"] and a["meta"]["train"] == b["meta"]["train"]
-    assert _train(ds, tmp_path / "abl.pt", "--ablation", "tf0.5") == 0
-    captured = capsys.readouterr()
-    assert "--ablation is deprecated" in captured.err and "use --recipe" in captured.err
-    assert json.loads(captured.out)["row"] == "cchp_tf0.5" and read(tmp_path / "abl.pt")["row"] == "cchp_tf0.5"
+    assert _train(ds, tmp_path / "tf.pt", "--recipe", "tf0.5") == 0
+    assert json.loads(capsys.readouterr().out)["row"] == "cchp_tf0.5" and read(tmp_path / "tf.pt")["row"] == "cchp_tf0.5"
 
 
 def _median_train_steps(ds) -> float:

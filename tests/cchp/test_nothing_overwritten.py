@@ -28,11 +28,10 @@ def test_write_protocol_refuses_an_existing_file(tmp_path, cli, digest):
     mine = tmp_path / "protocol.json"
     mine.write_text('{"my": "own protocol"}')
     before = digest(tmp_path)
-    for args in (("--write-protocol", "-o", mine), ("--write-protocol", mine)):  # and the old spelling
-        r = cli("context", "new-user", *args)
-        assert r.code == 1 and len(r.err_lines) - ("deprecated" in r.err) == 1, r.err
-        assert f"{mine} exists" in r.err and "Traceback" not in r.err
-        assert digest(tmp_path) == before
+    r = cli("context", "new-user", "--write-protocol", "-o", mine)
+    assert r.code == 1 and len(r.err_lines) == 1, r.err
+    assert f"{mine} exists" in r.err and "Traceback" not in r.err
+    assert digest(tmp_path) == before
     r = cli("context", "new-user", "--write-protocol", "-o", tmp_path / "new.json")
     assert r.code == 0 and (tmp_path / "new.json").exists(), r.err
 

@@ -34,21 +34,12 @@ def test_run_prints_safe_twists_as_json_lines(tmp_path, capsys):
     save(tmp_path / "mc.pt", MotionCloning(MotionCloningParams(EYE, 20.0, EYE, 20.0)))
     assert main(["run", "--checkpoint", str(tmp_path / "mc.pt"), str(rec), "--json", "--max-linear", "0.1"]) == 0
     captured = capsys.readouterr()
-    assert "deprecated" not in captured.err
     lines = [json.loads(s) for s in captured.out.strip().splitlines()]
     assert len(lines) == 30
     tw = np.array([ln["twist"] for ln in lines])
     assert np.all(np.isfinite(tw)) and np.all(np.linalg.norm(tw[:, :3], axis=1) <= 0.1)
     assert lines[19]["status"] == "hand-lost" and np.all(tw[19] == 0)
     assert lines[5]["status"] == "ok"
-    # the old spellings: the positional checkpoint and --max-lin, one notice each, the same twists
-    assert main(["run", str(tmp_path / "mc.pt"), str(rec), "--json", "--max-lin", "0.1"]) == 0
-    captured = capsys.readouterr()
-    assert [json.loads(s) for s in captured.out.strip().splitlines()] == lines
-    assert captured.err.count("deprecated") == 2 and "cchp run --checkpoint CHECKPOINT RECORDING" in captured.err
-    assert main(["run", "--checkpoint", str(tmp_path / "mc.pt"), str(tmp_path / "mc.pt"), str(rec)]) == 2
-    assert main(["run", str(rec)]) == 2
-    assert "--checkpoint" in capsys.readouterr().err
 
 
 def test_run_context_model_needs_context(tmp_path, capsys):

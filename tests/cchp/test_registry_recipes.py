@@ -51,8 +51,8 @@ def test_the_recipes_are_the_old_flags():
         assert (row, name) == (f"cchp_{recipe}", recipe)
         assert _flat(cfg) == {**default, **change}
         assert _flat(resolve_config(f"cchp_{recipe}")[0]) == _flat(cfg)
-    # the paper: the seven history flags --ridge-dim 0 --ridge-prior 0 --ridge-residual 0 --ridge-ref-steps 0
-    # --match-self 0 --remap-p 0 --p-tf-decay 600
+    # the paper: no ridge (ridge_dim, ridge_prior, ridge_residual, ridge_ref_steps off), no self-matching,
+    # no remapping, the teacher-forcing decay over 600 steps
     paper = _flat(resolve_config("cchp", "paper")[0])
     assert paper == {**default, "p_tf_start": 0.9, "p_tf_hold_steps": 600, "p_tf_decay_steps": 600, "remap_p": 0.0, "match_self": False, "model.ridge_dim": None,
                      "model.ridge_prior": False, "model.ridge_residual": False, "model.ridge_ref_steps": None}
@@ -119,12 +119,9 @@ def test_flags_and_their_defaults_come_from_the_declarations():
                 assert a.default == s.default and s.help in a.help, s.flag
     assert train["--context-clips"].default == ev["--context-clips"].default == CONTEXT_CLIPS
     assert SamplerConfig().context_clips == EvalConfig().context_clips == CONTEXT_CLIPS == 6
-    parser = build_parser()
-    sub = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction)).choices["train"]
-    shown = sub.format_help()
     for gone in ("--ridge-dim", "--ridge-prior", "--ridge-residual", "--ridge-ref-steps", "--match-self", "--remap-p",
                  "--p-tf-decay", "--ablation"):
-        assert gone in train and gone not in shown, gone  # hidden: kept one release as deprecated spellings
+        assert gone not in train, gone  # settings reached with --set or a recipe
 
 
 def test_list_settings_shows_every_setting_and_exits(capsys):

@@ -43,14 +43,10 @@ def test_box_command_writes_model_and_printable_faces(tmp_path):
     assert sorted(detect_markers(make_detector(model), sheet)) == [0, 1, 2, 3, 4, 5]
 
 
-def test_the_old_positional_output_still_works_with_a_notice(tmp_path):
-    code, out, err = _run("collect", "box", str(tmp_path / "box.json"), "--dpi", "100")
-    assert code == 0 and (tmp_path / "box.json").exists()
-    assert err.count("\n") == 1 and "deprecated" in err and f"-o {tmp_path / 'box.json'}" in err
-    code, _, err = _run("collect", "box", str(tmp_path / "a.json"), "-o", str(tmp_path / "b.json"))
-    assert code == 2 and "give the output once" in err and not (tmp_path / "a.json").exists()
-    code, _, err = _run("collect", "board")
-    assert code == 2 and "-o/--out PATH is required" in err
+def test_the_output_is_required(capsys):
+    with pytest.raises(SystemExit) as e:
+        main(["collect", "board"])
+    assert e.value.code == 2 and "-o/--out" in capsys.readouterr().err
 
 
 BAD_BOARD_OPTIONS = [(["--dictionary", "DICT_9X9_1"], "unknown marker dictionary 'DICT_9X9_1'"),

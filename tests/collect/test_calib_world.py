@@ -87,7 +87,7 @@ def _refused(views, out, *extra, code=1):
     r = subprocess.run([sys.executable, "-m", "cchp.cli", "collect", "calibrate", "--cam0", str(views / "cam0"),
                         "--cam1", str(views / "cam1"), "-o", str(out), *extra], capture_output=True, text=True,
                        timeout=300)
-    lines = [ln for ln in r.stderr.splitlines() if ln.strip() and "deprecated" not in ln]
+    lines = [ln for ln in r.stderr.splitlines() if ln.strip()]
     assert r.returncode == code, r.stderr
     assert len(lines) == 1 and lines[0].startswith("cchp: error:") and "Traceback" not in r.stderr, r.stderr
     assert not out.exists() and _hashes(views) == before
@@ -122,13 +122,6 @@ def test_a_world_view_tilted_62_deg_from_the_table_is_refused(session, tmp_path)
     assert "the world view 11.png is tilted" in line and "from the table" in line and "--world-view N" in line
     tilt = float(line.split("is tilted ")[1].split(" deg")[0])
     assert abs(tilt - TILT_DEG) < 1.5
-
-
-def test_the_old_world_index_spelling_still_works_and_is_checked(session, tmp_path):
-    r = subprocess.run([sys.executable, "-m", "cchp.cli", "collect", "calibrate", "--cam0", str(session / "cam0"),
-                        "--cam1", str(session / "cam1"), "-o", str(tmp_path / "c.json"), "--world-index", "11"],
-                       capture_output=True, text=True, timeout=300)
-    assert r.returncode == 1 and "--world-index is deprecated" in r.stderr and "is tilted" in r.stderr
 
 
 def test_accepting_a_tilted_world_warns_and_records_it(session, tmp_path):

@@ -121,10 +121,6 @@ def test_cli_new_user_simulated(tmp_path, capsys):
     capsys.readouterr()
     assert main(["context", "new-user", "--write-protocol", "-o", str(tmp_path / "p.json")]) == 0
     assert len(Protocol.load(tmp_path / "p.json").cues) == 32
-    assert "deprecated" not in capsys.readouterr().err
-    assert main(["context", "new-user", "--write-protocol", str(tmp_path / "old.json")]) == 0  # old spelling
-    assert len(Protocol.load(tmp_path / "old.json").cues) == 32
-    assert "--write-protocol FILE is deprecated" in capsys.readouterr().err
     assert main(["context", "new-user", "-o", str(out)]) == 2
 
 

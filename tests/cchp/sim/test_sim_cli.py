@@ -44,19 +44,7 @@ def test_validate_text_output_and_no_extras(tiny_dataset, tmp_path, capsys):
                  "--limit", "1", "--no-mcap", "--no-figures", "--no-collisions", "-o", str(out)]) == 0
     captured = capsys.readouterr()
     assert "validated 1 clips" in captured.out and "cumulative rotation error" in captured.out
-    assert not (out / "sim.mcap").exists() and "deprecated" not in captured.err
-
-
-def test_validate_old_spellings_still_work_with_a_notice(tiny_dataset, tmp_path, capsys):
-    out = tmp_path / "o3"
-    assert main(["validate", str(tiny_dataset), "--split", "s0", "--model", "mc", "--set", "test_out_sample",
-                 "--limit", "1", "--no-mcap", "--no-figures", "--no-collisions", "--out", str(out), "--json"]) == 0
-    captured = capsys.readouterr()
-    doc = json.loads(captured.out)
-    assert doc["model"] == "mc" and doc["checkpoint"] is None and doc["set"] == "test_out_sample"
-    notices = captured.err.strip().splitlines()
-    assert len(notices) == 2 and all("deprecated" in line for line in notices)
-    assert "--model is deprecated" in captured.err and "--set is deprecated" in captured.err
+    assert not (out / "sim.mcap").exists()
 
 
 def test_validate_bad_inputs_one_line(tiny_dataset, tmp_path, capsys):
@@ -82,17 +70,11 @@ def test_study_command_writes_json(tmp_path, capsys):
     assert code == 0
     captured = capsys.readouterr()
     doc = json.loads(captured.out)
-    assert set(doc["summary"]["policies"]) == {"mc-context (context)", "mc"} and "deprecated" not in captured.err
+    assert set(doc["summary"]["policies"]) == {"mc-context (context)", "mc"}
     assert json.loads((out / "study.json").read_text())["summary"]["paired_tests"]["time_s"]["df"] == 1
 
 
-def test_study_old_spellings_still_work_and_bad_checkpoints_are_refused(tmp_path, capsys):
-    out = tmp_path / "st-old"
-    assert main(["study", "--policy", "mc-context", "--users", "2", "--tasks", "1", "--timeout", "1",
-                 "--context-clips", "2", "--out", str(out), "--json"]) == 0
-    captured = capsys.readouterr()
-    assert set(json.loads(captured.out)["summary"]["policies"]) == {"mc-context (context)", "mc"}
-    assert "--policy is deprecated" in captured.err
+def test_study_refuses_bad_checkpoints(tmp_path, capsys):
     assert main(["study", "--users", "2"]) == 2
     assert "one --checkpoint under test" in capsys.readouterr().err
     assert main(["study", "--checkpoint", "mc-context", "--checkpoint", "other=x.pt"]) == 2
