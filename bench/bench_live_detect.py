@@ -62,7 +62,7 @@ def make_videos(folder: Path, seconds: float):
     return calib, paths
 
 
-def run(folder: Path, calib, paths, model: str, hands: int = 2) -> dict:
+def run(folder: Path, calib, paths, model: str, hands: int = 2, paired: bool = True) -> dict:
     from collect.box import default_box
     from collect.cameras import VideoFileSource
     from collect.detectors.pool import DetectorPool
@@ -75,7 +75,7 @@ def run(folder: Path, calib, paths, model: str, hands: int = 2) -> dict:
     def on_pair(pr, writer) -> None:
         lat.append((time.monotonic_ns() - pr.arrival_ns) / 1e6)
 
-    det = DetectorPool(f"mediapipe:{model}", ["cam0", "cam1"], hand="left", num_hands=hands)
+    det = DetectorPool(f"mediapipe:{model}", ["cam0", "cam1"], hand="left", num_hands=hands, paired=paired)
     try:
         start = time.monotonic()
         s = record(folder / f"{model}-{hands}-{time.time_ns()}.mcap", srcs, calib, default_box(), det, None, RecorderConfig("U", "H"),
@@ -98,6 +98,8 @@ def main() -> None:
     p.add_argument("--models", nargs="+", default=["lite", "full"], choices=["lite", "full"])
     p.add_argument("--max-hands", nargs="+", type=int, default=[2, 1], help="--max-hands values to run (2 1)")
     p.add_argument("--load-procs", type=int, default=0)
+    p.add_argument("--unpaired", action="store_true",
+                   help="also run each case with each camera dropping on its own (DetectorPool(paired=False))")
     args = p.parse_args()
     with tempfile.TemporaryDirectory() as tmp:
         calib, paths = make_videos(Path(tmp), args.seconds)
@@ -109,10 +111,12 @@ def main() -> None:
             load.__enter__()
             time.sleep(2.0)
         try:
-            for model, hands in [(m, h) for h in args.max_hands for m in args.models]:
+            cases = [(m, h, pr) for h in args.max_hands for m in args.models
+                     for pr in ([True, False] if args.unpaired else [True])]
+            for model, hands, paired in cases:
                 la = os.getloadavg()
-                r = run(Path(tmp), calib, paths, model, hands)
-                print(f"{model:4s} --max-hands {hands}: {r['pairs_per_s']:5.1f} pairs/s ({r['pairs']} pairs in {r['wall_s']:.1f} s), "
+                r = run(Path(tmp), calib, paths, model, hands, paired)
+                print(f"{model:4s} --max-hands {hands}{'' if paired else ' unpaired'}: {r['pairs_per_s']:5.1f} pairs/s ({r['pairs']} pairs in {r['wall_s']:.1f} s), "
                       f"with a hand {r['pairs_per_s'] * r['hand']:5.1f}/s, camera drops {r['camera_drops']}, detector drops {r['detector_drops']}, "
                       f"hand {100 * r['hand']:.0f}% box {100 * r['box']:.0f}% of pairs, arrival -> hand written "
                       f"p50 {r['p50']:.0f} p99 {r['p99']:.0f} max {r['max']:.0f} ms; load before {la[0]:.2f}"

@@ -7,9 +7,11 @@ camera's reader thread), so the detection runs while the recorder handles the ot
 asks for the keypoints with :meth:`detect` when it pairs the frame: a pair waits for the slower camera, not
 for the sum.
 
-A camera's worker holds at most ``max_pending`` frames (the one it is on and the next): a frame that comes
-while it is full is **dropped** (for a live camera or a real-time replay, ``block=False``): its keypoints
-are missing (a gap) and it is counted (:meth:`pop_drops`: the recorder writes them as ``drop`` health
+A camera's worker holds at most ``max_pending`` frames (the one it is on and the next). For a live camera
+or a real-time replay (``block=False``) a frame that it cannot take in time is **dropped**: a worker that
+is full drops it, and when the slower worker needs more than 1.15 frame periods a frame, both cameras keep
+only every k-th pair, the same pairs, so that the pairs detected have both views (a hand is triangulated
+only from two). A dropped frame's keypoints are missing (a gap) and it is counted (:meth:`pop_drops`: the recorder writes them as ``drop`` health
 events of source ``{cam}.detector``). The frame itself still goes to the pairing, so the two streams keep
 their sync and the box is still tracked in it. A file read as fast as possible submits with ``block=True``
 and loses nothing. :meth:`stats` gives each camera's detection rate (frames/s over the last 30 done) and
@@ -58,11 +60,12 @@ def _serve(spec: str, hand: str, cam: str, conn, num_hands: int = 2) -> None:
             if job is None:
                 break
             _, index, t_ns, image = job
+            t0 = time.perf_counter()
             try:
                 kp = det.detect(cam, index, t_ns, image)
-                conn.send(("kp", index, kp.uv, kp.conf, ""))
+                conn.send(("kp", index, kp.uv, kp.conf, "", time.perf_counter() - t0))
             except DetectorError as e:
-                conn.send(("kp", index, None, None, str(e)))
+                conn.send(("kp", index, None, None, str(e), time.perf_counter() - t0))
     finally:
         det.close()
 
@@ -74,18 +77,24 @@ class _Camera:
         self.done_times: collections.deque = collections.deque(maxlen=30)
         self.drops = 0
         self.unreported = 0
+        self.decisions: collections.deque = collections.deque(maxlen=16)  # (t_ns, taken) of recent live frames
+        self.last_t: int | None = None
+        self.last_taken: int | None = None
+        self.period_ns = 0.0  # frame period (moving average of capture-time steps)
+        self.busy_s = 0.0  # the worker's time a frame (moving average)
 
 
 class DetectorPool(HandDetector):
     """One worker process per camera name in ``cams``, each running ``make_detector(spec, hand, num_hands)``."""
 
     def __init__(self, spec: str, cams, hand: str = "right", max_pending: int = 2, timeout_s: float = 2.0,
-                 start_timeout_s: float = 60.0, num_hands: int = 2) -> None:
+                 start_timeout_s: float = 60.0, num_hands: int = 2, paired: bool = True) -> None:
         import multiprocessing as mp
 
         if max_pending < 1:
             raise DataError("max_pending must be >= 1")
         self.spec, self.hand, self.max_pending, self.timeout_s = spec, hand, int(max_pending), float(timeout_s)
+        self.paired = bool(paired)  # drop the same pairs in both cameras (False: each camera on its own)
         ctx = mp.get_context("spawn")
         self._cams = {c: _Camera() for c in cams}
         self._cond = threading.Condition()
@@ -143,8 +152,9 @@ class DetectorPool(HandDetector):
                 return
             if msg[0] != "kp":
                 continue
-            _, index, uv, conf, err = msg
+            _, index, uv, conf, err, busy = msg
             with self._cond:
+                st.busy_s = busy if st.busy_s == 0 else 0.8 * st.busy_s + 0.2 * busy
                 st.pending.discard(index)
                 st.results[index] = (uv, conf, err)
                 while len(st.results) > 256:  # frames the recorder never asked for (dropped by its queue)
@@ -152,17 +162,51 @@ class DetectorPool(HandDetector):
                 st.done_times.append(time.monotonic())
                 self._cond.notify_all()
 
+    def _take_live(self, cam: str, st: _Camera, t_ns: int) -> bool:
+        """Whether a live frame of ``cam`` at ``t_ns`` goes to its worker (under the lock).
+
+        Both cameras drop the same pairs: a frame follows the decision already taken for the other camera's
+        frame of the same pair (within half a period); otherwise, when the slower worker takes longer than a
+        frame period, only every k-th pair is taken (k = its time a frame over the period, rounded up), so
+        the pairs that are detected have both views. A worker still full drops the frame anyway."""
+        if st.last_t is not None and 0 < t_ns - st.last_t < 5 * (st.period_ns or 1e9):
+            step = t_ns - st.last_t
+            st.period_ns = step if st.period_ns == 0 else 0.9 * st.period_ns + 0.1 * step
+        st.last_t = t_ns
+        period = st.period_ns or 33_333_333.0
+        partner = None
+        for name, other in self._cams.items():
+            if name != cam:
+                partner = next((taken for t, taken in reversed(other.decisions) if abs(t - t_ns) <= period / 2),
+                               partner)
+        if not self.paired:
+            partner = True
+        if partner is None:  # a stride only once the slower worker is clearly slower than the frames
+            k = max(1, int(np.ceil(max(o.busy_s for o in self._cams.values()) * 1e9 / (1.15 * period))))
+            partner = st.last_taken is None or t_ns - st.last_taken >= (k - 0.5) * period
+        take = bool(partner) and len(st.pending) < self.max_pending
+        st.decisions.append((t_ns, take))
+        if take:
+            st.last_taken = t_ns
+        return take
+
     def submit(self, cam: str, index: int, t_ns: int, image: np.ndarray | None, block: bool = False) -> bool:
-        """Hand camera ``cam``'s frame to its worker; False (the frame counted as dropped) when the worker holds
-        ``max_pending`` frames already and ``block`` is False (with ``block``, wait for room)."""
+        """Hand camera ``cam``'s frame to its worker; False (the frame counted as dropped, its keypoints
+        missing) when it cannot be taken in time and ``block`` is False (a live camera: see
+        :meth:`_take_live`); with ``block`` (a file read as fast as possible), wait for room instead."""
         st = self._cams[cam]
         with self._cond:
             if index in st.pending or index in st.results:
                 return True
+            if not block and not self._take_live(cam, st, int(t_ns)):
+                st.results[index] = _DROPPED
+                st.drops += 1
+                st.unreported += 1
+                return False
             deadline = time.monotonic() + self.timeout_s
             while len(st.pending) >= self.max_pending:
                 left = deadline - time.monotonic()
-                if not block or left <= 0 or self._closed:
+                if left <= 0 or self._closed:
                     st.results[index] = _DROPPED
                     st.drops += 1
                     st.unreported += 1

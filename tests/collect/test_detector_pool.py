@@ -51,13 +51,35 @@ def test_frames_it_cannot_take_are_dropped_counted_and_a_gap(pool):
     frames = _zidane_frames(1) * 12
     base = 1000
     took = [pool.submit("cam0", base + i, (base + i) * 33_000_000, f) for i, f in enumerate(frames)]
-    assert took[:2] == [True, True] and not all(took)  # two in flight at most, the rest come too fast
+    assert took[0] and not all(took)  # two in flight at most, and the rest come too fast
     kps = [pool.detect("cam0", base + i, (base + i) * 33_000_000, f) for i, f in enumerate(frames)]
     assert [k.seen for k in kps] == took
     drops = pool.pop_drops()
     assert drops == {"cam0": took.count(False)} and pool.pop_drops() == {}
     st = pool.stats()
     assert st["cam0"]["drops"] == took.count(False) and st["cam0"]["rate_hz"] > 0
+
+
+def test_a_slow_detector_keeps_the_same_pairs_in_both_cameras(pool):
+    import time
+
+    frame = _zidane_frames(1)[0]
+    period = 33_333_333
+    base = 5000
+    taken = {"cam0": [], "cam1": []}
+    for i in range(12):
+        for cam in ("cam0", "cam1"):
+            pool._cams[cam].busy_s = 0.05  # as if each frame took 50 ms: only every second pair fits
+        t0 = (base + i) * period
+        taken["cam0"].append(pool.submit("cam0", base + i, t0, frame))
+        taken["cam1"].append(pool.submit("cam1", base + i, t0 + period // 3, frame))  # unsynced cameras
+        time.sleep(0.06)  # the workers keep up with every second pair
+    for i in range(12):
+        for cam in ("cam0", "cam1"):
+            pool.detect(cam, base + i, (base + i) * period, frame)
+    assert taken["cam0"] == taken["cam1"]  # the same pairs kept in both cameras: each has both views
+    assert 4 <= sum(taken["cam0"]) <= 8
+    pool.pop_drops()
 
 
 def test_recorder_feeds_the_pool_and_reports_its_rate(tmp_path):
