@@ -70,16 +70,6 @@ from collect.mcap_reader import Message, Recording, open_recording
 from collect.mcap_writer import MSG_OVERHEAD, McapStream, encode_message
 from collect.protocol import Protocol
 
-# The names ``collect.recover`` reads as ``recording._X`` (private spellings from before the split).
-_OP_HEADER, _OP_FOOTER, _OP_SCHEMA, _OP_CHANNEL, _OP_MESSAGE, _OP_CHUNK = (
-    OP_HEADER, OP_FOOTER, OP_SCHEMA, OP_CHANNEL, OP_MESSAGE, OP_CHUNK)
-_OP_MESSAGE_INDEX, _OP_CHUNK_INDEX, _OP_ATTACHMENT, _OP_ATTACHMENT_INDEX = (
-    OP_MESSAGE_INDEX, OP_CHUNK_INDEX, OP_ATTACHMENT, OP_ATTACHMENT_INDEX)
-_OP_STATISTICS, _OP_METADATA, _OP_METADATA_INDEX, _OP_SUMMARY_OFFSET, _OP_DATA_END = (
-    OP_STATISTICS, OP_METADATA, OP_METADATA_INDEX, OP_SUMMARY_OFFSET, OP_DATA_END)
-_FOOTER_LEN = FOOTER_LEN
-_read_record = read_record
-
 __all__ = [
     "MAGIC", "MAX_CHUNK_BYTES", "ChunkHeader", "Message", "RawMessage", "Recording", "RecordingError",
     "RecordingWriter", "WriterConfig", "attachment_from_body", "decompress_chunk", "encode_message",
