@@ -10,10 +10,11 @@ DEMO_OUT ?= demo-out
 
 .PHONY: demo demo-quick test test-all bench venv clean docs chromium
 
-$(VENV)/.installed: pyproject.toml Makefile
+$(VENV)/.installed: pyproject.toml Makefile requirements-mediapipe.txt
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install --quiet --upgrade pip
 	$(PY) -m pip install --quiet $(PIP_TORCH_ARGS) "$(TORCH_SPEC)"
+	$(PY) -m pip install --quiet --no-deps --require-hashes -r requirements-mediapipe.txt
 	$(PY) -m pip install --quiet -e ".[test,mediapipe]"
 	$(PY) -m collect.detectors.mediapipe_setup
 	$(PY) tests/photos.py
