@@ -1,9 +1,9 @@
 """Model checkpoints: one file that carries everything needed to run or resume a model.
 
 A checkpoint is a ``torch.save`` dict of plain types and tensors (loaded with
-``weights_only=True``, so opening one never runs code), version 3::
+``weights_only=True``, so opening one never runs code), version 4::
 
-    {"format": "cchp.checkpoint", "version": 3,
+    {"format": "cchp.checkpoint", "version": 4,
      "model": "cchp"|"ranp"|"lstm"|"mc",        # the architecture (cchp.model.REGISTRY)
      "row": "cchp_tf0.5" | "cchp" | ... | None,  # the registry name it was trained as (None: not recorded)
      "config": {...},                            # every field of the model's config class
@@ -20,15 +20,15 @@ A checkpoint is a ``torch.save`` dict of plain types and tensors (loaded with
 
 The content hash is checked on every load: a file whose weights or settings
 changed after it was written (a flipped byte on a disk or in a copy) is
-refused with one line, and so is a version 3 file without the hash (every
-version 3 checkpoint is written with one) or a version 2 or 3 file with a
+refused with one line, and so is a version 3 or 4 file without the hash (every
+such checkpoint is written with one) or a version 2 to 4 file with a
 top-level key its layout does not have (the hash's key name changed).
 Checkpoints written before the hash existed (version 1, and version 2 before
 December 2026) load without the check.
 
 Older versions are read through :mod:`cchp.checkpoint.migrations` (version 1,
-the layout before the model registry, is documented there; version 2 lacked
-CCHP's ``ridge_fixed``). Writes are
+the layout before the model registry, is documented there; version 3 had
+CCHP's ``ridge_fixed``, now gone: a model trained with it is refused). Writes are
 atomic (temporary file, then ``os.replace``): an interrupted save leaves the
 previous checkpoint intact.
 """
@@ -45,7 +45,7 @@ from cchp.features.hand import FEATURE_VERSION, check_feature_version
 from cchp.model.registry import ARCHITECTURES, ModelSpec, model_spec
 
 FORMAT = "cchp.checkpoint"
-VERSION = 3
+VERSION = 4
 
 
 def save(path: str | Path, model, meta: dict | None = None, train_state: dict | None = None,
@@ -95,7 +95,7 @@ def read(path: str | Path) -> dict:
 
 
 _HASHED = ("model", "row", "config", "normaliser", "feature_version", "rate_hz")
-#: the top-level keys of a version 2 or 3 checkpoint (the module docstring)
+#: the top-level keys of a version 2 to 4 checkpoint (the module docstring)
 _LAYOUT = frozenset({"format", "version", *_HASHED, "weights", "meta", "train_state", "content_sha256"})
 #: every checkpoint of this version or later carries ``content_sha256`` (version 2 did from December 2026)
 HASHED_SINCE = 3
@@ -103,12 +103,12 @@ HASHED_SINCE = 3
 
 def check_content(path: Path, doc: dict) -> None:
     """DataError ("is damaged") when ``doc``'s content hash does not match it, when a version that always
-    carries one (:data:`HASHED_SINCE` on) lacks it, or when a version 2 or 3 file holds a key its layout
+    carries one (:data:`HASHED_SINCE` on) lacks it, or when a version 2 to 4 file holds a key its layout
     has not (the hash's key renamed by a changed byte, say)."""
     v = doc.get("version")
     damaged = f"{path} is damaged"
     advice = "(a changed byte on disk or in a copy); copy it again or retrain"
-    if v in (2, 3) and set(doc) - _LAYOUT:
+    if v in (2, 3, 4) and set(doc) - _LAYOUT:
         raise DataError(f"{damaged}: it holds keys no version {v} checkpoint has, {sorted(set(doc) - _LAYOUT)[:3]} "
                         f"{advice}")
     if "content_sha256" not in doc:

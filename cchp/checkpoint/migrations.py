@@ -83,8 +83,22 @@ def v2_to_v3(doc: dict) -> dict:
     return out
 
 
+def v3_to_v4(doc: dict) -> dict:
+    """Version 3 -> 4: CCHP / RANP configs lost ``ridge_fixed`` (the ridge features' fixed part, an option
+    measured worse and removed, notes/model-rounds.md). A model trained without it (``None``, every
+    released and default one) loads unchanged; one trained with it is refused (DataError): retrain it."""
+    out = {**doc, "version": 4}
+    config = doc.get("config")
+    if doc.get("model") in ("cchp", "ranp") and isinstance(config, dict) and "ridge_fixed" in config:
+        if config["ridge_fixed"] is not None:
+            raise DataError(f"this {doc['model']} was trained with model.ridge_fixed={config['ridge_fixed']}, "
+                            "a setting this toolkit no longer has: retrain it")
+        out["config"] = {k: v for k, v in config.items() if k != "ridge_fixed"}
+    return out
+
+
 #: version -> the function that turns a checkpoint of that version into the next one
-MIGRATIONS: dict[int, Callable[[dict], dict]] = {1: v1_to_v2, 2: v2_to_v3}
+MIGRATIONS: dict[int, Callable[[dict], dict]] = {1: v1_to_v2, 2: v2_to_v3, 3: v3_to_v4}
 
 
 def migrate(doc: dict, version: int) -> dict:

@@ -119,7 +119,7 @@ def pad_stack(arrays: Sequence[np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
 
 
 #: the kinds of training remap (:func:`random_remap`)
-REMAP_KINDS = ("axes", "orthogonal", "mixed")
+REMAP_KINDS = ("axes", "orthogonal")
 
 
 def random_remap(rng: np.random.Generator, kind: str = "axes") -> np.ndarray:
@@ -129,13 +129,10 @@ def random_remap(rng: np.random.Generator, kind: str = "axes") -> np.ndarray:
       improper maps included (a mirroring user);
     - ``orthogonal``: a Haar-random 6 x 6 orthogonal map (QR of a Gaussian matrix, signs fixed by R's
       diagonal), which mixes translation and rotation: a user whose hand turns for the box to move, or
-      moves along any axes, as the context families (docs/model.md) do;
-    - ``mixed``: ``axes`` or ``orthogonal``, one or the other with probability 1/2.
+      moves along any axes, as the context families (docs/model.md) do.
     """
     if kind not in REMAP_KINDS:
         raise DataError(f"remap kind must be one of {', '.join(REMAP_KINDS)}, got {kind!r}")
-    if kind == "mixed":
-        kind = "axes" if rng.random() < 0.5 else "orthogonal"
     if kind == "orthogonal":
         q, r = np.linalg.qr(rng.normal(size=(6, 6)))
         return q * np.where(np.diag(r) < 0, -1.0, 1.0)[None, :]

@@ -41,10 +41,6 @@ class CCHPConfig:
                                       "zero, round 4)")
     ridge_residual: bool = setting(True, "the heads' mean is a correction added to the ridge read-out (false: "
                                          "the heads read it as an input only, round 4)")
-    ridge_fixed: int | None = setting(None, "width of the ridge features' fixed part: the train clips' top principal "
-                                          "directions of the normalised features at the ridge taps, beside the "
-                                          "learned ridge_dim, e.g. 128 (null: learned only; round 11 measured 128 "
-                                          "worse on the acceptance set)")
     ridge_ref_steps: float | None = setting(None, "context steps the ridge prior is worth (null: the same weight "
                                                   "against any context, before round 8; cchp train sets the "
                                                   "training contexts' typical length unless this is set)")
@@ -63,9 +59,6 @@ class CCHPConfig:
                                            or self.ridge_stride < 1 or not self.ridge_lambda > 0):
             raise DataError("ridge_dim must be None or >= 1, ridge_in, ridge_taps and ridge_stride >= 1, "
                             "ridge_lambda > 0")
-        if self.ridge_fixed is not None and (int(self.ridge_fixed) != self.ridge_fixed or self.ridge_fixed < 1
-                                             or self.ridge_fixed > self.n_features * self.ridge_taps):
-            raise DataError(f"ridge_fixed must be None or an integer in [1, {self.n_features * self.ridge_taps}]")
         if self.ridge_ref_steps is not None and not self.ridge_ref_steps > 0:
             raise DataError("ridge_ref_steps must be None or > 0 steps")
         object.__setattr__(self, "f_hand", tuple(self.f_hand))
@@ -89,8 +82,8 @@ class CCHPConfig:
 
     @property
     def ridge_width(self) -> int:
-        """Ridge features per frame before the trailing 1: the learned ``ridge_dim`` plus the fixed part."""
-        return (self.ridge_dim or 0) + ((self.ridge_fixed or 0) if self.ridge_dim else 0)
+        """Ridge features per frame before the trailing 1 (``ridge_dim``; 0 when off)."""
+        return self.ridge_dim or 0
 
     @property
     def ridge_reach(self) -> int:

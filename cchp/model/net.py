@@ -32,13 +32,6 @@ statistics, see :class:`cchp.data.Normaliser`).
   Options: ``ridge_prior`` shrinks each context's map towards a learned
   ``W0`` instead of zero; ``ridge_residual`` makes the heads' mean a
   correction added to the read-out (``mu = phi_T W_C + f_y(...)``).
-- the ridge features' optional fixed part (``ridge_fixed``, e.g. 128, beside
-  the learned 64; off by default, docs/model.md): the train clips' top principal directions of the normalised
-  features at the same taps (:func:`cchp.model.basis.ridge_basis`, set once
-  before training, a buffer in the checkpoint), times one learned scale.
-  A learned phi spans what the training users' maps need; a user whose map
-  is unlike theirs (a context family, docs/model.md) needs directions the
-  training never asked for, and the fixed part keeps them in reach.
 """
 
 from __future__ import annotations
@@ -83,8 +76,6 @@ class CCHPNet(nn.Module):
         self.z_std = nn.Linear(c.f_phi[-1], c.d_z)
         self.key = nn.Linear(c.hidden, c.key_dim, bias=False) if c.key_dim else None
         self.ridge, self.ridge_w0 = None, None
-        fixed = c.ridge_fixed if c.ridge_dim else None  # set from the train clips before training (set_ridge_basis)
-        self.register_buffer("ridge_basis", torch.zeros(fixed, c.n_features, c.ridge_taps) if fixed else None)
         self.ridge_residual = bool(c.ridge_dim and c.ridge_residual)  # the heads add a correction to it
         if c.ridge_dim:  # no bias on the projection: frames before a clip stay zero through it
             self.ridge_proj = nn.Linear(c.n_features, c.ridge_in, bias=False)
@@ -92,8 +83,6 @@ class CCHPNet(nn.Module):
             self.ridge_log_lambda = nn.Parameter(torch.tensor(math.log(c.ridge_lambda)))
             # the map every context shrinks towards (learned; zeros = the plain ridge)
             self.ridge_w0 = nn.Parameter(torch.zeros(c.ridge_width + 1, c.d_y)) if c.ridge_prior else None
-            if fixed:
-                self.ridge_basis_log_scale = nn.Parameter(torch.zeros(()))
         self.f_y = GroupedMLP(c.d_y, [c.n_read + c.hidden + c.d_z, *c.f_y, 2])
 
     def step_weights(self) -> StepWeights:
@@ -146,31 +135,19 @@ class CCHPNet(nn.Module):
     # ridge read-out --------------------------------------------------------------
     def ridge_features(self, feat: torch.Tensor) -> torch.Tensor:
         """Causal linear features of the hand alone: feat (N, T, F) -> phi (N, T, R + 1), a trailing 1
-        (R = ``config.ridge_width``: the learned part, then the fixed part).
+        (R = ``config.ridge_dim``).
 
         phi_t is one linear map of the frames t, t - s, ..., t - (taps - 1) s
         (s = ``ridge_stride``; frames before the clip count as the train mean, 0).
         The learned part projects each frame to ``ridge_in`` values, then a
         causal dilated convolution mixes the taps (4.5x cheaper than one map of
-        all 9 x 198); the fixed part is the convolution by ``ridge_basis``
-        (R_fixed, F, taps), times ``exp(ridge_basis_log_scale)``.
+        all 9 x 198).
         """
         c = self.config
         pad = c.ridge_reach - 1
         u = self.ridge_proj(feat).transpose(1, 2)
-        parts = [self.ridge(nn.functional.pad(u, (pad, 0)))]
-        if self.ridge_basis is not None:
-            fixed = nn.functional.conv1d(nn.functional.pad(feat.transpose(1, 2), (pad, 0)), self.ridge_basis,
-                                         dilation=c.ridge_stride)
-            parts.append(fixed * self.ridge_basis_log_scale.exp())
-        phi = torch.cat(parts, dim=1).transpose(1, 2)
+        phi = self.ridge(nn.functional.pad(u, (pad, 0))).transpose(1, 2)
         return torch.cat([phi, phi.new_ones(*phi.shape[:2], 1)], dim=-1)
-
-    def set_ridge_basis(self, basis: torch.Tensor) -> None:
-        """The fixed ridge features' directions (R_fixed, F, taps) (:func:`cchp.model.basis.ridge_basis`)."""
-        if self.ridge_basis is None or tuple(basis.shape) != tuple(self.ridge_basis.shape):
-            raise ValueError(f"ridge basis of shape {tuple(basis.shape)} does not fit this model")
-        self.ridge_basis.copy_(basis)
 
     def ridge_moments(self, feat: torch.Tensor, y: torch.Tensor, mask: torch.Tensor
                       ) -> tuple[torch.Tensor, torch.Tensor]:

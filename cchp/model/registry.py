@@ -95,6 +95,13 @@ class ModelSpec:
         normaliser, frame rate (Hz) and meta."""
         return self._load(self, config, weights, norm, rate_hz, meta)
 
+    def training_sampler(self, config):
+        """The sampler settings this model trains with: ``config`` (a :class:`cchp.training.SamplerConfig`),
+        without the twist remapping for a model that reads no context (an LSTM would only see noise)."""
+        from dataclasses import replace
+
+        return config if self.uses_context else replace(config, remap_p=0.0)
+
     @staticmethod
     def dump(model) -> tuple[dict, dict | None]:
         """A model's ``config`` dict and its weights (a detached state dict; None for MC), for a checkpoint."""

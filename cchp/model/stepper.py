@@ -289,9 +289,6 @@ class _RidgeStepper:
         proj = net.ridge_proj.weight.detach().numpy().astype(np.float64)  # (R_in, F)
         conv_w = np.einsum("rjk,jf->rfk", net.ridge.weight.detach().numpy().astype(np.float64), proj)  # (R, F, taps)
         bias = net.ridge.bias.detach().numpy().astype(np.float64)
-        if net.ridge_basis is not None:  # the fixed part: its directions times the learned scale, no bias
-            fixed = net.ridge_basis.detach().numpy().astype(np.float64) * float(net.ridge_basis_log_scale.detach().exp())
-            conv_w, bias = np.concatenate([conv_w, fixed]), np.concatenate([bias, np.zeros(len(fixed))])
         g = np.einsum("rfk,ry->kyf", conv_w, w_ctx[:-1]).reshape(-1, conv_w.shape[1])
         c0 = bias @ w_ctx[:-1] + w_ctx[-1]
         # frame s feeds the read-out of frame s + (reach - 1) - k * stride through tap k

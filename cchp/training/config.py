@@ -17,7 +17,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from cchp.model.contract import CONTEXT_CLIPS, NOISY_SIGMA_R_RAD, NOISY_SIGMA_T_M
+from cchp.model.contract import CONTEXT_CLIPS
 from cchp.core.errors import CchpError, UsageError
 from cchp.features.clips import REMAP_KINDS
 from cchp.model.registry import ARCHITECTURES, ROWS, model_spec
@@ -37,9 +37,7 @@ class SamplerConfig:
     hand to other axes), so the model must read the map from the context.
     ``match_self`` (not in the paper): where the pool holds no other clip of
     the target's user and motion, a p_M draw puts the target clip itself in
-    the context (under its own noise draw) instead of nothing. ``hand_jitter``
-    (not in the paper): with that probability a target's hand gets the Noisy
-    setting's per-frame rigid perturbation (:func:`cchp.data.hand_noise`).
+    the context (under its own noise draw) instead of nothing.
     """
 
     p_match: float = setting(0.5, "p_M: probability the target's motion is in its context", flag="--p-match")
@@ -52,15 +50,11 @@ class SamplerConfig:
     match_self: bool = setting(True, "where the user has no other train clip of the target's motion, p_M puts "
                                      "the target clip itself in the context (false: the paper's sampler)")
     remap_kind: str = setting("axes", "the remap drawn: axes (signed permutations within translation and within "
-                                      "rotation), orthogonal (any 6 x 6 orthogonal map, mixing the two) or mixed "
-                                      "(either, half the time each; cchp.data.random_remap)")
-    hand_jitter: float = setting(0.0, "probability a training target's hand gets Table I's Noisy perturbation "
-                                      f"(per frame a turn about the wrist, sigma {NOISY_SIGMA_R_RAD} rad, and a shift, "
-                                      f"sigma {NOISY_SIGMA_T_M * 1000:g} mm; cchp.data.hand_noise); its context stays "
-                                      "clean, as in Noisy (0: the paper's training; docs/model.md)")
+                                      "rotation) or orthogonal (any 6 x 6 orthogonal map, mixing the two; "
+                                      "cchp.features.random_remap)")
 
     def __post_init__(self) -> None:
-        for name in ("p_match", "remap_p", "hand_jitter"):
+        for name in ("p_match", "remap_p"):
             if not 0.0 <= getattr(self, name) <= 1.0:
                 raise UsageError(f"{name} must be in [0, 1], got {getattr(self, name)}")
         if self.remap_kind not in REMAP_KINDS:
@@ -174,15 +168,32 @@ class TrainConfig:
         if bad:
             raise UsageError(f"unknown train setting(s) {', '.join(bad)} (known: {', '.join(own)})")
         model = dict(d.get("model") or {})
+        sampler = _without_removed(dict(d.get("sampler") or {}), "sampler")
         name = model.pop("name", settings_of(cls)["model"].default)
         spec = model_spec(name)
         spec.check_settings(model)
         decl = settings_of(spec.settings) if spec.settings else {}
         return cls(model=name, **{k: coerce(own[k].type, v, f"train.{k}") for k, v in train.items()},
-                   sampler=from_plain(SamplerConfig, dict(d.get("sampler") or {}), "sampler", missing_ok=True),
+                   sampler=from_plain(SamplerConfig, sampler, "sampler", missing_ok=True),
                    model_overrides={k: coerce(decl[k].type, v, f"model.{k}") for k, v in model.items()})
 
 
 def train_fields() -> dict:
     """TrainConfig's own settings (the ``train`` section: all but the model name, sampler and model settings)."""
     return {k: s for k, s in settings_of(TrainConfig).items() if k not in ("model", "sampler", "model_overrides")}
+
+
+#: settings that left the product (measured worse; notes/model-rounds.md), with the value that meant "off":
+#: a settings file (a checkpoint's meta.train) that has them off still reads, one that turned them on is refused
+REMOVED = {"sampler": {"hand_jitter": 0.0}}
+
+
+def _without_removed(section: dict, name: str) -> dict:
+    for key, off in REMOVED.get(name, {}).items():
+        if key in section:
+            if section[key] != off:
+                raise UsageError(f"{name}.{key}={section[key]} is a setting this toolkit no longer has "
+                                 f"(measured worse, notes/model-rounds.md)")
+            section = {k: v for k, v in section.items() if k != key}
+    return section
+

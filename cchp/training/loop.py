@@ -32,7 +32,6 @@ from cchp.core.console import log
 from cchp.core.errors import DataError
 from cchp.features.clips import Normaliser
 from cchp.data.split import validation_split
-from cchp.model.basis import ridge_basis
 from cchp.model.registry import model_spec
 from cchp.model.settings import plain
 from cchp.training.config import TrainConfig
@@ -79,12 +78,29 @@ def _dist_info() -> tuple[int, int]:
     return rank, world
 
 
-def _init_dist(world: int):
-    import torch.distributed as dist
+def _init_dist(world: int) -> None:
+    if world > 1:
+        import torch.distributed as dist
 
-    if world > 1 and not dist.is_initialized():
-        dist.init_process_group("nccl" if torch.cuda.is_available() else "gloo")
-    return dist
+        if not dist.is_initialized():
+            dist.init_process_group("nccl" if torch.cuda.is_available() else "gloo")
+
+
+@dataclass
+class _Run:
+    """One gradient-step training in progress: the model, its sampler and validation batch, the optimiser,
+    the torch generator, the module the steps call (DDP-wrapped under torchrun), and the counters."""
+
+    model: object
+    meta: dict
+    sampler: ContextSampler
+    val_batch: dict | None
+    opt: torch.optim.Optimizer
+    gen: torch.Generator
+    loss_mod: nn.Module
+    state: dict
+    rank: int
+    world: int
 
 
 def train(data, config: TrainConfig, out: str | Path | None = None, resume: bool = False,
@@ -92,22 +108,39 @@ def train(data, config: TrainConfig, out: str | Path | None = None, resume: bool
     """Train ``config.model`` on ``data`` (a :class:`cchp.data.SplitData`); checkpoint to ``out``.
 
     ``row``: the registry name the run trains (recorded in the checkpoint; default the architecture);
-    ``recipe``: the recipe its config came from (recorded in ``meta``).
+    ``recipe``: the recipe its config came from (recorded in ``meta``). What differs between models is the
+    registry entry's (:class:`cchp.model.ModelSpec`: fitted in closed form or built, and the sampler it
+    trains with); the loop is the same for every model.
     """
     t0 = time.monotonic()
     if config.threads:
         torch.set_num_threads(config.threads)
     spec = model_spec(config.model)
-    fit, val = validation_split(data.train, config.val_fraction, config.seed)
     meta = {"dataset": {**data.hashes, "split_name": data.split.name}, "train": config.to_dict(), "recipe": recipe}
     if not spec.trains:
         model = spec.fit(data.train, data.rate_hz)
         if out is not None:
             save(out, model, meta=meta, row=row)
         return TrainResult(model, [], math.nan, 0, time.monotonic() - t0, "fitted")
+    run = _start(spec, data, config, out, resume, meta)
+    bar = _bar(config.max_steps, run.state["step"], show_progress and run.rank == 0)
+    try:
+        stopped = _steps(run, config, out, row, bar, show_progress, t0)
+    except KeyboardInterrupt:
+        if out is not None and run.rank == 0:  # keep what was learnt: `--resume` continues from here
+            _save(out, run, finished=False, row=row)
+        raise
+    finally:
+        bar.close()
+    return _finish(run, out, row, stopped, t0)
+
+
+def _start(spec, data, config: TrainConfig, out, resume: bool, meta: dict) -> _Run:
+    """A fresh run, or the one ``out`` holds when ``resume``: model, samplers, optimiser, generator, state."""
     rank, world = _dist_info()
-    dist = _init_dist(world)
+    _init_dist(world)
     torch.manual_seed(config.seed)
+    fit, val = validation_split(data.train, config.val_fraction, config.seed)
     norm = Normaliser.fit(data.train)
     # a training context's typical length: the prior of the ridge read-out is worth that many steps
     ref_steps = config.sampler.context_clips * float(np.median([c.y.shape[0] for c in fit]))
@@ -115,19 +148,11 @@ def train(data, config: TrainConfig, out: str | Path | None = None, resume: bool
     saved = _resumable(Path(out), config) if resume and out is not None and Path(out).exists() else None
     if saved is not None:  # the run goes on with the model it started with (its config, its normaliser)
         model = model_from_doc(saved)
-    elif getattr(model.net, "ridge_basis", None) is not None:  # the ridge features' fixed part, from the train clips
-        c = model.net.config
-        model.net.set_ridge_basis(torch.from_numpy(ridge_basis([norm.feat(x.features) for x in fit], c.ridge_fixed,
-                                                               c.ridge_taps, c.ridge_stride, seed=config.seed)))
     net = model.net
-    # twist remapping only teaches models that read a context (an LSTM would just see noise)
-    scfg = config.sampler if spec.uses_context else replace(config.sampler, remap_p=0.0)
+    scfg = spec.training_sampler(config.sampler)
     sampler = ContextSampler(fit, data.train, norm, scfg, seed=config.seed * 1000 + rank)
-    if (spec.uses_context and rank == 0 and scfg.p_match > 0 and not scfg.match_self
-            and sampler.match_share() == 0):
-        log(f"warning: no train clip shares its label with another train clip of its user, so p_M "
-            f"({scfg.p_match:g}) cannot put the target's motion in a training context and has no effect "
-            f"(--set sampler.match_self=true lets the target clip itself be the matching clip)")
+    if rank == 0 and spec.uses_context:
+        sampler.warn_if_no_match()
     # validation: the paper's sampler, no remapping (the same batch on every rank)
     vcfg = replace(config.sampler, remap_p=0.0, match_self=False)
     val_batch = (ContextSampler(val, fit, norm, vcfg, seed=config.seed + 99).batch(max(len(val), 8), noise=False)
@@ -137,62 +162,68 @@ def train(data, config: TrainConfig, out: str | Path | None = None, resume: bool
     state = {"step": 0, "best": math.inf, "bad": 0, "history": [], "best_state": None}
     if saved is not None:
         state = _restore(saved, net, opt, sampler, gen)
-    loss_mod = LossModule(net)
+    loss_mod: nn.Module = LossModule(net)
     if world > 1:
         from torch.nn.parallel import DistributedDataParallel
 
         loss_mod = DistributedDataParallel(loss_mod)
-    stopped = "max_steps"
-    bar = _bar(config.max_steps, state["step"], show_progress and rank == 0)
-    args = (model, meta, state, opt, sampler, gen)
-    try:
-        while state["step"] < config.max_steps:
-            if config.max_minutes and (time.monotonic() - t0) > 60 * config.max_minutes:
-                stopped = "time_budget"
-                break
-            net.train()
-            step = state["step"]
-            loss, terms = loss_mod(sampler.batch(), config.p_tf(step), gen)
-            opt.zero_grad(set_to_none=True)
-            loss.backward()
-            torch.nn.utils.clip_grad_norm_(net.parameters(), config.grad_clip)
-            opt.step()
-            state["step"] = step + 1
-            terms["p_tf"] = config.p_tf(step)
-            bar.update(1)
-            bar.set_postfix({k: f"{v:.3g}" for k, v in terms.items()})
-            if state["step"] % config.val_every == 0 or state["step"] == config.max_steps:
-                net.eval()
-                v = val_mse(net, val_batch) if val_batch is not None else terms["mse"]
-                state["history"].append({"step": state["step"], **terms, "val_mse": v,
-                                         "seconds": time.monotonic() - t0})
-                if show_progress and rank == 0 and not sys.stderr.isatty():
-                    log(f"step {state['step']}: " + " ".join(f"{k} {v_:.4g}" for k, v_ in terms.items())
-                        + f" val_mse {v:.4g}")
-                if v < state["best"]:
-                    state["best"], state["bad"] = v, 0
-                    state["best_state"] = copy.deepcopy(net.state_dict())
-                elif state["step"] > config.schedule_end():
-                    state["bad"] += 1
-            if out is not None and rank == 0 and state["step"] % config.checkpoint_every == 0:
-                _save(out, *args, finished=False, row=row)
-            if state["bad"] >= config.patience:
-                stopped = "early_stop"
-                break
-    except KeyboardInterrupt:
-        if out is not None and rank == 0:  # keep what was learnt: `--resume` continues from here
-            _save(out, *args, finished=False, row=row)
-        raise
-    finally:
-        bar.close()
+    return _Run(model, meta, sampler, val_batch, opt, gen, loss_mod, state, rank, world)
+
+
+def _steps(run: _Run, config: TrainConfig, out, row, bar, show_progress: bool, t0: float) -> str:
+    """Gradient steps until max_steps, the time budget or early stopping; why it stopped."""
+    net, state = run.model.net, run.state
+    while state["step"] < config.max_steps:
+        if config.max_minutes and (time.monotonic() - t0) > 60 * config.max_minutes:
+            return "time_budget"
+        net.train()
+        step = state["step"]
+        loss, terms = run.loss_mod(run.sampler.batch(), config.p_tf(step), run.gen)
+        run.opt.zero_grad(set_to_none=True)
+        loss.backward()
+        torch.nn.utils.clip_grad_norm_(net.parameters(), config.grad_clip)
+        run.opt.step()
+        state["step"] = step + 1
+        terms["p_tf"] = config.p_tf(step)
+        bar.update(1)
+        bar.set_postfix({k: f"{v:.3g}" for k, v in terms.items()})
+        if state["step"] % config.val_every == 0 or state["step"] == config.max_steps:
+            _validate(run, config, terms, show_progress, t0)
+        if out is not None and run.rank == 0 and state["step"] % config.checkpoint_every == 0:
+            _save(out, run, finished=False, row=row)
+        if state["bad"] >= config.patience:
+            return "early_stop"
+    return "max_steps"
+
+
+def _validate(run: _Run, config: TrainConfig, terms: dict, show_progress: bool, t0: float) -> None:
+    """One validation: the history's entry, the best weights so far, the early-stopping counter."""
+    net, state = run.model.net, run.state
+    net.eval()
+    v = val_mse(net, run.val_batch) if run.val_batch is not None else terms["mse"]
+    state["history"].append({"step": state["step"], **terms, "val_mse": v, "seconds": time.monotonic() - t0})
+    if show_progress and run.rank == 0 and not sys.stderr.isatty():
+        log(f"step {state['step']}: " + " ".join(f"{k} {v_:.4g}" for k, v_ in terms.items()) + f" val_mse {v:.4g}")
+    if v < state["best"]:
+        state["best"], state["bad"] = v, 0
+        state["best_state"] = copy.deepcopy(net.state_dict())
+    elif state["step"] > config.schedule_end():
+        state["bad"] += 1
+
+
+def _finish(run: _Run, out, row, stopped: str, t0: float) -> TrainResult:
+    """The best weights back in the model, the final checkpoint, the result."""
+    net, state = run.model.net, run.state
     if state["best_state"] is not None:
         net.load_state_dict(state["best_state"])
     net.eval()
-    if out is not None and rank == 0:
-        _save(out, *args, finished=True, row=row)
-    if world > 1:
+    if out is not None and run.rank == 0:
+        _save(out, run, finished=True, row=row)
+    if run.world > 1:
+        import torch.distributed as dist
+
         dist.barrier()
-    return TrainResult(model, state["history"], state["best"], state["step"], time.monotonic() - t0, stopped)
+    return TrainResult(run.model, state["history"], state["best"], state["step"], time.monotonic() - t0, stopped)
 
 
 def _bar(total: int, initial: int, enabled: bool):
@@ -202,7 +233,8 @@ def _bar(total: int, initial: int, enabled: bool):
                 disable=not (enabled and sys.stderr.isatty()), leave=False, dynamic_ncols=True)
 
 
-def _save(out, model, meta, state, opt, sampler, gen, finished: bool, row: str | None) -> None:
+def _save(out, run: _Run, finished: bool, row: str | None) -> None:
+    model, state, opt, sampler, gen = run.model, run.state, run.opt, run.sampler, run.gen
     current = {k: v.detach().clone() for k, v in model.net.state_dict().items()}
     best = state["best_state"] or current
     train_state = {"step": state["step"], "best": state["best"], "bad": state["bad"], "history": state["history"],
@@ -211,7 +243,7 @@ def _save(out, model, meta, state, opt, sampler, gen, finished: bool, row: str |
     live = {k: v.detach().clone() for k, v in model.net.state_dict().items()}
     model.net.load_state_dict(best)
     try:
-        save(out, model, meta=meta, train_state=train_state, row=row)
+        save(out, model, meta=run.meta, train_state=train_state, row=row)
     finally:
         model.net.load_state_dict(live)
 

@@ -15,8 +15,7 @@ from collections.abc import Sequence
 import numpy as np
 
 from cchp.core.errors import DataError
-from cchp.model.contract import NOISY_SIGMA_R_RAD, NOISY_SIGMA_T_M
-from cchp.features.clips import ClipArrays, Normaliser, hand_noise, make_batch, random_remap
+from cchp.features.clips import ClipArrays, Normaliser, make_batch, random_remap
 from cchp.data.split import draw_context
 from cchp.training.config import SamplerConfig
 
@@ -73,6 +72,16 @@ class ContextSampler:
 
         return sum(map(has_twin, self.targets)) / len(self.targets)
 
+    def warn_if_no_match(self) -> None:
+        """A warning on stderr when p_M asks for the target's motion in the context and no target can have it."""
+        c = self.config
+        if c.p_match > 0 and not c.match_self and self.match_share() == 0:
+            from cchp.core.console import log
+
+            log(f"warning: no train clip shares its label with another train clip of its user, so p_M "
+                f"({c.p_match:g}) cannot put the target's motion in a training context and has no effect "
+                f"(--set sampler.match_self=true lets the target clip itself be the matching clip)")
+
     def batch(self, size: int | None = None, noise: bool = True) -> dict:
         """One batch of ``size`` targets (default the config's batch size), with keypoint noise unless
         ``noise`` is False: the dict of :func:`cchp.data.make_batch` (normalised float32 tensors)."""
@@ -89,12 +98,5 @@ class ContextSampler:
             contexts += self._contexts(tg, u)
         if c.remap_p > 0:  # drawn after the clips: the same seed draws the same clips whatever remap_p is
             remaps = {u: random_remap(self.rng, c.remap_kind) for u in chosen if self.rng.random() < c.remap_p}
-        if noise and c.hand_jitter > 0:  # drawn last, so hand_jitter 0 keeps every other draw as it was
-            targets = [self._jitter(t) if self.rng.random() < c.hand_jitter else t for t in targets]
         std = float(np.sqrt(c.noise_var)) if noise else 0.0
         return make_batch(targets, contexts, self.norm, std, self.rng, remaps)
-
-    def _jitter(self, t: ClipArrays) -> ClipArrays:
-        """The target with Table I's Noisy perturbation on its hand (a new ClipArrays; the clip is untouched)."""
-        x = hand_noise(t.x, NOISY_SIGMA_T_M, NOISY_SIGMA_R_RAD, self.rng)
-        return ClipArrays(t.id, t.user, t.label, x, t.y, t.rate_hz)

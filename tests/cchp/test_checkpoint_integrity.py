@@ -71,11 +71,11 @@ def test_a_hash_key_changed_or_dropped_is_refused_in_one_line(tmp_path, cli):
     assert "content_sha256" not in doc and "content_sha257" in doc  # torch alone would take it
     before = path.read_bytes()
     r = cli("run", "--checkpoint", path, tmp_path / "none.mcap")
-    assert r.code == 1 and len(r.err_lines) == 1 and "is damaged: it holds keys no version 3 checkpoint has" in r.err
+    assert r.code == 1 and len(r.err_lines) == 1 and "is damaged: it holds keys no version 4 checkpoint has" in r.err
     assert path.read_bytes() == before
     del doc["content_sha257"]  # the key dropped altogether
     torch.save(doc, path)
-    with pytest.raises(DataError, match="a version 3 checkpoint carries a content hash and this one has none"):
+    with pytest.raises(DataError, match="a version 4 checkpoint carries a content hash and this one has none"):
         load_model(path)
 
 

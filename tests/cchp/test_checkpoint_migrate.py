@@ -67,7 +67,7 @@ def test_a_v1_checkpoint_loads_to_the_same_model_as_v2(name, tmp_path):
             assert torch.equal(old.net.state_dict()[k], v)
         np.testing.assert_array_equal(old.norm.feat_std, model.norm.feat_std)
     doc = read(tmp_path / "v1.pt")
-    assert doc["version"] == VERSION == 3 and doc["row"] is None and doc["feature_version"] == FEATURE_VERSION
+    assert doc["version"] == VERSION == 4 and doc["row"] is None and doc["feature_version"] == FEATURE_VERSION
     assert doc["meta"]["train"]["model"] == {"name": "cchp", "hidden": 16}
     assert doc["meta"]["train"]["sampler"]["p_match"] == 0.5 and doc["meta"]["train"]["train"]["lr"] == 5e-4
 
@@ -75,11 +75,11 @@ def test_a_v1_checkpoint_loads_to_the_same_model_as_v2(name, tmp_path):
 @pytest.mark.parametrize("missing, off", [
     (("ridge_dim", "ridge_in", "ridge_taps", "ridge_stride", "ridge_lambda", "ridge_prior", "ridge_residual",
       "ridge_ref_steps"), dict(ridge_dim=None, ridge_prior=False, ridge_residual=False)),  # before the read-out
-    (("ridge_prior", "ridge_residual", "ridge_ref_steps"), dict(ridge_prior=False, ridge_residual=False)),  # round 4
-    (("ridge_ref_steps",), {}),  # before round 8: the prior's weight the same against any context
+    (("ridge_prior", "ridge_residual", "ridge_ref_steps"), dict(ridge_prior=False, ridge_residual=False)),
+    (("ridge_ref_steps",), {}),  # the prior's weight the same against any context
 ])
 def test_a_v1_config_without_the_later_fields_has_them_off(missing, off, tmp_path):
-    model = toy.random_net_model(CCHP, seed=4, ridge_ref_steps=None, ridge_fixed=None, **off)
+    model = toy.random_net_model(CCHP, seed=4, ridge_ref_steps=None, **off)
     v1_config = {k: v for k, v in model.config.to_dict().items() if k not in missing}
     write_v1(tmp_path / "v1.pt", model, config=v1_config)
     old = load_model(tmp_path / "v1.pt")
@@ -104,7 +104,7 @@ def test_unknown_versions_and_other_feature_sets_are_refused(tmp_path):
     model = toy.random_net_model(CCHP, seed=6)
     save(tmp_path / "m.pt", model)
     doc = read(tmp_path / "m.pt")
-    for version in (0, 4, "2"):
+    for version in (0, 5, "2"):
         torch.save({**doc, "version": version}, tmp_path / "bad.pt")
         with pytest.raises(DataError, match="unsupported checkpoint version"):
             read(tmp_path / "bad.pt")
@@ -124,22 +124,41 @@ def test_v2_records_the_row_and_the_recipe_settings(tmp_path):
     doc = read(tmp_path / "m.pt")
     assert doc["row"] == "cchp_pm1.0" and doc["model"] == "cchp" and "state_dict" not in doc
     assert set(doc["config"]) == set(CCHPConfig().to_dict())  # complete: every field
-    assert torch.load(tmp_path / "m.pt", weights_only=True)["version"] == 3
+    assert torch.load(tmp_path / "m.pt", weights_only=True)["version"] == 4
 
 
 @pytest.mark.parametrize("make, over", [(CCHP, {}), (RANP, dict(autoregressive=False))])
-def test_a_v2_checkpoint_has_no_fixed_ridge_features_and_loads_unchanged(make, over, tmp_path):
+@pytest.mark.parametrize("version", [2, 3])
+def test_a_v2_or_v3_checkpoint_loads_unchanged(make, over, version, tmp_path):
     from cchp.checkpoint.file import content_hash
 
-    model = toy.random_net_model(make, seed=7, ridge_fixed=None, **over)
+    model = toy.random_net_model(make, seed=7, **over)
     save(tmp_path / "m.pt", model)
     doc = torch.load(tmp_path / "m.pt", weights_only=True)
-    del doc["config"]["ridge_fixed"]  # as version 2 wrote it
-    doc["version"] = 2
+    if version == 3:  # version 3 wrote ridge_fixed, None unless set
+        doc["config"] = {**doc["config"], "ridge_fixed": None}
+    doc["version"] = version
     doc["content_sha256"] = content_hash(doc)
-    torch.save(doc, tmp_path / "v2.pt")
-    old = load_model(tmp_path / "v2.pt")
-    assert old.config == model.config and old.config.ridge_fixed is None and old.net.ridge_basis is None
+    torch.save(doc, tmp_path / "old.pt")
+    old = load_model(tmp_path / "old.pt")
+    assert old.config == model.config and read(tmp_path / "old.pt")["version"] == 4
     rng = np.random.default_rng(3)
     ctx, x = toy.random_context(rng), toy.walk(rng, 20)
     np.testing.assert_array_equal(old.predict(x, ctx), model.predict(x, ctx))
+
+
+def test_a_v3_checkpoint_trained_with_fixed_ridge_features_is_refused_in_one_line(tmp_path, cli):
+    from cchp.checkpoint.file import content_hash
+
+    save(tmp_path / "m.pt", toy.random_net_model(CCHP, seed=8))
+    doc = torch.load(tmp_path / "m.pt", weights_only=True)
+    doc["config"] = {**doc["config"], "ridge_fixed": 128}
+    doc["version"] = 3
+    doc["content_sha256"] = content_hash(doc)
+    torch.save(doc, tmp_path / "fixed.pt")
+    with pytest.raises(DataError, match="ridge_fixed=128.*retrain"):
+        load_model(tmp_path / "fixed.pt")
+    before = (tmp_path / "fixed.pt").read_bytes()
+    r = cli("eval", str(tmp_path), "--split", "none", "--checkpoint", str(tmp_path / "fixed.pt"))
+    assert r.code == 1 and len(r.err_lines) == 1 and "ridge_fixed" in r.err
+    assert (tmp_path / "fixed.pt").read_bytes() == before

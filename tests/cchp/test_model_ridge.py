@@ -13,13 +13,12 @@ from cchp.core.errors import DataError, UsageError
 from cchp.features.clips import Normaliser, make_batch
 from cchp.data.split import load_split_data
 from cchp.model import CCHPConfig, CCHPNet, context_batch, step
-from cchp.model.basis import lagged, ridge_basis
 _spec = importlib.util.spec_from_file_location("ridge_toy_clips", pathlib.Path(__file__).with_name("toy_clips.py"))
 toy = importlib.util.module_from_spec(_spec)
 _spec.loader.exec_module(toy)
 
 TINY = dict(hidden=16, d_z=4, f_hand=(16, 8), f_phi=(16,), f_y=(16, 8), key_dim=8, ridge_dim=5, ridge_taps=3,
-            ridge_stride=2, ridge_fixed=3)
+            ridge_stride=2)
 
 
 @pytest.fixture(scope="module")
@@ -34,7 +33,7 @@ def test_ridge_features_are_causal_and_reach_taps_times_stride():
     net = CCHPNet(CCHPConfig(**TINY))
     feat = torch.randn(2, 30, net.config.n_features)
     phi = net.ridge_features(feat)
-    assert phi.shape == (2, 30, 5 + 3 + 1) and torch.all(phi[..., -1] == 1)
+    assert phi.shape == (2, 30, 5 + 1) and torch.all(phi[..., -1] == 1)
     later = feat.clone()
     later[:, 20:] += 5.0
     moved = net.ridge_features(later)
@@ -145,46 +144,6 @@ def test_ridge_readout_reaches_the_heads_and_gets_gradients(data):
     assert net.ridge.weight.grad.abs().sum() > 0 and net.ridge_log_lambda.grad.abs() > 0
 
 
-def test_ridge_basis_is_the_top_principal_directions_of_the_lagged_features():
-    rng = np.random.default_rng(0)
-    mix = rng.normal(size=(6, 6))
-    feats = [rng.normal(size=(50, 6)) @ mix for _ in range(5)]
-    basis = ridge_basis(feats, 4, taps=3, stride=2)
-    assert basis.shape == (4, 6, 3) and basis.dtype == np.float32
-    z = np.concatenate([lagged(f, 3, 2)[::2] for f in feats])
-    # reference: the right singular vectors of the stacked lagged rows (the moment's eigenvectors)
-    _, sv, vt = np.linalg.svd(z, full_matrices=False)
-    flat = basis.reshape(4, -1).astype(np.float64)
-    for i in range(4):
-        assert abs(abs(flat[i] @ vt[i]) - 1.0) < 1e-4
-    np.testing.assert_allclose(flat @ flat.T, np.eye(4), atol=1e-5)
-    # lagged(): column i * taps + j is feature i at t - (taps - 1 - j) * stride, zeros before the clip
-    lf = lagged(feats[0], 3, 2)
-    assert np.array_equal(lf[:, 0 * 3 + 2], feats[0][:, 0]) and np.array_equal(lf[4:, 1 * 3 + 0], feats[0][:-4, 1])
-    assert np.all(lf[:4, 1 * 3 + 0] == 0)
-    with pytest.raises(ValueError):
-        ridge_basis(feats, 19, taps=3, stride=2)
-
-
-def test_fixed_ridge_features_are_the_basis_on_the_lagged_frames():
-    torch.manual_seed(4)
-    net = CCHPNet(CCHPConfig(**{**TINY, "ridge_fixed": 4})).double()
-    rng = np.random.default_rng(1)
-    f = rng.normal(size=(25, net.config.n_features))
-    basis = ridge_basis([f, rng.normal(size=(30, net.config.n_features))], 4, TINY["ridge_taps"], TINY["ridge_stride"])
-    net.set_ridge_basis(torch.from_numpy(basis).double())
-    with torch.no_grad():
-        net.ridge_basis_log_scale.fill_(0.5)
-        phi = net.ridge_features(torch.from_numpy(f)[None])[0].numpy()
-    assert phi.shape == (25, 5 + 4 + 1) and net.config.ridge_width == 9
-    ref = lagged(f, TINY["ridge_taps"], TINY["ridge_stride"]) @ basis.reshape(4, -1).T.astype(np.float64)
-    np.testing.assert_allclose(phi[:, 5:9], ref * np.exp(0.5), rtol=1e-5, atol=1e-6)
-    with pytest.raises(ValueError, match="does not fit"):
-        net.set_ridge_basis(torch.zeros(3, net.config.n_features, TINY["ridge_taps"]))
-    assert CCHPNet(CCHPConfig(**{**TINY, "ridge_fixed": None})).ridge_basis is None
-    assert "ridge_basis" in CCHPNet(CCHPConfig(**TINY)).state_dict()
-
-
 def test_configs_round_trip_strictly_and_bad_ridge_sizes_are_refused():
     assert CCHPConfig.from_dict(CCHPConfig().to_dict()) == CCHPConfig()
     assert CCHPConfig.from_dict(CCHPConfig(f_hand=(8, 4), ridge_dim=None).to_dict()).f_hand == (8, 4)
@@ -193,7 +152,7 @@ def test_configs_round_trip_strictly_and_bad_ridge_sizes_are_refused():
         CCHPConfig.from_dict({k: v for k, v in CCHPConfig().to_dict().items() if k != "ridge_ref_steps"})
     with pytest.raises(UsageError, match="unknown field"):
         CCHPConfig.from_dict({**CCHPConfig().to_dict(), "depth": 3})
-    for bad in (dict(ridge_fixed=0), dict(ridge_fixed=198 * 9 + 1), dict(ridge_dim=0), dict(ridge_in=0), dict(ridge_taps=0), dict(ridge_stride=0), dict(ridge_lambda=0.0)):
+    for bad in (dict(ridge_dim=0), dict(ridge_in=0), dict(ridge_taps=0), dict(ridge_stride=0), dict(ridge_lambda=0.0)):
         with pytest.raises(DataError):
             CCHPConfig(**bad)
 

@@ -256,10 +256,9 @@ def _close(a, b):
     (RANP, dict(autoregressive=False, ridge_dim=None)),
     (CCHP, dict(ridge_dim=3, ridge_taps=4, ridge_stride=5)),  # reach 16 frames
     (CCHP, dict(ridge_dim=3, ridge_taps=1, ridge_stride=1)),
-    (CCHP, dict(ridge_prior=False, ridge_residual=False)),  # the round 4 read-out
+    (CCHP, dict(ridge_prior=False, ridge_residual=False)),  # the read-out without prior and residual
     (CCHP, dict(ridge_ref_steps=25.0)),  # the prior worth 25 steps against this 60-step context
-    (CCHP, dict(ridge_fixed=None)),  # learned ridge features only (before round 11)
-    (RANP, dict(autoregressive=False, ridge_fixed=7, ridge_taps=4, ridge_stride=2)),
+    (RANP, dict(autoregressive=False, ridge_taps=4, ridge_stride=2)),
     (RANP, dict(autoregressive=False, ridge_prior=False, ridge_residual=False)),
 ])
 def test_stepper_equals_the_torch_step_frame_by_frame(make, over):

@@ -134,8 +134,8 @@ def test_remap_is_one_signed_permutation_per_user_and_block():
 
 def test_orthogonal_remaps_mix_translation_and_rotation():
     """``orthogonal`` draws Haar-random 6 x 6 orthogonal maps (E[a_ij^2] = 1/6, zero mean), which couple the
-    translation and rotation blocks; ``mixed`` draws both kinds; ``axes`` is the draw of earlier rounds, from
-    the same generator state."""
+    translation and rotation blocks; ``axes`` (the default) is the draw ``random_remap`` makes without a
+    kind, from the same generator state."""
     from cchp.features.clips import random_remap
 
     rng = np.random.default_rng(1)
@@ -146,12 +146,11 @@ def test_orthogonal_remaps_mix_translation_and_rotation():
     np.testing.assert_allclose(maps.mean(0), 0.0, atol=0.03)
     assert np.abs(maps[:, :3, 3:]).mean() > 0.25  # translation read from rotation, and back
     assert {round(d) for d in np.linalg.det(maps)} == {-1, 1}
-    kinds = [bool(np.all(m[:3, 3:] == 0)) for m in (random_remap(rng, "mixed") for _ in range(200))]
-    assert 60 < sum(kinds) < 140  # about half block-diagonal (axes), the rest orthogonal
     a, b = np.random.default_rng(5), np.random.default_rng(5)
     np.testing.assert_array_equal(random_remap(a), random_remap(b, "axes"))
-    with pytest.raises(DataError, match="remap kind"):
-        random_remap(rng, "shuffle")
+    for gone in ("shuffle", "mixed"):
+        with pytest.raises(DataError, match="remap kind"):
+            random_remap(rng, gone)
     with pytest.raises(UsageError, match="remap_kind"):
         SamplerConfig(remap_kind="shuffle")
 
@@ -198,32 +197,22 @@ def test_remapped_batch_maps_targets_and_context_alike(data):
         _cfg(remap_p=-0.1)
 
 
-def test_hand_jitter_perturbs_targets_only(data):
-    from cchp.features.clips import Normaliser, hand_noise
+def test_noisy_perturbation_is_rigid_about_the_wrist(data):
+    from cchp.features.clips import hand_noise
 
-    norm = Normaliser.fit(data.train)
-
-    def sampler(p: float) -> ContextSampler:
-        return ContextSampler(data.train, data.train, norm,
-                              SamplerConfig(batch_size=6, context_clips=2, noise_var=0.0, hand_jitter=p), seed=4)
-
-    plain, off, on = sampler(0.0).batch(), sampler(0.0).batch(noise=False), sampler(1.0).batch()
-    jitter_free = sampler(1.0).batch(noise=False)  # validation batches never get it
-    for k in plain:
-        torch.testing.assert_close(plain[k], off[k])
-        torch.testing.assert_close(plain[k], jitter_free[k])
-    # the same clips and twists; every target's features move, the context pool's do not
-    for k in ("y", "mask", "pool_feat", "pool_y", "pool_mask", "ctx_index"):
-        torch.testing.assert_close(plain[k], on[k])
-    moved = (plain["feat"] - on["feat"]).abs().amax(dim=(1, 2))
-    assert bool((moved > 0).all())
-    # the perturbation is rigid about the wrist: each frame's wrist-to-keypoint distances are kept
     x = data.train[0].x
     xn = hand_noise(x, 0.0, 0.025, np.random.default_rng(0))
     np.testing.assert_allclose(np.linalg.norm(xn - xn[:, :1], axis=-1), np.linalg.norm(x - x[:, :1], axis=-1),
                                atol=1e-5)
-    with pytest.raises(UsageError, match="hand_jitter"):
-        SamplerConfig(hand_jitter=1.5)
+
+
+def test_a_removed_setting_reads_when_off_and_is_refused_when_on():
+    on = {"sampler": {"hand_jitter": 0.5}}
+    assert TrainConfig.from_dict({"sampler": {"hand_jitter": 0.0, "p_match": 0.3}}).sampler.p_match == 0.3
+    with pytest.raises(UsageError, match="hand_jitter=0.5 is a setting this toolkit no longer has"):
+        TrainConfig.from_dict(on)
+    with pytest.raises(TypeError):
+        SamplerConfig(hand_jitter=0.5)
 
 
 def test_remap_trains_context_models_only(data, tmp_path):

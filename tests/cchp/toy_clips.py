@@ -91,7 +91,7 @@ def make_dataset(root, n_users: int = 4, clips_per_user: int = 12, seed: int = 0
 
 # tiny networks with random weights and a random normaliser (the step-kernel tests) ------------------
 
-TINY_NET = dict(hidden=16, d_z=4, f_hand=(16, 8), f_phi=(16,), f_y=(16, 8), key_dim=8, ridge_fixed=6)
+TINY_NET = dict(hidden=16, d_z=4, f_hand=(16, 8), f_phi=(16,), f_y=(16, 8), key_dim=8)
 
 
 def random_net_model(make, seed: int = 0, **over):
@@ -108,10 +108,6 @@ def random_net_model(make, seed: int = 0, **over):
     if m.net.ridge_w0 is not None:  # a learned prior map (zeros at init would test nothing)
         with torch.no_grad():
             m.net.ridge_w0.normal_(0.0, 0.3)
-    if m.net.ridge_basis is not None:  # the fixed ridge features: random directions and scale (zeros test nothing)
-        with torch.no_grad():
-            m.net.ridge_basis.normal_(0.0, 0.05)
-            m.net.ridge_basis_log_scale.fill_(0.3)
     rng = np.random.default_rng(seed)
     m.norm = Normaliser(rng.normal(0, 0.1, N_FEATURES).astype(np.float32),
                         rng.uniform(0.05, 2.0, N_FEATURES).astype(np.float32),
