@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import base64
 import json
+import os
 import time
 import uuid
 from collections.abc import Callable
@@ -112,7 +113,7 @@ def detect_recording(src: str | Path, out: str | Path, spec: str, hand: str = "r
     ``spec``: a ``--detector`` value other than 'none'; ``wrap(iterable, total)``: a progress bar over the
     frames; ``workers``: a detector process per camera (False: in this process, one after the other);
     ``max_hands``: hands the built-in detector looks for in a frame."""
-    from collect.recording import RecordingWriter, open_recording
+    from collect.recording import open_recording
     from collect.triangulation import triangulate
 
     t_start = time.monotonic()
@@ -173,8 +174,24 @@ def detect_recording(src: str | Path, out: str | Path, spec: str, hand: str = "r
         d = detected[c]
         summary.frames[c] = len(frames[c])
         summary.seen[c] = sum(1 for v in d.values() if v[0] is not None and np.any(v[1] > 0))
-        summary.errors[c] = sum(1 for v in d.values() if v[0] is None and v[2] != "no stored image")
-        summary.no_image[c] = sum(1 for v in d.values() if v[2] == "no stored image")
+        summary.errors[c] = sum(1 for v in d.values() if v[0] is None)
+        summary.no_image[c] = 0 if openpose else sum(1 for t, _ in frames[c] if t not in d)
+    part = out.with_name(out.name + ".part")  # the new recording appears under its name only when complete
+    part.unlink(missing_ok=True)
+    try:
+        _write(rec, part, meta, detected, cams, pair_ts, tri, det_name, summary)
+        os.link(part, out)  # never replaces a file that appeared meanwhile
+    finally:
+        part.unlink(missing_ok=True)
+    summary.seconds = time.monotonic() - t_start
+    summary.frames_per_s = total / summary.seconds if summary.seconds > 0 else 0.0
+    return summary
+
+
+def _write(rec, out: Path, meta, detected, cams, pair_ts, tri, det_name: str, summary: DetectSummary) -> None:
+    """The new recording: the raw one's messages, the hand topics replaced (see the module docstring)."""
+    from collect.recording import RecordingWriter
+
     pair_index = {T: i for i, T in enumerate(pair_ts)}
     hand2d_topics = {topics.per_camera(topics.HAND_2D, c): c for c in cams}
     missing = Keypoints2D.missing()
@@ -201,9 +218,6 @@ def detect_recording(src: str | Path, out: str | Path, spec: str, hand: str = "r
                 continue
             else:
                 w.write_encoded(topic, schema, m.data, m.publish_time, m.log_time)
-    summary.seconds = time.monotonic() - t_start
-    summary.frames_per_s = total / summary.seconds if summary.seconds > 0 else 0.0
-    return summary
 
 
 def _detector_name(spec: str) -> str:

@@ -161,3 +161,28 @@ def test_record_without_a_detector_stores_the_frames_for_later(raw, tmp_path, cl
     assert open_recording(tmp_path / "a.mcap").topics()["/cam0/image"][1] > 5
     assert cli(*base, "--no-save-images", "-o", tmp_path / "b.mcap").code == 0
     assert "/cam0/image" not in open_recording(tmp_path / "b.mcap").topics()
+
+
+def test_a_frame_without_its_image_is_a_counted_gap_and_a_failed_run_leaves_no_file(raw, tmp_path, monkeypatch):
+    rec = open_recording(raw)
+    src = tmp_path / "fewer.mcap"
+    with RecordingWriter(src, metadata={k: v for k, v in rec.metadata.items() if k != "end"}) as w:
+        for name, data in rec.attachments.items():
+            w.add_attachment(name, data, rec.attachment_types[name])
+        dropped = 0
+        for topic, schema, m in rec.raw_messages():
+            if topic == "/cam1/image" and dropped < 3:
+                dropped += 1
+                continue
+            w.write_encoded(topic, schema, m.data, m.publish_time, m.log_time)
+    s = detect_recording(src, tmp_path / "a.mcap", "mediapipe", hand="left", workers=False)
+    assert s.no_image == {"cam0": 0, "cam1": 3} and s.errors == {"cam0": 0, "cam1": 0}
+    import collect.offline_detect as od
+
+    def boom(*a, **k):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(od, "_write", boom)
+    with pytest.raises(KeyboardInterrupt):
+        detect_recording(src, tmp_path / "b.mcap", "mediapipe", hand="left", workers=False)
+    assert not (tmp_path / "b.mcap").exists() and not (tmp_path / "b.mcap.part").exists()
