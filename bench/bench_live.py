@@ -151,7 +151,7 @@ def policy(kind: str):
     from cchp.policy.safety import SafetyConfig
 
     torch.set_num_threads(1)
-    safety = SafetyConfig(max_lin=CAPS[0], max_ang=CAPS[1])
+    safety = SafetyConfig(max_linear=CAPS[0], max_angular=CAPS[1])
     if kind == "mc":
         eye = tuple(map(tuple, np.eye(3)))
         return OnlinePolicy(MotionCloning(MotionCloningParams(eye, 1.0, eye, 1.0)), None, safety)

@@ -39,7 +39,7 @@ def register(tree: CommandTree) -> None:
     p.add_argument("--robot", default="sim", metavar="sim|udp://HOST:PORT",
                    help="'sim': the simulated Gen3 with a live page (default); udp://HOST:PORT: one twist datagram "
                         "per frame to a receiver (docs/robot-link.md)")
-    add_speed_limits(p, SafetyConfig.max_lin, SafetyConfig.max_ang)
+    add_speed_limits(p, SafetyConfig.max_linear, SafetyConfig.max_angular)
     add_out(p, "MCAP file to create (never overwritten): everything the loop saw and sent")
     p.add_argument("--max-seconds", type=float, help="stop after this much capture time (default: until the "
                                                      "sources end or Ctrl-C)")
@@ -93,8 +93,8 @@ def _policy(args: argparse.Namespace, model=None):
     from cchp.policy.safety import SafetyConfig
 
     model = model or load_model(args.checkpoint)
-    policy, user = policy_for(model, args.context, args.user, SafetyConfig(max_lin=args.max_linear,
-                                                                          max_ang=args.max_angular))
+    policy, user = policy_for(model, args.context, args.user, SafetyConfig(max_linear=args.max_linear,
+                                                                          max_angular=args.max_angular))
     return policy, user or "unknown"
 
 
@@ -119,7 +119,7 @@ def _robot(address, args: argparse.Namespace, cfg, rate_hz: float):
     from cchp.sim.control import ControllerConfig
     from cchp.sim.replay import ReplayConfig
 
-    ctl = ControllerConfig(dt=1.0 / rate_hz, max_linear_speed=args.max_linear, max_angular_speed=args.max_angular)
+    ctl = ControllerConfig(dt=1.0 / rate_hz, max_linear=args.max_linear, max_angular=args.max_angular)
     return SimRobot(ReplayConfig(controller=ctl, world_yaw_deg=args.world_yaw))
 
 
@@ -192,7 +192,7 @@ def _check_options(args: argparse.Namespace):
     _check_source(args)
     address = robot_address(args.robot)
     cfg = _config(args, "unknown")
-    SafetyConfig(max_lin=args.max_linear, max_ang=args.max_angular)  # SafetyError beyond the arm's limits
+    SafetyConfig(max_linear=args.max_linear, max_angular=args.max_angular)  # SafetyError beyond the arm's limits
     if Path(args.out).exists():
         raise DataError(f"{args.out} exists; every session is kept, choose another name")
     return address, cfg

@@ -76,7 +76,7 @@ class LiveLoop:
         self.max_ns = None if max_seconds is None else int(max_seconds * 1e9)
         self.first_t_ns: int | None = None
         lim = policy.config
-        self._lin, self._ang = lim.max_lin * _AT_LIMIT, lim.max_ang * _AT_LIMIT
+        self._lin, self._ang = lim.max_linear * _AT_LIMIT, lim.max_angular * _AT_LIMIT
         self.writer = None
         self.steps: list[StepRecord] = []
         self.latencies_ns: list[int] = []

@@ -108,7 +108,7 @@ def _metadata(robot, policy, config: LiveConfig, extra: dict[str, str] | None) -
 
     return {"robot": robot.name, "model": str(getattr(policy.model, "name", "?")),
             "rate_hz": repr(float(getattr(policy.model, "rate_hz", policy.config.rate_hz))),
-            "max_linear_m_s": repr(policy.config.max_lin), "max_angular_rad_s": repr(policy.config.max_ang),
+            "max_linear_m_s": repr(policy.config.max_linear), "max_angular_rad_s": repr(policy.config.max_angular),
             "safety": json.dumps(policy.config.to_dict(), sort_keys=True),
             "world_yaw_deg": repr(config.world_yaw_deg), "stall_timeout_s": repr(config.stall_timeout_s),
             **(extra or {})}

@@ -7,7 +7,7 @@ against what the recording itself holds. Three parts:
    latency frame arrival -> sent, the faults, whether the session ended with the robot stopped, and every
    twist sent (stops excluded) against the session's limits: speed within ``max_linear``/``max_angular``
    and the change between two consecutive twists within the safety filter's acceleration limits
-   (``|dv| <= max_lin_acc dt``, dt the capture interval);
+   (``|dv| <= max_linear_acc dt``, dt the capture interval);
 2. **arm** (``/live/twist_base``): the twists sent, in ``base_link``, replayed on the simulated Gen3 of
    ``cchp validate`` from the start pose, one resolved-rate control step per step (dt = the model's frame
    period), the controller limited to the session's speeds: tracking (commanded vs achieved), the
@@ -112,6 +112,11 @@ def _float(meta: dict, key: str, default: float) -> float:
     return v if math.isfinite(v) else default
 
 
+#: SafetyConfig's field names before the release cut (recordings written before it carry them)
+_OLD_NAMES = {"max_lin": "max_linear", "max_ang": "max_angular", "max_lin_acc": "max_linear_acc",
+              "max_ang_acc": "max_angular_acc"}
+
+
 def session_safety(meta: dict, rate_hz: float | None = None):
     """The session's :class:`cchp.policy.SafetyConfig` from its ``live`` metadata (``safety``, else the
     recorded speed limits with the filter's defaults)."""
@@ -120,11 +125,11 @@ def session_safety(meta: dict, rate_hz: float | None = None):
     fields = {}
     if "safety" in meta:
         try:
-            fields = {k: float(v) for k, v in json.loads(meta["safety"]).items()}
+            fields = {_OLD_NAMES.get(k, k): float(v) for k, v in json.loads(meta["safety"]).items()}
         except (TypeError, ValueError) as e:
             raise DataError(f"the recording's 'live' metadata has an unreadable safety record ({e})") from e
-    fields.setdefault("max_lin", _float(meta, "max_linear_m_s", SafetyConfig.max_lin))
-    fields.setdefault("max_ang", _float(meta, "max_angular_rad_s", SafetyConfig.max_ang))
+    fields.setdefault("max_linear", _float(meta, "max_linear_m_s", SafetyConfig.max_linear))
+    fields.setdefault("max_angular", _float(meta, "max_angular_rad_s", SafetyConfig.max_angular))
     if rate_hz is not None:
         fields["rate_hz"] = float(rate_hz)
     known = {k: v for k, v in fields.items() if k in SafetyConfig.__dataclass_fields__}
@@ -155,7 +160,7 @@ def sent_report(rec, steps: LiveSteps, safety) -> dict:
     moving = ~steps.stopped
     w = steps.world
     speed, turn = np.linalg.norm(w[:, :3], axis=1), np.linalg.norm(w[:, 3:], axis=1)
-    over_speed = moving & ((speed > safety.max_lin * (1 + 1e-9)) | (turn > safety.max_ang * (1 + 1e-9)))
+    over_speed = moving & ((speed > safety.max_linear * (1 + 1e-9)) | (turn > safety.max_angular * (1 + 1e-9)))
     # the filter's dt is the difference of the float capture times in s: the same arithmetic here
     t_s = steps.t_ns.astype(np.float64) * 1e-9
     dt = np.diff(t_s)
@@ -164,8 +169,8 @@ def sent_report(rec, steps: LiveSteps, safety) -> dict:
     dw = np.linalg.norm(np.diff(w[:, 3:], axis=0), axis=1)
     with np.errstate(divide="ignore", invalid="ignore"):
         acc_v, acc_w = dv / dt, dw / dt
-    over_acc = pair & ((dv > safety.max_lin_acc * dt * (1 + 1e-6) + 1e-12)
-                       | (dw > safety.max_ang_acc * dt * (1 + 1e-6) + 1e-12))
+    over_acc = pair & ((dv > safety.max_linear_acc * dt * (1 + 1e-6) + 1e-12)
+                       | (dw > safety.max_angular_acc * dt * (1 + 1e-6) + 1e-12))
     flags = Counter(f for fl in steps.flags for f in fl)
     return {
         "steps": steps.n, "twists_sent": len(sent), "flags": dict(sorted(flags.items())),
@@ -176,9 +181,9 @@ def sent_report(rec, steps: LiveSteps, safety) -> dict:
         "max_linear_acceleration_m_s2": float(acc_v[pair].max()) if pair.any() else 0.0,
         "max_angular_acceleration_rad_s2": float(acc_w[pair].max()) if pair.any() else 0.0,
         "speed_over_limit_steps": int(over_speed.sum()), "acceleration_over_limit_steps": int(over_acc.sum()),
-        "limits": {"max_linear_m_s": safety.max_lin, "max_angular_rad_s": safety.max_ang,
-                   "max_linear_acceleration_m_s2": safety.max_lin_acc,
-                   "max_angular_acceleration_rad_s2": safety.max_ang_acc},
+        "limits": {"max_linear_m_s": safety.max_linear, "max_angular_rad_s": safety.max_angular,
+                   "max_linear_acceleration_m_s2": safety.max_linear_acc,
+                   "max_angular_acceleration_rad_s2": safety.max_angular_acc},
     }
 
 
@@ -189,8 +194,8 @@ def replay_config(base_cfg, safety, rate_hz: float):
     twists are in ``base_link`` already (no world yaw), one control step per frame, the controller limited
     to the lower of its own speeds and the session's."""
     ctl = replace(base_cfg.controller, dt=1.0 / rate_hz,
-                  max_linear_speed=min(base_cfg.controller.max_linear_speed, safety.max_lin),
-                  max_angular_speed=min(base_cfg.controller.max_angular_speed, safety.max_ang))
+                  max_linear=min(base_cfg.controller.max_linear, safety.max_linear),
+                  max_angular=min(base_cfg.controller.max_angular, safety.max_angular))
     return replace(base_cfg, controller=ctl, world_yaw_deg=0.0)
 
 
@@ -301,8 +306,8 @@ def validate_live(path: str | Path, replay_cfg, policy_factory=None, sim=None) -
            "steps": steps.n, "duration_s": float((steps.t_ns[-1] - steps.t_ns[0]) * 1e-9), "rate_hz": rate,
            "ok": bool(ok), "sent": sent, "arm": arm, "policy": policy_doc,
            "replay": {"start_position": replay_cfg.start_position, "start_rotvec": replay_cfg.start_rotvec,
-                      "max_linear_speed": cfg.controller.max_linear_speed,
-                      "max_angular_speed": cfg.controller.max_angular_speed,
+                      "max_linear": cfg.controller.max_linear,
+                      "max_angular": cfg.controller.max_angular,
                       "check_collisions": cfg.check_collisions},
            "wall_s": time.perf_counter() - t0}
     return doc, rep, cfg, steps

@@ -38,12 +38,12 @@ class CCHPConfig:
     ridge_stride: int = setting(3, "frames between the ridge taps (9 taps x 3 = 0.8 s at 30 Hz)")
     ridge_lambda: float = setting(1.0, "initial ridge strength lambda (learned)")
     ridge_prior: bool = setting(True, "shrink each context's ridge map towards a learned map W0 (false: towards "
-                                      "zero, round 4)")
+                                      "zero)")
     ridge_residual: bool = setting(True, "the heads' mean is a correction added to the ridge read-out (false: "
-                                         "the heads read it as an input only, round 4)")
+                                         "the heads read it as an input only)")
     ridge_ref_steps: float | None = setting(None, "context steps the ridge prior is worth (null: the same weight "
-                                                  "against any context, before round 8; cchp train sets the "
-                                                  "training contexts' typical length unless this is set)")
+                                                  "against any context; cchp train sets the training "
+                                                  "contexts' typical length unless this is set)")
 
     def __post_init__(self) -> None:
         sizes = (self.n_features, self.d_y, self.hidden, self.d_z, *self.f_hand, *self.f_phi, *self.f_y)

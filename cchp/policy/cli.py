@@ -29,7 +29,7 @@ def _register_run(tree) -> None:
     p.add_argument("--user", help="use only this user's clips of the context data set")
     p.add_argument("--z", default="mean", choices=("mean", "sample"), help="z: mean of q(z|C) or one sample")
     limits = settings_of(SafetyConfig)
-    add_speed_limits(p, limits["max_lin"].default, limits["max_ang"].default)
+    add_speed_limits(p, limits["max_linear"].default, limits["max_angular"].default)
 
 
 def policy_for(model, context: str | None, user: str | None, limits: SafetyConfig, z_mode: str = "mean"):
@@ -57,7 +57,7 @@ def _run(args: argparse.Namespace) -> int:
     from collect import read_hand3d
 
     model = load_model(args.checkpoint or "default")
-    limits = SafetyConfig(max_lin=args.max_linear, max_ang=args.max_angular)
+    limits = SafetyConfig(max_linear=args.max_linear, max_angular=args.max_angular)
     policy, _ = policy_for(model, args.context, args.user, limits, z_mode=args.z)
     t_ns, xyz, _ = read_hand3d(args.recording)
     if len(t_ns) == 0:

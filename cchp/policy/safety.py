@@ -1,9 +1,9 @@
 """The safety filter between a model's raw twist and the robot.
 
 Guarantees, for any input: the output is a finite (6,) float64 twist
-(vx, vy, vz [m/s], wx, wy, wz [rad/s], world frame) with ``|v| <= max_lin``,
-``|w| <= max_ang``; between two outputs the change is at most
-``max_lin_acc * dt`` / ``max_ang_acc * dt`` except for a stop (zero twist),
+(vx, vy, vz [m/s], wx, wy, wz [rad/s], world frame) with ``|v| <= max_linear``,
+``|w| <= max_angular``; between two outputs the change is at most
+``max_linear_acc * dt`` / ``max_angular_acc * dt`` except for a stop (zero twist),
 which is immediate. Limits default well below Kinova Gen3's own
 (0.5 m/s, 1.74 rad/s), and a config above those is refused.
 """
@@ -26,21 +26,21 @@ KINOVA_MAX_ANG_RAD_S = 1.74
 class SafetyConfig:
     """Twist limits (m/s, rad/s), acceleration limits (m/s^2, rad/s^2), hand-loss timeout (s), workspace (m)."""
 
-    max_lin: float = 0.25
-    max_ang: float = 0.8
-    max_lin_acc: float = 1.0
-    max_ang_acc: float = 4.0
+    max_linear: float = 0.25
+    max_angular: float = 0.8
+    max_linear_acc: float = 1.0
+    max_angular_acc: float = 4.0
     hand_timeout_s: float = 0.25
     max_abs_coord_m: float = MAX_ABS_COORD_M  # one definition with the clip data set's range
     rate_hz: float = 30.0
 
     def __post_init__(self) -> None:
-        if not 0 < self.max_lin <= KINOVA_MAX_LIN_M_S:
-            raise SafetyError(f"max_lin must be in (0, {KINOVA_MAX_LIN_M_S}] m/s (Kinova's limit), got {self.max_lin}")
-        if not 0 < self.max_ang <= KINOVA_MAX_ANG_RAD_S:
-            raise SafetyError(f"max_ang must be in (0, {KINOVA_MAX_ANG_RAD_S}] rad/s (Kinova's limit), "
-                              f"got {self.max_ang}")
-        for name in ("max_lin_acc", "max_ang_acc", "hand_timeout_s", "max_abs_coord_m", "rate_hz"):
+        if not 0 < self.max_linear <= KINOVA_MAX_LIN_M_S:
+            raise SafetyError(f"max_linear must be in (0, {KINOVA_MAX_LIN_M_S}] m/s (Kinova's limit), got {self.max_linear}")
+        if not 0 < self.max_angular <= KINOVA_MAX_ANG_RAD_S:
+            raise SafetyError(f"max_angular must be in (0, {KINOVA_MAX_ANG_RAD_S}] rad/s (Kinova's limit), "
+                              f"got {self.max_angular}")
+        for name in ("max_linear_acc", "max_angular_acc", "hand_timeout_s", "max_abs_coord_m", "rate_hz"):
             v = getattr(self, name)
             if not (np.isfinite(v) and v > 0):
                 raise SafetyError(f"{name} must be a positive number, got {v}")
@@ -95,12 +95,12 @@ class SafetyFilter:
         if not all(map(math.isfinite, r)):
             return self.stop()
         lx, ly, lz, ax, ay, az = self._last
-        vx, vy, vz = _clamp3(r[0], r[1], r[2], c.max_lin)
-        wx, wy, wz = _clamp3(r[3], r[4], r[5], c.max_ang)
-        dvx, dvy, dvz = _clamp3(vx - lx, vy - ly, vz - lz, c.max_lin_acc * dt)
-        dwx, dwy, dwz = _clamp3(wx - ax, wy - ay, wz - az, c.max_ang_acc * dt)
-        self._last = (*_clamp3(lx + dvx, ly + dvy, lz + dvz, c.max_lin),
-                      *_clamp3(ax + dwx, ay + dwy, az + dwz, c.max_ang))
+        vx, vy, vz = _clamp3(r[0], r[1], r[2], c.max_linear)
+        wx, wy, wz = _clamp3(r[3], r[4], r[5], c.max_angular)
+        dvx, dvy, dvz = _clamp3(vx - lx, vy - ly, vz - lz, c.max_linear_acc * dt)
+        dwx, dwy, dwz = _clamp3(wx - ax, wy - ay, wz - az, c.max_angular_acc * dt)
+        self._last = (*_clamp3(lx + dvx, ly + dvy, lz + dvz, c.max_linear),
+                      *_clamp3(ax + dwx, ay + dwy, az + dwz, c.max_angular))
         return np.array(self._last)
 
     def decay(self, dt: float) -> np.ndarray:

@@ -70,7 +70,7 @@ def _configs(args: argparse.Namespace):
         raise UsageError("--limit must be >= 1")
     if args.context_clips < 1:
         raise UsageError("--context-clips must be >= 1")
-    ctl = ControllerConfig(max_linear_speed=args.max_linear, max_angular_speed=args.max_angular)
+    ctl = ControllerConfig(max_linear=args.max_linear, max_angular=args.max_angular)
     rep = ReplayConfig(controller=ctl, start_position=tuple(args.start) if args.start else None,
                        start_rotvec=tuple(args.start_rotvec) if args.start_rotvec else None,
                        world_yaw_deg=args.world_yaw, check_collisions=not args.no_collisions)

@@ -35,15 +35,15 @@ from cchp.sim import gen3
 class ControllerConfig:
     """Resolved-rate controller settings (SI units: s, m/s, rad/s, rad/s^2).
 
-    ``max_linear_speed``/``max_angular_speed`` default to Kinova's own limits
+    ``max_linear``/``max_angular`` default to Kinova's own limits
     and may only be set lower. ``velocity_scale`` (0, 1] scales Kinova's
     joint speed limits. ``damping`` is the largest lambda (at zero
     manipulability), applied below ``manipulability_threshold``.
     """
 
     dt: float = 1.0 / 30.0
-    max_linear_speed: float = gen3.MAX_LINEAR_SPEED
-    max_angular_speed: float = gen3.MAX_ANGULAR_SPEED
+    max_linear: float = gen3.MAX_LINEAR_SPEED
+    max_angular: float = gen3.MAX_ANGULAR_SPEED
     velocity_scale: float = 1.0
     max_joint_acceleration: float = 8.0
     damping: float = 0.08
@@ -55,10 +55,10 @@ class ControllerConfig:
     def __post_init__(self) -> None:
         if not (np.isfinite(self.dt) and 0 < self.dt <= 0.1):
             raise DataError(f"controller dt must be in (0, 0.1] s, got {self.dt}")
-        if not 0 < self.max_linear_speed <= gen3.MAX_LINEAR_SPEED:
-            raise DataError(f"max_linear_speed must be in (0, {gen3.MAX_LINEAR_SPEED}] m/s (Kinova's limit)")
-        if not 0 < self.max_angular_speed <= gen3.MAX_ANGULAR_SPEED:
-            raise DataError(f"max_angular_speed must be in (0, {gen3.MAX_ANGULAR_SPEED}] rad/s (Kinova's limit)")
+        if not 0 < self.max_linear <= gen3.MAX_LINEAR_SPEED:
+            raise DataError(f"max_linear must be in (0, {gen3.MAX_LINEAR_SPEED}] m/s (Kinova's limit)")
+        if not 0 < self.max_angular <= gen3.MAX_ANGULAR_SPEED:
+            raise DataError(f"max_angular must be in (0, {gen3.MAX_ANGULAR_SPEED}] rad/s (Kinova's limit)")
         if not 0 < self.velocity_scale <= 1:
             raise DataError("velocity_scale must be in (0, 1]")
         for name in ("max_joint_acceleration", "damping", "manipulability_threshold"):
@@ -188,7 +188,7 @@ class ResolvedRateController:
         c = self.config
         q = np.asarray(q, dtype=np.float64)
         commanded = np.asarray(twist, dtype=np.float64).reshape(6).copy()
-        executed, lin_c, ang_c, bad = clip_twist(commanded, c.max_linear_speed, c.max_angular_speed)
+        executed, lin_c, ang_c, bad = clip_twist(commanded, c.max_linear, c.max_angular)
         J, _ = gen3.jacobian(q, self.tool)
         w = gen3.manipulability(J)
         qd, lam, clamped = self._solve(J, executed, q)
@@ -206,8 +206,8 @@ class ResolvedRateController:
         pos_lim = clamped or bool(np.any(np.abs(clamped_qd - qd) > 1e-12))
         qd = clamped_qd
         achieved = J @ qd
-        over = max(np.linalg.norm(achieved[:3]) / c.max_linear_speed,
-                   np.linalg.norm(achieved[3:]) / c.max_angular_speed)
+        over = max(np.linalg.norm(achieved[:3]) / c.max_linear,
+                   np.linalg.norm(achieved[3:]) / c.max_angular)
         if over > 1.0:  # a clamped joint dragged the tool: never exceed the Cartesian limits
             qd = qd / over
             achieved = achieved / over

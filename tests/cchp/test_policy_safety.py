@@ -28,8 +28,8 @@ def cchp_policy():
 
 
 def _within(tw, cfg):
-    return (tw.shape == (6,) and np.all(np.isfinite(tw)) and np.linalg.norm(tw[:3]) <= cfg.max_lin
-            and np.linalg.norm(tw[3:]) <= cfg.max_ang)
+    return (tw.shape == (6,) and np.all(np.isfinite(tw)) and np.linalg.norm(tw[:3]) <= cfg.max_linear
+            and np.linalg.norm(tw[3:]) <= cfg.max_angular)
 
 
 frames = arrays(np.float64, (21, 3), elements=st.one_of(
@@ -55,8 +55,8 @@ def test_huge_gain_is_clamped_and_accel_limited(gains, amp):
     for i, g in enumerate(gains):
         tw = pol.step(base + amp * np.sin(g) * (i + 1))
         assert _within(tw, cfg)
-        assert np.linalg.norm(tw[:3] - prev[:3]) <= cfg.max_lin_acc / cfg.rate_hz + 1e-9
-        assert np.linalg.norm(tw[3:] - prev[3:]) <= cfg.max_ang_acc / cfg.rate_hz + 1e-9
+        assert np.linalg.norm(tw[:3] - prev[:3]) <= cfg.max_linear_acc / cfg.rate_hz + 1e-9
+        assert np.linalg.norm(tw[3:] - prev[3:]) <= cfg.max_angular_acc / cfg.rate_hz + 1e-9
         prev = tw
 
 
@@ -95,14 +95,14 @@ def test_stale_timestamps_restart_from_rest():
         pol.step(_hand() + 0.01 * i, t_s=i / 30)
     assert np.all(pol.step(_hand(), t_s=4 / 30) == 0)  # time went backwards: malformed
     tw = pol.step(_hand() + 0.05, t_s=10.0)  # a long gap: a new interaction from rest
-    assert np.linalg.norm(tw[:3]) <= pol.config.max_lin_acc / pol.config.rate_hz + 1e-9
+    assert np.linalg.norm(tw[:3]) <= pol.config.max_linear_acc / pol.config.rate_hz + 1e-9
 
 
 def test_limits_above_kinova_are_refused():
     with pytest.raises(SafetyError, match="Kinova"):
-        SafetyConfig(max_lin=0.6)
+        SafetyConfig(max_linear=0.6)
     with pytest.raises(SafetyError):
-        SafetyConfig(max_ang=2.0)
+        SafetyConfig(max_angular=2.0)
 
 
 def test_filter_nan_raw_is_stop():
@@ -130,10 +130,10 @@ def _reference_filter(raws, dts, cfg):
         if not np.all(np.isfinite(raw)):
             last = np.zeros(6)
         else:
-            v, w = clamp(raw[:3], cfg.max_lin), clamp(raw[3:], cfg.max_ang)
-            out = np.concatenate([last[:3] + clamp(v - last[:3], cfg.max_lin_acc * dt),
-                                  last[3:] + clamp(w - last[3:], cfg.max_ang_acc * dt)])
-            last = np.concatenate([clamp(out[:3], cfg.max_lin), clamp(out[3:], cfg.max_ang)])
+            v, w = clamp(raw[:3], cfg.max_linear), clamp(raw[3:], cfg.max_angular)
+            out = np.concatenate([last[:3] + clamp(v - last[:3], cfg.max_linear_acc * dt),
+                                  last[3:] + clamp(w - last[3:], cfg.max_angular_acc * dt)])
+            last = np.concatenate([clamp(out[:3], cfg.max_linear), clamp(out[3:], cfg.max_angular)])
         outs.append(last)
     return np.array(outs)
 

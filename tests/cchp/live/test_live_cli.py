@@ -62,7 +62,7 @@ def test_a_context_model_runs_to_the_end_of_the_files_with_json_events(scene, co
     # validated afterwards with what the command recorded: its checkpoint, its context, its limits
     assert main(["validate", str(out), "--no-mcap", "-o", str(tmp_path / "v"), "--json"]) == 0
     doc = json.loads(capsys.readouterr().out)
-    assert doc["ok"] and doc["model"] == "cchp" and doc["replay"]["max_linear_speed"] == 0.05
+    assert doc["ok"] and doc["model"] == "cchp" and doc["replay"]["max_linear"] == 0.05
     assert doc["policy"]["reproduced"] and doc["policy"]["steps_compared"] == s["pairs"]
     assert doc["arm"]["recorded_arm"]["agrees"] and doc["sent"]["speed_over_limit_steps"] == 0
 

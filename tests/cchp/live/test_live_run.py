@@ -78,7 +78,7 @@ def test_a_udp_run_sends_one_datagram_per_pair_and_a_stop_at_the_end(make_rig, m
 
     from cchp.policy.safety import SafetyConfig
 
-    policy = OnlinePolicy(load_model(mc_checkpoint), safety=SafetyConfig(max_lin=0.05))
+    policy = OnlinePolicy(load_model(mc_checkpoint), safety=SafetyConfig(max_linear=0.05))
     with TwistReceiver(command) as rx, UdpRobot("127.0.0.1", rx.port, max_age_s=0.2) as robot:
         s = run_live(tmp_path / "udp.mcap", make_rig(), policy, robot, LiveConfig(**CALM), keep_steps=True)
         for _ in range(50):

@@ -95,7 +95,7 @@ def test_a_tighter_controller_or_a_different_start_changes_the_replay_not_the_ve
         sim_session, tmp_path, capsys):
     out, _ = sim_session
     code, doc, _ = _validate(capsys, out, "--max-linear", "0.01", "--no-policy", "--no-mcap", "-o", tmp_path / "v")
-    assert code == 0 and doc["replay"]["max_linear_speed"] == 0.01
+    assert code == 0 and doc["replay"]["max_linear"] == 0.01
     assert doc["arm"]["limit_hits"]["linear_clipped"] > 0 and not doc["arm"]["recorded_arm"]["agrees"]
     assert doc["policy"] == {"checked": False, "why": "not asked (--no-policy)"}
     code, doc, _ = _validate(capsys, out, "--start", "0.55", "0.05", "0.4", "--no-policy", "--no-mcap",
@@ -151,3 +151,14 @@ def test_what_is_not_a_whole_live_recording_gets_one_line_and_exit_1(sim_session
     _one_line(capsys, [tmp_path / "ok.mcap", "--checkpoint", tmp_path / "none.pt", "-o", tmp_path / "o7"], 1,
               ["--no-policy"])
     _one_line(capsys, [tmp_path, "-o", tmp_path / "o8"], 2, ["--split is required"])
+
+
+def test_a_recording_from_before_the_release_cut_keeps_its_limits():
+    import json
+
+    from cchp.live.validate import session_safety
+
+    old = {"max_lin": 0.2, "max_ang": 0.5, "max_lin_acc": 0.9, "max_ang_acc": 3.0, "hand_timeout_s": 0.25,
+           "max_abs_coord_m": 5.0, "rate_hz": 30.0}
+    s = session_safety({"safety": json.dumps(old)})
+    assert (s.max_linear, s.max_angular, s.max_linear_acc, s.max_angular_acc) == (0.2, 0.5, 0.9, 3.0)

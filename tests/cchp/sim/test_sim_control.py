@@ -30,7 +30,7 @@ def test_twist_beyond_kinova_limits_is_clipped_and_reported():
 
 
 def test_controller_never_executes_an_over_limit_twist():
-    cfg = ControllerConfig(max_linear_speed=0.25, max_angular_speed=1.0)
+    cfg = ControllerConfig(max_linear=0.25, max_angular=1.0)
     ctl = ResolvedRateController(cfg, tool=BoxSpec().tool())
     q, reports = _run(ctl, gen3.HOME.copy(), np.array([1.0, 0, 0, 0, 0, 5.0]), 10)
     for r in reports:
@@ -122,7 +122,7 @@ def test_ik_unreachable_raises():
         solve_ik(T, iterations=100)
 
 
-@pytest.mark.parametrize("kw", [{"max_linear_speed": 0.6}, {"max_angular_speed": 2.0}, {"dt": 0.0},
+@pytest.mark.parametrize("kw", [{"max_linear": 0.6}, {"max_angular": 2.0}, {"dt": 0.0},
                                 {"velocity_scale": 1.5}, {"posture": (0.0,) * 6}])
 def test_config_rejects_bad_values(kw):
     with pytest.raises(DataError):

@@ -67,7 +67,7 @@ def test_over_limit_predictions_are_clipped_and_counted(tiny_dataset):
     ds = ClipDataset(tiny_dataset)
     clips, split = split_clips(ds, "s0", "test_in_sample", limit=1)
     model = WristVelocityModel(gain=30.0, rot_gain=60.0)  # far beyond 0.5 m/s and 1.74 rad/s at the peak
-    cfg = ValidateConfig(ReplayConfig(controller=ControllerConfig(max_linear_speed=0.25)))
+    cfg = ValidateConfig(ReplayConfig(controller=ControllerConfig(max_linear=0.25)))
     res = validate_clips(model, clips, context_picker(ds, split, model), cfg, RATE, None)
     rep, r = res.replays[0], res.clips[0]
     assert r["limit_hits"]["linear_clipped"] > 0 and r["limit_hits"]["angular_clipped"] > 0
