@@ -182,6 +182,7 @@ def test_a_frame_without_its_image_is_a_counted_gap_and_a_failed_run_leaves_no_f
     def boom(*a, **k):
         raise KeyboardInterrupt
 
+    monkeypatch.setattr(od, "_detect_images", lambda *a, **k: None)  # fast: the failure comes when writing
     monkeypatch.setattr(od, "_write", boom)
     with pytest.raises(KeyboardInterrupt):
         detect_recording(src, tmp_path / "b.mcap", "mediapipe", hand="left", workers=False)
