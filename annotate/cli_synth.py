@@ -20,6 +20,7 @@ def _synth(args: argparse.Namespace) -> int:
 
     if args.processes is not None and args.processes < 1:
         raise UsageError("--processes must be at least 1")
+    _check_sizes(args)
     res = generate(args.out, n_users=args.users, clips_per_user=args.clips_per_user, seed=args.seed,
                    families=parse_families(args.families),
                    keep_truth=args.clips_out is not None, processes=args.processes,
@@ -37,6 +38,20 @@ def _synth(args: argparse.Namespace) -> int:
 
     emit({**res.to_dict(), "dataset": None if dataset is None else str(dataset)}, args.json, text)
     return 0
+
+
+def _check_sizes(args: argparse.Namespace) -> None:
+    """The generator's refusal of --users, --clips-per-user or --seed, worded as the flag (exit 2)."""
+    from cchp.core.errors import DataError, UsageError
+    from collect import GeneratorConfig
+
+    given = {"--users": {"n_users": args.users}, "--clips-per-user": {"clips_per_user": args.clips_per_user},
+             "--seed": {"seed": args.seed}}
+    for flag, field in given.items():
+        try:
+            GeneratorConfig(**field)
+        except DataError as e:
+            raise UsageError(f"{flag}: {e}") from None
 
 
 def parse_families(text: str | None) -> tuple[str, ...] | None:

@@ -12,7 +12,7 @@ from __future__ import annotations
 from pathlib import Path
 
 from annotate.dataset import Clip, write_dataset
-from cchp.core.errors import UsageError
+from cchp.core.errors import DataError
 from collect.synth import GENERATOR_VERSION, GenerateResult
 
 __all__ = ["write_truth_dataset"]
@@ -21,7 +21,7 @@ __all__ = ["write_truth_dataset"]
 def write_truth_dataset(result: GenerateResult, out: str | Path) -> Path:
     """Write ``result.truth`` as a clip data set at ``out``; returns its folder."""
     if not result.truth:
-        raise UsageError("the generator kept no truth clips: run it with keep_truth=True")
+        raise DataError("the generator kept no truth clips: run it with keep_truth=True")
     clips = [Clip(id=c.id, user=c.user, label=c.label, type=c.type, x=c.x, conf=c.conf, y=c.y, t=c.t,
                   source=dict(c.source), extra=dict(c.extra)) for c in result.truth]
     facts = {u["user"]: {k: v for k, v in u.items() if k != "user"} for u in result.users}

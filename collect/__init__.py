@@ -19,8 +19,8 @@ What other stages may use (everything else in ``collect`` is private to it):
   :func:`foxglove_from_args`, :func:`foxglove_server`, :class:`FoxgloveTap` (a ``tap`` for the writer);
 - geometry: :func:`triangulate` ((C, N, 2) pixels -> (N, 3) metres, world frame); the hand skeleton
   :data:`BONES`; :func:`frame_view` (points a viser page's camera at what it shows);
-- the synthetic benchmark (:mod:`collect.synth`): :func:`generate`, :class:`GenerateResult`,
-  :data:`GENERATOR_VERSION`, :func:`default_rig`, :class:`SensingSpec`, :func:`sense_hand`,
+- the synthetic benchmark (:mod:`collect.synth`): :func:`generate` (its sizes :class:`GeneratorConfig`),
+  :class:`GenerateResult`, :data:`GENERATOR_VERSION`, :func:`default_rig`, :class:`SensingSpec`, :func:`sense_hand`,
   :class:`SimulatedUser`, :func:`sample_users`, the style families :data:`FAMILIES` (the default cycle),
   :data:`CONTEXT_FAMILIES` (maps only a user's own clips reveal) and :data:`ALL_FAMILIES`.
 """
@@ -35,7 +35,7 @@ _PUBLIC = {
     "CueSpec": "collect.protocol", "Motion": "collect.protocol", "Protocol": "collect.protocol",
     "all_type1": "collect.protocol", "all_type2": "collect.protocol", "default_protocol": "collect.protocol",
     "GENERATOR_VERSION": "collect.synth.generate", "GenerateResult": "collect.synth.generate",
-    "generate": "collect.synth.generate", "default_rig": "collect.synth.rig", "SensingSpec": "collect.synth.sensing",
+    "GeneratorConfig": "collect.synth.generate", "generate": "collect.synth.generate", "default_rig": "collect.synth.rig", "SensingSpec": "collect.synth.sensing",
     "sense_hand": "collect.synth.sensing", "SimulatedUser": "collect.synth.users", "sample_users": "collect.synth.users",
     "FAMILIES": "collect.synth.styles", "CONTEXT_FAMILIES": "collect.synth.styles", "ALL_FAMILIES": "collect.synth.styles",
     "Message": "collect.recording", "Recording": "collect.recording", "RecordingError": "collect.recording",

@@ -31,7 +31,7 @@ import contextlib
 import threading
 from collections.abc import Iterator
 
-from cchp.core.errors import DataError, UsageError
+from cchp.core.errors import DataError
 
 DEFAULT_HOST = "127.0.0.1"
 DEFAULT_PORT = 8765
@@ -136,14 +136,14 @@ def foxglove_server(host: str = DEFAULT_HOST, port: int = DEFAULT_PORT, name: st
                     ) -> Iterator[FoxgloveTap]:
     """Run Foxglove's WebSocket server on ``host:port`` (0: any free port) and yield its tap.
 
-    A port in use (or another start failure) raises :class:`DataError` with one line, before anything is
-    recorded. The server stops, and its channels close, when the block ends. ``tap.url`` is the address to
-    open in the Foxglove app.
+    A port outside 0..65535, one in use (or another start failure) raises :class:`DataError` with one line,
+    before anything is recorded. The server stops, and its channels close, when the block ends. ``tap.url``
+    is the address to open in the Foxglove app.
     """
     import foxglove
 
     if not 0 <= int(port) < 65536:
-        raise UsageError(f"--foxglove-port must be 0..65535, got {port}")
+        raise DataError(f"a Foxglove server port is 0..65535, got {port}")
     context = foxglove.Context()
     tap = FoxgloveTap(context)
     try:
@@ -166,8 +166,19 @@ def add_foxglove_options(p: argparse.ArgumentParser) -> None:
                    help=f"serve the recorded topics live to the Foxglove app (ws://{DEFAULT_HOST}:{DEFAULT_PORT})")
     p.add_argument("--foxglove-host", default=DEFAULT_HOST,
                    help=f"Foxglove server address (default {DEFAULT_HOST}; 0.0.0.0 for other machines)")
-    p.add_argument("--foxglove-port", type=int, default=DEFAULT_PORT,
+    p.add_argument("--foxglove-port", type=_port, default=DEFAULT_PORT,
                    help=f"Foxglove server port (default {DEFAULT_PORT}; 0: any free port)")
+
+
+def _port(text: str) -> int:
+    """``--foxglove-port``: a TCP port, 0..65535 (argparse names the option when it is not)."""
+    try:
+        port = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"takes a port number, got {text!r}") from None
+    if not 0 <= port < 65536:
+        raise argparse.ArgumentTypeError(f"must be 0..65535, got {port}")
+    return port
 
 
 @contextlib.contextmanager

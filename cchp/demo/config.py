@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from dataclasses import asdict, dataclass
 
-from cchp.core.errors import UsageError
+from cchp.core.errors import DataError
 
 
 @dataclass(frozen=True)
@@ -46,10 +46,10 @@ class DemoConfig:
 
     def __post_init__(self) -> None:
         if self.users < self.in_sample + self.out_sample + self.inconsistent:
-            raise UsageError(f"the demo needs users >= in_sample + out_sample + inconsistent "
-                             f"({self.in_sample}+{self.out_sample}+{self.inconsistent})")
+            raise DataError(f"the demo needs users >= in_sample + out_sample + inconsistent "
+                            f"({self.in_sample}+{self.out_sample}+{self.inconsistent})")
         if min(self.users, self.clips_per_user, self.train_steps, self.in_sample, self.out_sample) < 1:
-            raise UsageError("demo sizes must be positive")
+            raise DataError("demo sizes must be positive")
 
     def to_dict(self) -> dict:
         return asdict(self)

@@ -20,7 +20,7 @@ import typing
 from dataclasses import dataclass
 from typing import Any
 
-from cchp.core.errors import UsageError
+from cchp.core.errors import DataError
 
 _NO_DEFAULT = dataclasses.MISSING
 
@@ -88,7 +88,7 @@ _TRUE, _FALSE = ("true", "1", "yes", "on"), ("false", "0", "no", "off")
 
 
 def coerce(tp: Any, value: Any, key: str) -> Any:
-    """``value`` (from JSON or :func:`parse_text`) as the field type ``tp``; UsageError naming ``key`` otherwise.
+    """``value`` (from JSON or :func:`parse_text`) as the field type ``tp``; DataError naming ``key`` otherwise.
 
     ``null`` / ``none`` for optional fields; ``0`` / ``1`` / ``true`` / ``false`` for booleans;
     a list (or comma-separated text) for tuples; an integer where a float is asked.
@@ -100,7 +100,7 @@ def coerce(tp: Any, value: Any, key: str) -> Any:
     if typing.get_origin(tp) is tuple:
         items = value.split(",") if isinstance(value, str) else value
         if not isinstance(items, (list, tuple)):
-            raise UsageError(f"{key} takes a list ({type_name(tp)}), got {value!r}")
+            raise DataError(f"{key} takes a list ({type_name(tp)}), got {value!r}")
         inner = typing.get_args(tp)[0]
         return tuple(coerce(inner, parse_text(v.strip()) if isinstance(v, str) else v, key) for v in items)
     if tp is bool:
@@ -125,8 +125,8 @@ def coerce(tp: Any, value: Any, key: str) -> Any:
         if isinstance(value, dict):
             return dict(value)
     else:
-        raise UsageError(f"{key} cannot be set from text (type {type_name(tp)})")
-    raise UsageError(f"{key} takes {type_name(tp)}, got {value!r}")
+        raise DataError(f"{key} cannot be set from text (type {type_name(tp)})")
+    raise DataError(f"{key} takes {type_name(tp)}, got {value!r}")
 
 
 def plain(value: Any) -> Any:
@@ -149,7 +149,7 @@ def from_plain(cls: type, d: dict, what: str, *, missing_ok: bool = False) -> An
     unknown = sorted(set(d) - set(decl))
     missing = sorted(set(decl) - set(d))
     if unknown:
-        raise UsageError(f"{what}: unknown field(s) {', '.join(unknown)} (known: {', '.join(decl)})")
+        raise DataError(f"{what}: unknown field(s) {', '.join(unknown)} (known: {', '.join(decl)})")
     if missing and not missing_ok:
-        raise UsageError(f"{what}: missing field(s) {', '.join(missing)}")
+        raise DataError(f"{what}: missing field(s) {', '.join(missing)}")
     return cls(**{k: coerce(decl[k].type, v, f"{what}.{k}") for k, v in d.items()})

@@ -44,7 +44,7 @@ def _parse_as(s: Setting):
     def parse(text: str):
         try:
             return coerce(s.type, parse_text(text), s.flag)
-        except UsageError as e:
+        except DataError as e:
             raise argparse.ArgumentTypeError(str(e)) from None
 
     parse.__name__ = s.name
@@ -118,7 +118,11 @@ def _train(args: argparse.Namespace) -> int:
     if Path(args.out).exists() and not args.resume:
         raise DataError(f"{args.out} exists (a checkpoint of another run?); pass --resume to continue the run "
                         "saved there, or -o a new path: a checkpoint is never replaced silently")
-    cfg, row, recipe = resolve_config(args.model, args.recipe, args.config, given_settings(args), args.set)
+    try:
+        cfg, row, recipe = resolve_config(args.model, args.recipe, args.config, given_settings(args), args.set)
+    except DataError as e:  # the --recipe, --config file, flags or --set refused: a usage error
+        hint = " (cchp train --list-settings)" if "no such setting" in str(e) or "has no setting" in str(e) else ""
+        raise UsageError(f"{e}{hint}") from None
     data = load_split_data(args.dataset, args.split)
     res = train(data, cfg, args.out, resume=args.resume, row=row, recipe=recipe)
     summary = {"checkpoint": str(args.out), "model": cfg.model, "row": row, "recipe": recipe, "steps": res.steps,

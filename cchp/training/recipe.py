@@ -27,7 +27,7 @@ from dataclasses import dataclass
 from importlib import resources
 from pathlib import Path
 
-from cchp.core.errors import UsageError
+from cchp.core.errors import DataError
 from cchp.model.registry import REGISTRY, model_spec, row_for
 from cchp.model.settings import Setting, parse_text, plain, settings_of, type_name
 from cchp.training.config import SamplerConfig, TrainConfig, train_fields
@@ -56,7 +56,7 @@ def _recipe_dir():
 
 
 def load_recipe(name: str, _seen: tuple[str, ...] = ()) -> Recipe:
-    """A packaged recipe by name, or a recipe file by path (UsageError naming the known recipes otherwise)."""
+    """A packaged recipe by name, or a recipe file by path (DataError naming the known recipes otherwise)."""
     packaged = _recipe_dir() / f"{name}.json"
     if packaged.is_file():
         text, where = packaged.read_text(), name
@@ -64,15 +64,15 @@ def load_recipe(name: str, _seen: tuple[str, ...] = ()) -> Recipe:
         try:
             text, where = Path(name).read_text(), name
         except OSError as e:
-            raise UsageError(f"cannot read recipe {name}: {e.strerror or e}") from e
+            raise DataError(f"cannot read recipe {name}: {e.strerror or e}") from e
     else:
-        raise UsageError(f"no recipe {name!r} (packaged: {', '.join(recipe_names())}; or a .json file)")
+        raise DataError(f"no recipe {name!r} (packaged: {', '.join(recipe_names())}; or a .json file)")
     if where in _seen:
-        raise UsageError(f"recipe {where} extends itself ({' -> '.join(_seen + (where,))})")
+        raise DataError(f"recipe {where} extends itself ({' -> '.join(_seen + (where,))})")
     doc = _json(text, f"recipe {where}")
     extra = sorted(set(doc) - {"description", "models", "extends", *SECTIONS})
     if extra:
-        raise UsageError(f"recipe {where}: unknown key(s) {', '.join(extra)}")
+        raise DataError(f"recipe {where}: unknown key(s) {', '.join(extra)}")
     settings = sections(doc, f"recipe {where}")
     if doc.get("extends"):
         settings = merge(load_recipe(str(doc["extends"]), _seen + (where,)).settings, settings)
@@ -86,9 +86,9 @@ def _json(text: str, what: str) -> dict:
     try:
         doc = json.loads(text)
     except ValueError as e:
-        raise UsageError(f"{what} is not JSON: {e}") from e
+        raise DataError(f"{what} is not JSON: {e}") from e
     if not isinstance(doc, dict):
-        raise UsageError(f"{what} must be a JSON object")
+        raise DataError(f"{what} must be a JSON object")
     return doc
 
 
@@ -98,7 +98,7 @@ def sections(doc: dict, what: str) -> dict:
     for s in SECTIONS:
         part = doc.get(s) or {}
         if not isinstance(part, dict):
-            raise UsageError(f"{what}: section {s} must be an object")
+            raise DataError(f"{what}: section {s} must be an object")
         out[s] = dict(part)
     return out
 
@@ -116,32 +116,33 @@ def declared(arch: str) -> dict[str, dict[str, Setting]]:
 
 
 def resolve_key(key: str, arch: str) -> tuple[str, str]:
-    """``section.field`` or a bare field name -> (section, field) for a run of ``arch`` (UsageError if none or
+    """``section.field`` or a bare field name -> (section, field) for a run of ``arch`` (DataError if none or
     ambiguous)."""
     decl = declared(arch)
     if "." in key:
         section, name = key.split(".", 1)
         if section not in SECTIONS:
-            raise UsageError(f"--set {key}: no section {section!r} (sections: {', '.join(SECTIONS)})")
+            raise DataError(f"setting {key}: no section {section!r} (sections: {', '.join(SECTIONS)})")
         if name == "name" and section == "model":
-            raise UsageError("--set model.name: the model is chosen with --model")
+            raise DataError("model.name is not a setting: it is the model the run trains")
         if name not in decl[section]:
-            raise UsageError(f"--set {key}: {section} has no setting {name!r} (cchp train --list-settings)")
+            raise DataError(f"setting {key}: {section} has no setting {name!r}")
         return section, name
     found = [s for s in SECTIONS if key in decl[s]]
     if len(found) != 1:
-        where = f"it is in {' and '.join(found)}: write section.{key}" if found else "cchp train --list-settings"
-        raise UsageError(f"--set {key}: {'ambiguous' if found else 'no such setting'} ({where})")
+        if found:
+            raise DataError(f"setting {key}: ambiguous (it is in {' and '.join(found)}: write section.{key})")
+        raise DataError(f"setting {key}: no such setting")
     return found[0], key
 
 
 def parse_assignments(items: list[str], arch: str) -> dict:
-    """``--set key=value`` items -> settings (values as :func:`cchp.model.settings.parse_text` reads them)."""
+    """``key=value`` items -> settings (values as :func:`cchp.model.settings.parse_text` reads them)."""
     out = {s: {} for s in SECTIONS}
     for item in items:
         key, sep, value = item.partition("=")
         if not sep or not key:
-            raise UsageError(f"--set takes KEY=VALUE, got {item!r}")
+            raise DataError(f"a setting is KEY=VALUE, got {item!r}")
         section, name = resolve_key(key.strip(), arch)
         out[section][name] = parse_text(value.strip())
     return out
@@ -152,12 +153,12 @@ def read_config_file(path: str) -> dict:
     try:
         text = Path(path).read_text()
     except OSError as e:
-        raise UsageError(f"cannot read --config {path}: {e.strerror or e}") from e
-    doc = _json(text, f"--config {path}")
+        raise DataError(f"cannot read settings file {path}: {e.strerror or e}") from e
+    doc = _json(text, f"settings file {path}")
     extra = sorted(set(doc) - {"description", *SECTIONS})
     if extra:
-        raise UsageError(f"--config {path}: unknown key(s) {', '.join(extra)} (sections: {', '.join(SECTIONS)})")
-    return sections(doc, f"--config {path}")
+        raise DataError(f"settings file {path}: unknown key(s) {', '.join(extra)} (sections: {', '.join(SECTIONS)})")
+    return sections(doc, f"settings file {path}")
 
 
 def resolve_config(model: str | None = None, recipe: str | None = None, config_file: str | None = None,
@@ -172,12 +173,13 @@ def resolve_config(model: str | None = None, recipe: str | None = None, config_f
     name = model or named or settings_of(TrainConfig)["model"].default
     spec = model_spec(name)
     if named is not None and model_spec(named).arch != spec.arch:
-        raise UsageError(f"--config {config_file} is a {named} config; --model says {name}")
+        raise DataError(f"settings file {config_file} is a {named} config, not one of {name}")
     if recipe and spec.recipe != "default" and recipe != spec.recipe:
-        raise UsageError(f"--model {name} trains recipe {spec.recipe}; give --model {spec.arch} --recipe {recipe}")
+        raise DataError(f"model {name} trains recipe {spec.recipe}, not {recipe}: train model {spec.arch} with recipe "
+                        f"{recipe}")
     r = load_recipe(recipe or spec.recipe)
     if r.models and spec.arch not in r.models:
-        raise UsageError(f"recipe {r.name} applies to --model {' | '.join(r.models)}, not {spec.arch}")
+        raise DataError(f"recipe {r.name} applies to model {' | '.join(r.models)}, not {spec.arch}")
     settings = merge(merge(merge(r.settings, file_settings), flags or {}), parse_assignments(list(assignments),
                                                                                             spec.arch))
     settings["model"]["name"] = spec.arch

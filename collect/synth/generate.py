@@ -19,7 +19,7 @@ from pathlib import Path
 
 import numpy as np
 
-from cchp.core.errors import DataError, UsageError
+from cchp.core.errors import DataError
 from collect.protocol import Protocol, default_protocol
 from collect.synth.handler import sample_handler
 from collect.synth.rig import default_rig
@@ -47,11 +47,12 @@ class GeneratorConfig:
 
     def __post_init__(self) -> None:
         if not 1 <= self.n_users <= 999:
-            raise UsageError("--users must be between 1 and 999")
+            raise DataError(f"the generator makes 1 to 999 users, got {self.n_users}")
         if not 1 <= self.clips_per_user <= 72:
-            raise UsageError("--clips-per-user must be between 1 and 72 (the default protocol has 72 cues)")
+            raise DataError(f"the generator makes 1 to 72 clips per user (the default protocol has 72 cues), "
+                            f"got {self.clips_per_user}")
         if self.seed < 0:
-            raise UsageError("--seed must be >= 0")
+            raise DataError(f"the generator's seed must be >= 0, got {self.seed}")
 
     def protocol(self) -> Protocol:
         p = default_protocol(seed=self.seed)

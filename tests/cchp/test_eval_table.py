@@ -148,7 +148,7 @@ def test_cli_errors_are_one_line(ds, tmp_path, capsys):
     assert main(["train", str(ds), "--split", "toy", "--model", "gpt", "-o", str(tmp_path / "m.pt")]) == 2
     assert main(["train", str(ds), "--split", "toy", "--model", "lstm", "--recipe", "tf0.5",
                  "-o", str(tmp_path / "m.pt")]) == 2
-    assert "applies to --model cchp" in capsys.readouterr().err
+    assert "applies to model cchp" in capsys.readouterr().err
     assert main(["train", str(ds), "--split", "toy", "--model", "cchp_tf0.5", "--recipe", "pm0.1",
                  "-o", str(tmp_path / "m.pt")]) == 2
     assert main(["train", str(ds), "--split", "toy", "--set", "no_such=1", "-o", str(tmp_path / "m.pt")]) == 2

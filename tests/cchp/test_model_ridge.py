@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 import torch
 
-from cchp.core.errors import DataError, UsageError
+from cchp.core.errors import DataError
 from cchp.features.clips import Normaliser, make_batch
 from cchp.data.split import load_split_data
 from cchp.model import CCHPConfig, CCHPNet, context_batch, step
@@ -148,9 +148,9 @@ def test_configs_round_trip_strictly_and_bad_ridge_sizes_are_refused():
     assert CCHPConfig.from_dict(CCHPConfig().to_dict()) == CCHPConfig()
     assert CCHPConfig.from_dict(CCHPConfig(f_hand=(8, 4), ridge_dim=None).to_dict()).f_hand == (8, 4)
     # a field missing (a checkpoint written before it existed) is the migration's to fill, not a silent default
-    with pytest.raises(UsageError, match="missing field.*ridge_ref_steps"):
+    with pytest.raises(DataError, match="missing field.*ridge_ref_steps"):
         CCHPConfig.from_dict({k: v for k, v in CCHPConfig().to_dict().items() if k != "ridge_ref_steps"})
-    with pytest.raises(UsageError, match="unknown field"):
+    with pytest.raises(DataError, match="unknown field"):
         CCHPConfig.from_dict({**CCHPConfig().to_dict(), "depth": 3})
     for bad in (dict(ridge_dim=0), dict(ridge_in=0), dict(ridge_taps=0), dict(ridge_stride=0), dict(ridge_lambda=0.0)):
         with pytest.raises(DataError):

@@ -10,7 +10,7 @@ import pytest
 
 from cchp.cli import build_parser, main
 from cchp.model.contract import CONTEXT_CLIPS
-from cchp.core.errors import UsageError
+from cchp.core.errors import DataError, UsageError
 from cchp.evaluation.table import EvalConfig
 from cchp.model import ARCHITECTURES, REGISTRY, ROWS, model_spec, row_for, row_label, settings_of
 from cchp.training import (SamplerConfig, TrainConfig, load_recipe, parse_assignments, recipe_names, resolve_config,
@@ -56,9 +56,9 @@ def test_the_recipes_are_the_old_flags():
     paper = _flat(resolve_config("cchp", "paper")[0])
     assert paper == {**default, "p_tf_start": 0.9, "p_tf_hold_steps": 600, "p_tf_decay_steps": 600, "remap_p": 0.0, "match_self": False, "model.ridge_dim": None,
                      "model.ridge_prior": False, "model.ridge_residual": False, "model.ridge_ref_steps": None}
-    with pytest.raises(UsageError, match="applies to --model cchp"):
+    with pytest.raises(DataError, match="applies to model cchp"):
         resolve_config("ranp", "tf0.5")
-    with pytest.raises(UsageError, match="no recipe"):
+    with pytest.raises(DataError, match="no recipe"):
         resolve_config("cchp", "round4")
 
 
@@ -77,10 +77,10 @@ def test_layers_lie_in_order_recipe_config_flags_set(tmp_path):
     # a checkpoint's meta.train is a --config file: it gives back the run's config
     (tmp_path / "again.json").write_text(json.dumps(cfg.to_dict()))
     assert resolve_config(None, None, str(tmp_path / "again.json"))[0] == cfg
-    with pytest.raises(UsageError, match="is a cchp config"):
+    with pytest.raises(DataError, match="is a cchp config"):
         resolve_config("lstm", None, str(tmp_path / "c.json"))
     (tmp_path / "loop.json").write_text(json.dumps({"extends": str(tmp_path / "loop.json")}))
-    with pytest.raises(UsageError, match="extends itself"):
+    with pytest.raises(DataError, match="extends itself"):
         load_recipe(str(tmp_path / "loop.json"))
 
 
@@ -96,11 +96,11 @@ def test_set_reaches_every_field_and_reads_its_type():
                             "cchp")
     assert got == {"train": {"lr": 1e-3}, "sampler": {"remap_p": 0, "match_self": True},
                    "model": {"ridge_dim": None, "key_dim": 8}}
-    for bad, why in (("model.name=lstm", "--model"), ("nosuch.x=1", "no section"), ("ridge_dim", "KEY=VALUE"),
+    for bad, why in (("model.name=lstm", "not a setting"), ("nosuch.x=1", "no section"), ("ridge_dim", "KEY=VALUE"),
                      ("model.layers=3", "no setting")):
-        with pytest.raises(UsageError, match=why):
+        with pytest.raises(DataError, match=why):
             parse_assignments([bad], "cchp")
-    with pytest.raises(UsageError, match="takes int"):
+    with pytest.raises(DataError, match="takes int"):
         resolve_config("cchp", assignments=["max_steps=many"])
 
 
