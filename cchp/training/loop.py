@@ -25,6 +25,7 @@ from pathlib import Path
 
 import numpy as np
 import torch
+from threadpoolctl import threadpool_limits
 from torch import nn
 
 from cchp.checkpoint.file import model_from_doc, read, save
@@ -122,17 +123,18 @@ def train(data, config: TrainConfig, out: str | Path | None = None, resume: bool
         if out is not None:
             save(out, model, meta=meta, row=row)
         return TrainResult(model, [], math.nan, 0, time.monotonic() - t0, "fitted")
-    run = _start(spec, data, config, out, resume, meta)
-    bar = _bar(config.max_steps, run.state["step"], show_progress and run.rank == 0)
-    try:
-        stopped = _steps(run, config, out, row, bar, show_progress, t0)
-    except KeyboardInterrupt:
-        if out is not None and run.rank == 0:  # keep what was learnt: `--resume` continues from here
-            _save(out, run, finished=False, row=row)
-        raise
-    finally:
-        bar.close()
-    return _finish(run, out, row, stopped, t0)
+    with threadpool_limits(limits=1, user_api="blas"):  # numpy's small feature products: threads only cost
+        run = _start(spec, data, config, out, resume, meta)
+        bar = _bar(config.max_steps, run.state["step"], show_progress and run.rank == 0)
+        try:
+            stopped = _steps(run, config, out, row, bar, show_progress, t0)
+        except KeyboardInterrupt:
+            if out is not None and run.rank == 0:  # keep what was learnt: `--resume` continues from here
+                _save(out, run, finished=False, row=row)
+            raise
+        finally:
+            bar.close()
+        return _finish(run, out, row, stopped, t0)
 
 
 def _start(spec, data, config: TrainConfig, out, resume: bool, meta: dict) -> _Run:

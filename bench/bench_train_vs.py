@@ -1,0 +1,99 @@
+"""Seconds a step of ``cchp.training.train`` (the whole trainer: batches, steps, validation), this tree against
+another git revision, in alternating subprocesses at a given thread count.
+
+Unlike ``bench_step.py`` (one step as a loop of its own), this times what ``cchp train`` runs, so it sees
+what the trainer changes around the step (the process's BLAS threads, validation). Each run trains the
+default recipe's model for ``--steps`` steps (validation every ``--val-every``) from scratch, checks that
+both revisions give the same validation history, and prints each run's wall and process CPU seconds a
+step, their medians and ratios, with the load average.
+
+    .venv/bin/python bench/bench_train_vs.py DATASET --against 50b7cda [--split paper] [--threads 2] [--steps 40]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def worker(tree: str, dataset: str, split: str, threads: int, steps: int, val_every: int) -> None:
+    """Train ``steps`` steps with the package in ``tree``; print seconds a step and the validation history."""
+    sys.path.insert(0, tree)
+    import cchp
+    from cchp.data.split import load_split_data
+    from cchp.training import train
+    from cchp.training.recipe import resolve_config
+
+    if not Path(cchp.__file__).resolve().is_relative_to(Path(tree).resolve()):
+        raise SystemExit(f"imported {cchp.__file__}, not the tree {tree}")
+    given = {"train": {"max_steps": steps, "val_every": val_every, "threads": threads}, "sampler": {}, "model": {}}
+    cfg, row, recipe = resolve_config("cchp", None, None, given, [])
+    data = load_split_data(dataset, split)
+    t0, c0 = time.perf_counter(), time.process_time()
+    res = train(data, cfg, None, show_progress=False, row=row, recipe=recipe)
+    wall, cpu = time.perf_counter() - t0, time.process_time() - c0
+    history = [{k: v for k, v in h.items() if k != "seconds"} for h in res.history]
+    print(json.dumps({"s_per_step": wall / res.steps, "cpu_s_per_step": cpu / res.steps, "history": history}))
+
+
+def run_one(tree: str, args) -> dict:
+    cmd = [sys.executable, str(Path(__file__).resolve()), args.dataset, "--worker", tree, "--split", args.split,
+           "--threads", str(args.threads), "--steps", str(args.steps), "--val-every", str(args.val_every)]
+    done = subprocess.run(cmd, capture_output=True, text=True, env={**os.environ, "PYTHONPATH": tree}, cwd=tree)
+    if done.returncode != 0:
+        last = (done.stderr.strip().splitlines() or ["no output"])[-1]
+        raise SystemExit(f"bench_train_vs: the run of {tree} failed: {last}")
+    return json.loads(done.stdout.strip().splitlines()[-1])
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("dataset")
+    ap.add_argument("--split", default="paper")
+    ap.add_argument("--against", required=True, help="git revision to compare with")
+    ap.add_argument("--threads", type=int, default=2)
+    ap.add_argument("--steps", type=int, default=40)
+    ap.add_argument("--val-every", type=int, default=20)
+    ap.add_argument("--rounds", type=int, default=2, help="runs of each, alternating")
+    ap.add_argument("--worker", help=argparse.SUPPRESS)
+    args = ap.parse_args()
+    if args.worker:
+        return worker(args.worker, str(Path(args.dataset).resolve()), args.split, args.threads, args.steps,
+                      args.val_every)
+    args.dataset = str(Path(args.dataset).resolve())
+    tmp = Path(tempfile.mkdtemp()) / "against"
+    added = subprocess.run(["git", "-C", str(ROOT), "worktree", "add", "--detach", str(tmp), args.against],
+                           capture_output=True, text=True)
+    if added.returncode != 0:
+        raise SystemExit(f"bench_train_vs: cannot check out {args.against!r}: "
+                         f"{(added.stderr.strip().splitlines() or ['git failed'])[-1]}")
+    try:
+        runs: dict[str, list[dict]] = {args.against: [], "now": []}
+        print(f"{args.threads} threads, {args.steps} steps a run; load average {os.getloadavg()[0]:.1f}")
+        for r in range(args.rounds):
+            for name, tree in ((args.against, str(tmp)), ("now", str(ROOT))):
+                runs[name].append(run_one(tree, args))
+                last = runs[name][-1]
+                print(f"  round {r + 1} {name}: {last['s_per_step']:.3f} s a step (CPU {last['cpu_s_per_step']:.3f} s;"
+                      f" load average {os.getloadavg()[0]:.1f})", flush=True)
+        same = all(x["history"] == runs["now"][0]["history"] for v in runs.values() for x in v)
+        print(f"validation histories identical across runs and revisions: {same}")
+        for key, what in (("s_per_step", "wall"), ("cpu_s_per_step", "CPU")):
+            med = {k: statistics.median(x[key] for x in v) for k, v in runs.items()}
+            print(f"median {what}: {args.against} {med[args.against]:.3f} s, now {med['now']:.3f} s, "
+                  f"ratio {med[args.against] / med['now']:.2f}")
+    finally:
+        subprocess.run(["git", "-C", str(ROOT), "worktree", "remove", "--force", str(tmp)], capture_output=True)
+
+
+if __name__ == "__main__":
+    main()
