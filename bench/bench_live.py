@@ -3,7 +3,8 @@
 Renders the box moving before two 640x480 cameras (30 Hz video files), replays them as cameras
 (``realtime``: one reader thread each, frames no faster than 30 Hz), and runs ``cchp live``'s loop
 (:func:`cchp.live.run_live`) on them with a known moving hand (the synthetic detector projects it: the
-hand detector is excluded) and an untrained paper-sized CCHP with a six-clip context (or motion cloning),
+hand detector is excluded; ``--detector mediapipe`` puts a real hand in the videos and runs the built-in
+detector, a process per camera, in the loop) and an untrained paper-sized CCHP with a six-clip context (or motion cloning),
 once to the UDP link (a reference receiver in this process) and once to the simulated Gen3. The safety
 filter caps the speeds at 0.05 m/s and 0.2 rad/s (``CAPS``) so that the untrained model keeps the simulated
 box in reach on long runs (at the default 0.25 m/s a 20 s run can drive it out of the workspace, a
@@ -15,6 +16,7 @@ per robot the p50 / p99 / max of arrival -> sent, and its two parts: the recorde
 later frame, pairing, triangulation, the hand written; the box is fitted after the twist is sent) and the loop's (policy, safety filter, send).
 
     .venv/bin/python bench/bench_live.py [--seconds 6] [--model cchp|mc] [--robot udp sim]
+                                         [--detector synthetic|mediapipe|mediapipe:full [--max-hands 1|2]]
                                          [--load-procs N [--load-warmup S]]
 
 ``--load-procs N`` runs N busy-loop processes (pure Python, normal priority: what a training beside the
@@ -164,25 +166,43 @@ def policy(kind: str):
     return OnlinePolicy(CCHP(), ctx, safety)
 
 
-def run(robot_kind: str, scene, pol, out: Path, seconds: float):
+def render_with_hand(folder: Path, n: int):
+    """``--detector mediapipe``: the videos of bench_live_detect.py (the box and a real hand patch in view)."""
+    import sys
+
+    from collect.box import default_box
+
+    sys.path.insert(0, str(Path(__file__).parent))
+    from bench_live_detect import make_videos
+
+    calib, paths = make_videos(folder, n / RATE)
+    return calib, default_box(), paths, None
+
+
+def run(robot_kind: str, scene, pol, out: Path, seconds: float, detector: str = "synthetic", max_hands: int = 2):
     from cchp.live import LiveConfig, SimRobot, UdpRobot, run_live
     from cchp.robot.udp import TwistReceiver
     from collect.cameras import VideoFileSource
-    from collect.detectors import SyntheticDetector
+    from collect.detectors import DetectorPool, SyntheticDetector
 
     calib, box, paths, hand = scene
     start = time.time_ns()
+    det = (SyntheticDetector(calib, hand, noise_px=0.5) if detector == "synthetic"
+           else DetectorPool(detector, ["cam0", "cam1"], hand="left", num_hands=max_hands))
     rig = Rig(calib, box, tuple(VideoFileSource(p, f"cam{i}", start_ns=start, realtime=True)
-                                for i, p in enumerate(paths)), SyntheticDetector(calib, hand, noise_px=0.5))
+                                for i, p in enumerate(paths)), det)
     cfg = LiveConfig(stall_timeout_s=0.2, max_seconds=seconds)
     pol.reset()
     cpu0 = time.process_time()
-    if robot_kind == "udp":
-        with TwistReceiver(lambda twist, d: None) as rx, UdpRobot("127.0.0.1", rx.port, max_age_s=0.2) as robot:
-            s = run_live(out, rig, pol, robot, cfg, keep_steps=True)
-    else:
-        with SimRobot() as robot:
-            s = run_live(out, rig, pol, robot, cfg, keep_steps=True)
+    try:
+        if robot_kind == "udp":
+            with TwistReceiver(lambda twist, d: None) as rx, UdpRobot("127.0.0.1", rx.port, max_age_s=0.2) as robot:
+                s = run_live(out, rig, pol, robot, cfg, keep_steps=True)
+        else:
+            with SimRobot() as robot:
+                s = run_live(out, rig, pol, robot, cfg, keep_steps=True)
+    finally:
+        det.close()
     return s, time.process_time() - cpu0
 
 
@@ -216,6 +236,10 @@ def main() -> None:
                     help="run N busy-loop processes beside the measurement (default 0)")
     ap.add_argument("--load-warmup", type=float, default=30.0, metavar="S",
                     help="with --load-procs: seconds the load runs before the first measurement (default 30)")
+    ap.add_argument("--detector", choices=("synthetic", "mediapipe", "mediapipe:full"), default="synthetic",
+                    help="synthetic (default: the known hand projected, the detector excluded) or the built-in "
+                         "detector on a real hand in the video (a detector process per camera)")
+    ap.add_argument("--max-hands", type=int, choices=(1, 2), default=2, help="with --detector mediapipe")
     args = ap.parse_args()
     if not 1.0 <= args.seconds <= 60.0:
         ap.error("--seconds must be in [1, 60]")
@@ -224,9 +248,9 @@ def main() -> None:
     print(f"load average (1, 5, 15 min): {_loadavg()}", flush=True)
     with tempfile.TemporaryDirectory(prefix="bench-live-") as d:
         t0 = time.perf_counter()
-        scene = render(Path(d), int(args.seconds * RATE) + 15)
+        scene = (render if args.detector == "synthetic" else render_with_hand)(Path(d), int(args.seconds * RATE) + 15)
         pol = policy(args.model)
-        print(f"rendered {len(scene[3])} frames per camera (640x480) and built the {args.model} policy in "
+        print(f"rendered {int(args.seconds * RATE) + 15} frames per camera (640x480) and built the {args.model} policy in "
               f"{time.perf_counter() - t0:.1f} s", flush=True)
         with Load(args.load_procs) if args.load_procs else contextlib.nullcontext() as load:
             if load is not None:
@@ -235,7 +259,7 @@ def main() -> None:
             for k in args.robot:
                 cpu_load0, w0 = (load.cpu_s() if load else 0.0), time.monotonic()
                 with Runnable() as runnable:
-                    s, cpu = run(k, scene, pol, Path(d) / f"{k}.mcap", args.seconds)
+                    s, cpu = run(k, scene, pol, Path(d) / f"{k}.mcap", args.seconds, args.detector, args.max_hands)
                 report(k, s, cpu)
                 share = "" if load is None else (f", the load processes got {(load.cpu_s() - cpu_load0) / (time.monotonic() - w0) / args.load_procs:.0%} "
                                                  "of a core each")

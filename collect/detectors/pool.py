@@ -11,7 +11,9 @@ A camera's worker holds at most ``max_pending`` frames (the one it is on and the
 or a real-time replay (``block=False``) a frame that it cannot take in time is **dropped**: a worker that
 is full drops it, and when the slower worker needs more than 1.15 frame periods a frame, both cameras keep
 only every k-th pair, the same pairs, so that the pairs detected have both views (a hand is triangulated
-only from two). A dropped frame's keypoints are missing (a gap) and it is counted (:meth:`pop_drops`: the recorder writes them as ``drop`` health
+only from two). A live frame whose keypoints are not back ``live_timeout_s`` (0.08 s) after it arrived is dropped
+too, so the pairing, and a live session's stall watchdog (0.1 s), never wait on a detector. A dropped
+frame's keypoints are missing (a gap) and it is counted (:meth:`pop_drops`: the recorder writes them as ``drop`` health
 events of source ``{cam}.detector``). The frame itself still goes to the pairing, so the two streams keep
 their sync and the box is still tracked in it. A file read as fast as possible submits with ``block=True``
 and loses nothing. :meth:`stats` gives each camera's detection rate (frames/s over the last 30 done) and
@@ -50,6 +52,10 @@ def _serve(spec: str, hand: str, cam: str, conn, num_hands: int = 2) -> None:
     except Exception as e:  # told to the parent in one line
         conn.send(("error", str(e), isinstance(e, UsageError)))
         return
+    try:  # the first frame builds the model and its CPU delegate (a few hundred ms): not on a live frame
+        det.detect(cam, -1, 0, np.zeros((480, 640, 3), np.uint8))
+    except Exception:  # noqa: BLE001  (a real frame will say what is wrong)
+        pass
     conn.send(("ready", det.name))
     try:
         while True:
@@ -82,19 +88,23 @@ class _Camera:
         self.last_taken: int | None = None
         self.period_ns = 0.0  # frame period (moving average of capture-time steps)
         self.busy_s = 0.0  # the worker's time a frame (moving average)
+        self.live: dict[int, float] = {}  # live frames in flight: index -> when submitted (monotonic s)
+        self.expired: set[int] = set()  # live frames given up on (their keypoints came too late)
 
 
 class DetectorPool(HandDetector):
     """One worker process per camera name in ``cams``, each running ``make_detector(spec, hand, num_hands)``."""
 
     def __init__(self, spec: str, cams, hand: str = "right", max_pending: int = 2, timeout_s: float = 2.0,
-                 start_timeout_s: float = 60.0, num_hands: int = 2, paired: bool = True) -> None:
+                 start_timeout_s: float = 60.0, num_hands: int = 2, paired: bool = True,
+                 live_timeout_s: float = 0.08) -> None:
         import multiprocessing as mp
 
         if max_pending < 1:
             raise DataError("max_pending must be >= 1")
         self.spec, self.hand, self.max_pending, self.timeout_s = spec, hand, int(max_pending), float(timeout_s)
         self.paired = bool(paired)  # drop the same pairs in both cameras (False: each camera on its own)
+        self.live_timeout_s = float(live_timeout_s)  # a live frame's keypoints, at most this long after arrival
         ctx = mp.get_context("spawn")
         self._cams = {c: _Camera() for c in cams}
         self._cond = threading.Condition()
@@ -156,10 +166,14 @@ class DetectorPool(HandDetector):
             with self._cond:
                 st.busy_s = busy if st.busy_s == 0 else 0.8 * st.busy_s + 0.2 * busy
                 st.pending.discard(index)
+                st.done_times.append(time.monotonic())
+                if index in st.expired:  # too late: the recorder went on without it
+                    st.expired.discard(index)
+                    self._cond.notify_all()
+                    continue
                 st.results[index] = (uv, conf, err)
                 while len(st.results) > 256:  # frames the recorder never asked for (dropped by its queue)
                     st.results.popitem(last=False)
-                st.done_times.append(time.monotonic())
                 self._cond.notify_all()
 
     def _take_live(self, cam: str, st: _Camera, t_ns: int) -> bool:
@@ -215,6 +229,8 @@ class DetectorPool(HandDetector):
             if self._closed:
                 raise DetectorError(f"the detector process of {cam} is gone")
             st.pending.add(index)
+            if not block:
+                st.live[index] = time.monotonic()
         self._outbox[cam].put(("frame", int(index), int(t_ns), image))
         return True
 
@@ -223,10 +239,16 @@ class DetectorPool(HandDetector):
             raise DetectorError(f"no detector process for camera {cam}")
         st = self._cams[cam]
         self.submit(cam, index, t_ns, image, block=True)
-        deadline = time.monotonic() + self.timeout_s
         with self._cond:
+            since = st.live.pop(index, None)
+            deadline = time.monotonic() + self.timeout_s if since is None else since + self.live_timeout_s
             while index not in st.results:
                 left = deadline - time.monotonic()
+                if since is not None and left <= 0 and index in st.pending:  # a live frame: not in time
+                    st.expired.add(index)
+                    st.drops += 1
+                    st.unreported += 1
+                    return Keypoints2D.missing()
                 if left <= 0 or (self._closed and index in st.pending):
                     st.pending.discard(index)
                     raise DetectorError(f"the detector of {cam} gave no keypoints for frame {index} within "
