@@ -11,7 +11,24 @@ What other stages may use (everything else in ``annotate`` is private to it):
 - :func:`estimate_lag`; :func:`clip_windows` / :class:`ClipConfig`; :func:`resample_keypoints`.
 """
 
+from typing import TYPE_CHECKING
+
 from cchp.core.public import lazy_getattr
+
+if TYPE_CHECKING:  # the face as a type checker sees it (the same names as _PUBLIC)
+    from annotate.clips import ClipConfig as ClipConfig, clip_windows as clip_windows
+    from annotate.dataset import (
+        Clip as Clip, ClipDataset as ClipDataset, MAX_ABS_COORD_M as MAX_ABS_COORD_M, Split as Split,
+        write_dataset as write_dataset)
+    from annotate.derive import (
+        DeriveConfig as DeriveConfig, derive_recording as derive_recording, session_user as session_user)
+    from annotate.filtering import (
+        constant_acceleration as constant_acceleration, constant_velocity as constant_velocity,
+        rts_smooth as rts_smooth)
+    from annotate.lag import estimate_lag as estimate_lag
+    from annotate.resample import resample_keypoints as resample_keypoints
+    from annotate.truth import write_truth_dataset as write_truth_dataset
+    from annotate.twists import TwistConfig as TwistConfig, box_twists as box_twists
 
 _PUBLIC = {
     "ClipConfig": "annotate.clips", "clip_windows": "annotate.clips",
@@ -23,4 +40,5 @@ _PUBLIC = {
     "TwistConfig": "annotate.twists", "box_twists": "annotate.twists",
 }
 __all__ = sorted(_PUBLIC)
-__getattr__ = lazy_getattr(__name__, _PUBLIC)
+if not TYPE_CHECKING:  # a type checker sees only the names above
+    __getattr__ = lazy_getattr(__name__, _PUBLIC)

@@ -22,7 +22,31 @@ The model side's public face (loaded on first use: ``import cchp`` imports no to
 The kernel (errors, console, commands, files, SO(3)) is :mod:`cchp.core`.
 """
 
+from typing import TYPE_CHECKING
+
 from cchp.core.public import lazy_getattr
+
+if TYPE_CHECKING:  # the face as a type checker sees it (the same names as _PUBLIC)
+    from cchp.checkpoint.file import load_model as load_model, read as read, save as save
+    from cchp.checkpoint.release import release_index as release_index
+    from cchp.data.split import load_split_data as load_split_data
+    from cchp.evaluation.table import EvalConfig as EvalConfig, run_table as run_table
+    from cchp.features.clips import Normaliser as Normaliser
+    from cchp.features.hand import FeatureStream as FeatureStream, clip_features as clip_features
+    from cchp.model.configs import CCHPConfig as CCHPConfig
+    from cchp.model.contract import (
+        BatchTwistModel as BatchTwistModel, CONTEXT_CLIPS as CONTEXT_CLIPS, Context as Context, Stepper as Stepper,
+        TwistModel as TwistModel)
+    from cchp.model.lstm import LSTMTwistModel as LSTMTwistModel
+    from cchp.model.motion_cloning import MotionCloning as MotionCloning
+    from cchp.model.registry import REGISTRY as REGISTRY, ROWS as ROWS, model_spec as model_spec
+    from cchp.model.twist import CCHP as CCHP, RANP as RANP
+    from cchp.policy.assemble import UserContext as UserContext, build_policy as build_policy
+    from cchp.policy.online import OnlinePolicy as OnlinePolicy
+    from cchp.policy.safety import SafetyConfig as SafetyConfig, SafetyFilter as SafetyFilter
+    from cchp.training.config import TrainConfig as TrainConfig
+    from cchp.training.loop import train as train
+    from cchp.training.recipe import resolve_config as resolve_config
 
 _PUBLIC = {
     "TwistModel": "cchp.model.contract", "BatchTwistModel": "cchp.model.contract", "Stepper": "cchp.model.contract",
@@ -39,4 +63,5 @@ _PUBLIC = {
     "clip_features": "cchp.features.hand", "FeatureStream": "cchp.features.hand",
 }
 __all__ = sorted(_PUBLIC)
-__getattr__ = lazy_getattr(__name__, _PUBLIC)
+if not TYPE_CHECKING:  # a type checker sees only the names above
+    __getattr__ = lazy_getattr(__name__, _PUBLIC)

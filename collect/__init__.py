@@ -25,7 +25,44 @@ What other stages may use (everything else in ``collect`` is private to it):
   :data:`CONTEXT_FAMILIES` (maps only a user's own clips reveal) and :data:`ALL_FAMILIES`.
 """
 
+from typing import TYPE_CHECKING
+
 from cchp.core.public import lazy_getattr
+
+if TYPE_CHECKING:  # the face as a type checker sees it (the same names as _PUBLIC)
+    from collect import topics as topics
+    from collect.cli_rig import (
+        add_rig_options as add_rig_options, open_rig as open_rig, status_printer as status_printer,
+        stop_on_signals as stop_on_signals)
+    from collect.cue_display import CueDisplay as CueDisplay, CueScheduler as CueScheduler, ScheduledCue as ScheduledCue
+    from collect.foxglove_live import (
+        FoxgloveTap as FoxgloveTap, add_foxglove_options as add_foxglove_options,
+        foxglove_from_args as foxglove_from_args, foxglove_server as foxglove_server)
+    from collect.hand_topology import BONES as BONES
+    from collect.messages import health_message as health_message, joint_state_message as joint_state_message
+    from collect.protocol import (
+        CueSpec as CueSpec, Motion as Motion, Protocol as Protocol, all_type1 as all_type1, all_type2 as all_type2,
+        default_protocol as default_protocol)
+    from collect.recorder import PairResult as PairResult, RecorderConfig as RecorderConfig, record as record
+    from collect.recording import (
+        Message as Message, Recording as Recording, RecordingError as RecordingError,
+        RecordingWriter as RecordingWriter, open_recording as open_recording)
+    from collect.streams import (
+        BoxTrackArrays as BoxTrackArrays, CueEvent as CueEvent, read_box_track as read_box_track,
+        read_cues as read_cues, read_hand2d as read_hand2d, read_hand3d as read_hand3d,
+        read_truth_hand as read_truth_hand, read_truth_style as read_truth_style, read_truth_twist as read_truth_twist)
+    from collect.synth.generate import (
+        GENERATOR_VERSION as GENERATOR_VERSION, GenerateResult as GenerateResult, GeneratorConfig as GeneratorConfig,
+        generate as generate)
+    from collect.synth.live_rig import (
+        LiveUser as LiveUser, SimulatedRig as SimulatedRig, simulated_rig as simulated_rig)
+    from collect.synth.rig import default_rig as default_rig
+    from collect.synth.sensing import SensingSpec as SensingSpec, sense_hand as sense_hand
+    from collect.synth.styles import (
+        ALL_FAMILIES as ALL_FAMILIES, CONTEXT_FAMILIES as CONTEXT_FAMILIES, FAMILIES as FAMILIES)
+    from collect.synth.users import SimulatedUser as SimulatedUser, sample_users as sample_users
+    from collect.triangulation import triangulate as triangulate
+    from collect.viewer import frame_view as frame_view
 
 _PUBLIC = {
     "BONES": "collect.hand_topology",
@@ -52,4 +89,5 @@ _PUBLIC = {
     "foxglove_from_args": "collect.foxglove_live", "foxglove_server": "collect.foxglove_live",
 }
 __all__ = sorted(_PUBLIC)
-__getattr__ = lazy_getattr(__name__, _PUBLIC)
+if not TYPE_CHECKING:  # a type checker sees only the names above
+    __getattr__ = lazy_getattr(__name__, _PUBLIC)

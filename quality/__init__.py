@@ -13,7 +13,23 @@ What other stages may use (loaded on first use, so that ``import quality.cli`` s
   :class:`LiveNewUser`, :class:`SittingConfig` (``quality.live_session``), :class:`NewUserPage` (``quality.cue_page``)
 """
 
+from typing import TYPE_CHECKING
+
 from cchp.core.public import lazy_getattr
+
+if TYPE_CHECKING:  # the face as a type checker sees it (the same names as _PUBLIC)
+    from quality.context import (
+        ContextConfig as ContextConfig, RecordingSource as RecordingSource, SimulatedSource as SimulatedSource,
+        load_context as load_context, new_user_protocol as new_user_protocol, run_new_user as run_new_user)
+    from quality.cue_page import NewUserPage as NewUserPage
+    from quality.dtw import (
+        FeatureConfig as FeatureConfig, clip_features as clip_features, distance_matrix as distance_matrix)
+    from quality.live_run import run_sitting as run_sitting
+    from quality.live_session import LiveNewUser as LiveNewUser, SittingConfig as SittingConfig
+    from quality.splits import SplitConfig as SplitConfig, make_split as make_split
+    from quality.stats import t_cdf as t_cdf, t_sf as t_sf, ttest_ind as ttest_ind, ttest_ind_result as ttest_ind_result
+    from quality.vet import UserVerdict as UserVerdict, VetConfig as VetConfig, vet_user as vet_user
+    from quality.vetting import read_vetting as read_vetting, vet_dataset as vet_dataset, write_vetting as write_vetting
 
 _PUBLIC = {
     "distance_matrix": "quality.dtw", "FeatureConfig": "quality.dtw", "clip_features": "quality.dtw",
@@ -28,5 +44,6 @@ _PUBLIC = {
 }
 
 __all__ = sorted(_PUBLIC)
+if not TYPE_CHECKING:  # a type checker sees only the names above
+    __getattr__ = lazy_getattr(__name__, _PUBLIC)
 
-__getattr__ = lazy_getattr(__name__, _PUBLIC)

@@ -9,7 +9,18 @@ Public names (loaded on first use):
 - :func:`migrate`, :data:`MIGRATIONS`, :func:`v1_to_v2` (``cchp.checkpoint.migrations``: older layouts).
 """
 
+from typing import TYPE_CHECKING
+
 from cchp.core.public import lazy_getattr
+
+if TYPE_CHECKING:  # the face as a type checker sees it (the same names as _PUBLIC)
+    from cchp.checkpoint.file import (
+        FORMAT as FORMAT, VERSION as VERSION, load_model as load_model, model_from_doc as model_from_doc, read as read,
+        save as save)
+    from cchp.checkpoint.migrations import MIGRATIONS as MIGRATIONS, migrate as migrate, v1_to_v2 as v1_to_v2
+    from cchp.checkpoint.release import (
+        RELEASE_DIR as RELEASE_DIR, release_index as release_index, release_names as release_names,
+        released_file as released_file, resolve as resolve)
 
 _PUBLIC = {
     "save": "cchp.checkpoint.file", "read": "cchp.checkpoint.file", "load_model": "cchp.checkpoint.file",
@@ -21,4 +32,5 @@ _PUBLIC = {
     "release_index": "cchp.checkpoint.release",
 }
 __all__ = sorted(_PUBLIC)
-__getattr__ = lazy_getattr(__name__, _PUBLIC)
+if not TYPE_CHECKING:  # a type checker sees only the names above
+    __getattr__ = lazy_getattr(__name__, _PUBLIC)

@@ -16,7 +16,20 @@ The layers (core < collect < annotate < quality < the model side < the command l
 ``tests/test_layers.py``.
 """
 
+from typing import TYPE_CHECKING
+
 from cchp.core.public import lazy_getattr
+
+if TYPE_CHECKING:  # the face as a type checker sees it (the same names as _PUBLIC)
+    from cchp.core import so3 as so3
+    from cchp.core.commands import CommandTree as CommandTree
+    from cchp.core.errors import (
+        CchpError as CchpError, DataError as DataError, SafetyError as SafetyError, UsageError as UsageError)
+    from cchp.core.files import (
+        atomic_open as atomic_open, atomic_write_bytes as atomic_write_bytes, atomic_write_json as atomic_write_json,
+        read_json as read_json)
+    from cchp.core.public import lazy_getattr as lazy_getattr, software_version as software_version
+    from cchp.core.workers import die_with_parent as die_with_parent
 
 _PUBLIC = {
     "CchpError": "cchp.core.errors", "DataError": "cchp.core.errors", "SafetyError": "cchp.core.errors",
@@ -26,4 +39,5 @@ _PUBLIC = {
     "software_version": "cchp.core.public",
 }
 __all__ = sorted(_PUBLIC)
-__getattr__ = lazy_getattr(__name__, _PUBLIC)
+if not TYPE_CHECKING:  # a type checker sees only the names above
+    __getattr__ = lazy_getattr(__name__, _PUBLIC)

@@ -4,13 +4,22 @@ Each ``__init__.py`` lists what the package offers, name by name, and loads
 it on first use (so that ``import collect`` or ``import cchp`` stays cheap and
 ``cchp --help`` fast)::
 
+    if TYPE_CHECKING:
+        from collect import topics as topics
+        from collect.recording import Recording as Recording
+
     _PUBLIC = {"Recording": "collect.recording", "topics": "collect.topics"}
     __all__ = sorted(_PUBLIC)
-    __getattr__ = lazy_getattr(__name__, _PUBLIC)
+    if not TYPE_CHECKING:
+        __getattr__ = lazy_getattr(__name__, _PUBLIC)
 
 A value names the module that defines the name; an entry whose value is the
 package plus the name itself (``"topics": "collect.topics"``) is that module.
 Other stages import only names listed here (``tests/test_layers.py`` checks).
+The ``TYPE_CHECKING`` imports are the same names, re-exported (``Name as Name``)
+so that a type checker sees the face's real types; it does not see the lazy
+``__getattr__``, so a name outside the face is an error to it as at run time
+(``tests/test_types.py`` checks both).
 """
 
 from __future__ import annotations

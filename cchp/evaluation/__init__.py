@@ -9,11 +9,14 @@ from typing import TYPE_CHECKING
 
 from cchp.core.public import lazy_getattr
 
-if TYPE_CHECKING:
-    from cchp.evaluation.figures import cumulative_rotation_error, plot_new_user_contexts, write_figures
+if TYPE_CHECKING:  # the face as a type checker sees it (the same names as _PUBLIC)
+    from cchp.evaluation.figures import (
+        cumulative_rotation_error as cumulative_rotation_error, plot_new_user_contexts as plot_new_user_contexts,
+        write_figures as write_figures)
     from cchp.evaluation.table import (
-        COLUMNS, EvalConfig, LONG, SETTINGS, cases, evaluate_model, noisy_hand, predict_cases, run_table,
-        table_markdown, table_text)
+        COLUMNS as COLUMNS, EvalConfig as EvalConfig, LONG as LONG, SETTINGS as SETTINGS, cases as cases,
+        evaluate_model as evaluate_model, noisy_hand as noisy_hand, predict_cases as predict_cases,
+        run_table as run_table, table_markdown as table_markdown, table_text as table_text)
 
 _PUBLIC = {
     "cumulative_rotation_error": "cchp.evaluation.figures",
@@ -25,4 +28,5 @@ _PUBLIC = {
     "table_markdown": "cchp.evaluation.table", "table_text": "cchp.evaluation.table",
 }
 __all__ = sorted(_PUBLIC)
-__getattr__ = lazy_getattr(__name__, _PUBLIC)
+if not TYPE_CHECKING:  # a type checker sees only the names above
+    __getattr__ = lazy_getattr(__name__, _PUBLIC)

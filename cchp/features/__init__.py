@@ -12,11 +12,14 @@ from typing import TYPE_CHECKING
 
 from cchp.core.public import lazy_getattr
 
-if TYPE_CHECKING:
+if TYPE_CHECKING:  # the face as a type checker sees it (the same names as _PUBLIC)
     from cchp.features.clips import (
-        ClipArrays, Normaliser, REMAP_KINDS, hand_noise, make_batch, pad_stack, random_remap)
+        ClipArrays as ClipArrays, Normaliser as Normaliser, REMAP_KINDS as REMAP_KINDS, hand_noise as hand_noise,
+        make_batch as make_batch, pad_stack as pad_stack, random_remap as random_remap)
     from cchp.features.hand import (
-        FEATURE_VERSION, FeatureStream, N_FEATURES, check_feature_version, check_keypoints, clip_features)
+        FEATURE_VERSION as FEATURE_VERSION, FeatureStream as FeatureStream, N_FEATURES as N_FEATURES,
+        check_feature_version as check_feature_version, check_keypoints as check_keypoints,
+        clip_features as clip_features)
 
 _PUBLIC = {
     "ClipArrays": "cchp.features.clips", "Normaliser": "cchp.features.clips",
@@ -28,4 +31,5 @@ _PUBLIC = {
     "check_keypoints": "cchp.features.hand", "clip_features": "cchp.features.hand",
 }
 __all__ = sorted(_PUBLIC)
-__getattr__ = lazy_getattr(__name__, _PUBLIC)
+if not TYPE_CHECKING:  # a type checker sees only the names above
+    __getattr__ = lazy_getattr(__name__, _PUBLIC)

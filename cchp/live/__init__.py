@@ -10,7 +10,20 @@ camera rate, everything recorded (docs/live.md).
 - the status line and ``--json`` events: :class:`LiveStatus` (:mod:`cchp.live.status`).
 """
 
+from typing import TYPE_CHECKING
+
 from cchp.core.public import lazy_getattr
+
+if TYPE_CHECKING:  # the face as a type checker sees it (the same names as _PUBLIC)
+    from cchp.live.backends import (
+        RobotBackend as RobotBackend, RobotError as RobotError, SimRobot as SimRobot, UdpRobot as UdpRobot)
+    from cchp.live.faults import FAULTS as FAULTS, Fault as Fault, LiveFault as LiveFault
+    from cchp.live.link import RobotLink as RobotLink
+    from cchp.live.loop import LiveLoop as LiveLoop
+    from cchp.live.session import LiveConfig as LiveConfig, LiveSummary as LiveSummary, run_live as run_live
+    from cchp.live.status import LiveStatus as LiveStatus
+    from cchp.live.view import LiveView as LiveView
+    from cchp.live.watchdog import Watchdog as Watchdog
 
 _PUBLIC = {
     "LiveConfig": "cchp.live.session", "LiveSummary": "cchp.live.session", "run_live": "cchp.live.session",
@@ -21,4 +34,5 @@ _PUBLIC = {
     "LiveStatus": "cchp.live.status",
 }
 __all__ = sorted(_PUBLIC)
-__getattr__ = lazy_getattr(__name__, _PUBLIC)
+if not TYPE_CHECKING:  # a type checker sees only the names above
+    __getattr__ = lazy_getattr(__name__, _PUBLIC)

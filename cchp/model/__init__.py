@@ -17,7 +17,26 @@ Public names (loaded on first use, so that ``import cchp.model`` stays light):
   :func:`plain`, :func:`from_plain`, :func:`type_name` (``cchp.model.settings``: config fields declared once).
 """
 
+from typing import TYPE_CHECKING
+
 from cchp.core.public import lazy_getattr
+
+if TYPE_CHECKING:  # the face as a type checker sees it (the same names as _PUBLIC)
+    from cchp.model.configs import CCHPConfig as CCHPConfig, LSTMConfig as LSTMConfig
+    from cchp.model.lstm import LSTMTwistModel as LSTMTwistModel
+    from cchp.model.motion_cloning import MotionCloning as MotionCloning, MotionCloningParams as MotionCloningParams
+    from cchp.model.net import CCHPNet as CCHPNet, Encoded as Encoded, gaussian_kl as gaussian_kl
+    from cchp.model.registry import (
+        ARCHITECTURES as ARCHITECTURES, MAIN_MODEL as MAIN_MODEL, ModelSpec as ModelSpec, REGISTRY as REGISTRY,
+        ROWS as ROWS, model_spec as model_spec, row_for as row_for, row_label as row_label)
+    from cchp.model.settings import (
+        Setting as Setting, coerce as coerce, from_plain as from_plain, parse_text as parse_text, plain as plain,
+        setting as setting, settings_of as settings_of, type_name as type_name)
+    from cchp.model.step import StepWeights as StepWeights, decoder_loop as decoder_loop, fed_twists as fed_twists
+    from cchp.model.stepper import NetStepper as NetStepper
+    from cchp.model.twist import (
+        CCHP as CCHP, NetTwistModel as NetTwistModel, RANP as RANP, check_context as check_context,
+        context_batch as context_batch)
 
 _PUBLIC = {
     "CCHP": "cchp.model.twist", "RANP": "cchp.model.twist", "NetTwistModel": "cchp.model.twist",
@@ -36,4 +55,5 @@ _PUBLIC = {
     "from_plain": "cchp.model.settings", "type_name": "cchp.model.settings",
 }
 __all__ = sorted(_PUBLIC)
-__getattr__ = lazy_getattr(__name__, _PUBLIC)
+if not TYPE_CHECKING:  # a type checker sees only the names above
+    __getattr__ = lazy_getattr(__name__, _PUBLIC)

@@ -10,11 +10,15 @@ from typing import TYPE_CHECKING
 
 from cchp.core.public import lazy_getattr
 
-if TYPE_CHECKING:
+if TYPE_CHECKING:  # the face as a type checker sees it (the same names as _PUBLIC)
     from cchp.policy.assemble import (
-        MissingContext, SeveralUsers, UserContext, build_policy, check_policy_inputs, load_user_context)
-    from cchp.policy.online import OnlinePolicy
-    from cchp.policy.safety import KINOVA_MAX_ANG_RAD_S, KINOVA_MAX_LIN_M_S, SafetyConfig, SafetyFilter
+        MissingContext as MissingContext, SeveralUsers as SeveralUsers, UserContext as UserContext,
+        build_policy as build_policy, check_policy_inputs as check_policy_inputs,
+        load_user_context as load_user_context)
+    from cchp.policy.online import OnlinePolicy as OnlinePolicy
+    from cchp.policy.safety import (
+        KINOVA_MAX_ANG_RAD_S as KINOVA_MAX_ANG_RAD_S, KINOVA_MAX_LIN_M_S as KINOVA_MAX_LIN_M_S,
+        SafetyConfig as SafetyConfig, SafetyFilter as SafetyFilter)
 
 _PUBLIC = {
     "MissingContext": "cchp.policy.assemble", "SeveralUsers": "cchp.policy.assemble",
@@ -25,4 +29,5 @@ _PUBLIC = {
     "SafetyConfig": "cchp.policy.safety", "SafetyFilter": "cchp.policy.safety",
 }
 __all__ = sorted(_PUBLIC)
-__getattr__ = lazy_getattr(__name__, _PUBLIC)
+if not TYPE_CHECKING:  # a type checker sees only the names above
+    __getattr__ = lazy_getattr(__name__, _PUBLIC)

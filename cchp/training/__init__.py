@@ -10,7 +10,20 @@ Public names (loaded on first use, so that ``cchp --help`` does not import torch
   :func:`merge`, :data:`SECTIONS` (``cchp.training.recipe``).
 """
 
+from typing import TYPE_CHECKING
+
 from cchp.core.public import lazy_getattr
+
+if TYPE_CHECKING:  # the face as a type checker sees it (the same names as _PUBLIC)
+    from cchp.training.config import (
+        SamplerConfig as SamplerConfig, TrainConfig as TrainConfig, train_fields as train_fields)
+    from cchp.training.loop import (
+        LossModule as LossModule, TrainResult as TrainResult, train as train, val_mse as val_mse)
+    from cchp.training.recipe import (
+        Recipe as Recipe, SECTIONS as SECTIONS, infer_row as infer_row, load_recipe as load_recipe, merge as merge,
+        parse_assignments as parse_assignments, read_config_file as read_config_file, recipe_names as recipe_names,
+        resolve_config as resolve_config, resolve_key as resolve_key, settings_listing as settings_listing)
+    from cchp.training.sampler import ContextSampler as ContextSampler
 
 _PUBLIC = {
     "TrainConfig": "cchp.training.config", "SamplerConfig": "cchp.training.config",
@@ -25,4 +38,5 @@ _PUBLIC = {
     "merge": "cchp.training.recipe", "SECTIONS": "cchp.training.recipe",
 }
 __all__ = sorted(_PUBLIC)
-__getattr__ = lazy_getattr(__name__, _PUBLIC)
+if not TYPE_CHECKING:  # a type checker sees only the names above
+    __getattr__ = lazy_getattr(__name__, _PUBLIC)

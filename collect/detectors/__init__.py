@@ -10,7 +10,19 @@
 - :class:`NoHandDetector`; :class:`Keypoints2D` (what a detector returns); :class:`DetectorError`.
 """
 
+from typing import TYPE_CHECKING
+
 from cchp.core.public import lazy_getattr
+
+if TYPE_CHECKING:  # the face as a type checker sees it (the same names as _PUBLIC)
+    from collect.detectors.base import (
+        DetectorError as DetectorError, HandDetector as HandDetector, Keypoints2D as Keypoints2D,
+        NoHandDetector as NoHandDetector)
+    from collect.detectors.mediapipe import MediaPipeDetector as MediaPipeDetector
+    from collect.detectors.openpose import (
+        OpenPoseJsonDetector as OpenPoseJsonDetector, parse_openpose_json as parse_openpose_json)
+    from collect.detectors.pool import DetectorPool as DetectorPool
+    from collect.detectors.synthetic import SyntheticDetector as SyntheticDetector
 
 _PUBLIC = {
     "DetectorError": "collect.detectors.base", "HandDetector": "collect.detectors.base",
@@ -20,4 +32,5 @@ _PUBLIC = {
     "MediaPipeDetector": "collect.detectors.mediapipe", "DetectorPool": "collect.detectors.pool",
 }
 __all__ = sorted(_PUBLIC)
-__getattr__ = lazy_getattr(__name__, _PUBLIC)
+if not TYPE_CHECKING:  # a type checker sees only the names above
+    __getattr__ = lazy_getattr(__name__, _PUBLIC)

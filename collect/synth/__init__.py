@@ -5,7 +5,17 @@ each cue's :class:`TruthClip`); :func:`sample_users`, :class:`UserSpec`, :class:
 (``.gesture``, ``.stream``), :class:`UserStream` and :func:`default_rig` are its parts.
 """
 
+from typing import TYPE_CHECKING
+
 from cchp.core.public import lazy_getattr
+
+if TYPE_CHECKING:  # the face as a type checker sees it (the same names as _PUBLIC)
+    from collect.synth.clips import TruthClip as TruthClip
+    from collect.synth.generate import (
+        GENERATOR_VERSION as GENERATOR_VERSION, GenerateResult as GenerateResult, GeneratorConfig as GeneratorConfig)
+    from collect.synth.rig import default_rig as default_rig
+    from collect.synth.users import (
+        SimulatedUser as SimulatedUser, UserSpec as UserSpec, UserStream as UserStream, sample_users as sample_users)
 
 _PUBLIC = {
     "GENERATOR_VERSION": "collect.synth.generate", "GenerateResult": "collect.synth.generate",
@@ -15,4 +25,5 @@ _PUBLIC = {
     "sample_users": "collect.synth.users",
 }
 __all__ = sorted(_PUBLIC)
-__getattr__ = lazy_getattr(__name__, _PUBLIC)
+if not TYPE_CHECKING:  # a type checker sees only the names above
+    __getattr__ = lazy_getattr(__name__, _PUBLIC)
