@@ -82,6 +82,28 @@ def test_a_slow_detector_keeps_the_same_pairs_in_both_cameras(pool):
     pool.pop_drops()
 
 
+def test_a_live_frame_not_back_in_time_is_dropped_and_its_late_keypoints_discarded(pool):
+    import time
+
+    frame = _zidane_frames(1)[0]
+    pool.pop_drops()
+    pool.live_timeout_s = 0.0  # nothing comes back in time
+    try:
+        for cam in ("cam0", "cam1"):
+            pool._cams[cam].busy_s = 0.0
+        assert pool.submit("cam0", 9000, 9000 * 33_333_333, frame)
+        kp = pool.detect("cam0", 9000, 9000 * 33_333_333, frame)
+    finally:
+        pool.live_timeout_s = 0.08
+    assert not kp.seen and pool.pop_drops() == {"cam0": 1}
+    deadline = time.monotonic() + 5
+    while pool._cams["cam0"].expired and time.monotonic() < deadline:  # the late result arrives, is dropped
+        time.sleep(0.01)
+    assert not pool._cams["cam0"].expired and 9000 not in pool._cams["cam0"].results
+    assert pool.submit("cam0", 9001, 9001 * 33_333_333, frame, block=True)  # files: no deadline
+    assert pool.detect("cam0", 9001, 9001 * 33_333_333, frame).seen
+
+
 def test_recorder_feeds_the_pool_and_reports_its_rate(tmp_path):
     from collect.box import default_box
     from collect.cameras import ImageFolderSource
