@@ -46,7 +46,7 @@ chromium:
 	else echo "no chromium (Debian's chromium package, installed as root): the browser tests will skip"; fi
 
 # benchmarks that need a data set (and, for some, trained models) are run by hand: see their docstrings
-BENCH_ON_DATA := bench/bench_train.py bench/bench_step.py bench/bench_table1.py bench/bench_floor.py bench/bench_context.py
+BENCH_ON_DATA := bench/bench_train.py bench/bench_train_vs.py bench/bench_step.py bench/bench_table1.py bench/bench_floor.py bench/bench_context.py
 BENCH_SELF := $(filter-out $(BENCH_ON_DATA),$(sort $(wildcard bench/bench_*.py)))
 
 bench: venv

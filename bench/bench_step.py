@@ -9,7 +9,8 @@ worktree. The two run in alternating subprocesses (``--rounds`` each,
 both alike; it prints each run, the median seconds per step of each and
 their ratio, in wall time and in process CPU time (with one thread on a
 shared host the CPU time is the steadier: preemption does not enter it).
-The worker reads either layout of the package: the model
+The worker reads any layout of the package: the release cut's
+(``cchp.features``, ``cchp.data.split``), the model
 registry's (``cchp.training``, since the redesign) or the one before it
 (``cchp.train`` and ``cchp.data``).
 
@@ -22,14 +23,12 @@ import argparse
 import dataclasses
 import json
 import os
-import statistics
 import subprocess
 import sys
-import tempfile
 import time
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parents[1]
+from revisions import ROOT, alternate, print_medians, worktree
 
 
 def worker(tree: str, dataset: str, split: str, threads: int, p_tf: float, steps: int) -> None:
@@ -38,7 +37,11 @@ def worker(tree: str, dataset: str, split: str, threads: int, p_tf: float, steps
     import torch
 
     import cchp
-    from cchp.data import Normaliser, load_split_data
+    try:  # the model side in packages (since the release cut)
+        from cchp.data.split import load_split_data
+        from cchp.features.clips import Normaliser
+    except ImportError:  # before it
+        from cchp.data import Normaliser, load_split_data
     from cchp.model import CCHPConfig, CCHPNet
 
     if not Path(cchp.__file__).resolve().is_relative_to(Path(tree).resolve()):
@@ -78,7 +81,7 @@ def worker(tree: str, dataset: str, split: str, threads: int, p_tf: float, steps
                       "cpu_s_per_step": (time.process_time() - c0) / steps}))
 
 
-def run_one(tree: str, args) -> tuple[float, float]:
+def run_one(tree: str, args) -> dict:
     cmd = [sys.executable, str(Path(__file__).resolve()), args.dataset, "--worker", tree, "--split", args.split,
            "--threads", str(args.threads), "--p-tf", str(args.p_tf), "--steps", str(args.steps)]
     env = {**os.environ, "PYTHONPATH": tree}
@@ -86,8 +89,7 @@ def run_one(tree: str, args) -> tuple[float, float]:
     if done.returncode != 0:
         last = (done.stderr.strip().splitlines() or ["no output"])[-1]
         raise SystemExit(f"bench_step: the run of {tree} failed: {last}")
-    out = json.loads(done.stdout.strip().splitlines()[-1])
-    return float(out["s_per_step"]), float(out["cpu_s_per_step"])
+    return json.loads(done.stdout.strip().splitlines()[-1])
 
 
 def main() -> None:
@@ -105,29 +107,11 @@ def main() -> None:
     if args.worker:
         return worker(args.worker, str(Path(args.dataset).resolve()), args.split, args.threads, args.p_tf, args.steps)
     args.dataset = str(Path(args.dataset).resolve())
-    tmp = Path(tempfile.mkdtemp()) / "against"
-    added = subprocess.run(["git", "-C", str(ROOT), "worktree", "add", "--detach", str(tmp), args.against],
-                           capture_output=True, text=True)
-    if added.returncode != 0:
-        raise SystemExit(f"bench_step: cannot check out {args.against!r}: "
-                         f"{(added.stderr.strip().splitlines() or ['git failed'])[-1]}")
-    try:
-        times: dict[str, list[tuple[float, float]]] = {"now": [], args.against: []}
-        print(f"{args.threads} threads, p_TF {args.p_tf}, {args.steps} steps a run; "
-              f"load average {os.getloadavg()[0]:.1f}")
-        for r in range(args.rounds):
-            for name, tree in ((args.against, str(tmp)), ("now", str(ROOT))):
-                times[name].append(run_one(tree, args))
-                wall, cpu = times[name][-1]
-                print(f"  round {r + 1} {name}: {wall:.3f} s a step (CPU {cpu:.3f} s; load average "
-                      f"{os.getloadavg()[0]:.1f})", flush=True)
-        for i, what in ((0, "wall"), (1, "CPU")):  # CPU time: what a busy host's preemption leaves out
-            med = {k: statistics.median(t[i] for t in v) for k, v in times.items()}
-            print(f"median {what}: {args.against} {med[args.against]:.3f} s, now {med['now']:.3f} s, "
-                  f"ratio {med[args.against] / med['now']:.2f}")
-    finally:
-        subprocess.run(["git", "-C", str(ROOT), "worktree", "remove", "--force", str(tmp)], capture_output=True)
-
+    print(f"{args.threads} threads, p_TF {args.p_tf}, {args.steps} steps a run; "
+          f"load average {os.getloadavg()[0]:.1f}")
+    with worktree(args.against, "bench_step") as tmp:
+        runs = alternate(args.rounds, {args.against: tmp, "now": ROOT}, lambda tree: run_one(tree, args))
+    print_medians(runs, args.against)
 
 if __name__ == "__main__":
     main()

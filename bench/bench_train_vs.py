@@ -15,14 +15,12 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import statistics
 import subprocess
 import sys
-import tempfile
 import time
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parents[1]
+from revisions import ROOT, alternate, print_medians, worktree
 
 
 def worker(tree: str, dataset: str, split: str, threads: int, steps: int, val_every: int) -> None:
@@ -59,7 +57,7 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("dataset")
     ap.add_argument("--split", default="paper")
-    ap.add_argument("--against", required=True, help="git revision to compare with")
+    ap.add_argument("--against", help="git revision to compare with (required)")
     ap.add_argument("--threads", type=int, default=2)
     ap.add_argument("--steps", type=int, default=40)
     ap.add_argument("--val-every", type=int, default=20)
@@ -69,31 +67,15 @@ def main() -> None:
     if args.worker:
         return worker(args.worker, str(Path(args.dataset).resolve()), args.split, args.threads, args.steps,
                       args.val_every)
+    if not args.against:
+        ap.error("--against REV is required")
     args.dataset = str(Path(args.dataset).resolve())
-    tmp = Path(tempfile.mkdtemp()) / "against"
-    added = subprocess.run(["git", "-C", str(ROOT), "worktree", "add", "--detach", str(tmp), args.against],
-                           capture_output=True, text=True)
-    if added.returncode != 0:
-        raise SystemExit(f"bench_train_vs: cannot check out {args.against!r}: "
-                         f"{(added.stderr.strip().splitlines() or ['git failed'])[-1]}")
-    try:
-        runs: dict[str, list[dict]] = {args.against: [], "now": []}
-        print(f"{args.threads} threads, {args.steps} steps a run; load average {os.getloadavg()[0]:.1f}")
-        for r in range(args.rounds):
-            for name, tree in ((args.against, str(tmp)), ("now", str(ROOT))):
-                runs[name].append(run_one(tree, args))
-                last = runs[name][-1]
-                print(f"  round {r + 1} {name}: {last['s_per_step']:.3f} s a step (CPU {last['cpu_s_per_step']:.3f} s;"
-                      f" load average {os.getloadavg()[0]:.1f})", flush=True)
-        same = all(x["history"] == runs["now"][0]["history"] for v in runs.values() for x in v)
-        print(f"validation histories identical across runs and revisions: {same}")
-        for key, what in (("s_per_step", "wall"), ("cpu_s_per_step", "CPU")):
-            med = {k: statistics.median(x[key] for x in v) for k, v in runs.items()}
-            print(f"median {what}: {args.against} {med[args.against]:.3f} s, now {med['now']:.3f} s, "
-                  f"ratio {med[args.against] / med['now']:.2f}")
-    finally:
-        subprocess.run(["git", "-C", str(ROOT), "worktree", "remove", "--force", str(tmp)], capture_output=True)
-
+    print(f"{args.threads} threads, {args.steps} steps a run; load average {os.getloadavg()[0]:.1f}")
+    with worktree(args.against, "bench_train_vs") as tmp:
+        runs = alternate(args.rounds, {args.against: tmp, "now": ROOT}, lambda tree: run_one(tree, args))
+    same = all(x["history"] == runs["now"][0]["history"] for v in runs.values() for x in v)
+    print(f"validation histories identical across runs and revisions: {same}")
+    print_medians(runs, args.against)
 
 if __name__ == "__main__":
     main()
