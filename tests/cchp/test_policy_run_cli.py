@@ -40,6 +40,8 @@ def test_run_prints_safe_twists_as_json_lines(tmp_path, capsys):
     assert np.all(np.isfinite(tw)) and np.all(np.linalg.norm(tw[:, :3], axis=1) <= 0.1)
     assert lines[19]["status"] == "hand-lost" and np.all(tw[19] == 0)
     assert lines[5]["status"] == "ok"
+    assert main(["run", str(rec)]) == 2  # the released default, a context model, without --context
+    assert "--context" in capsys.readouterr().err
 
 
 def test_run_context_model_needs_context(tmp_path, capsys):
