@@ -68,7 +68,7 @@ def main() -> None:
     p.add_argument("--frames", type=int, default=300, help="frame pairs in the recording (default 300: 10 s)")
     p.add_argument("--models", nargs="+", default=["lite", "full"], choices=["lite", "full"])
     p.add_argument("--one-process", action="store_true", help="also time the detection in one process")
-    p.add_argument("--max-hands", nargs="+", type=int, default=[2], help="--max-hands values to run (default 2)")
+    p.add_argument("--max-hands", nargs="+", type=int, default=[1], help="--max-hands values to run (default 1)")
     args = p.parse_args()
     with tempfile.TemporaryDirectory() as tmp:
         t0 = time.monotonic()

@@ -179,7 +179,7 @@ def render_with_hand(folder: Path, n: int):
     return calib, default_box(), paths, None
 
 
-def run(robot_kind: str, scene, pol, out: Path, seconds: float, detector: str = "synthetic", max_hands: int = 2):
+def run(robot_kind: str, scene, pol, out: Path, seconds: float, detector: str = "synthetic", max_hands: int = 1):
     from cchp.live import LiveConfig, SimRobot, UdpRobot, run_live
     from cchp.robot.udp import TwistReceiver
     from collect.cameras import VideoFileSource
@@ -239,7 +239,7 @@ def main() -> None:
     ap.add_argument("--detector", choices=("synthetic", "mediapipe", "mediapipe:full"), default="synthetic",
                     help="synthetic (default: the known hand projected, the detector excluded) or the built-in "
                          "detector on a real hand in the video (a detector process per camera)")
-    ap.add_argument("--max-hands", type=int, choices=(1, 2), default=2, help="with --detector mediapipe")
+    ap.add_argument("--max-hands", type=int, choices=(1, 2), default=1, help="with --detector mediapipe")
     args = ap.parse_args()
     if not 1.0 <= args.seconds <= 60.0:
         ap.error("--seconds must be in [1, 60]")

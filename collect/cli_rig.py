@@ -37,9 +37,9 @@ def add_detector_options(p: argparse.ArgumentParser, default: str = "none") -> N
     p.add_argument("--detector", default=default, help=f"{DETECTOR_FORMS} (default {default})")
     p.add_argument("--hand", choices=("right", "left"), default="right",
                    help="the commanding hand a detector that sees both reports (default right, the protocol's)")
-    p.add_argument("--max-hands", type=int, choices=(1, 2, 3, 4), default=2,
-                   help="hands the built-in detector looks for in a frame (default 2; 1 is about 3x faster, "
-                        "tracking one hand, but can follow the other hand when both are in view)")
+    p.add_argument("--max-hands", type=int, choices=(1, 2, 3, 4), default=1,
+                   help="hands the built-in detector tracks (default 1: the commanding hand, and a frame in which "
+                        "it tracks the other one is searched for both; 2: both hands all the time, about 3x the CPU)")
 
 
 @dataclass
@@ -53,7 +53,7 @@ class Rig:
 
 
 def detector_from_spec(spec: str, calib, live: bool, hand: str = "right", pool: bool = False,
-                       max_hands: int = 2):
+                       max_hands: int = 1):
     """'none', 'mediapipe[:lite|full]' (the built-in detector, :mod:`collect.detectors.mediapipe`) or
     'openpose:DIR0,DIR1' (one OpenPose --write_json folder per calibrated camera). ``pool``: the built-in
     detector runs in a process per calibrated camera (:class:`collect.detectors.pool.DetectorPool`)."""
@@ -101,7 +101,7 @@ def open_rig(args: argparse.Namespace) -> Rig:
         s.serial = s.serial or c.serial
     detector = detector_from_spec(args.detector, calib, live=any(s.live for s in sources) or args.realtime,
                                   hand=getattr(args, "hand", "right"), pool=True,
-                                  max_hands=getattr(args, "max_hands", 2))
+                                  max_hands=getattr(args, "max_hands", 1))
     return Rig(calib, model, sources, detector)
 
 

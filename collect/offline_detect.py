@@ -68,7 +68,7 @@ def _decode(payload: bytes) -> np.ndarray:
     return img
 
 
-def _worker(spec: str, hand: str, cam: str, inbox, outbox, max_hands: int = 2) -> None:
+def _worker(spec: str, hand: str, cam: str, inbox, outbox, max_hands: int = 1) -> None:
     """One camera's detector process: (t_ns, index, payload) in, (t_ns, uv, conf, error) out; None ends it."""
     det = None
     try:
@@ -91,7 +91,7 @@ def _worker(spec: str, hand: str, cam: str, inbox, outbox, max_hands: int = 2) -
         outbox.put(("done", cam))
 
 
-def _make_detector(spec: str, hand: str, calib, max_hands: int = 2):
+def _make_detector(spec: str, hand: str, calib, max_hands: int = 1):
     from collect.cli_rig import detector_from_spec
 
     return detector_from_spec(spec, calib, live=False, hand=hand, max_hands=max_hands)
@@ -107,7 +107,7 @@ def _frames(rec, cams) -> dict[str, list[tuple[int, int]]]:
 
 
 def detect_recording(src: str | Path, out: str | Path, spec: str, hand: str = "right",
-                     wrap: Callable | None = None, workers: bool = True, max_hands: int = 2) -> DetectSummary:
+                     wrap: Callable | None = None, workers: bool = True, max_hands: int = 1) -> DetectSummary:
     """Detect hands on the frames ``src`` stored and write the new recording ``out`` (see the module docstring).
 
     ``spec``: a ``--detector`` value other than 'none'; ``wrap(iterable, total)``: a progress bar over the
@@ -249,7 +249,7 @@ def _detect_openpose(spec, hand, calib, frames, detected, wrap, total) -> None:
 
 
 def _detect_images(rec, spec, hand, image_topics, frames, detected, wrap, total, workers: bool,
-                   max_hands: int = 2) -> None:
+                   max_hands: int = 1) -> None:
     """The detector on every stored frame: a process per camera (``workers``) or here."""
     index = {c: {t: i for i, (t, _) in enumerate(fr)} for c, fr in frames.items()}
     stream = rec.raw_messages(list(image_topics))

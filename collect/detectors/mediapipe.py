@@ -59,13 +59,14 @@ def import_mediapipe():
 class MediaPipeDetector(HandDetector):
     """``model`` 'lite' or 'full'; ``hand`` the commanding hand; ``mirrored``: the cameras' images are
     mirrored (selfie view); ``mode`` 'video' (tracking per camera) or 'image'; ``min_confidence`` MediaPipe's
-    detection, presence and tracking thresholds; ``num_hands`` hands looked for per frame (2: the other hand
-    in view is never mistaken for the commanding one)."""
+    detection, presence and tracking thresholds; ``num_hands`` hands tracked (2: both hands, and MediaPipe
+    runs its palm detector on every frame in which it sees fewer; 1: one hand, about three times cheaper, and
+    while the hand it tracks is the other one, each such frame is searched for both hands, in IMAGE mode)."""
 
     name = "mediapipe"
 
     def __init__(self, model: str = "lite", hand: str = "right", mirrored: bool = False, mode: str = "video",
-                 min_confidence: float = 0.5, num_hands: int = 2, model_dir=None) -> None:
+                 min_confidence: float = 0.5, num_hands: int = 1, model_dir=None) -> None:
         from collect.detectors.mediapipe_setup import model_path
 
         if model not in MODELS:
@@ -90,21 +91,24 @@ class MediaPipeDetector(HandDetector):
         self._last_ms: dict[str, int] = {}
         self._last_wrist: dict[str, np.ndarray] = {}
 
-    def _landmarker(self, cam: str):
-        lm = self._landmarkers.get(cam)
+    def _landmarker(self, cam: str, search: bool = False):
+        """Camera ``cam``'s landmarker; ``search``: its IMAGE-mode one looking for two hands (see :meth:`detect`)."""
+        lm = self._landmarkers.get((cam, search))
         if lm is None:
             from mediapipe.tasks.python import BaseOptions, vision
 
+            video = self.mode == "video" and not search
             opts = vision.HandLandmarkerOptions(
                 base_options=BaseOptions(model_asset_buffer=self._model_bytes),
-                running_mode=vision.RunningMode.VIDEO if self.mode == "video" else vision.RunningMode.IMAGE,
-                num_hands=self.num_hands, min_hand_detection_confidence=self.min_confidence,
+                running_mode=vision.RunningMode.VIDEO if video else vision.RunningMode.IMAGE,
+                num_hands=max(self.num_hands, 2) if search else self.num_hands,
+                min_hand_detection_confidence=self.min_confidence,
                 min_hand_presence_confidence=self.min_confidence, min_tracking_confidence=self.min_confidence)
-            lm = self._landmarkers[cam] = vision.HandLandmarker.create_from_options(opts)
+            lm = self._landmarkers[(cam, search)] = vision.HandLandmarker.create_from_options(opts)
         return lm
 
-    def raw(self, cam: str, t_ns: int, image: np.ndarray):
-        """MediaPipe's own result for one BGR (or grey) frame of camera ``cam``."""
+    def _image(self, cam: str, image: np.ndarray):
+        """The frame as MediaPipe takes it (RGB); DetectorError for what it cannot take."""
         import cv2
 
         if image is None or not isinstance(image, np.ndarray) or image.size == 0 or image.ndim not in (2, 3):
@@ -115,9 +119,14 @@ class MediaPipeDetector(HandDetector):
             rgb = cv2.cvtColor(image, cv2.COLOR_GRAY2RGB)
         else:
             rgb = cv2.cvtColor(image, cv2.COLOR_BGRA2RGB if image.shape[2] == 4 else cv2.COLOR_BGR2RGB)
-        frame = self.mp.Image(image_format=self.mp.ImageFormat.SRGB, data=np.ascontiguousarray(rgb))
-        lm = self._landmarker(cam)
-        if self.mode == "image":
+        return self.mp.Image(image_format=self.mp.ImageFormat.SRGB, data=np.ascontiguousarray(rgb))
+
+    def raw(self, cam: str, t_ns: int, image: np.ndarray, search: bool = False):
+        """MediaPipe's own result for one BGR (or grey) frame of camera ``cam`` (``search``: of its IMAGE-mode
+        two-hand landmarker)."""
+        frame = self._image(cam, image)
+        lm = self._landmarker(cam, search)
+        if self.mode == "image" or search:
             return lm.detect(frame)
         ms = int(t_ns) // 1_000_000
         last = self._last_ms.get(cam)
@@ -150,7 +159,15 @@ class MediaPipeDetector(HandDetector):
         except Exception as e:  # MediaPipe's own errors: a frame it cannot process
             raise DetectorError(f"{cam}: MediaPipe failed on frame {index}: {e}") from e
         h, w = image.shape[:2]
-        mine = [(score, uv) for side, score, uv in self.hands(result, w, h) if side == self.hand]
+        found = self.hands(result, w, h)
+        mine = [(score, uv) for side, score, uv in found if side == self.hand]
+        if not mine and found and self.num_hands == 1 and self.mode == "video":
+            # tracking one hand, and it is the other one: look for both in this frame
+            try:
+                found = self.hands(self.raw(cam, t_ns, image, search=True), w, h)
+            except Exception as e:  # noqa: BLE001
+                raise DetectorError(f"{cam}: MediaPipe failed on frame {index}: {e}") from e
+            mine = [(score, uv) for side, score, uv in found if side == self.hand]
         if not mine:
             self._last_wrist.pop(cam, None)
             return Keypoints2D.missing()

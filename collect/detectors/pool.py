@@ -35,7 +35,7 @@ from collect.detectors.base import DetectorError, HandDetector, Keypoints2D
 _DROPPED = "dropped"
 
 
-def make_detector(spec: str, hand: str, num_hands: int = 2) -> HandDetector:
+def make_detector(spec: str, hand: str, num_hands: int = 1) -> HandDetector:
     """The detector a worker runs: ``spec`` 'mediapipe[:lite|full]'."""
     kind, _, model = spec.partition(":")
     if kind != "mediapipe":
@@ -45,7 +45,7 @@ def make_detector(spec: str, hand: str, num_hands: int = 2) -> HandDetector:
     return MediaPipeDetector(model or "lite", hand=hand, num_hands=num_hands)
 
 
-def _serve(spec: str, hand: str, cam: str, conn, num_hands: int = 2) -> None:
+def _serve(spec: str, hand: str, cam: str, conn, num_hands: int = 1) -> None:
     """A worker: ("frame", index, t_ns, image) in, ("kp", index, uv, conf, error) out; None ends it."""
     try:
         det = make_detector(spec, hand, num_hands)
@@ -96,7 +96,7 @@ class DetectorPool(HandDetector):
     """One worker process per camera name in ``cams``, each running ``make_detector(spec, hand, num_hands)``."""
 
     def __init__(self, spec: str, cams, hand: str = "right", max_pending: int = 2, timeout_s: float = 2.0,
-                 start_timeout_s: float = 60.0, num_hands: int = 2, paired: bool = True,
+                 start_timeout_s: float = 60.0, num_hands: int = 1, paired: bool = True,
                  live_timeout_s: float = 0.08) -> None:
         import multiprocessing as mp
 

@@ -31,10 +31,10 @@ def _result(*hands):
 
 @pytest.fixture
 def fake(monkeypatch):
-    """A lite detector whose MediaPipe results come from ``fake.results`` (one per call)."""
-    det = MediaPipeDetector("lite")
+    """A lite detector tracking two hands whose MediaPipe results come from ``fake.results`` (one per call)."""
+    det = MediaPipeDetector("lite", num_hands=2)
     queue: list = []
-    monkeypatch.setattr(det, "raw", lambda cam, t_ns, image: queue.pop(0))
+    monkeypatch.setattr(det, "raw", lambda cam, t_ns, image, search=False: queue.pop(0))
     det.results = queue
     yield det
     det.close()
@@ -67,9 +67,27 @@ def test_two_right_hands_keep_the_one_followed_frame_to_frame(fake):
     np.testing.assert_allclose(xs, [150, 150, 152, 154, 156, 158], atol=1e-6)
 
 
+def test_tracking_one_hand_that_is_the_other_one_searches_the_frame_for_both(monkeypatch):
+    det = MediaPipeDetector("lite", num_hands=1)
+    calls = []
+
+    def raw(cam, t_ns, image, search=False):
+        calls.append(search)
+        left = _hand("left", 0.95, (100, 300))
+        return _result(left, _hand("right", 0.9, (420, 250))) if search else _result(left)
+
+    monkeypatch.setattr(det, "raw", raw)
+    kp = det.detect("cam0", 0, 0, IMG)
+    np.testing.assert_allclose(kp.uv[0], [420, 250], atol=1e-6)
+    assert calls == [False, True]
+    monkeypatch.setattr(det, "raw", lambda cam, t_ns, image, search=False: calls.append(search) or _result())
+    assert not det.detect("cam0", 1, 33_000_000, IMG).seen and calls[-1] is False  # no hand at all: no search
+    det.close()
+
+
 def test_mirrored_camera_swaps_the_sides(monkeypatch):
     det = MediaPipeDetector("lite", mirrored=True)
-    monkeypatch.setattr(det, "raw", lambda *a: _result(_hand("left", 0.9, (300, 300))))
+    monkeypatch.setattr(det, "raw", lambda *a, **k: _result(_hand("left", 0.9, (300, 300))))
     assert det.detect("cam0", 0, 0, IMG).seen
     det.close()
 
@@ -87,7 +105,7 @@ def test_each_camera_has_its_own_tracker_and_repeated_times_still_run():
     for t in (0, 0, 5, 40_000_000):  # VIDEO mode needs increasing timestamps; repeated ones are bumped
         for cam in ("cam0", "cam1"):
             assert not det.detect(cam, 0, t, IMG).seen
-    assert set(det._landmarkers) == {"cam0", "cam1"}
+    assert set(det._landmarkers) == {("cam0", False), ("cam1", False)}
     det.close()
     assert det._landmarkers == {}
 

@@ -110,6 +110,19 @@ def test_bus_hands_are_the_raw_librarys_within_1px(bus):
         assert np.max(np.abs(kp.uv + 0.5 - raw[hand][2])) <= 1.0
 
 
+def test_tracking_one_hand_finds_either_of_two_in_view(bus):
+    crop = np.ascontiguousarray(bus[450:930, 0:640])
+    for hand in ("left", "right"):
+        two = _detect(crop, "lite", hand)
+        det = MediaPipeDetector("lite", hand=hand, num_hands=1)
+        try:
+            one = [det.detect("cam0", i, i * 33_000_000, crop) for i in range(3)]
+        finally:
+            det.close()
+        assert all(k.seen for k in one)
+        assert np.max(np.abs(one[0].uv - two.uv)) <= 1.0  # the same hand as when both are tracked
+
+
 def test_zidane_lies_within_10_percent_of_the_labels(zidane):
     size = _size(ZIDANE_LEFT)
     kp = _detect(zidane, "lite", "left")  # the whole photo (hand about 150 px across)
