@@ -21,7 +21,7 @@ from __future__ import annotations
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 
-from cchp.core.errors import UsageError
+from cchp.core.errors import DataError
 from cchp.model.configs import CCHPConfig, LSTMConfig
 from cchp.model.motion_cloning import MotionCloning, MotionCloningParams
 from cchp.model.settings import settings_of
@@ -65,34 +65,37 @@ class ModelSpec:
 
     def check_settings(self, overrides: Mapping[str, object]) -> None:
         """UsageError unless every key of ``overrides`` is a setting of this model the architecture leaves free."""
-        if overrides and self.settings is None:
-            raise UsageError(f"{self.arch} has no model settings (got model.{sorted(overrides)[0]})")
-        known = settings_of(self.settings) if self.settings else {}
+        if self.settings is None:
+            if overrides:
+                raise DataError(f"{self.arch} has no model settings (got model.{sorted(overrides)[0]})")
+            return
+        known = settings_of(self.settings)
         for key, value in overrides.items():
             if key not in known:
-                raise UsageError(f"model.{key} is not a setting of {self.arch} ({self.settings.__name__}: "
+                raise DataError(f"model.{key} is not a setting of {self.arch} ({self.settings.__name__}: "
                                  f"{', '.join(known)})")
             if key in self.fixed and value != self.fixed[key]:
-                raise UsageError(f"model.{key} is fixed by the model: {self.arch} has {key}={self.fixed[key]}")
+                raise DataError(f"model.{key} is fixed by the model: {self.arch} has {key}={self.fixed[key]}")
 
     def build(self, overrides: Mapping[str, object], norm, rate_hz: float, context_steps: float | None = None):
         """A fresh trainable model: its config from ``overrides`` (setting name -> value), normaliser
         ``norm`` (:class:`cchp.data.Normaliser`), frames at ``rate_hz``; ``context_steps``: the training
         contexts' typical length in steps (CCHP / RANP's ridge prior is worth that many unless set)."""
         if self._build is None:
-            raise UsageError(f"{self.arch} is fitted in closed form, not built for training")
+            raise DataError(f"{self.arch} is fitted in closed form, not built for training")
         self.check_settings(overrides)
         return self._build(self, dict(overrides), norm, rate_hz, context_steps)
 
     def fit(self, clips, rate_hz: float):
         """The model fitted in closed form on train clips (objects with x (n, 21, 3) m, y (n, 6) m/s rad/s)."""
         if self._fit is None:
-            raise UsageError(f"{self.arch} is trained by gradient steps, not fitted")
+            raise DataError(f"{self.arch} is trained by gradient steps, not fitted")
         return self._fit(clips, rate_hz)
 
     def load(self, config: dict, weights: dict | None, norm, rate_hz: float, meta: dict):
         """The model a checkpoint describes: its ``config`` dict, weights (a state dict; None for MC),
         normaliser, frame rate (Hz) and meta."""
+        assert self._load is not None  # every registry entry loads
         return self._load(self, config, weights, norm, rate_hz, meta)
 
     def training_sampler(self, config):
@@ -179,7 +182,7 @@ def model_spec(name: str) -> ModelSpec:
     try:
         return REGISTRY[name]
     except KeyError:
-        raise UsageError(f"--model must be one of {', '.join(ARCHITECTURES)} or a Table I row "
+        raise DataError(f"a model is one of {', '.join(ARCHITECTURES)} or a Table I row "
                          f"({', '.join(n for n in ROWS if n not in ARCHITECTURES)}), got {name!r}") from None
 
 

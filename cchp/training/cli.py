@@ -109,6 +109,17 @@ def _register_train(tree) -> None:
     p.add_argument("--resume", action="store_true", help="continue the run saved in --out")
 
 
+def _flag_of(message: str) -> str:
+    """``"--flag: "`` when a refused setting's message starts with the name of a setting that has a flag."""
+    if message.startswith("a model is one of"):
+        return "--model: "
+    for cls in (TrainConfig, SamplerConfig):
+        for name, s in settings_of(cls).items():
+            if s.flag and message.startswith(f"{name} "):
+                return f"{s.flag}: "
+    return ""
+
+
 def _train(args: argparse.Namespace) -> int:
     from cchp.core.console import emit
     from cchp.data.split import load_split_data
@@ -122,7 +133,7 @@ def _train(args: argparse.Namespace) -> int:
         cfg, row, recipe = resolve_config(args.model, args.recipe, args.config, given_settings(args), args.set)
     except DataError as e:  # the --recipe, --config file, flags or --set refused: a usage error
         hint = " (cchp train --list-settings)" if "no such setting" in str(e) or "has no setting" in str(e) else ""
-        raise UsageError(f"{e}{hint}") from None
+        raise UsageError(f"{_flag_of(str(e))}{e}{hint}") from None
     data = load_split_data(args.dataset, args.split)
     res = train(data, cfg, args.out, resume=args.resume, row=row, recipe=recipe)
     summary = {"checkpoint": str(args.out), "model": cfg.model, "row": row, "recipe": recipe, "steps": res.steps,

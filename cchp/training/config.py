@@ -18,7 +18,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 from cchp.model.contract import CONTEXT_CLIPS
-from cchp.core.errors import CchpError, UsageError
+from cchp.core.errors import CchpError, DataError
 from cchp.features.clips import REMAP_KINDS
 from cchp.model.registry import ARCHITECTURES, ROWS, model_spec
 from cchp.model.settings import coerce, from_plain, plain, setting, settings_of
@@ -56,13 +56,13 @@ class SamplerConfig:
     def __post_init__(self) -> None:
         for name in ("p_match", "remap_p"):
             if not 0.0 <= getattr(self, name) <= 1.0:
-                raise UsageError(f"{name} must be in [0, 1], got {getattr(self, name)}")
+                raise DataError(f"{name} must be in [0, 1], got {getattr(self, name)}")
         if self.remap_kind not in REMAP_KINDS:
-            raise UsageError(f"remap_kind must be one of {', '.join(REMAP_KINDS)}, got {self.remap_kind!r}")
+            raise DataError(f"remap_kind must be one of {', '.join(REMAP_KINDS)}, got {self.remap_kind!r}")
         if self.context_clips < 1 or self.batch_size < 1:
-            raise UsageError("context_clips and batch_size must be >= 1")
+            raise DataError("context_clips and batch_size must be >= 1")
         if self.noise_var < 0:
-            raise UsageError("noise_var must be >= 0")
+            raise DataError("noise_var must be >= 0")
 
 
 @dataclass(frozen=True)
@@ -105,7 +105,7 @@ class TrainConfig:
     def __post_init__(self) -> None:
         if self.model not in ARCHITECTURES:
             model_spec(self.model)  # an unknown name: the registry's message
-            raise UsageError(f"--model {self.model} is a Table I row: give its architecture and recipe "
+            raise DataError(f"{self.model} is a Table I row: give its architecture and recipe "
                              f"(cchp.training.resolve_config does)")
         spec = model_spec(self.model)
         spec.check_settings(self.model_overrides)
@@ -113,20 +113,20 @@ class TrainConfig:
             try:
                 spec.settings(**{**self.model_overrides, **spec.fixed})
             except (CchpError, TypeError) as e:
-                raise UsageError(f"model settings: {e}") from e
+                raise DataError(f"model settings: {e}") from e
         if not (self.lr > 0 and self.max_steps >= 1):
-            raise UsageError("lr must be > 0, max steps >= 1")
+            raise DataError("lr must be > 0, max steps >= 1")
         for name in ("p_tf_start", "p_tf_end"):
             if not 0.0 <= getattr(self, name) <= 1.0:
-                raise UsageError(f"{name} must be in [0, 1]")
+                raise DataError(f"{name} must be in [0, 1]")
         if min(self.p_tf_hold_steps, self.p_tf_decay_steps) < 0 or self.val_every < 1 or self.patience < 1:
-            raise UsageError("schedule steps must be >= 0, val_every and patience >= 1")
+            raise DataError("schedule steps must be >= 0, val_every and patience >= 1")
         if self.max_minutes is not None and not self.max_minutes > 0:
-            raise UsageError("max_minutes must be > 0")
+            raise DataError("max_minutes must be > 0")
         if self.threads is not None and self.threads < 1:
-            raise UsageError("--threads must be >= 1")
+            raise DataError("threads must be >= 1")
         if not 0.0 <= self.val_fraction < 1.0:
-            raise UsageError(f"val_fraction must be in [0, 1), got {self.val_fraction}")
+            raise DataError(f"val_fraction must be in [0, 1), got {self.val_fraction}")
 
     def p_tf(self, step: int) -> float:
         """Teacher-forcing probability at optimiser step ``step`` (0-based)."""
@@ -161,12 +161,12 @@ class TrainConfig:
         their defaults, unknown sections and fields are an error."""
         unknown = sorted(set(d) - {"train", "sampler", "model"})
         if unknown:
-            raise UsageError(f"unknown section(s) {', '.join(unknown)} (sections: train, sampler, model)")
+            raise DataError(f"unknown section(s) {', '.join(unknown)} (sections: train, sampler, model)")
         own = train_fields()
         train = dict(d.get("train") or {})
         bad = sorted(set(train) - set(own))
         if bad:
-            raise UsageError(f"unknown train setting(s) {', '.join(bad)} (known: {', '.join(own)})")
+            raise DataError(f"unknown train setting(s) {', '.join(bad)} (known: {', '.join(own)})")
         model = dict(d.get("model") or {})
         sampler = _without_removed(dict(d.get("sampler") or {}), "sampler")
         name = model.pop("name", settings_of(cls)["model"].default)
@@ -192,7 +192,7 @@ def _without_removed(section: dict, name: str) -> dict:
     for key, off in REMOVED.get(name, {}).items():
         if key in section:
             if section[key] != off:
-                raise UsageError(f"{name}.{key}={section[key]} is a setting this toolkit no longer has "
+                raise DataError(f"{name}.{key}={section[key]} is a setting this toolkit no longer has "
                                  f"(measured worse, notes/model-rounds.md)")
             section = {k: v for k, v in section.items() if k != key}
     return section

@@ -38,7 +38,7 @@ def test_the_registry_holds_table_one_in_order():
     assert [n for n in ROWS if REGISTRY[n].teacher_forcing] == ["cchp", *ROWS[4:]]
     assert not REGISTRY["mc"].trains and all(REGISTRY[n].trains for n in ROWS[1:])
     assert row_label("cchp_tf0.5") == "CCHP p_TF=0.5" and row_label("mine") == "mine"
-    with pytest.raises(UsageError, match="cchp_pm0.1"):
+    with pytest.raises(DataError, match="cchp_pm0.1"):
         model_spec("gpt")
 
 

@@ -34,17 +34,21 @@ def test_teacher_forcing_schedule():
     assert const.p_tf(0) == const.p_tf(10_000) == 0.5
 
 
-def test_bad_config_is_a_usage_error():
-    with pytest.raises(UsageError, match="--model"):
+def test_a_bad_config_is_a_data_error_and_cchp_train_words_it_as_a_usage_error(cli, tmp_path):
+    with pytest.raises(DataError, match="a model is one of"):
         TrainConfig(model="gpt")
-    with pytest.raises(UsageError):
+    with pytest.raises(DataError):
         SamplerConfig(p_match=1.5)
-    with pytest.raises(UsageError, match="model.ridge_dim is not a setting of lstm"):
+    with pytest.raises(DataError, match="model.ridge_dim is not a setting of lstm"):
         TrainConfig(model="lstm", model_overrides={"ridge_dim": 4})
-    with pytest.raises(UsageError, match="ridge_dim must be None or >= 1"):
+    with pytest.raises(DataError, match="ridge_dim must be None or >= 1"):
         TrainConfig(model_overrides={"ridge_dim": -1})
-    with pytest.raises(UsageError, match="fixed by the model"):
+    with pytest.raises(DataError, match="fixed by the model"):
         TrainConfig(model="ranp", model_overrides={"autoregressive": True})
+    for flags, says in ((["--model", "gpt"], "a model is one of"), (["--p-match", "1.5"], "p_match must be in"),
+                        (["--set", "model.autoregressive=true", "--model", "ranp"], "fixed by the model")):
+        r = cli("train", str(tmp_path), "--split", "s", "-o", str(tmp_path / "m.pt"), *flags)
+        assert r.code == 2 and len(r.err_lines) == 1 and says in r.err, r.err
 
 
 _SAMPLER = {"batch_size", "context_clips", "p_match", "match_self", "remap_p", "noise_var"}
@@ -151,7 +155,7 @@ def test_orthogonal_remaps_mix_translation_and_rotation():
     for gone in ("shuffle", "mixed"):
         with pytest.raises(DataError, match="remap kind"):
             random_remap(rng, gone)
-    with pytest.raises(UsageError, match="remap_kind"):
+    with pytest.raises(DataError, match="remap_kind"):
         SamplerConfig(remap_kind="shuffle")
 
 
@@ -184,7 +188,7 @@ def test_remapped_batch_maps_targets_and_context_alike(data):
     assert not torch.allclose(a["y"], b["y"])
     for blk in (slice(0, 3), slice(3, 6)):
         torch.testing.assert_close(a["y"][..., blk].norm(dim=-1), b["y"][..., blk].norm(dim=-1))
-    with pytest.raises(UsageError, match="remap_p"):
+    with pytest.raises(DataError, match="remap_p"):
         SamplerConfig(remap_p=1.5)
     # an orthogonal remap keeps each step's whole twist norm (normalised units), not each block's
     dense = ContextSampler(data.train, data.train, norm, SamplerConfig(batch_size=6, context_clips=2, remap_p=1.0,
@@ -193,7 +197,7 @@ def test_remapped_batch_maps_targets_and_context_alike(data):
     torch.testing.assert_close(a["feat"], c["feat"])
     torch.testing.assert_close(a["y"].norm(dim=-1), c["y"].norm(dim=-1))
     assert not torch.allclose(a["y"][..., :3].norm(dim=-1), c["y"][..., :3].norm(dim=-1))
-    with pytest.raises(UsageError, match="remap_p"):
+    with pytest.raises(DataError, match="remap_p"):
         _cfg(remap_p=-0.1)
 
 
@@ -209,7 +213,7 @@ def test_noisy_perturbation_is_rigid_about_the_wrist(data):
 def test_a_removed_setting_reads_when_off_and_is_refused_when_on():
     on = {"sampler": {"hand_jitter": 0.5}}
     assert TrainConfig.from_dict({"sampler": {"hand_jitter": 0.0, "p_match": 0.3}}).sampler.p_match == 0.3
-    with pytest.raises(UsageError, match="hand_jitter=0.5 is a setting this toolkit no longer has"):
+    with pytest.raises(DataError, match="hand_jitter=0.5 is a setting this toolkit no longer has"):
         TrainConfig.from_dict(on)
     with pytest.raises(TypeError):
         SamplerConfig(hand_jitter=0.5)
