@@ -33,6 +33,8 @@ from cchp.core.errors import DataError, UsageError
 from collect.detectors.base import DetectorError, HandDetector, Keypoints2D
 
 _DROPPED = "dropped"
+#: how much lower a detector process's CPU priority is than the recorder's (os.nice)
+NICE = 5
 
 
 def make_detector(spec: str, hand: str, num_hands: int = 1) -> HandDetector:
@@ -47,6 +49,12 @@ def make_detector(spec: str, hand: str, num_hands: int = 1) -> HandDetector:
 
 def _serve(spec: str, hand: str, cam: str, conn, num_hands: int = 1) -> None:
     """A worker: ("frame", index, t_ns, image) in, ("kp", index, uv, conf, error) out; None ends it."""
+    import os
+
+    try:  # under contention the recorder and the live loop go first; a detector drops frames instead
+        os.nice(NICE)
+    except (AttributeError, OSError):
+        pass
     try:
         det = make_detector(spec, hand, num_hands)
     except Exception as e:  # told to the parent in one line
