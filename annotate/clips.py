@@ -12,6 +12,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -67,7 +68,9 @@ class ClipWindow:
 def clip_windows(cues: Sequence, config: ClipConfig = ClipConfig()) -> list[ClipWindow]:
     """Windows for every cue index in ``cues`` (``CueEvent``-like: ``t_ns, event, index,
     label, type, duration_s``), in index order. DataError when there are no start/end events."""
-    starts, ends, info = {}, {}, {}
+    starts: dict[int, int] = {}
+    ends: dict[int, int] = {}
+    info: dict[int, Any] = {}
     for c in cues:
         if c.event == "start":
             starts.setdefault(c.index, c.t_ns)

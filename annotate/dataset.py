@@ -30,6 +30,7 @@ from __future__ import annotations
 
 import io
 import json
+import os
 import zipfile
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass, field
@@ -183,16 +184,17 @@ class Split:
         if missing:
             raise DataError(f"split file lacks {missing}")
         extra = {k: v for k, v in d.items() if k not in keys}
-        return cls(str(d["name"]), int(d["seed"]), *(tuple(map(str, d[k])) for k in keys[2:]), extra=extra)
+        in_users, out_users, train, test_in, test_out = (tuple(map(str, d[k])) for k in keys[2:])
+        return cls(str(d["name"]), int(d["seed"]), in_users, out_users, train, test_in, test_out, extra=extra)
 
 
 def _write_npz(path: Path, arrays: dict[str, np.ndarray]) -> None:
     buf = io.BytesIO()
-    np.savez_compressed(buf, **arrays)
+    np.savez_compressed(buf, **arrays)  # type: ignore[arg-type]  # numpy's stub matches **arrays to allow_pickle too
     atomic_write_bytes(path, buf.getvalue())
 
 
-def write_dataset(root: str | Path, clips: Iterable[Clip], users: Mapping[str, dict] | None = None,
+def write_dataset(root: str | os.PathLike, clips: Iterable[Clip], users: Mapping[str, dict] | None = None,
                   rate_hz: float = 30.0, extra: Mapping | None = None) -> Path:
     """Write clips as a data set folder; the manifest is written last (a reader trusts only it).
 
@@ -211,7 +213,7 @@ def write_dataset(root: str | Path, clips: Iterable[Clip], users: Mapping[str, d
     entries = []
     for user, ucl in by_user.items():
         rel = f"clips/{user}.npz"
-        arrays = {}
+        arrays: dict[str, np.ndarray] = {}
         for c in ucl:
             arrays |= {f"{c.id}.x": c.x, f"{c.id}.conf": c.conf, f"{c.id}.y": c.y, f"{c.id}.t": c.t}
             entries.append({"id": c.id, "user": c.user, "label": c.label, "type": int(c.type), "n": c.n,
@@ -250,13 +252,13 @@ class ClipDataset:
         self.rate_hz = check_rate(m.get("rate_hz", 30.0), str(path))
         self.users: dict[str, dict] = dict(m.get("users", {}))
         self.entries: dict[str, dict] = {}
-        for e in m.get("clips", []):
-            if not {"id", "user", "label", "type", "file"} <= set(e):
-                raise DataError(f"{path}: clip entry lacks id/user/label/type/file: {str(e)[:80]}")
-            if str(e["id"]) in self.entries:
-                raise DataError(f"{path}: clip id {e['id']!r} appears twice")
-            check_entry(e, str(path))
-            self.entries[str(e["id"])] = e
+        for entry in m.get("clips", []):
+            if not {"id", "user", "label", "type", "file"} <= set(entry):
+                raise DataError(f"{path}: clip entry lacks id/user/label/type/file: {str(entry)[:80]}")
+            if str(entry["id"]) in self.entries:
+                raise DataError(f"{path}: clip id {entry['id']!r} appears twice")
+            check_entry(entry, str(path))
+            self.entries[str(entry["id"])] = entry
         self._cache: dict[str, dict[str, np.ndarray]] = {}
         self._manifest_users = {str(e["user"]) for e in self.entries.values()} | set(self.users)
         self.reviewed = reviewed

@@ -113,12 +113,15 @@ def prefetch(rec, topics: Sequence[str]):
     from collect.recording import Recording
 
     class Prefetched(Recording, _Prefetched):
+        _cache: list
+
         def messages(self, topics=None, start_ns=None, end_ns=None):
             wanted = None if topics is None else set(topics)
             return (m for m in self._cache if wanted is None or m.topic in wanted)
 
     out = Prefetched(**{f.name: getattr(rec, f.name) for f in fields(rec)})
-    cache, last = [], {}
+    cache: list = []
+    last: dict[str, int] = {}
     for m in rec.messages(topics):
         prev = last.get(m.topic)
         if prev is not None and m.publish_time_ns < prev - MAX_REORDER_NS:
@@ -231,7 +234,7 @@ def _lag(t_h, xyz, conf, bt: BoxTwist, windows, protocol, config: DeriveConfig) 
     except DataError:
         raise DataError("cannot estimate the handler's lag: too few frames with both hand and box tracked") from None
     counts = {k: chosen.count(k) for k in dict.fromkeys(c for c in chosen if c is not None)}  # "a+b": a pair
-    feature = max(counts, key=counts.get) if counts else None
+    feature = max(counts, key=lambda k: counts[k]) if counts else None
     try:
         reaction = estimate_lag(cue_speed(grid, windows), b, dt, 0.0, config.lag_max_s).to_dict()
     except DataError:

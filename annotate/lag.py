@@ -101,6 +101,7 @@ from __future__ import annotations
 
 import warnings
 from dataclasses import dataclass, replace
+from typing import cast
 
 import numpy as np
 
@@ -456,7 +457,7 @@ def _joined(names: list[str], hands: list[np.ndarray], box: np.ndarray, segs, co
         c = int(np.argmax(at_k[i]))
         chosen.append("+".join(names[j] for j in combos[c]))
         w = weights[i, c] if len(combos[c]) == 2 else np.ones(1)
-        mix = sum(wj * _standardised(hands[j][lo:hi]) for wj, j in zip(w, combos[c]))
+        mix = cast(np.ndarray, sum(wj * _standardised(hands[j][lo:hi]) for wj, j in zip(w, combos[c])))
         ok = np.isfinite(box[lo:hi])
         scale = float(box[lo:hi][ok].std()) if ok.sum() >= 3 else np.nan
         hand_c[lo:hi] = _standardised(mix) * scale

@@ -8,7 +8,7 @@ What other stages may use (everything else in ``collect`` is private to it):
 - the capture loop for live consumers: :func:`record`, :class:`RecorderConfig`, :class:`PairResult`
   (:mod:`collect.recorder`), and the rig options every live command shares: :func:`add_rig_options`,
   :func:`open_rig`, :func:`status_printer`, :func:`stop_on_signals` (:mod:`collect.cli_rig`);
-  :func:`health_message`;
+  :func:`health_message`; the interface every hand detector implements, :class:`HandDetector`;
 - the cue protocol: :class:`Protocol`, :class:`CueSpec`, :class:`Motion`, :func:`default_protocol`,
   :func:`all_type1`, :func:`all_type2`; the running schedule :class:`CueScheduler` (``record(schedule=...)``,
   cues appended to a running session), :class:`ScheduledCue` and the cue page :class:`CueDisplay`
@@ -34,6 +34,7 @@ if TYPE_CHECKING:  # the face as a type checker sees it (the same names as _PUBL
     from collect.cli_rig import (
         add_rig_options as add_rig_options, open_rig as open_rig, status_printer as status_printer,
         stop_on_signals as stop_on_signals)
+    from collect.detectors.base import HandDetector as HandDetector
     from collect.cue_display import CueDisplay as CueDisplay, CueScheduler as CueScheduler, ScheduledCue as ScheduledCue
     from collect.foxglove_live import (
         FoxgloveTap as FoxgloveTap, add_foxglove_options as add_foxglove_options,
@@ -82,6 +83,7 @@ _PUBLIC = {
     "CueScheduler": "collect.cue_display", "ScheduledCue": "collect.cue_display", "CueDisplay": "collect.cue_display",
     "simulated_rig": "collect.synth.live_rig", "SimulatedRig": "collect.synth.live_rig",
     "LiveUser": "collect.synth.live_rig",
+    "HandDetector": "collect.detectors.base",
     "PairResult": "collect.recorder", "RecorderConfig": "collect.recorder", "record": "collect.recorder",
     "add_rig_options": "collect.cli_rig", "open_rig": "collect.cli_rig", "status_printer": "collect.cli_rig",
     "stop_on_signals": "collect.cli_rig", "health_message": "collect.messages",

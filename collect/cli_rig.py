@@ -14,6 +14,7 @@ import threading
 import time
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass
+from typing import Any
 
 from cchp.core.errors import UsageError
 
@@ -105,7 +106,7 @@ def open_rig(args: argparse.Namespace) -> Rig:
     return Rig(calib, model, sources, detector)
 
 
-def status_printer(line: Callable[[object], str] = lambda st: st.line(),
+def status_printer(line: Callable[[Any], str] = lambda st: st.line(),
                    json_events: bool = False) -> Callable[[object], None]:
     """A status callback: one rewritten line on a terminal, every tenth status as a log line otherwise.
 

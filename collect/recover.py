@@ -31,8 +31,8 @@ from typing import Any
 
 from cchp.core.files import atomic_open
 from cchp.core.public import software_version
-from collect import recording as R
-from collect.recording import RecordingError
+from collect import mcap_parse as R
+from collect.recording import RecordingError, _utc_now
 from collect.recover_chunk import chunk_records, looks_like_chunk, read_chunk
 from collect.recover_index import FileIndex, read_index
 
@@ -425,4 +425,4 @@ def _recovery_record(rep: RecoveryReport, src: Path) -> dict[str, str]:
             "messages_lost_known": str(rep.messages_lost_known), "chunks_lost": str(len(rep.lost_chunks)),
             "messages_expected": "" if rep.messages_expected is None else str(rep.messages_expected),
             "lost_seconds": f"{rep.lost_seconds:.3f}", "chunks_repaired": str(len(rep.repaired_chunks)),
-            "bytes_unread": str(rep.bytes_unread), "recovered_utc": R._utc_now()}
+            "bytes_unread": str(rep.bytes_unread), "recovered_utc": _utc_now()}

@@ -21,7 +21,7 @@ import struct
 import zlib
 from dataclasses import dataclass, field
 
-from collect import recording as R
+from collect import mcap_parse as R
 
 _COMPRESSIONS = ("zstd", "lz4", "")
 _FIXED = 40  # start, end, uncompressed size, crc, compression length, then (after the name) compressed size

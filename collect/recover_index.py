@@ -14,7 +14,7 @@ import struct
 import zlib
 from dataclasses import dataclass
 
-from collect import recording as R
+from collect import mcap_parse as R
 
 
 @dataclass(frozen=True)

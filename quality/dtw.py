@@ -26,7 +26,8 @@ from collections.abc import Sequence
 import numpy as np
 
 from cchp.core.errors import DataError
-from quality.config import DEFAULT_KEYPOINTS, NAN_POLICIES, ORIGINS, FeatureConfig  # noqa: F401 (re-exported)
+from quality.config import (  # noqa: F401 (re-exported)
+    DEFAULT_KEYPOINTS as DEFAULT_KEYPOINTS, NAN_POLICIES as NAN_POLICIES, ORIGINS as ORIGINS, FeatureConfig as FeatureConfig)
 
 #: dtaidistance logs an INFO line per call; every caller here (vetting, new-user sittings) wants it quiet
 logging.getLogger("be.kuleuven.dtai.distance").setLevel(logging.WARNING)

@@ -22,7 +22,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from cchp.core.errors import DataError
-from quality.config import FeatureConfig, VetConfig  # noqa: F401 (VetConfig re-exported)
+from quality.config import FeatureConfig, VetConfig as VetConfig  # noqa: F401 (VetConfig re-exported)
 from quality.dtw import clip_features, distance_matrix, used_keypoints
 from quality.stats import ttest_ind_result
 

@@ -15,6 +15,7 @@ from __future__ import annotations
 import threading
 import time
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -23,6 +24,12 @@ from annotate.review.store import AnnotationStore, default_path
 from cchp.core.errors import CchpError
 from collect.hand_topology import BONES
 from collect.viewer import frame_view
+
+if TYPE_CHECKING:
+    from viser.uplot import Series
+
+# viser defines a GUI handle's value setter apart from its getter, so mypy reads value as read-only: the
+# assignments to it say type: ignore[misc]
 
 
 class ReviewApp:
@@ -109,7 +116,7 @@ class ReviewApp:
                 return
             self._message(f"undid the last edit of {cid}")
             if cid != self.clip.id:
-                self.g_clip.value = cid  # shows it through the dropdown's callback
+                self.g_clip.value = cid  # type: ignore[misc]  # shows it through the dropdown's callback
             else:
                 self._show_clip(cid)
 
@@ -123,16 +130,16 @@ class ReviewApp:
             self.store.refresh()  # another session may have edited since
             c, e = self.clip, self.store.entry(clip_id)
             self.g_frame.max = c.t.size - 1
-            self.g_start.value = float(c.t[0] if e["start_s"] is None else e["start_s"])
-            self.g_end.value = float(c.t[-1] if e["end_s"] is None else e["end_s"])
-            self.g_label.value = e["label"] or c.label
-            self.g_note.value = e["note"]
+            self.g_start.value = float(c.t[0] if e["start_s"] is None else e["start_s"])  # type: ignore[misc]
+            self.g_end.value = float(c.t[-1] if e["end_s"] is None else e["end_s"])  # type: ignore[misc]
+            self.g_label.value = e["label"] or c.label  # type: ignore[misc]
+            self.g_note.value = e["note"]  # type: ignore[misc]
             self._refresh_info()
             self._plot(c)
             self.server.scene.add_line_segments(
                 "/box_trail_full", np.stack([c.box_pos[:-1], c.box_pos[1:]], axis=1),
                 colors=(170, 170, 200), thickness=1.0, thickness_units="screen")
-            self.g_frame.value = 0
+            self.g_frame.value = 0  # type: ignore[misc]
             self._show_frame(0)
             frame_view(self.server, np.concatenate([c.x.reshape(-1, 3), c.box_pos]))  # the hand and the box fill the view
 
@@ -149,8 +156,8 @@ class ReviewApp:
         gui = self.server.gui
         names = ("vx", "vy", "vz", "wx", "wy", "wz")
         colors = ("#d62728", "#2ca02c", "#1f77b4", "#ff9896", "#98df8a", "#aec7e8")
-        series = ({"label": "t (s)"},) + tuple({"label": n, "stroke": col, "width": 1.5}
-                                               for n, col in zip(names, colors))
+        curves: list[Series] = [{"label": n, "stroke": col, "width": 1.5} for n, col in zip(names, colors)]
+        series: tuple[Series, ...] = ({"label": "t (s)"}, *curves)
         self.g_plots = [
             gui.add_uplot(data=(c.t,) + tuple(c.y[:, i] for i in range(6)), series=series,
                           title="box twist (m/s, rad/s)", aspect=1.6),
@@ -181,8 +188,8 @@ class ReviewApp:
                                         colors=(40, 80, 200), thickness=3.0, thickness_units="screen")
 
     def _step(self, d: int) -> None:
-        self.g_play.value = False
-        self.g_frame.value = int(np.clip(self.frame + d, 0, self.clip.t.size - 1))
+        self.g_play.value = False  # type: ignore[misc]
+        self.g_frame.value = int(np.clip(self.frame + d, 0, self.clip.t.size - 1))  # type: ignore[misc]
 
     def _play_loop(self) -> None:
         while not self._stop.is_set():
@@ -190,7 +197,7 @@ class ReviewApp:
             dt = float(np.median(np.diff(c.t))) if c.t.size > 1 else 1 / 30
             if self.g_play.value:
                 nxt = self.frame + 1 if self.frame + 1 < c.t.size else 0
-                self.g_frame.value = nxt
+                self.g_frame.value = nxt  # type: ignore[misc]
             time.sleep(dt / max(float(self.g_speed.value), 0.1))
 
     # -- lifetime -------------------------------------------------------------------

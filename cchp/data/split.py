@@ -104,7 +104,8 @@ def validation_split(train: Sequence[ClipArrays], fraction: float, seed: int) ->
     if not 0.0 <= fraction < 1.0:
         raise DataError(f"validation fraction must be in [0, 1), got {fraction}")
     rng = np.random.default_rng(seed + 7919)
-    fit, val = [], []
+    fit: list[ClipArrays] = []
+    val: list[ClipArrays] = []
     users = dict.fromkeys(c.user for c in train)
     for u in users:
         own = [c for c in train if c.user == u]

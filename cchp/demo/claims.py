@@ -137,10 +137,12 @@ def study_claims(study: dict, source: str) -> list[Claim]:
 def _finished(study: dict) -> str:
     """"; finished CCHP 54 %, MC 0 %": an unfinished episode counts at the timeout, so its effort is a lower bound."""
     pol = (study.get("summary") or {}).get("policies") or {}
-    rates = [(name, v.get("success_rate")) for name, v in pol.items() if isinstance(v, dict)]
-    if len(rates) != 2 or any(r is None for _, r in rates):
+    rates = [v.get("success_rate") for v in pol.values() if isinstance(v, dict)]
+    if len(rates) != 2:
         return ""
-    (_, a), (_, b) = rates
+    a, b = rates
+    if a is None or b is None:
+        return ""
     return f"; finished: CCHP {100 * a:.0f} %, MC {100 * b:.0f} % (unfinished: effort up to the timeout)"
 
 

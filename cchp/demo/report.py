@@ -117,7 +117,7 @@ def provenance(ctx: RunContext, wall_this_run_s: float) -> dict:
     invocation's, kept stages costing nothing."""
     from importlib.metadata import PackageNotFoundError, version
 
-    vers = {}
+    vers: dict[str, str | None] = {}
     for pkg in ("cobot-handling", "numpy", "torch", "opencv-python-headless", "mcap", "pybullet", "dtaidistance",
                 "rerun-sdk", "viser"):
         try:

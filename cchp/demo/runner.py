@@ -66,7 +66,9 @@ def code_fingerprint() -> str:
 
     h = hashlib.sha256()
     for name in CODE_PACKAGES:
-        root = Path(importlib.import_module(name).__file__).parent
+        init = importlib.import_module(name).__file__
+        assert init is not None  # a package of this tree, not a namespace package
+        root = Path(init).parent
         for f in sorted(root.rglob("*.py")):
             h.update(f"{name}/{f.relative_to(root).as_posix()}\0".encode())
             h.update(f.read_bytes())

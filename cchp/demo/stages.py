@@ -19,7 +19,7 @@ from cchp.core.errors import DataError
 SPLIT = "paper"
 
 
-def cli(*argv: str | Path) -> None:
+def cli(*argv: str | Path | int | float) -> None:
     """Run one `cchp` command in-process; a non-zero exit becomes a DataError (its line already printed)."""
     from cchp.cli import main
 

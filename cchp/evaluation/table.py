@@ -119,6 +119,7 @@ def cases(data, config: EvalConfig) -> dict[str, list[tuple]]:
     for c in cap(data.test_out):
         out["new_user"].append((c, c.x, random_context(c, data.test_out, k, _rng(config.seed, "u" + c.id))))
         if LONG in out:  # the same generator: at k clips the long context is the short one
+            assert config.long_context_clips is not None  # LONG is a column only with a long context
             ctx = random_context(c, data.test_out, config.long_context_clips, _rng(config.seed, "u" + c.id))
             out[LONG].append((c, c.x, ctx))
     return out
@@ -156,7 +157,8 @@ def _metrics(sq: float, ang: float, n: float) -> dict:
 
 def setting_cells(items: list[tuple], preds: list[np.ndarray]) -> tuple[dict, dict[str, dict]]:
     """The cell of one setting over all its target steps, and one cell per user (sorted by user)."""
-    total, users = np.zeros(3), {}
+    total = np.zeros(3)
+    users: dict[str, np.ndarray] = {}
     for (target, _, _), pred in zip(items, preds):
         e = np.asarray(errors(pred, target.y))
         total += e
@@ -233,7 +235,7 @@ def run_table(models: dict, data, config: EvalConfig, dataset: str, split: str) 
                   "rows": {name: plain(row[LONG]) for name, row in rows.items()},
                   "per_user": {name: row[LONG]["per_user"] for name, row in rows.items() if row[LONG]}},
               "context_fewer": {s: context_fewer(case_map[s], k) for s, k in
-                                (("new_user", config.context_clips), (LONG, config.long_context_clips))
+                                (("new_user", config.context_clips), (LONG, config.long_context_clips or 0))
                                 if s in case_map},
               "per_user": {name: {s: row[s]["per_user"] for s in SETTINGS if row[s] is not None}
                            for name, row in rows.items()},

@@ -48,6 +48,7 @@ from __future__ import annotations
 
 import functools
 import math
+from typing import cast
 
 import numpy as np
 
@@ -268,7 +269,7 @@ class FeatureStream:
         cur = np.array(frame, dtype=np.float64)
         if cur.shape != (N_KP, 3):
             raise DataError(f"a keypoint frame must have shape (21, 3) (metres, world frame), got {cur.shape}")
-        missing = ~np.isfinite(cur).all(axis=1)
+        missing = cast(np.ndarray, ~np.isfinite(cur).all(axis=1))  # (21,) bool
         if missing.any():
             if self._last is not None:
                 cur[missing] = self._last[missing]

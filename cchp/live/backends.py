@@ -13,11 +13,15 @@ Twists are (6,) vx vy vz [m/s], wx wy wz [rad/s] of the held box in the robot's 
 from __future__ import annotations
 
 import time
-from typing import Protocol
+from typing import TYPE_CHECKING, Protocol
 
 import numpy as np
 
 from cchp.core.errors import CchpError
+
+if TYPE_CHECKING:
+    from cchp.sim.bullet import Gen3Sim
+    from cchp.sim.control import ResolvedRateController
 
 ZERO = np.zeros(6)
 
@@ -55,7 +59,7 @@ class UdpRobot:
 
         self.name = f"udp://{host}:{port}"
         address = socket.getaddrinfo(host, int(port), type=socket.SOCK_DGRAM)[0][4][0]
-        self._tx = TwistSender(address, port, max_age_s=max_age_s)
+        self._tx = TwistSender(str(address), port, max_age_s=max_age_s)
 
     @property
     def seq(self) -> int:
@@ -94,7 +98,8 @@ class SimRobot:
         self.check_collisions = check_collisions
         self.commanded = ZERO.copy()
         self.log: list[tuple[int, np.ndarray]] = []
-        self._sim = self._ctl = None
+        self._sim: Gen3Sim | None = None
+        self._ctl: ResolvedRateController | None = None
 
     def __enter__(self) -> "SimRobot":
         from cchp.sim import gen3
@@ -124,6 +129,7 @@ class SimRobot:
     def send(self, twist_base, capture_ns: int, flags: frozenset[str]) -> None:
         from cchp.sim.control import integrate
 
+        assert self._ctl is not None and self._sim is not None, "a SimRobot moves inside its with block"
         tw = np.asarray(twist_base, dtype=np.float64).reshape(6)
         self._command(tw)
         r = self._ctl.step(self.q, tw)

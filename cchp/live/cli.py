@@ -108,7 +108,7 @@ def _config(args: argparse.Namespace, user: str):
         raise UsageError(str(e)) from e
 
 
-def _robot(address, args: argparse.Namespace, cfg, rate_hz: float):
+def _robot(address: tuple[str, int] | None, args: argparse.Namespace, cfg, rate_hz: float):
     from cchp.live.backends import SimRobot, UdpRobot
 
     if address is not None:

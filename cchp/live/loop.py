@@ -121,7 +121,7 @@ class LiveLoop:
         latency = None if sent is None else sent - pair.arrival_ns
         self.status, self.twist = status, twist
         self._record(writer, pair.t_ns, twist, base, status, flags, latency)
-        if sent is not None:
+        if latency is not None:  # a twist was sent
             self.latencies_ns.append(latency)
         if self.keep_steps:
             self.steps.append(StepRecord(pair.t_ns, pair.arrival_ns, entry_ns, sent, status, frozenset(flags), twist))

@@ -25,6 +25,8 @@ from __future__ import annotations
 from dataclasses import replace
 from pathlib import Path
 
+from collect import HandDetector
+
 #: s of capture time before the first cue and after the last one's rest (as the recorder's defaults)
 LEAD_IN_S = 1.0
 TAIL_S = 1.0
@@ -40,7 +42,7 @@ def user_spec(seed: int = 0, family: str | None = None, inconsistent: bool = Fal
     from collect import sample_users
 
     spec = sample_users(1, seed=seed, n_inconsistent=1 if inconsistent else 0)[0]
-    return replace(spec, id=user_id, **({"family": family} if family else {}))
+    return replace(spec, id=user_id, family=family or spec.family)
 
 
 def protocol():
@@ -67,7 +69,7 @@ def simulated_context(spec, out: str | Path, seed: int = 0, proto=None) -> Path:
     return Path(out)
 
 
-class CuedDetector:
+class CuedDetector(HandDetector):
     """The simulated rig's hand detector, which also tells the user each cue event of ``schedule`` (a
     :class:`collect.CueScheduler` of the user's protocol) once the capture clock passes it: the schedule
     starts at the first frame's capture time, and a frame's detection comes after the cues due by then."""

@@ -18,10 +18,14 @@ from __future__ import annotations
 import contextlib
 import sys
 import time
+from typing import TYPE_CHECKING, cast
 
 import numpy as np
 
 from cchp.core.errors import DataError
+
+if TYPE_CHECKING:
+    import viser
 
 #: where the rig's world origin is drawn in the robot's base frame (m)
 RIG_OFFSET = (0.0, -1.0, 0.0)
@@ -42,9 +46,10 @@ class LiveView:
 
     def __init__(self, robot, box_size, world_to_base: np.ndarray, host: str = "127.0.0.1", port: int = 8092,
                  max_hz: float = 15.0) -> None:
-        self.robot, self.box_size, self.R = robot, tuple(float(s) for s in box_size), np.asarray(world_to_base)
+        self.robot, self.R = robot, np.asarray(world_to_base)
+        self.box_size = cast(tuple[float, float, float], tuple(float(s) for s in box_size))
         self.host, self.port, self.min_interval_ns = host, int(port), int(1e9 / max_hz)
-        self._server = None
+        self._server: viser.ViserServer | None = None
         self._last_ns = -(10**18)
 
     @property
@@ -73,6 +78,7 @@ class LiveView:
         from collect import BONES, frame_view
 
         s = self._server
+        assert s is not None  # built on entering
         scene = s.scene
         scene.add_grid("/robot/grid", width=2.0, height=2.0, cell_size=0.1)
         self._links = scene.add_line_segments("/robot/links", self._link_segments(), _GREY, thickness=0.02)

@@ -23,7 +23,8 @@ class GroupedMLP(nn.Module):
 
     :meth:`prepared` lays the first layer's weights out once as one (in, G * out0) matrix, so
     that a caller running many small batches (the decoder's time steps) does not redo it each
-    call; :meth:`apply` then gives exactly :meth:`forward`'s values.
+    call; :meth:`apply_prepared` then gives exactly :meth:`forward`'s values (it is not named ``apply``,
+    which would hide :meth:`torch.nn.Module.apply`).
     """
 
     def __init__(self, groups: int, sizes: list[int]) -> None:
@@ -43,7 +44,7 @@ class GroupedMLP(nn.Module):
         return w0.permute(1, 0, 2).reshape(i, g * o), self.biases[0][:, None, :], later
 
     @staticmethod
-    def apply(prepared: tuple, x: torch.Tensor) -> torch.Tensor:
+    def apply_prepared(prepared: tuple, x: torch.Tensor) -> torch.Tensor:
         """The MLPs on x (N, in) with weights from :meth:`prepared` -> (N, G, out)."""
         w0, b0, later = prepared
         g, o = b0.shape[0], b0.shape[2]
@@ -54,4 +55,4 @@ class GroupedMLP(nn.Module):
         return h.transpose(0, 1)
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
-        return self.apply(self.prepared(), x)
+        return self.apply_prepared(self.prepared(), x)

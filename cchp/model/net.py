@@ -37,7 +37,8 @@ statistics, see :class:`cchp.data.Normaliser`).
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
+from typing import cast
 
 import torch
 from torch import nn
@@ -58,7 +59,7 @@ class Encoded:
     keys: torch.Tensor
     y: torch.Tensor
     mask: torch.Tensor
-    prior: tuple[torch.Tensor, torch.Tensor] = field(default=None)
+    prior: tuple[torch.Tensor, torch.Tensor] | None = None
     ridge_w: torch.Tensor | None = None
 
 
@@ -75,7 +76,8 @@ class CCHPNet(nn.Module):
         self.z_mu = nn.Linear(c.f_phi[-1], c.d_z)
         self.z_std = nn.Linear(c.f_phi[-1], c.d_z)
         self.key = nn.Linear(c.hidden, c.key_dim, bias=False) if c.key_dim else None
-        self.ridge, self.ridge_w0 = None, None
+        self.ridge: nn.Conv1d | None = None
+        self.ridge_w0: nn.Parameter | None = None
         self.ridge_residual = bool(c.ridge_dim and c.ridge_residual)  # the heads add a correction to it
         if c.ridge_dim:  # no bias on the projection: frames before a clip stay zero through it
             self.ridge_proj = nn.Linear(c.n_features, c.ridge_in, bias=False)
@@ -92,7 +94,7 @@ class CCHPNet(nn.Module):
     # encoder -----------------------------------------------------------------
     def feat_proj(self, feat: torch.Tensor) -> torch.Tensor:
         """The feature part of f_hand's first layer (plus its bias) for all steps: (..., F) -> (..., L1)."""
-        lin = self.f_hand[0]
+        lin = cast(nn.Linear, self.f_hand[0])
         return nn.functional.linear(feat, lin.weight[:, : self.config.n_features], lin.bias)
 
     def encode_sequences(self, feat: torch.Tensor, y: torch.Tensor) -> torch.Tensor:
@@ -108,13 +110,14 @@ class CCHPNet(nn.Module):
         (:func:`cchp.model.step.fed_twists`); only the backward then steps.
         """
         cell, e_dim = self.cell, self.config.f_hand[-1]
-        first = self.f_hand[0]
+        first = cast(nn.Linear, self.f_hand[0])
         gates_in = cell.bias_ih + cell.bias_hh
         if self.config.autoregressive:
             gates_in = nn.functional.linear(y_prev, cell.weight_ih[:, e_dim:], gates_in)
         else:
             gates_in = gates_in.expand(*feat.shape[:2], gates_in.shape[0])
-        hand = [(m.weight, m.bias) for m in self.f_hand[2:] if isinstance(m, nn.Linear)]
+        hand: list[tuple[torch.Tensor, torch.Tensor]] = [
+            (m.weight, m.bias) for m in list(self.f_hand)[2:] if isinstance(m, nn.Linear)]
         w_rec = torch.cat([first.weight[:, self.config.n_features:], cell.weight_hh])
         return encoder_recurrence(self.feat_proj(feat), gates_in, w_rec, cell.weight_ih[:, :e_dim], hand, trace)
 
@@ -145,6 +148,7 @@ class CCHPNet(nn.Module):
         """
         c = self.config
         pad = c.ridge_reach - 1
+        assert self.ridge is not None  # called only with the ridge on
         u = self.ridge_proj(feat).transpose(1, 2)
         phi = self.ridge(nn.functional.pad(u, (pad, 0))).transpose(1, 2)
         return torch.cat([phi, phi.new_ones(*phi.shape[:2], 1)], dim=-1)
@@ -180,6 +184,7 @@ class CCHPNet(nn.Module):
         """The ridge's prediction for a target from its hand alone: feat (B, T, F) -> (B, T, D_y) (None: off)."""
         if self.ridge is None:
             return None
+        assert ctx.ridge_w is not None  # solved by the encoder whenever the ridge is on
         return torch.bmm(self.ridge_features(feat), ctx.ridge_w)
 
     # decoder -----------------------------------------------------------------
@@ -241,6 +246,7 @@ class CCHPNet(nn.Module):
         """Free-running means (B, T, D_y) of a pooled batch (:func:`cchp.data.make_batch`), z the mean of
         q(z | C), normalised units."""
         ctx, _, _ = self.pooled_context(self.encode_sequences(batch["pool_feat"], batch["pool_y"]), batch)
+        assert ctx.prior is not None
         return self.decode(batch["feat"], ctx, ctx.prior[0])[0]
 
     def loss(self, batch: dict[str, torch.Tensor], p_tf: float, generator: torch.Generator | None = None
@@ -274,6 +280,7 @@ class CCHPNet(nn.Module):
         nll = (0.5 * ((ty - mu) / sd) ** 2 + torch.log(sd) + 0.5 * math.log(2 * math.pi)).sum(-1)
         steps = tm.sum().clamp_min(1.0)
         nll_step = (nll * tm).sum() / steps
+        assert ctx.prior is not None
         kl = gaussian_kl(post, ctx.prior).sum() / steps
         total = nll_step + self.config.kl_weight * kl
         mse = (((ty - mu) ** 2).sum(-1) * tm).sum() / steps

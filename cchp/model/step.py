@@ -33,6 +33,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Any
 
 import torch
 from torch import nn
@@ -133,7 +134,7 @@ def heads(w: StepWeights, r: torch.Tensor, h: torch.Tensor, z: torch.Tensor) -> 
     """The six heads f_y: read-outs r (N, n_read) (attention's, then the ridge's when on), h (N, H),
     z (N, D_z) -> mean, std (N, D_y) (std = min_std + softplus; with ``ridge_residual`` the mean is the
     ridge read-out plus the heads' correction)."""
-    out = GroupedMLP.apply(w.heads, torch.cat([r, h, z], dim=1))
+    out = GroupedMLP.apply_prepared(w.heads, torch.cat([r, h, z], dim=1))
     mean = out[..., 0] + r[:, -w.d_y:] if w.residual else out[..., 0]
     return mean, w.min_std + F.softplus(out[..., 1])
 
@@ -168,6 +169,7 @@ def decoder_loop(w: StepWeights, proj: torch.Tensor, ctx, z: torch.Tensor, ridge
             rec.add(h, c, layers, gates, tc)
         use = torch.rand(b, 1, generator=generator) < p_tf if forcing else None
         if not outputs and use is not None and bool(use.all()):
+            assert y_true is not None  # use is drawn only when forcing
             y_prev = y_true[:, t]
             continue
         r, att = attend(keys(w.key, h)[:, None, :], kt, bias, ctx.y)
@@ -178,8 +180,12 @@ def decoder_loop(w: StepWeights, proj: torch.Tensor, ctx, z: torch.Tensor, ridge
             stds.append(sd)
             if attention:
                 atts.append(att[:, 0])
-        y_prev = mu.detach() if use is None else torch.where(use, y_true[:, t], mu.detach())
-    out = {"fed": torch.stack(fed, 1)}
+        if use is None:
+            y_prev = mu.detach()
+        else:
+            assert y_true is not None  # use is drawn only when forcing
+            y_prev = torch.where(use, y_true[:, t], mu.detach())
+    out: dict[str, Any] = {"fed": torch.stack(fed, 1)}
     if outputs:
         out["mean"], out["std"] = torch.stack(means, 1), torch.stack(stds, 1)
         out["attention"] = torch.stack(atts, 1) if attention else None
@@ -210,7 +216,11 @@ class _Recorder:
     """Collects the cell's activations step by step; :meth:`trace` stacks them time first."""
 
     def __init__(self) -> None:
-        self.hs, self.cs, self.tcs, self.layers, self.gates = [], [], [], [], []
+        self.hs: list[torch.Tensor] = []
+        self.cs: list[torch.Tensor] = []
+        self.tcs: list[torch.Tensor] = []
+        self.layers: list[list[torch.Tensor]] = []
+        self.gates: list[list[torch.Tensor]] = []
 
     def add(self, h, c, layers, gates, tc) -> None:
         self.hs.append(h)

@@ -121,6 +121,7 @@ class NetStepper:
         self.KT = np.ascontiguousarray(keys.T)  # (Dk, L)
         vals = ctx.y[0].numpy()[valid].T
         self.VT1 = np.ascontiguousarray(np.vstack([vals, np.ones((1, vals.shape[1]))]), dtype=np.float32)
+        assert ctx.prior is not None
         self.z_mu, self.z_std = (p[0].numpy().astype(np.float32) for p in ctx.prior)
         self.norm, self.z_mode = model.norm, z_mode
         self.rng = np.random.default_rng(seed)
@@ -248,7 +249,8 @@ class NetStepper:
 
     def _heads(self) -> np.ndarray:
         """The six f_y heads on ``[r, h, z]`` -> (D_y,) normalised mean (a buffer; y_prev of the next frame)."""
-        w, x, zero = self.w, self._l0, self._zero
+        w, zero = self.w, self._zero
+        x: np.ndarray = self._l0
         np.dot(self._rr, w.w_r, out=x)
         x += self._ph_head
         np.maximum(x, zero, out=x)

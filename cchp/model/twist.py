@@ -91,9 +91,11 @@ class NetTwistModel:
         context's steps, "z" (D_z,)}; z the mean of q(z | C) unless given (D_z,)."""
         x = check_keypoints(x, "x").astype(np.float32)
         ctx = self.encode(context)
+        assert ctx.prior is not None
         z = ctx.prior[0] if z is None else z.reshape(1, -1)
         f = torch.from_numpy(self.norm.feat(clip_features(x, self.rate_hz)))[None]
         mu, sd, att = self.net.decode(f, ctx, z, return_attention=True)
+        assert att is not None
         return {"mean": self.norm.y_out(mu[0].numpy()), "std": self.norm.y_out(sd[0].numpy()),
                 "attention": att[0].numpy(), "z": z[0].numpy()}
 

@@ -204,7 +204,7 @@ class SimulatedRig:
     calibration: Calibration
     box_model: object
     sources: tuple
-    detector: SimulatedHandDetector
+    detector: HandDetector
     user: LiveUser
 
 
