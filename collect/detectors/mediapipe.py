@@ -12,9 +12,11 @@ What it reports, per camera frame:
   normalised ``x``), so they triangulate with the recording's calibration;
 - of the commanding hand only (``hand``: 'right' or 'left', default the protocol's right hand). The
   handedness MediaPipe gives is for an ordinary, unmirrored camera (measured on real photos:
-  tests/collect/test_mediapipe_photos.py); ``mirrored=True`` swaps it for a selfie view. With two hands of
-  that side in view (two people), the one nearest the hand this camera reported last is kept, so the choice
-  is stable from frame to frame; otherwise the one with the higher handedness score;
+  tests/collect/test_mediapipe_photos.py); ``mirrored=True`` swaps it for a selfie view. By default
+  (``num_hands=1``) the commanding hand is tracked, and a frame in which the tracked hand is the other one
+  is searched for both hands (an IMAGE-mode landmarker of that camera). With ``num_hands=2`` and two hands
+  of that side in view (two people), the one nearest the hand this camera reported last is kept, so the
+  choice is stable from frame to frame; otherwise the one with the higher handedness score;
 - ``conf``: MediaPipe has no per-keypoint confidence (its visibility and presence are 0 for hands), so all
   21 points carry the hand's handedness score (how sure the model is that this is a right / left hand, about
   0.5-1.0); a hand MediaPipe drops (below ``min_confidence``) gives no keypoints;
