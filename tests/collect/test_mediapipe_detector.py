@@ -148,3 +148,24 @@ def test_without_the_models_the_error_says_how_to_build_them(tmp_path, monkeypat
     (tmp_path / "hand_landmarker_lite.task").write_bytes(b"not a zip")
     with pytest.raises(UsageError, match="not a usable MediaPipe model"):
         MediaPipeDetector("lite")
+
+
+def test_the_installed_models_are_the_pinned_ones_and_a_changed_one_is_refused(tmp_path, monkeypatch):
+    import zipfile
+
+    from collect.detectors.mediapipe_setup import VARIANTS, models_dir, model_path
+
+    for variant in VARIANTS:
+        assert model_path(variant).parent == models_dir()  # built by make venv, sha256 checked
+    assert "Apache License" in (models_dir() / "LICENSE").read_text()
+    src = model_path("lite")
+    bad = tmp_path / src.name
+    with zipfile.ZipFile(src) as z, zipfile.ZipFile(bad, "w") as out:
+        for name in z.namelist():
+            data = bytearray(z.read(name))
+            if name == "hand_detector.tflite":
+                data[len(data) // 2] ^= 0xFF
+            out.writestr(name, bytes(data))
+    monkeypatch.setenv("CCHP_MEDIAPIPE_MODELS", str(tmp_path))
+    with pytest.raises(UsageError, match="does not match the pinned model"):
+        MediaPipeDetector("lite")
