@@ -53,6 +53,23 @@ class Rig:
     detector: object
 
 
+def check_detector_spec(spec: str) -> str:
+    """The kind of a --detector value ('none', 'mediapipe', 'openpose'); UsageError for any other form."""
+    kind, _, rest = spec.partition(":")
+    if spec == "none":
+        return "none"
+    if kind == "mediapipe":
+        if rest not in ("", "lite", "full"):
+            raise UsageError(f"unknown --detector {spec!r}: use 'mediapipe', 'mediapipe:lite' or 'mediapipe:full'")
+        return kind
+    if kind == "openpose":
+        dirs = rest.split(",")
+        if len(dirs) != 2 or not all(dirs):
+            raise UsageError("--detector openpose:DIR0,DIR1 (one OpenPose --write_json folder per camera)")
+        return kind
+    raise UsageError(f"unknown --detector {spec!r}: use {DETECTOR_FORMS}")
+
+
 def detector_from_spec(spec: str, calib, live: bool, hand: str = "right", pool: bool = False,
                        max_hands: int = 1):
     """'none', 'mediapipe[:lite|full]' (the built-in detector, :mod:`collect.detectors.mediapipe`) or
@@ -60,12 +77,10 @@ def detector_from_spec(spec: str, calib, live: bool, hand: str = "right", pool: 
     detector runs in a process per calibrated camera (:class:`collect.detectors.pool.DetectorPool`)."""
     from collect.detectors import NoHandDetector, OpenPoseJsonDetector
 
-    if spec == "none":
+    kind, rest = check_detector_spec(spec), spec.partition(":")[2]
+    if kind == "none":
         return NoHandDetector()
-    kind, _, rest = spec.partition(":")
     if kind == "mediapipe":
-        if rest not in ("", "lite", "full"):
-            raise UsageError(f"unknown --detector {spec!r}: use 'mediapipe', 'mediapipe:lite' or 'mediapipe:full'")
         from collect.detectors.mediapipe import MediaPipeDetector
 
         if pool:
@@ -74,13 +89,8 @@ def detector_from_spec(spec: str, calib, live: bool, hand: str = "right", pool: 
             MediaPipeDetector(rest or "lite", hand=hand).close()  # a missing package or model: told here
             return DetectorPool(spec, [c.name for c in calib.cameras[:2]], hand=hand, num_hands=max_hands)
         return MediaPipeDetector(rest or "lite", hand=hand, num_hands=max_hands)
-    if kind == "openpose":
-        dirs = rest.split(",")
-        if len(dirs) != 2 or not all(dirs):
-            raise UsageError("--detector openpose:DIR0,DIR1 (one OpenPose --write_json folder per camera)")
-        names = [c.name for c in calib.cameras[:2]]
-        return OpenPoseJsonDetector(dict(zip(names, dirs)), live=live)
-    raise UsageError(f"unknown --detector {spec!r}: use {DETECTOR_FORMS}")
+    names = [c.name for c in calib.cameras[:2]]
+    return OpenPoseJsonDetector(dict(zip(names, rest.split(","))), live=live)
 
 
 def open_rig(args: argparse.Namespace) -> Rig:
@@ -90,6 +100,7 @@ def open_rig(args: argparse.Namespace) -> Rig:
     from collect.cameras import open_source
     from collect.geometry import Calibration
 
+    check_detector_spec(args.detector)  # a mistyped --detector is told before any file or camera is opened
     calib = Calibration.load(args.calibration)
     if len(calib.cameras) < 2:
         raise UsageError(f"{args.calibration} holds {len(calib.cameras)} camera(s); recording needs two")

@@ -116,9 +116,11 @@ def detect_recording(src: str | Path, out: str | Path, spec: str, hand: str = "r
     from collect.recording import open_recording
     from collect.triangulation import triangulate
 
+    from collect.cli_rig import check_detector_spec
+
     t_start = time.monotonic()
     src, out = Path(src), Path(out)
-    if spec == "none":
+    if check_detector_spec(spec) == "none":
         raise UsageError("collect detect needs a detector: --detector mediapipe[:lite|full] or openpose:DIR0,DIR1")
     rec = open_recording(src)
     calib = rec.calibration
