@@ -169,3 +169,10 @@ def test_the_installed_models_are_the_pinned_ones_and_a_changed_one_is_refused(t
     monkeypatch.setenv("CCHP_MEDIAPIPE_MODELS", str(tmp_path))
     with pytest.raises(UsageError, match="does not match the pinned model"):
         MediaPipeDetector("lite")
+
+
+def test_a_mistyped_detector_is_told_before_anything_is_opened(cli, tmp_path):
+    r = cli("collect", "record", "--cam0", "0", "--cam1", "1", "--calibration", tmp_path / "missing.json",
+            "--user", "U", "--handler", "H", "--detector", "mediapipe:huge", "-o", tmp_path / "x.mcap")
+    assert r.code == 2 and r.err_lines == ["cchp: error: unknown --detector 'mediapipe:huge': use 'mediapipe', "
+                                           "'mediapipe:lite' or 'mediapipe:full'"]
