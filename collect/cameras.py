@@ -17,11 +17,15 @@ from __future__ import annotations
 
 import re
 import time
+from typing import TYPE_CHECKING, Any
 from abc import ABC, abstractmethod
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+
+if TYPE_CHECKING:
+    import cv2
 
 from cchp.core.errors import DataError
 
@@ -138,7 +142,7 @@ class VideoFileSource(FrameSource):
         self._start_given = start_ns
         self.start_ns = 0 if start_ns is None else int(start_ns)
         self.realtime = bool(realtime)
-        self._cap = None
+        self._cap: cv2.VideoCapture | None = None
         self._t_open = 0.0
 
     def _open(self) -> None:
@@ -166,6 +170,7 @@ class VideoFileSource(FrameSource):
         if self._first is not None:
             img, self._first = self._first, None
         else:
+            assert self._cap is not None  # opened on entering
             ok, img = self._cap.read()
             if not ok:
                 self.end_reason = "end of file"
@@ -229,7 +234,7 @@ class DeviceSource(FrameSource):
                  timeout_s: float = 2.0) -> None:
         super().__init__(name or f"cam{index}", fps)
         self.index, self.width, self.height, self.timeout_s = int(index), int(width), int(height), float(timeout_s)
-        self._cap = None
+        self._cap: cv2.VideoCapture | None = None
 
     def _open(self) -> None:
         import cv2
@@ -244,6 +249,7 @@ class DeviceSource(FrameSource):
         self._cap = cap
 
     def _read(self):
+        assert self._cap is not None  # opened on entering
         t0 = time.monotonic()
         while time.monotonic() - t0 < self.timeout_s:
             if self._cap.grab():
@@ -273,7 +279,7 @@ class RealSenseSource(FrameSource):
                  timeout_s: float = 2.0) -> None:
         super().__init__(name or f"rs{serial}", fps)
         self.serial, self.width, self.height, self.timeout_s = serial, int(width), int(height), float(timeout_s)
-        self._pipe = None
+        self._pipe: Any = None  # a pyrealsense2.pipeline once started (no type information)
 
     def _open(self) -> None:
         try:

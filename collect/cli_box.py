@@ -39,7 +39,9 @@ def parse_ids(text: str, dictionary: str) -> dict[str, int | None]:
     if missing:
         raise UsageError(f"--ids must name every face ({' '.join(_FACES)}); missing {' '.join(missing)} "
                          f"(write FACE=none for a face without a marker)")
-    n, ids, owner = DICTIONARY_SIZES[dictionary], {}, {}
+    n = DICTIONARY_SIZES[dictionary]
+    ids: dict[str, int | None] = {}
+    owner: dict[int, str] = {}
     for face, value in raw.items():
         if value.lower() == "none":
             ids[face] = None

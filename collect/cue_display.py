@@ -17,6 +17,7 @@ label, the countdown and the progress through the protocol.
 from __future__ import annotations
 
 import threading
+from typing import TYPE_CHECKING
 from dataclasses import dataclass
 
 import numpy as np
@@ -24,6 +25,9 @@ import numpy as np
 from cchp.core.errors import DataError
 from collect.protocol import CueSpec, Protocol
 from collect.viewer import frame_view
+
+if TYPE_CHECKING:
+    import viser
 
 
 @dataclass(frozen=True)
@@ -156,7 +160,7 @@ class CueDisplay:
 
     def __init__(self, protocol: Protocol, host: str = "127.0.0.1", port: int = 8090) -> None:
         self.protocol, self.host, self.port = protocol, host, int(port)
-        self._server = None
+        self._server: viser.ViserServer | None = None
         self._current: ScheduledCue | None = None
         self._last_update_ns = -(10**18)
         self.min_interval_ns = 40_000_000  # animate at 25 Hz at most
@@ -173,6 +177,7 @@ class CueDisplay:
         except OSError as e:
             raise DataError(f"cannot start the cue display on {self.host}:{self.port}: {e.strerror}") from e
         s = self._server
+        assert s is not None
         s.scene.add_grid("/grid", width=1.0, height=1.0, cell_size=0.1)
         self._box = s.scene.add_box("/box", dimensions=(0.12, 0.12, 0.12), color=(230, 150, 40))
         self._label = s.gui.add_markdown("**waiting for the first cue**")

@@ -30,6 +30,7 @@ import argparse
 import contextlib
 import threading
 from collections.abc import Iterator
+from typing import Any
 
 from cchp.core.errors import DataError
 
@@ -50,7 +51,7 @@ class FoxgloveTap:
 
     def __init__(self, context) -> None:
         self._context = context
-        self._channels: dict[str, object | None] = {}  # topic -> foxglove.Channel (None: could not be made)
+        self._channels: dict[str, Any] = {}  # topic -> foxglove.Channel (None: could not be made)
         self._static: dict[str, list[tuple[bytes, int]]] = {}
         self._leading = True  # still in the camera topics the writer writes before the first message
         self._lock = threading.Lock()

@@ -91,7 +91,8 @@ class McapStream:
         self._index: dict[int, list[tuple[int, int]]] = {}
         self._t0 = self._t1 = 0
         self._n_chunk = 0
-        self._first = self._last = None
+        self._first: int | None = None
+        self._last: int | None = None
         self._chunk_indexes: list[Any] = []
         self._att_indexes: list[Any] = []
         self._meta_indexes: list[Any] = []

@@ -75,7 +75,7 @@ def _floats(v: Any) -> list[float] | None:
     return out if all(map(math.isfinite, out)) else None
 
 
-def _vec(v: np.ndarray, keys: str, name: str) -> dict[str, float]:
+def _vec(v: Sequence[float] | np.ndarray, keys: str, name: str) -> dict[str, float]:
     a = _floats(v)
     if a is None or len(a) != len(keys):
         raise DataError(f"{name} must be a finite ({len(keys)},) vector, got {np.shape(v)}")
@@ -128,7 +128,7 @@ def box_track_message(t_ns: int, position: np.ndarray | None, quat_xyzw: np.ndar
     q = None if quat_xyzw is None else _floats(quat_xyzw)
     valid = p is not None and q is not None
     pos = quat = None
-    if valid:
+    if p is not None and q is not None:  # valid
         pos = _vec(p, "xyz", "position")
         norm = math.sqrt(sum(v * v for v in q)) if len(q) == 4 else 0.0
         if not 0.9 < norm < 1.1:

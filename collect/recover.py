@@ -27,7 +27,7 @@ import struct
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, cast
 
 from cchp.core.files import atomic_open
 from cchp.core.public import software_version
@@ -341,7 +341,7 @@ def _plausible_chunk(view: memoryview, q: int) -> bool:
 def _resync(view: memoryview, pos: int, rep: RecoveryReport) -> int:
     """Offset of the next plausible chunk record after ``pos`` (or the end of the file)."""
     rep.resyncs += 1
-    obj = view.obj
+    obj = cast("bytes | mmap.mmap", view.obj)
     q = pos + 1
     n = len(view)
     while True:
@@ -406,7 +406,7 @@ def _write(st: _State, rep: RecoveryReport, out: Path, src: Path) -> None:
             rep.topics[topic] = rep.topics.get(topic, 0) + 1
             lo = m.log_time if lo is None else min(lo, m.log_time)
             hi = m.log_time if hi is None else max(hi, m.log_time)
-        rep.time_range_ns = None if lo is None else (lo, hi)
+        rep.time_range_ns = None if lo is None or hi is None else (lo, hi)
         rep.messages_lost_known = sum(max(c.messages, 0) for c in rep.lost_chunks)
         for name, values in st.metadata:
             w.add_metadata(name, values)

@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import struct
 import zlib
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 
 from collect import mcap_parse as R
@@ -36,7 +37,7 @@ class ChunkRead:
     offset: int
     end: int | None = None
     ok: bool = False
-    records: tuple[list, list, list] = ((), (), ())
+    records: tuple[Sequence, Sequence, Sequence] = ((), (), ())
     repaired: list[str] = field(default_factory=list)
     reason: str = ""
     start_ns: int = 0

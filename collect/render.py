@@ -8,6 +8,7 @@ z forward).
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -229,7 +230,7 @@ def charuco_views(calib: Calibration, spec, n_views: int, rng: np.random.Generat
 
 
 def box_views(calib: Calibration, model, R_wb: np.ndarray, t_wb: np.ndarray, rng: np.random.Generator,
-              effects: RenderEffects | list[RenderEffects] = RenderEffects(), extra: list[TexturedQuad] = (),
+              effects: RenderEffects | list[RenderEffects] = RenderEffects(), extra: Sequence[TexturedQuad] = (),
               supersample: int = 2) -> list[np.ndarray]:
     """Grey images of the box posed at ``R_wb``, ``t_wb`` (box -> world, m) from every camera of ``calib``;
     ``effects`` is one setting for all cameras or one per camera; ``extra`` quads are drawn first."""
@@ -253,7 +254,7 @@ def write_videos(calib: Calibration, model, R_seq: np.ndarray, t_seq: np.ndarray
     paths, writers = [], []
     for cam in calib.cameras:
         p = folder / f"{cam.name}.avi"
-        w = cv2.VideoWriter(str(p), cv2.VideoWriter_fourcc(*fourcc), fps, (cam.width, cam.height))
+        w = cv2.VideoWriter(str(p), cv2.VideoWriter_fourcc(*fourcc), fps, (cam.width, cam.height))  # type: ignore[attr-defined]  # in cv2, not in its stubs
         if not w.isOpened():
             raise DataError(f"cannot write video {p} with codec {fourcc}")
         paths.append(p)

@@ -91,15 +91,15 @@ def read_box_track(rec: Recording | str | os.PathLike) -> BoxTrackArrays:
         p, q = d.get("position"), d.get("orientation")
         ok = bool(d["valid"]) and p is not None and q is not None
         t.append(m.publish_time_ns)
-        pos.append([p["x"], p["y"], p["z"]] if ok else _NONE3)
-        quat.append([q["x"], q["y"], q["z"], q["w"]] if ok else [None] * 4)
+        pos.append([p["x"], p["y"], p["z"]] if ok and p is not None else _NONE3)
+        quat.append([q["x"], q["y"], q["z"], q["w"]] if ok and q is not None else [None] * 4)
         valid.append(ok)
         nm.append(int(d["n_markers"]))
         rep.append(d["reprojection_error_px"])
         flags.append(tuple(d.get("flags", ())))
         rej.append(int(d.get("n_markers_rejected", -1)))
     n = len(t)
-    arrays = (np.array(pos, dtype=np.float64).reshape(n, 3), np.array(quat, dtype=np.float64).reshape(n, 4),
+    arrays: tuple[np.ndarray, ...] = (np.array(pos, dtype=np.float64).reshape(n, 3), np.array(quat, dtype=np.float64).reshape(n, 4),
               np.array(valid, dtype=bool), np.array(nm, dtype=np.int64), np.array(rep, dtype=np.float64))
     tt = np.asarray(t, dtype=np.int64)
     order = np.argsort(tt, kind="stable")

@@ -10,6 +10,7 @@ gives the pose of ``child_frame_id`` in ``parent_frame_id``.
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
@@ -39,12 +40,12 @@ _BONE_COLOR = {"r": 0.9, "g": 0.9, "b": 0.9, "a": 0.8}
 _SIZE = {"x": KEYPOINT_DIAMETER_M, "y": KEYPOINT_DIAMETER_M, "z": KEYPOINT_DIAMETER_M}
 
 
-def _xyz(v: np.ndarray) -> dict[str, float]:
+def _xyz(v: Sequence[float] | np.ndarray) -> dict[str, float]:
     x, y, z = (float(a) for a in v)
     return {"x": x, "y": y, "z": z}
 
 
-def _quat(q: np.ndarray) -> dict[str, float]:
+def _quat(q: Sequence[float] | np.ndarray) -> dict[str, float]:
     x, y, z, w = (float(a) for a in q)
     return {"x": x, "y": y, "z": z, "w": w}
 

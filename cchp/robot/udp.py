@@ -31,8 +31,11 @@ import time
 from collections import OrderedDict
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from typing import cast
 
 from cchp.robot.datagram import SIZE, BadDatagram, TwistDatagram, decode, encode
+
+_Twist = tuple[float, float, float, float, float, float]
 
 __all__ = ["GEN3_MAX_ANGULAR_RAD_S", "GEN3_MAX_LINEAR_M_S", "LimitsError", "LinkGate", "ReceiverLimits", "ReceiverStats",
            "TwistReceiver", "TwistSender", "parse_udp_url"]
@@ -72,7 +75,7 @@ class TwistSender:
 
     def send(self, twist, capture_ns: int, flags: frozenset[str] | set[str] = frozenset()) -> TwistDatagram:
         """Send ``twist`` (6,) (m/s, rad/s, base frame) for the frame captured at ``capture_ns``."""
-        d = TwistDatagram(self.seq, int(capture_ns), time.time_ns(), tuple(float(v) for v in twist),
+        d = TwistDatagram(self.seq, int(capture_ns), time.time_ns(), cast(_Twist, tuple(float(v) for v in twist)),
                           frozenset(flags), self.max_age_s, self.session)
         self._sock.sendto(encode(d), self.address)
         self.seq += 1
@@ -183,7 +186,7 @@ class LinkGate:
             self.stats.events.append(("stop", now))
         return self._command(d.twist if self.stats.moving else ZERO, d, "stop" if "stop" in d.flags else "twist")
 
-    def tick(self, now: float) -> tuple[tuple, None] | None:
+    def tick(self, now: float) -> tuple[tuple, TwistDatagram | None] | None:
         """The deadman: zero twist once the arm moved and nothing was accepted for the deadman."""
         if self.stats.moving and now - self._last_t > self._deadman:
             self.stats.moving = False
@@ -216,7 +219,7 @@ class LinkGate:
         ahead = (seq - self._newest) % 2**32
         return 0 < ahead <= SEQ_SLACK + MAX_RATE_HZ * max(0.0, now - self._last_t)
 
-    def _over_limit(self, d: TwistDatagram, now: float) -> tuple[tuple, None]:
+    def _over_limit(self, d: TwistDatagram, now: float) -> tuple[tuple, TwistDatagram | None]:
         """A twist beyond the receiver's limits: stop the arm, end the session."""
         self.stats.over_limit += 1
         self.stats.events.append(("over_limit", now))

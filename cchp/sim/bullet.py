@@ -12,6 +12,7 @@ import contextlib
 import os
 import sys
 import tempfile
+from typing import Any
 from pathlib import Path
 
 import numpy as np
@@ -64,7 +65,7 @@ class Gen3Sim:
         self._tmp: tempfile.TemporaryDirectory | None = None
         self.client: int | None = None
         self.robot: int | None = None
-        self.pb = None
+        self.pb: Any = None  # the pybullet module (no type information), once entered
 
     def __enter__(self) -> "Gen3Sim":
         self.pb = pb = _import_pybullet()
@@ -108,7 +109,7 @@ class Gen3Sim:
             self._tmp.cleanup()
             self._tmp = None
 
-    def _neighbour_pairs(self) -> set[tuple[int, int]]:
+    def _neighbour_pairs(self) -> set[tuple[int, ...]]:
         """Link pairs never checked: chain neighbours, fixed links (flange, box) merged with the bracelet."""
         chain = [-1, *self._movable]
         pairs = {tuple(sorted(p)) for p in zip(chain, chain[1:])}

@@ -232,7 +232,7 @@ def _newton_ik(T_target: np.ndarray, q: np.ndarray, tool: np.ndarray | None, ite
         if np.linalg.norm(e[:3]) < tol_m and np.linalg.norm(e[3:]) < tol_rad:
             return q
         dq = J.T @ np.linalg.solve(J @ J.T + 1e-4 * np.eye(6), e)
-        n = np.linalg.norm(dq)
+        n = float(np.linalg.norm(dq))
         q = gen3.wrap_continuous(np.clip(q + dq * min(1.0, 0.5 / max(n, 1e-12)), gen3.LOWER + 1e-3,
                                          gen3.UPPER - 1e-3))
     return None

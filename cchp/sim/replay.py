@@ -127,14 +127,15 @@ def replay_twists(twists_world: np.ndarray, cfg: ReplayConfig, sim: Gen3Sim | No
     flags = {k: np.zeros(n, bool) for k in FLAG_NAMES}
     box = np.empty((n + 1, 4, 4))
     box[0] = gen3.link_poses(q[0], tool)[9]
-    coll, outside, pairs = np.zeros(n + 1, bool), np.zeros(n + 1, bool), set()
+    coll, outside = np.zeros(n + 1, bool), np.zeros(n + 1, bool)
+    pairs: set[tuple[str, str]] = set()
     check = sim is not None and cfg.check_collisions
 
     def observe(k: int) -> None:
         outside[k] = _outside(box[k], cfg)
         if sim is not None:  # also drives the GUI when there is one
             sim.set_q(q[k])
-        if check:
+        if check and sim is not None:
             hits = sim.self_collisions()
             coll[k] = bool(hits)
             pairs.update((sim.link_name(a), sim.link_name(b)) for a, b in hits)

@@ -24,6 +24,7 @@ from __future__ import annotations
 
 from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass, field
+from typing import Any
 
 import numpy as np
 
@@ -92,6 +93,11 @@ class StudyConfig:
         return 1.0 / self.rate_hz
 
 
+def _xyz(v: np.ndarray) -> tuple[float, float, float]:
+    x, y, z = map(float, v)
+    return (x, y, z)
+
+
 @dataclass(frozen=True)
 class Task:
     """A target pose relative to the start: translation (3,) m and rotation vector (3,) rad, base frame."""
@@ -108,7 +114,7 @@ def sample_tasks(cfg: StudyConfig) -> list[Task]:
         d, a = rng.normal(size=3), rng.normal(size=3)
         d *= rng.uniform(*cfg.task_translation_m) / np.linalg.norm(d)
         a *= np.deg2rad(rng.uniform(*cfg.task_rotation_deg)) / np.linalg.norm(a)
-        out.append(Task(tuple(map(float, d)), tuple(map(float, a))))
+        out.append(Task(_xyz(d), _xyz(a)))
     return out
 
 
@@ -248,7 +254,7 @@ def _summaries(episodes: dict[str, list[dict]], names: Sequence[str], cfg: Study
     a, b = names
     per_user = {name: _per_user(episodes[name], METRICS) for name in names}
     users = list(per_user[a])
-    out = {"policies": {}, "paired_tests": {}, "unit": "per user, mean over tasks"}
+    out: dict[str, Any] = {"policies": {}, "paired_tests": {}, "unit": "per user, mean over tasks"}
     for name in names:
         out["policies"][name] = {m: mean_ci([per_user[name][u][m] for u in users]) for m in METRICS}
         out["policies"][name]["success_rate"] = float(np.mean([e["success"] for e in episodes[name]]))

@@ -21,7 +21,7 @@ from dataclasses import asdict, dataclass, field, replace
 
 import numpy as np
 
-from annotate.dataset import Clip, ClipDataset
+from annotate.dataset import Clip, ClipDataset, Split
 from cchp.model.contract import Context, TwistModel
 from cchp.core.errors import DataError
 from cchp.sim.bullet import Gen3Sim
@@ -190,7 +190,7 @@ def validate_clips(model: TwistModel, clips: Sequence[Clip], context_of: Callabl
     return ValidationResult(reports, summary, _config_dict(cfg), replays, preds, cfg.replay)
 
 
-def split_clips(ds: ClipDataset, split_name: str, which: str, limit: int | None = None) -> tuple[list[Clip], object]:
+def split_clips(ds: ClipDataset, split_name: str, which: str, limit: int | None = None) -> tuple[list[Clip], Split]:
     """The clips of set ``which`` (one of :data:`SPLIT_SETS`) of split ``split_name``, at most ``limit``."""
     if which not in SPLIT_SETS:
         raise DataError(f"--set must be one of {SPLIT_SETS}, got {which!r}")

@@ -174,7 +174,9 @@ def box_json(t_ns: np.ndarray, position: np.ndarray, quat_xyzw: np.ndarray, vali
                      *[iter(_tokens(_unit_quats(quat_xyzw[ok].tolist())))] * 4))
     rp = _tokens([round(v, 4) if math.isfinite(v) else None for v in np.asarray(reproj_px, dtype=float).tolist()])
     flag_text: dict[tuple, bytes] = {}
-    track, pose, tf = [], [], []
+    track: list[bytes] = []
+    pose: list[bytes | None] = []
+    tf: list[bytes | None] = []
     for (s, ns), good, nm, r, fl in zip(_stamps(t_ns), ok.tolist(), np.asarray(n_markers).tolist(), rp, flags):
         fl = tuple(fl)
         if fl not in flag_text:
@@ -274,7 +276,8 @@ def hand3d_json(t_ns: np.ndarray, xyz: np.ndarray, conf: np.ndarray, reproj: np.
     stamps = _stamps(t_ns)
     hand = [_HAND3D % (s, ns, kp, c, r) for (s, ns), kp, c, r in zip(
         stamps, _null_rows(xyz, _repr_frame_texts(xyz)), _repr_frame_texts(conf), _repr_frame_texts(reproj))]
-    return hand, _scenes(stamps, xyz, ok) if scene else [None] * len(hand)
+    scenes: list[bytes | None] = [*_scenes(stamps, xyz, ok)] if scene else [None] * len(hand)
+    return hand, scenes
 
 
 _TWIST = _template({"timestamp": _STAMP, "linear": _XYZ, "angular": _XYZ, "position": _XYZ,

@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import gc
 import json
+from typing import cast
 from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
@@ -161,16 +162,17 @@ class _Frames:
         self.cues_until(t_p)
         ok = bool(tr.valid[k])
         w.write_encoded(topics.BOX_TRACK, "cchp.BoxTrack", self.box[i], t_p)
-        if self.box_pose[i] is not None:
-            w.write_encoded(topics.BOX_POSE, "foxglove.PoseInFrame", self.box_pose[i], t_p)
-            w.write_encoded(topics.TF, "foxglove.FrameTransform", self.box_tf[i], t_p)
+        pose, tf = self.box_pose[i], self.box_tf[i]
+        if pose is not None:
+            w.write_encoded(topics.BOX_POSE, "foxglove.PoseInFrame", pose, t_p)
+            w.write_encoded(topics.TF, "foxglove.FrameTransform", cast(bytes, tf), t_p)  # set with the pose
         if self.box_was_valid and not ok:
             w.write(topics.HEALTH, "cchp.Health",
                     msg.health_message(t_p, "box", "tracking_lost", 1, ",".join(tr.flags[k])), t_p)
         self.box_was_valid = ok
         w.write_encoded(topics.HAND_3D, "cchp.HandKeypoints3D", self.hand3d[i], t_p)
         if self.viewer:
-            w.write_encoded(topics.HAND_SCENE, "foxglove.SceneUpdate", self.scene[i], t_p)
+            w.write_encoded(topics.HAND_SCENE, "foxglove.SceneUpdate", cast(bytes, self.scene[i]), t_p)  # made when viewer
 
     def truth_frame(self, k: int) -> None:
         """True box twist and pose, and the true hand, at the exposure time of frame ``k``."""
