@@ -69,10 +69,10 @@ class BoxFit:
     def summary(self) -> dict[str, Any]:
         """JSON-able numbers and the verdict (``fits``: True, False or None = too few frames to tell)."""
         share = self.rejecting / self.checked if self.checked else None
-        fits = None if self.checked < MIN_FRAMES else share <= MAX_REJECTING_SHARE
+        fits = None if self.checked < MIN_FRAMES or share is None else share <= MAX_REJECTING_SHARE
         known = self.counts_known and self.tracked > 0
         res = sorted(self.residuals)
-        out = {"frames": self.frames, "tracked": self.tracked, "checked_frames": self.checked,
+        out: dict[str, Any] = {"frames": self.frames, "tracked": self.tracked, "checked_frames": self.checked,
                "rejecting_frames": self.rejecting, "rejecting_share": share,
                "markers_seen": self.seen if known else None, "markers_rejected": self.rejected if known else None,
                "markers_rejected_share": self.rejected / self.seen if known and self.seen else None,

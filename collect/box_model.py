@@ -174,11 +174,12 @@ def cube_box(side_m: float = 0.12, marker_size_m: float = 0.09, ids: Mapping[str
                         f"({side_m * 1000:.1f} mm), both positive")
     faces = []
     for name in CUBE_FACES:
-        if ids.get(name) is None:
+        marker = ids.get(name)
+        if marker is None:
             continue
         n, up = _CUBE[name]
         R = _turn(np.stack([np.cross(up, n), up, n], axis=1), turns.get(name, 0.0))
-        faces.append(BoxFace(name, int(ids[name]), np.round(R, 12) + 0.0, n * side_m / 2))
+        faces.append(BoxFace(name, int(marker), np.round(R, 12) + 0.0, n * side_m / 2))
     return BoxModel(dictionary, marker_size_m, (side_m, side_m, side_m), tuple(faces))
 
 

@@ -29,6 +29,7 @@ too few corners and rejected as outliers.
 from __future__ import annotations
 
 from collections.abc import Sequence
+from typing import cast
 from dataclasses import dataclass
 
 import numpy as np
@@ -78,7 +79,8 @@ class CalibrationConfig:
 
     def world_index(self, n_pairs: int) -> int:
         """The index of the world view among ``n_pairs`` view pairs."""
-        i = {"first": 0, "last": n_pairs - 1}.get(self.world_view, self.world_view)
+        wv = self.world_view
+        i = {"first": 0, "last": n_pairs - 1}.get(wv, -1) if isinstance(wv, str) else wv  # -1: an unknown name
         if not 0 <= i < n_pairs:
             raise DataError(f"world view {self.world_view} is beyond the {n_pairs} view pairs (0..{n_pairs - 1})")
         return int(i)
@@ -171,8 +173,9 @@ def _calibrate_one(views: list[BoardView | None], size_wh: tuple[int, int], cfg:
         if len(keep) < cfg.min_views:
             raise DataError(f"{name}: only {len(keep)} usable board views (need {cfg.min_views}); "
                             f"record more views with the whole board visible")
-        obj = [views[i].object_points.astype(np.float32) for i in keep]
-        img = [views[i].pixels.astype(np.float32) for i in keep]
+        kept = [cast(BoardView, views[i]) for i in keep]  # keep holds views that are there
+        obj = [v.object_points.astype(np.float32) for v in kept]
+        img = [v.pixels.astype(np.float32) for v in kept]
         K, dist, rms, errs = _fit(obj, img, size_wh, cfg, fixed)
         limit = max(cfg.outlier_factor * float(np.median(errs)), cfg.min_outlier_px)
         bad = errs > limit
@@ -264,7 +267,7 @@ def _view_lists(views, keep, names, min_corners: int) -> dict[str, list[str]]:
 def _view_metrics(views, keeps, cams, view_names, min_corners: int) -> dict:
     """``views_used`` / ``views_rejected`` counts and the names of the views not used, per camera."""
     lists = [_view_lists(v, k, n, min_corners) for v, k, n in zip(views, keeps, view_names)]
-    out = {"views_used": {c: len(k) for c, k in zip(cams, keeps)},
+    out: dict[str, dict] = {"views_used": {c: len(k) for c, k in zip(cams, keeps)},
            "views_rejected": {c: sum(v is not None for v in vs) - len(k) for c, vs, k in zip(cams, views, keeps)}}
     for key in ("without_board", "few_corners", "outliers"):
         out[f"views_{key}"] = {c: lst[key] for c, lst in zip(cams, lists)}

@@ -14,12 +14,17 @@ import threading
 import time
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from cchp.core.errors import UsageError
 
+if TYPE_CHECKING:
+    from collect.box_model import BoxModel
+    from collect.detectors.base import HandDetector
+    from collect.geometry import Calibration
 
-def add_rig_options(p: argparse.ArgumentParser, cameras_required: bool = True) -> None:
+
+def add_rig_options(p: argparse.ArgumentParser | argparse._ArgumentGroup, cameras_required: bool = True) -> None:
     """--cam0/--cam1, --calibration, --box, --detector and --realtime (the forms of ``cchp collect record``)."""
     p.add_argument("--cam0", required=cameras_required,
                    help="device index, realsense[:SERIAL], video file or image folder")
@@ -33,7 +38,7 @@ def add_rig_options(p: argparse.ArgumentParser, cameras_required: bool = True) -
 DETECTOR_FORMS = "'mediapipe[:lite|full]' (built in), 'openpose:DIR0,DIR1' (OpenPose JSON folders) or 'none'"
 
 
-def add_detector_options(p: argparse.ArgumentParser, default: str = "none") -> None:
+def add_detector_options(p: argparse.ArgumentParser | argparse._ArgumentGroup, default: str = "none") -> None:
     """--detector and --hand (the hand detector every command that names one takes)."""
     p.add_argument("--detector", default=default, help=f"{DETECTOR_FORMS} (default {default})")
     p.add_argument("--hand", choices=("right", "left"), default="right",
@@ -47,10 +52,10 @@ def add_detector_options(p: argparse.ArgumentParser, default: str = "none") -> N
 class Rig:
     """What the rig options open: the calibration, the box model, two (unopened) sources and the detector."""
 
-    calibration: object
-    box_model: object
+    calibration: Calibration
+    box_model: BoxModel
     sources: tuple
-    detector: object
+    detector: HandDetector
 
 
 def check_detector_spec(spec: str) -> str:
@@ -145,7 +150,8 @@ def status_printer(line: Callable[[Any], str] = lambda st: st.line(),
                     health_seen.add(key)
                     source, _, kind = key.rpartition(".")
                     json_event("health", {"key": key, "source": source, "kind": kind, "count": count})
-            json_event("status", dataclasses.asdict(st) if dataclasses.is_dataclass(st) else vars(st))
+            as_dict = dataclasses.is_dataclass(st) and not isinstance(st, type)
+            json_event("status", dataclasses.asdict(st) if as_dict else vars(st))
     return show
 
 

@@ -206,7 +206,7 @@ class CueDisplay:
         if self._server is None:
             return
         self._label.content = self.cue_text(ev)
-        self._progress.value = 100.0 * self.done_fraction(ev)
+        self._progress.value = 100.0 * self.done_fraction(ev)  # type: ignore[misc]  # viser's setter
         if ev.event == "countdown":
             self._frame()
 

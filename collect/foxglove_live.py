@@ -161,7 +161,7 @@ def foxglove_server(host: str = DEFAULT_HOST, port: int = DEFAULT_PORT, name: st
         server.stop()
 
 
-def add_foxglove_options(p: argparse.ArgumentParser) -> None:
+def add_foxglove_options(p: argparse.ArgumentParser | argparse._ArgumentGroup) -> None:
     """--foxglove, --foxglove-host, --foxglove-port (every live command)."""
     p.add_argument("--foxglove", action="store_true",
                    help=f"serve the recorded topics live to the Foxglove app (ws://{DEFAULT_HOST}:{DEFAULT_PORT})")

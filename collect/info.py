@@ -172,7 +172,7 @@ def _assemble(rec: Recording, times: dict, logs: dict, seqs: dict, health: dict,
     return {
         "path": str(rec.path), "bytes": Path(rec.path).stat().st_size, "content_hash": rec.content_hash(),
         "library": rec.library, "start_ns": start, "end_ns": end,
-        "duration_s": (end - start) * 1e-9 if firsts else 0.0,
+        "duration_s": (end - start) * 1e-9 if end is not None and start is not None else 0.0,
         "messages": sum(v["count"] for v in topics_out.values()), "chunks": len(rec.chunks),
         "compression": compressions, "topics": topics_out, "health": health,
         "metadata": rec.metadata,

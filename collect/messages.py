@@ -12,7 +12,7 @@ from __future__ import annotations
 import json
 import math
 from collections.abc import Mapping, Sequence
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 
@@ -43,7 +43,7 @@ def points_or_null(arr: np.ndarray, dim: int, name: str) -> list[list[float] | N
     a = np.asarray(arr, dtype=np.float64)
     if a.shape != (N_KEYPOINTS, dim):
         raise DataError(f"{name} must have shape ({N_KEYPOINTS}, {dim}), got {a.shape}")
-    ok = np.isfinite(a).all(axis=1).tolist()
+    ok = cast(list, np.isfinite(a).all(axis=1).tolist())
     return [row if good else None for row, good in zip(a.tolist(), ok)]
 
 
@@ -132,7 +132,8 @@ def box_track_message(t_ns: int, position: np.ndarray | None, quat_xyzw: np.ndar
         pos = _vec(p, "xyz", "position")
         norm = math.sqrt(sum(v * v for v in q)) if len(q) == 4 else 0.0
         if not 0.9 < norm < 1.1:
-            raise DataError(f"quat_xyzw must be a unit (4,) quaternion, got {np.shape(quat_xyzw)} of norm {norm:.3g}")
+            raise DataError(f"quat_xyzw must be a unit (4,) quaternion, got "
+                            f"{np.shape(cast(np.ndarray, quat_xyzw))} of norm {norm:.3g}")
         quat = _vec([v / norm for v in q], "xyzw", "quat_xyzw")
     return {"timestamp": stamp(t_ns), "frame_id": "world", "valid": valid, "position": pos,
             "orientation": quat, "n_markers": int(n_markers), "reprojection_error_px": _number_or_null(reproj_px),
@@ -220,7 +221,7 @@ def keypoint_reprs(xyz: np.ndarray) -> list[tuple[str, str, str] | None]:
     a = np.asarray(xyz, dtype=np.float64)
     if a.shape != (N_KEYPOINTS, 3):
         raise DataError(f"xyz must have shape ({N_KEYPOINTS}, 3), got {a.shape}")
-    ok = np.isfinite(a).all(axis=1).tolist()
+    ok = cast(list, np.isfinite(a).all(axis=1).tolist())
     return [(repr(x), repr(y), repr(z)) if good else None for (x, y, z), good in zip(a.tolist(), ok)]
 
 

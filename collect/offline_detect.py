@@ -172,12 +172,12 @@ def detect_recording(src: str | Path, out: str | Path, spec: str, hand: str = "r
                          "source_recording_id": rec.metadata.get("session", {}).get("recording_id", ""),
                          "software_version": software_version()}
     summary = DetectSummary(str(out), str(src), det_name, rec_id)
-    for c in cams:
-        d = detected[c]
-        summary.frames[c] = len(frames[c])
-        summary.seen[c] = sum(1 for v in d.values() if v[0] is not None and np.any(v[1] > 0))
-        summary.errors[c] = sum(1 for v in d.values() if v[0] is None)
-        summary.no_image[c] = 0 if openpose else sum(1 for t, _ in frames[c] if t not in d)
+    for cam in cams:
+        d = detected[cam]
+        summary.frames[cam] = len(frames[cam])
+        summary.seen[cam] = sum(1 for v in d.values() if v[0] is not None and np.any(v[1] > 0))
+        summary.errors[cam] = sum(1 for v in d.values() if v[0] is None)
+        summary.no_image[cam] = 0 if openpose else sum(1 for t, _ in frames[cam] if t not in d)
     part = out.with_name(out.name + ".part")  # the new recording appears under its name only when complete
     part.unlink(missing_ok=True)
     try:

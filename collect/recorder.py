@@ -319,6 +319,7 @@ class _Session:
         self.last_pair_t = t_ns
         s = self.status
         s.pairs, s.markers, s.box_valid, s.hand_seen = s.pairs + 1, pose.n_markers, pose.valid, seen
+        assert self.t0_ns is not None  # set by the first pair
         s.elapsed_s = (t_ns - self.t0_ns) / 1e9
         s.box_rate, s.hand_rate, s.latency_ms_p50, s.latency_ms_max = self.recent.figures()
         s.time_left_s = self.time_left_s()
@@ -328,6 +329,7 @@ class _Session:
             self.w.write(topics.CUE, "cchp.Cue", messages.cue_message(ev.t_ns, ev.event, ev.cue, self.protocol),
                          ev.t_ns, time.time_ns())
             self.cues_written += 1
+            assert self.schedule is not None
             self.status.cue = f"cue {ev.cue.index + 1}/{self.schedule.n_cues} {ev.cue.label} {ev.event}"
             if self.cue_sink is not None:
                 self.cue_sink(ev)
@@ -339,7 +341,10 @@ class _Session:
         limits = [] if self.cfg.max_seconds is None else [self.cfg.max_seconds]
         if self.schedule is not None:
             end = self.schedule.end_ns
-            cues_s = self.cfg.lead_in_s + self.protocol.total_s if end is None else (end - self.t0_ns) / 1e9
+            if end is None or self.t0_ns is None:
+                cues_s = self.cfg.lead_in_s + self.protocol.total_s
+            else:
+                cues_s = (end - self.t0_ns) / 1e9
             limits.append(cues_s + self.cfg.tail_s)
         return max(min(limits) - elapsed, 0.0) if limits else None
 

@@ -190,7 +190,7 @@ def read_chunk(view: memoryview, pos: int) -> ChunkRead:
     proven = []
     for lay in layouts:
         got = _try(view, pos, lay, op_ok)
-        if got is not None and _next_ok(view, got.end):
+        if got is not None and got.end is not None and _next_ok(view, got.end):
             return got
         if got is not None:
             proven.append(got)

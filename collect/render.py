@@ -254,7 +254,8 @@ def write_videos(calib: Calibration, model, R_seq: np.ndarray, t_seq: np.ndarray
     paths, writers = [], []
     for cam in calib.cameras:
         p = folder / f"{cam.name}.avi"
-        w = cv2.VideoWriter(str(p), cv2.VideoWriter_fourcc(*fourcc), fps, (cam.width, cam.height))  # type: ignore[attr-defined]  # in cv2, not in its stubs
+        code = cv2.VideoWriter_fourcc(*fourcc)  # type: ignore[attr-defined]  # in cv2, not in its stubs
+        w = cv2.VideoWriter(str(p), code, fps, (cam.width, cam.height))
         if not w.isOpened():
             raise DataError(f"cannot write video {p} with codec {fourcc}")
         paths.append(p)

@@ -99,11 +99,13 @@ def read_box_track(rec: Recording | str | os.PathLike) -> BoxTrackArrays:
         flags.append(tuple(d.get("flags", ())))
         rej.append(int(d.get("n_markers_rejected", -1)))
     n = len(t)
-    arrays: tuple[np.ndarray, ...] = (np.array(pos, dtype=np.float64).reshape(n, 3), np.array(quat, dtype=np.float64).reshape(n, 4),
+    arrays = (np.array(pos, dtype=np.float64).reshape(n, 3), np.array(quat, dtype=np.float64).reshape(n, 4),
               np.array(valid, dtype=bool), np.array(nm, dtype=np.int64), np.array(rep, dtype=np.float64))
     tt = np.asarray(t, dtype=np.int64)
     order = np.argsort(tt, kind="stable")
-    return BoxTrackArrays(tt[order], *(a[order] for a in arrays), tuple(flags[i] for i in order),
+    p_a, q_a, v_a, n_a, r_a = arrays
+    return BoxTrackArrays(tt[order], p_a[order], q_a[order], v_a[order], n_a[order], r_a[order],
+                          tuple(flags[i] for i in order),
                           np.array(rej, dtype=np.int64)[order])
 
 

@@ -32,6 +32,7 @@ The rule, in order:
 from __future__ import annotations
 
 from collections.abc import Sequence
+from typing import Any
 from dataclasses import dataclass
 
 import numpy as np
@@ -92,7 +93,7 @@ def check_world_view(planes: dict[int, BoardPlane], world: int, view_axes: Seque
     axis = np.mean([a / np.linalg.norm(a) for a in view_axes], axis=0)
     theta = _angle_deg(w.normal, -axis)
     facing = min(theta, 180.0 - theta)  # angle between the board plane and the plane perpendicular to the axis
-    out = {"facing_deg": facing, "tilt_deg": None, "table_views": [], "max_tilt_deg": max_tilt_deg,
+    out: dict[str, Any] = {"facing_deg": facing, "tilt_deg": None, "table_views": [], "max_tilt_deg": max_tilt_deg,
            "min_facing_deg": min_facing_deg}
     same = [i for i, p in planes.items() if i != world and coplanar(w, p)]
     if placements([w] + [planes[i] for i in same]) >= 2:

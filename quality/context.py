@@ -22,7 +22,7 @@ from __future__ import annotations
 
 import random
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Protocol as TypingProtocol
@@ -204,9 +204,9 @@ def _recording_clips(rec, user: str, labels: str) -> dict[int, RecordedClip]:
         raise DataError(f"{rec.path}: no hand keypoints (/hand/keypoints is empty)")
     out = {}
     for w in clip_windows(read_cues(rec), ClipConfig()):
-        x, c, _ = resample_keypoints(t_h, xyz, conf, w.t_ns)
+        x, conf_w, _ = resample_keypoints(t_h, xyz, conf, w.t_ns)
         t = (w.t_ns - w.t_ns[0]) * 1e-9
-        out[w.index] = RecordedClip(t, x, c, None, (w.start_ns - w.t_ns[0]) * 1e-9, dict(src))
+        out[w.index] = RecordedClip(t, x, conf_w, None, (w.start_ns - w.t_ns[0]) * 1e-9, dict(src))
     return out
 
 
@@ -279,7 +279,7 @@ def _affordable(redo: list[int], cues: dict[int, CueSpec], protocol: Protocol, s
     return chosen, session
 
 
-def _record(source: ClipSource, protocol: Protocol, cues: Sequence[CueSpec], attempt: int,
+def _record(source: ClipSource, protocol: Protocol, cues: Iterable[CueSpec], attempt: int,
             clips: dict[int, Clip], missing: dict[int, str]) -> None:
     """Record ``cues`` into ``clips`` (replacing earlier attempts); a cue the source cannot give goes to ``missing``."""
     for cue in cues:
@@ -292,7 +292,7 @@ def _record(source: ClipSource, protocol: Protocol, cues: Sequence[CueSpec], att
 
 def run_new_user(source: ClipSource, protocol: Protocol, out: str | Path, cfg: ContextConfig = ContextConfig(),
                  log: Callable[[str], None] = lambda s: None,
-                 wrap: Callable[[Sequence[CueSpec]], Sequence[CueSpec]] | None = None) -> ContextResult:
+                 wrap: Callable[[Sequence[CueSpec]], Iterable[CueSpec]] | None = None) -> ContextResult:
     """Record every cue, vet, redo the named clips within the budget, write the context data set to ``out``.
 
     Clips still to redo at the end (budget or rounds spent, or a source that

@@ -45,6 +45,7 @@ class NewUserPage(CueDisplay):
 
     def __enter__(self) -> "NewUserPage":
         super().__enter__()
+        assert self._server is not None
         g = self._server.gui
         self._left = g.add_markdown("**time left:** -")
         self._counts = g.add_markdown("")

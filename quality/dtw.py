@@ -22,12 +22,14 @@ from __future__ import annotations
 
 import logging
 from collections.abc import Sequence
+from typing import cast
 
 import numpy as np
 
 from cchp.core.errors import DataError
 from quality.config import (  # noqa: F401 (re-exported)
-    DEFAULT_KEYPOINTS as DEFAULT_KEYPOINTS, NAN_POLICIES as NAN_POLICIES, ORIGINS as ORIGINS, FeatureConfig as FeatureConfig)
+    DEFAULT_KEYPOINTS as DEFAULT_KEYPOINTS, NAN_POLICIES as NAN_POLICIES, ORIGINS as ORIGINS,
+    FeatureConfig as FeatureConfig)
 
 #: dtaidistance logs an INFO line per call; every caller here (vetting, new-user sittings) wants it quiet
 logging.getLogger("be.kuleuven.dtai.distance").setLevel(logging.WARNING)
@@ -135,6 +137,7 @@ def clip_features(x: np.ndarray, rate_hz: float, cfg: FeatureConfig = FeatureCon
         kp = kp - kp[0, 0][None, None, :]
     feats = kp[:, list(cfg.keypoints), :].reshape(kp.shape[0], -1)
     if cfg.velocity:
-        vel = np.gradient(feats, 1.0 / rate_hz, axis=0) if feats.shape[0] > 1 else np.zeros_like(feats)
+        one = feats.shape[0] > 1
+        vel = cast(np.ndarray, np.gradient(feats, 1.0 / rate_hz, axis=0)) if one else np.zeros_like(feats)
         feats = np.concatenate([feats, vel * cfg.velocity_scale_s], axis=1)
     return np.ascontiguousarray(feats[::int(cfg.frame_step)])

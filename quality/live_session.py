@@ -108,7 +108,10 @@ class TrackRates:
     """Box and hand tracking rates and the pairing latency over the last ``n`` frame pairs."""
 
     def __init__(self, n: int = 60) -> None:
-        self.n, self.box, self.hand, self.lat_ms = n, [], [], []
+        self.n = n
+        self.box: list = []
+        self.hand: list = []
+        self.lat_ms: list = []
 
     def add(self, box_valid: bool, hand_seen: bool, latency_ms: float) -> None:
         for lst, v in ((self.box, bool(box_valid)), (self.hand, bool(hand_seen)), (self.lat_ms, float(latency_ms))):
@@ -175,6 +178,7 @@ class LiveNewUser:
 
     def _deadline_ns(self) -> int:
         """Latest capture time a redo cue's rest may end at (the budget less the tail and the finish)."""
+        assert self.startup_s is not None and self.schedule.t0_ns is not None  # asked once the session runs
         keep = self.cfg.budget_s - self.cfg.tail_s - self.cfg.finish_s - self.startup_s
         return self.schedule.t0_ns + int(round(keep * 1e9))
 
@@ -264,12 +268,14 @@ class LiveNewUser:
     def _vet(self) -> None:
         have = [s for s in self.slots.values() if s.clip is not None]
         t0 = time.perf_counter()
-        v = vet_user(self.user, [ClipInput(s.clip.id, s.clip.label, s.clip.x) for s in have], RATE_HZ,
+        clips = [s.clip for s in have]
+        v = vet_user(self.user, [ClipInput(c.id, c.label, c.x) for c in clips if c is not None], RATE_HZ,
                      self.cfg.vet)
         self.vet_s.append(time.perf_counter() - t0)
         self.verdict = v
         diag = {c.id: c for c in v.clips}
         for s in have:
+            assert s.clip is not None
             s.verdict, s.reason = _clip_verdict(s.clip.id, v, diag.get(s.clip.id), self.cfg.vet)
 
     def _redos(self) -> None:
@@ -332,7 +338,7 @@ class LiveNewUser:
 
     def write(self, out, recording: str, stop_reason: str) -> dict:
         """Write the context of the kept clips to ``out`` (none when no clip was kept) and return the summary."""
-        kept = {k: s.clip for k, s in self.slots.items() if s.verdict == "kept"}
+        kept = {k: s.clip for k, s in self.slots.items() if s.verdict == "kept" and s.clip is not None}
         path = None
         verdict = None
         if kept:
@@ -343,7 +349,7 @@ class LiveNewUser:
                     verdict.messages.append(f"cue {k} ({s.cue.label}) left out: {s.verdict}"
                                             + (f", {s.reason}" if s.reason else ""))
             path = write_context(out, kept, self.protocol, verdict, self.cfg.vet,
-                                 self.session_s(self.pairs.t[-1]) if self.pairs.t else 0.0)
+                                 (self.session_s(self.pairs.t[-1]) or 0.0) if self.pairs.t else 0.0)
             write_redo_protocol(path, self.protocol,
                                 [k for k, s in self.slots.items() if s.verdict in ("waiting", "rejected", "pending")])
         return self.summary(path, recording, stop_reason, verdict)

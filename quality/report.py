@@ -93,6 +93,7 @@ def _distance_figure(report: VettingReport) -> str | None:
     for ax, v in zip(axes.ravel(), vetted):
         lab = np.asarray(v.labels)
         iu = np.triu_indices(len(lab), 1)
+        assert v.distances is not None  # a vetted user's
         d, same = v.distances[iu], (lab[:, None] == lab[None, :])[iu]
         bins = np.linspace(0, float(d.max()) or 1.0, 30)
         ax.hist(d[~same], bins=bins, density=True, alpha=0.6, color="#868e96", label="different")

@@ -75,7 +75,9 @@ def split_user_clips(entries: list[dict], rng: random.Random) -> tuple[list[str]
         for e in entries:
             if int(e["type"]) == typ:
                 by_label[e["label"]].append(e["id"])
-        tr, te, singles = [], [], []
+        tr: list[str] = []
+        te: list[str] = []
+        singles: list[str] = []
         for label in sorted(by_label):
             ids = by_label[label]
             if len(ids) == 1:

@@ -144,7 +144,7 @@ def _prepare(clips: list[ClipInput], rate_hz: float, cfg: VetConfig, verdict: Us
         feats.append(f)
     if gaps:
         how = "interpolated" if cfg.nan_policy == "interpolate" else "dropped"
-        worst = max(gaps, key=gaps.get)
+        worst = max(gaps, key=lambda k: gaps[k])
         verdict.messages.append(f"{len(gaps)} clip(s) have frames with compared keypoints missing "
                                 f"({sum(gaps.values())} frames {how}; most in {worst}: {gaps[worst]} frame(s))")
     return feats
@@ -180,6 +180,7 @@ def _check_design(verdict: UserVerdict, recorded: Counter) -> str | None:
 
 def _diagnose(verdict: UserVerdict, cfg: VetConfig) -> None:
     d, lab = verdict.distances, np.asarray(verdict.labels)
+    assert d is not None  # set by the comparison before the diagnostics
     same = (lab[:, None] == lab[None, :]) & ~np.eye(len(lab), dtype=bool)
     diff = lab[:, None] != lab[None, :]
     scale = float(np.median(d[diff]))

@@ -37,7 +37,7 @@ def plot_cumulative_errors(tops: dict[str, np.ndarray], path) -> None:
     hi = max(float(v.max()) for v in tops.values()) if tops else 1.0
     bins = np.linspace(0.0, max(hi, 1e-3) * 1.05, 20)
     for name, v in tops.items():
-        ax.hist(v, bins=bins, alpha=0.5, label=row_label(name))  # type: ignore[arg-type]  # matplotlib's stub: bins is an array too
+        ax.hist(v, bins=bins, alpha=0.5, label=row_label(name))  # type: ignore[arg-type]  # stub: no array
     ax.set_xlabel("cumulative rotation error over a 5 s interaction (deg)")
     ax.set_ylabel("clips (top 10 %)")
     ax.set_title("Top-10 % cumulative rotation errors, Matching setting")

@@ -127,6 +127,7 @@ class LiveView:
         self._tracked.visible = bool(box.valid)
         if box.valid:
             qx, qy, qz, qw = (float(v) for v in box.quat_xyzw)
-            self._tracked.position, self._tracked.wxyz = tuple(map(float, box.position)), (qw, qx, qy, qz)
+            px, py, pz = (float(v) for v in box.position)
+            self._tracked.position, self._tracked.wxyz = (px, py, pz), (qw, qx, qy, qz)
         self._text.content = (f"**{status}**  \nv {np.linalg.norm(tw[:3]):.3f} m/s, "
                               f"w {np.linalg.norm(tw[3:]):.3f} rad/s (commanded)")

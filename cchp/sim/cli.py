@@ -169,7 +169,7 @@ def _validate(args: argparse.Namespace) -> int:
     if not args.no_mcap:
         path = write_sim_mcap(out / "sim.mcap", [c.id for c in clips], res.replays, [c.y for c in clips],
                               res.replay_config,
-                              {"dataset": str(ds.root), "split": split.name, "model": doc["model"]})
+                              {"dataset": str(ds.root), "split": split.name, "model": str(doc["model"])})
         outputs["mcap"] = str(path)
     doc["outputs"] = outputs
     atomic_write_json(out / "report.json", json.loads(to_json(doc)))

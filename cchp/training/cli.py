@@ -43,7 +43,7 @@ class _Given(argparse.Action):
 def _parse_as(s: Setting):
     def parse(text: str):
         try:
-            return coerce(s.type, parse_text(text), s.flag)
+            return coerce(s.type, parse_text(text), s.flag or s.name)  # a setting with a flag
         except DataError as e:
             raise argparse.ArgumentTypeError(str(e)) from None
 

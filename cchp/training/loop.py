@@ -22,6 +22,7 @@ import sys
 import time
 from dataclasses import dataclass, replace
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import torch
@@ -66,7 +67,7 @@ class LossModule(nn.Module):
 
     def __init__(self, inner: nn.Module) -> None:
         super().__init__()
-        self.inner = inner
+        self.inner: Any = inner  # a net with a loss method
 
     def forward(self, batch: dict, p_tf: float, generator: torch.Generator):
         """The inner net's ``loss(batch, p_tf, generator)``: (loss per target step, its terms)."""
@@ -92,7 +93,7 @@ class _Run:
     """One gradient-step training in progress: the model, its sampler and validation batch, the optimiser,
     the torch generator, the module the steps call (DDP-wrapped under torchrun), and the counters."""
 
-    model: object
+    model: Any  # the registry's model (its net trains)
     meta: dict
     sampler: ContextSampler
     val_batch: dict | None

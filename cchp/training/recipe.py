@@ -23,6 +23,7 @@ field name alone where only one section has it (``remap_p``).
 from __future__ import annotations
 
 import json
+from collections.abc import Sequence
 from dataclasses import dataclass
 from importlib import resources
 from pathlib import Path
@@ -138,7 +139,7 @@ def resolve_key(key: str, arch: str) -> tuple[str, str]:
 
 def parse_assignments(items: list[str], arch: str) -> dict:
     """``key=value`` items -> settings (values as :func:`cchp.model.settings.parse_text` reads them)."""
-    out = {s: {} for s in SECTIONS}
+    out: dict[str, dict] = {s: {} for s in SECTIONS}
     for item in items:
         key, sep, value = item.partition("=")
         if not sep or not key:
@@ -162,7 +163,7 @@ def read_config_file(path: str) -> dict:
 
 
 def resolve_config(model: str | None = None, recipe: str | None = None, config_file: str | None = None,
-                   flags: dict | None = None, assignments: list[str] = ()) -> tuple[TrainConfig, str, str]:
+                   flags: dict | None = None, assignments: Sequence[str] = ()) -> tuple[TrainConfig, str, str]:
     """The run's config from its layers (module docstring) -> (config, registry row, recipe name).
 
     ``model``: a registry name (a Table I row brings its recipe; None: the ``--config`` file's model, else

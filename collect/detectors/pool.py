@@ -117,7 +117,8 @@ class DetectorPool(HandDetector):
         self._cams = {c: _Camera() for c in cams}
         self._cond = threading.Condition()
         self._conns, self._procs, self._readers = {}, {}, []
-        self._outbox = {c: queue.SimpleQueue() for c in cams}  # frames on their way (a sender thread each)
+        # frames on their way (a sender thread each)
+        self._outbox: dict[str, queue.SimpleQueue] = {c: queue.SimpleQueue() for c in cams}
         self._closed = False
         for cam in self._cams:
             parent, child = ctx.Pipe()

@@ -162,7 +162,7 @@ def _finish(cameras, corners_px, seen, model, cfg, R, t, rms, fast, n_markers) -
             if nm == 1:
                 fl.append("single_marker")
             tk, qk = t_l[k], q_l[k]
-            if p_pos is not None and (math.dist(tk, p_pos) > cfg.max_jump_m
+            if p_pos is not None and p_q is not None and (math.dist(tk, p_pos) > cfg.max_jump_m
                                       or abs(sum(a * b for a, b in zip(qk, p_q))) < cos_jump):
                 flags[k] = ("jump_rejected", *fl)
                 continue

@@ -14,6 +14,7 @@ import hashlib
 import json
 import os
 import time
+from collections.abc import Iterable
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -131,7 +132,7 @@ def generate(out_dir: str | Path, n_users: int = 15, clips_per_user: int = 72, s
     t0 = time.perf_counter()
     results = []
     if procs == 1:
-        it = map(_user_job, jobs)
+        it: Iterable[tuple[str, dict, list]] = map(_user_job, jobs)
         results = list(bar(it, "users", total=len(jobs), unit="user") if progress else it)
     else:
         import multiprocessing as mp

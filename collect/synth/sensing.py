@@ -103,7 +103,7 @@ def sense_hand(cameras: tuple[CameraModel, ...], keypoints: np.ndarray, R_hand: 
         uv = uv + rng.normal(size=uv.shape) * sigma[..., None]
         p_miss = spec.kp_miss + np.where(_TIP, 0.12, 0.0) * (1.0 - face_on[:, None])
         miss = rng.random((n, 21)) < p_miss
-        miss |= (rng.random(n) < spec.hand_miss)[:, None]
+        miss |= np.asarray(rng.random(n) < spec.hand_miss)[:, None]
         miss |= _episodes(n, spec.fps, spec.occlusion_rate_hz, spec.occlusion_s, rng)[:, None]
         miss |= ~_inside(cam, uv) | ~np.all(np.isfinite(uv), axis=-1)
         uv[miss] = np.nan

@@ -12,6 +12,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+from typing import cast
+
 import numpy as np
 
 from collect.box import BoxModel, default_box, marker_corners_box_frame
@@ -68,7 +70,7 @@ def simulate_session(user: UserSpec, handler: HandlerSpec, protocol: Protocol, c
     uv[clock.dropped] = np.nan
     conf[clock.dropped] = 0.0
     mseen[clock.dropped] = False
-    pairs = ~clock.dropped.any(axis=0)
+    pairs = cast(np.ndarray, ~clock.dropped.any(axis=0))
     hand3d = triangulate(cams, uv, conf)
     track = track_box(cams, mpx, mseen, model)
     return Session(user, handler, protocol, calibration, model, int(t0_ns), tl, hand, box, clock, uv, conf,

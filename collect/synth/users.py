@@ -17,6 +17,7 @@ fail the DTW + t-test filter.
 from __future__ import annotations
 
 from dataclasses import asdict, dataclass, field
+from typing import Any
 
 import numpy as np
 
@@ -123,7 +124,7 @@ def _sample_one(uid: str, family: str, consistent: bool, rng: np.random.Generato
         jerk_m=float(rng.uniform(0.01, 0.035)), jerk_rad=float(rng.uniform(0.08, 0.25)),
         drift_m=float(rng.uniform(0.004, 0.02)), drift_rad=float(rng.uniform(0.02, 0.08)),
         drift_period_s=float(rng.uniform(20.0, 60.0)))
-    spec = dict(
+    spec: dict[str, Any] = dict(
         id=uid, family=family, gain_lin=float(rng.uniform(0.7, 1.3)), gain_ang=float(rng.uniform(0.7, 1.3)),
         axis_gain=tuple(float(g) for g in rng.uniform(0.75, 1.25, 6)),
         yaw_rad=float(rng.uniform(-0.35, 0.35)), rest_yaw_rad=float(rng.uniform(-0.3, 0.3)),
@@ -152,10 +153,10 @@ def sample_users(n: int = 15, seed: int = 0, n_inconsistent: int | None = None,
         raise DataError(f"n_inconsistent must be in [0, {n}]")
     rng = np.random.default_rng([seed, 1])
     start = int(rng.integers(len(fam)))
-    families = [fam[(start + i) % len(fam)] for i in range(n)]
+    cycle = [fam[(start + i) % len(fam)] for i in range(n)]
     # spread inconsistent users over the list (never all at the end, where out-sample splits look)
     bad = set(int(i) for i in rng.choice(n, size=k, replace=False)) if k else set()
-    return [_sample_one(f"U{i + 1:02d}", families[i], i not in bad, np.random.default_rng([seed, 2, i]),
+    return [_sample_one(f"U{i + 1:02d}", cycle[i], i not in bad, np.random.default_rng([seed, 2, i]),
                         seed=int(np.random.default_rng([seed, 3, i]).integers(2**31)))
             for i in range(n)]
 

@@ -172,7 +172,7 @@ class _Frames:
         self.box_was_valid = ok
         w.write_encoded(topics.HAND_3D, "cchp.HandKeypoints3D", self.hand3d[i], t_p)
         if self.viewer:
-            w.write_encoded(topics.HAND_SCENE, "foxglove.SceneUpdate", cast(bytes, self.scene[i]), t_p)  # made when viewer
+            w.write_encoded(topics.HAND_SCENE, "foxglove.SceneUpdate", cast(bytes, self.scene[i]), t_p)
 
     def truth_frame(self, k: int) -> None:
         """True box twist and pose, and the true hand, at the exposure time of frame ``k``."""
