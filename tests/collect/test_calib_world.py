@@ -194,3 +194,15 @@ def test_fixed_and_given_intrinsics(session, tmp_path):
         np.testing.assert_array_equal(est.dist, ref.dist)
     line = _refused(session, tmp_path / "x.json", "--intrinsics", str(tmp_path / "pp.json"), "--no-distortion", code=2)
     assert "--intrinsics keeps K and dist as given" in line
+
+
+def test_world_index_refuses_an_unknown_view_name():
+    """A world view named neither first nor last is a DataError of the index check (mypy found it was a
+    TypeError from comparing the name with 0)."""
+    from cchp.core.errors import DataError
+    from collect.calibrate import CalibrationConfig
+
+    assert CalibrationConfig(world_view="last").world_index(4) == 3
+    assert CalibrationConfig(world_view=2).world_index(4) == 2
+    with pytest.raises(DataError, match="world view middle"):
+        CalibrationConfig(world_view="middle").world_index(4)
