@@ -196,13 +196,15 @@ def test_fixed_and_given_intrinsics(session, tmp_path):
     assert "--intrinsics keeps K and dist as given" in line
 
 
-def test_world_index_refuses_an_unknown_view_name():
-    """A world view named neither first nor last is a DataError of the index check (mypy found it was a
-    TypeError from comparing the name with 0)."""
+def test_world_index_names_and_indices():
+    """world_index takes first, last or an index; any other name is refused by the config itself."""
     from cchp.core.errors import DataError
     from collect.calibrate import CalibrationConfig
 
+    assert CalibrationConfig(world_view="first").world_index(4) == 0
     assert CalibrationConfig(world_view="last").world_index(4) == 3
     assert CalibrationConfig(world_view=2).world_index(4) == 2
-    with pytest.raises(DataError, match="world view middle"):
-        CalibrationConfig(world_view="middle").world_index(4)
+    with pytest.raises(DataError, match="beyond the 4 view pairs"):
+        CalibrationConfig(world_view=5).world_index(4)
+    with pytest.raises(DataError, match="world_view must be"):
+        CalibrationConfig(world_view="middle")
