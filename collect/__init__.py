@@ -63,7 +63,7 @@ if TYPE_CHECKING:  # the face as a type checker sees it (the same names as _PUBL
         ALL_FAMILIES as ALL_FAMILIES, CONTEXT_FAMILIES as CONTEXT_FAMILIES, FAMILIES as FAMILIES)
     from collect.synth.users import SimulatedUser as SimulatedUser, sample_users as sample_users
     from collect.triangulation import triangulate as triangulate
-    from collect.viewer import frame_view as frame_view
+    from collect.viser_camera import frame_view as frame_view
 
 _PUBLIC = {
     "BONES": "collect.hand_topology",
@@ -79,7 +79,7 @@ _PUBLIC = {
     "Message": "collect.recording", "Recording": "collect.recording", "RecordingError": "collect.recording",
     "RecordingWriter": "collect.recording", "open_recording": "collect.recording",
     "joint_state_message": "collect.messages", "topics": "collect.topics", "triangulate": "collect.triangulation",
-    "frame_view": "collect.viewer",
+    "frame_view": "collect.viser_camera",
     "CueScheduler": "collect.cue_display", "ScheduledCue": "collect.cue_display", "CueDisplay": "collect.cue_display",
     "simulated_rig": "collect.synth.live_rig", "SimulatedRig": "collect.synth.live_rig",
     "LiveUser": "collect.synth.live_rig",

@@ -24,7 +24,7 @@ import numpy as np
 
 from cchp.core.errors import DataError
 from collect.protocol import CueSpec, Protocol
-from collect.viewer import frame_view
+from collect.viser_camera import frame_view
 
 if TYPE_CHECKING:
     import viser

@@ -36,7 +36,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from cchp.core.errors import DataError
-from collect import messages, topics, viz
+from collect import foxglove_messages, messages, topics
 from collect.box import BoxModel, BoxPose, detect_markers, estimate_box_pose, make_detector
 from collect.box_fit import BoxFit
 from collect.cameras import FrameSource
@@ -259,7 +259,7 @@ class _Session:
                      frame.t_ns, recv)
         if self.cfg.save_images:
             self.w.write(topics.per_camera(topics.IMAGE, cam_name), "foxglove.CompressedImage",
-                         viz.compressed_image(frame.t_ns, cam_name, _jpeg(frame.image, self.cfg.jpeg_quality)),
+                         foxglove_messages.compressed_image(frame.t_ns, cam_name, _jpeg(frame.image, self.cfg.jpeg_quality)),
                          frame.t_ns, recv)
         self.status.frames[cam_name] += 1
         win = self._fps_window[cam_name]

@@ -237,7 +237,7 @@ class RecordingWriter:
                      log_time_ns: int | None = None, scene: bool = True) -> None:
         """One triangulated hand frame on ``/hand/keypoints`` and, with ``scene``, its skeleton on
         ``/hand/scene``. ``xyz`` (21, 3) metres, world frame, NaN = missing; ``conf``, ``reproj`` (21,)."""
-        from collect import messages, topics, viz
+        from collect import foxglove_messages as viz, messages, topics
 
         pub, log = self._times(t_ns, log_time_ns)
         reprs = messages.keypoint_reprs(xyz)
@@ -253,7 +253,7 @@ class RecordingWriter:
         """One box track on ``/box/track``; for a valid pose, with ``viz_topics``, also ``/box/pose``
         (PoseInFrame) and the world -> box ``/tf``. ``position`` (3,) m, ``quat_xyzw`` (4,), world frame;
         ``n_rejected``: marker observations rejected as outliers (None: not recorded)."""
-        from collect import messages, topics, viz
+        from collect import foxglove_messages as viz, messages, topics
 
         msg = messages.box_track_message(t_ns, position, quat_xyzw, n_markers, reproj_px, flags, n_rejected)
         self.write(topics.BOX_TRACK, "cchp.BoxTrack", msg, t_ns, log_time_ns)
@@ -270,7 +270,7 @@ class RecordingWriter:
         self._chunk_t0 = None
 
     def _write_camera_topics(self, t_ns: int) -> None:
-        from collect import viz
+        from collect import foxglove_messages as viz
 
         assert self.calibration is not None
         for topic, schema_name, msg in viz.camera_messages(t_ns, self.calibration):

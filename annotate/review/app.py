@@ -23,7 +23,7 @@ from annotate.review.source import ReviewClip, ReviewSource, load_source
 from annotate.review.store import AnnotationStore, default_path
 from cchp.core.errors import CchpError
 from collect.hand_topology import BONES
-from collect.viewer import frame_view
+from collect.viser_camera import frame_view
 
 if TYPE_CHECKING:
     from viser.uplot import Series

@@ -2,14 +2,14 @@
 
 A session has ~17,000 frames and 11 messages a frame; building each message
 with the per-message builders of :mod:`collect.messages` and
-:mod:`collect.viz` (a numpy check, a ``tolist`` and a dict per message) was
+:mod:`collect.foxglove_messages` (a numpy check, a ``tolist`` and a dict per message) was
 most of the generator's cost. Here each input is checked once for all
 frames, its floats are written by one orjson call (the encoder of
 :func:`collect.mcap_writer.encode_message`, so the same digits) and split
 per frame, and each message is that encoder's text of the builder's dict
 with the values spliced in (:func:`_template`). The hand's 3D keypoints and
 their SceneUpdate are the text of :func:`collect.messages.hand3d_message_json`
-and :func:`collect.viz.hand_scene_update_json` (``repr`` of each
+and :func:`collect.foxglove_messages.hand_scene_update_json` (``repr`` of each
 coordinate). tests/synth/test_encode.py compares every function with the
 builders it replaces, message by message. Times are int nanoseconds ``(n,)``.
 """
@@ -29,7 +29,7 @@ from cchp.core.errors import DataError
 from collect.hand_topology import BONES, N_KEYPOINTS
 from collect.mcap_writer import encode_message
 from collect.messages import VERSION
-from collect.viz import _LINE_HEAD, _LINE_TAIL, _SPHERE_TAIL  # the SceneUpdate's constant parts
+from collect.foxglove_messages import _LINE_HEAD, _LINE_TAIL, _SPHERE_TAIL  # the SceneUpdate's constant parts
 
 _NS = 1_000_000_000
 _B, _I = "\ue000", "\ue001"  # template slots: JSON text, int
@@ -253,7 +253,7 @@ def _scene_template(good: list[bool]) -> tuple[bytes, Callable[[list[bytes]], tu
 
 
 def _scenes(stamps: list[tuple[int, int]], xyz: np.ndarray, ok: np.ndarray) -> list[bytes]:
-    """``collect.viz.hand_scene_update_json`` of every frame; ``ok`` (n, 21) the keypoints present. Frames
+    """``collect.foxglove_messages.hand_scene_update_json`` of every frame; ``ok`` (n, 21) the keypoints present. Frames
     with the same keypoints present share a template (a session has a few hundred such patterns)."""
     pos, ok_l, out = _positions(xyz), ok.tolist(), []
     patterns: dict[int, tuple[bytes, Callable[[list[bytes]], tuple]]] = {}
@@ -269,7 +269,7 @@ def hand3d_json(t_ns: np.ndarray, xyz: np.ndarray, conf: np.ndarray, reproj: np.
                 scene: bool) -> tuple[list[bytes], list[bytes | None]]:
     """cchp.HandKeypoints3D and (with ``scene``) its foxglove.SceneUpdate of every frame: ``xyz`` (n, 21, 3)
     metres, world frame (NaN = missing), ``conf``, ``reproj`` (n, 21): the text of
-    ``collect.messages.hand3d_message_json`` and ``collect.viz.hand_scene_update_json``."""
+    ``collect.messages.hand3d_message_json`` and ``collect.foxglove_messages.hand_scene_update_json``."""
     xyz = _shaped(xyz, (N_KEYPOINTS, 3), "xyz")
     conf, reproj = _shaped(conf, (N_KEYPOINTS,), "conf"), _shaped(reproj, (N_KEYPOINTS,), "reproj")
     ok = np.isfinite(xyz).all(axis=-1)

@@ -1,7 +1,7 @@
 """Every Foxglove-named message the toolkit writes validates against Foxglove's own published JSON schemas.
 
 The reference is the vendored copy of ``@foxglove/schemas`` 2.1.0 in ``foxglove_schemas/`` (see its
-README), never a copy of ours: the builders of ``collect.viz``, a real recording made by the recorder
+README), never a copy of ours: the builders of ``collect.foxglove_messages``, a real recording made by the recorder
 (camera topics, images, box pose, hand scene) and the simulator's ``sim.mcap`` are checked message by
 message, and the schemas stored in our files must say what Foxglove's say.
 """
@@ -15,7 +15,7 @@ import jsonschema
 import numpy as np
 import pytest
 
-from collect import schemas, viz
+from collect import foxglove_messages as fox, schemas
 from collect.recording import open_recording
 
 HERE = Path(__file__).parent / "foxglove_schemas"
@@ -62,17 +62,17 @@ def _builder_messages():
     holes[[0, 5, 9]] = np.nan
     uv = np.random.default_rng(1).uniform(0, 600, (21, 2))
     q = np.array([0.1, -0.2, 0.3, 0.9])
-    return [("foxglove.SceneUpdate", viz.hand_scene_update(7, xyz)),
-            ("foxglove.SceneUpdate", viz.hand_scene_update(7, holes)),
-            ("foxglove.SceneUpdate", viz.hand_scene_update(7, np.full((21, 3), np.nan))),
-            ("foxglove.SceneUpdate", json.loads(viz.hand_scene_update_json(7, holes))),
-            ("foxglove.SceneUpdate", json.loads(viz.hand_scene_update_json(7, np.full((21, 3), np.nan)))),
-            ("foxglove.ImageAnnotations", viz.hand_image_annotations(7, uv)),
-            ("foxglove.CompressedImage", viz.compressed_image(7, "cam0", b"\xff\xd8jpeg")),
-            ("foxglove.CameraCalibration", viz.camera_calibration(7, cam)),
-            ("foxglove.FrameTransform", viz.camera_transform(7, cam)),
-            ("foxglove.FrameTransform", viz.box_frame_transform(7, np.zeros(3), q)),
-            ("foxglove.PoseInFrame", viz.box_pose_in_frame(7, np.ones(3), q))]
+    return [("foxglove.SceneUpdate", fox.hand_scene_update(7, xyz)),
+            ("foxglove.SceneUpdate", fox.hand_scene_update(7, holes)),
+            ("foxglove.SceneUpdate", fox.hand_scene_update(7, np.full((21, 3), np.nan))),
+            ("foxglove.SceneUpdate", json.loads(fox.hand_scene_update_json(7, holes))),
+            ("foxglove.SceneUpdate", json.loads(fox.hand_scene_update_json(7, np.full((21, 3), np.nan)))),
+            ("foxglove.ImageAnnotations", fox.hand_image_annotations(7, uv)),
+            ("foxglove.CompressedImage", fox.compressed_image(7, "cam0", b"\xff\xd8jpeg")),
+            ("foxglove.CameraCalibration", fox.camera_calibration(7, cam)),
+            ("foxglove.FrameTransform", fox.camera_transform(7, cam)),
+            ("foxglove.FrameTransform", fox.box_frame_transform(7, np.zeros(3), q)),
+            ("foxglove.PoseInFrame", fox.box_pose_in_frame(7, np.ones(3), q))]
 
 
 def test_every_viz_builder_validates():
@@ -82,7 +82,7 @@ def test_every_viz_builder_validates():
 
 def test_a_scene_update_without_the_required_arrays_does_not_validate():
     """The check has teeth: Foxglove requires every primitive array of an entity (empty is fine)."""
-    msg = viz.hand_scene_update(7, np.zeros((21, 3)))
+    msg = fox.hand_scene_update(7, np.zeros((21, 3)))
     del msg["entities"][0]["arrows"]
     assert any("'arrows' is a required property" in p for p in _problems("foxglove.SceneUpdate", msg))
 

@@ -11,7 +11,8 @@ from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
 from cchp.core.errors import DataError
-from collect import RecordingWriter, open_recording, streams, viz
+from collect import RecordingWriter, open_recording, streams
+from collect import foxglove_messages as fox
 from collect import messages as M
 from collect import schemas
 from collect.geometry import CameraModel
@@ -248,15 +249,15 @@ def test_joint_state_schema_is_strict_and_builder_checks_inputs():
 @SETTINGS
 @given(times, kp(3))
 def test_scene_update_round_trip(t, xyz):
-    _, out = _round_trip("/hand/scene", "foxglove.SceneUpdate", [(t, viz.hand_scene_update(t, xyz))])
+    _, out = _round_trip("/hand/scene", "foxglove.SceneUpdate", [(t, fox.hand_scene_update(t, xyz))])
     ent = out[0].data["entities"][0]
     ok = np.isfinite(xyz).all(axis=1)
     assert len(ent["spheres"]) == ok.sum()
     got = np.array([[s["pose"]["position"][k] for k in "xyz"] for s in ent["spheres"]]).reshape(-1, 3)
     np.testing.assert_array_equal(got, xyz[ok])
-    n_bones = sum(1 for i, j in viz.BONES if ok[i] and ok[j])
-    fast = json.loads(viz.hand_scene_update_json(t, xyz))
-    assert fast == json.loads(encode_message(viz.hand_scene_update(t, xyz)))
+    n_bones = sum(1 for i, j in fox.BONES if ok[i] and ok[j])
+    fast = json.loads(fox.hand_scene_update_json(t, xyz))
+    assert fast == json.loads(encode_message(fox.hand_scene_update(t, xyz)))
     schemas.validate("foxglove.SceneUpdate", fast)
     assert sum(len(line["points"]) for line in ent["lines"]) == 2 * n_bones
 
@@ -264,7 +265,7 @@ def test_scene_update_round_trip(t, xyz):
 @SETTINGS
 @given(times, kp(2))
 def test_image_annotations_round_trip(t, uv):
-    _, out = _round_trip("/cam0/annotations", "foxglove.ImageAnnotations", [(t, viz.hand_image_annotations(t, uv))])
+    _, out = _round_trip("/cam0/annotations", "foxglove.ImageAnnotations", [(t, fox.hand_image_annotations(t, uv))])
     pts = out[0].data["points"][1]["points"]
     np.testing.assert_array_equal(np.array([[p["x"], p["y"]] for p in pts]).reshape(-1, 2),
                                   uv[np.isfinite(uv).all(axis=1)])
@@ -274,8 +275,8 @@ def test_image_annotations_round_trip(t, uv):
 @given(times, arrays(np.float64, (3,), elements=finite), quats)
 def test_pose_and_transform_round_trip(t, p, q):
     q = q / np.linalg.norm(q)
-    _, a = _round_trip("/box/pose", "foxglove.PoseInFrame", [(t, viz.box_pose_in_frame(t, p, q))])
-    _, b = _round_trip("/tf", "foxglove.FrameTransform", [(t, viz.box_frame_transform(t, p, q))])
+    _, a = _round_trip("/box/pose", "foxglove.PoseInFrame", [(t, fox.box_pose_in_frame(t, p, q))])
+    _, b = _round_trip("/tf", "foxglove.FrameTransform", [(t, fox.box_frame_transform(t, p, q))])
     pose = a[0].data["pose"]
     np.testing.assert_allclose([pose["position"][k] for k in "xyz"], p, rtol=0, atol=0)
     tr = b[0].data
@@ -288,7 +289,7 @@ def test_pose_and_transform_round_trip(t, p, q):
 def test_compressed_image_round_trip(t, data):
     import base64
 
-    _, out = _round_trip("/cam0/image", "foxglove.CompressedImage", [(t, viz.compressed_image(t, "cam0", data))])
+    _, out = _round_trip("/cam0/image", "foxglove.CompressedImage", [(t, fox.compressed_image(t, "cam0", data))])
     assert base64.b64decode(out[0].data["data"]) == data and out[0].data["format"] == "jpeg"
 
 
@@ -298,10 +299,10 @@ def test_camera_calibration_and_transform_match_the_model():
     R = Rotation.from_euler("xyz", [0.3, -1.2, 2.5]).as_matrix()
     cam = CameraModel("cam0", 640, 480, np.array([[600.0, 0, 320], [0, 610, 240], [0, 0, 1]]), R=R,
                       t=np.array([0.1, -0.2, 1.5]), dist=np.array([0.1, -0.05, 0.001, 0.002, 0.01]))
-    cal = viz.camera_calibration(7, cam)
+    cal = fox.camera_calibration(7, cam)
     schemas.validate("foxglove.CameraCalibration", cal)
     assert cal["K"] == cam.K.ravel().tolist() and cal["D"] == cam.dist.tolist() and len(cal["P"]) == 12
-    tf = viz.camera_transform(7, cam)
+    tf = fox.camera_transform(7, cam)
     q = [tf["rotation"][k] for k in "xyzw"]
     np.testing.assert_allclose(Rotation.from_quat(q).as_matrix(), R.T, atol=1e-12)
     np.testing.assert_allclose([tf["translation"][k] for k in "xyz"], cam.center, atol=1e-12)

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from cchp.core.errors import DataError
-from collect import messages, viz
+from collect import foxglove_messages as fox, messages
 from collect.mcap_writer import encode_message
 from collect.synth import encode as enc
 
@@ -59,7 +59,7 @@ def test_hand3d_and_its_scene_match_the_recorders_fast_paths():
     hand, scene = enc.hand3d_json(t, xyz, conf, rep, scene=True)
     for k in range(n):
         assert hand[k] == messages.hand3d_message_json(int(t[k]), xyz[k], conf[k], rep[k])
-        assert scene[k] == viz.hand_scene_update_json(int(t[k]), xyz[k])
+        assert scene[k] == fox.hand_scene_update_json(int(t[k]), xyz[k])
     assert enc.hand3d_json(t, xyz, conf, rep, scene=False) == (hand, [None] * n)
 
 
@@ -100,8 +100,8 @@ def test_box_messages_match_write_box():
                                            rpk, flags[k])
             assert track[k] == encode_message(m)
             if viewer and m["valid"]:
-                assert pose[k] == encode_message(viz.box_pose_in_frame(int(t[k]), pos[k], q[k]))
-                assert tf[k] == encode_message(viz.box_frame_transform(int(t[k]), pos[k], q[k]))
+                assert pose[k] == encode_message(fox.box_pose_in_frame(int(t[k]), pos[k], q[k]))
+                assert tf[k] == encode_message(fox.box_frame_transform(int(t[k]), pos[k], q[k]))
             else:
                 assert pose[k] is None and tf[k] is None
 
