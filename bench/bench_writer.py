@@ -23,7 +23,7 @@ import time
 import numpy as np
 
 from collect import messages as M
-from collect import topics
+from collect import frame_messages, topics
 from collect.geometry import Calibration, CameraModel
 from collect.protocol import default_protocol
 from collect.recording import RecordingWriter
@@ -61,8 +61,9 @@ def write_toolkit(path: str, data: dict, n: int) -> int:
                         M.hand2d_message(t, cam, data["uv"][i, c], data["conf"][i], "bench"), t)
                 w.write(topics.per_camera(topics.ARUCO, cam), "cchp.ArucoDetections",
                         M.aruco_message(t, cam, [3, 7, 11], data["corners"][i, c]), t)
-            w.write_hand3d(t, data["xyz"][i], data["conf"][i], data["reproj"][i], log_time_ns=t + 3_000_000)
-            w.write_box(t, data["pos"][i], data["quat"][i], 3, 0.4, log_time_ns=t + 3_000_000)
+            w.write_all(frame_messages.hand_messages(t, data["xyz"][i], data["conf"][i], data["reproj"][i]), t,
+                        t + 3_000_000)
+            w.write_all(frame_messages.box_messages(t, data["pos"][i], data["quat"][i], 3, 0.4), t, t + 3_000_000)
             if i % (7 * RATE_HZ) == 0:
                 cue = proto.cues[(i // (7 * RATE_HZ)) % len(proto.cues)]
                 w.write(topics.CUE, "cchp.Cue", M.cue_message(t, "start", cue, proto), t)

@@ -30,7 +30,7 @@ from pathlib import Path
 import numpy as np
 
 from cchp.core.errors import DataError, UsageError
-from collect import messages, topics
+from collect import frame_messages, messages, topics
 from collect.detectors.base import N_KEYPOINTS, DetectorError, Keypoints2D
 
 _REPLACED = {topics.HAND_3D, topics.HAND_SCENE}
@@ -215,7 +215,8 @@ def _write(rec, out: Path, meta, detected, cams, pair_ts, tri, det_name: str, su
                 i = pair_index[m.publish_time]
                 summary.pairs += 1
                 summary.pairs_seen += bool(np.any(tri.conf[i] > 0))
-                w.write_hand3d(m.publish_time, tri.xyz[i], tri.conf[i], tri.reproj_px[i], log_time_ns=m.log_time)
+                w.write_all(frame_messages.hand_messages(m.publish_time, tri.xyz[i], tri.conf[i], tri.reproj_px[i]),
+                            m.publish_time, m.log_time)
             elif topic in _REPLACED:
                 continue
             else:

@@ -36,7 +36,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from cchp.core.errors import DataError
-from collect import foxglove_messages, messages, topics
+from collect import foxglove_messages, frame_messages, messages, topics
 from collect.box import BoxModel, BoxPose, detect_markers, estimate_box_pose, make_detector
 from collect.box_fit import BoxFit
 from collect.cameras import FrameSource
@@ -287,7 +287,7 @@ class _Session:
         conf = np.stack([k0.conf, k1.conf])[:, None]
         tri = triangulate(self.cams, uv, conf, self.cfg.triangulation)
         now = time.time_ns()
-        self.w.write_hand3d(t_ns, tri.xyz[0], tri.conf[0], tri.reproj_px[0], log_time_ns=now)
+        self.w.write_all(frame_messages.hand_messages(t_ns, tri.xyz[0], tri.conf[0], tri.reproj_px[0]), t_ns, now)
         ready = time.monotonic_ns()
         try:  # the control path first: a live policy does not wait for this pair's box fit
             if self.on_pair is not None:
@@ -300,8 +300,8 @@ class _Session:
         """The pair's fused box pose, written and kept as the tracking prior and ``last_pose``."""
         prior = self.prior if self.prior is not None and t_ns - self.prior_t <= self.cfg.prior_max_age_s * 1e9 else None
         pose = estimate_box_pose(self.cams, [d0, d1], self.model, prior=prior)
-        self.w.write_box(t_ns, pose.position, pose.quat_xyzw, pose.n_markers, pose.reproj_px, pose.flags,
-                         log_time_ns=now, n_rejected=pose.n_rejected)
+        self.w.write_all(frame_messages.box_messages(t_ns, pose.position, pose.quat_xyzw, pose.n_markers, pose.reproj_px,
+                                                     pose.flags, n_rejected=pose.n_rejected), t_ns, now)
         self.box_fit.add(pose.valid, pose.n_markers, pose.n_rejected, pose.flags, pose.reproj_px)
         if pose.valid:
             self.prior, self.prior_t = pose, t_ns

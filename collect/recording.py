@@ -26,7 +26,7 @@ from __future__ import annotations
 import datetime as _dt
 import json
 import os
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Iterable, Mapping
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -233,35 +233,13 @@ class RecordingWriter:
         if self._tap is not None:
             self._tap(topic, schema_name, data, pub)
 
-    def write_hand3d(self, t_ns: int, xyz: Any, conf: Any, reproj: Any = None, *,
-                     log_time_ns: int | None = None, scene: bool = True) -> None:
-        """One triangulated hand frame on ``/hand/keypoints`` and, with ``scene``, its skeleton on
-        ``/hand/scene``. ``xyz`` (21, 3) metres, world frame, NaN = missing; ``conf``, ``reproj`` (21,)."""
-        from collect import foxglove_messages as viz, messages, topics
-
-        pub, log = self._times(t_ns, log_time_ns)
-        reprs = messages.keypoint_reprs(xyz)
-        self._add(topics.HAND_3D, "cchp.HandKeypoints3D",
-                  messages.hand3d_message_json(pub, xyz, conf, reproj, reprs), pub, log)
-        if scene:
-            self._add(topics.HAND_SCENE, "foxglove.SceneUpdate", viz.hand_scene_update_json(pub, xyz, reprs),
-                      pub, log)
-
-    def write_box(self, t_ns: int, position: Any, quat_xyzw: Any, n_markers: int, reproj_px: float | None,
-                  flags: Any = (), *, log_time_ns: int | None = None, viz_topics: bool = True,
-                  n_rejected: int | None = None) -> None:
-        """One box track on ``/box/track``; for a valid pose, with ``viz_topics``, also ``/box/pose``
-        (PoseInFrame) and the world -> box ``/tf``. ``position`` (3,) m, ``quat_xyzw`` (4,), world frame;
-        ``n_rejected``: marker observations rejected as outliers (None: not recorded)."""
-        from collect import foxglove_messages as viz, messages, topics
-
-        msg = messages.box_track_message(t_ns, position, quat_xyzw, n_markers, reproj_px, flags, n_rejected)
-        self.write(topics.BOX_TRACK, "cchp.BoxTrack", msg, t_ns, log_time_ns)
-        if viz_topics and msg["valid"]:
-            self.write(topics.BOX_POSE, "foxglove.PoseInFrame", viz.box_pose_in_frame(t_ns, position, quat_xyzw),
-                       t_ns, log_time_ns)
-            self.write(topics.TF, "foxglove.FrameTransform", viz.box_frame_transform(t_ns, position, quat_xyzw),
-                       t_ns, log_time_ns)
+    def write_all(self, items: Iterable[tuple[str, str, bytes]], publish_time_ns: int,
+                  log_time_ns: int | None = None) -> None:
+        """:meth:`write_encoded` of each ``(topic, schema_name, data)`` at the same times: the messages of one
+        frame pair (:mod:`collect.frame_messages`)."""
+        pub, log = self._times(publish_time_ns, log_time_ns)
+        for topic, schema_name, data in items:
+            self._add(topic, schema_name, data, pub, log)
 
     def _close_chunk(self) -> None:
         """Finish the open chunk and hand it to the operating system (survives a SIGKILL)."""

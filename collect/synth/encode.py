@@ -167,7 +167,7 @@ def box_json(t_ns: np.ndarray, position: np.ndarray, quat_xyzw: np.ndarray, vali
     """cchp.BoxTrack, and where valid (with ``viewer``) foxglove.PoseInFrame and the world -> box
     FrameTransform, of every frame: ``position`` (n, 3) m and ``quat_xyzw`` (n, 4), world frame, used where
     ``valid`` (n,); ``reproj_px`` (n,) stored rounded to 1e-4 px (NaN = unknown); ``flags`` n tuples of str.
-    ``collect.recording.RecordingWriter.write_box`` per frame."""
+    ``collect.frame_messages.box_messages`` per frame."""
     position, quat_xyzw = _shaped(position, (3,), "position"), _shaped(quat_xyzw, (4,), "quat_xyzw")
     ok = np.asarray(valid, dtype=bool) & np.isfinite(position).all(axis=1) & np.isfinite(quat_xyzw).all(axis=1)
     pose7 = iter(zip(*[iter(_tokens(position[ok].ravel()))] * 3,

@@ -156,7 +156,7 @@ class _Frames:
 
     def pair(self, k: int) -> None:
         """Box track and triangulated hand of frame pair ``k`` at its mean capture time
-        (``RecordingWriter.write_box`` and ``write_hand3d``)."""
+        (the messages of :func:`collect.frame_messages.box_messages` and ``hand_messages``)."""
         w, tr, i = self.w, self.s.track, int(self.pair_row[k])
         t_p = int(self.pair_t[k])
         self.cues_until(t_p)

@@ -49,6 +49,7 @@ def write_recording(path: Path, *, labels=("tx+", "ry-", "tz-rx+", "ty+rz-"), du
                     glitch=None) -> Truth:
     """Write a small recording; returns its truth. ``hand_gap``/``box_gap``: (start_s, end_s) to blank;
     ``glitch``: (start_s, n_messages, metres): that many hand messages from start_s put keypoint 8 that far out."""
+    from collect import frame_messages
     from collect.recording import RecordingWriter
 
     rng = np.random.default_rng(seed)
@@ -89,14 +90,14 @@ def write_recording(path: Path, *, labels=("tx+", "ry-", "tz-rx+", "ty+rz-"), du
                 xyz[:] = np.nan
             if glitch is not None and 0 <= k - int(np.searchsorted(rel, glitch[0])) < glitch[1]:
                 xyz[8] = glitch[2]
-            w.write_hand3d(tk, xyz, np.full(21, 0.9), log_time_ns=int(t_ns[k]), scene=False)
+            w.write_all(frame_messages.hand_messages(tk, xyz, np.full(21, 0.9), scene=False), tk, int(t_ns[k]))
             if not box:
                 continue
             ok = rng.random() > 0.03 and not (box_gap is not None and box_gap[0] <= rel[k] < box_gap[1])
             qn = so3.multiply(so3.from_rotvec(rng.normal(0, np.deg2rad(0.3), 3)), box_q[k])
-            w.write_box(tk, box_p[k] + rng.normal(0, pose_noise_m, 3) if ok else None,
-                        qn * rng.choice([-1, 1]) if ok else None, 4 if ok else 0, 0.5 if ok else None,
-                        log_time_ns=int(t_ns[k]), viz_topics=False)
+            w.write_all(frame_messages.box_messages(tk, box_p[k] + rng.normal(0, pose_noise_m, 3) if ok else None,
+                                                    qn * rng.choice([-1, 1]) if ok else None, 4 if ok else 0,
+                                                    0.5 if ok else None, viz_topics=False), tk, int(t_ns[k]))
     ends = {i: (s, s + int(protocol.cues[i].duration_s * 1e9)) for i, s in starts.items()}
     return Truth(path, protocol, t_ns, box_tw, lag_s, ends)
 

@@ -10,6 +10,7 @@ import pytest
 
 from cchp.cli import main
 from collect import RecordingError
+from collect import frame_messages
 from collect import messages as M
 from collect.info import InfoConfig, recording_info, topic_stats
 from collect.recording import RecordingWriter
@@ -25,7 +26,7 @@ def _recording(path, drop=(), n=300):
             if i in drop:
                 continue
             t = 5 * NS + i * NS // 30
-            w.write_hand3d(t, np.zeros((21, 3)), np.ones(21))
+            w.write_all(frame_messages.hand_messages(t, np.zeros((21, 3)), np.ones(21)), t)
         w.write("/health", "cchp.Health", M.health_message(6 * NS, "cam0", "drop", 3, "usb"), 6 * NS)
         w.write("/health", "cchp.Health", M.health_message(7 * NS, "cam1", "late", 1), 7 * NS)
     return path

@@ -8,7 +8,7 @@ import pytest
 
 from collect import RecordingError, RecordingWriter, open_recording
 from collect import messages as M
-from collect import schemas, topics
+from collect import frame_messages, schemas, topics
 from collect.geometry import Calibration, CameraModel
 from collect.protocol import default_protocol
 
@@ -32,15 +32,17 @@ def _write_session(path, n=90, **kw):
             t = T0 + i * 33_333_333
             xyz = rng.normal(scale=0.1, size=(21, 3))
             xyz[i % 21] = np.nan
-            w.write_hand3d(t, xyz, rng.uniform(size=21), rng.uniform(size=21), log_time_ns=t + 5_000_000)
+            w.write_all(frame_messages.hand_messages(t, xyz, rng.uniform(size=21), rng.uniform(size=21)), t,
+                        t + 5_000_000)
             for cam in ("cam0", "cam1"):
                 uv = rng.uniform(0, 640, size=(21, 2))
                 uv[(i + 3) % 21] = np.nan
                 w.write(topics.per_camera(topics.HAND_2D, cam), "cchp.HandKeypoints2D",
                         M.hand2d_message(t, cam, uv, rng.uniform(size=21), "synthetic"), t)
             ok = i % 7 != 0
-            w.write_box(t, rng.normal(size=3) if ok else None, np.array([0, 0, 0.6, 0.8]) if ok else None,
-                        4 if ok else 0, 0.4 if ok else None, [] if ok else ["lost"])
+            w.write_all(frame_messages.box_messages(t, rng.normal(size=3) if ok else None,
+                                                    np.array([0, 0, 0.6, 0.8]) if ok else None, 4 if ok else 0,
+                                                    0.4 if ok else None, [] if ok else ["lost"]), t)
             if i % 30 == 0:
                 w.write(topics.CUE, "cchp.Cue", M.cue_message(t, "start", proto.cues[i // 30], proto), t)
     return path
@@ -249,7 +251,7 @@ def test_clock_makes_files_byte_identical(tmp_path):
     def write(name):
         clock = iter(range(10**9, 10**9 + 100))
         with RecordingWriter(tmp_path / name, calibration=_calibration(), clock_ns=lambda: next(clock)) as w:
-            w.write_hand3d(5, np.zeros((21, 3)), np.ones(21))
+            w.write_all(frame_messages.hand_messages(5, np.zeros((21, 3)), np.ones(21)), 5)
         return (tmp_path / name).read_bytes()
 
     assert write("a.mcap") == write("b.mcap")

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from cchp.core.errors import DataError
-from collect import foxglove_messages as fox, messages
+from collect import foxglove_messages as fox, frame_messages, messages
 from collect.mcap_writer import encode_message
 from collect.synth import encode as enc
 
@@ -60,6 +60,7 @@ def test_hand3d_and_its_scene_match_the_recorders_fast_paths():
     for k in range(n):
         assert hand[k] == messages.hand3d_message_json(int(t[k]), xyz[k], conf[k], rep[k])
         assert scene[k] == fox.hand_scene_update_json(int(t[k]), xyz[k])
+        assert [m[2] for m in frame_messages.hand_messages(int(t[k]), xyz[k], conf[k], rep[k])] == [hand[k], scene[k]]
     assert enc.hand3d_json(t, xyz, conf, rep, scene=False) == (hand, [None] * n)
 
 
@@ -78,7 +79,7 @@ def test_aruco_matches_its_builder_and_refuses_a_missing_corner_of_a_seen_marker
         enc.aruco_json(t, "cam0", ids, corners, seen)
 
 
-def test_box_messages_match_write_box():
+def test_box_messages_match_the_frame_messages():
     n = 50
     pos = rng.normal(0, 0.3, (n, 3))
     q = rng.normal(size=(n, 4))
@@ -104,6 +105,9 @@ def test_box_messages_match_write_box():
                 assert tf[k] == encode_message(fox.box_frame_transform(int(t[k]), pos[k], q[k]))
             else:
                 assert pose[k] is None and tf[k] is None
+            one = frame_messages.box_messages(int(t[k]), pos[k] if ok else None, q[k] if ok else None, int(nm[k]),
+                                              rpk, flags[k], viz_topics=viewer)
+            assert [m[2] for m in one] == [b for b in (track[k], pose[k], tf[k]) if b is not None]
 
 
 def test_truth_twist_matches_its_builder_and_refuses_nan():
