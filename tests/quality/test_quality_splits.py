@@ -79,7 +79,7 @@ def test_a_split_of_new_users_only(ds15, tmp_path, capsys):
     assert main(["datasets", "split", str(ds15.root), "--name", "new", "--in-sample", "0", "--out-sample", "4",
                  "--include-rejected", "--dry-run"]) == 0
     assert "in-sample (none); out-sample" in capsys.readouterr().out
-    assert main(["datasets", "split", str(ds15.root), "--in-sample", "0", "--out-sample", "0", "--dry-run"]) == 1
+    assert main(["datasets", "split", str(ds15.root), "--in-sample", "0", "--out-sample", "0", "--dry-run"]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "at least one user" in err[0]
 

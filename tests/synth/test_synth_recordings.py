@@ -11,7 +11,7 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 from annotate.dataset import ClipDataset
-from collect.recording import open_recording
+from collect import open_recording
 from collect.streams import read_box_track, read_cues, read_hand3d, read_truth_style, read_truth_twist
 from annotate.truth import write_truth_dataset
 from collect.synth.generate import generate
@@ -135,12 +135,12 @@ def test_same_seed_gives_byte_identical_files_whatever_the_process_count(tmp_pat
 
 
 def test_refuses_to_overwrite_and_bad_arguments(small, tmp_path):
-    from cchp.core.errors import DataError, UsageError
+    from cchp.core.errors import DataError
 
     _, _, res = small
     with pytest.raises(DataError, match="--overwrite"):
         generate(res.recordings[0].parent, n_users=1, clips_per_user=1, seed=5, progress=False)
-    with pytest.raises(UsageError):
+    with pytest.raises(DataError):  # a domain error: `cchp datasets synth` words it as a usage error (exit 2)
         generate(tmp_path, n_users=0)
-    with pytest.raises(UsageError):
+    with pytest.raises(DataError):
         generate(tmp_path, clips_per_user=73)
