@@ -120,9 +120,9 @@ class _Push:
 
 
 def _torch_step_ms(model, ctx, frames) -> float:
-    """p50 of a decoder step through the one torch definition (cchp.model.step, the path ``predict`` uses)."""
+    """p50 of a decoder step through the one torch definition (cchp.model.decoder_step, the path ``predict`` uses)."""
     from cchp.features.hand import FeatureStream
-    from cchp.model import step
+    from cchp.model import decoder_step as step
 
     net, norm = model.net, model.norm
     with torch.no_grad():

@@ -5,7 +5,7 @@ batch 32, 1500 steps, early stopping) and prints the wall time, steps, seconds
 per step and why it stopped. ``--steps N`` times only N steps and projects the
 full run from the measured rate. For CCHP a step may cost a little more or
 less by how much teacher forcing it has (the no-grad pass that makes the
-fed-back twists, :func:`cchp.model.step.fed_twists`, skips the heads at steps
+fed-back twists, :func:`cchp.model.decoder_step.fed_twists`, skips the heads at steps
 where every row is fed the truth), so ``--steps N`` times N steps at the
 schedule's start (p_TF 0.9) and N more at p_TF = 0, and projects the run by
 summing, over the schedule, the per-step cost interpolated linearly in p_TF

@@ -6,9 +6,9 @@ Public names (loaded on first use, so that ``import cchp.model`` stays light):
   (``cchp.model.twist``: the networks behind the model contract);
 - :class:`CCHPConfig`, :class:`LSTMConfig` (``cchp.model.configs``);
 - :class:`CCHPNet`, :class:`Encoded`, :func:`gaussian_kl` (``cchp.model.net``: the torch module);
-- :class:`StepWeights`, :func:`decoder_loop`, :func:`fed_twists` (``cchp.model.step``: the decoder step,
+- :class:`StepWeights`, :func:`decoder_loop`, :func:`fed_twists` (``cchp.model.decoder_step``: the decoder step,
   written once);
-- :class:`NetStepper` (``cchp.model.stepper``: the numpy online kernel);
+- :class:`NetStepper` (``cchp.model.online_stepper``: the numpy online kernel);
 - :class:`MotionCloning`, :class:`MotionCloningParams` (``cchp.model.motion_cloning``);
   :class:`LSTMTwistModel` (``cchp.model.lstm``);
 - :data:`REGISTRY`, :data:`ROWS`, :data:`ARCHITECTURES`, :data:`MAIN_MODEL`, :class:`ModelSpec`,
@@ -32,8 +32,8 @@ if TYPE_CHECKING:  # the face as a type checker sees it (the same names as _PUBL
     from cchp.model.settings import (
         Setting as Setting, coerce as coerce, from_plain as from_plain, parse_text as parse_text, plain as plain,
         setting as setting, settings_of as settings_of, type_name as type_name)
-    from cchp.model.step import StepWeights as StepWeights, decoder_loop as decoder_loop, fed_twists as fed_twists
-    from cchp.model.stepper import NetStepper as NetStepper
+    from cchp.model.decoder_step import StepWeights as StepWeights, decoder_loop as decoder_loop, fed_twists as fed_twists
+    from cchp.model.online_stepper import NetStepper as NetStepper
     from cchp.model.twist import (
         CCHP as CCHP, NetTwistModel as NetTwistModel, RANP as RANP, check_context as check_context,
         context_batch as context_batch)
@@ -43,8 +43,8 @@ _PUBLIC = {
     "check_context": "cchp.model.twist", "context_batch": "cchp.model.twist",
     "CCHPConfig": "cchp.model.configs", "LSTMConfig": "cchp.model.configs",
     "CCHPNet": "cchp.model.net", "Encoded": "cchp.model.net", "gaussian_kl": "cchp.model.net",
-    "StepWeights": "cchp.model.step", "decoder_loop": "cchp.model.step", "fed_twists": "cchp.model.step",
-    "NetStepper": "cchp.model.stepper",
+    "StepWeights": "cchp.model.decoder_step", "decoder_loop": "cchp.model.decoder_step", "fed_twists": "cchp.model.decoder_step",
+    "NetStepper": "cchp.model.online_stepper",
     "MotionCloning": "cchp.model.motion_cloning", "MotionCloningParams": "cchp.model.motion_cloning",
     "LSTMTwistModel": "cchp.model.lstm",
     "REGISTRY": "cchp.model.registry", "ROWS": "cchp.model.registry", "ARCHITECTURES": "cchp.model.registry",

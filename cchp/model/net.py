@@ -14,7 +14,7 @@ statistics, see :class:`cchp.data.Normaliser`).
   attention of ``h_T`` over the context states ``h_C`` with values ``y_C``
   gives ``r``; six heads ``f_y`` (one per twist dimension, each
   ``[r, h_T, z]`` = 6 + 128 + 32 = 166 -> 128 -> 64 -> 2) give mean and std.
-  The step is written once, in :mod:`cchp.model.step`.
+  The step is written once, in :mod:`cchp.model.decoder_step`.
 - attention keys: ``key_dim=None`` uses ``h`` itself (the paper's literal
   form); the default ``key_dim=32`` uses one shared learned projection
   ``W h`` for keys and queries, which keeps a 9000-step context inside the
@@ -46,7 +46,7 @@ from torch import nn
 from cchp.model.configs import CCHPConfig
 from cchp.model.layers import GroupedMLP, mlp
 from cchp.model.recurrence import Trace, encoder_recurrence
-from cchp.model.step import StepWeights, attend, attention_parts, decoder_loop, fed_twists, heads, keys
+from cchp.model.decoder_step import StepWeights, attend, attention_parts, decoder_loop, fed_twists, heads, keys
 
 
 @dataclass
@@ -71,7 +71,7 @@ class CCHPNet(nn.Module):
         c = self.config = config or CCHPConfig()
         self.f_hand = mlp([c.n_features + c.hidden, *c.f_hand], last_relu=True)
         lstm_in = c.f_hand[-1] + (c.d_y if c.autoregressive else 0)
-        self.cell = nn.LSTMCell(lstm_in, c.hidden)  # its weights; the arithmetic is cchp.model.step.cell
+        self.cell = nn.LSTMCell(lstm_in, c.hidden)  # its weights; the arithmetic is cchp.model.decoder_step.cell
         self.f_phi = mlp([c.hidden + c.d_y, *c.f_phi], last_relu=True)
         self.z_mu = nn.Linear(c.f_phi[-1], c.d_z)
         self.z_std = nn.Linear(c.f_phi[-1], c.d_z)
@@ -88,7 +88,7 @@ class CCHPNet(nn.Module):
         self.f_y = GroupedMLP(c.d_y, [c.n_read + c.hidden + c.d_z, *c.f_y, 2])
 
     def step_weights(self) -> StepWeights:
-        """The decoder step's weights (:class:`cchp.model.step.StepWeights`), taken once per sequence."""
+        """The decoder step's weights (:class:`cchp.model.decoder_step.StepWeights`), taken once per sequence."""
         return StepWeights.of(self)
 
     # encoder -----------------------------------------------------------------
@@ -104,10 +104,10 @@ class CCHPNet(nn.Module):
     def encode_prev(self, feat: torch.Tensor, y_prev: torch.Tensor, trace: Trace | None = None) -> torch.Tensor:
         """Run ``f_enc`` given the twist fed back at each step: feat (N, T, F), y_prev (N, T, D_y) -> h (N, T, H).
 
-        The function of :func:`cchp.model.step.cell` over the steps, computed by
+        The function of :func:`cchp.model.decoder_step.cell` over the steps, computed by
         :func:`cchp.model.recurrence.encoder_recurrence` (the parts that do not depend on h are
         taken for all steps here). ``trace``: this run's activations when already computed
-        (:func:`cchp.model.step.fed_twists`); only the backward then steps.
+        (:func:`cchp.model.decoder_step.fed_twists`); only the backward then steps.
         """
         cell, e_dim = self.cell, self.config.f_hand[-1]
         first = cast(nn.Linear, self.f_hand[0])
@@ -132,7 +132,7 @@ class CCHPNet(nn.Module):
         return self.z_mu(g), 0.1 + 0.9 * torch.sigmoid(self.z_std(g))
 
     def keys_of(self, h: torch.Tensor) -> torch.Tensor:
-        """Attention keys of states h (..., H) -> (..., Dk) (:func:`cchp.model.step.keys`)."""
+        """Attention keys of states h (..., H) -> (..., Dk) (:func:`cchp.model.decoder_step.keys`)."""
         return keys(None if self.key is None else self.key.weight, h)
 
     # ridge read-out --------------------------------------------------------------
@@ -196,7 +196,7 @@ class CCHPNet(nn.Module):
         With ``y_true`` (B, T, D_y), the previous twist fed back at step t is
         the true one with probability ``p_tf`` (teacher forcing), else the
         model's own (detached) mean; without it, always the model's own.
-        CCHP steps :func:`cchp.model.step.decoder_loop`; RANP, whose outputs
+        CCHP steps :func:`cchp.model.decoder_step.decoder_loop`; RANP, whose outputs
         do not feed back, attends and predicts all steps at once.
         """
         if not self.config.autoregressive:
@@ -210,7 +210,7 @@ class CCHPNet(nn.Module):
 
     def heads_parallel(self, h: torch.Tensor, ctx: Encoded, z: torch.Tensor, return_attention: bool = False,
                        rl: torch.Tensor | None = None) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor | None]:
-        """Attention and heads (:mod:`cchp.model.step`) for all steps of decoder states h (B, T, H) (and the
+        """Attention and heads (:mod:`cchp.model.decoder_step`) for all steps of decoder states h (B, T, H) (and the
         ridge read-out rl (B, T, D_y) when on) -> mean, std (B, T, D_y) [, weights (B, T, L)]."""
         b, t_len, _ = h.shape
         w = self.step_weights()
@@ -258,7 +258,7 @@ class CCHPNet(nn.Module):
         forcing, computed in four passes: (1) one recurrent pass over the pool
         clips and the targets with their true twists (contexts, posterior, z);
         (2) without grad, the twists the decoder feeds back (the draws of
-        :meth:`decode`, :func:`cchp.model.step.fed_twists`), keeping the cell's
+        :meth:`decode`, :func:`cchp.model.decoder_step.fed_twists`), keeping the cell's
         activations under them; (3) the recurrence over the targets with the
         fed-back twists, its forward taken from (2), so only its backward
         steps; (4) attention and heads for all steps at once.

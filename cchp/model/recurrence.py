@@ -1,6 +1,6 @@
 """The encoder recurrence ``f_enc`` over whole sequences, with a hand-written backward.
 
-The same function as stepping the one cell definition, :func:`cchp.model.step.cell`,
+The same function as stepping the one cell definition, :func:`cchp.model.decoder_step.cell`,
 over the time steps (f_hand on ``[feat_t, h_{t-1}]``, then an LSTM cell on
 ``[e_t, y_{t-1}]``; ``tests/cchp/test_step_forms.py`` checks values and every
 gradient against it), but as one :class:`torch.autograd.Function`, because
@@ -20,11 +20,11 @@ autograd's version was the bulk of a training step on a 2-core CPU:
 - the time loops run on one thread (:func:`cchp.model.threads.one_thread`),
   the batched products after them on all of torch's threads;
 - a caller that has already stepped the same cell with the same inputs
-  (the teacher-forcing pass, :func:`cchp.model.step.fed_twists`) hands over
+  (the teacher-forcing pass, :func:`cchp.model.decoder_step.fed_twists`) hands over
   its :class:`Trace` and the forward loop is not run again.
 
 The forward's arithmetic (h meets its two weights in one product, the biases
-summed first) is its own: the same function as :func:`cchp.model.step.cell`
+summed first) is its own: the same function as :func:`cchp.model.decoder_step.cell`
 to float rounding, not bit for bit; the encoder states of every evaluation
 come from it, so it stays as it is (docs/model.md, Table I).
 
@@ -95,7 +95,7 @@ def encoder_recurrence(proj: torch.Tensor, gates_in: torch.Tensor, w_rec: torch.
     - ``w_e`` (G, E): W_ih's columns that take e;
     - ``hand``: f_hand's later layers as (weight (out, in), bias (out,)), each followed by a ReLU;
     - ``trace``: the activations of this very run, already computed (by
-      :func:`cchp.model.step.fed_twists`, which steps the same cell with the
+      :func:`cchp.model.decoder_step.fed_twists`, which steps the same cell with the
       same inputs): the forward loop is then skipped and only the backward
       runs. The caller vouches that they belong to these inputs.
 

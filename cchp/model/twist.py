@@ -16,7 +16,7 @@ from cchp.features.clips import ClipArrays, Normaliser, make_batch, pad_stack
 from cchp.features.hand import check_keypoints, clip_features
 from cchp.model.configs import CCHPConfig
 from cchp.model.net import CCHPNet, Encoded
-from cchp.model.stepper import NetStepper
+from cchp.model.online_stepper import NetStepper
 
 
 def check_context(context) -> list[tuple[np.ndarray, np.ndarray]]:

@@ -11,7 +11,8 @@ from cchp.checkpoint import load_model, save
 from cchp.core.errors import DataError
 from cchp.features.clips import Normaliser
 from cchp.data.split import load_split_data
-from cchp.model import CCHP, RANP, CCHPConfig, CCHPNet, Encoded, gaussian_kl, step
+from cchp.model import CCHP, RANP, CCHPConfig, CCHPNet, Encoded, gaussian_kl
+from cchp.model import decoder_step as step
 from cchp.training import ContextSampler, SamplerConfig, TrainConfig, train
 
 _spec = importlib.util.spec_from_file_location("h6_toy_clips", pathlib.Path(__file__).with_name("toy_clips.py"))

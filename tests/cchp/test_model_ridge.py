@@ -12,7 +12,8 @@ import torch
 from cchp.core.errors import DataError
 from cchp.features.clips import Normaliser, make_batch
 from cchp.data.split import load_split_data
-from cchp.model import CCHPConfig, CCHPNet, context_batch, step
+from cchp.model import CCHPConfig, CCHPNet, context_batch
+from cchp.model import decoder_step as step
 _spec = importlib.util.spec_from_file_location("ridge_toy_clips", pathlib.Path(__file__).with_name("toy_clips.py"))
 toy = importlib.util.module_from_spec(_spec)
 _spec.loader.exec_module(toy)

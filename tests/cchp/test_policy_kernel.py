@@ -76,7 +76,7 @@ def test_a_step_allocates_nothing_of_the_context_size():
 @pytest.mark.parametrize("scale", [1.0, 30.0])
 def test_score_bound_holds_for_every_hidden_state(scale):
     """|q . k| <= _score_bound for any h in (-1, 1)^H (the corners are the worst case of a linear form)."""
-    from cchp.model.stepper import _score_bound
+    from cchp.model.online_stepper import _score_bound
 
     rng = np.random.default_rng(6)
     w_q = rng.normal(0, scale / 8, (16, 8)).astype(np.float32)

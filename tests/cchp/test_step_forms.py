@@ -1,4 +1,4 @@
-"""Every form of the CCHP decoder step against the one definition (cchp.model.step), in one place.
+"""Every form of the CCHP decoder step against the one definition (cchp.model.decoder_step), in one place.
 
 - the step itself is torch's LSTMCell arithmetic, bit for bit (float32), so evaluation kept its numbers;
 - the encoder recurrence with its hand-written backward (cchp.model.recurrence) == stepping ``step.cell``
@@ -17,7 +17,7 @@ import torch
 
 from cchp.features.hand import N_FEATURES, FeatureStream
 from cchp.model import CCHP, RANP, CCHPConfig, CCHPNet, Encoded, NetStepper
-from cchp.model import recurrence, step
+from cchp.model import decoder_step as step, recurrence
 from cchp.model.net import shift
 
 SMALL = dict(hidden=16, d_z=4, f_phi=(16,), f_y=(16, 8), key_dim=8)

@@ -19,7 +19,7 @@ steps the decoder goes through these functions:
 Two faster forms of the same function are kept because the benches show
 they are needed (docs/model.md): the encoder recurrence with its hand-written
 backward (:mod:`cchp.model.recurrence`, training) and the numpy kernel of the
-online policy (:class:`cchp.model.stepper.NetStepper`, built from
+online policy (:class:`cchp.model.online_stepper.NetStepper`, built from
 :class:`StepWeights`); ``tests/cchp/test_step_forms.py`` checks both against
 these functions.
 

@@ -1,8 +1,8 @@
 """The real-time numpy kernel of CCHP / RANP: one camera frame in, one raw twist out.
 
-:class:`NetStepper` runs the decoder step of :mod:`cchp.model.step` (the one
+:class:`NetStepper` runs the decoder step of :mod:`cchp.model.decoder_step` (the one
 definition) one frame at a time in numpy: its weights are derived once from
-:class:`cchp.model.step.StepWeights` into float32 arrays laid out for a
+:class:`cchp.model.decoder_step.StepWeights` into float32 arrays laid out for a
 single frame, so a step costs a few matrix-vector products and one pass over
 the context keys (about 0.3 ms against the torch step's ~1.5 ms; the
 benchmark is ``bench/bench_policy.py``). ``tests/cchp/test_step_forms.py``
@@ -18,7 +18,7 @@ import numpy as np
 
 from cchp.core.errors import DataError
 from cchp.features.hand import FeatureStream
-from cchp.model.step import StepWeights
+from cchp.model.decoder_step import StepWeights
 
 
 @dataclass(frozen=True)
