@@ -110,7 +110,7 @@ def prefetch(rec, topics: Sequence[str]):
     """Read ``topics`` of ``rec`` in one pass (the stream readers then read from memory) and check
     the capture clock: DataError when a topic's publish times, in arrival order, jump backwards by
     more than MAX_REORDER_NS."""
-    from collect.recording import Recording
+    from collect import Recording
 
     class Prefetched(Recording, _Prefetched):
         _cache: list
@@ -145,7 +145,7 @@ def derive_recording(path: str | os.PathLike, config: DeriveConfig = DeriveConfi
     """Clips of one recording (see the module docstring); ``index_offset[user]`` is added to
     cue indices so that several recordings of one user get distinct clip ids."""
     from collect import topics
-    from collect.recording import open_recording
+    from collect import open_recording
     from collect.streams import read_box_track, read_cues, read_hand3d
 
     rec = open_recording(path)

@@ -43,7 +43,7 @@ def export_rerun(source: str | os.PathLike, out: str | os.PathLike, user: str | 
 
 def _from_recording(path: Path):
     from annotate.twists import box_twists
-    from collect.recording import open_recording
+    from collect import open_recording
     from collect.streams import read_box_track, read_cues, read_hand3d
 
     rec = open_recording(path)

@@ -49,7 +49,7 @@ def acceptance(rec_dir: Path, truth_root: Path) -> None:
 
     from annotate.dataset import ClipDataset
     from annotate.derive import derive_recording
-    from collect.recording import open_recording
+    from collect import open_recording
     from collect.streams import read_truth_style, read_truth_twist
 
     truth = ClipDataset(truth_root)

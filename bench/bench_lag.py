@@ -62,7 +62,7 @@ def _truth(path: Path) -> tuple[str, float, float, bool]:
     """:func:`truth_of` and whether the user is consistent (``/truth/style``)."""
     import numpy as np
 
-    from collect.recording import open_recording
+    from collect import open_recording
     from collect.streams import read_truth_style
     from collect.synth.motions import session_timeline
 

@@ -146,7 +146,7 @@ def main(argv: list[str] | None = None) -> int:
               f"be about {cpu / args.processes:.1f} s")
         print(f"load average (1/5/15 min) {fig['load_before']} before, {fig['load_after']} after, "
               f"on {os.cpu_count()} CPUs")
-        from collect.recording import open_recording
+        from collect import open_recording
 
         for p in res.recordings:
             open_recording(p).verify()
@@ -172,7 +172,7 @@ def _vet(clips: Path) -> None:
 
 
 def _frames(path: Path) -> int:
-    from collect.recording import open_recording
+    from collect import open_recording
 
     return open_recording(path).topics()["/truth/twist"][1]
 

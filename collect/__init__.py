@@ -45,9 +45,9 @@ if TYPE_CHECKING:  # the face as a type checker sees it (the same names as _PUBL
         CueSpec as CueSpec, Motion as Motion, Protocol as Protocol, all_type1 as all_type1, all_type2 as all_type2,
         default_protocol as default_protocol)
     from collect.recorder import PairResult as PairResult, RecorderConfig as RecorderConfig, record as record
-    from collect.recording import (
-        Message as Message, Recording as Recording, RecordingError as RecordingError,
-        RecordingWriter as RecordingWriter, open_recording as open_recording)
+    from collect.mcap_parse import RecordingError as RecordingError
+    from collect.mcap_reader import Message as Message, Recording as Recording, open_recording as open_recording
+    from collect.recording import RecordingWriter as RecordingWriter
     from collect.streams import (
         BoxTrackArrays as BoxTrackArrays, CueEvent as CueEvent, read_box_track as read_box_track,
         read_cues as read_cues, read_hand2d as read_hand2d, read_hand3d as read_hand3d,
@@ -76,8 +76,8 @@ _PUBLIC = {
     "GeneratorConfig": "collect.synth.generate", "generate": "collect.synth.generate", "default_rig": "collect.synth.rig", "SensingSpec": "collect.synth.sensing",
     "sense_hand": "collect.synth.sensing", "SimulatedUser": "collect.synth.users", "sample_users": "collect.synth.users",
     "FAMILIES": "collect.synth.styles", "CONTEXT_FAMILIES": "collect.synth.styles", "ALL_FAMILIES": "collect.synth.styles",
-    "Message": "collect.recording", "Recording": "collect.recording", "RecordingError": "collect.recording",
-    "RecordingWriter": "collect.recording", "open_recording": "collect.recording",
+    "Message": "collect.mcap_reader", "Recording": "collect.mcap_reader", "RecordingError": "collect.mcap_parse",
+    "RecordingWriter": "collect.recording", "open_recording": "collect.mcap_reader",
     "joint_state_message": "collect.messages", "topics": "collect.topics", "triangulate": "collect.triangulation",
     "frame_view": "collect.viser_camera",
     "CueScheduler": "collect.cue_display", "ScheduledCue": "collect.cue_display", "CueDisplay": "collect.cue_display",

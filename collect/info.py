@@ -2,7 +2,7 @@
 
 :func:`recording_info` checks the file first (summary, chunk and
 data-section CRCs), so a cut or corrupt file raises one
-:class:`~collect.recording.RecordingError` line instead of a partial answer.
+:class:`~collect.mcap_parse.RecordingError` line instead of a partial answer.
 
 Per topic, times are publish (capture) times. A gap is an interval longer
 than ``gap_factor`` times the topic's median interval; the frames a gap is
@@ -32,7 +32,8 @@ import numpy as np
 from cchp.core.errors import DataError
 from collect import topics as T
 from collect.box_fit import BoxFit
-from collect.recording import Recording, RecordingError, open_recording
+from collect.mcap_parse import RecordingError
+from collect.mcap_reader import Recording, open_recording
 
 #: topics written once (or at irregular times): no rate or gap statistics for them
 _EVENT_TOPICS = (T.CUE, T.HEALTH, T.TRUTH_STYLE)

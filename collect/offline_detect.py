@@ -113,7 +113,7 @@ def detect_recording(src: str | Path, out: str | Path, spec: str, hand: str = "r
     ``spec``: a ``--detector`` value other than 'none'; ``wrap(iterable, total)``: a progress bar over the
     frames; ``workers``: a detector process per camera (False: in this process, one after the other);
     ``max_hands``: hands the built-in detector looks for in a frame."""
-    from collect.recording import open_recording
+    from collect.mcap_reader import open_recording
     from collect.triangulation import triangulate
 
     from collect.cli_rig import check_detector_spec

@@ -1,4 +1,4 @@
-"""Recording files: the writer of the toolkit, and the one import point of the recording format.
+"""Recording files: the writer of the toolkit.
 
 Layout (see ``docs/recording-format.md``): JSON messages with ``jsonschema``
 schemas (:mod:`collect.schemas`), zstd chunks closed at about
@@ -15,10 +15,11 @@ written by :meth:`RecordingWriter.close` (also on exceptions and Ctrl-C).
 A file without summary is repaired by ``cchp collect recover``.
 
 This module holds :class:`RecordingWriter` (when chunks close, what a
-recording contains); the records are written by :mod:`collect.mcap_writer`,
-parsed by :mod:`collect.mcap_parse` and read back by :mod:`collect.mcap_reader`.
-Their public names are re-exported here, so ``from collect.recording import X``
-keeps working for every ``X`` it offered before the split.
+recording contains); it writes messages built elsewhere (:mod:`collect.messages`,
+:mod:`collect.foxglove_messages`, a frame pair's by :mod:`collect.frame_messages`).
+The records are written by :mod:`collect.mcap_writer`, parsed by
+:mod:`collect.mcap_parse` and read back by :mod:`collect.mcap_reader`; other
+stages import the public names from ``collect``.
 """
 
 from __future__ import annotations
@@ -35,46 +36,11 @@ from cchp.core.errors import DataError
 from cchp.core.public import software_version
 from collect import schemas as _schemas
 from collect.geometry import Calibration
-from collect.mcap_parse import (
-    FOOTER_LEN,
-    MAGIC,
-    MAX_CHUNK_BYTES,
-    OP_ATTACHMENT,
-    OP_ATTACHMENT_INDEX,
-    OP_CHANNEL,
-    OP_CHUNK,
-    OP_CHUNK_INDEX,
-    OP_DATA_END,
-    OP_FOOTER,
-    OP_HEADER,
-    OP_MESSAGE,
-    OP_MESSAGE_INDEX,
-    OP_METADATA,
-    OP_METADATA_INDEX,
-    OP_SCHEMA,
-    OP_STATISTICS,
-    OP_SUMMARY_OFFSET,
-    ChunkHeader,
-    RawMessage,
-    RecordingError,
-    attachment_from_body,
-    decompress_chunk,
-    parse_channel,
-    parse_chunk_header,
-    parse_message,
-    parse_schema,
-    read_record,
-    split_records,
-)
-from collect.mcap_reader import Message, Recording, open_recording
+from collect.mcap_parse import RecordingError
 from collect.mcap_writer import MSG_OVERHEAD, McapStream, encode_message
 from collect.protocol import Protocol
 
-__all__ = [
-    "MAGIC", "MAX_CHUNK_BYTES", "ChunkHeader", "Message", "RawMessage", "Recording", "RecordingError",
-    "RecordingWriter", "WriterConfig", "attachment_from_body", "decompress_chunk", "encode_message",
-    "open_recording", "parse_channel", "parse_chunk_header", "parse_message", "parse_schema", "split_records",
-]
+__all__ = ["RecordingWriter", "WriterConfig"]
 
 
 @dataclass(frozen=True)

@@ -32,7 +32,8 @@ from typing import Any, cast
 from cchp.core.files import atomic_open
 from cchp.core.public import software_version
 from collect import mcap_parse as R
-from collect.recording import RecordingError, _utc_now
+from collect.mcap_parse import RecordingError
+from collect.recording import _utc_now
 from collect.recover_chunk import chunk_records, looks_like_chunk, read_chunk
 from collect.recover_index import FileIndex, read_index
 

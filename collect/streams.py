@@ -16,7 +16,8 @@ import numpy as np
 from collect import topics
 from collect.hand_topology import N_KEYPOINTS
 from collect.messages import stamp_ns
-from collect.recording import Recording, RecordingError, open_recording
+from collect.mcap_parse import RecordingError
+from collect.mcap_reader import Recording, open_recording
 
 _NONE3 = [None, None, None]
 _NONE2 = [None, None]

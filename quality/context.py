@@ -159,7 +159,7 @@ class RecordingSource:
         if not paths:
             raise DataError("give at least one recording of the new-user session")
         from annotate.derive import session_user
-        from collect.recording import open_recording
+        from collect import open_recording
 
         recs = [open_recording(p) for p in paths]
         self.user = session_user(recs[0], user)

@@ -6,9 +6,9 @@ it on first use (so that ``import collect`` or ``import cchp`` stays cheap and
 
     if TYPE_CHECKING:
         from collect import topics as topics
-        from collect.recording import Recording as Recording
+        from collect.mcap_reader import Recording as Recording
 
-    _PUBLIC = {"Recording": "collect.recording", "topics": "collect.topics"}
+    _PUBLIC = {"Recording": "collect.mcap_reader", "topics": "collect.topics"}
     __all__ = sorted(_PUBLIC)
     if not TYPE_CHECKING:
         __getattr__ = lazy_getattr(__name__, _PUBLIC)

@@ -49,7 +49,7 @@ def synth(ctx: RunContext, work: Path) -> dict:
     recs = sorted((work / "recordings").glob("*.mcap"))
     if not recs:
         raise DataError("the synthesiser wrote no recordings")
-    from collect.recording import open_recording
+    from collect import open_recording
     from collect.streams import read_truth_style
 
     truth = {}

@@ -20,7 +20,7 @@ Clips follow each other on one time base with a 1 s gap; the metadata record
 (zstd chunks of at most 1 MiB or 1 s, CRCs, indexes, the ``end`` record, every
 schema from :mod:`collect.schemas`); the writer's clock is the simulation's
 (0 for the attachment, the end of the last clip for ``end``), so the same
-replays give the same bytes. :func:`collect.recording.open_recording` reads it.
+replays give the same bytes. :func:`collect.mcap_reader.open_recording` reads it.
 """
 
 from __future__ import annotations

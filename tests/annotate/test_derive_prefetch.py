@@ -9,7 +9,7 @@ from __future__ import annotations
 import pytest
 
 from annotate.derive import prefetch
-from collect.recording import RecordingError, RecordingWriter, open_recording
+from collect import RecordingError, RecordingWriter, open_recording
 
 
 def _recording(path, payloads: list[bytes]):

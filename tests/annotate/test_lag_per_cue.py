@@ -102,7 +102,7 @@ def test_a_generated_pointing_user_is_within_one_frame_and_trusted(tmp_path):
     the wrist's speed 1-4 frames off and not trusted (bench/bench_lag.py). With the wrist's speed
     (annotate.lag.wrist_speed) the acceptance holds: within one frame, and marked reliable."""
     from annotate.derive import derive_recording
-    from collect.recording import open_recording
+    from collect import open_recording
     from collect.synth.generate import generate
     from collect.synth.users import sample_users
 

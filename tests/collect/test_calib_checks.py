@@ -138,7 +138,7 @@ def test_calibrate_refuses_impossible_given_intrinsics(videos, tmp_path):
 
 
 def test_a_recording_with_an_impossible_calibration_names_the_attachment(tmp_path):
-    from collect.recording import RecordingError, RecordingWriter, open_recording
+    from collect import RecordingError, RecordingWriter, open_recording
 
     bad = copy.deepcopy(GOOD)
     _zero_k(bad)

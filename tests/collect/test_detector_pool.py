@@ -108,7 +108,7 @@ def test_recorder_feeds_the_pool_and_reports_its_rate(tmp_path):
     from collect.box import default_box
     from collect.cameras import ImageFolderSource
     from collect.recorder import RecorderConfig, record
-    from collect.recording import open_recording
+    from collect import open_recording
     from collect.render import stereo_rig
 
     frames = _zidane_frames(20)
@@ -157,7 +157,7 @@ def test_info_counts_the_detector_drops_of_each_camera(tmp_path):
 def test_collect_record_with_the_built_in_detector(tmp_path, cli):
     import json
 
-    from collect.recording import open_recording
+    from collect import open_recording
     from collect.render import stereo_rig
 
     for cam in ("cam0", "cam1"):

@@ -16,7 +16,7 @@ import numpy as np
 import pytest
 
 from collect import foxglove_messages as fox, schemas
-from collect.recording import open_recording
+from collect import open_recording
 
 HERE = Path(__file__).parent / "foxglove_schemas"
 PUBLISHED = {p.name[:-5]: json.loads(p.read_text()) for p in sorted(HERE.glob("foxglove.*.json"))}

@@ -15,7 +15,7 @@ from collect.cameras import VideoFileSource
 from collect.detectors import SyntheticDetector
 from collect.foxglove_live import FoxgloveTap, foxglove_server
 from collect.recorder import RecorderConfig, record
-from collect.recording import open_recording
+from collect import open_recording
 from collect.render import stereo_rig, write_videos
 
 MODEL = default_box()

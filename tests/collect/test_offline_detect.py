@@ -18,7 +18,7 @@ from collect.detectors import NoHandDetector  # noqa: E402
 from collect.offline_detect import detect_recording  # noqa: E402
 from collect.protocol import CueSpec, Protocol  # noqa: E402
 from collect.recorder import RecorderConfig, record  # noqa: E402
-from collect.recording import RecordingWriter, open_recording  # noqa: E402
+from collect import RecordingWriter, open_recording  # noqa: E402
 from collect.render import stereo_rig  # noqa: E402
 
 CALIB = stereo_rig(baseline_m=0.36, distance_m=0.8, height_m=0.4, target=(0.0, 0.0, 0.2))

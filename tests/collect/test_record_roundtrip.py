@@ -20,7 +20,7 @@ from collect.detectors import NoHandDetector, OpenPoseJsonDetector, SyntheticDet
 from collect.protocol import CueSpec, Protocol
 from collect.messages import health_message
 from collect.recorder import RecorderConfig, record
-from collect.recording import open_recording
+from collect import open_recording
 from collect.render import stereo_rig, write_videos
 from collect.streams import read_box_track, read_cues, read_hand3d
 

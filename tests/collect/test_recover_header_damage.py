@@ -10,7 +10,7 @@ import sys
 import pytest
 
 from collect import messages as M
-from collect.recording import RecordingWriter, open_recording
+from collect import RecordingWriter, open_recording
 from collect.recover import recover
 
 STEP_NS = 4_166_667  # 240 messages a second: a chunk closes every second, as the recorder's do

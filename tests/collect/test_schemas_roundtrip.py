@@ -17,7 +17,7 @@ from collect import messages as M
 from collect import schemas
 from collect.geometry import CameraModel
 from collect.protocol import default_protocol
-from collect.recording import encode_message
+from collect.mcap_writer import encode_message
 
 FOXGLOVE = ("foxglove.CompressedImage", "foxglove.CameraCalibration", "foxglove.FrameTransform",
             "foxglove.PoseInFrame", "foxglove.SceneUpdate", "foxglove.ImageAnnotations")

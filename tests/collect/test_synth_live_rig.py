@@ -12,7 +12,7 @@ import pytest
 from collect.cue_display import CueScheduler
 from collect.protocol import CueSpec, Protocol
 from collect.recorder import RecorderConfig, record
-from collect.recording import open_recording
+from collect import open_recording
 from collect.streams import read_cues, read_hand3d
 from collect.synth.live_rig import LiveUser, SimulatedCamera, simulated_rig
 from collect.synth.rig import default_rig

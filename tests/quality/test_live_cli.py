@@ -19,7 +19,7 @@ import pytest
 
 from cchp.cli import main
 from collect.protocol import CueSpec, Protocol
-from collect.recording import open_recording
+from collect import open_recording
 from collect.streams import read_cues
 from quality.context import load_context
 

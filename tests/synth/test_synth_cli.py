@@ -5,7 +5,7 @@ from __future__ import annotations
 import json
 
 from cchp.cli import main
-from collect.recording import open_recording
+from collect import open_recording
 
 
 def test_synth_command_writes_recordings_and_clips(tmp_path, capsys):

@@ -5,7 +5,7 @@ from __future__ import annotations
 from pathlib import Path
 
 from annotate.dataset import ClipDataset
-from collect.recording import open_recording
+from collect import open_recording
 
 SAMPLE = Path(__file__).resolve().parents[2] / "datasets" / "sample"
 

@@ -5,7 +5,7 @@ import json
 import numpy as np
 
 from cchp.cli import main
-from collect.recording import open_recording
+from collect import open_recording
 
 
 def test_validate_mc_writes_report_figures_and_mcap(tiny_dataset, tmp_path, capsys):

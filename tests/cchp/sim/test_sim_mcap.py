@@ -12,7 +12,7 @@ from cchp.sim.mcap_out import write_sim_mcap
 from cchp.sim.replay import ReplayConfig, replay_twists
 from collect import schemas
 from collect.info import recording_info
-from collect.recording import open_recording
+from collect import open_recording
 
 from .conftest import make_clip  # noqa: TID252
 
