@@ -26,8 +26,11 @@ from cchp.core.public import software_version
 
 #: Stage CLI modules, in the order their groups appear in ``cchp --help``.
 _STAGE_MODULES: tuple[str, ...] = (
-    "collect.cli_recording",
-    "collect.cli_capture",
+    "collect.cli_recording_files",
+    "collect.cli_box",
+    "collect.cli_board",
+    "collect.cli_calibrate",
+    "collect.cli_record",
     "annotate.cli_synth",
     "annotate.cli",
     "quality.cli",

@@ -1,5 +1,5 @@
 """`cchp collect board` and the board of `cchp collect calibrate` (registered by
-:func:`collect.cli_capture.register`; heavy imports inside the handlers).
+:data:`cchp.cli._STAGE_MODULES`; heavy imports inside the handlers).
 
 The board a calibration uses is never guessed (:func:`calibration_board`): ``--board FILE``, else a
 ``board.json`` in the folder that holds the views (the parent of ``--cam0`` / ``--cam1``), else all four
@@ -124,7 +124,7 @@ def calibration_board(args: argparse.Namespace):
     return _load_board(beside), str(beside)
 
 
-def add_board_command(tree: CommandTree) -> None:
+def register(tree: CommandTree) -> None:
     p = tree.command("board", _board, group="collect", help="write a printable ChArUco calibration board",
                      example="cchp collect board -o board.png\n"
                              "cchp collect board -o board.png --squares 9x6 --square-mm 30")

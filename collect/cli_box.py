@@ -1,5 +1,5 @@
 """`cchp collect box`: write a cube's box model (which id on which face, how each marker is turned) and its
-printable faces. Registered by :func:`collect.cli_capture.register`."""
+printable faces. Registered by :data:`cchp.cli._STAGE_MODULES`."""
 
 from __future__ import annotations
 
@@ -123,7 +123,7 @@ def _box(args: argparse.Namespace) -> int:
     return 0
 
 
-def add_box_command(tree: CommandTree) -> None:
+def register(tree: CommandTree) -> None:
     p = tree.command("box", _box, group="collect",
                      help="write a cube box model (which marker on which face, how it is turned) and its "
                           "printable faces",

@@ -1,5 +1,5 @@
 """`cchp collect calibrate`: stereo calibration from board views (registered by
-:func:`collect.cli_capture.register`; heavy imports inside the handler).
+:data:`cchp.cli._STAGE_MODULES`; heavy imports inside the handler).
 
 The summary names the board it used and where it came from, the world view and its level check, and
 every view that was not used (no board found, too few corners, rejected as an outlier) by file name.
@@ -152,7 +152,7 @@ def add_calibrate_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--serial1", default="", help="serial number of camera 1")
 
 
-def add_calibrate_command(tree: CommandTree) -> None:
+def register(tree: CommandTree) -> None:
     p = tree.command("calibrate", calibrate, group="collect",
                      help="stereo calibration from ChArUco views (world frame = the board lying on the table in "
                           "the first view pair)",

@@ -1,18 +1,10 @@
-"""`cchp collect box | board | calibrate | record`: the capture commands (heavy imports inside the handlers).
-
-``box`` lives in :mod:`collect.cli_box`, ``board`` in :mod:`collect.cli_board`, ``calibrate`` in
-:mod:`collect.cli_calibrate`; this module registers them and holds ``record``.
-"""
+"""`cchp collect record`: record one session (heavy imports inside the handler)."""
 
 from __future__ import annotations
 
 import argparse
 
 from cchp.core.commands import CommandTree, add_out
-from cchp.core.errors import UsageError
-from collect.cli_board import add_board_command
-from collect.cli_box import add_box_command
-from collect.cli_calibrate import add_calibrate_command
 from collect.cli_rig import add_rig_options, open_rig, status_printer, stop_on_signals
 from collect.foxglove_live import add_foxglove_options, foxglove_from_args
 
@@ -64,7 +56,7 @@ def _record_summary(r: dict) -> str:
     return head if fit.get("fits") is not False else f"{head}\nwarning: {fit['verdict']}"
 
 
-def _add_record(tree: CommandTree) -> None:
+def register(tree: CommandTree) -> None:
     p = tree.command("record", _record, group="collect",
                      help="record a session: two cameras -> box track + 3D hand + cues -> one MCAP file",
                      example="cchp collect record --cam0 0 --cam1 1 --calibration calib.json --user U01 "
@@ -87,10 +79,3 @@ def _add_record(tree: CommandTree) -> None:
     p.add_argument("--host", default="127.0.0.1", help="cue display address (default 127.0.0.1)")
     p.add_argument("--port", type=int, default=8090, help="cue display port (default 8090)")
     add_foxglove_options(p)
-
-
-def register(tree: CommandTree) -> None:
-    add_box_command(tree)
-    add_board_command(tree)
-    add_calibrate_command(tree)
-    _add_record(tree)
