@@ -9,8 +9,8 @@ What other stages may use (loaded on first use, so that ``import quality.cli`` s
 - :class:`SplitConfig`, :func:`make_split` (``quality.splits``)
 - :func:`new_user_protocol`, :func:`run_new_user`, :func:`load_context`, :class:`SimulatedSource`,
   :class:`RecordingSource`, :class:`ContextConfig` (``quality.context``)
-- the one-sitting flow of ``context new-user --live``: :func:`run_sitting` (``quality.live_run``),
-  :class:`LiveNewUser`, :class:`SittingConfig` (``quality.live_session``), :class:`NewUserPage` (``quality.cue_page``)
+- the one-sitting flow of ``context new-user --live``: :func:`run_sitting` (``quality.live_wiring``),
+  :class:`LiveNewUser`, :class:`SittingConfig` (``quality.live_vetting``), :class:`NewUserPage` (``quality.cue_page``)
 """
 
 from typing import TYPE_CHECKING
@@ -24,8 +24,8 @@ if TYPE_CHECKING:  # the face as a type checker sees it (the same names as _PUBL
     from quality.cue_page import NewUserPage as NewUserPage
     from quality.dtw import (
         FeatureConfig as FeatureConfig, clip_features as clip_features, distance_matrix as distance_matrix)
-    from quality.live_run import run_sitting as run_sitting
-    from quality.live_session import LiveNewUser as LiveNewUser, SittingConfig as SittingConfig
+    from quality.live_wiring import run_sitting as run_sitting
+    from quality.live_vetting import LiveNewUser as LiveNewUser, SittingConfig as SittingConfig
     from quality.splits import SplitConfig as SplitConfig, make_split as make_split
     from quality.stats import t_cdf as t_cdf, t_sf as t_sf, ttest_ind as ttest_ind, ttest_ind_result as ttest_ind_result
     from quality.vet import UserVerdict as UserVerdict, VetConfig as VetConfig, vet_user as vet_user
@@ -39,7 +39,7 @@ _PUBLIC = {
     "SplitConfig": "quality.splits", "make_split": "quality.splits",
     "new_user_protocol": "quality.context", "run_new_user": "quality.context", "load_context": "quality.context",
     "SimulatedSource": "quality.context", "RecordingSource": "quality.context", "ContextConfig": "quality.context",
-    "run_sitting": "quality.live_run", "LiveNewUser": "quality.live_session", "SittingConfig": "quality.live_session",
+    "run_sitting": "quality.live_wiring", "LiveNewUser": "quality.live_vetting", "SittingConfig": "quality.live_vetting",
     "NewUserPage": "quality.cue_page",
 }
 

@@ -211,8 +211,8 @@ def _new_user_live(args: argparse.Namespace, protocol, started: float) -> int:
     from cchp.core.console import emit, json_event, log
     from collect import RecorderConfig, status_printer, stop_on_signals
     from quality.context import new_user_protocol
-    from quality.live_run import SESSION_MCAP, check_live_out, no_context, run_sitting
-    from quality.live_session import SittingConfig
+    from quality.live_wiring import SESSION_MCAP, check_live_out, no_context, run_sitting
+    from quality.live_vetting import SittingConfig
 
     if args.recording:
         raise UsageError("--live records the session itself: drop --recording (or drop --live to read one)")

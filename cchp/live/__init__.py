@@ -5,7 +5,7 @@ camera rate, everything recorded (docs/live.md).
 - :class:`LiveLoop` (:mod:`cchp.live.loop`): the per-pair step; :class:`RobotLink` (:mod:`cchp.live.link`)
   and :class:`Watchdog` (:mod:`cchp.live.watchdog`): every twist through one gate, stopped on any fault;
 - the robots (:mod:`cchp.live.backends`): :class:`RobotBackend`, :class:`SimRobot`, :class:`UdpRobot`,
-  :class:`RobotError`; the page of the simulated one, :class:`LiveView` (:mod:`cchp.live.view`);
+  :class:`RobotError`; the page of the simulated one, :class:`LiveView` (:mod:`cchp.live.sim_page`);
 - the faults (:mod:`cchp.live.faults`): :data:`FAULTS`, :class:`Fault`, :class:`LiveFault`;
 - the status line and ``--json`` events: :class:`LiveStatus` (:mod:`cchp.live.status`).
 """
@@ -22,14 +22,14 @@ if TYPE_CHECKING:  # the face as a type checker sees it (the same names as _PUBL
     from cchp.live.loop import LiveLoop as LiveLoop
     from cchp.live.session import LiveConfig as LiveConfig, LiveSummary as LiveSummary, run_live as run_live
     from cchp.live.status import LiveStatus as LiveStatus
-    from cchp.live.view import LiveView as LiveView
+    from cchp.live.sim_page import LiveView as LiveView
     from cchp.live.watchdog import Watchdog as Watchdog
 
 _PUBLIC = {
     "LiveConfig": "cchp.live.session", "LiveSummary": "cchp.live.session", "run_live": "cchp.live.session",
     "LiveLoop": "cchp.live.loop", "RobotLink": "cchp.live.link", "Watchdog": "cchp.live.watchdog",
     "RobotBackend": "cchp.live.backends", "RobotError": "cchp.live.backends", "SimRobot": "cchp.live.backends",
-    "UdpRobot": "cchp.live.backends", "LiveView": "cchp.live.view",
+    "UdpRobot": "cchp.live.backends", "LiveView": "cchp.live.sim_page",
     "FAULTS": "cchp.live.faults", "Fault": "cchp.live.faults", "LiveFault": "cchp.live.faults",
     "LiveStatus": "cchp.live.status",
 }

@@ -251,7 +251,7 @@ def _session(args: argparse.Namespace, address, policy, cfg, rig, user: str):
         robot = stack.enter_context(_robot(address, args, cfg, policy.model.rate_hz))
         views = []
         if address is None and not args.no_view:
-            from cchp.live.view import LiveView
+            from cchp.live.sim_page import LiveView
 
             view = stack.enter_context(LiveView(robot, rig.box_model.size_m, cfg.world_to_base, port=args.view_port))
             log(f"live page: {view.url}")

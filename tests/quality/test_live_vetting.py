@@ -1,4 +1,4 @@
-"""The live new-user flow (quality.live_session) fed as the recorder feeds it: cue events and frame pairs.
+"""The live new-user flow (quality.live_vetting) fed as the recorder feeds it: cue events and frame pairs.
 
 The hand is an array gesture per cue (conftest ``fakes``); a clip made to disagree is the mirrored motion.
 A small driver plays the recorder: the schedule's due events, then the frame pair, at 30 Hz on the
@@ -17,7 +17,7 @@ from collect.cue_display import CueScheduler
 from collect.protocol import CueSpec, Protocol
 from collect.recorder import PairResult
 from quality.context import load_context
-from quality.live_session import LiveNewUser, SittingConfig
+from quality.live_vetting import LiveNewUser, SittingConfig
 
 T0 = 1_800_000_000 * 10**9
 STEP = 33_333_333

@@ -21,7 +21,7 @@ from cchp.core.files import atomic_write_json
 from collect import CueScheduler, RecorderConfig, record
 from collect.protocol import Protocol
 from quality.cue_page import NewUserPage, clock_text
-from quality.live_session import LiveNewUser, SittingConfig
+from quality.live_vetting import LiveNewUser, SittingConfig
 
 SESSION_MCAP = "session.mcap"
 SUMMARY = "summary.json"
