@@ -16,7 +16,7 @@ from collections.abc import Callable, Iterator, Mapping
 from cchp.core.errors import DataError, UsageError
 
 __all__ = ["CommandTree", "Handler", "HelpFormatter", "add_checkpoint", "add_out", "add_speed_limits",
-           "option_values"]
+           "check_speed_limits", "option_values"]
 
 Handler = Callable[[argparse.Namespace], int | None]
 
@@ -96,3 +96,12 @@ def add_speed_limits(parser: argparse.ArgumentParser, max_linear: float, max_ang
                         help=f"largest linear speed commanded, m/s (default {max_linear})")
     parser.add_argument("--max-angular", type=float, default=max_angular, metavar="RAD_S",
                         help=f"largest angular speed commanded, rad/s (default {max_angular})")
+
+
+def check_speed_limits(args: argparse.Namespace, top_linear: float, top_angular: float) -> None:
+    """UsageError unless ``--max-linear`` is in (0, ``top_linear``] m/s and ``--max-angular`` in
+    (0, ``top_angular``] rad/s (the arm's own limits): a bad option value is a usage error."""
+    for flag, value, top, unit in (("--max-linear", args.max_linear, top_linear, "m/s"),
+                                   ("--max-angular", args.max_angular, top_angular, "rad/s")):
+        if not 0 < value <= top:
+            raise UsageError(f"{flag} must be in (0, {top:g}] {unit} (the arm's limit), got {value:g}")

@@ -6,7 +6,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from cchp.core.commands import CommandTree, add_checkpoint, add_out, add_speed_limits
+from cchp.core.commands import CommandTree, add_checkpoint, add_out, add_speed_limits, check_speed_limits
 from cchp.core.errors import DataError, UsageError
 from collect import add_foxglove_options, add_rig_options, foxglove_from_args
 
@@ -187,12 +187,12 @@ def _simulated_rig(args: argparse.Namespace, user: str):
 def _check_options(args: argparse.Namespace):
     """Every option checked, and the recording's path free, before anything is written (the simulated user's
     context included): the robot's address (None: 'sim') and the session's :class:`LiveConfig`."""
-    from cchp.policy.safety import SafetyConfig
+    from cchp.policy.safety import KINOVA_MAX_ANG_RAD_S, KINOVA_MAX_LIN_M_S
 
     _check_source(args)
     address = robot_address(args.robot)
     cfg = _config(args, "unknown")
-    SafetyConfig(max_linear=args.max_linear, max_angular=args.max_angular)  # SafetyError beyond the arm's limits
+    check_speed_limits(args, KINOVA_MAX_LIN_M_S, KINOVA_MAX_ANG_RAD_S)
     if Path(args.out).exists():
         raise DataError(f"{args.out} exists; every session is kept, choose another name")
     return address, cfg

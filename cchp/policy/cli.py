@@ -4,10 +4,10 @@ from __future__ import annotations
 
 import argparse
 
-from cchp.core.commands import add_checkpoint, add_speed_limits
+from cchp.core.commands import add_checkpoint, add_speed_limits, check_speed_limits
 from cchp.core.errors import DataError, UsageError
 from cchp.model.settings import settings_of
-from cchp.policy.safety import SafetyConfig
+from cchp.policy.safety import KINOVA_MAX_ANG_RAD_S, KINOVA_MAX_LIN_M_S, SafetyConfig
 
 RUN_EXAMPLE = """\
 cchp run --checkpoint models/cchp.pt session.mcap --context ctx_dataset --json
@@ -57,6 +57,7 @@ def _run(args: argparse.Namespace) -> int:
     from collect import read_hand3d
 
     model = load_model(args.checkpoint or "default")
+    check_speed_limits(args, KINOVA_MAX_LIN_M_S, KINOVA_MAX_ANG_RAD_S)
     limits = SafetyConfig(max_linear=args.max_linear, max_angular=args.max_angular)
     policy, _ = policy_for(model, args.context, args.user, limits, z_mode=args.z)
     t_ns, xyz, _ = read_hand3d(args.recording)

@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from cchp.core.commands import CommandTree, add_checkpoint, add_out, add_speed_limits
+from cchp.core.commands import CommandTree, add_checkpoint, add_out, add_speed_limits, check_speed_limits
 from cchp.core.errors import UsageError
 
 EXAMPLE = """\
@@ -62,6 +62,7 @@ def register(tree: CommandTree) -> None:
 
 
 def _configs(args: argparse.Namespace):
+    from cchp.sim import gen3
     from cchp.sim.control import ControllerConfig
     from cchp.sim.replay import ReplayConfig
     from cchp.sim.validate import ValidateConfig
@@ -70,6 +71,7 @@ def _configs(args: argparse.Namespace):
         raise UsageError("--limit must be >= 1")
     if args.context_clips < 1:
         raise UsageError("--context-clips must be >= 1")
+    check_speed_limits(args, gen3.MAX_LINEAR_SPEED, gen3.MAX_ANGULAR_SPEED)
     ctl = ControllerConfig(max_linear=args.max_linear, max_angular=args.max_angular)
     rep = ReplayConfig(controller=ctl, start_position=tuple(args.start) if args.start else None,
                        start_rotvec=tuple(args.start_rotvec) if args.start_rotvec else None,

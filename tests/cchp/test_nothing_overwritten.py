@@ -39,7 +39,7 @@ def test_write_protocol_refuses_an_existing_file(tmp_path, cli, digest):
 def test_live_checks_its_options_before_writing_the_context(tmp_path, cli):
     out = tmp_path / "live" / "s.mcap"
     for args, code, words in ((("--stall-timeout", "5"), 2, "the stall timeout must be in (0, 0.2] s"),
-                              (("--max-linear", "5"), 1, "max_linear must be in (0, 0.5] m/s"),
+                              (("--max-linear", "5"), 2, "--max-linear must be in (0, 0.5] m/s"),
                               (("--max-seconds", "0"), 2, "--max-seconds must be > 0")):
         r = cli("live", "--simulate", "--no-view", *args, "-o", out)
         assert r.code == code and len(r.err_lines) == 1 and words in r.err and "Traceback" not in r.err, r.err

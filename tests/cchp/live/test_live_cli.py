@@ -96,7 +96,7 @@ def test_a_fault_ends_with_one_line_and_its_exit_code(scene, mc_checkpoint, tmp_
     ("no such user", 1, "NOBODY"),
     ("existing output", 1, "every session is kept"),
     ("stall timeout", 2, "stall timeout"),
-    ("too fast", 1, "Kinova"),
+    ("too fast", 2, "--max-linear must be in (0, 0.5] m/s"),
     ("model of another rate", 1, "trained at 15 Hz"),
 ])
 def test_bad_input_is_one_line_and_a_non_zero_exit(scene, mc_checkpoint, context_model, tmp_path, capsys,

@@ -54,8 +54,8 @@ def test_validate_bad_inputs_one_line(tiny_dataset, tmp_path, capsys):
     assert main(["validate", str(tiny_dataset), "--split", "nosuch", "--checkpoint", "mc"]) == 1
     assert "no split" in capsys.readouterr().err
     assert main(["validate", str(tiny_dataset), "--split", "s0", "--checkpoint", "mc", "--max-linear", "0.9",
-                 "-o", str(tmp_path / "x")]) == 1
-    assert "Kinova" in capsys.readouterr().err
+                 "-o", str(tmp_path / "x")]) == 2
+    assert "--max-linear must be in (0, 0.5] m/s" in capsys.readouterr().err
     assert main(["validate", str(tiny_dataset), "--split", "s0", "--checkpoint", "mc", "--start", "3", "0", "0",
                  "-o", str(tmp_path / "y")]) == 1
     assert "reach" in capsys.readouterr().err
