@@ -31,22 +31,18 @@ def _photos():
     return mod
 
 
-def make_recording(folder: Path, frames: int) -> Path:
-    """A recording of ``frames`` frame pairs with stored JPEGs: the box and a real hand in both views."""
+def scene_frames(calib, frames: int):
+    """(camera index, frame index, 640x480 BGR image) of the bench's scene: the rendered box turning and a
+    real hand (a patch of zidane.jpg) moving back and forth, camera 0's frames first."""
     import cv2
 
     from cchp.core.so3 import exp_map
     from collect.box import default_box
-    from collect.cameras import ImageFolderSource
-    from collect.detectors import NoHandDetector
-    from collect.recorder import RecorderConfig, record
-    from collect.render import box_quads, render_view, stereo_rig
+    from collect.render import box_quads, render_view
 
-    calib = stereo_rig(baseline_m=0.36, distance_m=0.8, height_m=0.4, target=(0.0, 0.0, 0.2))
     patch = cv2.imread(str(_photos().photo("zidane.jpg")))[370:530, 930:1190]
     k = np.arange(frames) / 30.0
-    for c, (cam, sign) in enumerate((("cam0", 1), ("cam1", -1))):
-        (folder / cam).mkdir(parents=True)
+    for c, sign in ((0, 1), (1, -1)):
         for i in range(frames):
             quads = box_quads(default_box(), exp_map([0.3, 0.4 * np.sin(k[i]), 0.2]),
                               np.array([0.04 * np.sin(2 * k[i]), 0.0, 0.2]))
@@ -54,7 +50,24 @@ def make_recording(folder: Path, frames: int) -> Path:
             off = min(i % 120, 119 - i % 120)
             x0 = 20 + sign * off // 2 + (0 if sign > 0 else 60)
             img[310 - off // 4:470 - off // 4, x0:x0 + 260] = patch
-            cv2.imwrite(str(folder / cam / f"f{i:05d}.png"), img)
+            yield c, i, img
+
+
+def make_recording(folder: Path, frames: int) -> Path:
+    """A recording of ``frames`` frame pairs with stored JPEGs: the box and a real hand in both views."""
+    import cv2
+
+    from collect.box import default_box
+    from collect.cameras import ImageFolderSource
+    from collect.detectors import NoHandDetector
+    from collect.recorder import RecorderConfig, record
+    from collect.render import stereo_rig
+
+    calib = stereo_rig(baseline_m=0.36, distance_m=0.8, height_m=0.4, target=(0.0, 0.0, 0.2))
+    for cam in ("cam0", "cam1"):
+        (folder / cam).mkdir(parents=True)
+    for c, i, img in scene_frames(calib, frames):
+        cv2.imwrite(str(folder / f"cam{c}" / f"f{i:05d}.png"), img)
     srcs = tuple(ImageFolderSource(folder / c, c, start_ns=1_700_000_000 * 10**9) for c in ("cam0", "cam1"))
     out = folder / "raw.mcap"
     record(out, srcs, calib, default_box(), NoHandDetector(), None, RecorderConfig("U", "H", save_images=True))

@@ -30,34 +30,21 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).parent))
-from bench_detect import _photos  # noqa: E402
+from bench_detect import scene_frames  # noqa: E402
 
 
 def make_videos(folder: Path, seconds: float):
     import cv2
 
-    from cchp.core.so3 import exp_map
-    from collect.box import default_box
-    from collect.render import box_quads, render_view, stereo_rig
+    from collect.render import stereo_rig
 
     calib = stereo_rig(baseline_m=0.36, distance_m=0.8, height_m=0.4, target=(0.0, 0.0, 0.2))
-    patch = cv2.imread(str(_photos().photo("zidane.jpg")))[370:530, 930:1190]
-    n = int(seconds * 30)
-    k = np.arange(n) / 30.0
-    paths = []
-    for c, (cam, sign) in enumerate((("cam0", 1), ("cam1", -1))):
-        p = folder / f"{cam}.avi"
-        w = cv2.VideoWriter(str(p), cv2.VideoWriter_fourcc(*"MJPG"), 30.0, (640, 480))
-        for i in range(n):
-            quads = box_quads(default_box(), exp_map([0.3, 0.4 * np.sin(k[i]), 0.2]),
-                              np.array([0.04 * np.sin(2 * k[i]), 0.0, 0.2]))
-            img = cv2.cvtColor(render_view(calib.cameras[c], quads, supersample=1), cv2.COLOR_GRAY2BGR)
-            off = min(i % 120, 119 - i % 120)
-            x0 = 20 + sign * off // 2 + (0 if sign > 0 else 60)
-            img[310 - off // 4:470 - off // 4, x0:x0 + 260] = patch
-            w.write(img)
+    paths = [folder / f"cam{c}.avi" for c in (0, 1)]
+    writers = [cv2.VideoWriter(str(p), cv2.VideoWriter_fourcc(*"MJPG"), 30.0, (640, 480)) for p in paths]
+    for c, _, img in scene_frames(calib, int(seconds * 30)):
+        writers[c].write(img)
+    for w in writers:
         w.release()
-        paths.append(p)
     calib.save(folder / "calib.json")
     return calib, paths
 
