@@ -283,19 +283,23 @@ BAD_FIELDS = [
 
 
 @pytest.mark.parametrize("what, manifest, arrays, words", BAD_FIELDS, ids=[b[0] for b in BAD_FIELDS])
-def test_a_field_out_of_its_range_is_refused_by_info_train_and_eval(dataset, cli, digest, tmp_path, what, manifest,
-                                                                     arrays, words):
+def test_a_field_out_of_its_range_is_refused_by_info_train_and_eval(dataset, cli, digest, tmp_path, capsys, what,
+                                                                     manifest, arrays, words):
+    from cchp.cli import main
+
     _split_first(dataset)
     if manifest:
         _edit_manifest(dataset, manifest)
     if arrays:
         _edit_arrays(dataset, "U01", arrays)
     before = digest(dataset)
-    runs = [("datasets", "info", dataset), ("train", dataset, "--split", "s", "--model", "mc", "-o", tmp_path / "m.pt"),
-            ("eval", dataset, "--split", "s", "--checkpoint", "mc-default")]
-    for args in runs:
-        r = cli(*args)
-        assert r.code == 1 and len(r.err_lines) == 1 and words in r.err and "Traceback" not in r.err, (args, r.err)
+    r = cli("datasets", "info", dataset)  # the console script itself, in its own process
+    assert r.code == 1 and len(r.err_lines) == 1 and words in r.err and "Traceback" not in r.err, r.err
+    for args in (["train", dataset, "--split", "s", "--model", "mc", "-o", tmp_path / "m.pt"],
+                 ["eval", dataset, "--split", "s", "--checkpoint", "mc-default"]):  # the same entry point, in-process
+        capsys.readouterr()
+        code, err = main([str(a) for a in args]), capsys.readouterr().err.strip().splitlines()
+        assert code == 1 and len(err) == 1 and words in err[0] and "Traceback" not in err[0], (args, err)
     assert digest(dataset) == before and not (tmp_path / "m.pt").exists()
 
 
