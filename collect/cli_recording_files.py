@@ -6,6 +6,7 @@ from __future__ import annotations
 import argparse
 
 from cchp.core.commands import CommandTree, add_out
+from cchp.core.errors import UsageError
 from collect.cli_rig import add_detector_options
 
 
@@ -24,6 +25,8 @@ def _detect(args: argparse.Namespace) -> int:
     from cchp.core.console import emit, progress
     from collect.offline_detect import detect_recording
 
+    if args.detector == "none":
+        raise UsageError("collect detect needs a detector: --detector mediapipe[:lite|full] or openpose:DIR0,DIR1")
     summary = detect_recording(args.file, args.out, args.detector, hand=args.hand,
                                wrap=lambda it, total: progress(it, "detecting", total=total, unit="frame"),
                                workers=not args.one_process, max_hands=args.max_hands)

@@ -16,7 +16,7 @@ from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
-from cchp.core.errors import UsageError
+from cchp.core.errors import DataError, UsageError
 
 if TYPE_CHECKING:
     from collect.box_model import BoxModel
@@ -88,12 +88,15 @@ def detector_from_spec(spec: str, calib, live: bool, hand: str = "right", pool: 
     if kind == "mediapipe":
         from collect.detectors.mediapipe import MediaPipeDetector
 
-        if pool:
-            from collect.detectors.pool import DetectorPool
+        try:
+            if pool:
+                from collect.detectors.pool import DetectorPool
 
-            MediaPipeDetector(rest or "lite", hand=hand).close()  # a missing package or model: told here
-            return DetectorPool(spec, [c.name for c in calib.cameras[:2]], hand=hand, num_hands=max_hands)
-        return MediaPipeDetector(rest or "lite", hand=hand, num_hands=max_hands)
+                MediaPipeDetector(rest or "lite", hand=hand).close()  # a missing package or model: told here
+                return DetectorPool(spec, [c.name for c in calib.cameras[:2]], hand=hand, num_hands=max_hands)
+            return MediaPipeDetector(rest or "lite", hand=hand, num_hands=max_hands)
+        except DataError as e:  # the package or its models missing, a bad --hand: the options' fault
+            raise UsageError(f"--detector {spec}: {e}") from e
     names = [c.name for c in calib.cameras[:2]]
     return OpenPoseJsonDetector(dict(zip(names, rest.split(","))), live=live)
 

@@ -29,7 +29,7 @@ from pathlib import Path
 
 import numpy as np
 
-from cchp.core.errors import DataError, UsageError
+from cchp.core.errors import DataError
 from collect import frame_messages, messages, topics
 from collect.detectors.base import N_KEYPOINTS, DetectorError, Keypoints2D
 
@@ -121,7 +121,7 @@ def detect_recording(src: str | Path, out: str | Path, spec: str, hand: str = "r
     t_start = time.monotonic()
     src, out = Path(src), Path(out)
     if check_detector_spec(spec) == "none":
-        raise UsageError("collect detect needs a detector: --detector mediapipe[:lite|full] or openpose:DIR0,DIR1")
+        raise DataError("offline detection needs a detector (the built-in one or OpenPose folders), not 'none'")
     rec = open_recording(src)
     calib = rec.calibration
     if calib is None or len(calib.cameras) < 2:

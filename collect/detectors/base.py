@@ -16,6 +16,11 @@ class DetectorError(DataError):
     """A detector could not deliver a frame's keypoints (malformed output, missing file, timeout)."""
 
 
+class DetectorUnavailable(DataError):
+    """A detector cannot run here: its package or its model files are missing (the message says how to
+    install them); the command line words it as a usage error of its ``--detector``."""
+
+
 @dataclass(frozen=True, eq=False)
 class Keypoints2D:
     """``uv`` (21, 2) distorted pixels, NaN where not detected; ``conf`` (21,) in [0, 1], 0 where not detected."""

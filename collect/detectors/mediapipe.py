@@ -34,27 +34,27 @@ import weakref
 
 import numpy as np
 
-from cchp.core.errors import DataError, UsageError
-from collect.detectors.base import N_KEYPOINTS, DetectorError, HandDetector, Keypoints2D
+from cchp.core.errors import DataError
+from collect.detectors.base import N_KEYPOINTS, DetectorError, DetectorUnavailable, HandDetector, Keypoints2D
 
 HANDS = ("right", "left")
 MODELS = ("lite", "full")
 
 
 def import_mediapipe():
-    """The ``mediapipe`` module, checked to be the release the backend was built for; UsageError with the
-    install line when it is not installed."""
+    """The ``mediapipe`` module, checked to be the release the backend was built for;
+    :class:`DetectorUnavailable` with the install line when it is not installed."""
     from collect.detectors.mediapipe_setup import INSTALL_HINT, MEDIAPIPE_REQUIREMENT
 
     try:
         import mediapipe as mp
         from mediapipe.tasks.python import vision  # noqa: F401  (the Tasks API: not in every release)
     except ImportError as e:
-        raise UsageError(f"--detector mediapipe needs MediaPipe, which is not installed: {INSTALL_HINT}") from e
+        raise DetectorUnavailable(f"the built-in detector needs MediaPipe, which is not installed: {INSTALL_HINT}") from e
     want = MEDIAPIPE_REQUIREMENT.split("==")[1]
     got = getattr(mp, "__version__", "?")
     if got != want:
-        raise UsageError(f"--detector mediapipe needs mediapipe {want}, found {got}: {INSTALL_HINT}")
+        raise DetectorUnavailable(f"the built-in detector needs mediapipe {want}, found {got}: {INSTALL_HINT}")
     return mp
 
 
@@ -72,18 +72,18 @@ class MediaPipeDetector(HandDetector):
         from collect.detectors.mediapipe_setup import model_path
 
         if model not in MODELS:
-            raise UsageError(f"unknown MediaPipe model {model!r}: use 'lite' or 'full'")
+            raise DataError(f"unknown MediaPipe model {model!r}: use 'lite' or 'full'")
         if hand not in HANDS:
-            raise UsageError(f"--hand must be 'right' or 'left', got {hand!r}")
+            raise DataError(f"the commanding hand is 'right' or 'left', got {hand!r}")
         if mode not in ("video", "image"):
-            raise UsageError(f"MediaPipe mode must be 'video' or 'image', got {mode!r}")
+            raise DataError(f"MediaPipe mode must be 'video' or 'image', got {mode!r}")
         if not 0 < min_confidence < 1 or num_hands < 1:
             raise DataError("min_confidence must be in (0, 1) and num_hands >= 1")
         self.mp = import_mediapipe()
         try:
             self.model_file = model_path(model, model_dir)
         except DataError as e:
-            raise UsageError(str(e)) from e
+            raise DetectorUnavailable(str(e)) from e
         self.model, self.hand, self.mirrored, self.mode = model, hand, bool(mirrored), mode
         self.min_confidence, self.num_hands = float(min_confidence), int(num_hands)
         self.name = f"mediapipe:{model}"

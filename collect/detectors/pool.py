@@ -29,8 +29,8 @@ import time
 
 import numpy as np
 
-from cchp.core.errors import DataError, UsageError
-from collect.detectors.base import DetectorError, HandDetector, Keypoints2D
+from cchp.core.errors import DataError
+from collect.detectors.base import DetectorError, DetectorUnavailable, HandDetector, Keypoints2D
 
 _DROPPED = "dropped"
 #: how much lower a detector process's CPU priority is than the recorder's (os.nice)
@@ -41,7 +41,7 @@ def make_detector(spec: str, hand: str, num_hands: int = 1) -> HandDetector:
     """The detector a worker runs: ``spec`` 'mediapipe[:lite|full]'."""
     kind, _, model = spec.partition(":")
     if kind != "mediapipe":
-        raise UsageError(f"a detector process runs the built-in detector (mediapipe[:lite|full]), not {spec!r}")
+        raise DataError(f"a detector process runs the built-in detector (mediapipe[:lite|full]), not {spec!r}")
     from collect.detectors.mediapipe import MediaPipeDetector
 
     return MediaPipeDetector(model or "lite", hand=hand, num_hands=num_hands)
@@ -58,7 +58,7 @@ def _serve(spec: str, hand: str, cam: str, conn, num_hands: int = 1) -> None:
     try:
         det = make_detector(spec, hand, num_hands)
     except Exception as e:  # told to the parent in one line
-        conn.send(("error", str(e), isinstance(e, UsageError)))
+        conn.send(("error", str(e), isinstance(e, DetectorUnavailable)))
         return
     try:  # the first frame builds the model and its CPU delegate (a few hundred ms): not on a live frame
         det.detect(cam, -1, 0, np.zeros((480, 640, 3), np.uint8))
@@ -133,7 +133,7 @@ class DetectorPool(HandDetector):
                     raise DataError(f"the detector process of {cam} did not start within {start_timeout_s:.0f} s")
                 msg = conn.recv()
                 if msg[0] == "error":
-                    raise (UsageError if msg[2] else DataError)(msg[1])
+                    raise (DetectorUnavailable if msg[2] else DataError)(msg[1])
                 self.name = msg[1]
         except BaseException:
             self.close()

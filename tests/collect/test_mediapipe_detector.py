@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 
 from cchp.core.errors import UsageError
+from collect.detectors.base import DetectorUnavailable
 from collect.cli_rig import detector_from_spec
 from collect.detectors import DetectorError
 from collect.detectors.mediapipe import MediaPipeDetector
@@ -143,10 +144,12 @@ def test_without_the_package_the_error_gives_the_install_line(monkeypatch):
 
 def test_without_the_models_the_error_says_how_to_build_them(tmp_path, monkeypatch):
     monkeypatch.setenv("CCHP_MEDIAPIPE_MODELS", str(tmp_path))
-    with pytest.raises(UsageError, match="python -m collect.detectors.mediapipe_setup"):
+    with pytest.raises(DetectorUnavailable, match="python -m collect.detectors.mediapipe_setup"):
         MediaPipeDetector("lite")
+    with pytest.raises(UsageError, match="--detector mediapipe: .*python -m collect.detectors.mediapipe_setup"):
+        detector_from_spec("mediapipe", None, live=False)  # the command line names the option
     (tmp_path / "hand_landmarker_lite.task").write_bytes(b"not a zip")
-    with pytest.raises(UsageError, match="not a usable MediaPipe model"):
+    with pytest.raises(DetectorUnavailable, match="not a usable MediaPipe model"):
         MediaPipeDetector("lite")
 
 
@@ -167,7 +170,7 @@ def test_the_installed_models_are_the_pinned_ones_and_a_changed_one_is_refused(t
                 data[len(data) // 2] ^= 0xFF
             out.writestr(name, bytes(data))
     monkeypatch.setenv("CCHP_MEDIAPIPE_MODELS", str(tmp_path))
-    with pytest.raises(UsageError, match="does not match the pinned model"):
+    with pytest.raises(DetectorUnavailable, match="does not match the pinned model"):
         MediaPipeDetector("lite")
 
 
