@@ -18,7 +18,6 @@ cchp eval data/synth15 --split paper --checkpoint cchp=models/cchp.pt --checkpoi
 cchp eval data/lab --split all_new --checkpoint models --long-context-clips 24 --out report_lab"""
 
 
-
 def register(tree) -> None:
     _register_eval(tree)
 

@@ -14,7 +14,6 @@ cchp run --checkpoint models/cchp.pt session.mcap --context ctx_dataset --json
 cchp run --checkpoint models/mc.pt session.mcap --max-linear 0.2"""
 
 
-
 def register(tree) -> None:
     _register_run(tree)
 

@@ -10,7 +10,7 @@ import pytest
 
 from cchp.cli import build_parser, main
 from cchp.model.contract import CONTEXT_CLIPS
-from cchp.core.errors import DataError, UsageError
+from cchp.core.errors import DataError
 from cchp.evaluation.table import EvalConfig
 from cchp.model import ARCHITECTURES, REGISTRY, ROWS, model_spec, row_for, row_label, settings_of
 from cchp.training import (SamplerConfig, TrainConfig, load_recipe, parse_assignments, recipe_names, resolve_config,

@@ -8,7 +8,7 @@ import pytest
 import torch
 
 from cchp.checkpoint import load_model, read
-from cchp.core.errors import DataError, UsageError
+from cchp.core.errors import DataError
 from cchp.data.split import load_split_data
 from cchp.training import ContextSampler, SamplerConfig, TrainConfig, train
 
