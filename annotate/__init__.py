@@ -15,7 +15,7 @@ from typing import TYPE_CHECKING
 
 from cchp.core.public import lazy_getattr
 
-if TYPE_CHECKING:  # the face as a type checker sees it (the same names as _PUBLIC)
+if TYPE_CHECKING:  # the face: every public name, once (lazy_getattr reads them at run time)
     from annotate.clips import ClipConfig as ClipConfig, clip_windows as clip_windows
     from annotate.dataset import (
         Clip as Clip, ClipDataset as ClipDataset, MAX_ABS_COORD_M as MAX_ABS_COORD_M, Split as Split,
@@ -30,15 +30,5 @@ if TYPE_CHECKING:  # the face as a type checker sees it (the same names as _PUBL
     from annotate.truth import write_truth_dataset as write_truth_dataset
     from annotate.twists import TwistConfig as TwistConfig, box_twists as box_twists
 
-_PUBLIC = {
-    "ClipConfig": "annotate.clips", "clip_windows": "annotate.clips",
-    "Clip": "annotate.dataset", "ClipDataset": "annotate.dataset", "Split": "annotate.dataset",
-    "write_dataset": "annotate.dataset", "write_truth_dataset": "annotate.truth", "MAX_ABS_COORD_M": "annotate.dataset",
-    "DeriveConfig": "annotate.derive", "derive_recording": "annotate.derive", "session_user": "annotate.derive",
-    "constant_acceleration": "annotate.filtering", "constant_velocity": "annotate.filtering",
-    "rts_smooth": "annotate.filtering", "estimate_lag": "annotate.lag", "resample_keypoints": "annotate.resample",
-    "TwistConfig": "annotate.twists", "box_twists": "annotate.twists",
-}
-__all__ = sorted(_PUBLIC)
 if not TYPE_CHECKING:  # a type checker sees only the names above
-    __getattr__ = lazy_getattr(__name__, _PUBLIC)
+    __getattr__ = lazy_getattr(__name__)

@@ -26,7 +26,7 @@ from typing import TYPE_CHECKING
 
 from cchp.core.public import lazy_getattr
 
-if TYPE_CHECKING:  # the face as a type checker sees it (the same names as _PUBLIC)
+if TYPE_CHECKING:  # the face: every public name, once (lazy_getattr reads them at run time)
     from cchp.checkpoint.file import load_model as load_model, read as read, save as save
     from cchp.checkpoint.release import release_index as release_index
     from cchp.data.split import load_split_data as load_split_data
@@ -48,20 +48,5 @@ if TYPE_CHECKING:  # the face as a type checker sees it (the same names as _PUBL
     from cchp.training.loop import train as train
     from cchp.training.recipe import resolve_config as resolve_config
 
-_PUBLIC = {
-    "TwistModel": "cchp.model.contract", "BatchTwistModel": "cchp.model.contract", "Stepper": "cchp.model.contract",
-    "Context": "cchp.model.contract", "CONTEXT_CLIPS": "cchp.model.contract",
-    "CCHP": "cchp.model.twist", "RANP": "cchp.model.twist", "CCHPConfig": "cchp.model.configs",
-    "MotionCloning": "cchp.model.motion_cloning", "LSTMTwistModel": "cchp.model.lstm",
-    "REGISTRY": "cchp.model.registry", "ROWS": "cchp.model.registry", "model_spec": "cchp.model.registry",
-    "TrainConfig": "cchp.training.config", "train": "cchp.training.loop", "resolve_config": "cchp.training.recipe",
-    "load_model": "cchp.checkpoint.file", "save": "cchp.checkpoint.file", "read": "cchp.checkpoint.file",
-    "release_index": "cchp.checkpoint.release",
-    "EvalConfig": "cchp.evaluation.table", "run_table": "cchp.evaluation.table",
-    "OnlinePolicy": "cchp.policy.online", "build_policy": "cchp.policy.assemble", "UserContext": "cchp.policy.assemble", "SafetyConfig": "cchp.policy.safety", "SafetyFilter": "cchp.policy.safety",
-    "load_split_data": "cchp.data.split", "Normaliser": "cchp.features.clips",
-    "clip_features": "cchp.features.hand", "FeatureStream": "cchp.features.hand",
-}
-__all__ = sorted(_PUBLIC)
 if not TYPE_CHECKING:  # a type checker sees only the names above
-    __getattr__ = lazy_getattr(__name__, _PUBLIC)
+    __getattr__ = lazy_getattr(__name__)

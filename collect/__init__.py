@@ -29,7 +29,7 @@ from typing import TYPE_CHECKING
 
 from cchp.core.public import lazy_getattr
 
-if TYPE_CHECKING:  # the face as a type checker sees it (the same names as _PUBLIC)
+if TYPE_CHECKING:  # the face: every public name, once (lazy_getattr reads them at run time)
     from collect import topics as topics
     from collect.cli_rig import (
         add_rig_options as add_rig_options, open_rig as open_rig, status_printer as status_printer,
@@ -65,31 +65,5 @@ if TYPE_CHECKING:  # the face as a type checker sees it (the same names as _PUBL
     from collect.triangulation import triangulate as triangulate
     from collect.viser_camera import frame_view as frame_view
 
-_PUBLIC = {
-    "BONES": "collect.hand_topology",
-    "BoxTrackArrays": "collect.streams", "CueEvent": "collect.streams", "read_box_track": "collect.streams",
-    "read_cues": "collect.streams", "read_hand2d": "collect.streams", "read_hand3d": "collect.streams",
-    "read_truth_hand": "collect.streams", "read_truth_style": "collect.streams", "read_truth_twist": "collect.streams",
-    "CueSpec": "collect.protocol", "Motion": "collect.protocol", "Protocol": "collect.protocol",
-    "all_type1": "collect.protocol", "all_type2": "collect.protocol", "default_protocol": "collect.protocol",
-    "GENERATOR_VERSION": "collect.synth.generate", "GenerateResult": "collect.synth.generate",
-    "GeneratorConfig": "collect.synth.generate", "generate": "collect.synth.generate", "default_rig": "collect.synth.rig", "SensingSpec": "collect.synth.sensing",
-    "sense_hand": "collect.synth.sensing", "SimulatedUser": "collect.synth.users", "sample_users": "collect.synth.users",
-    "FAMILIES": "collect.synth.styles", "CONTEXT_FAMILIES": "collect.synth.styles", "ALL_FAMILIES": "collect.synth.styles",
-    "Message": "collect.mcap_reader", "Recording": "collect.mcap_reader", "RecordingError": "collect.mcap_parse",
-    "RecordingWriter": "collect.recording", "open_recording": "collect.mcap_reader",
-    "joint_state_message": "collect.messages", "topics": "collect.topics", "triangulate": "collect.triangulation",
-    "frame_view": "collect.viser_camera",
-    "CueScheduler": "collect.cue_display", "ScheduledCue": "collect.cue_display", "CueDisplay": "collect.cue_display",
-    "simulated_rig": "collect.synth.live_rig", "SimulatedRig": "collect.synth.live_rig",
-    "LiveUser": "collect.synth.live_rig",
-    "HandDetector": "collect.detectors.base",
-    "PairResult": "collect.recorder", "RecorderConfig": "collect.recorder", "record": "collect.recorder",
-    "add_rig_options": "collect.cli_rig", "open_rig": "collect.cli_rig", "status_printer": "collect.cli_rig",
-    "stop_on_signals": "collect.cli_rig", "health_message": "collect.messages",
-    "FoxgloveTap": "collect.foxglove_live", "add_foxglove_options": "collect.foxglove_live",
-    "foxglove_from_args": "collect.foxglove_live", "foxglove_server": "collect.foxglove_live",
-}
-__all__ = sorted(_PUBLIC)
 if not TYPE_CHECKING:  # a type checker sees only the names above
-    __getattr__ = lazy_getattr(__name__, _PUBLIC)
+    __getattr__ = lazy_getattr(__name__)

@@ -17,7 +17,7 @@ from typing import TYPE_CHECKING
 
 from cchp.core.public import lazy_getattr
 
-if TYPE_CHECKING:  # the face as a type checker sees it (the same names as _PUBLIC)
+if TYPE_CHECKING:  # the face: every public name, once (lazy_getattr reads them at run time)
     from quality.context import (
         ContextConfig as ContextConfig, RecordingSource as RecordingSource, SimulatedSource as SimulatedSource,
         load_context as load_context, new_user_protocol as new_user_protocol, run_new_user as run_new_user)
@@ -31,19 +31,7 @@ if TYPE_CHECKING:  # the face as a type checker sees it (the same names as _PUBL
     from quality.vet import UserVerdict as UserVerdict, VetConfig as VetConfig, vet_user as vet_user
     from quality.vetting import read_vetting as read_vetting, vet_dataset as vet_dataset, write_vetting as write_vetting
 
-_PUBLIC = {
-    "distance_matrix": "quality.dtw", "FeatureConfig": "quality.dtw", "clip_features": "quality.dtw",
-    "ttest_ind": "quality.stats", "ttest_ind_result": "quality.stats", "t_cdf": "quality.stats", "t_sf": "quality.stats",
-    "VetConfig": "quality.vet", "vet_user": "quality.vet", "UserVerdict": "quality.vet",
-    "vet_dataset": "quality.vetting", "write_vetting": "quality.vetting", "read_vetting": "quality.vetting",
-    "SplitConfig": "quality.splits", "make_split": "quality.splits",
-    "new_user_protocol": "quality.context", "run_new_user": "quality.context", "load_context": "quality.context",
-    "SimulatedSource": "quality.context", "RecordingSource": "quality.context", "ContextConfig": "quality.context",
-    "run_sitting": "quality.live_wiring", "LiveNewUser": "quality.live_vetting", "SittingConfig": "quality.live_vetting",
-    "NewUserPage": "quality.cue_page",
-}
 
-__all__ = sorted(_PUBLIC)
 if not TYPE_CHECKING:  # a type checker sees only the names above
-    __getattr__ = lazy_getattr(__name__, _PUBLIC)
+    __getattr__ = lazy_getattr(__name__)
 

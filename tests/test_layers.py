@@ -10,7 +10,8 @@ A module imports only from its own layer or below, and a model-side package only
 packages before it; the kernel (``cchp.core``) imports nothing else of the toolkit; no two modules and
 no two packages import each other, directly or round a loop; ``cchp/`` holds at its root only
 ``core/``, ``cli.py``, ``__init__.py`` and packages; a name imported from another stage is in that
-stage's public face (its ``__init__``'s ``_PUBLIC``, or for the kernel the imported module's ``__all__``).
+stage's public face (its ``__init__``'s ``if TYPE_CHECKING:`` re-exports, or for the kernel the imported
+module's ``__all__``).
 """
 
 from __future__ import annotations
@@ -96,32 +97,28 @@ def scan(root: Path) -> tuple[set[str], list[Import]]:
     return modules, imports
 
 
+def _face(root: Path, package: str) -> dict[str, str]:
+    """``package``'s public face read without importing: {name: the module its ``if TYPE_CHECKING:`` re-export
+    imports it from} (:func:`cchp.core.public.face_names`); empty when it has no such face."""
+    from cchp.core.public import face_names
+
+    init = root.joinpath(*package.split(".")) / "__init__.py"
+    return face_names(init.read_text()) if init.is_file() else {}
+
+
 def _static_public(root: Path, package: str) -> set[str]:
-    """Names of ``package``'s public face, read without importing: ``_PUBLIC`` keys, else ``__all__``."""
+    """Names of ``package``'s public face, read without importing: its re-exports, else ``__all__``."""
+    face = _face(root, package)
+    if face:
+        return set(face)
     base = root.joinpath(*package.split("."))
     path = base / "__init__.py" if (base / "__init__.py").is_file() else base.with_suffix(".py")
     if not path.is_file():
         return set()
-    found: dict[str, set[str]] = {}
     for node in ast.parse(path.read_text()).body:
-        if isinstance(node, (ast.Assign, ast.AnnAssign)):
-            targets = node.targets if isinstance(node, ast.Assign) else [node.target]
-            for t in targets:
-                if isinstance(t, ast.Name) and t.id in ("_PUBLIC", "__all__") and node.value is not None:
-                    try:
-                        value = ast.literal_eval(node.value)
-                    except ValueError:
-                        continue
-                    found[t.id] = set(value)
-    return found.get("_PUBLIC", found.get("__all__", set()))
-
-
-def _public_module(root: Path, package: str, name: str) -> str | None:
-    """The module ``_PUBLIC`` names for ``name`` in ``package``'s ``__init__`` (None if none)."""
-    for node in ast.parse((root.joinpath(*package.split(".")) / "__init__.py").read_text()).body:
-        if isinstance(node, ast.Assign) and any(isinstance(t, ast.Name) and t.id == "_PUBLIC" for t in node.targets):
-            return ast.literal_eval(node.value).get(name)
-    return None
+        if isinstance(node, ast.Assign) and any(isinstance(t, ast.Name) and t.id == "__all__" for t in node.targets):
+            return set(ast.literal_eval(node.value))
+    return set()
 
 
 def _cycles(modules: set[str], imports: list[Import]) -> list[list[str]]:
@@ -197,8 +194,8 @@ def violations(root: Path) -> list[str]:
             if name not in public:
                 found.append(f"{where} name {name!r}: not in the public face of {dst}")
     for pkg in sorted(m for m in modules if _is_module(root, m) and (root.joinpath(*m.split(".")) / "__init__.py").is_file()):
-        for name in sorted(_static_public(root, pkg)):
-            if _is_module(root, f"{pkg}.{name}") and _public_module(root, pkg, name) != f"{pkg}.{name}":
+        for name, module in sorted(_face(root, pkg).items()):
+            if _is_module(root, f"{pkg}.{name}") and module != pkg:  # ``from pkg import name``: the submodule
                 found.append(f"{pkg}: public name {name!r} is also a submodule's name (importing the submodule hides it)")
     for comp in _cycles(modules, imports):
         found.append("import cycle: " + " -> ".join(comp))
@@ -259,9 +256,9 @@ def _tree(tmp_path: Path, files: dict[str, str]) -> Path:
 CLEAN = {
     "cchp/core/__init__.py": "",
     "cchp/core/errors.py": "__all__ = ['DataError']\nclass DataError(Exception): pass\n",
-    "collect/__init__.py": "_PUBLIC = {'read': 'collect.io'}\n",
+    "collect/__init__.py": "from typing import TYPE_CHECKING\nif TYPE_CHECKING:\n    from collect.io import read as read\n",
     "collect/io.py": "from cchp.core.errors import DataError\ndef read(): pass\ndef _private(): pass\n",
-    "annotate/__init__.py": "_PUBLIC = {}\n",
+    "annotate/__init__.py": "",
     "annotate/derive.py": "from collect.io import read\n",
 }
 
@@ -313,7 +310,8 @@ def test_a_loose_module_at_the_root_of_cchp_fails(tmp_path):
 
 
 def test_a_public_name_hidden_by_a_submodule_fails(tmp_path):
-    root = _tree(tmp_path, {**CLEAN, "collect/__init__.py": "_PUBLIC = {'read': 'collect.io', 'io': 'collect.other'}\n",
+    face = CLEAN["collect/__init__.py"] + "    from collect.other import io as io\n"
+    root = _tree(tmp_path, {**CLEAN, "collect/__init__.py": face,
                             "collect/other.py": "io = 1\n"})
     assert violations(root) == ["collect: public name 'io' is also a submodule's name (importing the submodule hides it)"]
 

@@ -13,7 +13,7 @@ from typing import TYPE_CHECKING
 
 from cchp.core.public import lazy_getattr
 
-if TYPE_CHECKING:  # the face as a type checker sees it (the same names as _PUBLIC)
+if TYPE_CHECKING:  # the face: every public name, once (lazy_getattr reads them at run time)
     from cchp.checkpoint.file import (
         FORMAT as FORMAT, VERSION as VERSION, load_model as load_model, model_from_doc as model_from_doc, read as read,
         save as save)
@@ -22,15 +22,5 @@ if TYPE_CHECKING:  # the face as a type checker sees it (the same names as _PUBL
         RELEASE_DIR as RELEASE_DIR, release_index as release_index, release_names as release_names,
         released_file as released_file, resolve as resolve)
 
-_PUBLIC = {
-    "save": "cchp.checkpoint.file", "read": "cchp.checkpoint.file", "load_model": "cchp.checkpoint.file",
-    "model_from_doc": "cchp.checkpoint.file", "FORMAT": "cchp.checkpoint.file", "VERSION": "cchp.checkpoint.file",
-    "migrate": "cchp.checkpoint.migrations", "MIGRATIONS": "cchp.checkpoint.migrations",
-    "v1_to_v2": "cchp.checkpoint.migrations",
-    "resolve": "cchp.checkpoint.release", "release_names": "cchp.checkpoint.release",
-    "released_file": "cchp.checkpoint.release", "RELEASE_DIR": "cchp.checkpoint.release",
-    "release_index": "cchp.checkpoint.release",
-}
-__all__ = sorted(_PUBLIC)
 if not TYPE_CHECKING:  # a type checker sees only the names above
-    __getattr__ = lazy_getattr(__name__, _PUBLIC)
+    __getattr__ = lazy_getattr(__name__)

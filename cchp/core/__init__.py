@@ -20,7 +20,7 @@ from typing import TYPE_CHECKING
 
 from cchp.core.public import lazy_getattr
 
-if TYPE_CHECKING:  # the face as a type checker sees it (the same names as _PUBLIC)
+if TYPE_CHECKING:  # the face: every public name, once (lazy_getattr reads them at run time)
     from cchp.core import so3 as so3
     from cchp.core.commands import CommandTree as CommandTree
     from cchp.core.errors import (
@@ -31,13 +31,5 @@ if TYPE_CHECKING:  # the face as a type checker sees it (the same names as _PUBL
     from cchp.core.public import lazy_getattr as lazy_getattr, software_version as software_version
     from cchp.core.workers import die_with_parent as die_with_parent
 
-_PUBLIC = {
-    "CchpError": "cchp.core.errors", "DataError": "cchp.core.errors", "SafetyError": "cchp.core.errors",
-    "UsageError": "cchp.core.errors", "CommandTree": "cchp.core.commands", "lazy_getattr": "cchp.core.public",
-    "atomic_open": "cchp.core.files", "atomic_write_bytes": "cchp.core.files", "atomic_write_json": "cchp.core.files",
-    "read_json": "cchp.core.files", "so3": "cchp.core.so3", "die_with_parent": "cchp.core.workers",
-    "software_version": "cchp.core.public",
-}
-__all__ = sorted(_PUBLIC)
 if not TYPE_CHECKING:  # a type checker sees only the names above
-    __getattr__ = lazy_getattr(__name__, _PUBLIC)
+    __getattr__ = lazy_getattr(__name__)

@@ -9,11 +9,9 @@ from typing import TYPE_CHECKING
 
 from cchp.core.public import lazy_getattr
 
-if TYPE_CHECKING:  # the face as a type checker sees it (the same names as _PUBLIC)
+if TYPE_CHECKING:  # the face: every public name, once (lazy_getattr reads them at run time)
     from cchp.demo.config import DemoConfig as DemoConfig
     from cchp.demo.runner import run_stages as run_stages
 
-_PUBLIC = {"DemoConfig": "cchp.demo.config", "run_stages": "cchp.demo.runner"}
-__all__ = sorted(_PUBLIC)
 if not TYPE_CHECKING:  # a type checker sees only the names above
-    __getattr__ = lazy_getattr(__name__, _PUBLIC)
+    __getattr__ = lazy_getattr(__name__)

@@ -12,7 +12,7 @@ from typing import TYPE_CHECKING
 
 from cchp.core.public import lazy_getattr
 
-if TYPE_CHECKING:  # the face as a type checker sees it (the same names as _PUBLIC)
+if TYPE_CHECKING:  # the face: every public name, once (lazy_getattr reads them at run time)
     from cchp.features.clips import (
         ClipArrays as ClipArrays, Normaliser as Normaliser, REMAP_KINDS as REMAP_KINDS, hand_noise as hand_noise,
         make_batch as make_batch, pad_stack as pad_stack, random_remap as random_remap)
@@ -21,15 +21,5 @@ if TYPE_CHECKING:  # the face as a type checker sees it (the same names as _PUBL
         check_feature_version as check_feature_version, check_keypoints as check_keypoints,
         clip_features as clip_features)
 
-_PUBLIC = {
-    "ClipArrays": "cchp.features.clips", "Normaliser": "cchp.features.clips",
-    "REMAP_KINDS": "cchp.features.clips", "hand_noise": "cchp.features.clips",
-    "make_batch": "cchp.features.clips", "pad_stack": "cchp.features.clips",
-    "random_remap": "cchp.features.clips",
-    "FEATURE_VERSION": "cchp.features.hand", "FeatureStream": "cchp.features.hand",
-    "N_FEATURES": "cchp.features.hand", "check_feature_version": "cchp.features.hand",
-    "check_keypoints": "cchp.features.hand", "clip_features": "cchp.features.hand",
-}
-__all__ = sorted(_PUBLIC)
 if not TYPE_CHECKING:  # a type checker sees only the names above
-    __getattr__ = lazy_getattr(__name__, _PUBLIC)
+    __getattr__ = lazy_getattr(__name__)

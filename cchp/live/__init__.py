@@ -14,7 +14,7 @@ from typing import TYPE_CHECKING
 
 from cchp.core.public import lazy_getattr
 
-if TYPE_CHECKING:  # the face as a type checker sees it (the same names as _PUBLIC)
+if TYPE_CHECKING:  # the face: every public name, once (lazy_getattr reads them at run time)
     from cchp.live.backends import (
         RobotBackend as RobotBackend, RobotError as RobotError, SimRobot as SimRobot, UdpRobot as UdpRobot)
     from cchp.live.faults import FAULTS as FAULTS, Fault as Fault, LiveFault as LiveFault
@@ -25,14 +25,5 @@ if TYPE_CHECKING:  # the face as a type checker sees it (the same names as _PUBL
     from cchp.live.sim_page import LiveView as LiveView
     from cchp.live.watchdog import Watchdog as Watchdog
 
-_PUBLIC = {
-    "LiveConfig": "cchp.live.session", "LiveSummary": "cchp.live.session", "run_live": "cchp.live.session",
-    "LiveLoop": "cchp.live.loop", "RobotLink": "cchp.live.link", "Watchdog": "cchp.live.watchdog",
-    "RobotBackend": "cchp.live.backends", "RobotError": "cchp.live.backends", "SimRobot": "cchp.live.backends",
-    "UdpRobot": "cchp.live.backends", "LiveView": "cchp.live.sim_page",
-    "FAULTS": "cchp.live.faults", "Fault": "cchp.live.faults", "LiveFault": "cchp.live.faults",
-    "LiveStatus": "cchp.live.status",
-}
-__all__ = sorted(_PUBLIC)
 if not TYPE_CHECKING:  # a type checker sees only the names above
-    __getattr__ = lazy_getattr(__name__, _PUBLIC)
+    __getattr__ = lazy_getattr(__name__)

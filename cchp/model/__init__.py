@@ -21,7 +21,7 @@ from typing import TYPE_CHECKING
 
 from cchp.core.public import lazy_getattr
 
-if TYPE_CHECKING:  # the face as a type checker sees it (the same names as _PUBLIC)
+if TYPE_CHECKING:  # the face: every public name, once (lazy_getattr reads them at run time)
     from cchp.model.configs import CCHPConfig as CCHPConfig, LSTMConfig as LSTMConfig
     from cchp.model.lstm import LSTMTwistModel as LSTMTwistModel
     from cchp.model.motion_cloning import MotionCloning as MotionCloning, MotionCloningParams as MotionCloningParams
@@ -38,22 +38,5 @@ if TYPE_CHECKING:  # the face as a type checker sees it (the same names as _PUBL
         CCHP as CCHP, NetTwistModel as NetTwistModel, RANP as RANP, check_context as check_context,
         context_batch as context_batch)
 
-_PUBLIC = {
-    "CCHP": "cchp.model.twist", "RANP": "cchp.model.twist", "NetTwistModel": "cchp.model.twist",
-    "check_context": "cchp.model.twist", "context_batch": "cchp.model.twist",
-    "CCHPConfig": "cchp.model.configs", "LSTMConfig": "cchp.model.configs",
-    "CCHPNet": "cchp.model.net", "Encoded": "cchp.model.net", "gaussian_kl": "cchp.model.net",
-    "StepWeights": "cchp.model.decoder_step", "decoder_loop": "cchp.model.decoder_step", "fed_twists": "cchp.model.decoder_step",
-    "NetStepper": "cchp.model.online_stepper",
-    "MotionCloning": "cchp.model.motion_cloning", "MotionCloningParams": "cchp.model.motion_cloning",
-    "LSTMTwistModel": "cchp.model.lstm",
-    "REGISTRY": "cchp.model.registry", "ROWS": "cchp.model.registry", "ARCHITECTURES": "cchp.model.registry",
-    "MAIN_MODEL": "cchp.model.registry", "ModelSpec": "cchp.model.registry", "model_spec": "cchp.model.registry",
-    "row_label": "cchp.model.registry", "row_for": "cchp.model.registry",
-    "setting": "cchp.model.settings", "Setting": "cchp.model.settings", "settings_of": "cchp.model.settings",
-    "coerce": "cchp.model.settings", "parse_text": "cchp.model.settings", "plain": "cchp.model.settings",
-    "from_plain": "cchp.model.settings", "type_name": "cchp.model.settings",
-}
-__all__ = sorted(_PUBLIC)
 if not TYPE_CHECKING:  # a type checker sees only the names above
-    __getattr__ = lazy_getattr(__name__, _PUBLIC)
+    __getattr__ = lazy_getattr(__name__)

@@ -10,7 +10,7 @@ from typing import TYPE_CHECKING
 
 from cchp.core.public import lazy_getattr
 
-if TYPE_CHECKING:  # the face as a type checker sees it (the same names as _PUBLIC)
+if TYPE_CHECKING:  # the face: every public name, once (lazy_getattr reads them at run time)
     from cchp.policy.assemble import (
         MissingContext as MissingContext, SeveralUsers as SeveralUsers, UserContext as UserContext,
         build_policy as build_policy, check_policy_inputs as check_policy_inputs,
@@ -20,14 +20,5 @@ if TYPE_CHECKING:  # the face as a type checker sees it (the same names as _PUBL
         KINOVA_MAX_ANG_RAD_S as KINOVA_MAX_ANG_RAD_S, KINOVA_MAX_LIN_M_S as KINOVA_MAX_LIN_M_S,
         SafetyConfig as SafetyConfig, SafetyFilter as SafetyFilter)
 
-_PUBLIC = {
-    "MissingContext": "cchp.policy.assemble", "SeveralUsers": "cchp.policy.assemble",
-    "UserContext": "cchp.policy.assemble", "build_policy": "cchp.policy.assemble",
-    "check_policy_inputs": "cchp.policy.assemble", "load_user_context": "cchp.policy.assemble",
-    "OnlinePolicy": "cchp.policy.online",
-    "KINOVA_MAX_ANG_RAD_S": "cchp.policy.safety", "KINOVA_MAX_LIN_M_S": "cchp.policy.safety",
-    "SafetyConfig": "cchp.policy.safety", "SafetyFilter": "cchp.policy.safety",
-}
-__all__ = sorted(_PUBLIC)
 if not TYPE_CHECKING:  # a type checker sees only the names above
-    __getattr__ = lazy_getattr(__name__, _PUBLIC)
+    __getattr__ = lazy_getattr(__name__)

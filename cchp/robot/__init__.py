@@ -11,18 +11,12 @@ from typing import TYPE_CHECKING
 
 from cchp.core.public import lazy_getattr
 
-if TYPE_CHECKING:  # the face as a type checker sees it (the same names as _PUBLIC)
+if TYPE_CHECKING:  # the face: every public name, once (lazy_getattr reads them at run time)
     from cchp.robot.datagram import (
         BadDatagram as BadDatagram, TwistDatagram as TwistDatagram, decode as decode, encode as encode)
     from cchp.robot.udp import (
         LinkGate as LinkGate, ReceiverLimits as ReceiverLimits, TwistReceiver as TwistReceiver,
         TwistSender as TwistSender, parse_udp_url as parse_udp_url)
 
-_PUBLIC = {
-    "TwistDatagram": "cchp.robot.datagram", "decode": "cchp.robot.datagram", "encode": "cchp.robot.datagram",
-    "BadDatagram": "cchp.robot.datagram", "LinkGate": "cchp.robot.udp", "ReceiverLimits": "cchp.robot.udp",
-    "TwistReceiver": "cchp.robot.udp", "TwistSender": "cchp.robot.udp", "parse_udp_url": "cchp.robot.udp",
-}
-__all__ = sorted(_PUBLIC)
 if not TYPE_CHECKING:  # a type checker sees only the names above
-    __getattr__ = lazy_getattr(__name__, _PUBLIC)
+    __getattr__ = lazy_getattr(__name__)

@@ -12,7 +12,7 @@ from typing import TYPE_CHECKING
 
 from cchp.core.public import lazy_getattr
 
-if TYPE_CHECKING:  # the face as a type checker sees it (the same names as _PUBLIC)
+if TYPE_CHECKING:  # the face: every public name, once (lazy_getattr reads them at run time)
     from cchp.sim import gen3 as gen3
     from cchp.sim.bullet import Gen3Sim as Gen3Sim
     from cchp.sim.control import ControllerConfig as ControllerConfig, ResolvedRateController as ResolvedRateController
@@ -20,12 +20,5 @@ if TYPE_CHECKING:  # the face as a type checker sees it (the same names as _PUBL
     from cchp.sim.study import StudyConfig as StudyConfig, run_study as run_study
     from cchp.sim.validate import ValidateConfig as ValidateConfig, validate_clips as validate_clips
 
-_PUBLIC = {
-    "forward_kinematics": "cchp.sim.gen3", "gen3": "cchp.sim.gen3", "Gen3Sim": "cchp.sim.bullet",
-    "ControllerConfig": "cchp.sim.control", "ResolvedRateController": "cchp.sim.control",
-    "ValidateConfig": "cchp.sim.validate", "validate_clips": "cchp.sim.validate",
-    "StudyConfig": "cchp.sim.study", "run_study": "cchp.sim.study",
-}
-__all__ = sorted(_PUBLIC)
 if not TYPE_CHECKING:  # a type checker sees only the names above
-    __getattr__ = lazy_getattr(__name__, _PUBLIC)
+    __getattr__ = lazy_getattr(__name__)

@@ -14,7 +14,7 @@ from typing import TYPE_CHECKING
 
 from cchp.core.public import lazy_getattr
 
-if TYPE_CHECKING:  # the face as a type checker sees it (the same names as _PUBLIC)
+if TYPE_CHECKING:  # the face: every public name, once (lazy_getattr reads them at run time)
     from cchp.training.config import (
         SamplerConfig as SamplerConfig, TrainConfig as TrainConfig, train_fields as train_fields)
     from cchp.training.loop import (
@@ -25,18 +25,5 @@ if TYPE_CHECKING:  # the face as a type checker sees it (the same names as _PUBL
         resolve_config as resolve_config, resolve_key as resolve_key, settings_listing as settings_listing)
     from cchp.training.sampler import ContextSampler as ContextSampler
 
-_PUBLIC = {
-    "TrainConfig": "cchp.training.config", "SamplerConfig": "cchp.training.config",
-    "train_fields": "cchp.training.config",
-    "train": "cchp.training.loop", "TrainResult": "cchp.training.loop", "val_mse": "cchp.training.loop",
-    "LossModule": "cchp.training.loop",
-    "ContextSampler": "cchp.training.sampler",
-    "Recipe": "cchp.training.recipe", "load_recipe": "cchp.training.recipe", "recipe_names": "cchp.training.recipe",
-    "resolve_config": "cchp.training.recipe", "resolve_key": "cchp.training.recipe",
-    "parse_assignments": "cchp.training.recipe", "read_config_file": "cchp.training.recipe",
-    "infer_row": "cchp.training.recipe", "settings_listing": "cchp.training.recipe",
-    "merge": "cchp.training.recipe", "SECTIONS": "cchp.training.recipe",
-}
-__all__ = sorted(_PUBLIC)
 if not TYPE_CHECKING:  # a type checker sees only the names above
-    __getattr__ = lazy_getattr(__name__, _PUBLIC)
+    __getattr__ = lazy_getattr(__name__)

@@ -14,7 +14,7 @@ from typing import TYPE_CHECKING
 
 from cchp.core.public import lazy_getattr
 
-if TYPE_CHECKING:  # the face as a type checker sees it (the same names as _PUBLIC)
+if TYPE_CHECKING:  # the face: every public name, once (lazy_getattr reads them at run time)
     from collect.detectors.base import (
         DetectorError as DetectorError, HandDetector as HandDetector, Keypoints2D as Keypoints2D,
         NoHandDetector as NoHandDetector)
@@ -24,13 +24,5 @@ if TYPE_CHECKING:  # the face as a type checker sees it (the same names as _PUBL
     from collect.detectors.pool import DetectorPool as DetectorPool
     from collect.detectors.synthetic import SyntheticDetector as SyntheticDetector
 
-_PUBLIC = {
-    "DetectorError": "collect.detectors.base", "HandDetector": "collect.detectors.base",
-    "Keypoints2D": "collect.detectors.base", "NoHandDetector": "collect.detectors.base",
-    "OpenPoseJsonDetector": "collect.detectors.openpose", "parse_openpose_json": "collect.detectors.openpose",
-    "SyntheticDetector": "collect.detectors.synthetic",
-    "MediaPipeDetector": "collect.detectors.mediapipe", "DetectorPool": "collect.detectors.pool",
-}
-__all__ = sorted(_PUBLIC)
 if not TYPE_CHECKING:  # a type checker sees only the names above
-    __getattr__ = lazy_getattr(__name__, _PUBLIC)
+    __getattr__ = lazy_getattr(__name__)

@@ -9,7 +9,7 @@ from typing import TYPE_CHECKING
 
 from cchp.core.public import lazy_getattr
 
-if TYPE_CHECKING:  # the face as a type checker sees it (the same names as _PUBLIC)
+if TYPE_CHECKING:  # the face: every public name, once (lazy_getattr reads them at run time)
     from collect.synth.clips import TruthClip as TruthClip
     from collect.synth.generate import (
         GENERATOR_VERSION as GENERATOR_VERSION, GenerateResult as GenerateResult, GeneratorConfig as GeneratorConfig)
@@ -17,13 +17,5 @@ if TYPE_CHECKING:  # the face as a type checker sees it (the same names as _PUBL
     from collect.synth.users import (
         SimulatedUser as SimulatedUser, UserSpec as UserSpec, UserStream as UserStream, sample_users as sample_users)
 
-_PUBLIC = {
-    "GENERATOR_VERSION": "collect.synth.generate", "GenerateResult": "collect.synth.generate",
-    "GeneratorConfig": "collect.synth.generate",
-    "TruthClip": "collect.synth.clips", "default_rig": "collect.synth.rig",
-    "SimulatedUser": "collect.synth.users", "UserSpec": "collect.synth.users", "UserStream": "collect.synth.users",
-    "sample_users": "collect.synth.users",
-}
-__all__ = sorted(_PUBLIC)
 if not TYPE_CHECKING:  # a type checker sees only the names above
-    __getattr__ = lazy_getattr(__name__, _PUBLIC)
+    __getattr__ = lazy_getattr(__name__)
