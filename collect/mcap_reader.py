@@ -9,7 +9,6 @@ says how to repair the file (``cchp collect recover``).
 
 from __future__ import annotations
 
-import hashlib
 import heapq
 import json
 import os
@@ -21,6 +20,7 @@ from pathlib import Path
 from typing import Any
 
 from cchp.core.errors import DataError
+from cchp.core.files import file_sha256
 from collect.geometry import Calibration
 from collect.mcap_parse import (
     FOOTER_LEN,
@@ -203,11 +203,7 @@ class Recording:
     def content_hash(self) -> str:
         """``"sha256:<hex>"`` of the file bytes (names the recording in annotation files)."""
         if self._hash is None:
-            h = hashlib.sha256()
-            with open(self.path, "rb") as f:
-                for block in iter(lambda: f.read(1 << 20), b""):
-                    h.update(block)
-            self._hash = "sha256:" + h.hexdigest()
+            self._hash = file_sha256(self.path)
         return self._hash
 
 

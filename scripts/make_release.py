@@ -115,7 +115,8 @@ def main() -> int:
     args = ap.parse_args()
 
     from annotate.dataset import ClipDataset
-    from cchp.checkpoint.release import INDEX, RELEASE_DIR, file_sha256
+    from cchp.checkpoint.release import INDEX, RELEASE_DIR
+    from cchp.core.files import file_sha256
     from cchp.core.files import atomic_write_json
     from cchp.core.public import software_version
 

@@ -18,11 +18,11 @@ row). A path that exists always wins over a name, so a lab's own file named
 
 from __future__ import annotations
 
-import hashlib
 import json
 from pathlib import Path
 
 from cchp.core.errors import DataError
+from cchp.core.files import file_sha256
 
 RELEASE_DIR = Path(__file__).resolve().parent / "released"
 INDEX = "release.json"
@@ -46,14 +46,6 @@ def release_index(folder: Path | None = None) -> dict:
         raise DataError(f"this installation has no released models ({path} is missing)") from e
     except ValueError as e:
         raise DataError(f"{path} is not valid JSON: {e}") from e
-
-
-def file_sha256(path: Path) -> str:
-    h = hashlib.sha256()
-    with open(path, "rb") as f:
-        for block in iter(lambda: f.read(1 << 20), b""):
-            h.update(block)
-    return "sha256:" + h.hexdigest()
 
 
 def released_file(row: str, folder: Path | None = None, check: bool = True) -> Path:

@@ -5,7 +5,7 @@
 - :mod:`cchp.core.console`: results on stdout (text or ``--json``), logs and progress bars on stderr;
 - :mod:`cchp.core.commands`: :class:`CommandTree`, the command tree the stages register on, and the
   shared options (``-o/--out``, ``--checkpoint``, the speed limits);
-- :mod:`cchp.core.files`: :func:`read_json`, :func:`atomic_open`, :func:`atomic_write_bytes`,
+- :mod:`cchp.core.files`: :func:`read_json`, :func:`file_sha256`, :func:`atomic_open`, :func:`atomic_write_bytes`,
   :func:`atomic_write_json`;
 - :mod:`cchp.core.so3`: rotation vectors, matrices and quaternions (one module for the whole toolkit);
 - :mod:`cchp.core.public`: :func:`lazy_getattr`, the one style of every package's ``__init__``, and
@@ -27,7 +27,7 @@ if TYPE_CHECKING:  # the face: every public name, once (lazy_getattr reads them 
         CchpError as CchpError, DataError as DataError, SafetyError as SafetyError, UsageError as UsageError)
     from cchp.core.files import (
         atomic_open as atomic_open, atomic_write_bytes as atomic_write_bytes, atomic_write_json as atomic_write_json,
-        read_json as read_json)
+        file_sha256 as file_sha256, read_json as read_json)
     from cchp.core.public import lazy_getattr as lazy_getattr, software_version as software_version
     from cchp.core.workers import die_with_parent as die_with_parent
 

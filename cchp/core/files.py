@@ -1,4 +1,4 @@
-"""Files: reading the toolkit's small JSON files, and atomic writes.
+"""Files: reading the toolkit's small JSON files, a file's hash, and atomic writes.
 
 Every file the toolkit writes in place of an older one (manifests, vetting,
 annotations, checkpoints, reports, recovered recordings) goes through
@@ -12,6 +12,7 @@ umask), not the private ``0o600`` of a temporary file.
 from __future__ import annotations
 
 import contextlib
+import hashlib
 import json
 import os
 import tempfile
@@ -21,7 +22,7 @@ from typing import IO, Any
 
 from cchp.core.errors import DataError
 
-__all__ = ["atomic_open", "atomic_write_bytes", "atomic_write_json", "read_json"]
+__all__ = ["atomic_open", "atomic_write_bytes", "atomic_write_json", "file_sha256", "read_json"]
 
 
 def read_json(path: str | Path, what: str) -> Any:
@@ -32,6 +33,12 @@ def read_json(path: str | Path, what: str) -> Any:
         raise DataError(f"{what} file not found: {path}") from e
     except (OSError, json.JSONDecodeError, UnicodeDecodeError) as e:
         raise DataError(f"cannot read {what} {path}: {e}") from e
+
+
+def file_sha256(path: str | Path) -> str:
+    """``"sha256:<hex>"`` of the bytes of the file at ``path`` (read in blocks)."""
+    with open(path, "rb") as f:
+        return "sha256:" + hashlib.file_digest(f, "sha256").hexdigest()
 
 
 def _plain_mode() -> int:

@@ -12,8 +12,8 @@ from cchp.core.public import lazy_getattr
 
 if TYPE_CHECKING:  # the face: every public name, once (lazy_getattr reads them at run time)
     from cchp.data.split import (
-        SplitData as SplitData, draw_context as draw_context, file_hash as file_hash,
-        load_split_data as load_split_data, matching_ids as matching_ids, validation_split as validation_split)
+        SplitData as SplitData, draw_context as draw_context, load_split_data as load_split_data,
+        matching_ids as matching_ids, validation_split as validation_split)
 
 if not TYPE_CHECKING:  # a type checker sees only the names above
     __getattr__ = lazy_getattr(__name__)

@@ -11,7 +11,6 @@ The training sampler itself is :class:`cchp.training.ContextSampler`.
 
 from __future__ import annotations
 
-import hashlib
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -20,6 +19,7 @@ import numpy as np
 
 from annotate.dataset import ClipDataset, Split
 from cchp.core.errors import DataError
+from cchp.core.files import file_sha256
 from cchp.features.clips import ClipArrays
 
 
@@ -34,10 +34,6 @@ class SplitData:
     hashes: dict[str, str]
     split: Split
     rate_hz: float
-
-
-def file_hash(path: Path) -> str:
-    return "sha256:" + hashlib.sha256(Path(path).read_bytes()).hexdigest()
 
 
 def load_split_data(root: str | Path, split_name: str, need_train: bool = True) -> SplitData:
@@ -59,7 +55,7 @@ def load_split_data(root: str | Path, split_name: str, need_train: bool = True) 
     train, test_in, test_out = arrays(split.train), arrays(split.test_in_sample), arrays(split.test_out_sample)
     matching = matching_ids(split, train, test_in)
     split_path = Path(split_name) if split_name.endswith(".json") else ds.split_path(split_name)
-    hashes = {"manifest": file_hash(ds.root / "manifest.json"), "split": file_hash(split_path)}
+    hashes = {"manifest": file_sha256(ds.root / "manifest.json"), "split": file_sha256(split_path)}
     return SplitData(train, test_in, test_out, matching, hashes, split, rate)
 
 

@@ -19,10 +19,6 @@ cchp eval data/lab --split all_new --checkpoint models --long-context-clips 24 -
 
 
 def register(tree) -> None:
-    _register_eval(tree)
-
-
-def _register_eval(tree) -> None:
     p = tree.command("eval", _eval, help="Table I (and its figures) for trained models on a split's test clips",
                      example=EVAL_EXAMPLE)
     p.add_argument("dataset", help="clip data set folder")

@@ -15,10 +15,6 @@ cchp run --checkpoint models/mc.pt session.mcap --max-linear 0.2"""
 
 
 def register(tree) -> None:
-    _register_run(tree)
-
-
-def _register_run(tree) -> None:
     p = tree.command("run", _run, help="run a trained policy (with its safety filter) on a recording's hand stream",
                      example=RUN_EXAMPLE)
     p.add_argument("recording", help="MCAP recording with /hand/keypoints")

@@ -141,10 +141,6 @@ def summarise(reports: list[dict], cfg: ValidateConfig, wall_s: float) -> dict:
     }
 
 
-def _config_dict(cfg: ValidateConfig) -> dict:
-    return asdict(cfg)
-
-
 def predict_clip(model: TwistModel, clip: Clip, context: Context | None, online: bool, rate_hz: float) -> np.ndarray:
     """(n, 6) world-frame twists for a clip: the whole-clip prediction, or with ``online`` what the live
     policy (:class:`cchp.policy.OnlinePolicy`: the model's stepper behind the safety filter) outputs
@@ -187,7 +183,7 @@ def validate_clips(model: TwistModel, clips: Sequence[Clip], context_of: Callabl
             replays.append(rep)
             preds.append(pred)
     summary = summarise(reports, cfg, time.perf_counter() - t0)
-    return ValidationResult(reports, summary, _config_dict(cfg), replays, preds, cfg.replay)
+    return ValidationResult(reports, summary, asdict(cfg), replays, preds, cfg.replay)
 
 
 def split_clips(ds: ClipDataset, split_name: str, which: str, limit: int | None = None) -> tuple[list[Clip], Split]:

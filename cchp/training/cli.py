@@ -26,10 +26,6 @@ cchp train data/synth15 --split paper --recipe paper --set sampler.p_match=0.3 -
 torchrun --nproc-per-node 2 -m cchp.cli train data/synth15 --split paper -o m.pt"""
 
 
-def register(tree) -> None:
-    _register_train(tree)
-
-
 class _Given(argparse.Action):
     """Stores a setting's flag value and notes that it was given (so that it lies over the recipe)."""
 
@@ -86,7 +82,7 @@ class _ListSettings(argparse.Action):
         parser.exit()
 
 
-def _register_train(tree) -> None:
+def register(tree) -> None:
     p = tree.command("train", _train, help="train CCHP, RANP, the LSTM or motion cloning on a clip data set",
                      example=TRAIN_EXAMPLE)
     p.add_argument("dataset", help="clip data set folder")

@@ -10,7 +10,6 @@ processes; the same seed gives byte-identical files.
 
 from __future__ import annotations
 
-import hashlib
 import json
 import os
 import time
@@ -21,6 +20,7 @@ from pathlib import Path
 import numpy as np
 
 from cchp.core.errors import DataError
+from cchp.core.files import file_sha256
 from collect.protocol import Protocol, default_protocol
 from collect.synth.handler import sample_handler
 from collect.synth.rig import default_rig
@@ -103,7 +103,7 @@ def _user_job(args: tuple) -> tuple[str, dict, list]:
     path = Path(out_dir) / f"{spec.id}.mcap"
     write_session(path, s, recording_id=f"synth-s{cfg.seed}-{spec.id}", generator=cfg.params(),
                   viewer_topics=cfg.viewer_topics, overwrite=overwrite)
-    digest = "sha256:" + hashlib.sha256(path.read_bytes()).hexdigest()
+    digest = file_sha256(path)
     clips = session_clips(s, digest) if keep_truth else []
     return str(path), user_facts(s), clips
 

@@ -9,7 +9,8 @@ import shutil
 import pytest
 
 from cchp.checkpoint import load_model, read
-from cchp.checkpoint.release import ALIASES, INDEX, RELEASE_DIR, ROWS, file_sha256, released_file, resolve
+from cchp.checkpoint.release import ALIASES, INDEX, RELEASE_DIR, ROWS, released_file, resolve
+from cchp.core.files import file_sha256
 from cchp.checkpoint.release import release_index as index
 from cchp.core.errors import DataError
 
