@@ -4,7 +4,7 @@ What other stages may use (everything else in ``collect`` is private to it):
 
 - recordings: :class:`Recording`, :class:`RecordingWriter`, :func:`open_recording`, :class:`Message`,
   :class:`RecordingError`; the stream readers ``read_*`` (:mod:`collect.streams`); :mod:`topics`;
-  :func:`joint_state_message` (:mod:`collect.messages`);
+  :func:`joint_state_message` and the timestamp of every message, :func:`stamp` (:mod:`collect.messages`);
 - the capture loop for live consumers: :func:`record`, :class:`RecorderConfig`, :class:`PairResult`
   (:mod:`collect.recorder`), and the rig options every live command shares: :func:`add_rig_options`,
   :func:`open_rig`, :func:`status_printer`, :func:`stop_on_signals` (:mod:`collect.cli_rig`);
@@ -40,7 +40,8 @@ if TYPE_CHECKING:  # the face: every public name, once (lazy_getattr reads them 
         FoxgloveTap as FoxgloveTap, add_foxglove_options as add_foxglove_options,
         foxglove_from_args as foxglove_from_args, foxglove_server as foxglove_server)
     from collect.hand_topology import BONES as BONES
-    from collect.messages import health_message as health_message, joint_state_message as joint_state_message
+    from collect.messages import (
+        health_message as health_message, joint_state_message as joint_state_message, stamp as stamp)
     from collect.protocol import (
         CueSpec as CueSpec, Motion as Motion, Protocol as Protocol, all_type1 as all_type1, all_type2 as all_type2,
         default_protocol as default_protocol)

@@ -155,16 +155,11 @@ class SimRobot:
         self.log.append((time.monotonic_ns(), twist))
 
     def state_messages(self, t_ns: int) -> list[tuple[str, str, dict]]:
-        from cchp.core.so3 import from_matrix
         from cchp.live.messages import JOINT_STATES, SIM_BOX_POSE
         from cchp.sim import gen3
+        from cchp.sim.mcap_out import pose_message
         from collect import joint_state_message
 
-        T = self.box_pose()
-        q = from_matrix(T[:3, :3])
-        stamp = {"sec": int(t_ns) // 1_000_000_000, "nsec": int(t_ns) % 1_000_000_000}
-        pose = {"timestamp": stamp, "frame_id": "base_link",
-                "pose": {"position": dict(zip("xyz", map(float, T[:3, 3]))),
-                         "orientation": dict(zip("xyzw", map(float, q)))}}
         joints = joint_state_message(t_ns, "live", [j.name for j in gen3.JOINTS], self.q, self.qd)
-        return [(JOINT_STATES, "cchp.JointState", joints), (SIM_BOX_POSE, "foxglove.PoseInFrame", pose)]
+        return [(JOINT_STATES, "cchp.JointState", joints),
+                (SIM_BOX_POSE, "foxglove.PoseInFrame", pose_message(t_ns, self.box_pose()))]

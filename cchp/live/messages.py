@@ -17,6 +17,8 @@ from __future__ import annotations
 
 from collections.abc import Iterable, Sequence
 
+from collect import stamp
+
 TWIST = "/live/twist"
 TWIST_BASE = "/live/twist_base"
 STEP = "/live/step"
@@ -24,21 +26,16 @@ JOINT_STATES = "/sim/joint_states"
 SIM_BOX_POSE = "/sim/box/pose"
 
 
-def _stamp(t_ns: int) -> dict[str, int]:
-    t = int(t_ns)
-    return {"sec": t // 1_000_000_000, "nsec": t % 1_000_000_000}
-
-
 def twist_message(t_ns: int, twist: Sequence[float], frame_id: str) -> dict:
     """cchp.Twist: ``twist`` (6,) vx vy vz [m/s], wx wy wz [rad/s] in ``frame_id`` (finite: a safe twist)."""
     v = [float(x) for x in twist]
-    return {"timestamp": _stamp(t_ns), "frame_id": frame_id, "linear": dict(zip("xyz", v[:3])),
+    return {"timestamp": stamp(t_ns), "frame_id": frame_id, "linear": dict(zip("xyz", v[:3])),
             "angular": dict(zip("xyz", v[3:6])), "version": 1}
 
 
 def step_message(t_ns: int, seq: int, policy_status: str, flags: Iterable[str], latency_ns: int | None) -> dict:
     """cchp.LiveStep: step ``seq`` (from 0; the datagram's seq on ``--robot udp``), the policy's status, the
     flags sent and the frame arrival -> sent latency in ns (None: nothing was sent)."""
-    return {"timestamp": _stamp(t_ns), "seq": int(seq), "policy_status": str(policy_status),
+    return {"timestamp": stamp(t_ns), "seq": int(seq), "policy_status": str(policy_status),
             "flags": sorted(flags), "latency_ns": None if latency_ns is None else max(int(latency_ns), 0),
             "version": 1}

@@ -35,16 +35,12 @@ from cchp.core.errors import DataError
 from cchp.core.so3 import from_matrix
 from cchp.sim import gen3
 from cchp.sim.replay import Replay, integrate_twists, world_twists_to_base
-from collect.messages import joint_state_message
+from collect.messages import joint_state_message, stamp
 from collect.recording import RecordingWriter
 
 _PARENTS = ("base_link",) + gen3.LINKS[1:] + (gen3.EE_LINK,)
 _CHILDREN = gen3.LINKS[1:] + (gen3.EE_LINK, "box_link")
 _GAP_NS = 1_000_000_000
-
-
-def _stamp(t_ns: int) -> dict:
-    return {"sec": int(t_ns // 1_000_000_000), "nsec": int(t_ns % 1_000_000_000)}
 
 
 def _quat(R: np.ndarray) -> dict:
@@ -53,12 +49,13 @@ def _quat(R: np.ndarray) -> dict:
 
 
 def _tf(t_ns: int, parent: str, child: str, T: np.ndarray) -> dict:
-    return {"timestamp": _stamp(t_ns), "parent_frame_id": parent, "child_frame_id": child,
+    return {"timestamp": stamp(t_ns), "parent_frame_id": parent, "child_frame_id": child,
             "translation": dict(zip("xyz", map(float, T[:3, 3]))), "rotation": _quat(T[:3, :3])}
 
 
-def _pose(t_ns: int, T: np.ndarray) -> dict:
-    return {"timestamp": _stamp(t_ns), "frame_id": "base_link",
+def pose_message(t_ns: int, T: np.ndarray) -> dict:
+    """foxglove.PoseInFrame of the pose ``T`` (4, 4) in ``base_link`` (the simulated box's, ``/sim/box/pose``)."""
+    return {"timestamp": stamp(t_ns), "frame_id": "base_link",
             "pose": {"position": dict(zip("xyz", map(float, T[:3, 3]))), "orientation": _quat(T[:3, :3])}}
 
 
@@ -88,7 +85,7 @@ def _robot_scene(box) -> dict:
         R = _align_z(end / length)
         d = 2 * _LINK_RADIUS[i]
         entities.append({
-            "timestamp": _stamp(0), "frame_id": name, "id": name, "lifetime": forever, "frame_locked": True,
+            "timestamp": stamp(0), "frame_id": name, "id": name, "lifetime": forever, "frame_locked": True,
             "metadata": [], "arrows": [], "cubes": [], "lines": [], "triangles": [], "texts": [], "models": [],
             "cylinders": [{"pose": {"position": dict(zip("xyz", map(float, end / 2))), "orientation": _quat(R)},
                            "size": {"x": d, "y": d, "z": length}, "bottom_scale": 1.0, "top_scale": 1.0,
@@ -96,7 +93,7 @@ def _robot_scene(box) -> dict:
             "spheres": [{"pose": {"position": {"x": 0.0, "y": 0.0, "z": 0.0}, "orientation": _quat(np.eye(3))},
                          "size": {"x": d, "y": d, "z": d}, "color": _color(0.3, 0.4, 0.8)}]})
     entities.append({
-        "timestamp": _stamp(0), "frame_id": "box_link", "id": "box", "lifetime": forever, "frame_locked": True,
+        "timestamp": stamp(0), "frame_id": "box_link", "id": "box", "lifetime": forever, "frame_locked": True,
         "metadata": [], "arrows": [], "spheres": [], "cylinders": [], "lines": [], "triangles": [], "texts": [],
         "models": [], "cubes": [{"pose": {"position": {"x": 0.0, "y": 0.0, "z": 0.0},
                                           "orientation": _quat(np.eye(3))},
@@ -127,9 +124,9 @@ def _write_clip(w: RecordingWriter, clip_id: str, rep: Replay, truth: np.ndarray
         w.write("/tf", "foxglove.FrameTransform", _tf(t, "world", "base_link", np.eye(4)), t)
         for parent, child, A, B in zip(_PARENTS, _CHILDREN, frames[:-1], frames[1:]):
             w.write("/tf", "foxglove.FrameTransform", _tf(t, parent, child, np.linalg.inv(A) @ B), t)
-        w.write("/sim/box/pose", "foxglove.PoseInFrame", _pose(t, rep.box[k]), t)
+        w.write("/sim/box/pose", "foxglove.PoseInFrame", pose_message(t, rep.box[k]), t)
         if k < len(truth):
-            w.write("/sim/box/true_pose", "foxglove.PoseInFrame", _pose(t, truth[k]), t)
+            w.write("/sim/box/true_pose", "foxglove.PoseInFrame", pose_message(t, truth[k]), t)
 
 
 def write_sim_mcap(path: str | Path, clip_ids: Sequence[str], replays: Sequence[Replay],
