@@ -6,7 +6,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from cchp.core.commands import CommandTree, add_checkpoint, add_out, add_speed_limits, check_speed_limits
+from cchp.core.commands import CommandTree, add_checkpoint, add_out, add_speed_limits, check_speed_limits, option_values
 from cchp.core.errors import DataError, UsageError
 from collect import add_foxglove_options, add_rig_options, foxglove_from_args
 
@@ -101,11 +101,9 @@ def _policy(args: argparse.Namespace, model=None):
 def _config(args: argparse.Namespace, user: str):
     from cchp.live.session import LiveConfig
 
-    try:
+    with option_values():  # a refused value is a usage error
         return LiveConfig(user_id=user, handler_id="cchp live", stall_timeout_s=args.stall_timeout,
                           world_yaw_deg=args.world_yaw, max_seconds=args.max_seconds, synthetic=args.simulate)
-    except DataError as e:
-        raise UsageError(str(e)) from e
 
 
 def _robot(address: tuple[str, int] | None, args: argparse.Namespace, cfg, rate_hz: float):
