@@ -15,7 +15,7 @@ from typing import TYPE_CHECKING
 
 from cchp.core.public import lazy_getattr
 
-if TYPE_CHECKING:  # the face: every public name, once (lazy_getattr reads them at run time)
+if TYPE_CHECKING:  # the face: the names other stages may use (lazy_getattr reads them at run time)
     from annotate.clips import ClipConfig as ClipConfig, clip_windows as clip_windows
     from annotate.dataset import (
         Clip as Clip, ClipDataset as ClipDataset, MAX_ABS_COORD_M as MAX_ABS_COORD_M, Split as Split,

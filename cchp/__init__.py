@@ -26,7 +26,7 @@ from typing import TYPE_CHECKING
 
 from cchp.core.public import lazy_getattr
 
-if TYPE_CHECKING:  # the face: every public name, once (lazy_getattr reads them at run time)
+if TYPE_CHECKING:  # the face: the names other stages may use (lazy_getattr reads them at run time)
     from cchp.checkpoint.file import load_model as load_model, read as read, save as save
     from cchp.checkpoint.release import release_index as release_index
     from cchp.data.split import load_split_data as load_split_data

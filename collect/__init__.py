@@ -29,7 +29,7 @@ from typing import TYPE_CHECKING
 
 from cchp.core.public import lazy_getattr
 
-if TYPE_CHECKING:  # the face: every public name, once (lazy_getattr reads them at run time)
+if TYPE_CHECKING:  # the face: the names other stages may use (lazy_getattr reads them at run time)
     from collect import topics as topics
     from collect.cli_rig import (
         add_rig_options as add_rig_options, open_rig as open_rig, status_printer as status_printer,

@@ -17,7 +17,7 @@ from typing import TYPE_CHECKING
 
 from cchp.core.public import lazy_getattr
 
-if TYPE_CHECKING:  # the face: every public name, once (lazy_getattr reads them at run time)
+if TYPE_CHECKING:  # the face: the names other stages may use (lazy_getattr reads them at run time)
     from quality.context import (
         ContextConfig as ContextConfig, RecordingSource as RecordingSource, SimulatedSource as SimulatedSource,
         load_context as load_context, new_user_protocol as new_user_protocol, run_new_user as run_new_user)

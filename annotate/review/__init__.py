@@ -4,7 +4,7 @@ from typing import TYPE_CHECKING
 
 from cchp.core.public import lazy_getattr
 
-if TYPE_CHECKING:  # the face: every public name, once (lazy_getattr reads them at run time)
+if TYPE_CHECKING:  # the face: the names other stages may use (lazy_getattr reads them at run time)
     from annotate.review.store import (
         AnnotationStore as AnnotationStore, apply_annotations as apply_annotations, default_path as default_path)
 

@@ -3,7 +3,7 @@
 Public names (loaded on first use):
 
 - :func:`save`, :func:`read`, :func:`load_model`, :func:`model_from_doc`, :data:`FORMAT`, :data:`VERSION`
-  (``cchp.checkpoint.file``: the current layout, version 2);
+  (``cchp.checkpoint.file``: the current layout, version 4);
 - :func:`resolve`, :func:`release_names`, :func:`released_file`, :func:`release_index`, :data:`RELEASE_DIR`
   (``cchp.checkpoint.release``: the models shipped with the package, by name);
 - :func:`migrate`, :data:`MIGRATIONS`, :func:`v1_to_v2` (``cchp.checkpoint.migrations``: older layouts).
@@ -13,7 +13,7 @@ from typing import TYPE_CHECKING
 
 from cchp.core.public import lazy_getattr
 
-if TYPE_CHECKING:  # the face: every public name, once (lazy_getattr reads them at run time)
+if TYPE_CHECKING:  # the face: the names other stages may use (lazy_getattr reads them at run time)
     from cchp.checkpoint.file import (
         FORMAT as FORMAT, VERSION as VERSION, load_model as load_model, model_from_doc as model_from_doc, read as read,
         save as save)

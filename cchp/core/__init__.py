@@ -20,7 +20,7 @@ from typing import TYPE_CHECKING
 
 from cchp.core.public import lazy_getattr
 
-if TYPE_CHECKING:  # the face: every public name, once (lazy_getattr reads them at run time)
+if TYPE_CHECKING:  # the face: the names other stages may use (lazy_getattr reads them at run time)
     from cchp.core import so3 as so3
     from cchp.core.commands import CommandTree as CommandTree
     from cchp.core.errors import (

@@ -10,7 +10,7 @@ from typing import TYPE_CHECKING
 
 from cchp.core.public import lazy_getattr
 
-if TYPE_CHECKING:  # the face: every public name, once (lazy_getattr reads them at run time)
+if TYPE_CHECKING:  # the face: the names other stages may use (lazy_getattr reads them at run time)
     from cchp.data.split import (
         SplitData as SplitData, draw_context as draw_context, load_split_data as load_split_data,
         matching_ids as matching_ids, validation_split as validation_split)

@@ -9,7 +9,7 @@ from typing import TYPE_CHECKING
 
 from cchp.core.public import lazy_getattr
 
-if TYPE_CHECKING:  # the face: every public name, once (lazy_getattr reads them at run time)
+if TYPE_CHECKING:  # the face: the names other stages may use (lazy_getattr reads them at run time)
     from cchp.evaluation.figures import (
         cumulative_rotation_error as cumulative_rotation_error, plot_new_user_contexts as plot_new_user_contexts,
         write_figures as write_figures)

@@ -12,7 +12,7 @@ from typing import TYPE_CHECKING
 
 from cchp.core.public import lazy_getattr
 
-if TYPE_CHECKING:  # the face: every public name, once (lazy_getattr reads them at run time)
+if TYPE_CHECKING:  # the face: the names other stages may use (lazy_getattr reads them at run time)
     from cchp.features.clips import (
         ClipArrays as ClipArrays, Normaliser as Normaliser, REMAP_KINDS as REMAP_KINDS, hand_noise as hand_noise,
         make_batch as make_batch, pad_stack as pad_stack, random_remap as random_remap)

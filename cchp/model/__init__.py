@@ -21,7 +21,7 @@ from typing import TYPE_CHECKING
 
 from cchp.core.public import lazy_getattr
 
-if TYPE_CHECKING:  # the face: every public name, once (lazy_getattr reads them at run time)
+if TYPE_CHECKING:  # the face: the names other stages may use (lazy_getattr reads them at run time)
     from cchp.model.configs import CCHPConfig as CCHPConfig, LSTMConfig as LSTMConfig
     from cchp.model.lstm import LSTMTwistModel as LSTMTwistModel
     from cchp.model.motion_cloning import MotionCloning as MotionCloning, MotionCloningParams as MotionCloningParams

@@ -10,7 +10,7 @@ from typing import TYPE_CHECKING
 
 from cchp.core.public import lazy_getattr
 
-if TYPE_CHECKING:  # the face: every public name, once (lazy_getattr reads them at run time)
+if TYPE_CHECKING:  # the face: the names other stages may use (lazy_getattr reads them at run time)
     from cchp.policy.assemble import (
         MissingContext as MissingContext, SeveralUsers as SeveralUsers, UserContext as UserContext,
         build_policy as build_policy, check_policy_inputs as check_policy_inputs,

@@ -11,7 +11,7 @@ from typing import TYPE_CHECKING
 
 from cchp.core.public import lazy_getattr
 
-if TYPE_CHECKING:  # the face: every public name, once (lazy_getattr reads them at run time)
+if TYPE_CHECKING:  # the face: the names other stages may use (lazy_getattr reads them at run time)
     from cchp.robot.datagram import (
         BadDatagram as BadDatagram, TwistDatagram as TwistDatagram, decode as decode, encode as encode)
     from cchp.robot.udp import (

@@ -12,7 +12,7 @@ from typing import TYPE_CHECKING
 
 from cchp.core.public import lazy_getattr
 
-if TYPE_CHECKING:  # the face: every public name, once (lazy_getattr reads them at run time)
+if TYPE_CHECKING:  # the face: the names other stages may use (lazy_getattr reads them at run time)
     from cchp.sim import gen3 as gen3
     from cchp.sim.bullet import Gen3Sim as Gen3Sim
     from cchp.sim.control import ControllerConfig as ControllerConfig, ResolvedRateController as ResolvedRateController

@@ -14,7 +14,7 @@ from typing import TYPE_CHECKING
 
 from cchp.core.public import lazy_getattr
 
-if TYPE_CHECKING:  # the face: every public name, once (lazy_getattr reads them at run time)
+if TYPE_CHECKING:  # the face: the names other stages may use (lazy_getattr reads them at run time)
     from cchp.training.config import (
         SamplerConfig as SamplerConfig, TrainConfig as TrainConfig, train_fields as train_fields)
     from cchp.training.loop import (

@@ -14,7 +14,7 @@ from typing import TYPE_CHECKING
 
 from cchp.core.public import lazy_getattr
 
-if TYPE_CHECKING:  # the face: every public name, once (lazy_getattr reads them at run time)
+if TYPE_CHECKING:  # the face: the names other stages may use (lazy_getattr reads them at run time)
     from collect.detectors.base import (
         DetectorError as DetectorError, HandDetector as HandDetector, Keypoints2D as Keypoints2D,
         NoHandDetector as NoHandDetector)

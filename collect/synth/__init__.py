@@ -9,7 +9,7 @@ from typing import TYPE_CHECKING
 
 from cchp.core.public import lazy_getattr
 
-if TYPE_CHECKING:  # the face: every public name, once (lazy_getattr reads them at run time)
+if TYPE_CHECKING:  # the face: the names other stages may use (lazy_getattr reads them at run time)
     from collect.synth.clips import TruthClip as TruthClip
     from collect.synth.generate import (
         GENERATOR_VERSION as GENERATOR_VERSION, GenerateResult as GenerateResult, GeneratorConfig as GeneratorConfig)
