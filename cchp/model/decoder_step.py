@@ -41,6 +41,7 @@ from torch.nn import functional as F
 
 from cchp.model.layers import GroupedMLP
 from cchp.model.recurrence import Trace
+from cchp.model.threads import one_thread
 
 
 @dataclass(frozen=True)
@@ -207,8 +208,9 @@ def fed_twists(net, feat: torch.Tensor, ctx, z: torch.Tensor, y_true: torch.Tens
     if not net.config.autoregressive:
         raise ValueError("fed_twists is for the autoregressive decoder (CCHP); RANP feeds nothing back")
     w = StepWeights.of(net)
-    out = decoder_loop(w, net.feat_proj(feat), ctx, z, net.ridge_readout(feat, ctx), y_true, p_tf, generator,
-                       outputs=False, keep=keep)
+    proj, ridge = net.feat_proj(feat), net.ridge_readout(feat, ctx)
+    with one_thread():  # many small operations a step: a second thread only costs (bench/bench_step.py)
+        out = decoder_loop(w, proj, ctx, z, ridge, y_true, p_tf, generator, outputs=False, keep=keep)
     return (out["fed"], out["trace"]) if keep else out["fed"]
 
 
