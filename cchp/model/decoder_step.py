@@ -162,30 +162,31 @@ def decoder_loop(w: StepWeights, proj: torch.Tensor, ctx, z: torch.Tensor, ridge
     forcing = y_true is not None and p_tf > 0
     fed, means, stds, atts = [], [], [], []
     rec = _Recorder() if keep else None
-    for t in range(t_len):
-        fed.append(y_prev)
-        h, c, layers, gates, tc = cell(w, proj[:, t], y_prev, state)
-        state = (h, c)
-        if rec is not None:
-            rec.add(h, c, layers, gates, tc)
-        use = torch.rand(b, 1, generator=generator) < p_tf if forcing else None
-        if not outputs and use is not None and bool(use.all()):
-            assert y_true is not None  # use is drawn only when forcing
-            y_prev = y_true[:, t]
-            continue
-        r, att = attend(keys(w.key, h)[:, None, :], kt, bias, ctx.y)
-        read = r[:, 0] if ridge is None else torch.cat([r[:, 0], ridge[:, t]], dim=1)
-        mu, sd = heads(w, read, h, z)
-        if outputs:
-            means.append(mu)
-            stds.append(sd)
-            if attention:
-                atts.append(att[:, 0])
-        if use is None:
-            y_prev = mu.detach()
-        else:
-            assert y_true is not None  # use is drawn only when forcing
-            y_prev = torch.where(use, y_true[:, t], mu.detach())
+    with one_thread():  # many small operations a step: a second thread only costs (bench/bench_step.py)
+        for t in range(t_len):
+            fed.append(y_prev)
+            h, c, layers, gates, tc = cell(w, proj[:, t], y_prev, state)
+            state = (h, c)
+            if rec is not None:
+                rec.add(h, c, layers, gates, tc)
+            use = torch.rand(b, 1, generator=generator) < p_tf if forcing else None
+            if not outputs and use is not None and bool(use.all()):
+                assert y_true is not None  # use is drawn only when forcing
+                y_prev = y_true[:, t]
+                continue
+            r, att = attend(keys(w.key, h)[:, None, :], kt, bias, ctx.y)
+            read = r[:, 0] if ridge is None else torch.cat([r[:, 0], ridge[:, t]], dim=1)
+            mu, sd = heads(w, read, h, z)
+            if outputs:
+                means.append(mu)
+                stds.append(sd)
+                if attention:
+                    atts.append(att[:, 0])
+            if use is None:
+                y_prev = mu.detach()
+            else:
+                assert y_true is not None  # use is drawn only when forcing
+                y_prev = torch.where(use, y_true[:, t], mu.detach())
     out: dict[str, Any] = {"fed": torch.stack(fed, 1)}
     if outputs:
         out["mean"], out["std"] = torch.stack(means, 1), torch.stack(stds, 1)
@@ -208,9 +209,8 @@ def fed_twists(net, feat: torch.Tensor, ctx, z: torch.Tensor, y_true: torch.Tens
     if not net.config.autoregressive:
         raise ValueError("fed_twists is for the autoregressive decoder (CCHP); RANP feeds nothing back")
     w = StepWeights.of(net)
-    proj, ridge = net.feat_proj(feat), net.ridge_readout(feat, ctx)
-    with one_thread():  # many small operations a step: a second thread only costs (bench/bench_step.py)
-        out = decoder_loop(w, proj, ctx, z, ridge, y_true, p_tf, generator, outputs=False, keep=keep)
+    out = decoder_loop(w, net.feat_proj(feat), ctx, z, net.ridge_readout(feat, ctx), y_true, p_tf, generator,
+                       outputs=False, keep=keep)
     return (out["fed"], out["trace"]) if keep else out["fed"]
 
 
