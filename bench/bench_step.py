@@ -1,7 +1,8 @@
 """Wall time of one whole CCHP training step, this tree against another git revision, at a given thread count.
 
 A step as ``cchp train`` runs it: draw a batch (features of the noisy
-keypoints), loss, backward, gradient clipping, Adam. It times the wall
+keypoints), loss and backward (split over two threads where the revision's net
+has ``backward_in_parts``), gradient clipping, Adam. It times the wall
 clock, so it shows what several threads buy, and it runs each revision's
 whole ``cchp`` package: ``--against`` is checked out into a temporary git
 worktree. The two run in alternating subprocesses (``--rounds`` each,
@@ -72,9 +73,11 @@ def worker(tree: str, dataset: str, split: str, threads: int, p_tf: float, steps
     for k in range(steps + 1):
         if k == 1:
             t0, c0 = time.perf_counter(), time.process_time()
-        loss, _ = net.loss(sampler.batch(), p_tf, gen)
         opt.zero_grad(set_to_none=True)
-        loss.backward()
+        if hasattr(net, "backward_in_parts"):  # the batch split over two threads (since 2026-12-24)
+            net.backward_in_parts(sampler.batch(), p_tf, gen)
+        else:
+            net.loss(sampler.batch(), p_tf, gen)[0].backward()
         torch.nn.utils.clip_grad_norm_(net.parameters(), cfg.grad_clip)
         opt.step()
     print(json.dumps({"s_per_step": (time.perf_counter() - t0) / steps,

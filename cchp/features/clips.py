@@ -195,3 +195,18 @@ def make_batch(targets: Sequence[ClipArrays], contexts: Sequence[Sequence[ClipAr
     t = torch.from_numpy
     return {"feat": t(f), "y": t(y), "mask": t(m), "pool_feat": t(pf), "pool_y": t(py), "pool_mask": t(pm),
             "ctx_index": t(index)}
+
+
+def batch_rows(batch: dict, rows: slice) -> dict:
+    """The targets ``rows`` of a :func:`make_batch` batch with their contexts: the pool keeps only the clips
+    their ``ctx_index`` names (in the pool's order), re-indexed; padded lengths stay the batch's."""
+    import torch
+
+    idx = batch["ctx_index"][rows]
+    used = torch.unique(idx[idx >= 0])
+    new = torch.full((batch["pool_y"].shape[0],), -1, dtype=idx.dtype)
+    new[used] = torch.arange(len(used), dtype=idx.dtype)
+    out = {k: batch[k][rows] for k in ("feat", "y", "mask")}
+    out.update({k: batch[k][used] for k in ("pool_feat", "pool_y", "pool_mask")})
+    out["ctx_index"] = torch.where(idx >= 0, new[idx.clamp_min(0)], idx)
+    return out

@@ -142,14 +142,15 @@ def heads(w: StepWeights, r: torch.Tensor, h: torch.Tensor, z: torch.Tensor) -> 
 
 def decoder_loop(w: StepWeights, proj: torch.Tensor, ctx, z: torch.Tensor, ridge: torch.Tensor | None,
                  y_true: torch.Tensor | None = None, p_tf: float = 0.0, generator: torch.Generator | None = None,
-                 *, attention: bool = False, outputs: bool = True, keep: bool = False) -> dict:
+                 *, attention: bool = False, outputs: bool = True, keep: bool = False,
+                 forcing: torch.Tensor | None = None) -> dict:
     """The autoregressive decoder over T steps: proj (B, T, L1) = :meth:`cchp.model.CCHPNet.feat_proj`
     of the target's features, ctx a :class:`cchp.model.Encoded` (keys, values y, mask), z (B, D_z), ridge (B, T, D_y)
     the ridge read-out of every frame (None: off).
 
     The twist fed back to step t + 1 is the true ``y_true[:, t]`` with probability ``p_tf`` (one
-    ``torch.rand(B, 1)`` draw per step when ``y_true`` is given and p_tf > 0), else the model's own
-    (detached) mean; zeros at t = 0.
+    ``torch.rand(B, 1)`` draw per step when ``y_true`` is given and p_tf > 0; ``forcing`` (T, B, 1): those
+    draws made beforehand, :func:`forcing_draws`), else the model's own (detached) mean; zeros at t = 0.
 
     Returns {"fed" (B, T, D_y)} plus, with ``outputs``, "mean" and "std" (B, T, D_y) and, with
     ``attention``, "attention" (B, T, L); with ``keep``, "trace" (the cell's activations). Without
@@ -159,7 +160,6 @@ def decoder_loop(w: StepWeights, proj: torch.Tensor, ctx, z: torch.Tensor, ridge
     kt, bias = attention_parts(ctx)
     state = (proj.new_zeros(b, w.hidden), proj.new_zeros(b, w.hidden))
     y_prev = proj.new_zeros(b, w.d_y)
-    forcing = y_true is not None and p_tf > 0
     fed, means, stds, atts = [], [], [], []
     rec = _Recorder() if keep else None
     with one_thread():  # many small operations a step: a second thread only costs (bench/bench_step.py)
@@ -169,7 +169,9 @@ def decoder_loop(w: StepWeights, proj: torch.Tensor, ctx, z: torch.Tensor, ridge
             state = (h, c)
             if rec is not None:
                 rec.add(h, c, layers, gates, tc)
-            use = torch.rand(b, 1, generator=generator) < p_tf if forcing else None
+            use = None
+            if y_true is not None and p_tf > 0:
+                use = (torch.rand(b, 1, generator=generator) if forcing is None else forcing[t]) < p_tf
             if not outputs and use is not None and bool(use.all()):
                 assert y_true is not None  # use is drawn only when forcing
                 y_prev = y_true[:, t]
@@ -196,21 +198,27 @@ def decoder_loop(w: StepWeights, proj: torch.Tensor, ctx, z: torch.Tensor, ridge
     return out
 
 
+def forcing_draws(t_len: int, b: int, p_tf: float, generator: torch.Generator | None) -> torch.Tensor | None:
+    """The uniforms :func:`decoder_loop` draws for teacher forcing, all at once (T, B, 1): the same numbers
+    as its one (B, 1) draw a step (None when p_tf is 0: it draws none)."""
+    return torch.rand(t_len, b, 1, generator=generator) if p_tf > 0 else None
+
+
 @torch.no_grad()
 def fed_twists(net, feat: torch.Tensor, ctx, z: torch.Tensor, y_true: torch.Tensor, p_tf: float,
-               generator: torch.Generator | None = None, keep: bool = False):
+               generator: torch.Generator | None = None, keep: bool = False, forcing: torch.Tensor | None = None):
     """The twists the decoder feeds back at each step of a training target (B, T, D_y), without grad:
     :func:`decoder_loop` with teacher forcing (the same draws as :meth:`CCHPNet.decode` with ``y_true``).
 
-    feat (B, T, F), ctx a :class:`cchp.model.Encoded`, z (B, D_z), y_true (B, T, D_y); all normalised.
-    With ``keep``, returns ``(twists, trace)``: the :class:`cchp.model.recurrence.Trace` of the
+    feat (B, T, F), ctx a :class:`cchp.model.Encoded`, z (B, D_z), y_true (B, T, D_y); all normalised;
+    ``forcing`` the forcing draws made beforehand (:func:`forcing_draws`). With ``keep``, returns ``(twists, trace)``: the :class:`cchp.model.recurrence.Trace` of the
     encoder cell under these twists, for :meth:`cchp.model.CCHPNet.encode_prev` to reuse.
     """
     if not net.config.autoregressive:
         raise ValueError("fed_twists is for the autoregressive decoder (CCHP); RANP feeds nothing back")
     w = StepWeights.of(net)
     out = decoder_loop(w, net.feat_proj(feat), ctx, z, net.ridge_readout(feat, ctx), y_true, p_tf, generator,
-                       outputs=False, keep=keep)
+                       outputs=False, keep=keep, forcing=forcing)
     return (out["fed"], out["trace"]) if keep else out["fed"]
 
 

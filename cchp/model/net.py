@@ -46,7 +46,10 @@ from torch import nn
 from cchp.model.configs import CCHPConfig
 from cchp.model.layers import GroupedMLP, mlp
 from cchp.model.recurrence import Trace, encoder_recurrence
-from cchp.model.decoder_step import StepWeights, attend, attention_parts, decoder_loop, fed_twists, heads, keys
+from cchp.features.clips import batch_rows
+from cchp.model.decoder_step import (StepWeights, attend, attention_parts, decoder_loop, fed_twists, forcing_draws,
+                                     heads, keys)
+from cchp.model.threads import row_parallel
 
 
 @dataclass
@@ -249,7 +252,8 @@ class CCHPNet(nn.Module):
         assert ctx.prior is not None
         return self.decode(batch["feat"], ctx, ctx.prior[0])[0]
 
-    def loss(self, batch: dict[str, torch.Tensor], p_tf: float, generator: torch.Generator | None = None
+    def loss(self, batch: dict[str, torch.Tensor], p_tf: float, generator: torch.Generator | None = None,
+             draws: tuple[torch.Tensor, torch.Tensor | None] | None = None, steps: torch.Tensor | None = None
              ) -> tuple[torch.Tensor, dict[str, float]]:
         """Negative ELBO per target step (and its terms) of a training batch (:func:`cchp.data.make_batch`).
 
@@ -262,6 +266,10 @@ class CCHPNet(nn.Module):
         activations under them; (3) the recurrence over the targets with the
         fed-back twists, its forward taken from (2), so only its backward
         steps; (4) attention and heads for all steps at once.
+
+        ``draws``: the batch's random numbers made beforehand, (z's noise (B, D_z), the forcing draws
+        (T, B, 1) or None), instead of drawing them from ``generator``; ``steps``: what the sums are
+        divided by instead of this batch's target steps (:meth:`backward_in_parts` passes both).
         """
         pf, py, tf, ty, tm = batch["pool_feat"], batch["pool_y"], batch["feat"], batch["y"], batch["mask"]
         n_pool, t_len = pf.shape[0], tf.shape[1]
@@ -269,16 +277,16 @@ class CCHPNet(nn.Module):
         h = self.encode_prev(torch.cat([pad_t(pf, length), pad_t(tf, length)]),
                              shift(torch.cat([pad_t(py, length), pad_t(ty, length)])))
         ctx, post = self._context_and_posterior(h, batch)
-        eps = torch.randn(post[0].shape, generator=generator)
+        eps, forcing = draws if draws is not None else (torch.randn(post[0].shape, generator=generator), None)
         z = post[0] + post[1] * eps
         if self.config.autoregressive:
-            fed, trace = fed_twists(self, tf, ctx, z, ty, p_tf, generator, keep=True)
+            fed, trace = fed_twists(self, tf, ctx, z, ty, p_tf, generator, keep=True, forcing=forcing)
             h_dec = self.encode_prev(tf, fed, trace)
         else:  # RANP: the cell takes no twist, so the decoder's target states are the encoder's
             h_dec = h[n_pool:, :t_len]
         mu, sd, _ = self.heads_parallel(h_dec, ctx, z, False, self.ridge_readout(tf, ctx))
         nll = (0.5 * ((ty - mu) / sd) ** 2 + torch.log(sd) + 0.5 * math.log(2 * math.pi)).sum(-1)
-        steps = tm.sum().clamp_min(1.0)
+        steps = tm.sum().clamp_min(1.0) if steps is None else steps
         nll_step = (nll * tm).sum() / steps
         assert ctx.prior is not None
         kl = gaussian_kl(post, ctx.prior).sum() / steps
@@ -286,6 +294,28 @@ class CCHPNet(nn.Module):
         mse = (((ty - mu) ** 2).sum(-1) * tm).sum() / steps
         return total, {"loss": float(total.detach()), "nll": float(nll_step.detach()), "kl": float(kl.detach()),
                        "mse": float(mse.detach())}
+
+    def backward_in_parts(self, batch: dict[str, torch.Tensor], p_tf: float,
+                          generator: torch.Generator | None = None) -> dict[str, float]:
+        """``loss(batch, p_tf, generator)[0].backward()``, its terms returned, with the targets split in two
+        (:func:`cchp.model.threads.row_parallel`), each half with its own contexts
+        (:func:`cchp.features.clips.batch_rows`) on its own thread: the targets share nothing but the
+        weights, so the halves' gradients add up to the whole's (to float rounding), and two cores share
+        every part of the step. The random numbers are drawn first, in :meth:`loss`'s order.
+        """
+        b, t_len = batch["feat"].shape[:2]
+        eps = torch.randn(b, self.config.d_z, generator=generator)
+        forcing = forcing_draws(t_len, b, p_tf, generator) if self.config.autoregressive else None
+        steps = batch["mask"].sum().clamp_min(1.0)
+
+        def half(rows: slice) -> dict[str, float]:
+            loss, terms = self.loss(batch_rows(batch, rows), p_tf, None,
+                                    (eps[rows], None if forcing is None else forcing[:, rows]), steps)
+            loss.backward()
+            return terms
+
+        parts = row_parallel(half, b, batch["feat"])
+        return {k: sum(t[k] for t in parts) for k in parts[0]}
 
     def pooled_context(self, h_pool: torch.Tensor, batch: dict) -> tuple[Encoded, torch.Tensor, torch.Tensor]:
         """Pool clip states (P, Tc, H) -> each target's context (with its prior q(z | C)), and the

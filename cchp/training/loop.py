@@ -181,9 +181,8 @@ def _steps(run: _Run, config: TrainConfig, out, row, bar, show_progress: bool, t
             return "time_budget"
         net.train()
         step = state["step"]
-        loss, terms = run.loss_mod(run.sampler.batch(), config.p_tf(step), run.gen)
         run.opt.zero_grad(set_to_none=True)
-        loss.backward()
+        terms = _backward(run, run.sampler.batch(), config.p_tf(step))
         torch.nn.utils.clip_grad_norm_(net.parameters(), config.grad_clip)
         run.opt.step()
         state["step"] = step + 1
@@ -197,6 +196,17 @@ def _steps(run: _Run, config: TrainConfig, out, row, bar, show_progress: bool, t
         if state["bad"] >= config.patience:
             return "early_stop"
     return "max_steps"
+
+
+def _backward(run: _Run, batch: dict, p_tf: float) -> dict[str, float]:
+    """The loss's gradients into the weights; its terms. A net that splits its batch over two threads
+    (``backward_in_parts``) does so, except under DDP, whose hooks need the one forward and backward."""
+    split = getattr(run.model.net, "backward_in_parts", None)
+    if split is not None and run.world == 1:
+        return split(batch, p_tf, run.gen)
+    loss, terms = run.loss_mod(batch, p_tf, run.gen)
+    loss.backward()
+    return terms
 
 
 def _validate(run: _Run, config: TrainConfig, terms: dict, show_progress: bool, t0: float) -> None:
