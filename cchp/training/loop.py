@@ -36,6 +36,7 @@ from cchp.features.clips import Normaliser
 from cchp.data.split import validation_split
 from cchp.model.registry import model_spec
 from cchp.model.settings import plain
+from cchp.model.threads import one_thread
 from cchp.training.config import TrainConfig
 from cchp.training.sampler import ContextSampler
 
@@ -183,8 +184,9 @@ def _steps(run: _Run, config: TrainConfig, out, row, bar, show_progress: bool, t
         step = state["step"]
         run.opt.zero_grad(set_to_none=True)
         terms = _backward(run, run.sampler.batch(), config.p_tf(step))
-        torch.nn.utils.clip_grad_norm_(net.parameters(), config.grad_clip)
-        run.opt.step()
+        with one_thread():  # small tensors: under load a second thread only waits for the first
+            torch.nn.utils.clip_grad_norm_(net.parameters(), config.grad_clip)
+            run.opt.step()
         state["step"] = step + 1
         terms["p_tf"] = config.p_tf(step)
         bar.update(1)
