@@ -6,19 +6,21 @@ A command that spawns workers (``cchp datasets synth``) passes
 Ctrl-C, ``kill``, even ``kill -9`` -- each worker stops at once instead of
 finishing the user it was on. On Linux the kernel delivers SIGKILL to the
 worker (``prctl(PR_SET_PDEATHSIG)``); elsewhere, and as a second guard, a
-daemon thread polls the parent's pid every 0.2 s.
+daemon thread polls the parent's pid every 0.2 s. :func:`spawn_pool` makes such a
+pool (spawned workers, each ending with its parent, an optional initializer of the caller's after).
 """
 
 from __future__ import annotations
 
 import ctypes
+import multiprocessing.pool
 import os
 import signal
 import sys
 import threading
 import time
 
-__all__ = ["die_with_parent"]
+__all__ = ["die_with_parent", "spawn_pool"]
 
 _PR_SET_PDEATHSIG = 1
 
@@ -44,3 +46,20 @@ def die_with_parent(parent: int) -> None:
         os._exit(1)
 
     threading.Thread(target=watch, name="die-with-parent", daemon=True).start()
+
+
+def _init_worker(parent: int, initializer, initargs: tuple) -> None:
+    die_with_parent(parent)
+    if initializer is not None:
+        initializer(*initargs)
+
+
+def spawn_pool(processes: int, initializer=None, initargs: tuple = ()) -> multiprocessing.pool.Pool:
+    """A pool of ``processes`` spawned workers that end with this process (:func:`die_with_parent`), each
+    then running ``initializer(*initargs)`` if given (a module-level function: it is pickled by name).
+    Use it as a context manager; a spawned worker imports what it needs afresh, so a job should be worth
+    more than the second or so a worker takes to start."""
+    import multiprocessing as mp
+
+    return mp.get_context("spawn").Pool(processes, initializer=_init_worker,
+                                        initargs=(os.getpid(), initializer, tuple(initargs)))

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import os
 import time
 from dataclasses import replace
 from pathlib import Path
@@ -27,7 +28,14 @@ def _demo(args: argparse.Namespace) -> int:
         import shutil
 
         shutil.rmtree(out)
-    ctx = RunContext(out=out, config=cfg.to_dict() | {"quick": bool(args.quick)})
+    if args.workers < 1:
+        from cchp.core.errors import UsageError
+
+        raise UsageError("--workers must be >= 1")
+    import torch
+
+    torch.set_num_threads(cfg.threads)  # every stage computes with the demo's threads, here as in a worker
+    ctx = RunContext(out=out, config=cfg.to_dict() | {"quick": bool(args.quick)}, workers=args.workers)
     t0 = time.perf_counter()
     run_stages(STAGES, ctx)
     res = results(ctx, time.perf_counter() - t0)
@@ -54,6 +62,10 @@ def _demo(args: argparse.Namespace) -> int:
     return 0
 
 
+#: the demo's default processes: the cores, at most two (its stages pair up, its study and trainings halve)
+DEFAULT_WORKERS = max(1, min(2, os.cpu_count() or 1))
+
+
 def register(tree) -> None:
     from cchp.core.commands import add_out
     from cchp.demo.config import DemoConfig
@@ -70,4 +82,7 @@ def register(tree) -> None:
     p.add_argument("--quick", action="store_true", help="tiny sizes: the same pipeline in about 2 minutes")
     p.add_argument("--seed", type=int, default=None,
                    help=f"seed of the whole run (default {DemoConfig.seed}: users the released models never saw)")
+    p.add_argument("--workers", type=int, default=DEFAULT_WORKERS,
+                   help="processes the demo runs at once (default: this machine's cores, at most 2; the outputs "
+                        "are the same for any number)")
     p.add_argument("--restart", action="store_true", help="delete the -o folder first instead of resuming")

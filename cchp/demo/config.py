@@ -14,7 +14,9 @@ class DemoConfig:
     ``users`` simulated users with ``clips_per_user`` cued clips each (the
     paper's protocol order, first N); ``in_sample`` / ``out_sample`` users in
     the split; ``train_steps`` optimiser steps per network (CCHP, RANP, LSTM
-    and the ablations); ``study_users`` x ``study_tasks`` closed-loop
+    and the ablations: enough for five validations to show each network learning, measured 24 December 2026:
+    CCHP 6.10 after one step, 4.94 after 50, 4.59 after 200; the claims read the released models);
+    ``study_users`` x ``study_tasks`` closed-loop
     episodes on the simulated Gen3 (8 x 3 of up to 60 s: the size the paper's effort claim needs; the
     episodes of motion cloning mostly end at the timeout, so its effort is a lower bound). ``seed`` differs from the release's data set (seed 0), so the
     released models meet new users; ``release_*`` size their Table I (6 context clips, the paper's
@@ -28,12 +30,12 @@ class DemoConfig:
     inconsistent: int = 1
     in_sample: int = 3
     out_sample: int = 2
-    train_steps: int = 200
+    train_steps: int = 50
     ablation_steps: int = 20
     ablations: tuple[str, ...] = ()
     batch_size: int = 16
     context_clips: int = 3
-    val_every: int = 50
+    val_every: int = 10
     eval_max_targets: int | None = 16
     validate_clips: int = 8
     study_users: int = 8
@@ -42,7 +44,7 @@ class DemoConfig:
     study_context_clips: int = 32
     release_context_clips: int = 6
     release_max_targets: int | None = 48
-    threads: int = 1
+    threads: int = 1  # torch threads of every stage's process (``cchp demo --workers`` sets how many processes)
 
     def __post_init__(self) -> None:
         if self.users < self.in_sample + self.out_sample + self.inconsistent:

@@ -90,22 +90,61 @@ def split(ctx: RunContext, work: Path) -> dict:
 
 
 def train(ctx: RunContext, work: Path) -> dict:
+    """The short trainings, ``ctx.workers`` at a time (each in its own process, its output in
+    ``models/ROW.log``), the longest first; their validation histories prove that each one learns."""
     c = ctx.config
-    data = dataset_dir(ctx)
     models = work / "models"
     models.mkdir()
-    runs = [("mc", ["--model", "mc"], 0), ("lstm", ["--model", "lstm"], c["train_steps"]),
-            ("ranp", ["--model", "ranp"], c["train_steps"]), ("cchp", ["--model", "cchp"], c["train_steps"])]
+    runs = [("cchp", ["--model", "cchp"], c["train_steps"]), ("ranp", ["--model", "ranp"], c["train_steps"]),
+            ("lstm", ["--model", "lstm"], c["train_steps"]), ("mc", ["--model", "mc"], 0)]
     runs += [(f"cchp_{a}", ["--model", "cchp", "--recipe", a], c["ablation_steps"]) for a in c["ablations"]]
-    walls = {}
+    jobs = []
     for row, extra, steps in runs:
-        t0 = time.perf_counter()
         sizes = ["--steps", steps, "--batch-size", c["batch_size"], "--context-clips", c["context_clips"],
                  "--val-every", c["val_every"]] if steps else []
-        cli("train", data, "--split", SPLIT, *extra, "-o", models / f"{row}.pt", "--seed", c["seed"],
-            "--threads", c["threads"], *sizes)
-        walls[row] = round(time.perf_counter() - t0, 2)
-    return {"models": _final(ctx, work, models), "rows": [r for r, _, _ in runs], "wall_s": walls}
+        jobs.append((row, ["train", dataset_dir(ctx), "--split", SPLIT, *extra, "-o", models / f"{row}.pt",
+                           "--seed", c["seed"], "--threads", c["threads"], *sizes], models / f"{row}.log"))
+    walls = dict(zip([r for r, _, _ in runs], _map_logged(jobs, ctx.workers)))
+    order = ["mc", "lstm", "ranp", "cchp"] + [r for r, _, _ in runs[4:]]  # Table I's row order
+    return {"models": _final(ctx, work, models), "rows": order, "wall_s": {r: walls[r] for r in order},
+            "validation": {r: _val_history(models / f"{r}.pt") for r in order}}
+
+
+def _logged_cli(job: tuple) -> float:
+    """One `cchp` command with its output in a log file, the log's last line echoed; its wall time (s)."""
+    import contextlib
+
+    row, argv, log_path = job
+    t0 = time.perf_counter()
+    with open(log_path, "w") as f, contextlib.redirect_stdout(f), contextlib.redirect_stderr(f):
+        try:
+            cli(*argv)
+        finally:
+            f.flush()
+    lines = Path(log_path).read_text().splitlines()
+    from cchp.core.console import log
+
+    log(f"    {lines[-1] if lines else row}")
+    return round(time.perf_counter() - t0, 2)
+
+
+def _map_logged(jobs: list[tuple], workers: int) -> list[float]:
+    """:func:`_logged_cli` of each job, in order: here, or ``workers`` at a time in spawned processes."""
+    if workers <= 1 or len(jobs) < 2:
+        return [_logged_cli(j) for j in jobs]
+    from cchp.core.workers import spawn_pool
+
+    with spawn_pool(min(workers, len(jobs))) as pool:
+        return pool.map(_logged_cli, jobs, chunksize=1)
+
+
+def _val_history(path: Path) -> list[list[float]]:
+    """[[step, validation MSE], ...] of a trained checkpoint (empty for a fitted model)."""
+    from cchp.checkpoint.file import read
+
+    doc = read(path)
+    hist = (doc.get("train_state") or {}).get("history") or []
+    return [[int(h["step"]), float(h["val_mse"])] for h in hist if h.get("val_mse") is not None]
 
 
 RELEASED = "released"  # the models shipped with the package (cchp.checkpoint.release)
@@ -155,9 +194,12 @@ def validate(ctx: RunContext, work: Path) -> dict:
 
 def study(ctx: RunContext, work: Path) -> dict:
     c = ctx.config
+    import torch
+
+    torch.set_num_threads(c["threads"])  # the study has no --threads: its workers take this process's
     cli("study", "--checkpoint", "cchp-default", "--checkpoint", "baseline=mc-default",
         "--users", c["study_users"], "--tasks", c["study_tasks"], "--timeout", c["study_timeout_s"],
-        "--seed", c["seed"], "--context-clips", c["study_context_clips"], "-o", work)
+        "--seed", c["seed"], "--context-clips", c["study_context_clips"], "--workers", ctx.workers, "-o", work)
     doc = json.loads((work / "study.json").read_text())
     doc["about"] = (f"released CCHP (cchp-default, {c['study_context_clips']}-clip context) vs released MC "
                     "(mc-default)")
@@ -214,18 +256,20 @@ def export(ctx: RunContext, work: Path) -> dict:
     return {"rrd": _final(ctx, work, work / f"{rec.stem}.rrd"), "recording": _rel(ctx, rec)}
 
 
+#: the stages in priority order: each ``alone`` one right after its inputs (nothing runs beside it), the
+#: one-process stages after them, two at a time with two workers
 STAGES: list[Stage] = [
-    Stage("synth", "simulated users -> MCAP recordings (cchp datasets synth)", synth),
-    Stage("derive", "recordings -> clip data set (cchp annotate derive)", derive, ("synth",)),
+    Stage("synth", "simulated users -> MCAP recordings (cchp datasets synth)", synth, alone=True),
+    Stage("derive", "recordings -> clip data set (cchp annotate derive)", derive, ("synth",), alone=True),
     Stage("vet", "consistency vetting (cchp quality vet)", vet, ("derive",)),
     Stage("split", "per-user split (cchp datasets split)", split, ("vet",)),
+    Stage("train", "short trainings of MC, LSTM, RANP, CCHP that prove the pipeline (cchp train)", train,
+          ("split",), alone=True),
+    Stage("study", "simulated user study, released CCHP vs MC (cchp study)", study, ("split",), alone=True),
     Stage("eval_release", "Table I of the released models on these new users (cchp eval --checkpoint released)",
           evaluate_release, ("split",)),
-    Stage("train", "short trainings of MC, LSTM, RANP, CCHP that prove the pipeline (cchp train)", train,
-          ("split",)),
     Stage("eval", "Table I of the short trainings (cchp eval)", evaluate, ("train",)),
     Stage("validate", "released CCHP and MC replayed on the simulated Gen3 (cchp validate)", validate, ("split",)),
-    Stage("study", "simulated user study, released CCHP vs MC (cchp study)", study, ("split",)),
     Stage("context", "five-minute new-user context (cchp context new-user)", context, ()),
     Stage("run", "released CCHP online on a replayed recording (cchp run)", run_policy, ("split", "synth")),
     Stage("export", "rerun export (cchp annotate export-rerun)", export, ("run",)),

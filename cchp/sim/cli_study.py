@@ -36,6 +36,8 @@ def register(tree: CommandTree) -> None:
     p.add_argument("--context-clips", type=int, default=CONTEXT_CLIPS,
                    help=f"cued context clips per user (default {CONTEXT_CLIPS}, as everywhere; a five-minute "
                         "context has 32)")
+    p.add_argument("--workers", type=int, default=1,
+                   help="processes that run the episodes (the result is the same for any number)")
     p.add_argument("--population-users", type=int, default=12, help="users in the population (72 cued clips each)")
     add_out(p, "output folder for study.json (default study-out); with --write-population, the data set folder",
             required=False, default="study-out")
@@ -124,15 +126,15 @@ def _study(args: argparse.Namespace) -> int:
 
     cfg = StudyConfig(n_users=args.users, n_tasks=args.tasks, seed=args.seed, timeout_s=args.timeout,
                       n_context=args.context_clips)
-    if args.population_users < 1:
-        raise UsageError("--population-users must be >= 1")
+    if args.population_users < 1 or args.workers < 1:
+        raise UsageError("--population-users and --workers must be >= 1")
     if args.write_population:
         path = write_population(args.out, cfg, args.population_users)
         emit({"dataset": str(path), "split": "population"}, args.json,
              lambda d: f"wrote {d['dataset']} (split '{d['split']}'); train with: cchp train {d['dataset']} "
                        "--split population --model cchp -o cchp.pt")
         return 0
-    doc = run_study(_policies(args, cfg), cfg, progress=progress)
+    doc = run_study(_policies(args, cfg), cfg, progress=progress, workers=args.workers)
     test, baseline = _checkpoints(args)
     doc["checkpoints"] = {"test": test, "baseline": baseline or f"motion cloning fitted on {args.population_users} "
                                                                   "population users' cued clips"}

@@ -146,19 +146,33 @@ def hand_frame(kp: np.ndarray) -> np.ndarray:
     return np.stack([x, y, np.cross(x, y)], axis=1)
 
 
+def hand_frames(kp: np.ndarray) -> np.ndarray:
+    """(n, 3, 3) hand orientations from (n, 21, 3) keypoints: :func:`hand_frame` of each frame at once."""
+    x = kp[:, 5] - kp[:, 17]
+    y = kp[:, 9] - kp[:, 0]
+    x = x / np.linalg.norm(x, axis=-1, keepdims=True)
+    y = y - x * np.einsum("ni,ni->n", x, y)[:, None]
+    y = y / np.linalg.norm(y, axis=-1, keepdims=True)
+    return np.stack([x, y, np.cross(x, y)], axis=2)
+
+
 def hand_effort(keypoints: np.ndarray) -> tuple[float, float]:
     """Path length of the wrist (m) and summed rotation increments of the hand frame (deg) over (n, 21, 3)."""
     kp = np.asarray(keypoints, dtype=np.float64)
     if kp.shape[0] < 2:
         return 0.0, 0.0
     trans = float(np.sum(np.linalg.norm(np.diff(kp[:, 0], axis=0), axis=1)))
-    R = [hand_frame(k) for k in kp]
-    rot = float(sum(np.linalg.norm(log_map(b @ a.T)) for a, b in zip(R[:-1], R[1:])))
-    return trans, float(np.rad2deg(rot))
+    R = hand_frames(kp)
+    steps = np.linalg.norm(log_map(R[1:] @ np.swapaxes(R[:-1], 1, 2)), axis=-1)
+    return trans, float(np.rad2deg(sum(steps.tolist())))  # summed in frame order
 
 
-def run_episode(user, policy: TwistModel, context: Context | None, task: Task, cfg: StudyConfig) -> dict:
-    """One closed-loop episode; returns effort, success and the final pose error."""
+def run_episode(user, policy: TwistModel, context: Context | None, task: Task, cfg: StudyConfig,
+                stepper=None) -> dict:
+    """One closed-loop episode; returns effort, success and the final pose error.
+
+    ``stepper``: ``policy``'s stepper for ``context``, made earlier (reset here: a new interaction), so that
+    one user's episodes encode the context once; None makes one."""
     rc = cfg.replay
     tool = rc.box.tool()
     ctl = ResolvedRateController(rc.controller, tool=tool)
@@ -169,8 +183,8 @@ def run_episode(user, policy: TwistModel, context: Context | None, task: Task, c
     goal[:3, 3] += task.translation
     goal[:3, :3] = exp_map(np.asarray(task.rotvec)) @ T[:3, :3]
     stream = user.stream(cfg.dt)
-    check_policy_inputs(policy, None if context is None else UserContext(list(context), cfg.rate_hz))
-    stepper = policy.stepper(context)  # the study steps the model itself, frame by frame
+    if stepper is None:
+        stepper = policy_stepper(policy, context, cfg)
     stepper.reset()
     frames, n_max, success, k = [], int(round(cfg.timeout_s / cfg.dt)), False, 0
     for k in range(n_max):
@@ -190,6 +204,13 @@ def run_episode(user, policy: TwistModel, context: Context | None, task: Task, c
     return {"success": success, "time_s": (k if success else n_max) * cfg.dt, "hand_translation_m": trans,
             "hand_rotation_deg": rot, "final_err_cm": float(np.linalg.norm(goal[:3, 3] - T[:3, 3]) * 100),
             "final_err_deg": float(e_r)}
+
+
+def policy_stepper(policy: TwistModel, context: Context | None, cfg: StudyConfig):
+    """``policy``'s stepper with ``context`` encoded, after the policy's inputs are checked (the study steps
+    the model itself, frame by frame)."""
+    check_policy_inputs(policy, None if context is None else UserContext(list(context), cfg.rate_hz))
+    return policy.stepper(context)
 
 
 def context_clips(user, cfg: StudyConfig, n_clips: int | None = None) -> list[Clip]:
@@ -271,36 +292,85 @@ def _summaries(episodes: dict[str, list[dict]], names: Sequence[str], cfg: Study
 
 
 def run_study(policies: dict[str, tuple[TwistModel, bool]], cfg: StudyConfig,
-              progress: Callable | None = None) -> dict:
+              progress: Callable | None = None, workers: int = 1) -> dict:
     """Run every policy on the same users x tasks; ``policies`` maps a name to ``(model, with_context)``.
 
     Exactly two policies; the paired tests compare the first against the
     second (statistic < 0: the first needs less effort). Returns a
     JSON-ready dict: config, per-episode rows, per-policy means with 95 %
     CIs over users, paired t-tests (df = n_users - 1) and the effort ratios
-    of the first policy to the second (:func:`effort_ratios`).
+    of the first policy to the second (:func:`effort_ratios`). ``workers`` > 1
+    runs the (user, policy) jobs in that many spawned processes: every episode
+    is seeded by its user and task alone, so the result is the same.
     """
-    from collect.synth.users import SimulatedUser, sample_users
+    from collect.synth.users import sample_users
 
     if len(policies) != 2:
         raise DataError("the study compares exactly two policies")
+    if workers < 1:
+        raise DataError("the study needs workers >= 1")
     specs = sample_users(cfg.n_users, seed=cfg.seed, n_inconsistent=0)
     tasks = sample_tasks(cfg)
     names = list(policies)
+    jobs = [(spec, name) for spec in specs for name in names]
+    rows = _run_jobs(jobs, policies, tasks, cfg, workers)
+    it = progress(rows, "study", len(jobs)) if progress else rows
     episodes: dict[str, list[dict]] = {n: [] for n in names}
-    jobs = [(s, ti) for s in specs for ti in range(len(tasks))]
-    it = progress(jobs, "study", len(jobs)) if progress else jobs
-    contexts: dict[str, list] = {}
-    for spec, ti in it:
-        if spec.id not in contexts:
-            ctx_user = SimulatedUser(spec, seed=cfg.seed + 1000)
-            contexts[spec.id] = [(c.x, c.y) for c in context_clips(ctx_user, cfg)]
-        for name, (model, with_ctx) in policies.items():
-            user = SimulatedUser(spec, seed=cfg.seed * 100 + ti)  # same user state for both policies
-            row = run_episode(user, model, contexts[spec.id] if with_ctx else None, tasks[ti], cfg)
-            episodes[name].append({"user": spec.id, "family": spec.family, "task": ti, **row})
+    for (spec, name), user_rows in zip(jobs, it):
+        episodes[name] += user_rows
     return {"format": "cchp.study", "version": 1, "config": asdict(cfg), "tasks": [asdict(t) for t in tasks],
             "episodes": episodes, "summary": _summaries(episodes, names, cfg)}
+
+
+def user_episodes(spec, policy: TwistModel, with_context: bool, tasks: list[Task], cfg: StudyConfig) -> list[dict]:
+    """One simulated user's episodes with one policy, task by task: the user's context (its own seed) encoded
+    once, each episode's user state seeded by the task (the same for every policy)."""
+    from collect.synth.users import SimulatedUser
+
+    context = None
+    if with_context:
+        context = [(c.x, c.y) for c in context_clips(SimulatedUser(spec, seed=cfg.seed + 1000), cfg)]
+    stepper = policy_stepper(policy, context, cfg)
+    out = []
+    for ti, task in enumerate(tasks):
+        user = SimulatedUser(spec, seed=cfg.seed * 100 + ti)  # same user state for both policies
+        row = run_episode(user, policy, context, task, cfg, stepper)
+        out.append({"user": spec.id, "family": spec.family, "task": ti, **row})
+    return out
+
+
+#: a study worker's policies, tasks and config (set once by :func:`_init_worker`)
+_WORKER: dict = {}
+
+
+def _init_worker(policies: dict, tasks: list, cfg: StudyConfig, torch_threads: int | None) -> None:
+    if torch_threads is not None:  # the parent's count: the same arithmetic as in one process
+        import torch
+
+        torch.set_num_threads(torch_threads)
+    _WORKER.update(policies=policies, tasks=tasks, cfg=cfg)
+
+
+def _worker_job(job: tuple) -> list[dict]:
+    spec, name = job
+    model, with_ctx = _WORKER["policies"][name]
+    return user_episodes(spec, model, with_ctx, _WORKER["tasks"], _WORKER["cfg"])
+
+
+def _run_jobs(jobs: list[tuple], policies: dict, tasks: list[Task], cfg: StudyConfig, workers: int):
+    """Each (user spec, policy name) job's episodes, in job order: lazily here, or from ``workers`` processes."""
+    if workers == 1 or len(jobs) < 2:
+        for spec, name in jobs:
+            model, with_ctx = policies[name]
+            yield user_episodes(spec, model, with_ctx, tasks, cfg)
+        return
+    import sys
+
+    from cchp.core.workers import spawn_pool
+
+    threads = sys.modules["torch"].get_num_threads() if "torch" in sys.modules else None
+    with spawn_pool(min(workers, len(jobs)), _init_worker, (policies, tasks, cfg, threads)) as pool:
+        yield from pool.imap(_worker_job, jobs)
 
 
 POPULATION_SEED_OFFSET = 7777
