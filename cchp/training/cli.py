@@ -23,6 +23,7 @@ TRAIN_EXAMPLE = """\
 cchp train data/synth15 --split paper --model cchp -o models/cchp.pt
 cchp train data/synth15 --split paper --model cchp_tf0.9 -o models/cchp_tf0.9.pt
 cchp train data/synth15 --split paper --recipe paper --set sampler.p_match=0.3 -o models/paper.pt
+cchp train data/mylab --split lab --init default --steps 300 -o models/mylab.pt
 torchrun --nproc-per-node 2 -m cchp.cli train data/synth15 --split paper -o m.pt"""
 
 
@@ -103,6 +104,9 @@ def register(tree) -> None:
     add_setting_flags(p, TrainConfig, "train", skip=("model",))
     add_setting_flags(p, SamplerConfig, "sampler")
     p.add_argument("--resume", action="store_true", help="continue the run saved in --out")
+    p.add_argument("--init", metavar="CHECKPOINT", help="fine-tune: start from this checkpoint's weights and "
+                                                        "normaliser (a file, or a released model: default, "
+                                                        "ranp-default, lstm-default) instead of fresh ones")
 
 
 def _flag_of(message: str) -> str:
@@ -120,6 +124,7 @@ def _train(args: argparse.Namespace) -> int:
     from cchp.core.console import emit
     from cchp.data.split import load_split_data
     from cchp.training.loop import train
+    from cchp.checkpoint.release import resolve
     from cchp.training.recipe import resolve_config
 
     if Path(args.out).exists() and not args.resume:
@@ -130,11 +135,15 @@ def _train(args: argparse.Namespace) -> int:
     except DataError as e:  # the --recipe, --config file, flags or --set refused: a usage error
         hint = " (cchp train --list-settings)" if "no such setting" in str(e) or "has no setting" in str(e) else ""
         raise UsageError(f"{_flag_of(str(e))}{e}{hint}") from None
+    if args.init and args.resume:
+        raise UsageError("--init: a resumed run goes on from its own weights; drop --init or --resume")
+    init = resolve(args.init) if args.init else None
     data = load_split_data(args.dataset, args.split)
-    res = train(data, cfg, args.out, resume=args.resume, row=row, recipe=recipe)
+    res = train(data, cfg, args.out, resume=args.resume, row=row, recipe=recipe, init=init)
     summary = {"checkpoint": str(args.out), "model": cfg.model, "row": row, "recipe": recipe, "steps": res.steps,
                "seconds": res.seconds, "stopped": res.stopped, "best_val_mse": res.best_val,
-               "last": res.history[-1] if res.history else None, "config": cfg.to_dict()}
+               "last": res.history[-1] if res.history else None, "config": cfg.to_dict(),
+               "init": str(init) if init else None}
     emit(summary, args.json, lambda s: f"{s['row']}: {s['steps']} steps in {s['seconds']:.0f} s "
                                        f"({s['stopped']}), best validation MSE {s['best_val_mse']:.4g} -> "
                                        f"{s['checkpoint']}")

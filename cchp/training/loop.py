@@ -107,11 +107,13 @@ class _Run:
 
 
 def train(data, config: TrainConfig, out: str | Path | None = None, resume: bool = False,
-          show_progress: bool = True, row: str | None = None, recipe: str | None = None) -> TrainResult:
+          show_progress: bool = True, row: str | None = None, recipe: str | None = None,
+          init: str | Path | None = None) -> TrainResult:
     """Train ``config.model`` on ``data`` (a :class:`cchp.data.SplitData`); checkpoint to ``out``.
 
     ``row``: the registry name the run trains (recorded in the checkpoint; default the architecture);
-    ``recipe``: the recipe its config came from (recorded in ``meta``). What differs between models is the
+    ``recipe``: the recipe its config came from (recorded in ``meta``); ``init``: a checkpoint to start
+    from (fine-tuning, :func:`_initial_model`) instead of fresh weights. What differs between models is the
     registry entry's (:class:`cchp.model.ModelSpec`: fitted in closed form or built, and the sampler it
     trains with); the loop is the same for every model.
     """
@@ -120,13 +122,18 @@ def train(data, config: TrainConfig, out: str | Path | None = None, resume: bool
         torch.set_num_threads(config.threads)
     spec = model_spec(config.model)
     meta = {"dataset": {**data.hashes, "split_name": data.split.name}, "train": config.to_dict(), "recipe": recipe}
+    if init is not None:
+        if resume:
+            raise DataError("a resumed run goes on from its own weights: resume without an initial checkpoint")
+        if not spec.trains:
+            raise DataError(f"{config.model} is fitted in closed form, not trained: it has no weights to start from")
     if not spec.trains:
         model = spec.fit(data.train, data.rate_hz)
         if out is not None:
             save(out, model, meta=meta, row=row)
         return TrainResult(model, [], math.nan, 0, time.monotonic() - t0, "fitted")
     with threadpool_limits(limits=1, user_api="blas"):  # numpy's small feature products: threads only cost
-        run = _start(spec, data, config, out, resume, meta)
+        run = _start(spec, data, config, out, resume, meta, init)
         bar = _bar(config.max_steps, run.state["step"], show_progress and run.rank == 0)
         try:
             stopped = _steps(run, config, out, row, bar, show_progress, t0)
@@ -139,20 +146,22 @@ def train(data, config: TrainConfig, out: str | Path | None = None, resume: bool
         return _finish(run, out, row, stopped, t0)
 
 
-def _start(spec, data, config: TrainConfig, out, resume: bool, meta: dict) -> _Run:
+def _start(spec, data, config: TrainConfig, out, resume: bool, meta: dict, init=None) -> _Run:
     """A fresh run, or the one ``out`` holds when ``resume``: model, samplers, optimiser, generator, state."""
     rank, world = _dist_info()
     _init_dist(world)
     torch.manual_seed(config.seed)
     fit, val = validation_split(data.train, config.val_fraction, config.seed)
-    norm = Normaliser.fit(data.train)
-    # a training context's typical length: the prior of the ridge read-out is worth that many steps
-    ref_steps = config.sampler.context_clips * float(np.median([c.y.shape[0] for c in fit]))
-    model = spec.build(config.model_overrides, norm, data.rate_hz, ref_steps)
+    if init is not None:
+        model = _initial_model(init, config, data.rate_hz, meta)
+    else:
+        # a training context's typical length: the prior of the ridge read-out is worth that many steps
+        ref_steps = config.sampler.context_clips * float(np.median([c.y.shape[0] for c in fit]))
+        model = spec.build(config.model_overrides, Normaliser.fit(data.train), data.rate_hz, ref_steps)
     saved = _resumable(Path(out), config) if resume and out is not None and Path(out).exists() else None
     if saved is not None:  # the run goes on with the model it started with (its config, its normaliser)
         model = model_from_doc(saved)
-    net = model.net
+    net, norm = model.net, model.norm
     scfg = spec.training_sampler(config.sampler)
     sampler = ContextSampler(fit, data.train, norm, scfg, seed=config.seed * 1000 + rank)
     if rank == 0 and spec.uses_context:
@@ -172,6 +181,29 @@ def _start(spec, data, config: TrainConfig, out, resume: bool, meta: dict) -> _R
 
         loss_mod = DistributedDataParallel(loss_mod)
     return _Run(model, meta, sampler, val_batch, opt, gen, loss_mod, state, rank, world)
+
+
+def _initial_model(init, config: TrainConfig, rate_hz: float, meta: dict):
+    """The model a fine-tuning starts from: the checkpoint ``init``'s, with its settings and its normaliser
+    (its weights were learnt on inputs scaled by it; a refitted one would move every input under them).
+    DataError unless it is a checkpoint of the run's model, at the data's frame rate, with the run's model
+    settings (those not given are the checkpoint's). ``meta`` records which file it was."""
+    from cchp.core.files import file_sha256
+
+    doc = read(init)
+    if doc["model"] != config.model:
+        raise DataError(f"{init} is a {doc['model']} checkpoint; cannot start a {config.model} training from it")
+    model = model_from_doc(doc)
+    if abs(model.rate_hz - rate_hz) > 1e-6:
+        raise DataError(f"{init} was trained at {model.rate_hz:g} Hz; these clips are at {rate_hz:g} Hz")
+    theirs = {k: plain(getattr(model.config, k, None)) for k in config.model_overrides}
+    clash = {k: (v, theirs[k]) for k, v in plain(config.model_overrides).items() if theirs[k] != v}
+    if clash:
+        raise DataError(f"{init} has other model settings than this run: "
+                        + ", ".join(f"{k} {a} (it has {b})" for k, (a, b) in sorted(clash.items())))
+    meta["init"] = {"file": str(init), "file_sha256": file_sha256(Path(init)), "row": doc.get("row"),
+                    "normaliser": "the initial checkpoint's"}
+    return model
 
 
 def _steps(run: _Run, config: TrainConfig, out, row, bar, show_progress: bool, t0: float) -> str:

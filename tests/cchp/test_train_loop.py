@@ -273,3 +273,54 @@ def test_match_self_reaches_training_and_silences_the_warning(data, capsys, tmp_
     res = train(data, _cfg(max_steps=1, match_self=True), tmp_path / "m.pt")
     assert res.steps == 1 and "p_M" not in capsys.readouterr().err
     assert checkpoint.read(tmp_path / "m.pt")["meta"]["train"]["sampler"]["match_self"] is True
+
+
+# fine-tuning (--init) ------------------------------------------------------------------------------
+
+@pytest.fixture(scope="module")
+def other(tmp_path_factory):
+    """Another toy data set (other users, other scales): the data a fine-tuning adapts to."""
+    root, _ = toy.make_dataset(tmp_path_factory.mktemp("toyo"), n_users=3, clips_per_user=8, n=12, seed=5)
+    return load_split_data(root, "toy")
+
+
+def test_a_fine_tuning_starts_from_the_checkpoints_weights_and_normaliser(data, other, tmp_path):
+    base = train(data, _cfg(max_steps=3), tmp_path / "base.pt", show_progress=False)
+    tuned = train(other, _cfg(max_steps=3, lr=1e-12), tmp_path / "tuned.pt", show_progress=False,
+                  init=tmp_path / "base.pt")
+    fresh = train(other, _cfg(max_steps=3, lr=1e-12), tmp_path / "fresh.pt", show_progress=False)
+    start = base.model.net.state_dict()
+    for k, v in tuned.model.net.state_dict().items():  # a vanishing rate: still the weights it started from
+        torch.testing.assert_close(v, start[k], rtol=1e-6, atol=1e-9, msg=k)
+    assert not all(torch.equal(v, start[k]) for k, v in fresh.model.net.state_dict().items())
+    assert np.array_equal(tuned.model.norm.feat_mean, base.model.norm.feat_mean)
+    assert not np.array_equal(fresh.model.norm.feat_mean, base.model.norm.feat_mean)
+    init = read(tmp_path / "tuned.pt")["meta"]["init"]
+    assert init["file"] == str(tmp_path / "base.pt") and init["file_sha256"].startswith("sha256:")
+
+
+def test_a_fine_tuning_refuses_a_checkpoint_it_cannot_start_from(data, tmp_path):
+    train(data, _cfg(max_steps=3), tmp_path / "base.pt", show_progress=False)
+    lstm = TrainConfig(model="lstm", max_steps=3, model_overrides=dict(hidden=8, head=(4,)))
+    with pytest.raises(DataError, match="cannot start a lstm training"):
+        train(data, lstm, tmp_path / "l.pt", show_progress=False, init=tmp_path / "base.pt")
+    with pytest.raises(DataError, match="other model settings than this run: d_z 3 \\(it has 4\\)"):
+        train(data, _cfg(max_steps=3, model_overrides={**TINY, "d_z": 3}), tmp_path / "d.pt", show_progress=False,
+              init=tmp_path / "base.pt")
+    with pytest.raises(DataError, match="fitted in closed form"):
+        train(data, TrainConfig(model="mc"), tmp_path / "mc.pt", show_progress=False, init=tmp_path / "base.pt")
+    with pytest.raises(DataError, match="resumed run"):
+        train(data, _cfg(max_steps=4), tmp_path / "base.pt", resume=True, show_progress=False,
+              init=tmp_path / "base.pt")
+
+
+def test_cchp_train_init_default_fine_tunes_the_released_model(cli, tmp_path):
+    """--init default starts from the released CCHP; --init with --resume is a usage error."""
+    root, _ = toy.make_dataset(tmp_path / "toy", n_users=3, clips_per_user=8, n=12)
+    r = cli("train", root, "--split", "toy", "--init", "default", "--steps", "1", "--batch-size", "4",
+            "--set", "context_clips=2", "-o", tmp_path / "m.pt", "--json", timeout=300)
+    assert r.code == 0, r.err
+    meta = read(tmp_path / "m.pt")["meta"]
+    assert meta["init"]["row"] == "cchp" and meta["init"]["file"].endswith(".pt")
+    r = cli("train", root, "--split", "toy", "--init", "default", "--resume", "-o", tmp_path / "m.pt")
+    assert r.code == 2 and len(r.err_lines) == 1 and "--init" in r.err
