@@ -4,8 +4,9 @@ another git revision, in alternating subprocesses at a given thread count.
 Unlike ``bench_step.py`` (one step as a loop of its own), this times what ``cchp train`` runs, so it sees
 what the trainer changes around the step (the process's BLAS threads, validation). Each run trains the
 default recipe's model for ``--steps`` steps (validation every ``--val-every``) from scratch, checks that
-both revisions give the same validation history, and prints each run's wall and process CPU seconds a
-step, their medians and ratios, with the load average.
+both revisions give the same validation history (where they do not, it prints both and their largest
+relative difference), and prints each run's wall and process CPU seconds a step, their medians and
+ratios, with the load average.
 
     .venv/bin/python bench/bench_train_vs.py DATASET --against 50b7cda [--split paper] [--threads 2] [--steps 40]
 """
@@ -75,7 +76,17 @@ def main() -> None:
         runs = alternate(args.rounds, {args.against: tmp, "now": ROOT}, lambda tree: run_one(tree, args))
     same = all(x["history"] == runs["now"][0]["history"] for v in runs.values() for x in v)
     print(f"validation histories identical across runs and revisions: {same}")
+    if not same:
+        print(history_difference(runs[args.against][0]["history"], runs["now"][0]["history"], args.against))
     print_medians(runs, args.against)
+
+
+def history_difference(old: list[dict], new: list[dict], name: str) -> str:
+    """Each validation's MSE in both revisions and the largest relative difference of any logged term."""
+    rows = [f"  step {a['step']}: val_mse {name} {a['val_mse']:.6g}, now {b['val_mse']:.6g}" for a, b in zip(old, new)]
+    worst = max((abs(a[k] - b[k]) / max(abs(a[k]), 1e-12) for a, b in zip(old, new) for k in a
+                 if isinstance(a.get(k), float) and isinstance(b.get(k), float)), default=0.0)
+    return "\n".join([*rows, f"  largest relative difference of a logged term: {worst:.2e}"])
 
 if __name__ == "__main__":
     main()
