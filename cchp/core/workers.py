@@ -19,6 +19,8 @@ import signal
 import sys
 import threading
 import time
+from collections.abc import Iterator
+from contextlib import contextmanager
 
 __all__ = ["die_with_parent", "spawn_pool"]
 
@@ -54,12 +56,23 @@ def _init_worker(parent: int, initializer, initargs: tuple) -> None:
         initializer(*initargs)
 
 
-def spawn_pool(processes: int, initializer=None, initargs: tuple = ()) -> multiprocessing.pool.Pool:
-    """A pool of ``processes`` spawned workers that end with this process (:func:`die_with_parent`), each
-    then running ``initializer(*initargs)`` if given (a module-level function: it is pickled by name).
-    Use it as a context manager; a spawned worker imports what it needs afresh, so a job should be worth
-    more than the second or so a worker takes to start."""
+@contextmanager
+def spawn_pool(processes: int, initializer=None, initargs: tuple = ()) -> Iterator[multiprocessing.pool.Pool]:
+    """``with spawn_pool(n) as pool``: a pool of ``n`` spawned workers that end with this process
+    (:func:`die_with_parent`), each then running ``initializer(*initargs)`` if given (a module-level
+    function: it is pickled by name). Leaving the block normally closes the pool and waits for its
+    workers; an exception terminates them. A spawned worker imports what it needs afresh, so a job should
+    be worth more than the second or so a worker takes to start."""
     import multiprocessing as mp
 
-    return mp.get_context("spawn").Pool(processes, initializer=_init_worker,
+    pool = mp.get_context("spawn").Pool(processes, initializer=_init_worker,
                                         initargs=(os.getpid(), initializer, tuple(initargs)))
+    try:
+        yield pool
+    except BaseException:
+        pool.terminate()
+        raise
+    else:
+        pool.close()
+    finally:
+        pool.join()

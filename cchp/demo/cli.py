@@ -28,14 +28,15 @@ def _demo(args: argparse.Namespace) -> int:
         import shutil
 
         shutil.rmtree(out)
-    if args.workers < 1:
+    workers = args.workers if args.workers is not None else 1 if args.quick else DEFAULT_WORKERS
+    if workers < 1:
         from cchp.core.errors import UsageError
 
         raise UsageError("--workers must be >= 1")
-    import torch
+    from cchp.demo.runner import compute_threads
 
-    torch.set_num_threads(cfg.threads)  # every stage computes with the demo's threads, here as in a worker
-    ctx = RunContext(out=out, config=cfg.to_dict() | {"quick": bool(args.quick)}, workers=args.workers)
+    compute_threads(cfg.threads)  # every stage computes with the demo's threads, here as in a worker
+    ctx = RunContext(out=out, config=cfg.to_dict() | {"quick": bool(args.quick)}, workers=workers)
     t0 = time.perf_counter()
     run_stages(STAGES, ctx)
     res = results(ctx, time.perf_counter() - t0)
@@ -48,12 +49,16 @@ def _demo(args: argparse.Namespace) -> int:
                          f"{out / 'derive' / 'data'} --user {ctx.summary('run')['user']}",
            "sim_mcap": "Foxglove: open the file (joint states, link transforms, box)",
            "report": f"python3 -m webbrowser file://{art['report']}"}
+    from cchp.demo.report import claims_lead
+
     summary = {"out": str(out), "results": str(out / "results.json"), "artifacts": art, "open_with": how,
+               "claims": claims_lead(res["claims"]), "claims_not_met": [c["line"] for c in res["claims"]["claims"]
+                                                                         if c["met"] is False],
                "wall_s": res["provenance"]["wall_total_s"], "wall_this_run_s": res["provenance"]["wall_this_run_s"]}
 
     def text(s: dict) -> str:
         lines = [f"demo finished: pipeline {s['wall_s']:.0f} s (this run {s['wall_this_run_s']:.0f} s); "
-                 f"results in {s['results']}"]
+                 f"results in {s['results']}", f"  claims: {s['claims']}"]
         lines += [f"  {k:10s} {v}\n             open: {how[k]}" for k, v in s["artifacts"].items()]
         return "\n".join(lines)
 
@@ -82,7 +87,8 @@ def register(tree) -> None:
     p.add_argument("--quick", action="store_true", help="tiny sizes: the same pipeline in about 2 minutes")
     p.add_argument("--seed", type=int, default=None,
                    help=f"seed of the whole run (default {DemoConfig.seed}: users the released models never saw)")
-    p.add_argument("--workers", type=int, default=DEFAULT_WORKERS,
-                   help="processes the demo runs at once (default: this machine's cores, at most 2; the outputs "
-                        "are the same for any number)")
+    p.add_argument("--workers", type=int, default=None,
+                   help="processes the demo runs at once (default: this machine's cores, at most 2; with --quick 1, "
+                        "its stages being too small to pay for starting workers); the outputs are the same for "
+                        "any number")
     p.add_argument("--restart", action="store_true", help="delete the -o folder first instead of resuming")

@@ -170,29 +170,45 @@ th{background:#f0f0f0}td:first-child{text-align:left}figure{display:block;margin
 img{display:block;max-width:100%;height:auto;border:1px solid #ddd}figcaption{font-size:0.95em;color:#444}
 code{background:#f4f4f4;padding:1px 4px}table.claims td,table.claims th{text-align:left}
 td.met,td.not-met,td.no-figure{white-space:nowrap}td.met{background:#dcf2dc;color:#0a5a0a;font-weight:600}td.not-met{background:#f8dede;color:#8a1010;font-weight:600}
-td.no-figure{color:#777}"""
+td.no-figure{color:#777}td.unresolved{font-weight:400;font-style:italic}table.claims{font-size:0.9em}
+table.claims td:nth-child(3),table.claims td:nth-child(4){font-variant-numeric:tabular-nums}"""
 
-VERDICTS = {True: ("met", "met"), False: ("not-met", "not met"), None: ("no-figure", "no figure in this run")}
+VERDICT_CLASS = {True: "met", False: "not-met", None: "no-figure"}
+
+
+def claims_lead(doc: dict) -> str:
+    """The claims' count line: how many are met, not met, without a figure (the table's first words)."""
+    rows = doc["claims"]
+    n_met, n_not = sum(c["met"] is True for c in rows), sum(c["met"] is False for c in rows)
+    unresolved = sum(c.get("resolved") is False for c in rows)
+    return (f"{n_met} of {len(rows)} claims met, {n_not} not met, {len(rows) - n_met - n_not} without a figure in "
+            f"this run; {unresolved} of the verdicts are not resolved by their 95 % interval.")
 
 
 def claims_section(res: dict) -> str:
-    """The report's first section: each claim of the paper, the paper's figure, this run's, met or not."""
+    """The report's first section: each claim of the paper, verdict first, this run's figure and its interval,
+    the paper's figure, the criterion."""
     doc = res["claims"]
     body = ""
     for c in doc["claims"]:
-        cls, word = VERDICTS[c["met"]]
-        cells = "".join(f"<td>{html.escape(c[k])}</td>" for k in ("claim", "paper", "run", "criterion"))
-        body += f"<tr>{cells}<td class='{cls}'>{word}</td></tr>"
-    head = "".join(f"<th>{h}</th>" for h in ("Claim", "Paper", "This run", "Met when", "Verdict"))
+        cls = VERDICT_CLASS[c["met"]] + (" unresolved" if c.get("resolved") is False else "")
+        cells = "".join(f"<td>{html.escape(str(c.get(k, 'n/a')))}</td>"
+                        for k in ("claim", "run", "interval", "paper", "criterion"))
+        body += f"<tr><td class='{cls}'>{html.escape(c['verdict'])}</td>{cells}</tr>"
+    head = "".join(f"<th>{h}</th>" for h in ("Verdict", "Claim", "This run", "95 % interval", "Paper", "Met when"))
     about = "".join(f"<li>{html.escape(kind)} from stage <code>{html.escape(src)}</code>: "
                     f"{html.escape(doc['about'].get(src) or 'models not named')}</li>"
                     for kind, src in (("Table I", doc["sources"].get("table")),
                                       ("User-study effort", doc["sources"].get("study"))) if src)
-    n_met = sum(c["met"] is True for c in doc["claims"])
+    if doc["sources"].get("paired"):
+        about += ("<li>Table I intervals from stage <code>paired</code>: the same models on the same targets, "
+                  "contexts and noise, clip by clip; target clips resampled within users (2000 draws); the noise "
+                  "rows compare sqrt(Noisy<sup>2</sup> - Matching<sup>2</sup>) on the same targets (issue 32, "
+                  "decision 1), overall and in each family; a verdict is <em>not resolved</em> where the interval "
+                  "includes the criterion's boundary.</li>")
     return ("<h2 id='claims'>Claims of the paper, beside this run</h2>"
-            f"<p>{n_met} of {len(doc['claims'])} claims met. Table I cells are (translational RMSE cm/s, "
-            "rotational error deg/s), the lower the better; effort ratios are CCHP / MC with a 95 % bootstrap "
-            "CI.</p>"
+            f"<p class='lead'>{html.escape(claims_lead(doc))} Table I cells are (translational RMSE cm/s, "
+            "rotational error deg/s), the lower the better; effort ratios are CCHP / MC.</p>"
             f"<ul>{about}</ul><table class='claims'><thead><tr>{head}</tr></thead><tbody>{body}</tbody></table>")
 
 
@@ -220,8 +236,19 @@ def table_sections(ctx: RunContext, s: dict) -> list[str]:
             f"<p>Trained in this run: LSTM, RANP and CCHP {ctx.config['train_steps']} optimiser steps each, the "
             f"ablations {ctx.config['ablation_steps']} each, motion cloning fitted (the demo's time budget; the "
             f"default training is 1500 steps, see docs/model.md).</p>",
+            f"<p>{html.escape(training_proof(s.get('train') or {}))}</p>",
             table_one(s["eval"]["table"]), _figures(s["eval"]["figures"])]
     return out
+
+
+def training_proof(train: dict) -> str:
+    """One sentence: each network's validation MSE at its first validation and its best (the trainer learns)."""
+    parts = []
+    for row, hist in (train.get("validation") or {}).items():
+        if hist:
+            best = min(hist, key=lambda h: h[1])
+            parts.append(f"{row} {hist[0][1]:.3g} at step {hist[0][0]} -> {best[1]:.3g} at step {best[0]}")
+    return ("Validation MSE (normalised twists), first validation -> best: " + "; ".join(parts) + ".") if parts else ""
 
 
 def render_html(ctx: RunContext, res: dict) -> str:

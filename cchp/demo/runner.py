@@ -164,7 +164,7 @@ def _run_scheduled(stages: list[Stage], ctx: RunContext, label: Callable[[Stage]
 
     pending = list(stages)
     running: dict[str, tuple[Stage, Any]] = {}  # name -> (stage, its AsyncResult)
-    with spawn_pool(ctx.workers, _init_worker, (ctx.config.get("threads"),)) as pool:
+    with spawn_pool(ctx.workers, compute_threads, (ctx.config.get("threads"),)) as pool:
         while pending or running:
             stage = _next(pending, running, ctx)
             if stage is None:
@@ -195,12 +195,21 @@ def _next(pending: list[Stage], running: dict, ctx: RunContext) -> Stage | None:
     return None
 
 
-def _init_worker(threads: int | None) -> None:
-    """A stage worker computes with the demo's torch threads, as the demo's own process does."""
-    if threads:
-        import torch
+#: this process's thread limits of the numerical libraries (kept: dropping the object would not lift them)
+_LIMITS: list = []
 
-        torch.set_num_threads(int(threads))
+
+def compute_threads(threads: int | None) -> None:
+    """Torch's and the BLAS libraries' threads of this process (None: leave them): the demo's own process and
+    each stage worker call it with the demo's ``threads``, so a stage computes alike wherever it runs (and
+    two workers do not each start two threads on two cores)."""
+    if not threads:
+        return
+    import torch
+    from threadpoolctl import threadpool_limits
+
+    torch.set_num_threads(int(threads))
+    _LIMITS.append(threadpool_limits(limits=int(threads)))
 
 
 def _collect(running: dict, ctx: RunContext) -> None:

@@ -104,7 +104,7 @@ def train(ctx: RunContext, work: Path) -> dict:
                  "--val-every", c["val_every"]] if steps else []
         jobs.append((row, ["train", dataset_dir(ctx), "--split", SPLIT, *extra, "-o", models / f"{row}.pt",
                            "--seed", c["seed"], "--threads", c["threads"], *sizes], models / f"{row}.log"))
-    walls = dict(zip([r for r, _, _ in runs], _map_logged(jobs, ctx.workers)))
+    walls = dict(zip([r for r, _, _ in runs], _map_logged(jobs, ctx.workers, c["threads"])))
     order = ["mc", "lstm", "ranp", "cchp"] + [r for r, _, _ in runs[4:]]  # Table I's row order
     return {"models": _final(ctx, work, models), "rows": order, "wall_s": {r: walls[r] for r in order},
             "validation": {r: _val_history(models / f"{r}.pt") for r in order}}
@@ -128,19 +128,21 @@ def _logged_cli(job: tuple) -> float:
     return round(time.perf_counter() - t0, 2)
 
 
-def _map_logged(jobs: list[tuple], workers: int) -> list[float]:
-    """:func:`_logged_cli` of each job, in order: here, or ``workers`` at a time in spawned processes."""
+def _map_logged(jobs: list[tuple], workers: int, threads: int | None) -> list[float]:
+    """:func:`_logged_cli` of each job, in order: here, or ``workers`` at a time in spawned processes that
+    compute with ``threads`` (:func:`cchp.demo.runner.compute_threads`)."""
     if workers <= 1 or len(jobs) < 2:
         return [_logged_cli(j) for j in jobs]
     from cchp.core.workers import spawn_pool
+    from cchp.demo.runner import compute_threads
 
-    with spawn_pool(min(workers, len(jobs))) as pool:
+    with spawn_pool(min(workers, len(jobs)), compute_threads, (threads,)) as pool:
         return pool.map(_logged_cli, jobs, chunksize=1)
 
 
 def _val_history(path: Path) -> list[list[float]]:
     """[[step, validation MSE], ...] of a trained checkpoint (empty for a fitted model)."""
-    from cchp.checkpoint.file import read
+    from cchp.checkpoint import read
 
     doc = read(path)
     hist = (doc.get("train_state") or {}).get("history") or []
@@ -178,6 +180,44 @@ def evaluate(ctx: RunContext, work: Path) -> dict:
     return {"table": table, "figures": figures}
 
 
+def paired(ctx: RunContext, work: Path) -> dict:
+    """The released models on Table I's own targets, clip by clip (:mod:`cchp.demo.paired`): ``cchp eval``'s
+    computation (:func:`cchp.run_table`) at Table I's context size with the five-minute New-user column, the
+    context models' again at the five-minute size, the lab ridge's Matching and Noisy at Table I's size
+    (:mod:`cchp.demo.ridge`), each Matching target's cumulative rotation error: what the claims' intervals and
+    the noise criterion read. Summed, the sums are eval_release's Table I cells."""
+    from dataclasses import replace
+
+    from cchp import EvalConfig, load_model, load_split_data, release_index, run_table
+    from cchp.demo import ridge
+    from cchp.demo.paired import per_target
+
+    c = ctx.config
+    data = load_split_data(dataset_dir(ctx), SPLIT)
+    models = {row: load_model(f"{row}-default") for row in release_index()["models"]}
+    cfg = EvalConfig(seed=c["seed"], max_targets=c["release_max_targets"])  # as eval_release's `cchp eval`
+    _, cases, preds = run_table(models, data, cfg, str(dataset_dir(ctx)), SPLIT)
+    k, k_long = cfg.context_clips, cfg.long_context_clips
+    at_k = per_target(cases, preds, ("matching", "mis_motion", "new_user", "noisy"), cumulative=True)
+    sizes = {str(k): at_k}
+    if k_long:  # Matching and Noisy again, at the five-minute size (only those targets: the same draws)
+        only = replace(data, test_in=[t for t in data.test_in if t.id in data.matching], test_out=[])
+        with_context = {r: m for r, m in models.items() if m.uses_context}
+        long_cfg = replace(cfg, context_clips=k_long, long_context_clips=None)
+        _, cases_l, preds_l = run_table(with_context, only, long_cfg, str(dataset_dir(ctx)), SPLIT)
+        sizes[str(k_long)] = per_target(cases_l, preds_l, ("matching", "noisy"), cumulative=False)
+        sizes[str(k_long)]["new_user"] = per_target(cases, preds, ("new_user_long",), cumulative=False)["new_user_long"]
+        for setting, doc in sizes[str(k_long)].items():  # a context-free model reads no context: k's figures
+            doc["sums"].update({r: at_k[setting]["sums"][r] for r in models if r not in with_context})
+    train = {u: [t for t in data.train if t.user == u] for u in sorted({t.user for t in data.test_in})}
+    lams = ridge.strengths(train, k, c["seed"])
+    at_k["matching"]["sums"]["ridge"], at_k["noisy"]["sums"]["ridge"] = ridge.score(cases["matching"],
+                                                                                    cases["noisy"], lams)
+    families = {u: t.get("family") for u, t in ctx.summary("synth")["truth"].items()}
+    return {"models": RELEASED, "sizes": sizes, "families": families,
+            "ridge": {"lambda_trans": lams[0], "lambda_rot": lams[1], "context_clips": k}}
+
+
 def validate(ctx: RunContext, work: Path) -> dict:
     c = ctx.config
     out = {}
@@ -194,9 +234,9 @@ def validate(ctx: RunContext, work: Path) -> dict:
 
 def study(ctx: RunContext, work: Path) -> dict:
     c = ctx.config
-    import torch
+    from cchp.demo.runner import compute_threads
 
-    torch.set_num_threads(c["threads"])  # the study has no --threads: its workers take this process's
+    compute_threads(c["threads"])  # the study has no --threads: its workers take this process's torch threads
     cli("study", "--checkpoint", "cchp-default", "--checkpoint", "baseline=mc-default",
         "--users", c["study_users"], "--tasks", c["study_tasks"], "--timeout", c["study_timeout_s"],
         "--seed", c["seed"], "--context-clips", c["study_context_clips"], "--workers", ctx.workers, "-o", work)
@@ -268,6 +308,8 @@ STAGES: list[Stage] = [
     Stage("study", "simulated user study, released CCHP vs MC (cchp study)", study, ("split",), alone=True),
     Stage("eval_release", "Table I of the released models on these new users (cchp eval --checkpoint released)",
           evaluate_release, ("split",)),
+    Stage("paired", "the released models and a lab ridge on Table I's targets, clip by clip: the claims' intervals",
+          paired, ("split", "synth")),
     Stage("eval", "Table I of the short trainings (cchp eval)", evaluate, ("train",)),
     Stage("validate", "released CCHP and MC replayed on the simulated Gen3 (cchp validate)", validate, ("split",)),
     Stage("context", "five-minute new-user context (cchp context new-user)", context, ()),

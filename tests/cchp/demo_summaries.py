@@ -34,6 +34,45 @@ def table(cells: dict, context_clips: int = 6, long: dict | None = None) -> dict
     return doc
 
 
+#: the fixture's in-sample users (Matching, Noisy, Mis-motion targets) and new users, with their families
+IN_USERS, NEW_USERS = ("U01", "U02", "U04"), ("U03", "U06")
+FAMILIES = {"U01": "mimic", "U02": "mirror", "U03": "wrist_only", "U04": "pointing", "U06": "mimic"}
+
+
+def clip_sums(cell, users, per_user: int = 8, steps: int = 150, seed: int = 0) -> list[list[float]]:
+    """Per-target error sums [[sq (m/s)^2, ang (rad/s), steps], ...] whose sum is the Table I ``cell``
+    (cm/s, deg/s) exactly: per_user targets of each user, the errors spread around the cell."""
+    rng = np.random.default_rng(seed)
+    n = per_user * len(users)
+    w = rng.uniform(0.5, 1.5, size=(n, 2))
+    w /= w.mean(0)
+    sq, ang = (cell[0] / 100) ** 2 * steps, np.deg2rad(cell[1]) * steps
+    return [[float(sq * a), float(ang * b), float(steps)] for a, b in w]
+
+
+def paired_summary(cells: dict, long: dict, ridge: tuple = ((3.0, 6.0), (3.2, 6.5)), seed: int = 0) -> dict:
+    """A ``paired`` stage summary: per-target sums that add up to ``cells`` ({model: [4 cells]}, the table's
+    order) at 6 clips, ``long`` ({model: (new user cell, matching cell, noisy cell)}) at 32, a lab ridge
+    (Matching, Noisy) at 6 and cumulative rotation errors (CCHP lower than MC)."""
+    def setting(users, by_model, k):
+        doc = {"targets": [f"{u}-{i:03d}" for u in users for i in range(8)], "users": [u for u in users for _ in range(8)],
+               "sums": {m: clip_sums(c, users, seed=seed + k + j) for j, (m, c) in enumerate(by_model.items())
+                        if c is not None}}
+        return doc
+
+    at6 = {name: setting(IN_USERS if name != "new_user" else NEW_USERS, {m: cs[SETTINGS.index(name)]
+                                                                         for m, cs in cells.items()}, i)
+           for i, name in enumerate(("matching", "mis_motion", "new_user", "noisy"))}
+    at6["matching"]["sums"]["ridge"] = clip_sums(ridge[0], IN_USERS, seed=seed + 50)
+    at6["noisy"]["sums"]["ridge"] = clip_sums(ridge[1], IN_USERS, seed=seed + 51)
+    at6["matching"]["cum_rot_deg"] = {m: list(np.linspace(2, 20 if m in ("cchp", "ranp") else 70, 24))
+                                      for m in cells}
+    at32 = {name: setting(IN_USERS if name != "new_user" else NEW_USERS, {m: c[j] for m, c in long.items()}, 10 + j)
+            for j, name in enumerate(("new_user", "matching", "noisy"))}
+    return {"models": "released", "sizes": {"6": at6, "32": at32}, "families": FAMILIES,
+            "ridge": {"lambda_trans": 10.0, "lambda_rot": 30.0, "context_clips": 6}}
+
+
 def figure(out: Path, rel: str, title: str) -> str:
     """A line plot of ``FIGURE_PX`` pixels at ``out / rel``; returns ``rel`` (a summary's figure path)."""
     import matplotlib
@@ -91,7 +130,8 @@ def fixture_run(out: Path, with_release: bool = True, study: dict | None = None,
                 "accepted": ["U01"], "rejected": []},
         "split": {"in_sample_users": ["U01"], "out_sample_users": ["U02"], "n_train": 48,
                   "n_test_in_sample": 12, "n_test_out_sample": 24},
-        "train": {"models": "train/models", "rows": list(PAPER), "wall_s": {m: 1.0 for m in PAPER}},
+        "train": {"models": "train/models", "rows": list(PAPER), "wall_s": {m: 1.0 for m in PAPER},
+                  "validation": {"cchp": [[10, 5.8], [20, 5.3], [30, 4.9]], "mc": []}},
         "eval": {"table": table(short), "figures": [figs["eval"]]},
         "validate": {"cchp": {"summary": {"n_clips": 8}, "figures": [vfig], "mcap": "validate/cchp/sim.mcap"}},
         "study": study if study is not None else study_doc(),
@@ -102,10 +142,12 @@ def fixture_run(out: Path, with_release: bool = True, study: dict | None = None,
         "export": {"rrd": "export/U02.rrd", "recording": "synth/recordings/U02.mcap"},
     }
     if with_release:
+        long = {"cchp": (3.9, 6.5), "mc": (4.4, 8.499), "lstm": (4.5, 12.328), "ranp": (4.2, 6.9)}
         summaries["eval_release"] = {
-            "table": table(PAPER, long={"cchp": (3.9, 6.5), "mc": (4.4, 8.499), "lstm": (4.5, 12.328)}),
+            "table": table(PAPER, long=long),
             "figures": [figs["eval_release"]], "models": "released",
             "release": {"models": {"cchp": {"steps": 20000}, "mc": {"steps": None}}}}
+        summaries["paired"] = paired_summary(PAPER, {m: (c, PAPER[m][0], PAPER[m][3]) for m, c in long.items()})
     walls = {name: 10.0 * (i + 1) for i, name in enumerate(summaries)}
     ctx = RunContext(out=out, config={"seed": 5, "users": 6, "clips_per_user": 72, "train_steps": 200,
                                       "ablation_steps": 20})

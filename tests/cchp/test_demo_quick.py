@@ -70,3 +70,50 @@ def test_same_seed_gives_the_same_table_one(quick_demo, tmp_path):
     first = json.loads((quick_demo / "results.json").read_text())["table1"]["rows"]
     again = json.loads((tmp_path / "results.json").read_text())["table1"]["rows"]
     assert again == first
+
+
+def test_the_paired_errors_add_up_to_the_released_table(quick_demo):
+    import numpy as np
+
+    from cchp.demo.paired import cells
+
+    table = json.loads((quick_demo / "eval_release" / "table.json").read_text())
+    paired = json.loads((quick_demo / "paired" / "stage.json").read_text())["summary"]
+    k, long = str(table["config"]["context_clips"]), table["new_user_long"]
+    for setting, doc in paired["sizes"][k].items():
+        for row, sums in doc["sums"].items():
+            want = table["rows"].get(row, {}).get(setting) if row != "ridge" else None
+            if want is not None:
+                got = cells(np.sum(sums, axis=0))
+                assert got == pytest.approx([want["trans_rmse_cm_s"], want["rot_err_deg_s"]], rel=1e-9), (setting, row)
+    for row, sums in paired["sizes"][str(long["context_clips"])]["new_user"]["sums"].items():
+        want = long["rows"][row]
+        assert cells(np.sum(sums, axis=0)) == pytest.approx([want["trans_rmse_cm_s"], want["rot_err_deg_s"]], rel=1e-9)
+    assert "ridge" in paired["sizes"][k]["noisy"]["sums"]
+    res = json.loads((quick_demo / "results.json").read_text())
+    assert all(c["line"].startswith(c["verdict"].upper()) for c in res["claims"]["claims"])
+
+
+def _outputs(out):
+    """Every stage's summary and results.json without wall times, latencies and the run's own folder."""
+    drop = ("wall_s", "step_ms", "seconds", "provenance", "online_step_ms", "stage_wall_s", "wall_total_s",
+            "wall_this_run_s")
+
+    def clean(v):
+        if isinstance(v, dict):
+            return {k: clean(x) for k, x in v.items() if k not in drop}
+        if isinstance(v, list):
+            return [clean(x) for x in v]
+        return v.replace(str(out), "OUT") if isinstance(v, str) else v
+
+    docs = {s.name: json.loads((out / s.name / "stage.json").read_text())["summary"] for s in STAGES}
+    return clean(docs | {"results": json.loads((out / "results.json").read_text())})
+
+
+@pytest.mark.slow
+def test_two_workers_give_the_same_figures_as_one(quick_demo, tmp_path):
+    assert main(["demo", "--quick", "--workers", "2", "--out", str(tmp_path)]) == 0
+    one, two = _outputs(quick_demo), _outputs(tmp_path)
+    assert two.keys() == one.keys()
+    for name in one:
+        assert two[name] == one[name], name

@@ -18,7 +18,8 @@ _INSPECT = """JSON.stringify({
   firstSection: document.querySelector('h2').id,
   sectionsBeforeClaims: [...document.querySelectorAll('h2')].findIndex(h => h.id === 'claims'),
   claims: [...document.querySelectorAll('table.claims tbody tr')].map(
-      r => [r.cells[0].innerText, r.cells[r.cells.length - 1].innerText]),
+      r => [r.cells[1].innerText, r.cells[0].innerText]),
+  lead: document.querySelector('p.lead').innerText,
   figures: [...document.querySelectorAll('img')].map(
       i => ({src: i.getAttribute('src'), width: i.getBoundingClientRect().width, loaded: i.complete && i.naturalWidth > 0}))
 })"""
@@ -39,9 +40,12 @@ def test_report_leads_with_the_claims_and_draws_figures_readably(browser, tmp_pa
         seen = _inspect(page)
         page.screenshot(tmp_path / "report.png")
     assert seen["firstSection"] == "claims" and seen["sectionsBeforeClaims"] == 0
-    verdicts = [v for _, v in seen["claims"]]
-    assert len(verdicts) == 11 and set(verdicts) == {"met", "not met"}
+    verdicts = [v for _, v in seen["claims"]]  # each row's first cell: its verdict
+    assert len(verdicts) == 24 and {"met", "not met", "no figure in this run"} <= set(verdicts)
+    assert all(v in ("met", "not met", "met, not resolved", "not met, not resolved", "no figure in this run")
+               for v in verdicts)
     assert any(c.startswith("User study") for c, _ in seen["claims"])
+    assert seen["lead"].startswith(f"{verdicts.count('met') + verdicts.count('met, not resolved')} of 24 claims met")
     assert len(seen["figures"]) == 3
     for f in seen["figures"]:
         assert f["loaded"], f
