@@ -53,6 +53,7 @@ class Claim:
     source: str
     interval: str = "n/a"
     resolved: bool | None = None
+    quote: str = ""  # the paper's words for it
 
     @property
     def verdict(self) -> str:
@@ -126,8 +127,8 @@ def _sums(paired: dict | None, size, setting: str, model: str) -> tuple[np.ndarr
 
 
 def _diff_text(diff: list[dict], who: str) -> str:
-    """"CCHP - MC: trans -0.02 [-0.10, 0.06] cm/s, rot +0.18 [-0.05, 0.41] deg/s" (95 % intervals)."""
-    return f"{who}: " + ", ".join(f"{m} {d['value']:+.2f} [{d['lo']:+.2f}, {d['hi']:+.2f}] {u}" for m, u, d in
+    """"CCHP - MC: trans -0.02 [-0.10, 0.06] cm/s; rot +0.18 [-0.05, 0.41] deg/s" (95 % intervals)."""
+    return f"{who}: " + "; ".join(f"{m} {d['value']:+.2f} [{d['lo']:+.2f}, {d['hi']:+.2f}] {u}" for m, u, d in
                                   zip(("trans", "rot"), ("cm/s", "deg/s"), diff))
 
 
@@ -149,8 +150,9 @@ def beats(rows: dict, paired: dict | None, size, label: str, other: str, source:
     diff = None if sa is None or sb is None else pd.difference(sa[0], sb[0], pd.resample(sa[1], seed=BOOT_SEED))
     return Claim(f"Table I, {label}: CCHP below {NAMES[other]}",
                  f"{_pair(TABLE_I['cchp']['new_user'])} vs {_pair(TABLE_I[other]['new_user'])}",
-                 f"{_pair(a)} vs {_pair(b)}", f"both errors lower ({QUOTES['new_user']})", met, source,
-                 "n/a" if diff is None else _diff_text(diff, f"CCHP - {NAMES[other]}"), _resolved(diff, met))
+                 f"{_pair(a)} vs {_pair(b)}", "both errors lower", met, source,
+                 "n/a" if diff is None else _diff_text(diff, f"CCHP - {NAMES[other]}"), _resolved(diff, met),
+                 QUOTES["new_user"])
 
 
 def ratio_claim(rows: dict, paired: dict | None, size, label: str, source: str) -> Claim:
@@ -164,7 +166,8 @@ def ratio_claim(rows: dict, paired: dict | None, size, label: str, source: str) 
     resolved = None if r is None or met is None else (r["hi"] <= paper if met else r["lo"] > paper)
     return Claim(f"Table I, {label}: CCHP / MC translational error", f"{paper:.2f} (4.1 / 4.4)",
                  "n/a" if run is None else f"{run:.2f} ({a[0]:.2f} / {b[0]:.2f})",  # type: ignore[index]
-                 f"<= {paper:.2f}", met, source, "n/a" if r is None else f"[{r['lo']:.2f}, {r['hi']:.2f}]", resolved)
+                 f"<= {paper:.2f}", met, source, "n/a" if r is None else f"[{r['lo']:.2f}, {r['hi']:.2f}]", resolved,
+                 QUOTES["new_user"])
 
 
 def context_claim(table: dict, paired: dict | None, model: str, source: str) -> Claim:
@@ -176,9 +179,9 @@ def context_claim(table: dict, paired: dict | None, model: str, source: str) -> 
     diff = None if sa is None or sb is None else pd.unpaired_difference(*sa, *sb, seed=BOOT_SEED)
     return Claim(f"Table I, Matching below Mis-motion (context helps): {NAMES[model]}",
                  f"{_pair(TABLE_I[model]['matching'])} vs {_pair(TABLE_I[model]['mis_motion'])}",
-                 f"{_pair(a)} vs {_pair(b)}", f"both errors lower ({QUOTES['context']})", met, source,
+                 f"{_pair(a)} vs {_pair(b)}", "both errors lower", met, source,
                  "n/a" if diff is None else _diff_text(diff, "Matching - Mis-motion (other targets)"),
-                 _resolved(diff, met))
+                 _resolved(diff, met), QUOTES["context"])
 
 
 def noise_sizes(table: dict, paired: dict | None) -> list:
@@ -218,40 +221,39 @@ def robust(table: dict, paired: dict | None, size, other: str, source: str) -> C
     claim = f"Table I, Noisy ({size} context clips): CCHP's added error at most {NAMES[other]}'s"
     paper_o = noise_added(other) if other in TABLE_I else None
     paper = f"{_pair(noise_added('cchp'))} vs " + (_pair(paper_o) if paper_o else "none (issue 32's reference)")
-    criterion = (f"sqrt(Noisy^2 - Matching^2) of CCHP <= that of {NAMES[other]}, both metrics, overall and in "
-                 f"each family ({QUOTES['noisy']})")
+    criterion = "CCHP's <= theirs in both metrics, overall and in each family (issue 32, decision 1)"
     c, o = _matching_noisy(table, paired, size, "cchp"), _matching_noisy(table, paired, size, other)
     if c is None or o is None:
         why = "none: the lab ridge at 32 clips is a bench run (bench/bench_context.py --in-sample)" \
             if other == "ridge" and paired else "n/a"
-        return Claim(claim, paper, why, criterion, None, source)
+        return Claim(claim, paper, why, criterion, None, source, quote=QUOTES["noisy"])
     ac, ao = pd.noise_added(c[0], c[1]), pd.noise_added(o[0], o[1])
     bad = _families_failing(c, o, (paired or {}).get("families") or {}) if c[2] is not None else []
     met = bool(np.all(ac <= ao)) and not bad
-    run = f"{_pair(ac)} vs {_pair(ao)}" + (f"; not in families {', '.join(bad)}" if bad else "")
+    run = f"added {_pair(ac)} vs {_pair(ao)}" + (f"; not in families {', '.join(bad)}" if bad else "")
     if c[2] is None:
-        return Claim(claim, paper, run, criterion, met, source)
+        return Claim(claim, paper, run, criterion, met, source, quote=QUOTES["noisy"])
     diff = pd.added_difference(c[2], c[3], o[2], o[3], pd.resample(c[4], seed=BOOT_SEED))["diff"]
     return Claim(claim, paper, run, criterion, met, source, _diff_text(diff, f"CCHP - {NAMES[other]}"),
-                 _resolved(diff, bool(np.all(ac <= ao)), strict=False))
+                 _resolved(diff, bool(np.all(ac <= ao)), strict=False), QUOTES["noisy"])
 
 
 def cumulative_claim(paired: dict | None, source: str) -> Claim:
     """CCHP's top-10 % cumulative rotation error over 5 s (Table I's Matching targets) below MC's."""
     p = TOP_CUMULATIVE_ROTATION_DEG
     claim = "fig:cumulative_error: CCHP's top-10 % cumulative rotation error (5 s) below MC's"
-    paper, criterion = f"{p['cchp']:g} vs {p['mc']:g} deg", f"lower ({QUOTES['cumulative']})"
+    paper, criterion = f"{p['cchp']:g} vs {p['mc']:g} deg", "CCHP's lower"
     sizes: dict = (paired or {}).get("sizes") or {}
     matching: dict = (sizes[next(iter(sizes))] if sizes else {}).get("matching") or {}  # Table I's size: the first
     cum = matching.get("cum_rot_deg") or {}
     if "cchp" not in cum or "mc" not in cum:
-        return Claim(claim, paper, "n/a", criterion, None, source)
+        return Claim(claim, paper, "n/a", criterion, None, source, quote=QUOTES["cumulative"])
     users = matching["users"]
     r = pd.top_difference(cum["cchp"], cum["mc"], pd.resample(users, seed=BOOT_SEED))
     met, d = r["a"] < r["b"], r["diff"]
     return Claim(claim, paper, f"{r['a']:.1f} vs {r['b']:.1f} deg (median of the top 10 % of {len(users)} targets)",
                  criterion, met, source, f"CCHP - MC: {d['value']:+.1f} [{d['lo']:+.1f}, {d['hi']:+.1f}] deg",
-                 d["hi"] < 0 if met else d["lo"] > 0)
+                 d["hi"] < 0 if met else d["lo"] > 0, QUOTES["cumulative"])
 
 
 def _effort(metric: str, r: dict | None, size: tuple[int, int], source: str, finished: str = "") -> Claim:
@@ -262,7 +264,7 @@ def _effort(metric: str, r: dict | None, size: tuple[int, int], source: str, fin
                 f">= {MIN_STUDY[0]} users x {MIN_STUDY[1]} tasks"
     claim = f"User study (fig:traj_effort): CCHP {name} effort / MC"
     if not r or r.get("ratio") is None:
-        return Claim(claim, paper, "n/a", criterion, None, source)
+        return Claim(claim, paper, "n/a", criterion, None, source, quote=QUOTES["effort"])
     lo, hi = r["ci"]
     t, w = r["ttest"], r["wilcoxon"]
     run = (f"{r['ratio']:.2f} ({r['mean_a']:.3g} / {r['mean_b']:.3g} {unit}), t-test p = {_p(t['pvalue'])}, "
@@ -272,7 +274,7 @@ def _effort(metric: str, r: dict | None, size: tuple[int, int], source: str, fin
                and size[0] >= MIN_STUDY[0] and size[1] >= MIN_STUDY[1])
     resolved = None if lo is None or hi is None else bool(hi <= target if ok_ratio else lo > target)
     return Claim(claim, paper, run, criterion, met, source, f"[{_p(lo)}, {_p(hi)}] (cluster bootstrap over users)",
-                 resolved)
+                 resolved, QUOTES["effort"])
 
 
 def study_claims(study: dict, source: str) -> list[Claim]:
@@ -301,11 +303,11 @@ def unmeasured_claims() -> list[Claim]:
     return [Claim("Table II: participants find that CCHP understands them and collaborates better",
                   f"understanding {und[0]} -> {und[1]} (W = {und[2]}, p = {und[3]}), collaboration {col[0]} -> "
                   f"{col[1]} (W = {col[2]}, p = {col[3]})", "none: a survey of people; simulated users answer none",
-                  QUOTES["subjective"], None, "paper only"),
+                  "higher scores with CCHP, Wilcoxon p < 0.05", None, "paper only", quote=QUOTES["subjective"]),
             Claim("Table I ablations: only p_TF = 0.9 is far worse; p_M hardly matters",
                   "p_TF 0.9: New user (10.2, 20.161); the others within 0.1 cm/s of CCHP in New user",
-                  "none: the demo trains no ablations (DemoConfig.ablations)", QUOTES["ablations"], None,
-                  "paper only")]
+                  "none: the demo trains no ablations (DemoConfig.ablations)", "the ablations' Table I rows", None,
+                  "paper only", quote=QUOTES["ablations"])]
 
 
 def _study_about(study: dict) -> str | None:

@@ -164,14 +164,18 @@ def artifacts(ctx: RunContext) -> dict:
             "report": "report.html"}
 
 
-_CSS = """body{font-family:system-ui,sans-serif;max-width:1100px;margin:2em auto;padding:0 1em;color:#222}
+_CSS = """body{font-family:system-ui,sans-serif;max-width:1200px;margin:2em auto;padding:0 1em;color:#222}
 table{border-collapse:collapse;margin:1em 0}td,th{border:1px solid #ccc;padding:4px 8px;text-align:right}
 th{background:#f0f0f0}td:first-child{text-align:left}figure{display:block;margin:1.5em 0}
 img{display:block;max-width:100%;height:auto;border:1px solid #ddd}figcaption{font-size:0.95em;color:#444}
 code{background:#f4f4f4;padding:1px 4px}table.claims td,table.claims th{text-align:left}
 td.met,td.not-met,td.no-figure{white-space:nowrap}td.met{background:#dcf2dc;color:#0a5a0a;font-weight:600}td.not-met{background:#f8dede;color:#8a1010;font-weight:600}
 td.no-figure{color:#777}td.unresolved{font-weight:400;font-style:italic}table.claims{font-size:0.9em}
-table.claims td:nth-child(3),table.claims td:nth-child(4){font-variant-numeric:tabular-nums}"""
+table.claims td:nth-child(3),table.claims td:nth-child(4){font-variant-numeric:tabular-nums}
+table.claims{table-layout:fixed;width:100%}table.claims th:nth-child(1){width:6.5em}
+table.claims th:nth-child(2){width:24%}table.claims th:nth-child(3){width:17%}table.claims th:nth-child(4){width:21%}
+table.claims th:nth-child(5){width:13%}table.claims td:first-child{white-space:normal}div.quote{font-size:0.85em;color:#555;font-style:italic;
+margin-top:0.3em}"""
 
 VERDICT_CLASS = {True: "met", False: "not-met", None: "no-figure"}
 
@@ -192,8 +196,11 @@ def claims_section(res: dict) -> str:
     body = ""
     for c in doc["claims"]:
         cls = VERDICT_CLASS[c["met"]] + (" unresolved" if c.get("resolved") is False else "")
-        cells = "".join(f"<td>{html.escape(str(c.get(k, 'n/a')))}</td>"
-                        for k in ("claim", "run", "interval", "paper", "criterion"))
+        quote = f"<div class='quote'>&ldquo;{html.escape(c['quote'])}&rdquo;</div>" if c.get("quote") else ""
+        interval = "<br>".join(html.escape(part) for part in str(c.get("interval", "n/a")).split("; "))
+        interval = interval.replace(": trans", ":<br>trans")  # who is compared, then one metric a line
+        cells = (f"<td>{html.escape(c['claim'])}{quote}</td><td>{html.escape(c['run'])}</td><td>{interval}</td>"
+                 f"<td>{html.escape(c['paper'])}</td><td>{html.escape(c['criterion'])}</td>")
         body += f"<tr><td class='{cls}'>{html.escape(c['verdict'])}</td>{cells}</tr>"
     head = "".join(f"<th>{h}</th>" for h in ("Verdict", "Claim", "This run", "95 % interval", "Paper", "Met when"))
     about = "".join(f"<li>{html.escape(kind)} from stage <code>{html.escape(src)}</code>: "
