@@ -28,11 +28,14 @@ demo: venv
 demo-quick: venv
 	$(VENV)/bin/cchp demo --quick -o $(DEMO_OUT)-quick
 
+# two pytest-xdist workers (one on a one-core machine); tests/conftest.py gives each one torch/BLAS thread
+TEST_WORKERS ?= -n auto --maxprocesses 2
+
 test: venv chromium
-	$(PY) -m pytest -q
+	$(PY) -m pytest -q $(TEST_WORKERS)
 
 test-all: venv chromium
-	$(PY) -m pytest -q -m ""
+	$(PY) -m pytest -q $(TEST_WORKERS) -m ""
 
 # the browser tests (tests/browser.py) drive a headless Chromium: Debian's package is installed when it is
 # missing and this is a root shell with apt-get; otherwise nothing is done and those tests skip, saying why

@@ -10,6 +10,8 @@ import pytest
 
 ROOT = Path(__file__).resolve().parents[2]
 
+pytestmark = pytest.mark.realtime  # a browser given seconds to draw: no other test runs beside it (tests/conftest.py)
+
 
 @pytest.fixture
 def app(browser):

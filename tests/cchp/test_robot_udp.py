@@ -17,6 +17,8 @@ import pytest
 from cchp.robot.datagram import SIZE, BadDatagram, TwistDatagram, decode, encode
 from cchp.robot.udp import TwistReceiver, TwistSender, parse_udp_url
 
+pytestmark = pytest.mark.realtime  # paced by the wall clock: no other test runs beside it (tests/conftest.py)
+
 MOVE = (0.05, 0.0, -0.02, 0.0, 0.1, 0.0)
 
 

@@ -6,9 +6,13 @@ import time
 
 import cv2
 import numpy as np
+import pytest
 
 from collect.cue_display import CueDisplay, cue_schedule
 from collect.protocol import default_protocol
+
+pytestmark = pytest.mark.realtime  # a browser given seconds to draw: no other test runs beside it (tests/conftest.py)
+
 
 def test_the_cue_page_shows_the_cue_and_the_box(browser, tmp_path):
     proto = default_protocol(seed=0)

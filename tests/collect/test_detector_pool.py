@@ -9,6 +9,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+pytestmark = pytest.mark.realtime  # paced by the wall clock: no other test runs beside it (tests/conftest.py)
+
 cv2 = pytest.importorskip("cv2")
 
 from collect.detectors.mediapipe import MediaPipeDetector  # noqa: E402

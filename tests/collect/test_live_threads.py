@@ -5,9 +5,12 @@ from __future__ import annotations
 import time
 
 import numpy as np
+import pytest
 
 from collect.cameras import FrameSource
 from collect.live import CameraThreads
+
+pytestmark = pytest.mark.realtime  # paced by the wall clock: no other test runs beside it (tests/conftest.py)
 
 
 class _Paced(FrameSource):

@@ -24,6 +24,8 @@ from collect import open_recording
 from collect.render import stereo_rig, write_videos
 from collect.streams import read_box_track, read_cues, read_hand3d
 
+pytestmark = pytest.mark.realtime  # paced by the wall clock: no other test runs beside it (tests/conftest.py)
+
 MODEL = default_box()
 CALIB = stereo_rig(baseline_m=0.36, distance_m=0.8, height_m=0.4, target=(0.0, 0.0, 0.2))
 START = 1_700_000_000 * 10**9

@@ -18,6 +18,8 @@ from collect.recent_pairs import RecentPairs
 from collect.recorder import RecorderConfig, RecordStatus, record
 from collect.render import stereo_rig, write_videos
 
+pytestmark = pytest.mark.realtime  # paced by the wall clock: no other test runs beside it (tests/conftest.py)
+
 MODEL = default_box()
 CALIB = stereo_rig(baseline_m=0.36, distance_m=0.8, height_m=0.4, target=(0.0, 0.0, 0.2))
 START = 1_700_000_000 * 10**9

@@ -20,6 +20,8 @@ from collect.synth.sensing import SensingSpec
 from collect.synth.users import sample_users
 from collect.triangulation import triangulate
 
+pytestmark = pytest.mark.realtime  # paced by the wall clock: no other test runs beside it (tests/conftest.py)
+
 SPEC = replace(sample_users(1, seed=2, n_inconsistent=0)[0], consistency=1.0)
 
 

@@ -23,6 +23,8 @@ from collect import open_recording
 from collect.streams import read_cues
 from quality.context import load_context
 
+pytestmark = pytest.mark.realtime  # paced by the wall clock: no other test runs beside it (tests/conftest.py)
+
 LABELS = ["tx+", "ry-", "tz+", "rx+", "ty-", "ry-", "tx+", "ty-", "rx+", "tz+"]
 CLI = [sys.executable, "-m", "cchp.cli"]
 

@@ -11,8 +11,12 @@ import sys
 import threading
 from pathlib import Path
 
+import pytest
+
 from collect import open_recording, topics
 from collect.protocol import CueSpec, Protocol
+
+pytestmark = pytest.mark.realtime  # paced by the wall clock: no other test runs beside it (tests/conftest.py)
 
 WANTED = (topics.HAND_3D, topics.BOX_TRACK, "/cue")
 LABELS = ["tx+", "ry-", "tz+", "tx+", "ry-", "tz+"]  # each label twice: every clip can be vetted

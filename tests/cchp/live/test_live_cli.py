@@ -11,6 +11,8 @@ import pytest
 
 from cchp.cli import main
 
+pytestmark = pytest.mark.realtime  # paced by the wall clock: no other test runs beside it (tests/conftest.py)
+
 
 def _rig_args(scene, openpose):
     return ["--cam0", str(scene.videos[0]), "--cam1", str(scene.videos[1]), "--calibration", str(scene.calibration),

@@ -5,12 +5,16 @@ from __future__ import annotations
 
 import time
 
+import pytest
+
 from cchp.checkpoint import load_model
 from cchp.live import LiveConfig, UdpRobot, run_live
 from cchp.policy.online import OnlinePolicy
 from cchp.robot.udp import TwistReceiver
 from collect import open_recording, topics
 from collect.foxglove_live import foxglove_server
+
+pytestmark = pytest.mark.realtime  # paced by the wall clock: no other test runs beside it (tests/conftest.py)
 
 WANTED = (topics.HAND_3D, topics.BOX_TRACK, "/live/twist")
 

@@ -5,8 +5,11 @@ from __future__ import annotations
 import time
 
 import numpy as np
+import pytest
 
 from cchp.live import Fault, RobotLink, Watchdog
+
+pytestmark = pytest.mark.realtime  # paced by the wall clock: no other test runs beside it (tests/conftest.py)
 
 MOVE = np.array([0.05, 0, 0, 0, 0, 0.1])
 

@@ -11,6 +11,8 @@ from cchp.policy.online import OnlinePolicy
 from cchp.robot.udp import TwistReceiver
 from collect import open_recording, schemas
 
+pytestmark = pytest.mark.realtime  # paced by the wall clock: no other test runs beside it (tests/conftest.py)
+
 LIVE_TOPICS = ("/live/twist", "/live/twist_base", "/live/step")
 # a loaded test machine may stall a 30 Hz loop for 0.1 s; the stall tests use the default
 CALM = dict(stall_timeout_s=0.2)

@@ -21,6 +21,8 @@ from collect import open_recording
 from collect.cameras import VideoFileSource
 from collect.detectors import SyntheticDetector
 
+pytestmark = pytest.mark.realtime  # paced by the wall clock: no other test runs beside it (tests/conftest.py)
+
 QUARTER_S = 250_000_000  # ns
 CALM = dict(stall_timeout_s=0.2)  # where the test is not about stalls: a loaded machine may hold a frame 0.1 s
 

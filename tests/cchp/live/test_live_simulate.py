@@ -11,6 +11,8 @@ import pytest
 
 from cchp.cli import main
 
+pytestmark = pytest.mark.realtime  # paced by the wall clock: no other test runs beside it (tests/conftest.py)
+
 
 def test_a_short_simulated_run_moves_the_arm_and_validates(tmp_path, capsys):
     out = tmp_path / "sim.mcap"

@@ -18,6 +18,8 @@ from cchp.robot.udp import TwistReceiver
 from collect import open_recording
 from collect.detectors import SyntheticDetector
 
+pytestmark = pytest.mark.realtime  # paced by the wall clock: no other test runs beside it (tests/conftest.py)
+
 CALM = dict(stall_timeout_s=0.2)
 
 
