@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import socket
+
 import numpy as np
 import pytest
 
@@ -43,8 +45,11 @@ def test_displacement_follows_min_jerk_and_reaches_the_amplitude():
 def test_display_serves_on_localhost_and_animates():
     proto = default_protocol()
     sched = cue_schedule(proto, 0)
-    with CueDisplay(proto, port=18931) as disp:
-        assert disp.url == "http://127.0.0.1:18931"
+    with socket.socket() as sock:  # a port nobody listens on now (another test run may be on this machine)
+        sock.bind(("127.0.0.1", 0))
+        port = sock.getsockname()[1]
+    with CueDisplay(proto, port=port) as disp:
+        assert disp.url == f"http://127.0.0.1:{port}"
         disp.on_event(sched[1])  # start of cue 0
         disp.update(sched[1].t_ns + int(proto.cues[0].duration_s * 1e9))
         d = cue_displacement(proto, proto.cues[0], proto.cues[0].duration_s)
