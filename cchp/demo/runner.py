@@ -145,7 +145,7 @@ def _run_here(stage: Stage, ctx: RunContext, label: str) -> tuple[dict, float]:
     return summary, time.perf_counter() - t0
 
 
-def _finish(stage: Stage, ctx: RunContext, summary: dict, wall: float, note: str = "") -> None:
+def _finish(stage: Stage, ctx: RunContext, summary: dict, wall: float) -> None:
     """Write the stage's record and move its folder into place: from now on it is trusted."""
     key = _key(stage, ctx)
     partial, final = ctx.out / f".{stage.name}.partial", ctx.path(stage.name)
@@ -154,7 +154,7 @@ def _finish(stage: Stage, ctx: RunContext, summary: dict, wall: float, note: str
     shutil.rmtree(final, ignore_errors=True)
     partial.rename(final)
     ctx.done[stage.name] = record | {"skipped": False}
-    log(f"    {stage.title}: {wall:.1f} s{note}")
+    log(f"    {stage.title}: {wall:.1f} s")
 
 
 def _run_scheduled(stages: list[Stage], ctx: RunContext, label: Callable[[Stage], str]) -> None:

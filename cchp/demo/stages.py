@@ -119,8 +119,8 @@ def _logged_cli(job: tuple) -> float:
     with open(log_path, "w") as f, contextlib.redirect_stdout(f), contextlib.redirect_stderr(f):
         try:
             cli(*argv)
-        finally:
-            f.flush()
+        except DataError as e:
+            raise DataError(f"{e} (its output: {log_path})") from None
     lines = Path(log_path).read_text().splitlines()
     from cchp.core.console import log
 
