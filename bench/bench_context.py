@@ -36,8 +36,9 @@ in-sample users to choose its strength on).
     .venv/bin/python bench/bench_context.py data/synth15 --seed 0 --sizes 6,12,32 --json   # the ridge alone
     .venv/bin/python bench/bench_context.py data/fam --split fam --checkpoint models --sizes 6,12,24,32 --in-sample
 
-With ``--in-sample``, the context-reading models' Matching and Noisy cells too, per context size and family
-(the in-sample users), with the ratio Noisy / Matching in translation.
+With ``--in-sample``, every model's Matching and Noisy cells too, per context size and family (the in-sample
+users), with the ratio Noisy / Matching in translation and the error the noise adds, sqrt(Noisy^2 -
+Matching^2) per metric (issue 32's robustness figure; the lab ridge's beside them).
 """
 
 from __future__ import annotations
@@ -120,9 +121,10 @@ def style_truth(ds: ClipDataset, clips: list, gen: Generator | None) -> tuple[di
 
 def in_sample_rows(data, models: dict, sizes: list, family: dict, max_targets: int | None,
                    max_users: int | None = None) -> dict:
-    """{group: {size: {model: {"matching", "noisy": cells, "ratio": noisy / matching translation}}}} of the
-    context-reading models on the in-sample users (Matching: a context of k of the user's train clips, one of
-    them the target's motion; Noisy: the same with noise on the target's hand), groups as New user's.
+    """{group: {size: {model: {"matching", "noisy": cells, "ratio": noisy / matching translation, "added":
+    sqrt(Noisy^2 - Matching^2) per metric}}}} of the models on the in-sample users (Matching: a context of k
+    of the user's train clips, one of them the target's motion; Noisy: the same with noise on the target's
+    hand; a context-free model is scored once and stands for every size), groups as New user's.
     ``max_users``: only that many in-sample users, taken in turn from each family (:func:`lab_users`), so that
     a smaller run still has every family (``max_targets`` caps targets in clip order, the first users')."""
     users = sorted({c.user for c in data.test_in})
@@ -132,15 +134,26 @@ def in_sample_rows(data, models: dict, sizes: list, family: dict, max_targets: i
     groups = groups_of(users, family)
     out: dict = {}
     for name, m in models.items():
-        if not m.uses_context:
-            continue
+        per = None
         for s in (x for x in sizes if x is not None):
-            per = {st: model_sums(m, data, s, st, max_targets) for st in ("matching", "noisy")}
+            if per is None or m.uses_context:
+                per = {st: model_sums(m, data, s, st, max_targets) for st in ("matching", "noisy")}
             for g, us in groups.items():
                 cells = {st: cell(np.sum([per[st].get(u, np.zeros(3)) for u in us], axis=0)) for st in per}
                 cells["ratio"] = cells["noisy"]["trans_rmse_cm_s"] / max(cells["matching"]["trans_rmse_cm_s"], 1e-9)
+                cells["added"] = added_error(cells["matching"], cells["noisy"])
                 out.setdefault(g, {}).setdefault(str(s), {})[name] = cells
     return out
+
+
+def added_error(clean: dict, noisy: dict) -> dict:
+    """The error a perturbation adds to a cell of the same targets, sign(N^2 - C^2) sqrt(|N^2 - C^2|) per metric
+    (cm/s, deg/s): issue 32's robustness figure."""
+    from cchp.demo.paired import noise_added
+
+    keys = ("trans_rmse_cm_s", "rot_err_deg_s")
+    t, r = noise_added(np.array([clean[k] for k in keys]), np.array([noisy[k] for k in keys]))
+    return {"trans_rmse_cm_s": float(t), "rot_err_deg_s": float(r)}
 
 
 def ridge_sums(by_user: dict, own: dict | None, rate_hz: float, sizes: list, lambdas: list, repeats: int,
@@ -181,7 +194,8 @@ def lab_reference(data, ds: ClipDataset, sizes: list, lambdas: list, repeats: in
         for s in sizes:
             clean, nz = (at_strengths(np.sum([d[u][s] for u in us], axis=0), best[s]) for d in (sums, noisy))
             noise.setdefault(g, {})[size_label(s, folds)] = {
-                "clean": clean, "noisy": nz, "ratio": nz["trans_rmse_cm_s"] / max(clean["trans_rmse_cm_s"], 1e-9)}
+                "clean": clean, "noisy": nz, "ratio": nz["trans_rmse_cm_s"] / max(clean["trans_rmse_cm_s"], 1e-9),
+                "added": added_error(clean, nz)}
     return {"users": users, "best": best, "noise": noise}
 
 
@@ -271,8 +285,8 @@ def report(res: dict, dataset: str, split: str) -> str:
               + ", ".join(f"{u} ({n + 1})" for u, n in few.items()) for lab, few in res["fewer_fitted"].items() if few]
     text = [f"New user on {dataset} (split {split}): models against the user's own ridge", *_table(lines), *notes]
     if has_lab:
-        rows = [["group", "context clips", "clean", "Noisy", "ratio"]]
-        rows += [[g, lab, _cell_text(v["clean"]), _cell_text(v["noisy"]), f"{v['ratio']:.2f}"]
+        rows = [["group", "context clips", "clean", "Noisy", "ratio", "added"]]
+        rows += [[g, lab, _cell_text(v["clean"]), _cell_text(v["noisy"]), f"{v['ratio']:.2f}", _cell_text(v["added"])]
                  for g, by_size in res["lab"]["noise"].items() for lab, v in by_size.items()]
         text += ["", "The lab ridge on in-sample users: the Noisy column's hand noise on the scored clips "
                  "(Noisy / clean translation)", *_table(rows)]
@@ -283,9 +297,11 @@ def report(res: dict, dataset: str, split: str) -> str:
         text += ["", f"New user, paired: {name} (negative: the first is better; bootstrap over target clips)",
                  *_table(rows)]
     if res.get("in_sample"):
-        text += ["", "In-sample users: Matching and Noisy per context size (Noisy / Matching translation)"]
-        rows = [["group", "context clips", "model", "Matching", "Noisy", "ratio"]]
-        rows += [[g, size, name, _cell_text(v["matching"]), _cell_text(v["noisy"]), f"{v['ratio']:.2f}"]
+        text += ["", "In-sample users: Matching and Noisy per context size (ratio: Noisy / Matching translation; "
+                 "added: sqrt(Noisy^2 - Matching^2) per metric)"]
+        rows = [["group", "context clips", "model", "Matching", "Noisy", "ratio", "added"]]
+        rows += [[g, size, name, _cell_text(v["matching"]), _cell_text(v["noisy"]), f"{v['ratio']:.2f}",
+                  _cell_text(v["added"])]
                  for g, by_size in res["in_sample"].items() for size, per in by_size.items() for name, v in per.items()]
         text += _table(rows)
     return "\n".join(text)
@@ -344,7 +360,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--repeats", type=int, default=6, help="random draws of the fitted clips per size and user")
     ap.add_argument("--folds", type=int, default=6)
     ap.add_argument("--in-sample", action="store_true",
-                    help="also the models' Matching and Noisy cells per context size (in-sample users)")
+                    help="also the models' Matching and Noisy cells and the error the noise adds, per context size "
+                         "(in-sample users)")
     ap.add_argument("--max-targets", type=int, default=None,
                     help="with --in-sample: cap the Matching / Noisy targets per size, as cchp eval --max-targets")
     ap.add_argument("--in-sample-users", type=int, default=None,

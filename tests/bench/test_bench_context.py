@@ -143,15 +143,21 @@ def test_runs_on_a_data_set_without_generator_truth(plain_set, capsys):
     text = capsys.readouterr().out
     assert "hindsight ridge" in text and "generator truth: none" in text and "U01 (6)" in text
     assert "in_sample" not in res
-    # --in-sample: the context-reading models' Matching and Noisy cells per size (not MC's), and their ratio
+    # --in-sample: every model's Matching and Noisy cells per size (MC's scored once, the same at every size),
+    # their ratio and the error the noise adds, sqrt(N^2 - M^2) per metric
     assert bench_context.main([*args, "--in-sample"]) == 0
     ins = json.loads(capsys.readouterr().out)["in_sample"]
-    assert list(ins) == ["all"] and list(ins["all"]) == ["2", "32"] and list(ins["all"]["2"]) == ["cchp"]
-    row = ins["all"]["2"]["cchp"]
-    assert row["matching"]["n_steps"] == row["noisy"]["n_steps"] > 0 and row["matching"] != row["noisy"]
-    assert row["ratio"] == row["noisy"]["trans_rmse_cm_s"] / row["matching"]["trans_rmse_cm_s"]
+    assert list(ins) == ["all"] and list(ins["all"]) == ["2", "32"] and list(ins["all"]["2"]) == ["mc", "cchp"]
+    assert ins["all"]["2"]["mc"] == ins["all"]["32"]["mc"]
+    for row in (ins["all"]["2"]["cchp"], ins["all"]["2"]["mc"]):
+        assert row["matching"]["n_steps"] == row["noisy"]["n_steps"] > 0 and row["matching"] != row["noisy"]
+        assert row["ratio"] == row["noisy"]["trans_rmse_cm_s"] / row["matching"]["trans_rmse_cm_s"]
+        for k in ("trans_rmse_cm_s", "rot_err_deg_s"):
+            d = row["noisy"][k] ** 2 - row["matching"][k] ** 2
+            assert row["added"][k] == pytest.approx(np.sign(d) * np.sqrt(abs(d)))
     assert bench_context.main([*args[:-1], "--in-sample"]) == 0
-    assert "Noisy / Matching" in capsys.readouterr().out
+    text = capsys.readouterr().out
+    assert "Noisy / Matching" in text and "sqrt(Noisy^2 - Matching^2)" in text
     # --paired: the two rows' New-user difference per group and size, the cells' own difference
     assert bench_context.main([*args, "--paired", "cchp,mc"]) == 0
     pr = json.loads(capsys.readouterr().out)["paired"]["cchp - mc"]["all"]
@@ -193,6 +199,8 @@ def test_the_lab_ridge_takes_its_strength_from_the_in_sample_users(plain_set, ca
         assert nz["clean"] == user_ridge.at_strengths(sums[s], (bt, br))
         assert nz["noisy"] == user_ridge.at_strengths(noisy[s], (bt, br)) != nz["clean"]
         assert nz["ratio"] == pytest.approx(nz["noisy"]["trans_rmse_cm_s"] / nz["clean"]["trans_rmse_cm_s"])
+        d = nz["noisy"]["rot_err_deg_s"] ** 2 - nz["clean"]["rot_err_deg_s"] ** 2
+        assert nz["added"]["rot_err_deg_s"] == pytest.approx(np.sign(d) * np.sqrt(abs(d)))
         row = res["groups"]["all"][str(s)]
         for m in ("trans_rmse_cm_s", "rot_err_deg_s"):
             assert row["lab_ridge"][m] >= row["ridge"][m] - 1e-12
