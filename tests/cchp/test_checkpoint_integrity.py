@@ -11,7 +11,7 @@ from cchp.checkpoint import load_model, save
 from cchp.core.errors import DataError
 from cchp.model import CCHP, MotionCloning
 
-_spec = importlib.util.spec_from_file_location("integrity_toy_clips", pathlib.Path(__file__).with_name("toy_clips.py"))
+_spec = importlib.util.spec_from_file_location("integrity_toy_clips", pathlib.pathlib.Path(__file__).with_name("toy_clips.py"))
 toy = importlib.util.module_from_spec(_spec)
 _spec.loader.exec_module(toy)
 
@@ -79,21 +79,33 @@ def test_a_hash_key_changed_or_dropped_is_refused_in_one_line(tmp_path, cli):
         load_model(path)
 
 
-def test_the_released_version_2_checkpoints_still_load():
+#: two files of the first release (18 December 2026, checkpoint version 2), kept after release v2 replaced it
+V1_FILES = pathlib.Path(__file__).resolve().parents[1] / "data" / "release-v1"
+V1_RECORD = pathlib.Path(__file__).resolve().parents[2] / "notes" / "releases" / "v1-release.json"
+
+
+def test_the_first_release_s_version_2_checkpoints_still_load():
+    import hashlib
+    import json
+
     from cchp.checkpoint.file import read
     from cchp.checkpoint.release import resolve
 
-    for name in ("cchp-default", "ranp-default", "lstm-default", "mc-default"):
-        doc = torch.load(resolve(name), weights_only=True)
-        assert doc["version"] == 2 and "content_sha256" in doc
-        read(name)
+    record = json.loads(V1_RECORD.read_text())["models"]
+    for row in ("cchp", "mc"):
+        path = V1_FILES / f"{row}.pt"
+        assert "sha256:" + hashlib.sha256(path.read_bytes()).hexdigest() == record[row]["file_sha256"]
+        doc = torch.load(path, weights_only=True)
+        assert doc["version"] == 2 and doc["content_sha256"] == record[row]["content_sha256"]
+        assert read(path)["version"] == 4  # migrated on read, the file untouched
+        assert load_model(path).name == row
+    for name in ("cchp-default", "ranp-default", "lstm-default", "mc-default"):  # today's release
+        assert torch.load(resolve(name), weights_only=True)["version"] == 4
         load_model(name)
 
 
 def test_a_version_2_key_renamed_is_refused(tmp_path):
-    from cchp.checkpoint.release import resolve
-
-    doc = torch.load(resolve("mc-default"), weights_only=True)
+    doc = torch.load(V1_FILES / "mc.pt", weights_only=True)
     doc["content_sha2v6"] = doc.pop("content_sha256")
     torch.save(doc, tmp_path / "mc.pt")
     with pytest.raises(DataError, match="is damaged: it holds keys no version 2 checkpoint has"):
