@@ -2,7 +2,7 @@
 
     python scripts/make_release.py --data DATASET --split paper --models DIR \\
         --synth "cchp datasets synth --users 15 --clips-per-user 72 --seed 0" --walls walls.txt \\
-        --name "v2, 25 December 2026" --load "1-minute load while training" --full-table
+        --name "v2, 24 December 2026" --load "1-minute load while training" --full-table
 
 Writes ``cchp/checkpoint/released/{mc,lstm,ranp,cchp}.pt`` (model, normaliser and settings; no optimiser,
 no training state: the validation history moves into ``release.json``), the small fixed subset
@@ -111,7 +111,7 @@ def main() -> int:
     ap.add_argument("--models", type=Path, required=True, help="folder with mc.pt lstm.pt ranp.pt cchp.pt")
     ap.add_argument("--synth", required=True, help="the command that generated the data set's recordings")
     ap.add_argument("--walls", type=Path, help="'ROW SECONDS' lines: each training's wall time")
-    ap.add_argument("--name", default="", help="the release's name and date, e.g. 'v2, 25 December 2026' (for the record)")
+    ap.add_argument("--name", default="", help="the release's name and date, e.g. 'v2, 24 December 2026' (for the record)")
     ap.add_argument("--load", default="", help="the machine's load while training (for the record)")
     ap.add_argument("--full-table", action="store_true", help="also evaluate the full split (minutes)")
     args = ap.parse_args()
