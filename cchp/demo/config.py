@@ -18,8 +18,9 @@ class DemoConfig:
     CCHP 6.10 after one step, 4.94 after 50, 4.59 after 200; the claims read the released models);
     ``study_users`` x ``study_tasks`` closed-loop
     episodes on the simulated Gen3 (8 x 3 of up to 60 s: the size the paper's effort claim needs; the
-    episodes of motion cloning mostly end at the timeout, so its effort is a lower bound). ``seed`` differs from the release's data set (seed 0), so the
-    released models meet new users; ``release_*`` size their Table I (6 context clips, the paper's
+    episodes of motion cloning mostly end at the timeout, so its effort is a lower bound). ``seed``
+    differs from the release's data set (seed 21; the first release's: 0), so the released models meet
+    new users; ``release_*`` size their Table I (6 context clips, the paper's
     protocol), the Gen3 replay and the live replay; the study gives CCHP the five-minute context
     (``study_context_clips``).
     """
