@@ -142,7 +142,7 @@ def claim_rows(ctx: RunContext) -> dict:
                      f"{s.get('train', {}).get('models', 'train/models')})"}
     release = (s.get("eval_release") or {}).get("release") or {}
     if release.get("models"):
-        about["eval_release"] = "the released models: " + ", ".join(
+        about["eval_release"] = f"the released models ({release.get('name', 'v1')}): " + ", ".join(
             f"{row} ({m.get('steps')} steps)" if m.get("steps") else row for row, m in release["models"].items())
     return claims(s, about)
 

@@ -164,7 +164,7 @@ def evaluate_release(ctx: RunContext, work: Path) -> dict:
     figures = sorted(_final(ctx, work, p) for p in work.glob("*.png"))
     rel = index()
     return {"table": table, "figures": figures, "models": RELEASED,
-            "release": {"generator": rel["dataset"]["generator"],
+            "release": {"name": rel.get("release") or "v1", "generator": rel["dataset"]["generator"],
                         "models": {r: {k: m.get(k) for k in ("content_sha256", "steps", "train_wall_s")}
                                    for r, m in rel["models"].items()}}}
 

@@ -146,7 +146,7 @@ def fixture_run(out: Path, with_release: bool = True, study: dict | None = None,
         summaries["eval_release"] = {
             "table": table(PAPER, long=long),
             "figures": [figs["eval_release"]], "models": "released",
-            "release": {"models": {"cchp": {"steps": 20000}, "mc": {"steps": None}}}}
+            "release": {"name": "v9, 1 January 2027", "models": {"cchp": {"steps": 20000}, "mc": {"steps": None}}}}
         summaries["paired"] = paired_summary(PAPER, {m: (c, PAPER[m][0], PAPER[m][3]) for m, c in long.items()})
     walls = {name: 10.0 * (i + 1) for i, name in enumerate(summaries)}
     ctx = RunContext(out=out, config={"seed": 5, "users": 6, "clips_per_user": 72, "train_steps": 200,

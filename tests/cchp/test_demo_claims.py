@@ -121,7 +121,8 @@ def test_claims_prefer_the_released_table_and_name_the_models(tmp_path):
     assert doc["sources"] == {"table": "eval_release", "paired": "paired", "study": "study"}
     assert doc["about"]["study"] == "cchp-default against mc-default"
     res = results(ctx, 2.0)["claims"]
-    assert "released models" in res["about"]["eval_release"] and "20000 steps" in res["about"]["eval_release"]
+    assert "released models (v9, 1 January 2027)" in res["about"]["eval_release"]
+    assert "20000 steps" in res["about"]["eval_release"]
     verdicts = {c["claim"]: c["met"] for c in res["claims"]}
     assert verdicts.pop("Table II: participants find that CCHP understands them and collaborates better") is None
     assert sum(v is False for v in verdicts.values()) == 3  # the LSTM (6 and 32 clips), the fixture's lab ridge
