@@ -11,7 +11,7 @@ from cchp.checkpoint import load_model, save
 from cchp.core.errors import DataError
 from cchp.model import CCHP, MotionCloning
 
-_spec = importlib.util.spec_from_file_location("integrity_toy_clips", pathlib.pathlib.Path(__file__).with_name("toy_clips.py"))
+_spec = importlib.util.spec_from_file_location("integrity_toy_clips", pathlib.Path(__file__).with_name("toy_clips.py"))
 toy = importlib.util.module_from_spec(_spec)
 _spec.loader.exec_module(toy)
 
